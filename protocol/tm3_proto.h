@@ -1,0 +1,356 @@
+/*
+ * tm3_proto.h - the whole wire contract between a tm3 host and a TM3a board,
+ * protocol version 1.  Board (emulator/) and host driver (hostdrv/) both include
+ * this header and nothing else of each other.  docs/protocol.md is its prose.
+ *
+ * Transport: a UNIX stream socket.  Every message is a 16-byte header followed by
+ * a payload; all fields little-endian, fixed width, explicitly padded.  Host
+ * memory windows for DMA travel as file descriptors in SCM_RIGHTS ancillary data
+ * attached to a WINDOW_MAP request.  Shaped after vfio-user; register blocks after
+ * QEMU's edu device and the virtio PCI uapi header.
+ */
+#ifndef TM3_PROTO_H
+#define TM3_PROTO_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+/* ---- version ------------------------------------------------------------ */
+#define TM3_PROTO_MAJOR 1u
+#define TM3_PROTO_MINOR 0u
+#define TM3_PROTO_VERSION ((TM3_PROTO_MAJOR << 16) | TM3_PROTO_MINOR)
+
+/* ---- board constants (what a v1 board reports; hosts read them, not assume) */
+#define TM3_NUM_CHIPS 4u
+#define TM3_SRAM_BYTES (2u * 1024u * 1024u) /* 2 MiB per chip */
+#define TM3_NUM_WINDOWS 8u                  /* host DMA windows */
+#define TM3_WINDOW_MAX_BYTES (1ull << 32)   /* largest window a board maps */
+#define TM3_CLOCK_HZ 50000000u              /* paper §4.1: SRAM-limited 50 MHz */
+#define TM3_BOARD_ID 0x544d3361u            /* "TM3a" read as a little-endian u32 "a3MT" */
+#define TM3_NUM_PARAMS 8u                   /* role parameters per chip */
+
+/* ---- framing -------------------------------------------------------------- */
+#define TM3_MSG_HDR_BYTES 16u
+#define TM3_MSG_MAX_BYTES 4096u /* largest frame either side may send */
+
+/* Message header.  size counts the header too. */
+struct tm3_msg_hdr {
+    uint32_t size;    /* total frame bytes, 16 .. TM3_MSG_MAX_BYTES */
+    uint16_t id;      /* chosen by the requester, echoed in the reply; 0 in events */
+    uint16_t command; /* TM3_CMD_* */
+    uint16_t flags;   /* TM3_MSGF_* */
+    uint16_t reserved; /* must be 0 */
+    uint32_t status;  /* replies: TM3_OK or TM3_E_*; requests: must be 0 */
+};
+_Static_assert(sizeof(struct tm3_msg_hdr) == TM3_MSG_HDR_BYTES, "header is 16 bytes");
+_Static_assert(offsetof(struct tm3_msg_hdr, status) == 12, "status at 12");
+
+/* flags: the message type in bits 0..1 */
+#define TM3_MSGF_TYPE_MASK 0x3u
+#define TM3_MSGF_REQUEST 0x0u /* host -> board */
+#define TM3_MSGF_REPLY 0x1u   /* board -> host, answers one request */
+#define TM3_MSGF_EVENT 0x2u   /* board -> host, unsolicited (interrupt) */
+
+/* commands */
+enum tm3_command {
+    TM3_CMD_VERSION = 1,      /* negotiate; must be the first request */
+    TM3_CMD_REG_READ = 2,     /* read one register */
+    TM3_CMD_REG_WRITE = 3,    /* write one register */
+    TM3_CMD_WINDOW_MAP = 4,   /* map a host memory window (fd in SCM_RIGHTS) */
+    TM3_CMD_WINDOW_UNMAP = 5, /* forget a window */
+    TM3_CMD_IRQ = 6,          /* event only: interrupt raised */
+    TM3_CMD_CHIP_INFO = 7,    /* one chip's role, state, pid, sram size (read-only) */
+};
+
+/* Status codes: every malformed or refused request gets exactly one of these. */
+enum tm3_status {
+    TM3_OK = 0,
+    TM3_E_FRAME = 1,          /* size field < 16 or > TM3_MSG_MAX_BYTES; connection closed */
+    TM3_E_TRUNCATED = 2,      /* stream ended inside a frame; connection closed */
+    TM3_E_NO_CMD = 3,         /* unknown command, or an event sent as a request */
+    TM3_E_LEN = 4,            /* payload length wrong for the command */
+    TM3_E_VERSION = 5,        /* major version mismatch; session stays un-negotiated */
+    TM3_E_NOT_NEGOTIATED = 6, /* request before a successful VERSION */
+    TM3_E_REG_OFFSET = 7,     /* no register at that offset */
+    TM3_E_REG_WIDTH = 8,      /* register exists with another width */
+    TM3_E_REG_ACCESS = 9,     /* write to a read-only register */
+    TM3_E_INVAL = 10,         /* a field holds a value the command does not accept */
+    TM3_E_WINDOW = 11,        /* window index out of range, unmapped, or bad fd */
+    TM3_E_DMA_BUSY = 12,      /* DMA start or descriptor write while a transfer runs */
+    TM3_E_DMA_RANGE = 13,     /* transfer outside SRAM or the window, zero or wrapping */
+    TM3_E_CHIP = 14,          /* chip index out of range */
+    TM3_E_CHIP_BUSY = 15,     /* chip is running: no program, no DMA, no reset */
+    TM3_E_CHIP_DEAD = 16,     /* chip process has died; reset it to respawn */
+    TM3_E_ROLE = 17,          /* unknown role, or the role refused its parameters */
+    TM3_E_RUN_BUSY = 18,      /* run start while a run is in progress */
+    TM3_E_NO_CHIPS = 19,      /* run start with no programmed chip */
+    TM3_E_FLAGS = 20,         /* reserved header bits, flags or status nonzero */
+    TM3_E_BOARD_BUSY = 21,    /* another host holds the board; connection closed */
+    TM3_E_INTERNAL = 22,      /* the board failed (host-side resource), not the request */
+    TM3_E_COUNT
+};
+
+/* A name for every status, for error messages on both sides. */
+static inline const char *tm3_status_name(uint32_t s)
+{
+    static const char *const names[TM3_E_COUNT] = {
+        "ok", "bad frame size", "truncated frame", "unknown command",
+        "wrong payload length", "version mismatch", "version not negotiated",
+        "no register at offset", "wrong register width", "register is read-only",
+        "invalid value", "bad window", "DMA busy", "DMA range", "bad chip index",
+        "chip busy", "chip dead", "bad role", "run in progress", "no programmed chip",
+        "reserved bits set", "board busy (another host connected)", "board internal error",
+    };
+    return s < TM3_E_COUNT ? names[s] : "unknown status";
+}
+
+/* ---- payloads -------------------------------------------------------------- */
+
+/* VERSION request and reply (same layout). */
+struct tm3_version {
+    uint16_t major;
+    uint16_t minor;
+    uint32_t max_msg_bytes; /* largest frame the sender accepts */
+    uint32_t features;      /* bit set of TM3_FEAT_*; v1 defines none, send 0 */
+    uint32_t reserved;      /* must be 0 */
+};
+_Static_assert(sizeof(struct tm3_version) == 16, "version payload");
+
+/* REG_READ request; the reply payload is a struct tm3_reg_value. */
+struct tm3_reg_read {
+    uint32_t offset; /* byte offset into the register map */
+    uint32_t width;  /* 4 or 8 bytes; must equal the register's width */
+};
+_Static_assert(sizeof(struct tm3_reg_read) == 8, "reg read payload");
+
+struct tm3_reg_value {
+    uint64_t value; /* zero-extended for 4-byte registers */
+};
+_Static_assert(sizeof(struct tm3_reg_value) == 8, "reg value payload");
+
+/* REG_WRITE request; empty reply payload. */
+struct tm3_reg_write {
+    uint32_t offset;
+    uint32_t width;
+    uint64_t value; /* for 4-byte registers the high 32 bits must be 0 */
+};
+_Static_assert(sizeof(struct tm3_reg_write) == 16, "reg write payload");
+
+/* WINDOW_MAP request: exactly one fd in SCM_RIGHTS.  Empty reply payload.
+ * The board maps [0, size) of the fd shared; fstat size must be >= size. */
+struct tm3_window_map {
+    uint32_t index; /* 0 .. TM3_NUM_WINDOWS-1; remapping a mapped index replaces it */
+    uint32_t prot;  /* TM3_WIN_READ | TM3_WIN_WRITE: what the board may do */
+    uint64_t size;  /* 1 .. TM3_WINDOW_MAX_BYTES */
+};
+_Static_assert(sizeof(struct tm3_window_map) == 16, "window map payload");
+#define TM3_WIN_READ 0x1u  /* board may read the window (host -> SRAM DMA) */
+#define TM3_WIN_WRITE 0x2u /* board may write the window (SRAM -> host DMA) */
+
+/* WINDOW_UNMAP request; empty reply payload. */
+struct tm3_window_unmap {
+    uint32_t index;
+    uint32_t reserved; /* must be 0 */
+};
+_Static_assert(sizeof(struct tm3_window_unmap) == 8, "window unmap payload");
+
+/* IRQ event payload: IRQ_STATUS after the bits that caused the event were set. */
+struct tm3_irq_event {
+    uint32_t irq_status;
+    uint32_t reserved;
+    uint64_t cycle; /* board CYCLE when raised */
+};
+_Static_assert(sizeof(struct tm3_irq_event) == 16, "irq event payload");
+
+/* CHIP_INFO request and reply. */
+struct tm3_chip_info_req {
+    uint32_t chip;
+    uint32_t reserved; /* must be 0 */
+};
+_Static_assert(sizeof(struct tm3_chip_info_req) == 8, "chip info request");
+
+struct tm3_chip_info {
+    uint32_t chip;
+    uint32_t role;       /* TM3_ROLE_* */
+    uint32_t state;      /* TM3_CHIP_* */
+    uint32_t error;      /* last chip error, TM3_E_* or a role's own code */
+    uint32_t pid;        /* OS process id of the chip, 0 when dead */
+    uint32_t sram_bytes; /* TM3_SRAM_BYTES */
+    int32_t exit_status; /* when dead: signal number as negative, exit code as >= 0 */
+    uint32_t reserved;
+};
+_Static_assert(sizeof(struct tm3_chip_info) == 32, "chip info reply");
+
+/* ---- chip roles (the "bitstreams") and states ------------------------------ */
+enum tm3_role {
+    TM3_ROLE_BLANK = 0,     /* unprogrammed */
+    TM3_ROLE_LINKTEST = 1,  /* spine test role: SRAM -> link -> neighbour's SRAM */
+    TM3_ROLE_ISECT = 2,     /* FPGA 0: ray-triangle intersection unit (paper §4.2) */
+    TM3_ROLE_HIERARCHY = 3, /* FPGA 1: bounding hierarchy unit (paper §4.3) */
+    TM3_ROLE_JIG = 4,       /* test jig / eye-ray generator (paper §5) */
+    TM3_ROLE_SHADER = 5,    /* our extension: shading + framebuffer */
+    TM3_ROLE_COUNT
+};
+
+static inline const char *tm3_role_name(uint32_t r)
+{
+    static const char *const names[TM3_ROLE_COUNT] = {
+        "blank", "linktest", "isect", "hierarchy", "jig", "shader",
+    };
+    return r < TM3_ROLE_COUNT ? names[r] : "unknown";
+}
+
+enum tm3_chip_state {
+    TM3_CHIP_BLANK = 0,   /* process up, no role */
+    TM3_CHIP_READY = 1,   /* programmed, idle */
+    TM3_CHIP_RUNNING = 2, /* taking part in a run */
+    TM3_CHIP_ERROR = 3,   /* the role stopped with an error; CHIP_ERROR says which */
+    TM3_CHIP_DEAD = 4,    /* the process is gone */
+    TM3_CHIP_STATE_COUNT
+};
+
+static inline const char *tm3_chip_state_name(uint32_t s)
+{
+    static const char *const names[TM3_CHIP_STATE_COUNT] = {
+        "blank", "ready", "running", "error", "dead",
+    };
+    return s < TM3_CHIP_STATE_COUNT ? names[s] : "unknown";
+}
+
+/* ---- register map ----------------------------------------------------------
+ * Offsets in bytes.  Width 4 unless the name ends in a 64-bit note.  Access:
+ * RO read-only, RW read-write, W1C write 1 to clear, WO reads as 0.
+ * Any offset not listed below is TM3_E_REG_OFFSET. */
+
+/* Board identity and clock */
+#define TM3_REG_ID 0x000         /* RO  reset TM3_BOARD_ID */
+#define TM3_REG_VERSION 0x004    /* RO  reset TM3_PROTO_VERSION */
+#define TM3_REG_CAPS 0x008       /* RO  see CAPS fields */
+#define TM3_CAPS_CHIPS_SHIFT 0   /*     bits 0..7   number of chips (4) */
+#define TM3_CAPS_SRAM_LOG2_SHIFT 8 /*   bits 8..15  log2 SRAM bytes per chip (21) */
+#define TM3_CAPS_WINDOWS_SHIFT 16 /*    bits 16..23 number of DMA windows (8) */
+#define TM3_REG_CLOCK_HZ 0x00c   /* RO  reset TM3_CLOCK_HZ */
+#define TM3_REG_CYCLE 0x010      /* RO  64-bit: board cycle counter, reset 0 */
+#define TM3_REG_SCRATCH 0x018    /* RW  reset 0, no effect (for host tests) */
+
+/* Interrupts */
+#define TM3_REG_IRQ_STATUS 0x020 /* W1C reset 0: raised causes */
+#define TM3_REG_IRQ_ENABLE 0x024 /* RW  reset 0: causes that send an IRQ event */
+#define TM3_IRQ_DMA_DONE (1u << 0)   /* a transfer finished without error */
+#define TM3_IRQ_DMA_ERROR (1u << 1)  /* a transfer stopped with an error */
+#define TM3_IRQ_RUN_DONE (1u << 2)   /* a run ended (see RUN_STATUS) */
+#define TM3_IRQ_CHIP_FAULT (1u << 3) /* a chip died or stopped with an error */
+#define TM3_IRQ_ALL 0xfu
+
+/* Sticky errors: the first error since the last clear is kept. */
+#define TM3_REG_ERR_STATUS 0x028 /* W1C reset 0: TM3_ERR_* classes seen */
+#define TM3_ERR_HOST (1u << 0)   /* a host request was refused (any TM3_E_* reply) */
+#define TM3_ERR_DMA (1u << 1)    /* a DMA transfer failed */
+#define TM3_ERR_CHIP (1u << 2)   /* a chip faulted */
+#define TM3_ERR_ALL 0x7u
+#define TM3_REG_ERR_CODE 0x02c   /* RO  reset 0: TM3_E_* of the first error (0 when
+                                    ERR_STATUS is 0); bits 16..23 chip index + 1 for
+                                    chip errors, 0 otherwise */
+
+/* Runs: every programmed chip takes part; the board clock advances with them. */
+#define TM3_REG_RUN_CTRL 0x030   /* WO  bit 0 START, bit 1 ABORT */
+#define TM3_RUN_START (1u << 0)
+#define TM3_RUN_ABORT (1u << 1)
+#define TM3_REG_RUN_STATUS 0x034 /* RO  reset 0: see RUN_STATUS bits */
+#define TM3_RUN_STATUS_RUNNING (1u << 0)
+#define TM3_RUN_STATUS_DONE (1u << 1)    /* last run ended normally */
+#define TM3_RUN_STATUS_ABORTED (1u << 2) /* last run was aborted or a chip faulted */
+#define TM3_REG_RUN_CYCLES 0x038 /* RO  64-bit reset 0: cycles of the last run */
+
+/* DMA engine: one descriptor, one transfer at a time. */
+#define TM3_REG_DMA_CHIP 0x100     /* RW reset 0: target chip 0..3 */
+#define TM3_REG_DMA_WINDOW 0x104   /* RW reset 0: host window index */
+#define TM3_REG_DMA_SRAM_ADDR 0x108 /* RW reset 0: byte address in chip SRAM */
+#define TM3_REG_DMA_LEN 0x10c      /* RW reset 0: bytes, 1 .. SRAM size */
+#define TM3_REG_DMA_WIN_OFFSET 0x110 /* RW 64-bit reset 0: byte offset in window */
+#define TM3_REG_DMA_CTRL 0x118     /* RW reset 0: DIR and IRQ bits; writing START
+                                      begins a transfer; START reads as BUSY */
+#define TM3_DMA_CTRL_START (1u << 0)
+#define TM3_DMA_CTRL_TO_HOST (1u << 1) /* 0: window -> SRAM, 1: SRAM -> window */
+#define TM3_DMA_CTRL_IRQ (1u << 2)     /* raise DMA_DONE / DMA_ERROR at the end */
+#define TM3_DMA_CTRL_MASK 0x7u
+#define TM3_REG_DMA_STATUS 0x11c   /* RO reset 0 */
+#define TM3_DMA_STATUS_BUSY (1u << 0)
+#define TM3_DMA_STATUS_DONE (1u << 1)  /* last transfer completed */
+#define TM3_DMA_STATUS_ERROR (1u << 2) /* last transfer failed; code in bits 16..23 */
+#define TM3_DMA_STATUS_CODE_SHIFT 16
+#define TM3_REG_DMA_DONE_BYTES 0x120 /* RO reset 0: bytes moved by the current/last transfer */
+#define TM3_DMA_BYTES_PER_CYCLE 4u   /* 32-bit PCI data path: 4 bytes per board cycle */
+
+/* Per-chip blocks: chip i at TM3_REG_CHIP_BASE + i * TM3_REG_CHIP_STRIDE. */
+#define TM3_REG_CHIP_BASE 0x200
+#define TM3_REG_CHIP_STRIDE 0x40
+#define TM3_CHIP_ROLE 0x00      /* RW reset 0: role to load on PROGRAM */
+#define TM3_CHIP_CTRL 0x04      /* WO: bit 0 PROGRAM, bit 1 RESET */
+#define TM3_CHIP_CTRL_PROGRAM (1u << 0)
+#define TM3_CHIP_CTRL_RESET (1u << 1)  /* back to blank; respawns a dead chip */
+#define TM3_CHIP_STATE 0x08     /* RO reset TM3_CHIP_BLANK */
+#define TM3_CHIP_ERROR 0x0c     /* RO reset 0 */
+#define TM3_CHIP_PID 0x10       /* RO: OS process id (0 when dead) */
+#define TM3_CHIP_SRAM_SIZE 0x14 /* RO reset TM3_SRAM_BYTES */
+#define TM3_CHIP_LOADED_ROLE 0x18 /* RO reset 0: role now loaded */
+#define TM3_CHIP_PARAM0 0x20    /* RW reset 0: PARAM0..7 at 0x20..0x3c */
+#define TM3_REG_CHIP_END (TM3_REG_CHIP_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE)
+
+static inline uint32_t tm3_chip_reg(uint32_t chip, uint32_t reg)
+{
+    return TM3_REG_CHIP_BASE + chip * TM3_REG_CHIP_STRIDE + reg;
+}
+
+/* ---- linktest role parameters (TM3_ROLE_LINKTEST) ---------------------------
+ * Each linktest chip reads PARAM_WORDS 64-bit words from its SRAM at SRC, sends
+ * them in messages of PARAM_BURST words to chip DEST, and writes every word it
+ * receives, XORed with (sender index + 1) * 0x0101010101010101, to its SRAM at
+ * DST in arrival order.  The run ends when all words have landed. */
+#define TM3_LINKTEST_DEST 0  /* destination chip index (not itself) */
+#define TM3_LINKTEST_SRC 1   /* SRAM byte address of words to send (8-aligned) */
+#define TM3_LINKTEST_DST 2   /* SRAM byte address for received words (8-aligned) */
+#define TM3_LINKTEST_WORDS 3 /* number of 64-bit words to send, 0 .. 65536 */
+#define TM3_LINKTEST_BURST 4 /* words per message, 1 .. 16 */
+#define TM3_LINKTEST_EXPECT 5 /* words this chip will receive in all */
+
+/* ---- little-endian helpers (both sides) ------------------------------------ */
+static inline void tm3_put_le32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); p[2] = (uint8_t)(v >> 16); p[3] = (uint8_t)(v >> 24);
+}
+static inline uint32_t tm3_get_le32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+static inline void tm3_put_le16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8);
+}
+static inline uint16_t tm3_get_le16(const uint8_t *p)
+{
+    return (uint16_t)(p[0] | p[1] << 8);
+}
+static inline void tm3_put_le64(uint8_t *p, uint64_t v)
+{
+    tm3_put_le32(p, (uint32_t)v); tm3_put_le32(p + 4, (uint32_t)(v >> 32));
+}
+static inline uint64_t tm3_get_le64(const uint8_t *p)
+{
+    return (uint64_t)tm3_get_le32(p) | (uint64_t)tm3_get_le32(p + 4) << 32;
+}
+
+/* Encode / decode a header at p (16 bytes). */
+static inline void tm3_hdr_encode(uint8_t *p, const struct tm3_msg_hdr *h)
+{
+    tm3_put_le32(p, h->size); tm3_put_le16(p + 4, h->id); tm3_put_le16(p + 6, h->command);
+    tm3_put_le16(p + 8, h->flags); tm3_put_le16(p + 10, h->reserved); tm3_put_le32(p + 12, h->status);
+}
+static inline void tm3_hdr_decode(const uint8_t *p, struct tm3_msg_hdr *h)
+{
+    h->size = tm3_get_le32(p); h->id = tm3_get_le16(p + 4); h->command = tm3_get_le16(p + 6);
+    h->flags = tm3_get_le16(p + 8); h->reserved = tm3_get_le16(p + 10); h->status = tm3_get_le32(p + 12);
+}
+
+#endif /* TM3_PROTO_H */

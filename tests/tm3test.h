@@ -1,0 +1,61 @@
+/*
+ * tm3test.h - the test harness every tm3rt test uses.  Tests are plain functions
+ * listed once in tests/test_list.h; the runner (tests/runner.c) runs each in its
+ * own child process under a timeout, as libuv's runner does, and prints
+ * "N passed, N failed".  Assertions print the expression and both values.
+ */
+#ifndef TM3TEST_H
+#define TM3TEST_H
+
+#include <inttypes.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Directory holding the built binaries (tm3emu, tm3, tm3-conformance). */
+const char *tm3test_bindir(void);
+/* A fresh scratch directory for this test (removed by the runner afterwards). */
+const char *tm3test_tmpdir(void);
+
+#define TM3_FAIL(...)                                                              \
+    do {                                                                           \
+        fprintf(stderr, "  FAIL %s:%d: ", __FILE__, __LINE__);                     \
+        fprintf(stderr, __VA_ARGS__);                                              \
+        fputc('\n', stderr);                                                       \
+        exit(1);                                                                   \
+    } while (0)
+
+#define CHECK(expr)                                                                \
+    do {                                                                           \
+        if (!(expr)) TM3_FAIL("CHECK(%s)", #expr);                                 \
+    } while (0)
+
+#define CHECK_EQ_U64(a, b)                                                         \
+    do {                                                                           \
+        uint64_t a_ = (uint64_t)(a), b_ = (uint64_t)(b);                           \
+        if (a_ != b_)                                                              \
+            TM3_FAIL("%s == %s: %" PRIu64 " (0x%" PRIx64 ") != %" PRIu64          \
+                     " (0x%" PRIx64 ")", #a, #b, a_, a_, b_, b_);                  \
+    } while (0)
+
+#define CHECK_EQ_I64(a, b)                                                         \
+    do {                                                                           \
+        int64_t a_ = (int64_t)(a), b_ = (int64_t)(b);                              \
+        if (a_ != b_) TM3_FAIL("%s == %s: %" PRId64 " != %" PRId64, #a, #b, a_, b_); \
+    } while (0)
+
+#define CHECK_STR_CONTAINS(hay, needle)                                            \
+    do {                                                                           \
+        const char *h_ = (hay), *n_ = (needle);                                    \
+        if (!h_ || !strstr(h_, n_))                                                \
+            TM3_FAIL("%s contains \"%s\": got \"%s\"", #hay, n_, h_ ? h_ : "(null)"); \
+    } while (0)
+
+#define TM3_TEST(name) void test_##name(void)
+
+#define TEST_ENTRY(name, timeout_s) TM3_TEST(name);
+#include "test_list.h"
+#undef TEST_ENTRY
+
+#endif
