@@ -27,7 +27,7 @@
 #define TM3_NUM_WINDOWS 8u                  /* host DMA windows */
 #define TM3_WINDOW_MAX_BYTES (1ull << 32)   /* largest window a board maps */
 #define TM3_CLOCK_HZ 50000000u              /* paper §4.1: SRAM-limited 50 MHz */
-#define TM3_BOARD_ID 0x544d3361u            /* "TM3a" read as a little-endian u32 "a3MT" */
+#define TM3_BOARD_ID 0x544d3361u            /* ASCII "TM3a" as a big-endian number */
 #define TM3_NUM_PARAMS 8u                   /* role parameters per chip */
 
 /* ---- framing -------------------------------------------------------------- */

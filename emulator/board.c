@@ -1,0 +1,905 @@
+/*
+ * board.c - the TM3a board: host link commands, the register file, the DMA engine,
+ * chip processes and runs (docs/protocol.md is the contract; docs/architecture.md
+ * the design).  Every check returns a status and gates its action: a refused
+ * request changes nothing but the sticky error registers.
+ */
+#include "board.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <poll.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/prctl.h>
+#include <sys/signalfd.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "chip.h"
+
+#define DMA_CHUNK_BYTES (64u * 1024u) /* moved per turn of the loop */
+#define CHIP_REPLY_TIMEOUT_MS 2000
+#define HOST_SEND_TIMEOUT_S 5
+
+/* ---- logging ------------------------------------------------------------------ */
+
+static void board_log(const struct board *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void board_log(const struct board *b, const char *fmt, ...)
+{
+    if (!b->opt.verbose) return;
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "tm3emu: ");
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+}
+
+/* ---- interrupts and sticky errors ---------------------------------------------- */
+
+/* Send an IRQ event if IRQ_STATUS & IRQ_ENABLE gained bits since `old_active`. */
+static void irq_notify(struct board *b, uint32_t old_active)
+{
+    uint32_t active = b->irq_status & b->irq_enable;
+    if (!(active & ~old_active) || b->host.fd < 0) return;
+    struct tm3_irq_event ev = {b->irq_status, 0, b->cycle};
+    hostlink_send(&b->host, 0, TM3_CMD_IRQ, TM3_MSGF_EVENT, TM3_OK, &ev, sizeof ev);
+}
+
+static void irq_raise(struct board *b, uint32_t bits)
+{
+    uint32_t old = b->irq_status & b->irq_enable;
+    b->irq_status |= bits;
+    irq_notify(b, old);
+}
+
+/* Record an error class and, if none is held, its code. */
+static void err_record(struct board *b, uint32_t class_bits, uint32_t code)
+{
+    if (b->err_status == 0) b->err_code = code;
+    b->err_status |= class_bits;
+}
+
+/* ---- chip processes ------------------------------------------------------------- */
+
+/* Fork and exec `tm3emu --chip N` with its control socket, SRAM and fabric as fds 3-5. */
+static int chip_spawn(struct board *b, unsigned i)
+{
+    struct board_chip *c = &b->chip[i];
+    int sv[2];
+    if (socketpair(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0, sv) != 0) return -errno;
+    pid_t parent = getpid();
+    pid_t pid = fork();
+    if (pid < 0) {
+        int e = errno;
+        close(sv[0]);
+        close(sv[1]);
+        return -e;
+    }
+    if (pid == 0) {
+        /* Child: die with the board, get a clean signal state, exec the chip. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        if (getppid() != parent) _exit(1);
+        sigset_t none;
+        sigemptyset(&none);
+        sigprocmask(SIG_SETMASK, &none, NULL);
+        int a = fcntl(sv[1], F_DUPFD, 100), s = fcntl(c->sram.fd, F_DUPFD, 100), f = fcntl(b->fabric_fd, F_DUPFD, 100);
+        if (a < 0 || s < 0 || f < 0 || dup2(a, 3) < 0 || dup2(s, 4) < 0 || dup2(f, 5) < 0) _exit(1);
+        for (int fd = 6; fd < 1024; fd++) close(fd);
+        char idx[8];
+        snprintf(idx, sizeof idx, "%u", i);
+        execl(b->self_exe, "tm3emu", "--chip", idx, (char *)NULL);
+        _exit(127);
+    }
+    close(sv[1]);
+    c->pid = pid;
+    c->ctl = sv[0];
+    c->state = TM3_CHIP_BLANK;
+    c->loaded_role = TM3_ROLE_BLANK;
+    c->error = 0;
+    c->exit_status = 0;
+    c->in_run = 0;
+    board_log(b, "chip %u started as process %d", i, (int)pid);
+    return 0;
+}
+
+static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg *m);
+
+/* The chip's process is gone (its socket closed): reap it and say so. */
+static void chip_died(struct board *b, unsigned i)
+{
+    struct board_chip *c = &b->chip[i];
+    if (c->state == TM3_CHIP_DEAD) return;
+    int status = 0;
+    pid_t w = 0;
+    for (int tries = 0; tries < 200 && w == 0; tries++) {
+        w = waitpid(c->pid, &status, WNOHANG);
+        if (w == 0) usleep(5000);
+    }
+    if (w == 0) {
+        kill(c->pid, SIGKILL);
+        waitpid(c->pid, &status, 0);
+    }
+    c->exit_status = WIFSIGNALED(status) ? -WTERMSIG(status) : WEXITSTATUS(status);
+    fprintf(stderr, "tm3emu: chip %u (process %d) died: %s %d\n", i, (int)c->pid,
+            WIFSIGNALED(status) ? "killed by signal" : "exit code",
+            WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
+    if (c->ctl >= 0) close(c->ctl);
+    c->ctl = -1;
+    c->pid = 0;
+    c->state = TM3_CHIP_DEAD;
+    c->error = TM3_E_CHIP_DEAD;
+    err_record(b, TM3_ERR_CHIP, TM3_E_CHIP_DEAD | (i + 1) << 16);
+    if (c->in_run) {
+        fabric_abort(b->fabric);
+        b->run_aborted = 1;
+        struct ctl_msg none = {.type = CTL_RUN_DONE, .status = TM3_E_CHIP_DEAD, .aborted = 1, .last_active = TM3_NEVER};
+        run_chip_finished(b, i, &none);
+    }
+    irq_raise(b, TM3_IRQ_CHIP_FAULT);
+}
+
+/* Ask a chip that is not running to do something and wait for its reply. */
+static uint32_t chip_request(struct board *b, unsigned i, struct ctl_msg *m, struct ctl_msg *reply)
+{
+    struct board_chip *c = &b->chip[i];
+    if (send(c->ctl, m, sizeof *m, MSG_NOSIGNAL) != (ssize_t)sizeof *m) {
+        chip_died(b, i);
+        return TM3_E_CHIP_DEAD;
+    }
+    struct pollfd p = {c->ctl, POLLIN, 0};
+    int n = poll(&p, 1, CHIP_REPLY_TIMEOUT_MS);
+    if (n <= 0) return TM3_E_INTERNAL; /* a hung chip: report, do not block the board */
+    ssize_t got = recv(c->ctl, reply, sizeof *reply, 0);
+    if (got <= 0) {
+        chip_died(b, i);
+        return TM3_E_CHIP_DEAD;
+    }
+    if (got != (ssize_t)sizeof *reply || reply->type != CTL_REPLY) return TM3_E_INTERNAL;
+    return reply->status;
+}
+
+/* ---- runs ----------------------------------------------------------------------- */
+
+static uint32_t run_start(struct board *b)
+{
+    uint32_t participants = 0;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+        if (b->chip[i].state == TM3_CHIP_READY) participants |= 1u << i;
+    if (!participants) return TM3_E_NO_CHIPS;
+    fabric_run_prepare(b->fabric, participants, b->cycle);
+    b->running = 1;
+    b->run_aborted = 0;
+    b->run_start = b->cycle;
+    b->run_last = TM3_NEVER;
+    b->run_status = TM3_RUN_STATUS_RUNNING;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        if (!(participants >> i & 1)) continue;
+        b->chip[i].state = TM3_CHIP_RUNNING;
+        b->chip[i].in_run = 1;
+    }
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        if (!(participants >> i & 1)) continue;
+        struct ctl_msg m = {.type = CTL_RUN, .cycle = b->cycle};
+        if (send(b->chip[i].ctl, &m, sizeof m, MSG_NOSIGNAL) != (ssize_t)sizeof m) chip_died(b, i);
+    }
+    board_log(b, "run started at cycle %llu (chips 0x%x)", (unsigned long long)b->cycle, participants);
+    return TM3_OK;
+}
+
+/* One chip reported the end of its part of the run. */
+static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg *m)
+{
+    struct board_chip *c = &b->chip[i];
+    if (!c->in_run) return;
+    c->in_run = 0;
+    if (m->aborted) b->run_aborted = 1;
+    if (c->state == TM3_CHIP_RUNNING) {
+        if (m->status != TM3_OK) {
+            c->state = TM3_CHIP_ERROR;
+            c->error = m->status;
+            b->run_aborted = 1;
+            fprintf(stderr, "tm3emu: chip %u stopped with an error: %s%s%s\n", i, tm3_status_name(m->status),
+                    m->text[0] ? ": " : "", m->text);
+            err_record(b, TM3_ERR_CHIP, m->status | (i + 1) << 16);
+            irq_raise(b, TM3_IRQ_CHIP_FAULT);
+        } else {
+            c->state = TM3_CHIP_READY;
+        }
+    }
+    if (m->last_active != TM3_NEVER && (b->run_last == TM3_NEVER || m->last_active > b->run_last))
+        b->run_last = m->last_active;
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+        if (b->chip[k].in_run) return;
+    /* Everyone has reported: the run is over. */
+    uint64_t cycles = b->run_last == TM3_NEVER ? 0 : b->run_last + 1 - b->run_start;
+    b->running = 0;
+    b->run_cycles = cycles;
+    b->cycle = b->run_start + cycles;
+    b->run_status = b->run_aborted ? TM3_RUN_STATUS_ABORTED : TM3_RUN_STATUS_DONE;
+    board_log(b, "run %s after %llu cycles", b->run_aborted ? "aborted" : "done", (unsigned long long)cycles);
+    irq_raise(b, TM3_IRQ_RUN_DONE);
+}
+
+static void run_abort(struct board *b)
+{
+    if (!b->running) return;
+    b->run_aborted = 1;
+    fabric_abort(b->fabric);
+}
+
+/* ---- DMA engine ------------------------------------------------------------------ */
+
+static sigjmp_buf *dma_fault_jmp; /* set only around window copies (SIGBUS guard) */
+
+static void dma_sigbus(int sig)
+{
+    (void)sig;
+    if (dma_fault_jmp) siglongjmp(*dma_fault_jmp, 1);
+    signal(SIGBUS, SIG_DFL);
+    raise(SIGBUS);
+}
+
+/* Fail the transfer: status, sticky error, interrupt. */
+static void dma_fail(struct board *b, uint32_t code)
+{
+    b->dma_status = TM3_DMA_STATUS_ERROR | code << TM3_DMA_STATUS_CODE_SHIFT;
+    b->dma_ctrl &= ~TM3_DMA_CTRL_START;
+    err_record(b, TM3_ERR_DMA, code);
+    if (b->dma_ctrl & TM3_DMA_CTRL_IRQ) irq_raise(b, TM3_IRQ_DMA_ERROR);
+}
+
+static int dma_busy(const struct board *b) { return (b->dma_status & TM3_DMA_STATUS_BUSY) != 0; }
+
+/* The checks of docs/protocol.md §5, in order. */
+static uint32_t dma_check(struct board *b, uint32_t ctrl)
+{
+    if (b->dma_chip >= TM3_NUM_CHIPS) return TM3_E_CHIP;
+    struct board_chip *c = &b->chip[b->dma_chip];
+    if (c->state == TM3_CHIP_RUNNING) return TM3_E_CHIP_BUSY;
+    if (c->state == TM3_CHIP_DEAD) return TM3_E_CHIP_DEAD;
+    if (b->dma_window >= TM3_NUM_WINDOWS || !b->win[b->dma_window].mapped) return TM3_E_WINDOW;
+    struct board_window *w = &b->win[b->dma_window];
+    uint32_t need = (ctrl & TM3_DMA_CTRL_TO_HOST) ? TM3_WIN_WRITE : TM3_WIN_READ;
+    if (!(w->prot & need)) return TM3_E_WINDOW;
+    uint64_t len = b->dma_len;
+    if (len == 0 || !sram_range_ok(&c->sram, b->dma_sram_addr, len)) return TM3_E_DMA_RANGE;
+    if (b->dma_win_offset > w->size || len > w->size - b->dma_win_offset) return TM3_E_DMA_RANGE;
+    return TM3_OK;
+}
+
+static uint32_t dma_start(struct board *b, uint32_t ctrl)
+{
+    uint32_t rc = dma_check(b, ctrl);
+    b->dma_ctrl = ctrl;
+    if (rc != TM3_OK) {
+        b->dma_ctrl &= ~TM3_DMA_CTRL_START;
+        b->dma_status = TM3_DMA_STATUS_ERROR | rc << TM3_DMA_STATUS_CODE_SHIFT;
+        err_record(b, TM3_ERR_DMA, rc);
+        return rc;
+    }
+    b->dma_status = TM3_DMA_STATUS_BUSY;
+    b->dma_done_bytes = 0;
+    return TM3_OK;
+}
+
+/* Move one chunk of the running transfer; finish it when all is moved. */
+static void dma_step(struct board *b)
+{
+    struct board_chip *c = &b->chip[b->dma_chip];
+    struct board_window *w = &b->win[b->dma_window];
+    uint32_t n = b->dma_len - b->dma_done_bytes;
+    if (n > DMA_CHUNK_BYTES) n = DMA_CHUNK_BYTES;
+    uint8_t *sram = c->sram.base + b->dma_sram_addr + b->dma_done_bytes;
+    uint8_t *host = w->base + b->dma_win_offset + b->dma_done_bytes;
+    sigjmp_buf jb;
+    if (sigsetjmp(jb, 1)) {
+        dma_fault_jmp = NULL;
+        fprintf(stderr, "tm3emu: DMA fault: host window %u shrank under the transfer\n", b->dma_window);
+        dma_fail(b, TM3_E_WINDOW);
+        return;
+    }
+    dma_fault_jmp = &jb;
+    if (b->dma_ctrl & TM3_DMA_CTRL_TO_HOST) memcpy(host, sram, n);
+    else memcpy(sram, host, n);
+    dma_fault_jmp = NULL;
+    b->dma_done_bytes += n;
+    if (b->dma_done_bytes == b->dma_len) {
+        b->cycle += ((uint64_t)b->dma_len + TM3_DMA_BYTES_PER_CYCLE - 1) / TM3_DMA_BYTES_PER_CYCLE;
+        b->dma_status = TM3_DMA_STATUS_DONE;
+        b->dma_ctrl &= ~TM3_DMA_CTRL_START;
+        if (b->dma_ctrl & TM3_DMA_CTRL_IRQ) irq_raise(b, TM3_IRQ_DMA_DONE);
+    }
+}
+
+/* ---- windows --------------------------------------------------------------------- */
+
+static void window_unmap(struct board *b, unsigned i)
+{
+    struct board_window *w = &b->win[i];
+    if (w->mapped) munmap(w->base, w->size);
+    memset(w, 0, sizeof *w);
+}
+
+static uint32_t window_map(struct board *b, const struct tm3_window_map *req, struct hostlink *h)
+{
+    if (req->index >= TM3_NUM_WINDOWS) return TM3_E_WINDOW;
+    if (req->prot == 0 || (req->prot & ~(TM3_WIN_READ | TM3_WIN_WRITE))) return TM3_E_INVAL;
+    if (req->size == 0 || req->size > TM3_WINDOW_MAX_BYTES) return TM3_E_INVAL;
+    if (h->nfds != 1) return TM3_E_WINDOW;
+    int fd = h->fds[0];
+    struct stat st;
+    if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || (uint64_t)st.st_size < req->size) return TM3_E_WINDOW;
+    if (dma_busy(b) && b->dma_window == req->index) return TM3_E_DMA_BUSY;
+    int prot = ((req->prot & TM3_WIN_READ) ? PROT_READ : 0) | ((req->prot & TM3_WIN_WRITE) ? PROT_WRITE : 0);
+    void *p = mmap(NULL, req->size, prot, MAP_SHARED, fd, 0);
+    if (p == MAP_FAILED) return TM3_E_WINDOW;
+    window_unmap(b, req->index);
+    b->win[req->index] = (struct board_window){p, req->size, req->prot, 1};
+    return TM3_OK;
+}
+
+/* ---- registers ------------------------------------------------------------------- */
+
+enum reg_access { REG_NONE, REG_RO, REG_RW, REG_W1C, REG_WO };
+
+/* Width and access of the register at `off`; width 0 means no register. */
+static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
+{
+    *width = 4;
+    switch (off) {
+    case TM3_REG_ID: case TM3_REG_VERSION: case TM3_REG_CAPS: case TM3_REG_CLOCK_HZ:
+    case TM3_REG_ERR_CODE: case TM3_REG_RUN_STATUS: case TM3_REG_DMA_STATUS: case TM3_REG_DMA_DONE_BYTES:
+        return REG_RO;
+    case TM3_REG_CYCLE: case TM3_REG_RUN_CYCLES:
+        *width = 8;
+        return REG_RO;
+    case TM3_REG_SCRATCH: case TM3_REG_IRQ_ENABLE: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
+    case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL:
+        return REG_RW;
+    case TM3_REG_DMA_WIN_OFFSET:
+        *width = 8;
+        return REG_RW;
+    case TM3_REG_IRQ_STATUS: case TM3_REG_ERR_STATUS:
+        return REG_W1C;
+    case TM3_REG_RUN_CTRL:
+        return REG_WO;
+    }
+    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
+        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
+        switch (r) {
+        case TM3_CHIP_ROLE: return REG_RW;
+        case TM3_CHIP_CTRL: return REG_WO;
+        case TM3_CHIP_STATE: case TM3_CHIP_ERROR: case TM3_CHIP_PID: case TM3_CHIP_SRAM_SIZE:
+        case TM3_CHIP_LOADED_ROLE:
+            return REG_RO;
+        }
+        if (r >= TM3_CHIP_PARAM0 && r < TM3_CHIP_PARAM0 + 4 * TM3_NUM_PARAMS && r % 4 == 0) return REG_RW;
+    }
+    *width = 0;
+    return REG_NONE;
+}
+
+static uint64_t reg_value(struct board *b, uint32_t off)
+{
+    switch (off) {
+    case TM3_REG_ID: return TM3_BOARD_ID;
+    case TM3_REG_VERSION: return TM3_PROTO_VERSION;
+    case TM3_REG_CAPS:
+        return TM3_NUM_CHIPS << TM3_CAPS_CHIPS_SHIFT | 21u << TM3_CAPS_SRAM_LOG2_SHIFT |
+               TM3_NUM_WINDOWS << TM3_CAPS_WINDOWS_SHIFT;
+    case TM3_REG_CLOCK_HZ: return TM3_CLOCK_HZ;
+    case TM3_REG_CYCLE:
+        /* During a run: the start of the window the chips have agreed on. */
+        if (b->running && b->fabric->sync.window != TM3_NEVER && b->fabric->sync.window > b->cycle)
+            return b->fabric->sync.window;
+        return b->cycle;
+    case TM3_REG_SCRATCH: return b->scratch;
+    case TM3_REG_IRQ_STATUS: return b->irq_status;
+    case TM3_REG_IRQ_ENABLE: return b->irq_enable;
+    case TM3_REG_ERR_STATUS: return b->err_status;
+    case TM3_REG_ERR_CODE: return b->err_code;
+    case TM3_REG_RUN_STATUS: return b->run_status;
+    case TM3_REG_RUN_CYCLES: return b->run_cycles;
+    case TM3_REG_DMA_CHIP: return b->dma_chip;
+    case TM3_REG_DMA_WINDOW: return b->dma_window;
+    case TM3_REG_DMA_SRAM_ADDR: return b->dma_sram_addr;
+    case TM3_REG_DMA_LEN: return b->dma_len;
+    case TM3_REG_DMA_WIN_OFFSET: return b->dma_win_offset;
+    case TM3_REG_DMA_CTRL: return b->dma_ctrl;
+    case TM3_REG_DMA_STATUS: return b->dma_status;
+    case TM3_REG_DMA_DONE_BYTES: return b->dma_done_bytes;
+    }
+    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
+        struct board_chip *c = &b->chip[(off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE];
+        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
+        switch (r) {
+        case TM3_CHIP_ROLE: return c->role_reg;
+        case TM3_CHIP_STATE: return c->state;
+        case TM3_CHIP_ERROR: return c->error;
+        case TM3_CHIP_PID: return (uint32_t)c->pid;
+        case TM3_CHIP_SRAM_SIZE: return TM3_SRAM_BYTES;
+        case TM3_CHIP_LOADED_ROLE: return c->loaded_role;
+        }
+        if (r >= TM3_CHIP_PARAM0) return c->params[(r - TM3_CHIP_PARAM0) / 4];
+    }
+    return 0; /* write-only registers read as 0 */
+}
+
+/* PROGRAM or RESET a chip (CHIP_CTRL write). */
+static uint32_t chip_ctrl(struct board *b, unsigned i, uint32_t v)
+{
+    struct board_chip *c = &b->chip[i];
+    if (v != TM3_CHIP_CTRL_PROGRAM && v != TM3_CHIP_CTRL_RESET) return TM3_E_INVAL;
+    if (c->state == TM3_CHIP_RUNNING) return TM3_E_CHIP_BUSY;
+    struct ctl_msg m = {0}, r = {0};
+    if (v == TM3_CHIP_CTRL_RESET) {
+        if (c->state == TM3_CHIP_DEAD) {
+            int rc = chip_spawn(b, i);
+            if (rc < 0) {
+                fprintf(stderr, "tm3emu: cannot restart chip %u: %s\n", i, strerror(-rc));
+                return TM3_E_INTERNAL;
+            }
+            return TM3_OK;
+        }
+        m.type = CTL_RESET;
+        uint32_t rc = chip_request(b, i, &m, &r);
+        if (rc != TM3_OK) return rc;
+        c->state = TM3_CHIP_BLANK;
+        c->loaded_role = TM3_ROLE_BLANK;
+        c->error = 0;
+        return TM3_OK;
+    }
+    if (c->state == TM3_CHIP_DEAD) return TM3_E_CHIP_DEAD;
+    if (c->role_reg == TM3_ROLE_BLANK || !chip_role_find(c->role_reg)) return TM3_E_ROLE;
+    m.type = CTL_PROGRAM;
+    m.role = c->role_reg;
+    memcpy(m.params, c->params, sizeof m.params);
+    uint32_t rc = chip_request(b, i, &m, &r);
+    if (rc == TM3_E_ROLE) {
+        c->error = TM3_E_ROLE;
+        if (r.text[0]) fprintf(stderr, "tm3emu: %s\n", r.text);
+        return rc;
+    }
+    if (rc != TM3_OK) return rc;
+    c->state = TM3_CHIP_READY;
+    c->loaded_role = c->role_reg;
+    c->error = 0;
+    return TM3_OK;
+}
+
+/* A register write that passed offset, width and access checks. */
+static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
+{
+    uint32_t v = (uint32_t)v64;
+    switch (off) {
+    case TM3_REG_SCRATCH: b->scratch = v; return TM3_OK;
+    case TM3_REG_IRQ_STATUS: b->irq_status &= ~v; return TM3_OK;
+    case TM3_REG_IRQ_ENABLE: {
+        if (v & ~TM3_IRQ_ALL) return TM3_E_INVAL;
+        uint32_t old = b->irq_status & b->irq_enable;
+        b->irq_enable = v;
+        irq_notify(b, old);
+        return TM3_OK;
+    }
+    case TM3_REG_ERR_STATUS:
+        b->err_status &= ~v;
+        if (!b->err_status) b->err_code = 0;
+        return TM3_OK;
+    case TM3_REG_RUN_CTRL:
+        if (v == TM3_RUN_ABORT) {
+            run_abort(b);
+            return TM3_OK;
+        }
+        if (v != TM3_RUN_START) return TM3_E_INVAL;
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (dma_busy(b)) return TM3_E_DMA_BUSY;
+        return run_start(b);
+    }
+    if (off >= TM3_REG_DMA_CHIP && off <= TM3_REG_DMA_CTRL) {
+        if (dma_busy(b)) return TM3_E_DMA_BUSY;
+        switch (off) {
+        case TM3_REG_DMA_CHIP: b->dma_chip = v; return TM3_OK;
+        case TM3_REG_DMA_WINDOW: b->dma_window = v; return TM3_OK;
+        case TM3_REG_DMA_SRAM_ADDR: b->dma_sram_addr = v; return TM3_OK;
+        case TM3_REG_DMA_LEN: b->dma_len = v; return TM3_OK;
+        case TM3_REG_DMA_WIN_OFFSET: b->dma_win_offset = v64; return TM3_OK;
+        case TM3_REG_DMA_CTRL:
+            if (v & ~TM3_DMA_CTRL_MASK) return TM3_E_INVAL;
+            if (!(v & TM3_DMA_CTRL_START)) {
+                b->dma_ctrl = v;
+                return TM3_OK;
+            }
+            return dma_start(b, v);
+        }
+    }
+    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
+        unsigned i = (off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE;
+        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
+        struct board_chip *c = &b->chip[i];
+        if (r == TM3_CHIP_CTRL) return chip_ctrl(b, i, v);
+        if (c->state == TM3_CHIP_RUNNING) return TM3_E_CHIP_BUSY;
+        if (r == TM3_CHIP_ROLE) c->role_reg = v;
+        else c->params[(r - TM3_CHIP_PARAM0) / 4] = v;
+        return TM3_OK;
+    }
+    return TM3_E_INTERNAL; /* reg_lookup and this switch disagree: a board bug */
+}
+
+/* ---- commands --------------------------------------------------------------------- */
+
+/* Handle the frame in b->host; returns the reply status (payload in *out, *outlen). */
+static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
+{
+    struct hostlink *h = &b->host;
+    const struct tm3_msg_hdr *hdr = &h->hdr;
+    const uint8_t *p = h->buf + TM3_MSG_HDR_BYTES;
+    size_t len = hdr->size - TM3_MSG_HDR_BYTES;
+    *outlen = 0;
+    if ((hdr->flags & TM3_MSGF_TYPE_MASK) != TM3_MSGF_REQUEST || (hdr->flags & ~TM3_MSGF_TYPE_MASK) ||
+        hdr->reserved || hdr->status)
+        return TM3_E_FLAGS;
+    switch (hdr->command) {
+    case TM3_CMD_VERSION: {
+        struct tm3_version v, mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES, 0, 0};
+        if (len != sizeof v) return TM3_E_LEN;
+        memcpy(&v, p, sizeof v);
+        if (v.reserved) return TM3_E_INVAL;
+        memcpy(out, &mine, sizeof mine);
+        *outlen = sizeof mine;
+        if (v.major != TM3_PROTO_MAJOR) return TM3_E_VERSION;
+        h->negotiated = 1;
+        return TM3_OK;
+    }
+    case TM3_CMD_REG_READ: case TM3_CMD_REG_WRITE: case TM3_CMD_WINDOW_MAP:
+    case TM3_CMD_WINDOW_UNMAP: case TM3_CMD_CHIP_INFO:
+        break;
+    default:
+        return TM3_E_NO_CMD;
+    }
+    /* Known commands: length first, then negotiation. */
+    static const size_t want[] = {
+        [TM3_CMD_REG_READ] = sizeof(struct tm3_reg_read), [TM3_CMD_REG_WRITE] = sizeof(struct tm3_reg_write),
+        [TM3_CMD_WINDOW_MAP] = sizeof(struct tm3_window_map), [TM3_CMD_WINDOW_UNMAP] = sizeof(struct tm3_window_unmap),
+        [TM3_CMD_CHIP_INFO] = sizeof(struct tm3_chip_info_req),
+    };
+    if (len != want[hdr->command]) return TM3_E_LEN;
+    if (!h->negotiated) return TM3_E_NOT_NEGOTIATED;
+    switch (hdr->command) {
+    case TM3_CMD_REG_READ: {
+        struct tm3_reg_read r;
+        memcpy(&r, p, sizeof r);
+        uint32_t width;
+        if (reg_lookup(r.offset, &width) == REG_NONE) return TM3_E_REG_OFFSET;
+        if (r.width != width) return TM3_E_REG_WIDTH;
+        struct tm3_reg_value v = {reg_value(b, r.offset)};
+        if (reg_lookup(r.offset, &width) == REG_WO) v.value = 0;
+        memcpy(out, &v, sizeof v);
+        *outlen = sizeof v;
+        return TM3_OK;
+    }
+    case TM3_CMD_REG_WRITE: {
+        struct tm3_reg_write w;
+        memcpy(&w, p, sizeof w);
+        uint32_t width;
+        enum reg_access a = reg_lookup(w.offset, &width);
+        if (a == REG_NONE) return TM3_E_REG_OFFSET;
+        if (w.width != width) return TM3_E_REG_WIDTH;
+        if (a == REG_RO) return TM3_E_REG_ACCESS;
+        if (width == 4 && (w.value >> 32)) return TM3_E_INVAL;
+        return reg_write(b, w.offset, w.value);
+    }
+    case TM3_CMD_WINDOW_MAP: {
+        struct tm3_window_map m;
+        memcpy(&m, p, sizeof m);
+        return window_map(b, &m, h);
+    }
+    case TM3_CMD_WINDOW_UNMAP: {
+        struct tm3_window_unmap u;
+        memcpy(&u, p, sizeof u);
+        if (u.reserved) return TM3_E_INVAL;
+        if (u.index >= TM3_NUM_WINDOWS || !b->win[u.index].mapped) return TM3_E_WINDOW;
+        if (dma_busy(b) && b->dma_window == u.index) return TM3_E_DMA_BUSY;
+        window_unmap(b, u.index);
+        return TM3_OK;
+    }
+    case TM3_CMD_CHIP_INFO: {
+        struct tm3_chip_info_req r;
+        memcpy(&r, p, sizeof r);
+        if (r.chip >= TM3_NUM_CHIPS) return TM3_E_CHIP;
+        if (r.reserved) return TM3_E_INVAL;
+        struct board_chip *c = &b->chip[r.chip];
+        struct tm3_chip_info ci = {r.chip, c->loaded_role, c->state, c->error, (uint32_t)c->pid,
+                                   TM3_SRAM_BYTES, c->exit_status, 0};
+        memcpy(out, &ci, sizeof ci);
+        *outlen = sizeof ci;
+        return TM3_OK;
+    }
+    }
+    return TM3_E_NO_CMD;
+}
+
+/* The host left: end its session state (docs/protocol.md §1 "Disconnect"). */
+static void host_gone(struct board *b)
+{
+    board_log(b, "host disconnected");
+    hostlink_close(&b->host);
+    if (dma_busy(b)) {
+        b->dma_status = TM3_DMA_STATUS_ERROR | TM3_E_INTERNAL << TM3_DMA_STATUS_CODE_SHIFT;
+        b->dma_ctrl &= ~TM3_DMA_CTRL_START;
+    }
+    run_abort(b);
+    for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
+    b->irq_enable = 0;
+    if (b->listen_fd < 0) b->quit = 1; /* fd mode: one host only */
+}
+
+/* Read and answer every whole frame available now. */
+static void host_serve(struct board *b)
+{
+    for (;;) {
+        int r = hostlink_read(&b->host);
+        if (r == HOSTLINK_AGAIN) return;
+        if (r != HOSTLINK_FRAME) {
+            host_gone(b);
+            return;
+        }
+        uint8_t out[TM3_MSG_MAX_BYTES];
+        size_t outlen = 0;
+        uint32_t st = command(b, out, &outlen);
+        if (st != TM3_OK) {
+            err_record(b, TM3_ERR_HOST, st);
+            if (b->host.hdr.command != TM3_CMD_VERSION) outlen = 0;
+        }
+        int sent = hostlink_send(&b->host, b->host.hdr.id, b->host.hdr.command, TM3_MSGF_REPLY, st, out, outlen);
+        hostlink_next(&b->host);
+        if (sent != 0) {
+            host_gone(b);
+            return;
+        }
+    }
+}
+
+static void host_accept(struct board *b)
+{
+    int fd = accept4(b->listen_fd, NULL, NULL, SOCK_CLOEXEC);
+    if (fd < 0) return;
+    struct timeval tv = {HOST_SEND_TIMEOUT_S, 0};
+    setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+    if (b->host.fd >= 0) {
+        /* One host at a time: tell the newcomer and close. */
+        struct hostlink other;
+        hostlink_init(&other, fd);
+        hostlink_send(&other, 0, 0, TM3_MSGF_REPLY, TM3_E_BOARD_BUSY, NULL, 0);
+        hostlink_close(&other);
+        return;
+    }
+    hostlink_init(&b->host, fd);
+    board_log(b, "host connected");
+}
+
+/* ---- set-up, loop, shut-down -------------------------------------------------- */
+
+/* Remove a socket file nobody serves; refuse to touch anything else. */
+static int clear_stale_socket(const char *path, char *err, size_t errlen)
+{
+    struct stat st;
+    if (lstat(path, &st) != 0) return errno == ENOENT ? 0 : (snprintf(err, errlen, "%s: %s", path, strerror(errno)), -1);
+    if (!S_ISSOCK(st.st_mode)) {
+        snprintf(err, errlen, "%s exists and is not a socket; not removing it", path);
+        return -1;
+    }
+    int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    struct sockaddr_un a = {.sun_family = AF_UNIX};
+    snprintf(a.sun_path, sizeof a.sun_path, "%s", path);
+    int live = fd >= 0 && connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+    if (fd >= 0) close(fd);
+    if (live) {
+        snprintf(err, errlen, "%s: another board is already serving this socket", path);
+        return -1;
+    }
+    unlink(path);
+    return 0;
+}
+
+static int listen_on(struct board *b, char *err, size_t errlen)
+{
+    const char *path = b->opt.socket_path;
+    struct sockaddr_un a = {.sun_family = AF_UNIX};
+    if (strlen(path) >= sizeof a.sun_path) {
+        snprintf(err, errlen, "socket path too long (%zu bytes, at most %zu): %s", strlen(path), sizeof a.sun_path - 1, path);
+        return -1;
+    }
+    if (clear_stale_socket(path, err, errlen) != 0) return -1;
+    memcpy(a.sun_path, path, strlen(path) + 1);
+    b->listen_fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (b->listen_fd < 0) {
+        snprintf(err, errlen, "socket: %s", strerror(errno));
+        return -1;
+    }
+    mode_t old = umask(077); /* the socket is the board: mode 0600 */
+    int rc = bind(b->listen_fd, (struct sockaddr *)&a, sizeof a);
+    umask(old);
+    if (rc != 0 || listen(b->listen_fd, 4) != 0) {
+        snprintf(err, errlen, "cannot listen on %s: %s", path, strerror(errno));
+        close(b->listen_fd);
+        b->listen_fd = -1;
+        return -1;
+    }
+    return 0;
+}
+
+int board_init(struct board *b, const struct board_options *opt, char *err, size_t errlen)
+{
+    memset(b, 0, sizeof *b);
+    b->opt = *opt;
+    b->listen_fd = -1;
+    b->signal_fd = -1;
+    b->fabric_fd = -1;
+    b->host.fd = -1;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        b->chip[i].ctl = -1;
+        b->chip[i].sram.fd = -1;
+    }
+    ssize_t n = readlink("/proc/self/exe", b->self_exe, sizeof b->self_exe - 1);
+    if (n <= 0) {
+        snprintf(err, errlen, "cannot find own executable: %s", strerror(errno));
+        return -1;
+    }
+    b->self_exe[n] = 0;
+    /* Signals arrive through signalfd so the loop sees them in order. */
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGCHLD);
+    sigprocmask(SIG_BLOCK, &set, NULL);
+    b->signal_fd = signalfd(-1, &set, SFD_CLOEXEC | SFD_NONBLOCK);
+    signal(SIGPIPE, SIG_IGN);
+    struct sigaction sa = {0};
+    sa.sa_handler = dma_sigbus;
+    sigaction(SIGBUS, &sa, NULL);
+    int fd = fabric_create(opt->link_latency, opt->link_width, &b->fabric);
+    if (fd < 0) {
+        snprintf(err, errlen, "cannot create the link fabric: %s", strerror(-fd));
+        goto fail;
+    }
+    b->fabric_fd = fd;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        char name[32];
+        snprintf(name, sizeof name, "tm3-sram%u", i);
+        int rc = sram_create(&b->chip[i].sram, TM3_SRAM_BYTES, name);
+        if (rc < 0) {
+            snprintf(err, errlen, "cannot create SRAM of chip %u: %s", i, strerror(-rc));
+            goto fail;
+        }
+    }
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        int rc = chip_spawn(b, i);
+        if (rc < 0) {
+            snprintf(err, errlen, "cannot start chip %u: %s", i, strerror(-rc));
+            goto fail;
+        }
+    }
+    if (opt->socket_path) {
+        if (listen_on(b, err, errlen) != 0) goto fail;
+    } else {
+        struct timeval tv = {HOST_SEND_TIMEOUT_S, 0};
+        setsockopt(opt->fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+        fcntl(opt->fd, F_SETFD, FD_CLOEXEC);
+        hostlink_init(&b->host, opt->fd);
+    }
+    return 0;
+fail:
+    board_shutdown(b);
+    return -1;
+}
+
+static void handle_signals(struct board *b)
+{
+    struct signalfd_siginfo si;
+    while (read(b->signal_fd, &si, sizeof si) == (ssize_t)sizeof si) {
+        if (si.ssi_signo == SIGINT || si.ssi_signo == SIGTERM) {
+            board_log(b, "signal %u: shutting down", si.ssi_signo);
+            b->quit = 1;
+        }
+        /* SIGCHLD: the chip's control socket closing tells us which chip; see chip_died. */
+    }
+}
+
+int board_serve(struct board *b)
+{
+    while (!b->quit) {
+        struct pollfd p[3 + TM3_NUM_CHIPS];
+        int n = 0, host_i = -1, listen_i = -1, chip_i[TM3_NUM_CHIPS];
+        p[n++] = (struct pollfd){b->signal_fd, POLLIN, 0};
+        if (b->listen_fd >= 0) {
+            listen_i = n;
+            p[n++] = (struct pollfd){b->listen_fd, POLLIN, 0};
+        }
+        if (b->host.fd >= 0) {
+            host_i = n;
+            p[n++] = (struct pollfd){b->host.fd, POLLIN, 0};
+        }
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+            chip_i[i] = -1;
+            if (b->chip[i].ctl >= 0) {
+                chip_i[i] = n;
+                p[n++] = (struct pollfd){b->chip[i].ctl, POLLIN, 0};
+            }
+        }
+        int timeout = dma_busy(b) ? 0 : -1;
+        if (poll(p, (nfds_t)n, timeout) < 0 && errno != EINTR) {
+            fprintf(stderr, "tm3emu: poll: %s\n", strerror(errno));
+            return 1;
+        }
+        if (p[0].revents) handle_signals(b);
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+            if (chip_i[i] < 0 || !p[chip_i[i]].revents) continue;
+            struct ctl_msg m;
+            ssize_t got = recv(b->chip[i].ctl, &m, sizeof m, MSG_DONTWAIT);
+            if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) chip_died(b, i);
+            else if (got == (ssize_t)sizeof m && m.type == CTL_RUN_DONE) run_chip_finished(b, i, &m);
+        }
+        if (host_i >= 0 && p[host_i].revents) host_serve(b);
+        if (listen_i >= 0 && p[listen_i].revents) host_accept(b);
+        if (dma_busy(b)) dma_step(b);
+    }
+    return 0;
+}
+
+void board_shutdown(struct board *b)
+{
+    if (b->running && b->fabric) fabric_abort(b->fabric);
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        struct board_chip *c = &b->chip[i];
+        if (c->ctl >= 0) {
+            struct ctl_msg m = {.type = CTL_QUIT};
+            send(c->ctl, &m, sizeof m, MSG_NOSIGNAL | MSG_DONTWAIT);
+        }
+    }
+    /* Reap every chip: a bounded wait, then SIGKILL. */
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        struct board_chip *c = &b->chip[i];
+        if (c->pid <= 0) continue;
+        int done = 0;
+        for (int t = 0; t < 100 && !done; t++) {
+            if (waitpid(c->pid, NULL, WNOHANG) == c->pid) done = 1;
+            else usleep(10000);
+        }
+        if (!done) {
+            kill(c->pid, SIGKILL);
+            waitpid(c->pid, NULL, 0);
+        }
+        c->pid = 0;
+    }
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        if (b->chip[i].ctl >= 0) close(b->chip[i].ctl);
+        b->chip[i].ctl = -1;
+        if (b->chip[i].sram.fd >= 0 || b->chip[i].sram.base) sram_destroy(&b->chip[i].sram);
+    }
+    for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
+    hostlink_close(&b->host);
+    if (b->listen_fd >= 0) {
+        close(b->listen_fd);
+        unlink(b->opt.socket_path);
+        b->listen_fd = -1;
+    }
+    if (b->fabric) fabric_detach(b->fabric);
+    b->fabric = NULL;
+    if (b->fabric_fd >= 0) close(b->fabric_fd);
+    b->fabric_fd = -1;
+    if (b->signal_fd >= 0) close(b->signal_fd);
+    b->signal_fd = -1;
+}

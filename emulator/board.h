@@ -1,0 +1,76 @@
+/*
+ * board.h - the TM3a board process: owns the host link, the board clock, the DMA
+ * engine and the four chip processes (docs/architecture.md).  Single-threaded: one
+ * poll loop serves the host, the chips' control channels and signals.
+ */
+#ifndef TM3_BOARD_H
+#define TM3_BOARD_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <sys/types.h>
+
+#include "hostlink.h"
+#include "link.h"
+#include "sram.h"
+#include "tm3_proto.h"
+
+struct board_chip {
+    pid_t pid;               /* 0 when dead */
+    int ctl;                 /* control socket, -1 when dead */
+    uint32_t state;          /* TM3_CHIP_* */
+    uint32_t role_reg;       /* CHIP_ROLE */
+    uint32_t loaded_role;    /* CHIP_LOADED_ROLE */
+    uint32_t error;          /* CHIP_ERROR */
+    uint32_t params[TM3_NUM_PARAMS];
+    int32_t exit_status;     /* how a dead chip ended */
+    struct sram sram;
+    int in_run;              /* awaiting its RUN_DONE */
+};
+
+struct board_window {
+    uint8_t *base;
+    uint64_t size;
+    uint32_t prot;
+    int mapped;
+};
+
+struct board_options {
+    const char *socket_path; /* serve this path (NULL: serve fd) */
+    int fd;                  /* with socket_path NULL: an already connected host */
+    uint32_t link_latency;   /* cycles */
+    uint32_t link_width;     /* bits */
+    int verbose;
+};
+
+struct board {
+    struct board_options opt;
+    char self_exe[4096];
+    int listen_fd;
+    int signal_fd;
+    struct hostlink host;
+    struct fabric *fabric;
+    int fabric_fd;
+    struct board_chip chip[TM3_NUM_CHIPS];
+    struct board_window win[TM3_NUM_WINDOWS];
+    /* registers */
+    uint64_t cycle;
+    uint32_t scratch, irq_status, irq_enable, err_status, err_code, run_status;
+    uint64_t run_cycles;
+    uint32_t dma_chip, dma_window, dma_sram_addr, dma_len, dma_ctrl, dma_status, dma_done_bytes;
+    uint64_t dma_win_offset;
+    /* run in progress */
+    int running;
+    uint64_t run_start, run_last;
+    int run_aborted;
+    int quit;
+};
+
+/* Set up: memfds, fabric, four chip processes, the socket.  0 or -1 (err set). */
+int board_init(struct board *b, const struct board_options *opt, char *err, size_t errlen);
+/* Serve until SIGINT/SIGTERM, or (fd mode) until the host goes.  Returns exit code. */
+int board_serve(struct board *b);
+/* Stop chips, reap them, remove the socket, free everything. */
+void board_shutdown(struct board *b);
+
+#endif

@@ -1,0 +1,98 @@
+/*
+ * chip.h - one TM3a FPGA as an OS process: the runtime every chip role runs on,
+ * the role interface ("bitstream"), and the control messages between the board
+ * and its chips.
+ *
+ * A chip process starts blank.  The board sends it PROGRAM (a role and eight
+ * parameters); the role validates them and sets itself up.  On RUN the chip joins
+ * the window loop of link.h: for each agreed window [T, T + quantum) it lets its
+ * role process everything that happens in it (messages arriving, its own events),
+ * then proposes its earliest pending event at the barrier.  A role can be written
+ * cycle-stepped (step every cycle of the window) or transaction-timed (jump from
+ * event to event); both see the same links and the same clock.
+ */
+#ifndef TM3_CHIP_H
+#define TM3_CHIP_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "link.h"
+#include "sram.h"
+#include "tm3_proto.h"
+
+/* What a role sees of its chip. */
+struct chip_ctx {
+    unsigned index;           /* chip 0..3 */
+    struct sram sram;         /* this chip's 2 MiB */
+    struct fabric *fabric;    /* links and barrier */
+    uint64_t window_end;      /* end of the current window (exclusive) */
+    uint64_t sent_min;        /* earliest arrival among messages sent this window */
+    uint64_t last_active;     /* last cycle this chip did anything, TM3_NEVER if none */
+    link_tap_fn tap;          /* tracing tap, NULL when off */
+    void *tap_ctx;
+    char errmsg[128];         /* a role's error text */
+};
+
+/* A role: the chip's "bitstream".  State lives in `state` (state_bytes, zeroed at
+ * PROGRAM).  All functions return 0 or a TM3_E_* code. */
+struct chip_role_ops {
+    uint32_t role;            /* TM3_ROLE_* */
+    size_t state_bytes;
+    /* Check the parameters and set up; refusing leaves the chip as it was. */
+    int (*program)(struct chip_ctx *c, void *state, const uint32_t params[TM3_NUM_PARAMS]);
+    /* A run begins at `start`. */
+    int (*run_begin)(struct chip_ctx *c, void *state, uint64_t start);
+    /* Do everything that happens in [start, end). */
+    int (*run_window)(struct chip_ctx *c, void *state, uint64_t start, uint64_t end);
+    /* Earliest cycle >= end at which the role has work of its own, or TM3_NEVER. */
+    uint64_t (*next_event)(struct chip_ctx *c, void *state);
+    /* The run is over; is the role's work complete?  0 or an error code. */
+    int (*run_end)(struct chip_ctx *c, void *state);
+};
+
+/* The role table: NULL if the role is not built into this emulator. */
+const struct chip_role_ops *chip_role_find(uint32_t role);
+
+/* Send `bits` of payload to chip `dst`, offered at cycle `now` (inside the current
+ * window).  Returns 0, or TM3_E_INTERNAL if the link is full (a flow-control bug of
+ * the role).  *arrive, if given, gets the arrival cycle. */
+int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
+              const void *payload, uint32_t bits, uint64_t *arrive);
+/* Take the earliest message arriving before `before` from any input link (ties go
+ * to the lower sender index).  Returns 1 with *m filled, 0 if none. */
+int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m);
+/* First cycle the link to `dst` can start a new message. */
+uint64_t chip_link_free(struct chip_ctx *c, unsigned dst);
+/* Note that the chip did something at `cycle` (sets the run's length). */
+static inline void chip_active(struct chip_ctx *c, uint64_t cycle)
+{
+    if (c->last_active == TM3_NEVER || cycle > c->last_active) c->last_active = cycle;
+}
+
+/* ---- board <-> chip control channel (SOCK_SEQPACKET, one message per packet) ---- */
+enum ctl_type {
+    CTL_PROGRAM = 1, /* board -> chip: role, params */
+    CTL_RESET,       /* board -> chip: back to blank */
+    CTL_RUN,         /* board -> chip: run from `cycle` */
+    CTL_QUIT,        /* board -> chip: exit */
+    CTL_REPLY,       /* chip -> board: answer to PROGRAM / RESET (status) */
+    CTL_RUN_DONE,    /* chip -> board: run over (status, last_active, aborted) */
+};
+
+struct ctl_msg {
+    uint32_t type;
+    uint32_t role;
+    uint32_t params[TM3_NUM_PARAMS];
+    uint32_t status;        /* TM3_OK or TM3_E_* */
+    uint32_t aborted;
+    uint64_t cycle;         /* RUN: start cycle */
+    uint64_t last_active;   /* RUN_DONE: last active cycle or TM3_NEVER */
+    char text[128];         /* error text */
+};
+
+/* The chip process: serve control fd `ctl` with SRAM fd and fabric fd; returns the
+ * process exit code. */
+int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd);
+
+#endif

@@ -1,0 +1,46 @@
+/*
+ * hostlink.h - the board's end of the host link (docs/protocol.md §1): reads
+ * frames from a UNIX stream socket one at a time, with any file descriptors that
+ * came with them, and writes replies and events.  It knows framing only; what a
+ * command means is board.c's business.
+ */
+#ifndef TM3_HOSTLINK_H
+#define TM3_HOSTLINK_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "tm3_proto.h"
+
+#define HOSTLINK_MAX_FDS 4
+
+struct hostlink {
+    int fd;                             /* -1 when no host is connected */
+    uint8_t buf[TM3_MSG_MAX_BYTES];     /* the frame being read */
+    size_t have;                        /* bytes of it read so far */
+    struct tm3_msg_hdr hdr;             /* decoded once 16 bytes are in */
+    int fds[HOSTLINK_MAX_FDS];          /* descriptors received with this frame */
+    int nfds;
+    int negotiated;                     /* a VERSION succeeded */
+};
+
+enum hostlink_result {
+    HOSTLINK_FRAME = 1,   /* a whole frame is in buf (hdr valid, payload at buf+16) */
+    HOSTLINK_AGAIN = 0,   /* nothing more to read now */
+    HOSTLINK_CLOSED = -1, /* the host closed between frames */
+    HOSTLINK_BROKEN = -2, /* a framing error was answered; close the connection */
+};
+
+void hostlink_init(struct hostlink *h, int fd);
+/* Read without blocking until a frame is complete.  Framing errors (bad size,
+ * truncation) are answered here and return HOSTLINK_BROKEN. */
+int hostlink_read(struct hostlink *h);
+/* Forget the current frame (closing fds nobody took) to read the next one. */
+void hostlink_next(struct hostlink *h);
+/* Send a frame: header fields, payload.  Returns 0 or -1 (connection unusable). */
+int hostlink_send(struct hostlink *h, uint16_t id, uint16_t command, uint16_t type,
+                  uint32_t status, const void *payload, size_t len);
+/* Close the connection and anything pending. */
+void hostlink_close(struct hostlink *h);
+
+#endif

@@ -1,0 +1,244 @@
+/*
+ * isect.h - the fixed-point ray-triangle datapath of FPGA 0 (paper §2.1, §4.1,
+ * §4.2): Moller-Trumbore by Cramer's rule on integers, as one pure function per
+ * pipeline stage, a bit-serial 31-step divider, the nearest comparison unit, a
+ * one-call bit-exact reference (isect_fixed_ref), a cycle-stepped model of the
+ * pipeline (isect_pipe) and of one intersection unit run over a triangle list
+ * (isect_group_run), and a double-precision reference (isect_ref_double).
+ *
+ * Every width lives in struct isect_widths; isect_widths_default() gives the
+ * paper's design point.  A value that does not fit the register it lands in is
+ * wrapped as the hardware register would wrap it, flagged in the result
+ * (isect_result.ovf, ISECT_OV_* bits) and counted by isect_stats_add - never
+ * silent.  docs/datapath.md states every width and why.
+ */
+#ifndef ISECT_H
+#define ISECT_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "tm3_scene.h"
+
+/* ---- pipeline timing (paper §4.2, §4.2.1) ------------------------------------ */
+#define ISECT_HIT_CYCLES 7       /* stages until the hit decision */
+#define ISECT_DIV_CYCLES 31      /* divider steps, one quotient bit per cycle */
+#define ISECT_LATENCY (ISECT_HIT_CYCLES + ISECT_DIV_CYCLES) /* input -> result: 38 */
+#define ISECT_TRI_READ_CYCLES 3  /* SRAM reads per triangle record */
+#define ISECT_RAYS_PER_TRI 3     /* rays tested against each triangle read */
+/* Cycles isect_group_run takes for n triangles: the first record's read, one
+ * test per cycle for 3n cycles, then the last test drains the pipeline; the
+ * nearest unit latches in the cycle the result leaves the divider. */
+#define ISECT_GROUP_CYCLES(n) ((uint64_t)ISECT_TRI_READ_CYCLES * ((uint64_t)(n) + 1) + ISECT_LATENCY - 1)
+
+_Static_assert(ISECT_TRI_READ_CYCLES == TM3_TRI_WORDS, "one SRAM word per read cycle");
+_Static_assert(ISECT_RAYS_PER_TRI == ISECT_TRI_READ_CYCLES, "3 rays hide the 3-cycle read (§4.2.1)");
+
+/* ---- widths ------------------------------------------------------------------ */
+struct isect_widths {
+    unsigned world_bits;      /* 28: unsigned V0 and ray origin components (§4.1) */
+    unsigned offset_bits;     /* 16: signed vertex offsets e1, e2 (§4.1) */
+    unsigned dir_bits;        /* 16: signed ray direction components */
+    unsigned scale_log2_step; /* 4: scale code k shifts (u,v) right by 4k (§4.1) */
+    unsigned acc_bits;        /* 64: widest one-cycle result, every product (§4.1) */
+    unsigned tvec_bits;       /* 29: T = O - V0 */
+    unsigned p_bits;          /* 33: P = D x e2 */
+    unsigned q_bits;          /* 46: Q = T x e1 */
+    unsigned det_bits;        /* 51: det = P . e1 (<= 62: the divider doubles it) */
+    unsigned u_bits;          /* 64: u numerator P . T */
+    unsigned v_bits;          /* 64: v numerator Q . D */
+    unsigned t_bits;          /* 64: t numerator Q . e2 */
+    unsigned quot_bits;       /* 31: divider quotient bits = its cycles (§4.2.1) */
+    unsigned t_frac_bits;     /* 16: t quotient is Q15.16 */
+    unsigned uv_frac_bits;    /* 30: u, v quotients are Q1.30 */
+};
+
+/* The paper's design point (the values in the comments above). */
+struct isect_widths isect_widths_default(void);
+/* Register widths that can never overflow, derived from the input widths in w
+ * (world, offset, dir, scale step, acc, quotient fields kept). */
+struct isect_widths isect_widths_derive(const struct isect_widths *w);
+/* 0 if w is usable by this model (every field in range), else -1 and a message. */
+int isect_widths_check(const struct isect_widths *w, char *err, size_t errlen);
+
+/* ---- inputs -------------------------------------------------------------------- */
+/* One triangle as the datapath sees it (widened so widths can be swept). */
+struct isect_tri {
+    int64_t v0[3];
+    int64_t e1[3], e2[3]; /* raw offsets, granularity units */
+    unsigned scale;       /* 0 .. 3 */
+    uint32_t id;          /* record index */
+};
+
+struct isect_ray {
+    int64_t o[3];
+    int64_t d[3];
+    uint32_t id;
+};
+
+void isect_tri_from_scene(const struct tm3_tri *s, uint32_t id, struct isect_tri *t);
+void isect_ray_from_scene(const struct tm3_ray *s, struct isect_ray *r);
+
+/* ---- overflow flags: which register a value did not fit ------------------------ */
+enum isect_reg_id {
+    ISECT_R_INPUT = 0, /* an input coordinate, offset, direction or scale */
+    ISECT_R_TVEC,      /* T = O - V0 */
+    ISECT_R_P,         /* P = D x e2 */
+    ISECT_R_Q,         /* Q = T x e1 */
+    ISECT_R_PROD,      /* a dot-product partial product or partial sum (acc_bits) */
+    ISECT_R_DET,
+    ISECT_R_U,
+    ISECT_R_V,
+    ISECT_R_T,
+    ISECT_R_NEG,       /* sign normalisation negated the most negative value */
+    ISECT_R_QUOT,      /* the quotient did not fit quot_bits: saturated */
+    ISECT_R_COUNT
+};
+#define ISECT_OV(r) (1u << (r))
+
+/* ---- the pipeline register bundle ---------------------------------------------
+ * Everything a test carries from stage to stage.  Each step function reads the
+ * fields earlier stages wrote and writes its own; in and out may alias. */
+struct isect_div {
+    uint64_t num;  /* dividend (>= 0) */
+    uint64_t den;  /* divisor (> 0) */
+    uint64_t rem;  /* partial remainder, < den */
+    uint32_t quot; /* quotient bits produced so far */
+    unsigned step; /* steps done, 0 .. quot_bits */
+    unsigned frac; /* fraction bits of the quotient */
+    uint8_t active;
+    uint8_t saturated;
+};
+
+struct isect_reg {
+    uint32_t tri_id, ray_id;
+    unsigned scale;
+    int64_t d[3];             /* the ray direction, needed again in stage 3 */
+    int64_t tv[3];            /* stage 1: T = O - V0 */
+    int64_t e1[3], e2[3];     /* stage 1: edge vectors (raw offsets) */
+    int64_t p[3], q[3];       /* stage 2: P = D x e2, Q = T x e1 */
+    int64_t prod[4][3];       /* stage 3: products of P.e1, P.T, Q.D, Q.e2 */
+    int64_t det, un, vn, tn;  /* stage 4 sums; 5 sign-normalised; 6 (u,v) shifted */
+    uint8_t flipped;          /* stage 5: det was negative */
+    uint8_t det_zero;         /* stage 5: det == 0 (parallel or degenerate) */
+    uint8_t hit;              /* stage 7 */
+    uint32_t ovf;             /* ISECT_OV bits raised so far */
+    struct isect_div div[3];  /* t, u, v dividers */
+};
+
+/* Stage 1: edge vectors e1, e2 (sign-extended offsets) and T = O - V0. */
+void isect_step_edges(const struct isect_widths *w, const struct isect_tri *tri,
+                      const struct isect_ray *ray, struct isect_reg *out);
+/* Stage 2: cross products P = D x e2, Q = T x e1 (6 multipliers, 3 adders each). */
+void isect_step_cross(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stage 3: the 12 products of det = P.e1, u = P.T, v = Q.D, t = Q.e2. */
+void isect_step_dot_mul(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stage 4: sum the products into the determinant and the u, v, t numerators. */
+void isect_step_dot_add(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stage 5: sign handling - if det < 0, negate det, u, v, t so det >= 0. */
+void isect_step_sign(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stage 6: the scale right-shift of (u, v) by scale_log2_step * scale (§4.1). */
+void isect_step_scale(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stage 7: hit iff det > 0, u >= 0, v >= 0, u + v <= det, t > 0; arms dividers. */
+void isect_step_hit(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+/* Stages 8..38: one restoring-division step of each armed divider. */
+void isect_step_div(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
+
+/* The hit stages in order, for pipelined models: stage k (1..7) is isect_hit_stage[k-1];
+ * stage 1 is isect_step_edges and takes the inputs instead, so entry 0 is NULL. */
+typedef void (*isect_stage_fn)(const struct isect_widths *, const struct isect_reg *, struct isect_reg *);
+extern const isect_stage_fn isect_hit_stage[ISECT_HIT_CYCLES];
+
+/* Divider: floor(num * 2^frac / den) in quot_bits bits, one bit per step. */
+void isect_div_init(const struct isect_widths *w, struct isect_div *d, uint64_t num, uint64_t den,
+                    unsigned frac);
+void isect_div_step(const struct isect_widths *w, struct isect_div *d);
+
+/* ---- results ---------------------------------------------------------------------- */
+struct isect_result {
+    uint32_t tri_id, ray_id;
+    uint8_t hit;
+    uint8_t det_zero;
+    uint32_t ovf;              /* ISECT_OV bits; nonzero means the value is not trustworthy */
+    uint32_t t, u, v;          /* quotients (0 when no hit): Q15.16, Q1.30, Q1.30 by default */
+    int64_t det, un, vn, tn;   /* normalised, shifted numerators (for debugging / tests) */
+};
+
+/* Copy the finished bundle into a result. */
+void isect_result_from_reg(const struct isect_reg *r, struct isect_result *out);
+
+/* One test, all stages in one call: the bit-exact reference. */
+void isect_fixed_ref(const struct isect_widths *w, const struct isect_tri *tri,
+                     const struct isect_ray *ray, struct isect_result *out);
+
+/* ---- statistics --------------------------------------------------------------- */
+struct isect_stats {
+    uint64_t tests;
+    uint64_t hits;
+    uint64_t det_zero;
+    uint64_t overflowed;               /* tests with any ovf bit */
+    uint64_t overflow[ISECT_R_COUNT];  /* tests per overflowing register */
+};
+void isect_stats_add(struct isect_stats *s, const struct isect_result *r);
+
+/* ---- nearest comparison unit (§4.2.2) -----------------------------------------
+ * Keeps the id and distance of the nearest hit.  A hit replaces the kept one only
+ * when its t is strictly smaller; on equal t the earlier-tested triangle stays
+ * (memory order decides ties). */
+struct isect_nearest {
+    uint8_t valid;
+    uint32_t tri_id;
+    uint32_t t, u, v;
+};
+void isect_nearest_reset(struct isect_nearest *n);
+/* Offer one result; returns 1 when it replaced the kept hit. */
+int isect_nearest_update(struct isect_nearest *n, const struct isect_result *r);
+void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
+
+/* ---- cycle-stepped pipeline model ----------------------------------------------
+ * 7 hit stages and 31 divider stages; a test entering in the clock call of cycle c
+ * has its hit decision at the end of cycle c+6 and its result at the end of
+ * cycle c+37, returned by that clock call. */
+struct isect_pipe {
+    struct isect_widths w;
+    struct isect_reg slot[ISECT_LATENCY];
+    uint64_t enter[ISECT_LATENCY];  /* cycle each slot's test entered */
+    uint8_t busy[ISECT_LATENCY];
+    uint64_t cycle;                 /* clock calls so far */
+};
+
+struct isect_pipe_out {
+    uint8_t decided;             /* a hit decision left stage 7 this cycle */
+    uint8_t decided_hit;
+    uint32_t decided_tri, decided_ray;
+    uint8_t done;                /* a result left the divider this cycle */
+    struct isect_result result;
+};
+
+void isect_pipe_init(struct isect_pipe *p, const struct isect_widths *w);
+/* One clock.  tri/ray: the test entering stage 1 (both NULL for a bubble). */
+void isect_pipe_clock(struct isect_pipe *p, const struct isect_tri *tri, const struct isect_ray *ray,
+                      struct isect_pipe_out *out);
+
+/* One run of the unit (memory controller + datapath + 3 nearest units): tests
+ * ray group `rays` against records first .. first+n-1 of the scene image in sram,
+ * reading each record in 3 cycles while the previous one is tested against the 3
+ * rays.  Returns 0, or -1 when a record lies outside sram or is not a triangle
+ * record.  *cycles gets the cycle count (ISECT_GROUP_CYCLES(n)). */
+int isect_group_run(const struct isect_widths *w, const uint8_t *sram, size_t sram_len,
+                    uint32_t first, uint32_t n, const struct isect_ray rays[ISECT_RAYS_PER_TRI],
+                    struct isect_nearest nearest[ISECT_RAYS_PER_TRI], struct isect_stats *st,
+                    uint64_t *cycles);
+
+/* ---- double-precision reference ------------------------------------------------- */
+struct isect_hit_f64 {
+    int hit;
+    double t, u, v;  /* t in units of |d| as in the fixed format */
+};
+/* World-unit vertices of a datapath triangle: V0, V0 + e1 * 2^(4k), V0 + e2 * 2^(4k). */
+void isect_tri_dequantise(const struct isect_widths *w, const struct isect_tri *t, double v[3][3]);
+/* Moller-Trumbore in double, same rules as the fixed datapath (two-sided,
+ * inclusive edges, t > 0), no epsilon. */
+void isect_ref_double(const double v[3][3], const double o[3], const double d[3], struct isect_hit_f64 *out);
+
+#endif /* ISECT_H */

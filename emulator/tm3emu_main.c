@@ -1,0 +1,97 @@
+/*
+ * tm3emu_main.c - the board program.  `tm3emu --socket PATH` serves hosts on a UNIX
+ * socket until SIGINT/SIGTERM; `tm3emu --fd N` serves one already connected host
+ * (the embedded board the tm3 tool starts).  `tm3emu --chip N` is how the board
+ * starts its own chip processes; it is not for people.
+ */
+#include <errno.h>
+#include <limits.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "board.h"
+#include "chip.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: tm3emu --socket PATH [options]\n"
+            "       tm3emu --fd N [options]\n"
+            "Emulates a Transmogrifier-3a board with four FPGA chip processes, each with\n"
+            "2 MiB of SRAM, serving the tm3 host link protocol v1 (docs/protocol.md).\n"
+            "  --socket PATH     listen on a UNIX socket (created mode 0600, removed on exit;\n"
+            "                    a stale socket nobody serves is replaced)\n"
+            "  --fd N            serve the connected socket N; exit when it closes\n"
+            "  --link-latency C  inter-chip link latency in cycles (default %u, 1..1024)\n"
+            "  --link-width B    inter-chip link width in bits (default %u, 1..1024)\n"
+            "  -v, --verbose     log connections, runs and chip events to stderr\n"
+            "  -h, --help        this text\n"
+            "SIGINT or SIGTERM stops the board: chips reaped, socket removed.\n",
+            LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH);
+}
+
+/* Parse a decimal in [lo, hi] or exit 2 with a message naming the option. */
+static long parse_num(const char *opt, const char *s, long lo, long hi)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno || end == s || *end || v < lo || v > hi) {
+        fprintf(stderr, "tm3emu: %s wants a number from %ld to %ld, not '%s'\n", opt, lo, hi, s);
+        exit(2);
+    }
+    return v;
+}
+
+int main(int argc, char **argv)
+{
+    struct board_options opt = {NULL, -1, LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH, 0};
+    int have_fd = 0;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        int more = i + 1 < argc;
+        if (!strcmp(a, "--chip") && more) {
+            long idx = parse_num(a, argv[++i], 0, TM3_NUM_CHIPS - 1);
+            return chip_main((unsigned)idx, 3, 4, 5);
+        } else if (!strcmp(a, "--socket") && more) {
+            opt.socket_path = argv[++i];
+        } else if (!strcmp(a, "--fd") && more) {
+            opt.fd = (int)parse_num(a, argv[++i], 0, INT_MAX);
+            have_fd = 1;
+        } else if (!strcmp(a, "--link-latency") && more) {
+            opt.link_latency = (uint32_t)parse_num(a, argv[++i], 1, 1024);
+        } else if (!strcmp(a, "--link-width") && more) {
+            opt.link_width = (uint32_t)parse_num(a, argv[++i], 1, 1024);
+        } else if (!strcmp(a, "-v") || !strcmp(a, "--verbose")) {
+            opt.verbose = 1;
+        } else if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
+            usage(stdout);
+            return 0;
+        } else {
+            fprintf(stderr, "tm3emu: %s '%s'\n", more || a[0] != '-' ? "unknown argument" : "missing value for", a);
+            usage(stderr);
+            return 2;
+        }
+    }
+    if (!!opt.socket_path == have_fd) {
+        fprintf(stderr, "tm3emu: give exactly one of --socket PATH or --fd N\n");
+        usage(stderr);
+        return 2;
+    }
+    struct board *b = calloc(1, sizeof *b);
+    if (!b) {
+        fprintf(stderr, "tm3emu: out of memory\n");
+        return 1;
+    }
+    char err[512];
+    if (board_init(b, &opt, err, sizeof err) != 0) {
+        fprintf(stderr, "tm3emu: %s\n", err);
+        free(b);
+        return 1;
+    }
+    int rc = board_serve(b);
+    board_shutdown(b);
+    free(b);
+    return rc;
+}
