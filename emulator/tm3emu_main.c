@@ -6,6 +6,7 @@
  */
 #include <errno.h>
 #include <limits.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -53,6 +54,7 @@ int main(int argc, char **argv)
         int more = i + 1 < argc;
         if (!strcmp(a, "--chip") && more) {
             long idx = parse_num(a, argv[++i], 0, TM3_NUM_CHIPS - 1);
+            signal(SIGINT, SIG_IGN); /* Ctrl-C stops the board, which stops its chips */
             return chip_main((unsigned)idx, 3, 4, 5);
         } else if (!strcmp(a, "--socket") && more) {
             opt.socket_path = argv[++i];
