@@ -232,11 +232,41 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
     irq_raise(b, TM3_IRQ_RUN_DONE);
 }
 
+/* A chip's control socket is readable: a run report, or its end (the chip died). */
+static void chip_take_message(struct board *b, unsigned i)
+{
+    struct ctl_msg m;
+    ssize_t got = recv(b->chip[i].ctl, &m, sizeof m, MSG_DONTWAIT);
+    if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) chip_died(b, i);
+    else if (got == (ssize_t)sizeof m && m.type == CTL_RUN_DONE) run_chip_finished(b, i, &m);
+}
+
 static void run_abort(struct board *b)
 {
     if (!b->running) return;
     b->run_aborted = 1;
     fabric_abort(b->fabric);
+}
+
+/* Abort a run and take every chip's report before going on (bounded: a chip that
+ * does not report within the reply timeout is left running and reported later). */
+static void run_abort_and_settle(struct board *b)
+{
+    run_abort(b);
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (b->running) {
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        long ms = (t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000;
+        if (ms > CHIP_REPLY_TIMEOUT_MS) return;
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+            struct board_chip *c = &b->chip[i];
+            if (!c->in_run) continue;
+            struct pollfd p = {c->ctl, POLLIN, 0};
+            if (poll(&p, 1, 10) <= 0) continue;
+            chip_take_message(b, i);
+        }
+    }
 }
 
 /* ---- DMA engine ------------------------------------------------------------------ */
@@ -639,7 +669,7 @@ static void host_gone(struct board *b)
         b->dma_status = TM3_DMA_STATUS_ERROR | TM3_E_INTERNAL << TM3_DMA_STATUS_CODE_SHIFT;
         b->dma_ctrl &= ~TM3_DMA_CTRL_START;
     }
-    run_abort(b);
+    run_abort_and_settle(b);
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
     b->irq_enable = 0;
     if (b->listen_fd < 0) b->quit = 1; /* fd mode: one host only */
@@ -728,7 +758,7 @@ static int listen_on(struct board *b, char *err, size_t errlen)
         snprintf(err, errlen, "socket: %s", strerror(errno));
         return -1;
     }
-    mode_t old = umask(077); /* the socket is the board: mode 0600 */
+    mode_t old = umask(0177); /* the socket is the board: mode 0600 */
     int rc = bind(b->listen_fd, (struct sockaddr *)&a, sizeof a);
     umask(old);
     if (rc != 0 || listen(b->listen_fd, 4) != 0) {
@@ -847,10 +877,7 @@ int board_serve(struct board *b)
         if (p[0].revents) handle_signals(b);
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
             if (chip_i[i] < 0 || !p[chip_i[i]].revents) continue;
-            struct ctl_msg m;
-            ssize_t got = recv(b->chip[i].ctl, &m, sizeof m, MSG_DONTWAIT);
-            if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) chip_died(b, i);
-            else if (got == (ssize_t)sizeof m && m.type == CTL_RUN_DONE) run_chip_finished(b, i, &m);
+            chip_take_message(b, i);
         }
         if (host_i >= 0 && p[host_i].revents) host_serve(b);
         if (listen_i >= 0 && p[listen_i].revents) host_accept(b);

@@ -129,9 +129,13 @@ void fabric_run_prepare(struct fabric *f, uint32_t participants, uint64_t start)
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) s->proposal[i] = TM3_NEVER;
     atomic_store(&s->arrived, 0);
     atomic_store(&s->abort, 0);
-    /* A run starts with every link idle at `start`. */
-    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++)
-        if (f->link[i].next_free < start) f->link[i].next_free = start;
+    /* A run starts with every link idle and empty: messages an aborted run left in
+     * flight are dropped. */
+    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
+        struct link *l = &f->link[i];
+        if (l->next_free < start) l->next_free = start;
+        atomic_store(&l->tail, atomic_load(&l->head));
+    }
 }
 
 uint64_t fabric_barrier(struct fabric *f, unsigned chip, uint64_t proposal, int *aborted)

@@ -1,0 +1,635 @@
+/*
+ * test_tool.c - tests of the host driver library (hostdrv/tm3drv.*) and the `tm3`
+ * tool, end to end against real boards: embedded ones (tm3 without --board, or
+ * tm3drv_open_embedded) and background `tm3emu --socket` ones.  They cover process
+ * lifetime (no board or chip outlives its owner, on clean exit, signals, kill -9
+ * of the tool or of a chip), DMA bit-exactness, the selftest, error messages and
+ * usage errors, and the driver against a fake board that misbehaves.  Every wait
+ * is bounded; nothing sleeps longer than it must.
+ */
+#include "tm3test.h"
+#include "tm3drv.h"
+
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+/* ---- helpers ---------------------------------------------------------------- */
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+static void sleep_ms(int ms)
+{
+    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
+    nanosleep(&ts, NULL);
+}
+
+/* Path of a built binary. */
+static const char *bin(const char *name)
+{
+    static char buf[4][512];
+    static int next;
+    char *b = buf[next++ & 3];
+    snprintf(b, sizeof buf[0], "%s/%s", tm3test_bindir(), name);
+    return b;
+}
+
+/* A child with its stdout and stderr on pipes (-1 when closed). */
+struct child {
+    pid_t pid;
+    int out, err;
+    char obuf[65536], ebuf[65536];
+    size_t olen, elen;
+    int status; /* valid once exited */
+    int exited;
+};
+
+static void child_start(struct child *c, char *const argv[])
+{
+    int po[2], pe[2];
+    CHECK(pipe2(po, O_CLOEXEC) == 0);
+    CHECK(pipe2(pe, O_CLOEXEC) == 0);
+    memset(c, 0, sizeof *c);
+    fflush(NULL);
+    c->pid = fork();
+    CHECK(c->pid >= 0);
+    if (c->pid == 0) {
+        dup2(po[1], 1);
+        dup2(pe[1], 2);
+        execv(argv[0], argv);
+        fprintf(stderr, "exec %s: %s\n", argv[0], strerror(errno));
+        _exit(127);
+    }
+    close(po[1]);
+    close(pe[1]);
+    c->out = po[0];
+    c->err = pe[0];
+}
+
+/* Read whatever the pipes have, waiting at most ms. */
+static void child_pump(struct child *c, int ms)
+{
+    struct pollfd p[2] = {{.fd = c->out, .events = POLLIN}, {.fd = c->err, .events = POLLIN}};
+    if (c->out < 0 && c->err < 0) { if (ms > 0) sleep_ms(ms < 5 ? ms : 5); return; }
+    if (poll(p, 2, ms) <= 0) return;
+    for (int i = 0; i < 2; i++) {
+        int *fd = i ? &c->err : &c->out;
+        char *b = i ? c->ebuf : c->obuf;
+        size_t *len = i ? &c->elen : &c->olen;
+        if (*fd < 0 || !(p[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+        ssize_t n = read(*fd, b + *len, sizeof c->obuf - 1 - *len);
+        if (n > 0) { *len += (size_t)n; b[*len] = 0; }
+        else { close(*fd); *fd = -1; }
+    }
+}
+
+/* Wait until the child exits and its pipes are drained, at most timeout_s;
+ * returns 1 if it did (status in c->status), 0 on timeout. */
+static int child_wait(struct child *c, double timeout_s)
+{
+    double deadline = now_s() + timeout_s;
+    while (!c->exited || c->out >= 0 || c->err >= 0) {
+        if (!c->exited && waitpid(c->pid, &c->status, WNOHANG) == c->pid) c->exited = 1;
+        if (now_s() > deadline) return 0;
+        child_pump(c, 5);
+    }
+    return 1;
+}
+
+/* Kill and reap a child that overstayed, then fail the test. */
+static void child_must_exit(struct child *c, double timeout_s, const char *what)
+{
+    if (!child_wait(c, timeout_s)) {
+        kill(c->pid, SIGKILL);
+        waitpid(c->pid, &c->status, 0);
+        TM3_FAIL("%s did not exit within %.1f s; stdout: %s stderr: %s", what, timeout_s, c->obuf, c->ebuf);
+    }
+}
+
+/* Exit code of an exited child, or 128 + signal. */
+static int child_code(const struct child *c)
+{
+    return WIFEXITED(c->status) ? WEXITSTATUS(c->status) : 128 + WTERMSIG(c->status);
+}
+
+/* Run argv to completion (at most timeout_s) into c; returns its exit code. */
+static int run(struct child *c, double timeout_s, char *const argv[])
+{
+    child_start(c, argv);
+    child_must_exit(c, timeout_s, argv[0]);
+    return child_code(c);
+}
+
+/* True once pid is gone: reaped (ours, as subreaper) or never ours and gone. */
+static int pid_gone(pid_t pid)
+{
+    waitpid(pid, NULL, WNOHANG);
+    return kill(pid, 0) != 0 && errno == ESRCH;
+}
+
+/* Wait at most timeout_s for every pid to be gone; fails naming a survivor. */
+static void pids_gone(const pid_t *pids, int n, double timeout_s)
+{
+    double deadline = now_s() + timeout_s;
+    for (int i = 0; i < n; i++) {
+        while (!pid_gone(pids[i])) {
+            if (now_s() > deadline) TM3_FAIL("process %d still exists %.1f s later", (int)pids[i], timeout_s);
+            sleep_ms(2);
+        }
+    }
+}
+
+/* The 4 chip pids from `tm3 info --json` output; returns how many were found. */
+static int json_pids(const char *json, pid_t pids[TM3_NUM_CHIPS])
+{
+    int n = 0;
+    for (const char *p = json; (p = strstr(p, "\"pid\":")) && n < (int)TM3_NUM_CHIPS; p += 6)
+        pids[n++] = (pid_t)strtol(p + 6, NULL, 10);
+    return n;
+}
+
+/* Count of non-overlapping occurrences of needle in hay. */
+static int count_str(const char *hay, const char *needle)
+{
+    int n = 0;
+    for (const char *p = hay; (p = strstr(p, needle)); p += strlen(needle)) n++;
+    return n;
+}
+
+/* A background `tm3emu --socket PATH`, up and accepting once this returns. */
+struct emu {
+    struct child c;
+    char sock[256];
+};
+
+static void emu_start(struct emu *e)
+{
+    snprintf(e->sock, sizeof e->sock, "%s/board.sock", tm3test_tmpdir());
+    char *argv[] = {(char *)bin("tm3emu"), "--socket", e->sock, NULL};
+    child_start(&e->c, argv);
+    double deadline = now_s() + 5;
+    for (;;) {
+        /* A probe connection would take the board for a moment; only test the path. */
+        struct stat st;
+        int up = stat(e->sock, &st) == 0 && S_ISSOCK(st.st_mode);
+        if (up) break;
+        if (waitpid(e->c.pid, &e->c.status, WNOHANG) == e->c.pid) {
+            child_pump(&e->c, 50);
+            TM3_FAIL("tm3emu --socket exited early: %s", e->c.ebuf);
+        }
+        if (now_s() > deadline) TM3_FAIL("tm3emu did not create %s within 5 s", e->sock);
+        sleep_ms(2);
+    }
+}
+
+/* `tm3 --board S info --json`: the chip pids (must be 4 live ones). */
+static void emu_chip_pids(struct emu *e, pid_t pids[TM3_NUM_CHIPS])
+{
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "--board", e->sock, "info", "--json", NULL};
+    double deadline = now_s() + 5;
+    /* The board accepts the next host once it has noticed the last one left. */
+    while (run(&c, 10, argv) != 0) {
+        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("tm3 info --json failed: %s", c.ebuf);
+        sleep_ms(5);
+    }
+    CHECK_EQ_I64(json_pids(c.obuf, pids), TM3_NUM_CHIPS);
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) CHECK(pids[i] > 0 && kill(pids[i], 0) == 0);
+}
+
+/* SIGTERM the background board and check it exits 0 within 5 s. */
+static void emu_stop(struct emu *e, int sig)
+{
+    kill(e->c.pid, sig);
+    child_must_exit(&e->c, 5, "tm3emu --socket");
+    if (child_code(&e->c) != 0) TM3_FAIL("tm3emu exited %d after signal %d: %s", child_code(&e->c), sig, e->c.ebuf);
+}
+
+/* Every live descendant of root (by /proc ppid links), up to max. */
+static int descendants(pid_t root, pid_t *out, int max)
+{
+    int n = 0, done = 0;
+    pid_t parent = root;
+    for (;;) {
+        DIR *dir = opendir("/proc");
+        CHECK(dir != NULL);
+        struct dirent *de;
+        while ((de = readdir(dir))) {
+            int pid = atoi(de->d_name);
+            if (pid <= 0) continue;
+            char path[64];
+            snprintf(path, sizeof path, "/proc/%d/stat", pid);
+            FILE *f = fopen(path, "r");
+            if (!f) continue;
+            int ppid = 0;
+            char state = 0;
+            if (fscanf(f, "%*d (%*[^)]) %c %d", &state, &ppid) == 2 && ppid == parent && state != 'Z' && n < max)
+                out[n++] = pid;
+            fclose(f);
+        }
+        closedir(dir);
+        if (done >= n) return n;
+        parent = out[done++]; /* breadth first through what was found */
+    }
+}
+
+/* Read stdout of c until it contains needle (at most timeout_s). */
+static void child_await_output(struct child *c, const char *needle, double timeout_s)
+{
+    double deadline = now_s() + timeout_s;
+    while (!strstr(c->obuf, needle)) {
+        if (now_s() > deadline || (c->out < 0 && c->err < 0))
+            TM3_FAIL("no \"%s\" on stdout within %.1f s; stdout: %s stderr: %s", needle, timeout_s, c->obuf, c->ebuf);
+        child_pump(c, 5);
+    }
+}
+
+/* ---- tests ----------------------------------------------------------------------- */
+
+/* tm3 info --json with an embedded board: 4 live chips of 2 MiB, all gone afterwards. */
+TM3_TEST(tool_info_json_embedded)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "info", "--json", NULL};
+    int rc = run(&c, 10, argv);
+    if (rc != 0) TM3_FAIL("tm3 info --json exited %d: %s", rc, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "{\"protocol_version\":\"1.0\", \"board_id\":\"TM3a\", \"clock_hz\":50000000, ");
+    CHECK_STR_CONTAINS(c.obuf, "\"chips\":[{\"index\":0,\"role\":\"blank\",\"state\":\"blank\",\"pid\":");
+    CHECK_EQ_I64(count_str(c.obuf, "\"sram_bytes\":2097152}"), 4);
+    CHECK_EQ_I64(count_str(c.obuf, "\"state\":\"dead\""), 0);
+    pid_t pids[TM3_NUM_CHIPS];
+    CHECK_EQ_I64(json_pids(c.obuf, pids), 4);
+    for (int i = 0; i < 4; i++) CHECK(pids[i] > 0);
+    pids_gone(pids, 4, 2.0);
+}
+
+/* tm3 --board S info against a background tm3emu --socket S. */
+TM3_TEST(tool_info_board_socket)
+{
+    struct emu e;
+    emu_start(&e);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    int rc = run(&c, 10, argv);
+    if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "TM3a");
+    CHECK_STR_CONTAINS(c.obuf, "protocol  1.0");
+    CHECK_STR_CONTAINS(c.obuf, "clock     50000000 Hz");
+    CHECK_EQ_I64(count_str(c.obuf, "2097152"), 4);
+    pid_t pids[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, pids);
+
+    /* While a host holds the board, a second one is told it is busy. */
+    char err[256];
+    tm3drv *d = NULL;
+    for (double deadline = now_s() + 5; !d && now_s() < deadline;) {
+        d = tm3drv_open(e.sock, 5000, err, sizeof err);
+        if (!d) sleep_ms(5);
+    }
+    if (!d) TM3_FAIL("tm3drv_open: %s", err);
+    rc = run(&c, 10, argv);
+    CHECK_EQ_I64(rc, 1);
+    CHECK_STR_CONTAINS(c.ebuf, "busy");
+    tm3drv_close(d);
+    emu_stop(&e, SIGTERM);
+}
+
+/* tm3emu on a signal: exit 0, socket file removed, all chip processes gone. */
+static void emu_signal_case(int sig)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct emu e;
+    emu_start(&e);
+    pid_t pids[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, pids);
+    emu_stop(&e, sig);
+    struct stat st;
+    CHECK(stat(e.sock, &st) != 0 && errno == ENOENT);
+    pids_gone(pids, 4, 2.0);
+}
+
+TM3_TEST(tool_emu_sigterm) { emu_signal_case(SIGTERM); }
+TM3_TEST(tool_emu_sigint) { emu_signal_case(SIGINT); }
+
+/* kill -9 of chip 2: tm3 --board S info exits nonzero within 2 s naming chip 2. */
+TM3_TEST(tool_chip_kill_info)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct emu e;
+    emu_start(&e);
+    pid_t pids[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, pids);
+    double t_kill = now_s();
+    CHECK(kill(pids[2], SIGKILL) == 0);
+    /* The board reaps its chip when it notices; then info must report it. */
+    pids_gone(&pids[2], 1, 2.0);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    int rc;
+    for (;;) {
+        rc = run(&c, 2.0, argv);
+        if (rc != 0 && !strstr(c.ebuf, "busy")) break;
+        if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 info still exits %d 2 s after the kill: %s", rc, c.ebuf);
+        sleep_ms(5);
+    }
+    if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 info took more than 2 s after the kill");
+    CHECK_EQ_I64(rc, 1);
+    CHECK_STR_CONTAINS(c.ebuf, "chip 2");
+    CHECK_STR_CONTAINS(c.obuf, "dead"); /* the info itself is still printed */
+    emu_stop(&e, SIGTERM);
+}
+
+/* kill -9 of chip 2 while tm3 --board S selftest --words 65536 runs. */
+TM3_TEST(tool_chip_kill_selftest)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct emu e;
+    emu_start(&e);
+    pid_t pids[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, pids);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "selftest", "--words", "65536", NULL};
+    child_start(&c, argv);
+    /* The banner is printed once the tool holds the board, before any transfer. */
+    child_await_output(&c, "selftest: 4 chips", 5.0);
+    double t_kill = now_s();
+    CHECK(kill(pids[2], SIGKILL) == 0);
+    child_must_exit(&c, 2.0, "tm3 selftest after chip kill");
+    if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 selftest took %.2f s after the kill", now_s() - t_kill);
+    if (child_code(&c) == 0) TM3_FAIL("selftest passed although chip 2 was killed: %s", c.obuf);
+    CHECK_STR_CONTAINS(c.ebuf, "chip 2");
+    emu_stop(&e, SIGTERM);
+}
+
+/* kill -9 of tm3 while it holds an embedded board leaves no process behind. */
+TM3_TEST(tool_kill9_embedded)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "selftest", "--words", "65536", "--repeat", "1000000", NULL};
+    child_start(&c, argv);
+    child_await_output(&c, "selftest: 4 chips", 5.0);
+    pid_t desc[16];
+    int n = descendants(c.pid, desc, 16);
+    if (n < 5) TM3_FAIL("expected the board and 4 chips under tm3, found %d processes", n);
+    CHECK(kill(c.pid, SIGKILL) == 0);
+    child_must_exit(&c, 2.0, "tm3 after kill -9");
+    CHECK(WIFSIGNALED(c.status) && WTERMSIG(c.status) == SIGKILL);
+    pids_gone(desc, n, 2.0);
+}
+
+/* Fixed-seed random bytes. */
+static void fill_random(uint8_t *p, size_t n, uint64_t seed)
+{
+    uint64_t s = seed;
+    for (size_t i = 0; i < n; i++) {
+        s = s * 6364136223846793005ull + 1442695040888963407ull;
+        p[i] = (uint8_t)(s >> 56);
+    }
+}
+
+/* DMA round trip through the library: random 2 MiB per chip, bit-exact; plus
+ * the zero-copy window, an odd window size and odd ranges, and register checks. */
+TM3_TEST(tool_dma_roundtrip)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
+    if (!d) TM3_FAIL("open_embedded: %s", err);
+    pid_t board = tm3drv_board_pid(d);
+    CHECK(board > 0);
+    size_t n = TM3_SRAM_BYTES;
+    uint8_t *src = malloc(n), *dst = malloc(n);
+    CHECK(src && dst);
+    for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
+        fill_random(src, n, 0x1234 + c);
+        memset(dst, 0, n);
+        if (tm3drv_dma_write(d, c, 0, src, n)) TM3_FAIL("dma_write chip %u: %s", c, tm3drv_errmsg(d));
+        if (tm3drv_dma_read(d, c, 0, dst, n)) TM3_FAIL("dma_read chip %u: %s", c, tm3drv_errmsg(d));
+        CHECK(memcmp(src, dst, n) == 0);
+    }
+    /* Each chip still holds its own data (no cross-talk). */
+    for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
+        fill_random(src, n, 0x1234 + c);
+        if (tm3drv_dma_read(d, c, 0, dst, n)) TM3_FAIL("dma_read chip %u: %s", c, tm3drv_errmsg(d));
+        CHECK(memcmp(src, dst, n) == 0);
+    }
+    /* Odd window size: chunks that do not divide the transfer; unaligned ranges. */
+    CHECK_EQ_I64(tm3drv_set_window_size(d, 768 * 1024 + 13), 0);
+    fill_random(src, n, 99);
+    if (tm3drv_dma_write(d, 1, 12345, src, 1000001)) TM3_FAIL("odd dma_write: %s", tm3drv_errmsg(d));
+    memset(dst, 0, n);
+    if (tm3drv_dma_read(d, 1, 12345, dst, 1000001)) TM3_FAIL("odd dma_read: %s", tm3drv_errmsg(d));
+    CHECK(memcmp(src, dst, 1000001) == 0);
+    /* Zero-copy: the window itself, whole SRAM. */
+    CHECK_EQ_I64(tm3drv_set_window_size(d, n), 0);
+    void *w;
+    size_t wn;
+    CHECK_EQ_I64(tm3drv_window(d, &w, &wn), 0);
+    CHECK_EQ_U64(wn, n);
+    fill_random(w, n, 7);
+    memcpy(src, w, n);
+    if (tm3drv_dma_to_sram(d, 3, 0, 0, n)) TM3_FAIL("dma_to_sram: %s", tm3drv_errmsg(d));
+    memset(w, 0, n);
+    if (tm3drv_dma_from_sram(d, 3, 0, 0, n)) TM3_FAIL("dma_from_sram: %s", tm3drv_errmsg(d));
+    CHECK(memcmp(src, w, n) == 0);
+    /* A buffer inside the window is moved in place. */
+    memset(dst, 0, n);
+    if (tm3drv_dma_read(d, 3, 4096, (uint8_t *)w + 8192, 65536)) TM3_FAIL("in-place read: %s", tm3drv_errmsg(d));
+    CHECK(memcmp((uint8_t *)w + 8192, src + 4096, 65536) == 0);
+    /* Range checks are made before anything moves. */
+    CHECK_EQ_I64(tm3drv_dma_write(d, 0, 1, src, n), TM3DRV_E_USAGE);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "outside");
+    CHECK_EQ_I64(tm3drv_dma_write(d, 4, 0, src, 16), TM3DRV_E_USAGE);
+
+    /* Registers: width checks, board statuses as messages, SCRATCH round trip. */
+    uint32_t v32;
+    uint64_t v64;
+    CHECK_EQ_I64(tm3drv_read32(d, TM3_REG_CYCLE, &v32), TM3DRV_E_USAGE);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "CYCLE");
+    CHECK_EQ_I64(tm3drv_read64(d, TM3_REG_CYCLE, &v64), 0);
+    CHECK(v64 > 0); /* the transfers advanced it */
+    CHECK_EQ_I64(tm3drv_read32(d, 0x1c, &v32), -TM3_E_REG_OFFSET);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "no register at offset");
+    CHECK_EQ_I64(tm3drv_write32(d, TM3_REG_ID, 1), -TM3_E_REG_ACCESS);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "read-only");
+    CHECK_EQ_I64(tm3drv_write32(d, TM3_REG_SCRATCH, 0xdeadbeef), 0);
+    CHECK_EQ_I64(tm3drv_read32(d, TM3_REG_SCRATCH, &v32), 0);
+    CHECK_EQ_U64(v32, 0xdeadbeef);
+    CHECK_EQ_I64(tm3drv_check_chips(d), 0);
+
+    CHECK_EQ_I64(tm3drv_close(d), 0);
+    pids_gone(&board, 1, 1.0);
+    free(src);
+    free(dst);
+}
+
+/* A chip killed under the library: waits fail naming it, with the pid and signal. */
+TM3_TEST(tool_driver_chip_death)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
+    if (!d) TM3_FAIL("open_embedded: %s", err);
+    struct tm3_chip_info ci;
+    CHECK_EQ_I64(tm3drv_chip_info(d, 1, &ci), 0);
+    CHECK(ci.pid > 0);
+    CHECK(kill((pid_t)ci.pid, SIGKILL) == 0);
+    uint32_t st = 0;
+    CHECK_EQ_I64(tm3drv_wait_irq(d, TM3_IRQ_RUN_DONE, 2000, &st), TM3DRV_E_CHIP);
+    char want[64];
+    snprintf(want, sizeof want, "chip 1 died (process %u killed by signal 9)", ci.pid);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), want);
+    CHECK_EQ_I64(tm3drv_check_chips(d), TM3DRV_E_CHIP);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "chip 1 died");
+    uint8_t buf[64] = {0};
+    CHECK_EQ_I64(tm3drv_dma_write(d, 1, 0, buf, sizeof buf), TM3DRV_E_CHIP);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "chip 1 died");
+    /* Reset respawns it; then all is well again. */
+    CHECK_EQ_I64(tm3drv_reset_chip(d, 1), 0);
+    CHECK_EQ_I64(tm3drv_check_chips(d), 0);
+    CHECK_EQ_I64(tm3drv_dma_write(d, 1, 0, buf, sizeof buf), 0);
+    CHECK_EQ_I64(tm3drv_close(d), 0);
+}
+
+/* tm3 selftest passes (default and 65536 words). */
+TM3_TEST(tool_selftest)
+{
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "selftest", NULL};
+    int rc = run(&c, 20, argv);
+    if (rc != 0) TM3_FAIL("tm3 selftest exited %d: %s %s", rc, c.obuf, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "selftest: PASS");
+    CHECK_STR_CONTAINS(c.obuf, " cycles");
+    CHECK_EQ_I64(count_str(c.obuf, " ok\n"), 4);
+    char *argv2[] = {(char *)bin("tm3"), "--timeout", "20", "selftest", "--words", "65536", NULL};
+    rc = run(&c, 30, argv2);
+    if (rc != 0) TM3_FAIL("tm3 selftest --words 65536 exited %d: %s %s", rc, c.obuf, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "selftest: PASS");
+}
+
+/* Usage errors exit 2 with a message; help names every command and option. */
+TM3_TEST(tool_bad_usage)
+{
+    static const struct { const char *args[4]; const char *msg; } cases[] = {
+        {{"frobnicate"}, "unknown command 'frobnicate'"},
+        {{"--bogus", "info"}, "unknown option '--bogus'"},
+        {{"info", "--bogus"}, "unknown argument '--bogus'"},
+        {{"selftest", "--words", "0"}, "--words '0'"},
+        {{"selftest", "--words", "65537"}, "--words '65537'"},
+        {{"selftest", "--words"}, "--words needs a number"},
+        {{"--timeout", "soon", "info"}, "--timeout 'soon'"},
+        {{"--board"}, "--board needs a socket path"},
+        {{NULL}, "no command given"},
+    };
+    struct child c;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        char *argv[8] = {(char *)bin("tm3")};
+        int k = 1;
+        for (int j = 0; j < 4 && cases[i].args[j]; j++) argv[k++] = (char *)cases[i].args[j];
+        argv[k] = NULL;
+        int rc = run(&c, 5, argv);
+        if (rc != 2) TM3_FAIL("case %zu (%s): exit %d, stderr %s", i, cases[i].msg, rc, c.ebuf);
+        CHECK_STR_CONTAINS(c.ebuf, cases[i].msg);
+    }
+    char *help[] = {(char *)bin("tm3"), "--help", NULL};
+    CHECK_EQ_I64(run(&c, 5, help), 0);
+    static const char *const words[] = {"--board SOCKET", "--timeout SEC", "info [--json]", "selftest [--words N]",
+                                        "--repeat", "compile FILE [--json]", "help", "TM3EMU", "exit status"};
+    for (size_t i = 0; i < sizeof words / sizeof words[0]; i++) CHECK_STR_CONTAINS(c.obuf, words[i]);
+    char *help2[] = {(char *)bin("tm3"), "help", NULL};
+    CHECK_EQ_I64(run(&c, 5, help2), 0);
+    CHECK_STR_CONTAINS(c.obuf, "usage: tm3");
+    /* Board errors are exit 1 with the reason. */
+    char nosock[300];
+    snprintf(nosock, sizeof nosock, "%s/none.sock", tm3test_tmpdir());
+    char *noboard[] = {(char *)bin("tm3"), "--board", nosock, "info", NULL};
+    CHECK_EQ_I64(run(&c, 5, noboard), 1);
+    CHECK_STR_CONTAINS(c.ebuf, "cannot connect to board");
+    CHECK_STR_CONTAINS(c.ebuf, "none.sock");
+    setenv("TM3EMU", "/nonexistent/tm3emu", 1);
+    char *info[] = {(char *)bin("tm3"), "info", NULL};
+    CHECK_EQ_I64(run(&c, 5, info), 1);
+    CHECK_STR_CONTAINS(c.ebuf, "/nonexistent/tm3emu");
+    /* compile needs no board: it must not try to start one (nor use --board). */
+    char *comp[] = {(char *)bin("tm3"), "--board", nosock, "compile", "--help", NULL};
+    run(&c, 5, comp);
+    CHECK(!strstr(c.ebuf, "/nonexistent/tm3emu") && !strstr(c.ebuf, "cannot connect"));
+    CHECK(!strstr(c.ebuf, "not built in"));
+    unsetenv("TM3EMU");
+}
+
+/* ---- the driver against a fake board on a socketpair ------------------------------- */
+
+/* Fake board: reads one frame, then acts per mode; exits when the host closes. */
+static void fake_board(int fd, int mode)
+{
+    uint8_t buf[4096];
+    ssize_t n = read(fd, buf, sizeof buf);
+    if (n < 16) _exit(0);
+    struct tm3_msg_hdr h;
+    tm3_hdr_decode(buf, &h);
+    uint8_t out[64];
+    struct tm3_msg_hdr r = {.size = 32, .id = h.id, .command = h.command, .flags = TM3_MSGF_REPLY};
+    if (mode == 0) { /* never answer */
+        while (read(fd, buf, sizeof buf) > 0) {}
+        _exit(0);
+    } else if (mode == 1) { /* a version-2 board */
+        r.status = TM3_E_VERSION;
+        tm3_hdr_encode(out, &r);
+        memset(out + 16, 0, 16);
+        tm3_put_le16(out + 16, 2);
+        tm3_put_le16(out + 18, 3);
+    } else { /* a reply of the wrong size for VERSION */
+        r.size = 24;
+        tm3_hdr_encode(out, &r);
+        memset(out + 16, 0, 8);
+    }
+    if (write(fd, out, r.size) != (ssize_t)r.size) _exit(1);
+    while (read(fd, buf, sizeof buf) > 0) {}
+    _exit(0);
+}
+
+/* Open against a fake board in mode; returns the error message, checks the code. */
+static void fake_case(int mode, int timeout_ms, const char *want, double max_s)
+{
+    int sv[2];
+    CHECK(socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) == 0);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        close(sv[0]);
+        fake_board(sv[1], mode);
+    }
+    close(sv[1]);
+    char err[256] = "";
+    double t0 = now_s();
+    tm3drv *d = tm3drv_open_fd(sv[0], timeout_ms, err, sizeof err);
+    double dt = now_s() - t0;
+    CHECK(d == NULL);
+    CHECK_STR_CONTAINS(err, want);
+    if (dt > max_s) TM3_FAIL("open took %.2f s, more than %.2f", dt, max_s);
+    int st;
+    CHECK(waitpid(pid, &st, 0) == pid);
+}
+
+TM3_TEST(tool_driver_fake_board)
+{
+    fake_case(0, 200, "did not answer VERSION within 200 ms", 1.0);
+    fake_case(1, 2000, "board speaks 2.3, this driver speaks 1.0", 1.0);
+    fake_case(2, 2000, "8 payload bytes, expected 16", 1.0);
+}
