@@ -529,7 +529,7 @@ static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
         return TM3_OK;
     case TM3_REG_RUN_CTRL:
         if (v == TM3_RUN_ABORT) {
-            run_abort(b);
+            run_abort_and_settle(b); /* "ends a run at once": the reply follows the end */
             return TM3_OK;
         }
         if (v != TM3_RUN_START) return TM3_E_INVAL;

@@ -84,7 +84,7 @@ enum tm3_status {
     TM3_E_CHIP_DEAD = 16,     /* chip process has died; reset it to respawn */
     TM3_E_ROLE = 17,          /* unknown role, or the role refused its parameters */
     TM3_E_RUN_BUSY = 18,      /* run start while a run is in progress */
-    TM3_E_NO_CHIPS = 19,      /* run start with no programmed chip */
+    TM3_E_NO_CHIPS = 19,      /* run start with no chip in state ready */
     TM3_E_FLAGS = 20,         /* reserved header bits, flags or status nonzero */
     TM3_E_BOARD_BUSY = 21,    /* another host holds the board; connection closed */
     TM3_E_INTERNAL = 22,      /* the board failed (host-side resource), not the request */
@@ -253,7 +253,7 @@ static inline const char *tm3_chip_state_name(uint32_t s)
                                     ERR_STATUS is 0); bits 16..23 chip index + 1 for
                                     chip errors, 0 otherwise */
 
-/* Runs: every programmed chip takes part; the board clock advances with them. */
+/* Runs: every chip in state ready takes part; the board clock advances with them. */
 #define TM3_REG_RUN_CTRL 0x030   /* WO  bit 0 START, bit 1 ABORT */
 #define TM3_RUN_START (1u << 0)
 #define TM3_RUN_ABORT (1u << 1)
