@@ -144,15 +144,17 @@ void isect_step_hit(const struct isect_widths *w, const struct isect_reg *in, st
 /* Stages 8..38: one restoring-division step of each armed divider. */
 void isect_step_div(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
 
-/* The hit stages in order, for pipelined models: stage k (1..7) is isect_hit_stage[k-1];
- * stage 1 is isect_step_edges and takes the inputs instead, so entry 0 is NULL. */
+/* Hit stages 2..7 in order, for pipelined models (stage 1, isect_step_edges,
+ * takes the inputs instead of a bundle). */
 typedef void (*isect_stage_fn)(const struct isect_widths *, const struct isect_reg *, struct isect_reg *);
-extern const isect_stage_fn isect_hit_stage[ISECT_HIT_CYCLES];
+extern const isect_stage_fn isect_hit_stages[ISECT_HIT_CYCLES - 1];
 
 /* Divider: floor(num * 2^frac / den) in quot_bits bits, one bit per step. */
 void isect_div_init(const struct isect_widths *w, struct isect_div *d, uint64_t num, uint64_t den,
                     unsigned frac);
 void isect_div_step(const struct isect_widths *w, struct isect_div *d);
+/* All remaining steps at once (a few machine divisions; bit-exact with the steps). */
+void isect_div_finish(const struct isect_widths *w, struct isect_div *d);
 
 /* ---- results ---------------------------------------------------------------------- */
 struct isect_result {
@@ -167,7 +169,8 @@ struct isect_result {
 /* Copy the finished bundle into a result. */
 void isect_result_from_reg(const struct isect_reg *r, struct isect_result *out);
 
-/* One test, all stages in one call: the bit-exact reference. */
+/* One test, all stages in one call (divider via isect_div_finish): the bit-exact
+ * reference the cycle-stepped models are checked against. */
 void isect_fixed_ref(const struct isect_widths *w, const struct isect_tri *tri,
                      const struct isect_ray *ray, struct isect_result *out);
 

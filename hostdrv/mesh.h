@@ -1,0 +1,48 @@
+/*
+ * mesh.h - an in-memory triangle mesh in float scene units, the input of the
+ * scene compiler (hostdrv/scene_compile.h), and its loader for OBJ and PLY (or
+ * anything else libassimp reads) through assimp's C API.  All meshes of a file
+ * are merged, node transforms applied, polygons triangulated; points and lines
+ * are dropped.  Errors name the file and the problem.
+ */
+#ifndef MESH_H
+#define MESH_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define MESH_MAX_VERTS (1u << 26) /* 64 Mi vertices: far above any 2 MiB scene */
+#define MESH_MAX_TRIS (1u << 26)
+
+enum mesh_status {
+    MESH_OK = 0,
+    MESH_E_ARG,    /* bad argument (NULL, counts over the limits) */
+    MESH_E_OPEN,   /* the file cannot be opened or is not a regular file */
+    MESH_E_FORMAT, /* assimp cannot parse it */
+    MESH_E_EMPTY,  /* parsed, but holds no triangles */
+    MESH_E_LIMIT,  /* more vertices or triangles than MESH_MAX_* */
+    MESH_E_VALUE,  /* a vertex is NaN or infinite, or an index is out of range */
+    MESH_E_NOMEM,
+};
+
+struct mesh {
+    uint32_t nverts;
+    uint32_t ntris;
+    float (*verts)[3];     /* nverts positions */
+    uint32_t (*tris)[3];   /* ntris vertex-index triples, counter-clockwise as in the file */
+    float (*colors)[3];    /* NULL, or ntris RGB colours in [0,1] (vertex colours averaged,
+                              else the material's diffuse colour) */
+};
+
+/* Allocate an uninitialised mesh of the given size (colors only if with_colors). */
+int mesh_alloc(struct mesh *m, uint32_t nverts, uint32_t ntris, int with_colors, char *err, size_t errlen);
+void mesh_free(struct mesh *m);
+/* Load path into m (which is overwritten; mesh_free it after success). */
+int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen);
+/* Check indices and finiteness; 0 or a MESH_E_* with a message. */
+int mesh_validate(const struct mesh *m, char *err, size_t errlen);
+/* Axis-aligned bounds of the vertices used by triangles (m must be valid, ntris > 0). */
+void mesh_bounds(const struct mesh *m, double lo[3], double hi[3]);
+const char *mesh_status_name(int status);
+
+#endif /* MESH_H */

@@ -1,0 +1,165 @@
+/*
+ * bench_isect.c - host cost of the emulated FPGA 0 datapath: nanoseconds per
+ * intersection test and tests per host second for the one-call fixed-point
+ * reference, the cycle-stepped pipeline, the whole unit (memory controller +
+ * pipeline + nearest units over an SRAM image) and the double reference, on
+ * fixed-seed inputs.  The board at 50 MHz does one test per cycle (§4.2.1), so
+ * "x slower" compares against 50 M tests/s.  Called by tests/bench.c.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "isect.h"
+
+#define BENCH_PAIRS 65536u  /* distinct inputs, cycled */
+#define BENCH_TESTS 4000000u
+
+static double bench_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+static uint64_t bench_sm64(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+static int64_t bench_rnd(uint64_t *s, int64_t lo, int64_t hi)
+{
+    return lo + (int64_t)(bench_sm64(s) % (uint64_t)(hi - lo + 1));
+}
+
+/* Scene-like inputs: triangles of ~1000-unit offsets clustered in the middle of
+ * the world, rays from a far eye aimed into the cluster (roughly 1 in 4 hits). */
+static void bench_inputs(uint64_t *s, struct isect_tri *t, struct isect_ray *r, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; i++) {
+        t[i].scale = (unsigned)bench_rnd(s, 0, 3);
+        t[i].id = i;
+        for (int k = 0; k < 3; k++) {
+            t[i].v0[k] = (1 << 27) + bench_rnd(s, -2000000, 2000000);
+            t[i].e1[k] = bench_rnd(s, -3000, 3000);
+            t[i].e2[k] = bench_rnd(s, -3000, 3000);
+        }
+        double tgt[3], d[3], m = 0, sc = (double)(1u << (4 * t[i].scale));
+        double a = bench_rnd(s, 0, 1000) / 1000.0, b = bench_rnd(s, 0, 1000) / 1000.0;
+        for (int k = 0; k < 3; k++) {
+            tgt[k] = (double)t[i].v0[k] + sc * (a * (double)t[i].e1[k] + b * (double)t[i].e2[k]);
+            r[i].o[k] = (k == 2) ? 20000000 : (1 << 27);
+            d[k] = tgt[k] - (double)r[i].o[k];
+            m = fmax(m, fabs(d[k]));
+        }
+        for (int k = 0; k < 3; k++) r[i].d[k] = lround(d[k] / m * TM3_DIR_MAX);
+        r[i].id = i;
+    }
+}
+
+static void bench_row(FILE *out, const char *name, uint64_t tests, double secs, uint64_t hits)
+{
+    double ns = secs * 1e9 / (double)tests, rate = (double)tests / secs;
+    fprintf(out, "  %-34s %10.1f %14.3g %10.0f %8.1f%%\n", name, ns, rate, TM3_CLOCK_HZ / rate,
+            100.0 * (double)hits / (double)tests);
+}
+
+int bench_isect(FILE *out)
+{
+    struct isect_widths w = isect_widths_default();
+    struct isect_tri *t = malloc(BENCH_PAIRS * sizeof *t);
+    struct isect_ray *r = malloc(BENCH_PAIRS * sizeof *r);
+    struct isect_pipe *p = malloc(sizeof *p);
+    size_t sram_len = TM3_SCENE_TRI_BASE + (size_t)BENCH_PAIRS / 4 * TM3_TRI_BYTES;
+    uint8_t *sram = calloc(1, sram_len);
+    if (!t || !r || !p || !sram) {
+        fprintf(out, "bench_isect: out of memory\n");
+        free(t); free(r); free(p); free(sram);
+        return 1;
+    }
+    uint64_t seed = 0x15ec7;
+    bench_inputs(&seed, t, r, BENCH_PAIRS);
+
+    fprintf(out, "datapath (emulator/isect.c), %u fixed-seed tests per row:\n", BENCH_TESTS);
+    fprintf(out, "  %-34s %10s %14s %10s %9s\n", "evaluation", "ns/test", "tests/s", "x slower", "hits");
+
+    /* 1. one-call reference */
+    uint64_t hits = 0;
+    double t0 = bench_now();
+    for (uint32_t i = 0; i < BENCH_TESTS; i++) {
+        struct isect_result res;
+        uint32_t k = i % BENCH_PAIRS;
+        isect_fixed_ref(&w, &t[k], &r[k], &res);
+        hits += res.hit;
+    }
+    bench_row(out, "isect_fixed_ref (one call)", BENCH_TESTS, bench_now() - t0, hits);
+
+    /* 2. cycle-stepped pipeline, one test entering per clock */
+    hits = 0;
+    isect_pipe_init(p, &w);
+    t0 = bench_now();
+    uint64_t done = 0;
+    for (uint32_t i = 0; done < BENCH_TESTS; i++) {
+        struct isect_pipe_out o;
+        uint32_t k = i % BENCH_PAIRS;
+        int in = i < BENCH_TESTS;
+        isect_pipe_clock(p, in ? &t[k] : NULL, in ? &r[k] : NULL, &o);
+        if (o.done) { done++; hits += o.result.hit; }
+    }
+    bench_row(out, "isect_pipe (cycle-stepped)", BENCH_TESTS, bench_now() - t0, hits);
+
+    /* 3. the unit over an SRAM image: 16384 triangles x 3 rays per group */
+    uint32_t ntri = BENCH_PAIRS / 4;
+    for (uint32_t i = 0; i < ntri; i++) {
+        struct tm3_tri st = {.scale = (uint8_t)t[i].scale};
+        for (int k = 0; k < 3; k++) {
+            st.v0[k] = (uint32_t)t[i].v0[k];
+            st.e1[k] = (int16_t)t[i].e1[k];
+            st.e2[k] = (int16_t)t[i].e2[k];
+        }
+        struct tm3_tri_rec rec;
+        tm3_tri_pack(&st, &rec);
+        tm3_words_store(sram + tm3_tri_addr(i), rec.w, TM3_TRI_WORDS);
+    }
+    struct isect_stats st = {0};
+    uint64_t cycles = 0, groups = BENCH_TESTS / (3ull * ntri) + 1, found = 0;
+    t0 = bench_now();
+    for (uint64_t g = 0; g < groups; g++) {
+        struct isect_nearest n[3];
+        uint64_t c;
+        if (isect_group_run(&w, sram, sram_len, 0, ntri, &r[(g * 3) % BENCH_PAIRS], n, &st, &c) != 0) {
+            fprintf(out, "bench_isect: group run refused\n");
+            break;
+        }
+        cycles += c;
+        found += n[0].valid + n[1].valid + n[2].valid;
+    }
+    double secs = bench_now() - t0;
+    bench_row(out, "isect_group_run (unit, cycles)", st.tests, secs, st.hits);
+
+    /* 4. double reference */
+    hits = 0;
+    t0 = bench_now();
+    for (uint32_t i = 0; i < BENCH_TESTS; i++) {
+        double v[3][3], o[3], d[3];
+        struct isect_hit_f64 h;
+        uint32_t k = i % BENCH_PAIRS;
+        isect_tri_dequantise(&w, &t[k], v);
+        for (int j = 0; j < 3; j++) { o[j] = (double)r[k].o[j]; d[j] = (double)r[k].d[j]; }
+        isect_ref_double(v, o, d, &h);
+        hits += (uint64_t)h.hit;
+    }
+    bench_row(out, "isect_ref_double", BENCH_TESTS, bench_now() - t0, hits);
+    fprintf(out, "  unit model: %llu emulated cycles in %.3f s = %.3g emulated cycles per host second;"
+            " %llu of %llu rays found a nearest hit\n",
+            (unsigned long long)cycles, secs, (double)cycles / secs, (unsigned long long)found,
+            (unsigned long long)(3 * groups));
+
+    free(t); free(r); free(p); free(sram);
+    return 0;
+}
