@@ -12,10 +12,12 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
-extern const struct chip_role_ops role_linktest_ops;
+extern const struct chip_role_ops role_linktest_ops, role_isect_ops, role_jig_ops;
 
 static const struct chip_role_ops *const role_table[] = {
     &role_linktest_ops,
+    &role_isect_ops,
+    &role_jig_ops,
 };
 
 const struct chip_role_ops *chip_role_find(uint32_t role)
@@ -49,38 +51,43 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
     return 0;
 }
 
-int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m)
+/* The input link whose oldest message arrives first and before `before`
+ * (ties to the lower sender), or TM3_NUM_CHIPS; *t gets that arrival. */
+static unsigned earliest_input(struct chip_ctx *c, uint64_t before, uint64_t *t)
 {
     unsigned best = TM3_NUM_CHIPS;
     uint64_t best_t = TM3_NEVER;
     for (unsigned s = 0; s < TM3_NUM_CHIPS; s++) {
         if (s == c->index) continue;
-        uint64_t t = link_peek(fabric_link(c->fabric, s, c->index));
-        if (t < before && t < best_t) {
-            best_t = t;
+        uint64_t a = link_peek(fabric_link(c->fabric, s, c->index));
+        if (a < before && a < best_t) {
+            best_t = a;
             best = s;
         }
     }
-    if (best == TM3_NUM_CHIPS) return 0;
-    link_pop(fabric_link(c->fabric, best, c->index), m);
+    *t = best_t;
+    return best;
+}
+
+int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m)
+{
+    uint64_t t;
+    unsigned s = earliest_input(c, before, &t);
+    if (s == TM3_NUM_CHIPS) return 0;
+    link_pop(fabric_link(c->fabric, s, c->index), m);
     return 1;
+}
+
+uint64_t chip_peek(struct chip_ctx *c, uint64_t before)
+{
+    uint64_t t;
+    earliest_input(c, before, &t);
+    return t;
 }
 
 uint64_t chip_link_free(struct chip_ctx *c, unsigned dst)
 {
     return fabric_link(c->fabric, c->index, dst)->next_free;
-}
-
-/* Earliest arrival among this chip's unconsumed inputs. */
-static uint64_t inputs_min(struct chip_ctx *c)
-{
-    uint64_t t = TM3_NEVER;
-    for (unsigned s = 0; s < TM3_NUM_CHIPS; s++) {
-        if (s == c->index) continue;
-        uint64_t a = link_peek(fabric_link(c->fabric, s, c->index));
-        if (a < t) t = a;
-    }
-    return t;
 }
 
 /* One run: windows until the fabric agrees nothing is left, or an abort. */
@@ -98,7 +105,7 @@ static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *
         rc = ops->run_window(c, state, t, end);
         if (rc != 0) break;
         uint64_t next = ops->next_event(c, state);
-        uint64_t in = inputs_min(c);
+        uint64_t in = chip_peek(c, TM3_NEVER);
         if (in < next) next = in;
         if (c->sent_min < next) next = c->sent_min;
         if (next < end) {

@@ -62,6 +62,8 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
 /* Take the earliest message arriving before `before` from any input link (ties go
  * to the lower sender index).  Returns 1 with *m filled, 0 if none. */
 int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m);
+/* Arrival cycle of the message chip_recv(c, before, ...) would return, or TM3_NEVER. */
+uint64_t chip_peek(struct chip_ctx *c, uint64_t before);
 /* First cycle the link to `dst` can start a new message. */
 uint64_t chip_link_free(struct chip_ctx *c, unsigned dst);
 /* Note that the chip did something at `cycle` (sets the run's length). */

@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* Directory holding the built binaries (tm3emu, tm3, tm3-conformance). */
 const char *tm3test_bindir(void);
@@ -23,7 +24,8 @@ const char *tm3test_tmpdir(void);
         fprintf(stderr, "  FAIL %s:%d: ", __FILE__, __LINE__);                     \
         fprintf(stderr, __VA_ARGS__);                                              \
         fputc('\n', stderr);                                                       \
-        exit(1);                                                                   \
+        fflush(NULL);                                                              \
+        _exit(1); /* a forked test: no atexit handlers or library destructors */   \
     } while (0)
 
 #define CHECK(expr)                                                                \

@@ -1,0 +1,226 @@
+/*
+ * role_isect.c - FPGA 0, the ray-triangle intersection unit (paper §4.2): memory
+ * controller, datapath and nearest comparison unit, as a chip role.  It takes
+ * ISECT_REQ messages (three rays and a run of triangle records in its SRAM),
+ * tests every record against the three rays and answers ISECT_RES with the
+ * nearest hit per ray.
+ *
+ * Timing: a request starts when it has arrived and the memory controller is free;
+ * the controller reads one record per 3 cycles while the datapath tests the
+ * previous record against the 3 rays, one test per cycle; the result leaves the
+ * divider ISECT_GROUP_CYCLES(n) cycles after the start and goes on the link in
+ * the next cycle.  The memory controller is free for the next request 3(n+1)
+ * cycles after the start, so a second requester's work overlaps the first one's
+ * pipeline drain - the sharing the paper's two controllers exploit (§4.3.2).
+ *
+ * Fidelity (PARAM0): cycle-stepped runs isect_group_run, the 38-stage pipeline
+ * clocked cycle by cycle; fast runs the same arithmetic as one call per test
+ * (isect_fixed_ref) and takes the cycle count from the formula.  Both give the
+ * same bits and cycles (tested).
+ */
+#include <stdio.h>
+#include <string.h>
+
+#include "chip.h"
+#include "chipmsg.h"
+#include "isect.h"
+#include "tm3_render.h"
+
+#define ISECT_QUEUE 16u /* requests that may wait: more than any requester's credits */
+
+struct isect_job {
+    uint64_t arrive;
+    unsigned from; /* requesting chip */
+    struct chipmsg_isect_req req;
+};
+
+struct isect_done {
+    uint64_t at;   /* cycle the result goes on the link */
+    unsigned to;
+    struct chipmsg_isect_res res;
+};
+
+struct isect_state {
+    uint32_t fidelity;
+    struct isect_widths widths;
+    uint32_t tri_count;
+    uint64_t mc_free;                     /* first cycle the memory controller is free */
+    struct isect_job queue[ISECT_QUEUE];  /* FIFO of waiting requests */
+    unsigned q_head, q_len;
+    struct isect_done done[ISECT_QUEUE];  /* computed results, in completion order */
+    unsigned d_head, d_len;
+    struct isect_stats stats;
+};
+
+static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM_PARAMS])
+{
+    struct isect_state *s = state;
+    s->fidelity = p[TM3_ISECT_FIDELITY];
+    if (s->fidelity != TM3_FIDELITY_CYCLE && s->fidelity != TM3_FIDELITY_FAST) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: FIDELITY must be 0 (cycle) or 1 (fast), not %u",
+                 c->index, s->fidelity);
+        return TM3_E_ROLE;
+    }
+    s->widths = isect_widths_default();
+    return 0;
+}
+
+/* The scene header must be valid when a run starts (the host loads it by DMA). */
+static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
+{
+    struct isect_state *s = state;
+    uint64_t w[3];
+    struct tm3_scene_hdr h;
+    tm3_words_load(c->sram.base, w, 3);
+    if (tm3_scene_hdr_unpack(w, &h) != 0) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: no valid scene header at SRAM address 0", c->index);
+        return TM3_E_ROLE;
+    }
+    s->tri_count = h.tri_count;
+    s->mc_free = start;
+    s->q_head = s->q_len = s->d_head = s->d_len = 0;
+    memset(&s->stats, 0, sizeof s->stats);
+    return 0;
+}
+
+/* Test the request's records against its rays; the nearest per ray and the cycles. */
+static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
+                         struct chipmsg_isect_res *res, uint64_t *cycles)
+{
+    struct isect_ray rays[ISECT_RAYS_PER_TRI];
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++)
+        isect_ray_from_scene(&q->ray[i < q->nrays ? i : 0], &rays[i]); /* idle slots repeat ray 0 */
+    struct isect_nearest near[ISECT_RAYS_PER_TRI];
+    if (s->fidelity == TM3_FIDELITY_CYCLE) {
+        if (isect_group_run(&s->widths, c->sram.base, c->sram.bytes, q->first, q->count, rays, near, &s->stats,
+                            cycles) != 0)
+            return -1;
+    } else {
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_nearest_reset(&near[i]);
+        for (uint32_t k = 0; k < q->count; k++) {
+            struct tm3_tri_rec rec;
+            struct tm3_tri t;
+            struct isect_tri tri;
+            tm3_words_load(c->sram.base + tm3_tri_addr(q->first + k), rec.w, TM3_TRI_WORDS);
+            if (tm3_tri_unpack(&rec, &t) != 0) return -1;
+            isect_tri_from_scene(&t, q->first + k, &tri);
+            for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+                struct isect_result r;
+                isect_fixed_ref(&s->widths, &tri, &rays[i], &r);
+                isect_nearest_update(&near[i], &r);
+                isect_stats_add(&s->stats, &r);
+            }
+        }
+        *cycles = q->count ? ISECT_GROUP_CYCLES(q->count) : 0;
+    }
+    res->tag = q->tag;
+    res->nrays = q->nrays;
+    for (unsigned i = 0; i < CHIPMSG_GROUP; i++) isect_nearest_to_hit(&near[i], &res->hit[i]);
+    return 0;
+}
+
+/* Start every waiting request whose start cycle falls before `end`. */
+static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t end)
+{
+    while (s->q_len) {
+        struct isect_job *j = &s->queue[s->q_head];
+        uint64_t start = j->arrive > s->mc_free ? j->arrive : s->mc_free;
+        if (start >= end) return 0;
+        if (s->d_len == ISECT_QUEUE) break;
+        const struct chipmsg_isect_req *q = &j->req;
+        if ((uint64_t)q->first + q->count > s->tri_count) {
+            snprintf(c->errmsg, sizeof c->errmsg,
+                     "isect on chip %u: request for records %u..%llu, the scene has %u", c->index, q->first,
+                     (unsigned long long)q->first + q->count - 1, s->tri_count);
+            return TM3_E_ROLE;
+        }
+        struct isect_done *d = &s->done[(s->d_head + s->d_len) % ISECT_QUEUE];
+        uint64_t cycles;
+        if (isect_compute(c, s, q, &d->res, &cycles) != 0) {
+            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a triangle record",
+                     c->index, q->first, q->first + q->count - 1);
+            return TM3_E_ROLE;
+        }
+        d->at = start + cycles;
+        d->to = j->from;
+        s->d_len++;
+        s->mc_free = start + (q->count ? (uint64_t)ISECT_TRI_READ_CYCLES * (q->count + 1) : 1);
+        chip_active(c, start);
+        s->q_head = (s->q_head + 1) % ISECT_QUEUE;
+        s->q_len--;
+    }
+    return 0;
+}
+
+static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_t end)
+{
+    (void)start;
+    struct isect_state *s = state;
+    struct link_msg m;
+    while (chip_recv(c, end, &m)) {
+        if (m.kind != CHIPMSG_ISECT_REQ || s->q_len == ISECT_QUEUE) {
+            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s from chip %u at cycle %llu", c->index,
+                     m.kind != CHIPMSG_ISECT_REQ ? "unexpected message" : "request queue overflow", m.src,
+                     (unsigned long long)m.arrive_cycle);
+            return TM3_E_ROLE;
+        }
+        struct isect_job *j = &s->queue[(s->q_head + s->q_len) % ISECT_QUEUE];
+        if (chipmsg_isect_req_unpack(m.payload, m.bits, &j->req) != 0) {
+            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: malformed request from chip %u", c->index, m.src);
+            return TM3_E_ROLE;
+        }
+        j->arrive = m.arrive_cycle;
+        j->from = m.src;
+        s->q_len++;
+        chip_active(c, m.arrive_cycle);
+    }
+    /* Results leave in completion order; finishing work frees room to start more. */
+    for (;;) {
+        int rc = isect_start_jobs(c, s, end);
+        if (rc) return rc;
+        if (!s->d_len || s->done[s->d_head].at >= end) break;
+        struct isect_done *d = &s->done[s->d_head];
+        uint8_t buf[CHIPMSG_ISECT_RES_WORDS * 8];
+        uint32_t bits = chipmsg_isect_res_pack(&d->res, buf);
+        rc = chip_send(c, d->to, d->at, CHIPMSG_ISECT_RES, buf, bits, NULL);
+        if (rc) return rc;
+        chip_active(c, d->at);
+        s->d_head = (s->d_head + 1) % ISECT_QUEUE;
+        s->d_len--;
+    }
+    return 0;
+}
+
+static uint64_t isect_next(struct chip_ctx *c, void *state)
+{
+    (void)c;
+    struct isect_state *s = state;
+    uint64_t next = TM3_NEVER;
+    if (s->d_len) next = s->done[s->d_head].at;
+    if (s->q_len) {
+        uint64_t a = s->queue[s->q_head].arrive, st = a > s->mc_free ? a : s->mc_free;
+        if (st < next) next = st;
+    }
+    return next;
+}
+
+static int isect_end(struct chip_ctx *c, void *state)
+{
+    struct isect_state *s = state;
+    if (s->stats.overflowed) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %llu of %llu tests overflowed a register",
+                 c->index, (unsigned long long)s->stats.overflowed, (unsigned long long)s->stats.tests);
+        return TM3_E_ROLE;
+    }
+    return 0;
+}
+
+const struct chip_role_ops role_isect_ops = {
+    .role = TM3_ROLE_ISECT,
+    .state_bytes = sizeof(struct isect_state),
+    .program = isect_program,
+    .run_begin = isect_begin,
+    .run_window = isect_window,
+    .next_event = isect_next,
+    .run_end = isect_end,
+};
