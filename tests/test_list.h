@@ -13,6 +13,9 @@ TEST_ENTRY(board_role_error_faults_chip, 30)
 TEST_ENTRY(board_link_overflow_is_an_error, 30)
 TEST_ENTRY(board_socket_files, 30)
 TEST_ENTRY(board_conformance, 120)
+TEST_ENTRY(render_brute_force_bit_exact, 120)
+TEST_ENTRY(render_brute_force_cycle_model, 60)
+TEST_ENTRY(render_tiles, 120)
 
 /* datapath arithmetic and scene compiler (tests/test_isect.c) */
 /* ISECT-TESTS */
