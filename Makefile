@@ -14,7 +14,10 @@ endif
 CFLAGS += $(CFLAGS_BASE)
 LDLIBS += -lm
 
-CXX ?= c++
+# C++ (the one OpenImageIO shim) follows the C compiler unless CXX is given.
+ifeq ($(origin CXX),default)
+CXX := $(if $(findstring clang,$(CC)),clang++,g++)
+endif
 CXXFLAGS_BASE = -std=c++17 -Wall -Wextra -Werror -g $(OPT) -Iprotocol -Iemulator -Ihostdrv -MMD -MP
 ifneq ($(SANITIZE),)
 CXXFLAGS_BASE += -fsanitize=$(SANITIZE) -fno-omit-frame-pointer -fno-sanitize-recover=all

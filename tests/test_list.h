@@ -55,3 +55,15 @@ TEST_ENTRY(tool_driver_chip_death, 10)
 TEST_ENTRY(tool_selftest, 40)
 TEST_ENTRY(tool_bad_usage, 20)
 TEST_ENTRY(tool_driver_fake_board, 10)
+
+/* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
+/* SCENE-TESTS */
+TEST_ENTRY(scenes_table, 10)
+TEST_ENTRY(scenes_triangle_counts, 30)
+TEST_ENTRY(scenes_deterministic, 30)
+TEST_ENTRY(scenes_geometry_valid, 30)
+TEST_ENTRY(scenes_sphere_closed, 10)
+TEST_ENTRY(scenes_camera, 30)
+TEST_ENTRY(scenes_unknown_name, 10)
+TEST_ENTRY(scenes_obj_roundtrip, 30)
+TEST_ENTRY(scenes_compile, 60)
