@@ -96,6 +96,7 @@ void isect_tri_from_scene(const struct tm3_tri *s, uint32_t id, struct isect_tri
         t->e2[i] = s->e2[i];
     }
     t->scale = s->scale;
+    t->quad = s->quad;
     t->id = id;
 }
 
@@ -202,6 +203,7 @@ void isect_step_edges(const struct isect_widths *w, const struct isect_tri *tri,
     out->ray_id = ray->id;
     uint32_t ovf = 0;
     out->scale = tri->scale;
+    out->quad = tri->quad ? 1 : 0;
     if (tri->scale >= TM3_NUM_SCALES) {
         ovf |= ISECT_OV(ISECT_R_INPUT);
         out->scale = tri->scale & (TM3_NUM_SCALES - 1);
@@ -290,7 +292,7 @@ void isect_step_hit(const struct isect_widths *w, const struct isect_reg *in, st
     if (out != in) *out = *in;
     /* u, v <= det are tested first so that u + v <= 2 det cannot overflow. */
     int hit = in->det > 0 && in->un >= 0 && in->vn >= 0 && in->un <= in->det && in->vn <= in->det &&
-              in->un + in->vn <= in->det && in->tn > 0;
+              (in->quad || in->un + in->vn <= in->det) && in->tn > 0;
     out->hit = (uint8_t)hit;
     if (hit) {
         isect_div_init(w, &out->div[0], (uint64_t)in->tn, (uint64_t)in->det, w->t_frac_bits);

@@ -67,6 +67,7 @@ struct isect_tri {
     int64_t v0[3];
     int64_t e1[3], e2[3]; /* raw offsets, granularity units */
     unsigned scale;       /* 0 .. 3 */
+    unsigned quad;        /* 1: parallelogram (bounding-object face), hit rule u, v <= det */
     uint32_t id;          /* record index */
 };
 
@@ -113,6 +114,7 @@ struct isect_div {
 struct isect_reg {
     uint32_t tri_id, ray_id;
     unsigned scale;
+    uint8_t quad;             /* parallelogram record: no u + v <= det term */
     int64_t d[3];             /* the ray direction, needed again in stage 3 */
     int64_t tv[3];            /* stage 1: T = O - V0 */
     int64_t e1[3], e2[3];     /* stage 1: edge vectors (raw offsets) */
@@ -139,7 +141,8 @@ void isect_step_dot_add(const struct isect_widths *w, const struct isect_reg *in
 void isect_step_sign(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
 /* Stage 6: the scale right-shift of (u, v) by scale_log2_step * scale (§4.1). */
 void isect_step_scale(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
-/* Stage 7: hit iff det > 0, u >= 0, v >= 0, u + v <= det, t > 0; arms dividers. */
+/* Stage 7: hit iff det > 0, u >= 0, v >= 0, u + v <= det (a quad: u <= det and
+ * v <= det), t > 0; arms dividers. */
 void isect_step_hit(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);
 /* Stages 8..38: one restoring-division step of each armed divider. */
 void isect_step_div(const struct isect_widths *w, const struct isect_reg *in, struct isect_reg *out);

@@ -42,6 +42,7 @@
 
 /* Isect unit parameters (CHIP_PARAMn of a TM3_ROLE_ISECT chip). */
 #define TM3_ISECT_FIDELITY 0  /* 0: cycle-stepped pipeline; 1: reference arithmetic, timed by formula */
+#define TM3_ISECT_STATS 1     /* SRAM byte address (8-aligned) of the counter block (tm3_hier.h), 0: none */
 #define TM3_FIDELITY_CYCLE 0u
 #define TM3_FIDELITY_FAST 1u
 

@@ -60,17 +60,21 @@ _Static_assert(TM3_SCENE_MAX_TRIS == 87380u, "2 MiB holds 87380 triangles after 
 static inline uint32_t tm3_tri_addr(uint32_t id) { return TM3_SCENE_TRI_BASE + id * TM3_TRI_BYTES; }
 
 /* ---- triangle record --------------------------------------------------------
- *   word 0: bits  0..27 v0.x   28..55 v0.y   56..57 scale   58..63 reserved (0)
+ *   word 0: bits  0..27 v0.x   28..55 v0.y   56..57 scale   58 quad   59..63 reserved (0)
  *   word 1: bits  0..27 v0.z   28..43 e1.x   44..59 e1.y    60..63 reserved (0)
  *   word 2: bits  0..15 e1.z   16..31 e2.x   32..47 e2.y    48..63 e2.z
  * v0 is the 28-bit origin vertex; e1, e2 the signed 16-bit offsets of the other
  * two vertices, in units of 2^(4 * scale) world units: V1 = V0 + e1 << 4*scale.
- * The scale code is in word 0 so the datapath knows the shift after one read. */
+ * The scale code is in word 0 so the datapath knows the shift after one read.
+ * quad = 1 makes the record a parallelogram V0, V0+e1, V0+e1+e2, V0+e2: a face of
+ * a bounding object (paper §2.2: six quadrilaterals, tested on the same datapath;
+ * the hit rule becomes u <= det and v <= det instead of u + v <= det). */
 struct tm3_tri {
     uint32_t v0[3];  /* 0 .. TM3_WORLD_MAX */
     int16_t e1[3];   /* V1 - V0 in granularity units */
     int16_t e2[3];   /* V2 - V0 in granularity units */
     uint8_t scale;   /* 0..3 */
+    uint8_t quad;    /* 0 triangle, 1 parallelogram (bounding-object face) */
 };
 
 struct tm3_tri_rec {
@@ -96,7 +100,9 @@ static inline int tm3_tri_pack(const struct tm3_tri *t, struct tm3_tri_rec *r)
     for (int i = 0; i < 3; i++)
         if (t->v0[i] > TM3_WORLD_MAX) return -1;
     if (t->scale >= TM3_NUM_SCALES) return -1;
-    r->w[0] = (uint64_t)t->v0[0] | (uint64_t)t->v0[1] << 28 | (uint64_t)t->scale << 56;
+    if (t->quad > 1) return -1;
+    r->w[0] = (uint64_t)t->v0[0] | (uint64_t)t->v0[1] << 28 | (uint64_t)t->scale << 56 |
+              (uint64_t)t->quad << 58;
     r->w[1] = (uint64_t)t->v0[2] | (uint64_t)(uint16_t)t->e1[0] << 28 |
               (uint64_t)(uint16_t)t->e1[1] << 44;
     r->w[2] = (uint64_t)(uint16_t)t->e1[2] | (uint64_t)(uint16_t)t->e2[0] << 16 |
@@ -110,6 +116,7 @@ static inline int tm3_tri_unpack(const struct tm3_tri_rec *r, struct tm3_tri *t)
     t->v0[0] = (uint32_t)tm3_field(r->w[0], 0, 28);
     t->v0[1] = (uint32_t)tm3_field(r->w[0], 28, 28);
     t->scale = (uint8_t)tm3_field(r->w[0], 56, 2);
+    t->quad = (uint8_t)tm3_field(r->w[0], 58, 1);
     t->v0[2] = (uint32_t)tm3_field(r->w[1], 0, 28);
     t->e1[0] = tm3_s16(tm3_field(r->w[1], 28, 16));
     t->e1[1] = tm3_s16(tm3_field(r->w[1], 44, 16));
@@ -117,7 +124,7 @@ static inline int tm3_tri_unpack(const struct tm3_tri_rec *r, struct tm3_tri *t)
     t->e2[0] = tm3_s16(tm3_field(r->w[2], 16, 16));
     t->e2[1] = tm3_s16(tm3_field(r->w[2], 32, 16));
     t->e2[2] = tm3_s16(tm3_field(r->w[2], 48, 16));
-    return (tm3_field(r->w[0], 58, 6) || tm3_field(r->w[1], 60, 4)) ? -1 : 0;
+    return (tm3_field(r->w[0], 59, 5) || tm3_field(r->w[1], 60, 4)) ? -1 : 0;
 }
 
 /* Load / store n little-endian SRAM words at p. */
@@ -133,7 +140,8 @@ static inline void tm3_words_load(const uint8_t *p, uint64_t *w, unsigned n)
 /* ---- scene header (record 0) ------------------------------------------------
  *   word 0: bits 0..31 magic TM3_SCENE_MAGIC  32..47 version  48..63 record bytes (24)
  *   word 1: bits 0..31 triangle count         32..63 byte address of record 0
- *   word 2: reserved (0)
+ *   word 2: bits 0..31 quad records after the triangles (6 per bounding object)
+ *           32..63 reserved (0)
  * Written by the compiler, checked by the chip before a run. */
 struct tm3_scene_hdr {
     uint32_t magic;
@@ -141,13 +149,14 @@ struct tm3_scene_hdr {
     uint16_t rec_bytes;
     uint32_t tri_count;
     uint32_t tri_base;
+    uint32_t quad_count;  /* records tri_count .. tri_count + quad_count - 1 are quads */
 };
 
 static inline void tm3_scene_hdr_pack(const struct tm3_scene_hdr *h, uint64_t w[3])
 {
     w[0] = (uint64_t)h->magic | (uint64_t)h->version << 32 | (uint64_t)h->rec_bytes << 48;
     w[1] = (uint64_t)h->tri_count | (uint64_t)h->tri_base << 32;
-    w[2] = 0;
+    w[2] = h->quad_count;
 }
 
 /* Unpack and validate against SRAM size; returns 0 or -1 (not a v1 scene / too big). */
@@ -158,11 +167,12 @@ static inline int tm3_scene_hdr_unpack(const uint64_t w[3], struct tm3_scene_hdr
     h->rec_bytes = (uint16_t)(w[0] >> 48);
     h->tri_count = (uint32_t)w[1];
     h->tri_base = (uint32_t)(w[1] >> 32);
+    h->quad_count = (uint32_t)w[2];
     if (h->magic != TM3_SCENE_MAGIC || h->version != TM3_SCENE_VERSION ||
-        h->rec_bytes != TM3_TRI_BYTES || w[2] != 0 || h->tri_base % TM3_SRAM_WORD_BYTES)
+        h->rec_bytes != TM3_TRI_BYTES || (w[2] >> 32) != 0 || h->tri_base % TM3_SRAM_WORD_BYTES)
         return -1;
     if (h->tri_base > TM3_SRAM_BYTES ||
-        (uint64_t)h->tri_count * TM3_TRI_BYTES > TM3_SRAM_BYTES - h->tri_base)
+        ((uint64_t)h->tri_count + h->quad_count) * TM3_TRI_BYTES > TM3_SRAM_BYTES - h->tri_base)
         return -1;
     return 0;
 }

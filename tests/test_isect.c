@@ -823,13 +823,14 @@ TM3_TEST(scene_formats_roundtrip)
             t.e2[i] = (int16_t)rnd(&seed, -32768, 32767);
         }
         t.scale = (uint8_t)rnd(&seed, 0, 3);
+        t.quad = (uint8_t)rnd(&seed, 0, 1);
         struct tm3_tri_rec r, r2;
         CHECK(tm3_tri_pack(&t, &r) == 0);
         tm3_words_store(buf, r.w, 3);
         tm3_words_load(buf, r2.w, 3);
         CHECK(tm3_tri_unpack(&r2, &u) == 0);
         CHECK(memcmp(t.v0, u.v0, sizeof t.v0) == 0 && memcmp(t.e1, u.e1, sizeof t.e1) == 0 &&
-              memcmp(t.e2, u.e2, sizeof t.e2) == 0 && t.scale == u.scale);
+              memcmp(t.e2, u.e2, sizeof t.e2) == 0 && t.scale == u.scale && t.quad == u.quad);
         struct tm3_ray ry = {.id = (uint32_t)sm64(&seed)}, ry2;
         for (int i = 0; i < 3; i++) {
             ry.o[i] = (uint32_t)rnd(&seed, 0, TM3_WORLD_MAX);
@@ -856,7 +857,7 @@ TM3_TEST(scene_formats_roundtrip)
     CHECK(tm3_tri_pack(&t, &r) == -1);
     /* header */
     struct tm3_scene_hdr h = {TM3_SCENE_MAGIC, TM3_SCENE_VERSION, TM3_TRI_BYTES, TM3_SCENE_MAX_TRIS,
-                              TM3_SCENE_TRI_BASE}, h2;
+                              TM3_SCENE_TRI_BASE, 0}, h2;
     uint64_t hw[3];
     tm3_scene_hdr_pack(&h, hw);
     CHECK(tm3_scene_hdr_unpack(hw, &h2) == 0);
