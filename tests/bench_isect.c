@@ -72,7 +72,7 @@ static void bench_row(FILE *out, const char *name, uint64_t tests, double secs, 
 int bench_isect(FILE *out)
 {
     struct isect_widths w = isect_widths_default();
-    struct isect_tri *t = malloc(BENCH_PAIRS * sizeof *t);
+    struct isect_tri *t = calloc(BENCH_PAIRS, sizeof *t);
     struct isect_ray *r = malloc(BENCH_PAIRS * sizeof *r);
     struct isect_pipe *p = malloc(sizeof *p);
     size_t sram_len = TM3_SCENE_TRI_BASE + (size_t)BENCH_PAIRS / 4 * TM3_TRI_BYTES;

@@ -38,6 +38,7 @@ static double rnd01(uint64_t *s) { return (double)(sm64(s) >> 11) / 900719925474
 /* A random triangle: random scale and size class, kept inside the world. */
 static void gen_tri(uint64_t *s, struct isect_tri *t, uint32_t id)
 {
+    memset(t, 0, sizeof *t);
     t->scale = (unsigned)rnd(s, 0, 3);
     int bits = (int)rnd(s, 2, 16);
     int64_t lim = (int64_t)1 << (bits - 1);
@@ -184,7 +185,7 @@ TM3_TEST(isect_pipe_matches_ref)
     uint64_t entered[ISECT_LATENCY];
     struct isect_stats sp = {0}, sr = {0};
     uint64_t seed = 1, issued = 0, done = 0, decided = 0;
-    struct isect_tri tri;
+    struct isect_tri tri = {0};
     struct isect_ray ray;
     for (uint64_t c = 0; done < PAIRS_1M; c++) {
         int issue = issued < PAIRS_1M;
@@ -230,7 +231,7 @@ TM3_TEST(isect_ref_matches_oracle)
     struct isect_widths w = isect_widths_default();
     uint64_t seed = 2, n = 0, extra = 0, lost = 0, hits = 0;
     for (uint32_t k = 0; k < 400000; k++) {
-        struct isect_tri tri;
+        struct isect_tri tri = {0};
         gen_tri(&seed, &tri, k);
         for (int j = 0; j < 3; j++, n++) {
             struct isect_ray ray;
@@ -260,7 +261,7 @@ TM3_TEST(isect_fixed_vs_double)
     uint64_t seed = 3, n = 0, fix_only = 0, dbl_only = 0, both = 0, edge_fix_only = 0;
     double max_dt = 0, max_du = 0, max_du0 = 0;
     for (uint32_t k = 0; k < 333334; k++) {
-        struct isect_tri tri;
+        struct isect_tri tri = {0};
         double v[3][3];
         gen_tri(&seed, &tri, k);
         isect_tri_dequantise(&w, &tri, v);
@@ -302,7 +303,7 @@ TM3_TEST(isect_fixed_vs_double)
      * the 2^70-sized numerators and misses some. */
     uint64_t en = 0, e_dbl_miss = 0;
     for (uint32_t k = 0; k < 100000; k++) {
-        struct isect_tri tri;
+        struct isect_tri tri = {0};
         double v[3][3];
         gen_tri(&seed, &tri, k);
         for (int i = 0; i < 3; i++) { tri.e1[i] &= ~(int64_t)7; tri.e2[i] &= ~(int64_t)7; }
@@ -755,9 +756,9 @@ TM3_TEST(isect_group_run_cycles)
     uint8_t *sram = calloc(1, len);
     CHECK(sram);
     uint64_t seed = 6;
-    struct isect_tri tris[2000];
+    static struct isect_tri tris[2000];
     for (uint32_t i = 0; i < n; i++) {
-        struct isect_tri t;
+        struct isect_tri t = {0};
         gen_tri(&seed, &t, i);
         t.scale = 1; /* a scene of similar triangles, clustered so rays hit several */
         for (int k = 0; k < 3; k++) {
@@ -890,7 +891,7 @@ static void check_decodes(const struct mesh *m, const struct scene_image *img)
     for (uint32_t t = 0; t < m->ntris; t++) {
         struct tm3_tri_rec rec;
         struct tm3_tri tr;
-        struct isect_tri it;
+        struct isect_tri it = {0};
         double v[3][3], x[3][3];
         tm3_words_load(img->sram + tm3_tri_addr(t), rec.w, 3);
         CHECK(tm3_tri_unpack(&rec, &tr) == 0);
