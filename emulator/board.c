@@ -181,6 +181,7 @@ static uint32_t run_start(struct board *b)
     fabric_run_prepare(b->fabric, participants, b->cycle);
     b->running = 1;
     b->run_aborted = 0;
+    b->run_fault = 0;
     b->run_start = b->cycle;
     b->run_last = TM3_NEVER;
     b->run_status = TM3_RUN_STATUS_RUNNING;
@@ -213,7 +214,8 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
             fprintf(stderr, "tm3emu: chip %u stopped with an error: %s%s%s\n", i, tm3_status_name(m->status),
                     m->text[0] ? ": " : "", m->text);
             err_record(b, TM3_ERR_CHIP, m->status | (i + 1) << 16);
-            irq_raise(b, TM3_IRQ_CHIP_FAULT);
+            fabric_abort(b->fabric); /* the others stop too; the fault is raised when they have */
+            b->run_fault = 1;
         } else {
             c->state = TM3_CHIP_READY;
         }
@@ -229,7 +231,8 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
     b->cycle = b->run_start + cycles;
     b->run_status = b->run_aborted ? TM3_RUN_STATUS_ABORTED : TM3_RUN_STATUS_DONE;
     board_log(b, "run %s after %llu cycles", b->run_aborted ? "aborted" : "done", (unsigned long long)cycles);
-    irq_raise(b, TM3_IRQ_RUN_DONE);
+    irq_raise(b, TM3_IRQ_RUN_DONE | (b->run_fault ? TM3_IRQ_CHIP_FAULT : 0));
+    b->run_fault = 0;
 }
 
 /* A chip's control socket is readable: a run report, or its end (the chip died). */

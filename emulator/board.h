@@ -63,6 +63,7 @@ struct board {
     int running;
     uint64_t run_start, run_last;
     int run_aborted;
+    int run_fault;           /* a role stopped with an error: CHIP_FAULT at the run's end */
     int quit;
 };
 

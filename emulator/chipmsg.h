@@ -8,6 +8,20 @@
  *     words 2..10: three ray records (tm3_ray_rec), unused ones zero
  *   ISECT_RES  (isect unit -> requester), 7 words = 448 bits:
  *     word 0: tag (32) | nrays (32)          words 1..6: three hit records (tm3_hit_rec)
+ *   BOX_REQ    (hierarchy unit -> isect unit): the layout of ISECT_REQ; the records
+ *     first .. first+count-1 are the 6 quads of each of count/6 bounding objects
+ *   BOX_RES    (isect unit -> hierarchy unit), 1 + ceil(3*children/2) words:
+ *     word 0: tag (32) | nrays (8) | children (8) | reserved (16)
+ *     then per child c, per ray r, entry 3c+r as 32 bits, two per word (low first):
+ *     bit 31 hit, bits 0..30 entry distance t (Q15.16, units of |d|; 0 when the ray
+ *     starts inside the box: an odd number of its quads is hit)
+ *   SHADE      (jig -> shader, our extension), 7 words = 448 bits, one per result group:
+ *     word 0: x (16) | y (16) | nrays (8, 1..3) | reserved (24, 0)
+ *             image coordinates of the group's first ray; the others follow it in
+ *             the tile's row-major order (wrapping to the tile's next row)
+ *     words 1..6: three hit records (tm3_hit_rec), unused ones zero
+ *     Same length as ISECT_RES, so on equal links the shader's input is never
+ *     denser than the jig's.
  */
 #ifndef TM3_CHIPMSG_H
 #define TM3_CHIPMSG_H
@@ -20,11 +34,15 @@
 enum chipmsg_kind {
     CHIPMSG_ISECT_REQ = 0x10,
     CHIPMSG_ISECT_RES = 0x11,
+    CHIPMSG_BOX_REQ = 0x12,
+    CHIPMSG_BOX_RES = 0x13,
+    CHIPMSG_SHADE = 0x20, /* jig -> shader: one result group (our extension) */
 };
 
 #define CHIPMSG_GROUP 3u /* rays per group: paper §4.2, three rays per triangle read */
 #define CHIPMSG_ISECT_REQ_WORDS (2u + CHIPMSG_GROUP * TM3_RAY_WORDS)
 #define CHIPMSG_ISECT_RES_WORDS (1u + CHIPMSG_GROUP * TM3_HIT_WORDS)
+#define CHIPMSG_SHADE_WORDS (1u + CHIPMSG_GROUP * TM3_HIT_WORDS)
 
 struct chipmsg_isect_req {
     uint32_t tag, nrays, first, count;
@@ -91,6 +109,93 @@ static inline int chipmsg_isect_res_unpack(const uint8_t *in, uint32_t bits, str
     s->tag = (uint32_t)w[0];
     s->nrays = (uint32_t)(w[0] >> 32);
     if (s->nrays < 1 || s->nrays > CHIPMSG_GROUP) return -1;
+    for (uint32_t i = 0; i < CHIPMSG_GROUP; i++) {
+        struct tm3_hit_rec r;
+        memcpy(r.w, &w[1 + i * TM3_HIT_WORDS], sizeof r.w);
+        tm3_hit_unpack(&r, &s->hit[i]);
+    }
+    return 0;
+}
+
+#define CHIPMSG_BOX_MAX 8u /* bounding objects per request: the hierarchy's fan-out */
+#define CHIPMSG_BOX_RES_MAX_WORDS (1u + (CHIPMSG_BOX_MAX * CHIPMSG_GROUP + 1) / 2)
+
+struct chipmsg_box_res {
+    uint32_t tag, nrays, children;
+    uint8_t hit[CHIPMSG_BOX_MAX][CHIPMSG_GROUP];
+    uint32_t t[CHIPMSG_BOX_MAX][CHIPMSG_GROUP]; /* entry distance, < 2^31 */
+};
+
+static inline uint32_t chipmsg_box_res_words(uint32_t children)
+{
+    return 1u + (children * CHIPMSG_GROUP + 1) / 2;
+}
+
+static inline uint32_t chipmsg_box_res_pack(const struct chipmsg_box_res *s, uint8_t *out)
+{
+    uint64_t w[CHIPMSG_BOX_RES_MAX_WORDS] = {0};
+    if (s->children < 1 || s->children > CHIPMSG_BOX_MAX) return 0;
+    w[0] = (uint64_t)s->tag | (uint64_t)(s->nrays & 0xff) << 32 | (uint64_t)(s->children & 0xff) << 40;
+    for (uint32_t c = 0; c < s->children; c++)
+        for (uint32_t r = 0; r < CHIPMSG_GROUP; r++) {
+            uint32_t e = (s->t[c][r] & 0x7fffffffu) | (uint32_t)(s->hit[c][r] ? 1u : 0u) << 31;
+            uint32_t k = c * CHIPMSG_GROUP + r;
+            w[1 + k / 2] |= (uint64_t)e << (32 * (k % 2));
+        }
+    uint32_t n = chipmsg_box_res_words(s->children);
+    tm3_words_store(out, w, n);
+    return n * 64u;
+}
+
+static inline int chipmsg_box_res_unpack(const uint8_t *in, uint32_t bits, struct chipmsg_box_res *s)
+{
+    if (bits < 64 || bits % 64 || bits / 64 > CHIPMSG_BOX_RES_MAX_WORDS) return -1;
+    uint64_t w[CHIPMSG_BOX_RES_MAX_WORDS] = {0};
+    tm3_words_load(in, w, bits / 64);
+    s->tag = (uint32_t)w[0];
+    s->nrays = (uint32_t)(w[0] >> 32) & 0xff;
+    s->children = (uint32_t)(w[0] >> 40) & 0xff;
+    if (s->nrays < 1 || s->nrays > CHIPMSG_GROUP || s->children < 1 || s->children > CHIPMSG_BOX_MAX ||
+        bits / 64 != chipmsg_box_res_words(s->children) || (w[0] >> 48))
+        return -1;
+    for (uint32_t c = 0; c < s->children; c++)
+        for (uint32_t r = 0; r < CHIPMSG_GROUP; r++) {
+            uint32_t k = c * CHIPMSG_GROUP + r;
+            uint32_t e = (uint32_t)(w[1 + k / 2] >> (32 * (k % 2)));
+            s->hit[c][r] = (uint8_t)(e >> 31);
+            s->t[c][r] = e & 0x7fffffffu;
+        }
+    return 0;
+}
+
+struct chipmsg_shade {
+    uint32_t x, y, nrays;
+    struct tm3_hit hit[CHIPMSG_GROUP];
+};
+
+static inline uint32_t chipmsg_shade_pack(const struct chipmsg_shade *s, uint8_t *out)
+{
+    uint64_t w[CHIPMSG_SHADE_WORDS] = {0};
+    w[0] = (uint64_t)(s->x & 0xffffu) | (uint64_t)(s->y & 0xffffu) << 16 | (uint64_t)(s->nrays & 0xffu) << 32;
+    for (uint32_t i = 0; i < s->nrays && i < CHIPMSG_GROUP; i++) {
+        struct tm3_hit_rec r;
+        tm3_hit_pack(&s->hit[i], &r);
+        memcpy(&w[1 + i * TM3_HIT_WORDS], r.w, sizeof r.w);
+    }
+    tm3_words_store(out, w, CHIPMSG_SHADE_WORDS);
+    return CHIPMSG_SHADE_WORDS * 64u;
+}
+
+/* Unpack; returns 0, or -1 if the message is malformed. */
+static inline int chipmsg_shade_unpack(const uint8_t *in, uint32_t bits, struct chipmsg_shade *s)
+{
+    if (bits != CHIPMSG_SHADE_WORDS * 64u) return -1;
+    uint64_t w[CHIPMSG_SHADE_WORDS];
+    tm3_words_load(in, w, CHIPMSG_SHADE_WORDS);
+    s->x = (uint32_t)(w[0] & 0xffffu);
+    s->y = (uint32_t)((w[0] >> 16) & 0xffffu);
+    s->nrays = (uint32_t)((w[0] >> 32) & 0xffu);
+    if (s->nrays < 1 || s->nrays > CHIPMSG_GROUP || (w[0] >> 40)) return -1;
     for (uint32_t i = 0; i < CHIPMSG_GROUP; i++) {
         struct tm3_hit_rec r;
         memcpy(r.w, &w[1 + i * TM3_HIT_WORDS], sizeof r.w);

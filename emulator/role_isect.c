@@ -17,6 +17,14 @@
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
  * (isect_fixed_ref) and takes the cycle count from the formula.  Both give the
  * same bits and cycles (tested).
+ *
+ * Bounding objects (BOX_REQ, paper §2.2): the same datapath tests the six quads of
+ * each box; the wrapper logic around it reports per box and ray whether any quad
+ * was hit and the entry distance - the smallest t among hit quads, or 0 when an
+ * odd number of quads is hit (the ray starts inside).  Box tests take the same
+ * cycles as triangle tests; their arithmetic always runs as one call per test
+ * (isect_fixed_ref, bit-exact with the pipeline) since the pipeline model keeps
+ * only the nearest hit.
  */
 #include <stdio.h>
 #include <string.h>
@@ -24,6 +32,7 @@
 #include "chip.h"
 #include "chipmsg.h"
 #include "isect.h"
+#include "tm3_hier.h"
 #include "tm3_render.h"
 
 #define ISECT_QUEUE 16u /* requests that may wait: more than any requester's credits */
@@ -31,19 +40,24 @@
 struct isect_job {
     uint64_t arrive;
     unsigned from; /* requesting chip */
+    uint16_t kind; /* CHIPMSG_ISECT_REQ or CHIPMSG_BOX_REQ */
     struct chipmsg_isect_req req;
 };
 
 struct isect_done {
     uint64_t at;   /* cycle the result goes on the link */
     unsigned to;
+    uint16_t kind; /* CHIPMSG_ISECT_RES or CHIPMSG_BOX_RES */
     struct chipmsg_isect_res res;
+    struct chipmsg_box_res box;
 };
 
 struct isect_state {
     uint32_t fidelity;
+    uint32_t stats_addr;                  /* counter block, 0: none */
     struct isect_widths widths;
-    uint32_t tri_count;
+    uint32_t tri_count, rec_count;        /* triangle records, all records */
+    uint64_t counters[TM3_IS_COUNT];
     uint64_t mc_free;                     /* first cycle the memory controller is free */
     struct isect_job queue[ISECT_QUEUE];  /* FIFO of waiting requests */
     unsigned q_head, q_len;
@@ -59,6 +73,11 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
     if (s->fidelity != TM3_FIDELITY_CYCLE && s->fidelity != TM3_FIDELITY_FAST) {
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: FIDELITY must be 0 (cycle) or 1 (fast), not %u",
                  c->index, s->fidelity);
+        return TM3_E_ROLE;
+    }
+    s->stats_addr = p[TM3_ISECT_STATS];
+    if ((s->stats_addr & 7) || !sram_range_ok(&c->sram, s->stats_addr, TM3_IS_COUNT * 8)) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: STATS must be 8-aligned and inside SRAM", c->index);
         return TM3_E_ROLE;
     }
     s->widths = isect_widths_default();
@@ -77,6 +96,15 @@ static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
         return TM3_E_ROLE;
     }
     s->tri_count = h.tri_count;
+    s->rec_count = h.tri_count + h.quad_count;
+    uint64_t recs_end = (uint64_t)h.tri_base + (uint64_t)s->rec_count * TM3_TRI_BYTES;
+    if (s->stats_addr && s->stats_addr < recs_end) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: the counter block at 0x%x overlaps the scene",
+                 c->index, s->stats_addr);
+        return TM3_E_ROLE;
+    }
+    memset(s->counters, 0, sizeof s->counters);
+    s->counters[TM3_IS_FIRST_CYCLE] = TM3_NEVER;
     s->mc_free = start;
     s->q_head = s->q_len = s->d_head = s->d_len = 0;
     memset(&s->stats, 0, sizeof s->stats);
@@ -119,6 +147,45 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
     return 0;
 }
 
+/* Box request: per bounding object and ray, hit and entry distance. */
+static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
+                               struct chipmsg_box_res *res)
+{
+    struct isect_ray rays[ISECT_RAYS_PER_TRI];
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_ray_from_scene(&q->ray[i < q->nrays ? i : 0], &rays[i]);
+    memset(res, 0, sizeof *res);
+    res->tag = q->tag;
+    res->nrays = q->nrays;
+    res->children = q->count / TM3_HIER_BOX_QUADS;
+    for (uint32_t b = 0; b < res->children; b++) {
+        unsigned hits[ISECT_RAYS_PER_TRI] = {0};
+        uint32_t tmin[ISECT_RAYS_PER_TRI] = {UINT32_MAX, UINT32_MAX, UINT32_MAX};
+        for (uint32_t k = 0; k < TM3_HIER_BOX_QUADS; k++) {
+            uint32_t id = q->first + b * TM3_HIER_BOX_QUADS + k;
+            struct tm3_tri_rec rec;
+            struct tm3_tri t;
+            struct isect_tri tri;
+            tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
+            if (tm3_tri_unpack(&rec, &t) != 0 || !t.quad) return -1;
+            isect_tri_from_scene(&t, id, &tri);
+            for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
+                struct isect_result out;
+                isect_fixed_ref(&s->widths, &tri, &rays[r], &out);
+                isect_stats_add(&s->stats, &out);
+                if (out.hit) {
+                    hits[r]++;
+                    if (out.t < tmin[r]) tmin[r] = out.t;
+                }
+            }
+        }
+        for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
+            res->hit[b][r] = hits[r] > 0;
+            res->t[b][r] = hits[r] == 0 ? 0 : (hits[r] % 2 ? 0 : tmin[r]);
+        }
+    }
+    return 0;
+}
+
 /* Start every waiting request whose start cycle falls before `end`. */
 static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t end)
 {
@@ -128,21 +195,33 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
         if (start >= end) return 0;
         if (s->d_len == ISECT_QUEUE) break;
         const struct chipmsg_isect_req *q = &j->req;
-        if ((uint64_t)q->first + q->count > s->tri_count) {
+        int box = j->kind == CHIPMSG_BOX_REQ;
+        uint32_t limit = box ? s->rec_count : s->tri_count;
+        if ((uint64_t)q->first + q->count > limit ||
+            (box && (q->count == 0 || q->count % TM3_HIER_BOX_QUADS || q->count / TM3_HIER_BOX_QUADS > CHIPMSG_BOX_MAX))) {
             snprintf(c->errmsg, sizeof c->errmsg,
-                     "isect on chip %u: request for records %u..%llu, the scene has %u", c->index, q->first,
-                     (unsigned long long)q->first + q->count - 1, s->tri_count);
+                     "isect on chip %u: %s request for records %u..%llu, the scene has %u%s", c->index,
+                     box ? "box" : "triangle", q->first, (unsigned long long)q->first + q->count - 1, limit,
+                     box ? " (and boxes come as 6 quads each, at most 8 boxes)" : "");
             return TM3_E_ROLE;
         }
         struct isect_done *d = &s->done[(s->d_head + s->d_len) % ISECT_QUEUE];
-        uint64_t cycles;
-        if (isect_compute(c, s, q, &d->res, &cycles) != 0) {
-            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a triangle record",
-                     c->index, q->first, q->first + q->count - 1);
+        uint64_t cycles = q->count ? ISECT_GROUP_CYCLES(q->count) : 0;
+        int bad = box ? isect_compute_boxes(c, s, q, &d->box) : isect_compute(c, s, q, &d->res, &cycles);
+        if (bad) {
+            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a %s record",
+                     c->index, q->first, q->first + q->count - 1, box ? "quad" : "triangle");
             return TM3_E_ROLE;
         }
+        d->kind = box ? CHIPMSG_BOX_RES : CHIPMSG_ISECT_RES;
         d->at = start + cycles;
         d->to = j->from;
+        s->counters[TM3_IS_REQUESTS]++;
+        s->counters[TM3_IS_RECORDS] += q->count;
+        s->counters[TM3_IS_TESTS] += (uint64_t)q->count * ISECT_RAYS_PER_TRI;
+        s->counters[TM3_IS_BUSY_CYCLES] += (uint64_t)q->count * ISECT_RAYS_PER_TRI;
+        if (s->counters[TM3_IS_FIRST_CYCLE] == TM3_NEVER) s->counters[TM3_IS_FIRST_CYCLE] = start;
+        if (q->count) s->counters[TM3_IS_LAST_CYCLE] = d->at - 1;
         s->d_len++;
         s->mc_free = start + (q->count ? (uint64_t)ISECT_TRI_READ_CYCLES * (q->count + 1) : 1);
         chip_active(c, start);
@@ -158,9 +237,10 @@ static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_
     struct isect_state *s = state;
     struct link_msg m;
     while (chip_recv(c, end, &m)) {
-        if (m.kind != CHIPMSG_ISECT_REQ || s->q_len == ISECT_QUEUE) {
+        int known = m.kind == CHIPMSG_ISECT_REQ || m.kind == CHIPMSG_BOX_REQ;
+        if (!known || s->q_len == ISECT_QUEUE) {
             snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s from chip %u at cycle %llu", c->index,
-                     m.kind != CHIPMSG_ISECT_REQ ? "unexpected message" : "request queue overflow", m.src,
+                     !known ? "unexpected message" : "request queue overflow", m.src,
                      (unsigned long long)m.arrive_cycle);
             return TM3_E_ROLE;
         }
@@ -171,6 +251,7 @@ static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_
         }
         j->arrive = m.arrive_cycle;
         j->from = m.src;
+        j->kind = m.kind;
         s->q_len++;
         chip_active(c, m.arrive_cycle);
     }
@@ -180,9 +261,10 @@ static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_
         if (rc) return rc;
         if (!s->d_len || s->done[s->d_head].at >= end) break;
         struct isect_done *d = &s->done[s->d_head];
-        uint8_t buf[CHIPMSG_ISECT_RES_WORDS * 8];
-        uint32_t bits = chipmsg_isect_res_pack(&d->res, buf);
-        rc = chip_send(c, d->to, d->at, CHIPMSG_ISECT_RES, buf, bits, NULL);
+        uint8_t buf[LINK_PAYLOAD_BYTES];
+        uint32_t bits = d->kind == CHIPMSG_BOX_RES ? chipmsg_box_res_pack(&d->box, buf)
+                                                   : chipmsg_isect_res_pack(&d->res, buf);
+        rc = chip_send(c, d->to, d->at, d->kind, buf, bits, NULL);
         if (rc) return rc;
         chip_active(c, d->at);
         s->d_head = (s->d_head + 1) % ISECT_QUEUE;
@@ -207,6 +289,7 @@ static uint64_t isect_next(struct chip_ctx *c, void *state)
 static int isect_end(struct chip_ctx *c, void *state)
 {
     struct isect_state *s = state;
+    if (s->stats_addr) tm3_words_store(c->sram.base + s->stats_addr, s->counters, TM3_IS_COUNT);
     if (s->stats.overflowed) {
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %llu of %llu tests overflowed a register",
                  c->index, (unsigned long long)s->stats.overflowed, (unsigned long long)s->stats.tests);
