@@ -56,6 +56,15 @@ TEST_ENTRY(tool_selftest, 40)
 TEST_ENTRY(tool_bad_usage, 20)
 TEST_ENTRY(tool_driver_fake_board, 10)
 
+/* image writer over OpenImageIO (tests/test_image.c) */
+/* IMAGE-TESTS */
+TEST_ENTRY(image_png_roundtrip, 30)
+TEST_ENTRY(image_tiff_roundtrip, 30)
+TEST_ENTRY(image_exr_channels, 30)
+TEST_ENTRY(image_unknown_extension, 10)
+TEST_ENTRY(image_unwritable_path, 10)
+TEST_ENTRY(image_bad_dimensions, 10)
+
 /* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
 /* SCENE-TESTS */
 TEST_ENTRY(scenes_table, 10)
@@ -67,3 +76,14 @@ TEST_ENTRY(scenes_camera, 30)
 TEST_ENTRY(scenes_unknown_name, 10)
 TEST_ENTRY(scenes_obj_roundtrip, 30)
 TEST_ENTRY(scenes_compile, 60)
+
+/* double-precision reference tracer (tests/test_reftrace.c) */
+/* REFTRACE-TESTS */
+TEST_ENTRY(reftrace_matches_brute_random, 60)
+TEST_ENTRY(reftrace_matches_brute_scenes, 120)
+TEST_ENTRY(reftrace_view_matches_render_reference, 60)
+TEST_ENTRY(reftrace_shared_edge_tie, 10)
+TEST_ENTRY(reftrace_shared_vertex_tie, 10)
+TEST_ENTRY(reftrace_refuses_bad_mesh, 10)
+TEST_ENTRY(reftrace_refuses_bad_view, 10)
+TEST_ENTRY(reftrace_mismatch_fraction, 10)

@@ -1,0 +1,68 @@
+/*
+ * reftrace.h - the independent double-precision reference tracer: a bounding
+ * volume hierarchy over a float mesh, built and traversed in double, that returns
+ * for every ray exactly the triangle brute force over all triangles with
+ * isect_ref_double would return (same triangle test, same tie rule), fast enough
+ * to trace whole paper scenes (51,200 triangles at 512x512) so every render can
+ * report mismatch_vs_reference.  Also the pixel-centre eye ray of a render_view,
+ * built exactly as render_reference_double builds it.  docs/reference.md states
+ * the hit and tie rules, the conservative box test and measured speed.
+ */
+#ifndef REFTRACE_H
+#define REFTRACE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "mesh.h"
+#include "render.h"
+
+#define REFTRACE_MISS UINT32_MAX
+
+/* Status codes (0 = success); messages go to the caller's err buffer. */
+enum reftrace_status {
+    REFTRACE_OK = 0,
+    REFTRACE_E_ARG,   /* NULL argument, empty mesh, bad view */
+    REFTRACE_E_VALUE, /* a vertex is NaN or infinite, or an index is out of range */
+    REFTRACE_E_NOMEM,
+};
+
+struct reftrace; /* a BVH over a float mesh, in double (opaque, immutable after build) */
+
+/* Build the hierarchy over m (copied: m may be freed afterwards).  Refuses an
+ * empty mesh, non-finite vertices and out-of-range indices with a message. */
+int reftrace_build(const struct mesh *m, struct reftrace **out, char *err, size_t errlen);
+void reftrace_free(struct reftrace *r);
+/* Triangles and BVH nodes in r (for docs and tests). */
+uint32_t reftrace_triangles(const struct reftrace *r);
+uint32_t reftrace_nodes(const struct reftrace *r);
+/* Ill-conditioned triangles kept outside the hierarchy and tested for every ray. */
+uint32_t reftrace_always_tested(const struct reftrace *r);
+
+/* Nearest hit along o + t d (t > 0) by isect_ref_double's rule (two-sided,
+ * inclusive edges, no epsilon); among hits of equal t the lowest triangle id wins.
+ * Returns the triangle id or REFTRACE_MISS; *t, *u, *v (each optional) get the
+ * hit's values (t in units of |d|), or INFINITY, 0, 0 on a miss. */
+uint32_t reftrace_ray(const struct reftrace *r, const double o[3], const double d[3], double *t, double *u,
+                      double *v);
+
+/* The eye ray through the centre of pixel (x, y) of view, bit for bit the ray
+ * render_reference_double uses (o = eye, d = unnormalised).  0, or -1 when the
+ * camera has no basis (eye == look_at, or up parallel to the view direction). */
+int reftrace_view_ray(const struct render_view *view, uint32_t x, uint32_t y, double o[3], double d[3]);
+
+/* Trace every pixel of view: ids gets width*height triangle ids, row-major
+ * (REFTRACE_MISS for a miss); t_out (NULL or width*height) the distances.
+ * 0, or a REFTRACE_E_* with a message for a bad view. */
+int reftrace_view(const struct reftrace *r, const struct render_view *view, uint32_t *ids, char *err,
+                  size_t errlen);
+int reftrace_view_t(const struct reftrace *r, const struct render_view *view, uint32_t *ids, double *t_out,
+                    char *err, size_t errlen);
+
+/* mismatch_vs_reference: the fraction of the n pixels whose board result (a
+ * miss when hit == 0, else tri_id) differs from the reference id; 0 when n == 0. */
+double reftrace_mismatch(const uint32_t *ref_ids, const struct tm3_hit *hits, size_t n);
+
+const char *reftrace_status_name(int status);
+
+#endif /* REFTRACE_H */
