@@ -18,13 +18,15 @@
  * outstanding, so while one waits for its results the other's request is served:
  * the ownership token passes (counted).
  *
- * Group rules (docs/hierarchy.md "Traversal rules"): a ray takes part in a node
- * test if it is not finished and hit the node's box (exact rule: and its entry
- * distance is nearer than its current hit); a box is intersected by the group if
- * any taking-part ray hit it; its sort key is the smallest entry distance among
- * those rays (ties: lower node id).  Paper rule: a ray that hits a triangle in a
- * leaf is finished.  Exact rule: a ray is finished when no queued node is nearer
- * for it than its hit; queued nodes no ray takes part in are dropped.
+ * Group rules (docs/hierarchy.md "Traversal rules"; hier_trace_ref in
+ * hostdrv/hier_build.c is the same rule in software): a child box is queued if any
+ * ray that took part in its parent's test hit it; its sort key is the smallest
+ * entry distance among those rays (ties: lower node id).  A ray takes part in a
+ * popped node's test if it is not finished and hit the node's box (exact rule:
+ * and its current hit is not strictly nearer than its entry).  Paper rule: a ray
+ * that hits a triangle in a leaf is finished.  Exact rule: a ray with a hit is
+ * finished when no queued entry is strictly nearer for it; popped entries no ray
+ * takes part in are dropped (one list-handler cycle each).
  *
  * Timing (transaction-timed): reading a node record 2 cycles, a list-handler
  * query 1 cycle, the depth sorter 1 cycle per intersected child, answering the
@@ -147,12 +149,27 @@ static int read_node(struct chip_ctx *c, struct hier_state *s, uint32_t id, stru
     return 0;
 }
 
-/* Does ray r take part in testing an entry with these per-ray results? */
+/* Does ray r take part in testing a popped entry with these per-ray results?
+ * Exact rule: not when its hit is already strictly nearer than its entry. */
 static int takes_part(const struct hier_state *s, const struct hier_ctrl *k, unsigned r, int hit, uint32_t entry)
 {
     if (r >= k->g.req.nrays || k->finished[r] || !hit) return 0;
-    if (s->traversal == TM3_TRAVERSAL_EXACT && k->hit[r].hit && entry >= k->hit[r].t) return 0;
+    if (s->traversal == TM3_TRAVERSAL_EXACT && k->hit[r].hit && k->hit[r].t < entry) return 0;
     return 1;
+}
+
+/* Exact rule: a ray with a hit is finished when no queued entry it hit is strictly
+ * nearer for it than that hit (a comparator per queue slot; no cycle of its own). */
+static void finish_rays_exact(struct hier_ctrl *k)
+{
+    for (unsigned r = 0; r < k->g.req.nrays; r++) {
+        if (k->finished[r] || !k->hit[r].hit) continue;
+        int nearer = 0;
+        for (unsigned l = 1; l <= TM3_HIER_LEVELS && !nearer; l++)
+            for (unsigned i = 0; i < k->q[l].n && !nearer; i++)
+                nearer = k->q[l].e[i].hit[r] && k->q[l].e[i].entry[r] < k->hit[r].t;
+        if (!nearer) k->finished[r] = 1;
+    }
 }
 
 /* Prepare the test of node `id` (its children's boxes, or its triangles) to be
@@ -163,7 +180,6 @@ static int visit(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *k, 
     int rc = read_node(c, s, id, &n);
     if (rc) return rc;
     k->pend_node = id;
-    k->g.req.tag = (uint32_t)(k - s->ctrl); /* results come back to this controller */
     if (n.kind == TM3_NODE_LEAF) {
         k->pend_kind = CHIPMSG_ISECT_REQ;
         k->g.req.first = n.first_tri;
@@ -185,6 +201,7 @@ static int next_node(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl 
 {
     for (;;) {
         t += HIER_POP_CYCLES;
+        if (s->traversal == TM3_TRAVERSAL_EXACT) finish_rays_exact(k);
         int all_done = 1;
         for (unsigned r = 0; r < k->g.req.nrays; r++) all_done &= k->finished[r];
         int level = TM3_HIER_LEVELS;
@@ -238,11 +255,9 @@ static int on_boxes(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *
         for (unsigned r = 0; r < CHIPMSG_GROUP; r++) {
             e.hit[r] = (uint8_t)(k->part[r] && b->hit[ch][r]);
             e.entry[r] = b->t[ch][r];
-            if (e.hit[r] && takes_part(s, k, r, 1, e.entry[r])) {
+            if (e.hit[r]) {
                 any = 1;
                 if (e.entry[r] < e.key) e.key = e.entry[r];
-            } else {
-                e.hit[r] = 0;
             }
         }
         if (!any) continue;

@@ -23,6 +23,24 @@ struct scene_opts scene_opts_default(void)
     return o;
 }
 
+double scene_fill_to_include(const struct mesh *m, const double (*pts)[3], unsigned n, double fill)
+{
+    double lo[3], hi[3], c[3], extent = 0, far = 0;
+    mesh_bounds(m, lo, hi);
+    for (int k = 0; k < 3; k++) {
+        c[k] = 0.5 * (lo[k] + hi[k]);
+        if (hi[k] - lo[k] > extent) extent = hi[k] - lo[k];
+    }
+    for (unsigned i = 0; i < n; i++)
+        for (int k = 0; k < 3; k++)
+            if (fabs(pts[i][k] - c[k]) > far) far = fabs(pts[i][k] - c[k]);
+    if (!(extent > 0) || !isfinite(extent) || !(far > 0) || !isfinite(far)) return fill;
+    /* world offset of the farthest point = far * fill * SCENE_MAX_EDGE / extent */
+    double room = SCENE_WORLD_CENTER * (1.0 - 1.0 / 64.0);
+    double most = room * extent / (far * SCENE_MAX_EDGE);
+    return most < fill ? most : fill;
+}
+
 const char *scene_status_name(int s)
 {
     static const char *const names[] = {

@@ -71,6 +71,11 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts, struct sc
 void scene_image_free(struct scene_image *img);
 const char *scene_status_name(int status);
 
+/* The largest fill <= `fill` that keeps the n scene-space points (eye points)
+ * inside the world cube with 1/64 of its half-size to spare: a camera far from a
+ * small scene costs the scene quantisation steps.  `fill` when n == 0 or the mesh
+ * has no extent. */
+double scene_fill_to_include(const struct mesh *m, const double (*pts)[3], unsigned n, double fill);
 /* A scene-space point in world units (unrounded). */
 void scene_to_world(const struct scene_world *w, const double p[3], double out[3]);
 /* A scene-space point on the world grid; -1 if it falls outside the world cube. */
