@@ -13,8 +13,8 @@
  * node is the nearest entry of the deepest non-empty queue (Fig. 6).
  * Depth sorter (§4.3.3): each intersected child is inserted into the sorted list
  * in one cycle.
- * Sharing (§4.3.2): up to two controller + list-handler sets work on independent
- * groups and share the one intersection pipeline; each has at most one request
+ * Sharing (§4.3.2): two controller + list-handler sets (up to six for the enhanced
+ * profile) work on independent groups and share the intersection pipeline; each has at most one request
  * outstanding, so while one waits for its results the other's request is served:
  * the ownership token passes (counted).
  *
@@ -39,7 +39,7 @@
 #include "chipmsg.h"
 #include "tm3_hier.h"
 
-#define HIER_MAX_CTRL 2u
+#define HIER_MAX_CTRL 6u /* the prototype has 2; the enhanced profile (paper §6, Fig. 10) 3 per pipe */
 #define HIER_GROUP_QUEUE 16u
 #define HIER_NODE_READ_CYCLES 2u
 #define HIER_POP_CYCLES 1u
@@ -105,7 +105,7 @@ static int hier_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NU
     s->stats_addr = p[TM3_HIER_P_STATS];
     const char *why = NULL;
     if (s->traversal > TM3_TRAVERSAL_EXACT) why = "TRAVERSAL must be 0 (paper) or 1 (exact)";
-    else if (s->nctrl < 1 || s->nctrl > HIER_MAX_CTRL) why = "CONTROLLERS must be 1 or 2";
+    else if (s->nctrl < 1 || s->nctrl > HIER_MAX_CTRL) why = "CONTROLLERS must be 1 to 6";
     else if (s->isect_chip >= TM3_NUM_CHIPS || s->isect_chip == c->index) why = "ISECT must be another chip";
     else if ((s->stats_addr & 7) || !sram_range_ok(&c->sram, s->stats_addr, TM3_HS_COUNT * 8))
         why = "STATS must be 8-aligned and inside SRAM";

@@ -8,7 +8,7 @@
  * Timing: a request starts when it has arrived and the memory controller is free;
  * the controller reads one record per 3 cycles while the datapath tests the
  * previous record against the 3 rays, one test per cycle; the result leaves the
- * divider ISECT_GROUP_CYCLES(n) cycles after the start and goes on the link in
+ * divider ISECT_GROUP_CYCLES(n) cycles after the start (isect_request_cycles) and goes on the link in
  * the next cycle.  The memory controller is free for the next request 3(n+1)
  * cycles after the start, so a second requester's work overlaps the first one's
  * pipeline drain - the sharing the paper's two controllers exploit (§4.3.2).
@@ -17,6 +17,13 @@
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
  * (isect_fixed_ref) and takes the cycle count from the formula.  Both give the
  * same bits and cycles (tested).
+ *
+ * Profiles (PIPES, READ_CYCLES; paper §6): the enhanced system has two memory banks,
+ * each feeding its own set of three datapaths one record per cycle.  A request
+ * then goes to the pipe whose memory controller is free first (lower pipe on a
+ * tie), takes READ_CYCLES per record, and results may overtake each other across
+ * pipes; they leave in completion order.  Only the prototype profile (1 pipe, 3
+ * cycles per read) has a cycle-stepped model; the enhanced one runs fast.
  *
  * Bounding objects (BOX_REQ, paper §2.2): the same datapath tests the six quads of
  * each box; the wrapper logic around it reports per box and ray whether any quad
@@ -36,6 +43,7 @@
 #include "tm3_render.h"
 
 #define ISECT_QUEUE 16u /* requests that may wait: more than any requester's credits */
+#define ISECT_MAX_PIPES 2u
 
 struct isect_job {
     uint64_t arrive;
@@ -58,7 +66,8 @@ struct isect_state {
     struct isect_widths widths;
     uint32_t tri_count, rec_count;        /* triangle records, all records */
     uint64_t counters[TM3_IS_COUNT];
-    uint64_t mc_free;                     /* first cycle the memory controller is free */
+    uint32_t pipes, read_cycles;          /* profile */
+    uint64_t mc_free[ISECT_MAX_PIPES];    /* first cycle each pipe's memory controller is free */
     struct isect_job queue[ISECT_QUEUE];  /* FIFO of waiting requests */
     unsigned q_head, q_len;
     struct isect_done done[ISECT_QUEUE];  /* computed results, in completion order */
@@ -80,8 +89,34 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: STATS must be 8-aligned and inside SRAM", c->index);
         return TM3_E_ROLE;
     }
+    s->pipes = p[TM3_ISECT_PIPES] ? p[TM3_ISECT_PIPES] : 1;
+    s->read_cycles = p[TM3_ISECT_READ_CYCLES] ? p[TM3_ISECT_READ_CYCLES] : ISECT_TRI_READ_CYCLES;
+    const char *why = NULL;
+    if (s->pipes > ISECT_MAX_PIPES) why = "PIPES must be 1 or 2";
+    else if (s->read_cycles != 1 && s->read_cycles != ISECT_TRI_READ_CYCLES) why = "READ_CYCLES must be 1 or 3";
+    else if (s->fidelity == TM3_FIDELITY_CYCLE && (s->pipes != 1 || s->read_cycles != ISECT_TRI_READ_CYCLES))
+        why = "the cycle-stepped model is the prototype's (1 pipe, 3 cycles per read); use FIDELITY 1 (fast)";
+    if (why) {
+        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s", c->index, why);
+        return TM3_E_ROLE;
+    }
     s->widths = isect_widths_default();
     return 0;
+}
+
+/* Cycles from a request's start to its result: reads, then the pipeline drain. */
+static uint64_t isect_request_cycles(const struct isect_state *s, uint32_t n)
+{
+    return n ? (uint64_t)s->read_cycles * ((uint64_t)n + 1) + ISECT_LATENCY - 1 : 0;
+}
+
+/* The pipe whose memory controller is free first (lower index on a tie). */
+static unsigned isect_free_pipe(const struct isect_state *s)
+{
+    unsigned best = 0;
+    for (unsigned p = 1; p < s->pipes; p++)
+        if (s->mc_free[p] < s->mc_free[best]) best = p;
+    return best;
 }
 
 /* The scene header must be valid when a run starts (the host loads it by DMA). */
@@ -105,7 +140,7 @@ static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
     }
     memset(s->counters, 0, sizeof s->counters);
     s->counters[TM3_IS_FIRST_CYCLE] = TM3_NEVER;
-    s->mc_free = start;
+    for (unsigned p = 0; p < ISECT_MAX_PIPES; p++) s->mc_free[p] = start;
     s->q_head = s->q_len = s->d_head = s->d_len = 0;
     memset(&s->stats, 0, sizeof s->stats);
     return 0;
@@ -139,7 +174,7 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
                 isect_stats_add(&s->stats, &r);
             }
         }
-        *cycles = q->count ? ISECT_GROUP_CYCLES(q->count) : 0;
+        *cycles = isect_request_cycles(s, q->count);
     }
     res->tag = q->tag;
     res->nrays = q->nrays;
@@ -191,7 +226,8 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
 {
     while (s->q_len) {
         struct isect_job *j = &s->queue[s->q_head];
-        uint64_t start = j->arrive > s->mc_free ? j->arrive : s->mc_free;
+        unsigned pipe = isect_free_pipe(s);
+        uint64_t start = j->arrive > s->mc_free[pipe] ? j->arrive : s->mc_free[pipe];
         if (start >= end) return 0;
         if (s->d_len == ISECT_QUEUE) break;
         const struct chipmsg_isect_req *q = &j->req;
@@ -206,7 +242,7 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
             return TM3_E_ROLE;
         }
         struct isect_done *d = &s->done[(s->d_head + s->d_len) % ISECT_QUEUE];
-        uint64_t cycles = q->count ? ISECT_GROUP_CYCLES(q->count) : 0;
+        uint64_t cycles = isect_request_cycles(s, q->count);
         int bad = box ? isect_compute_boxes(c, s, q, &d->box) : isect_compute(c, s, q, &d->res, &cycles);
         if (bad) {
             snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a %s record",
@@ -216,14 +252,25 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
         d->kind = box ? CHIPMSG_BOX_RES : CHIPMSG_ISECT_RES;
         d->at = start + cycles;
         d->to = j->from;
+        /* keep the done list in completion order: a short request on the other pipe
+         * may finish before a long one (equal cycles: the earlier request first) */
+        for (unsigned i = s->d_len; i > 0; i--) {
+            struct isect_done *prev = &s->done[(s->d_head + i - 1) % ISECT_QUEUE];
+            struct isect_done *cur = &s->done[(s->d_head + i) % ISECT_QUEUE];
+            if (prev->at <= cur->at) break;
+            struct isect_done tmp = *prev;
+            *prev = *cur;
+            *cur = tmp;
+        }
         s->counters[TM3_IS_REQUESTS]++;
         s->counters[TM3_IS_RECORDS] += q->count;
         s->counters[TM3_IS_TESTS] += (uint64_t)q->count * ISECT_RAYS_PER_TRI;
-        s->counters[TM3_IS_BUSY_CYCLES] += (uint64_t)q->count * ISECT_RAYS_PER_TRI;
+        s->counters[TM3_IS_BUSY_CYCLES] += (uint64_t)q->count * s->read_cycles;
         if (s->counters[TM3_IS_FIRST_CYCLE] == TM3_NEVER) s->counters[TM3_IS_FIRST_CYCLE] = start;
-        if (q->count) s->counters[TM3_IS_LAST_CYCLE] = d->at - 1;
+        if (q->count && start + cycles - 1 > s->counters[TM3_IS_LAST_CYCLE])
+            s->counters[TM3_IS_LAST_CYCLE] = start + cycles - 1;
         s->d_len++;
-        s->mc_free = start + (q->count ? (uint64_t)ISECT_TRI_READ_CYCLES * (q->count + 1) : 1);
+        s->mc_free[pipe] = start + (q->count ? (uint64_t)s->read_cycles * (q->count + 1) : 1);
         chip_active(c, start);
         s->q_head = (s->q_head + 1) % ISECT_QUEUE;
         s->q_len--;
@@ -280,7 +327,7 @@ static uint64_t isect_next(struct chip_ctx *c, void *state)
     uint64_t next = TM3_NEVER;
     if (s->d_len) next = s->done[s->d_head].at;
     if (s->q_len) {
-        uint64_t a = s->queue[s->q_head].arrive, st = a > s->mc_free ? a : s->mc_free;
+        uint64_t a = s->queue[s->q_head].arrive, f = s->mc_free[isect_free_pipe(s)], st = a > f ? a : f;
         if (st < next) next = st;
     }
     return next;
@@ -289,6 +336,13 @@ static uint64_t isect_next(struct chip_ctx *c, void *state)
 static int isect_end(struct chip_ctx *c, void *state)
 {
     struct isect_state *s = state;
+    if (s->counters[TM3_IS_REQUESTS]) { /* pipe-cycles from the first start to the last pipe's end, minus busy */
+        uint64_t last = 0;
+        for (unsigned p = 0; p < s->pipes; p++)
+            if (s->mc_free[p] > last) last = s->mc_free[p];
+        s->counters[TM3_IS_IDLE_CYCLES] =
+            s->pipes * (last - s->counters[TM3_IS_FIRST_CYCLE]) - s->counters[TM3_IS_BUSY_CYCLES];
+    }
     if (s->stats_addr) tm3_words_store(c->sram.base + s->stats_addr, s->counters, TM3_IS_COUNT);
     if (s->stats.overflowed) {
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %llu of %llu tests overflowed a register",

@@ -119,7 +119,7 @@ static inline uint32_t tm3_box_record(uint32_t tri_count, uint32_t node)
 /* ---- the hierarchy unit's parameters and counters ------------------------------
  * CHIP_PARAMn of a TM3_ROLE_HIERARCHY chip.  The node table is at SRAM address 0. */
 #define TM3_HIER_P_TRAVERSAL 0   /* 0: paper rule (a ray ends in the first leaf it hits in), 1: exact */
-#define TM3_HIER_P_CONTROLLERS 1 /* controller + list-handler sets sharing the pipeline: 1 or 2 (0: 2) */
+#define TM3_HIER_P_CONTROLLERS 1 /* controller + list-handler sets sharing the pipeline: 1..6 (0: 2; the prototype has 2) */
 #define TM3_HIER_P_ISECT 2       /* chip of the intersection unit */
 #define TM3_HIER_P_STATS 3       /* SRAM byte address (8-aligned) of the counter block written at run end */
 #define TM3_TRAVERSAL_PAPER 0u
@@ -146,6 +146,8 @@ enum tm3_isect_stat {
     TM3_IS_BUSY_CYCLES,    /* cycles the datapath issued a test */
     TM3_IS_FIRST_CYCLE,    /* first request started */
     TM3_IS_LAST_CYCLE,     /* last result left the divider */
+    TM3_IS_IDLE_CYCLES,    /* bubbles: cycles from the first request's start to the memory
+                              controller's end of the last in which no test was issued */
     TM3_IS_COUNT
 };
 
