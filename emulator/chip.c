@@ -12,13 +12,14 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
-extern const struct chip_role_ops role_linktest_ops, role_isect_ops, role_jig_ops, role_hier_ops;
+extern const struct chip_role_ops role_linktest_ops, role_isect_ops, role_jig_ops, role_hier_ops, role_shader_ops;
 
 static const struct chip_role_ops *const role_table[] = {
     &role_linktest_ops,
     &role_isect_ops,
     &role_jig_ops,
     &role_hier_ops,
+    &role_shader_ops,
 };
 
 const struct chip_role_ops *chip_role_find(uint32_t role)

@@ -10,6 +10,10 @@
  * (CREDITS groups in flight at most) and the link is free.  Results are written to
  * SRAM as they arrive (two words per ray, hidden behind the next arrival).
  * Transaction-timed: it wakes only at sends and arrivals.
+ *
+ * With a shader (PARAM SHADER = TM3_JIG_SHADER_EN | chip; our extension) every
+ * result group is also forwarded, as one SHADE message offered on the jig->shader
+ * link at the cycle the group arrived; the link's timing model does the rest.
  */
 #include <stdio.h>
 #include <string.h>
@@ -23,6 +27,7 @@
 
 struct jig_state {
     uint32_t target, camera_addr, results_addr, ntris, credits;
+    uint32_t shader;      /* chip to forward result groups to, or TM3_NUM_CHIPS for none */
     uint32_t x0, y0, tw, th;
     struct tm3_camera cam;
     uint64_t rays_total, rays_sent, rays_done;
@@ -51,7 +56,15 @@ static int jig_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM
     s->th = p[TM3_JIG_TILE_WH] >> 16;
     s->ntris = p[TM3_JIG_NTRIS];
     s->credits = p[TM3_JIG_CREDITS] ? p[TM3_JIG_CREDITS] : 2;
+    uint32_t sh = p[TM3_JIG_SHADER];
+    s->shader = TM3_NUM_CHIPS;
     if (s->target >= TM3_NUM_CHIPS || s->target == c->index) return jig_fail(c, "TARGET must be another chip");
+    if (sh != 0) {
+        if ((sh & ~0xffu) != TM3_JIG_SHADER_EN) return jig_fail(c, "SHADER must be 0 (none) or 0x100 | chip");
+        s->shader = sh & 0xffu;
+        if (s->shader >= TM3_NUM_CHIPS || s->shader == c->index || s->shader == s->target)
+            return jig_fail(c, "SHADER must name a chip other than the jig and its TARGET");
+    }
     if ((s->camera_addr | s->results_addr) & 7) return jig_fail(c, "CAMERA and RESULTS must be 8-byte aligned");
     if (!sram_range_ok(&c->sram, s->camera_addr, TM3_JIG_STATUS_OFFSET + TM3_JIG_STATUS_WORDS * 8))
         return jig_fail(c, "the camera record and status lie past the end of SRAM");
@@ -109,6 +122,20 @@ static int jig_store(struct chip_ctx *c, struct jig_state *s, const struct tm3_h
     return 0;
 }
 
+/* Forward a result group (tile rays k .. k + nrays - 1) to the shader at `now`. */
+static int jig_forward(struct chip_ctx *c, struct jig_state *s, const struct chipmsg_isect_res *res, uint64_t k,
+                       uint64_t now)
+{
+    struct chipmsg_shade m = {0};
+    m.x = s->x0 + (uint32_t)(k % s->tw);
+    m.y = s->y0 + (uint32_t)(k / s->tw);
+    m.nrays = res->nrays;
+    memcpy(m.hit, res->hit, sizeof m.hit);
+    uint8_t buf[CHIPMSG_SHADE_WORDS * 8];
+    uint32_t bits = chipmsg_shade_pack(&m, buf);
+    return chip_send(c, s->shader, now, CHIPMSG_SHADE, buf, bits, NULL);
+}
+
 /* Take one result message: store its rays, free its credit. */
 static int jig_receive(struct chip_ctx *c, struct jig_state *s, const struct link_msg *m)
 {
@@ -122,6 +149,10 @@ static int jig_receive(struct chip_ctx *c, struct jig_state *s, const struct lin
         uint32_t id = (s->y0 + (uint32_t)(k / s->tw)) * s->cam.width + s->x0 + (uint32_t)(k % s->tw);
         if (k >= s->rays_total || jig_store(c, s, &res.hit[i], id) != 0)
             return jig_fail(c, "a result names a ray outside the tile");
+    }
+    if (s->shader < TM3_NUM_CHIPS) {
+        int rc = jig_forward(c, s, &res, (uint64_t)res.tag * CHIPMSG_GROUP, m->arrive_cycle);
+        if (rc) return rc;
     }
     if (s->in_flight == s->credits && m->arrive_cycle > s->not_before) s->not_before = m->arrive_cycle;
     s->rays_done += res.nrays;

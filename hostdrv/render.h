@@ -2,8 +2,19 @@
  * render.h - driving a render on the board from the host: the float camera turned
  * into the jig's fixed-point camera record, the scene and camera loaded by DMA,
  * the chips programmed, the image traced tile by tile (a tile is what fits the
- * jig's 2 MiB SRAM), and the per-pixel results read back.  Plus the host-side
- * bit-exact reference the results are checked against.
+ * jig's 2 MiB SRAM), and the per-pixel results read back.  With a shading table
+ * the shader chip (FPGA 3, our extension) turns each tile's results into RGB8,
+ * read back by DMA too.  Plus the host-side bit-exact reference the results are
+ * checked against, and `tm3 render` (hostdrv/cmd_render.c).  docs/render.md.
+ *
+ * Plugging in another target (the bounding hierarchy unit): set
+ * render_opts.target_chip to its chip, and the two hooks - setup_target, called
+ * once after the scene, the camera and the shading table are loaded and the isect
+ * unit is programmed, before the first tile (load the node table, program the
+ * unit); after_tile, called after each tile's run (read the unit's counter block
+ * into render_result: node_tests, triangle_tests with their have_ flags).  The
+ * scene image is the caller's: for a hierarchy it is hier_image.geometry, and the
+ * shading table is built in record order (render_shade_table_build's tri_order).
  */
 #ifndef RENDER_H
 #define RENDER_H
@@ -25,18 +36,56 @@
 #define RENDER_JIG_RESULTS_ADDR 4096u  /* tile results after it */
 #define RENDER_TILE_MAX_PIXELS ((TM3_SRAM_BYTES - RENDER_JIG_RESULTS_ADDR) / TM3_HIT_BYTES)
 
+/* The shader's SRAM (chip 3): table at 0 (at most 1 + 87380 words = 699,048 bytes),
+ * status words, framebuffer in the upper MiB (room for 349,525 pixels > a tile). */
+#define RENDER_SHADER_TABLE_ADDR 0u
+#define RENDER_SHADER_STATUS_ADDR 0xf0000u
+#define RENDER_SHADER_FB_ADDR 0x100000u
+/* The isect unit's counter block: the last 64 bytes of its SRAM (if the scene leaves them). */
+#define RENDER_ISECT_STATS_ADDR (TM3_SRAM_BYTES - 64u)
+
+#define RENDER_PROGRESS_MS 200 /* progress hook period while a tile runs */
+
+/* Shading defaults (docs/render.md). */
+#define RENDER_DEFAULT_RGB 0xc8c8c8u     /* surface colour of a mesh without colours */
+#define RENDER_DEFAULT_AMBIENT 51u       /* 51/256 = 0.2 of the surface colour */
+#define RENDER_DEFAULT_BACKGROUND 0x1e2430u
+
 struct render_view {
     double eye[3], look_at[3], up[3]; /* scene units */
     double vfov_deg;                  /* vertical field of view, (0, 180) */
     uint32_t width, height;           /* pixels, 1 .. TM3_IMAGE_MAX_DIM */
 };
 
+/* The shading table of the shader chip, as loaded at RENDER_SHADER_TABLE_ADDR:
+ * header word + one record per triangle record (protocol/tm3_render.h). */
+struct render_shade_table {
+    uint8_t *bytes;  /* 8 * (1 + count) bytes, little-endian words */
+    size_t len;
+    uint32_t count;
+};
+
+struct render_result;
+
 struct render_opts {
     uint32_t fidelity;  /* TM3_FIDELITY_CYCLE or TM3_FIDELITY_FAST */
     uint32_t credits;   /* ray groups in flight from the jig, 1..8 */
-    int timeout_ms;     /* per tile run */
+    int timeout_ms;     /* per tile run; <= 0: the driver's timeout */
+    /* Called after each tile, and every RENDER_PROGRESS_MS while a tile runs. */
     void (*progress)(void *ctx, uint64_t done_pixels, uint64_t total_pixels);
     void *progress_ctx;
+    uint32_t tile_rows; /* image rows per tile; 0: as many as the jig's SRAM holds */
+    /* Shading: NULL = none (the shader chip is reset to blank and takes no part). */
+    const struct render_shade_table *shade;
+    uint32_t light;      /* SHADER_LIGHT, packed (render_light_pack) */
+    uint32_t ambient;    /* 0..256 */
+    uint32_t background; /* 0xRRGGBB */
+    /* Target of the jig's ray groups: RENDER_CHIP_ISECT = brute force over all
+     * triangles (no hooks needed), or a unit the hooks set up (see the top). */
+    uint32_t target_chip;
+    int (*setup_target)(void *ctx, tm3drv *d, char *err, size_t errlen);
+    int (*after_tile)(void *ctx, tm3drv *d, struct render_result *out, char *err, size_t errlen);
+    void *target_ctx;
 };
 
 struct render_result {
@@ -44,6 +93,16 @@ struct render_result {
     uint64_t run_cycles;      /* sum of RUN_CYCLES over the tiles */
     uint64_t jig_cycles;      /* sum over tiles of the jig's first-ray-to-last-result count */
     uint32_t tiles;
+    uint8_t *rgb;             /* width * height * 3 RGB8 from the shader, NULL without shading (free()) */
+    uint64_t shaded_hits;     /* pixels the shader found a triangle for (sum of its status words) */
+    /* Counters from the chips' counter blocks, summed over tiles; have_* = 0: not
+     * reported (the unit does not write the block), the value is then 0. */
+    int have_isect_stats;
+    uint64_t isect_requests, isect_records, isect_tests, isect_busy_cycles; /* TM3_IS_* */
+    int have_triangle_tests;  /* brute force: = isect_tests; else set by after_tile */
+    uint64_t triangle_tests;
+    int have_node_tests;      /* brute force: 0 (no bounding objects); else set by after_tile */
+    uint64_t node_tests;
 };
 
 /* The fixed-point camera record for `view` in the world of a compiled scene.
@@ -63,5 +122,27 @@ void render_reference_pixel(const struct scene_image *img, const struct tm3_came
 uint32_t render_reference_double(const struct mesh *m, const struct render_view *view, uint32_t x, uint32_t y,
                                  double *t);
 struct render_opts render_opts_default(void);
+/* Free what render_run allocated in r (hits, rgb). */
+void render_result_free(struct render_result *r);
+
+/* The shading table for nrec triangle records: record r is mesh triangle
+ * tri_order[r] (NULL: r), flat normal from the float vertices, colour from
+ * m->colors or default_rgb (0xRRGGBB).  0, or -1 with the message in err. */
+int render_shade_table_build(const struct mesh *m, const uint32_t *tri_order, uint32_t nrec, uint32_t default_rgb,
+                             struct render_shade_table *t, char *err, size_t errlen);
+void render_shade_table_free(struct render_shade_table *t);
+/* A light direction (any length > 0) as the SHADER_LIGHT parameter; -1 if zero or not finite. */
+int render_light_pack(const double dir[3], uint32_t *packed);
+/* The default light of a view: over the viewer's left shoulder (unit vector). */
+void render_default_light(const struct render_view *v, double dir[3]);
+/* Host recomputation of one shaded pixel from a result (the shader's rule); an id
+ * past the table gives the background here, where the chip stops the run. */
+void render_shade_reference(const struct render_shade_table *t, const struct tm3_hit *h, uint32_t light,
+                            uint32_t ambient, uint32_t background, uint8_t out[3]);
+
+/* `tm3 render` (hostdrv/cmd_render.c); argv[0] is "render".  board: socket path
+ * or NULL (embedded); timeout_ms: --timeout, or 0 when not given.  Returns the
+ * exit status: 0 ok, 1 failure, 2 usage. */
+int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv);
 
 #endif

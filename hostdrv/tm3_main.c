@@ -3,9 +3,12 @@
  * `tm3 [--board SOCKET] [--timeout SEC] COMMAND ...`.  Without --board it starts
  * an embedded board for the length of the command.  Commands: info (board and
  * chip status, text or JSON), selftest (linktest ring over all chips, verified
- * bit-exact), compile (hostdrv/cmd_compile.c, the scene compiler; no board).  Exit status: 0 success,
- * 1 board error or failed check, 2 usage error.
+ * bit-exact), compile (hostdrv/cmd_compile.c, the scene compiler; no board),
+ * render (hostdrv/cmd_render.c, a scene traced on the board).  Exit status: 0
+ * success, 1 board error or failed check, 2 usage error.
  */
+#include "render.h"        /* tm3_cmd_render: the render command */
+#include "pov_export.h"    /* tm3_cmd_export_pov: the export-pov command */
 #include "scene_compile.h" /* tm3_cmd_compile: the compile command */
 #include "tm3drv.h"
 
@@ -59,6 +62,21 @@ static const char usage_text[] =
     "                   format and reports its cost; -o writes the SRAM image (see\n"
     "                   tm3 compile --help).  Needs no board: none is started and\n"
     "                   --board is ignored.\n"
+    "  render SCENE [-W N] [-H N] [-o IMAGE] [--camera EYE:LOOK[:FOV[:UP]]]\n"
+    "         [--stats FILE] [--hierarchy on|off] [--traversal paper|exact]\n"
+    "         [--controllers 1|2] [--fidelity cycle|fast] [--tile-rows N]\n"
+    "         [--no-reference] [--progress] [--quiet]\n"
+    "                   renders a built-in scene (landscape-a, landscape-b, rainstorm,\n"
+    "                   sphere, tm3-model) or an OBJ/PLY file on the board: uploads it\n"
+    "                   by DMA, programs the four chips, traces the image (default\n"
+    "                   256x256) and writes it (.png, .tif, .exr with id/t/u/v); prints\n"
+    "                   cycles, tests and the mismatch against the double-precision\n"
+    "                   reference; --stats writes them as JSON.  tm3 render --help\n"
+    "                   describes every option.\n"
+    "  export-pov SCENE -o FILE.pov [-W N] [-H N] [--camera ...] [--silhouette]\n"
+    "         [--render PNG]\n"
+    "                   writes the scene and camera as a POV-Ray 3.7 scene (no board);\n"
+    "                   see tm3 export-pov --help\n"
     "  help             show this help and exit\n"
     "\n"
     "exit status: 0 success, 1 board error or failed check, 2 usage error\n";
@@ -66,6 +84,7 @@ static const char usage_text[] =
 struct opts {
     const char *board; /* socket path, or NULL for an embedded board */
     int timeout_ms;
+    int timeout_given; /* --timeout was on the command line */
 };
 
 /* Print "tm3: message" on stderr and return code. */
@@ -391,6 +410,7 @@ int main(int argc, char **argv)
             if (!argv[i + 1][0] || *end || errno || !(s >= 0.001 && s <= 86400))
                 return usage_error("--timeout '%s': expected seconds between 0.001 and 86400", argv[i + 1]);
             o.timeout_ms = (int)(s * 1000 + 0.5);
+            o.timeout_given = 1;
             i++;
         } else {
             return usage_error("unknown option '%s'", a);
@@ -407,5 +427,7 @@ int main(int argc, char **argv)
     if (!strcmp(cmd, "info")) return cmd_info(&o, cargc, cargv);
     if (!strcmp(cmd, "selftest")) return cmd_selftest(&o, cargc, cargv);
     if (!strcmp(cmd, "compile")) return tm3_cmd_compile(cargc, cargv);
+    if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
+    if (!strcmp(cmd, "export-pov")) return tm3_cmd_export_pov(o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     return usage_error("unknown command '%s'", cmd);
 }

@@ -5,8 +5,9 @@
  *   - fabric: cost of one window barrier across four chip processes, which bounds
  *     how fast any busy multi-chip run can go;
  *   - host link: DMA throughput and register round-trip latency (bench_hostdrv.c);
- *   - datapath: host time per emulated intersection test (bench_isect.c).
- * Usage: tm3-bench [--bin DIR]
+ *   - datapath: host time per emulated intersection test (bench_isect.c);
+ *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c).
+ * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them)
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,6 +20,10 @@
 
 int bench_hostdrv(FILE *out, const char *bindir);
 int bench_isect(FILE *out);
+int bench_hier(FILE *out, const char *bindir);
+
+static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier"};
+#define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
 
 static double now_s(void)
 {
@@ -59,27 +64,47 @@ static double barrier_rate(unsigned nchips, uint64_t windows)
 int main(int argc, char **argv)
 {
     const char *bindir = "build";
+    int want[BENCH_NSECTIONS] = {0}, any = 0;
     for (int i = 1; i < argc; i++) {
-        if (!strcmp(argv[i], "--bin") && i + 1 < argc) bindir = argv[++i];
-        else if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
-            printf("usage: %s [--bin DIR]\n", argv[0]);
+        if (!strcmp(argv[i], "--bin") && i + 1 < argc) {
+            bindir = argv[++i];
+            continue;
+        }
+        if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
+            printf("usage: %s [--bin DIR] [SECTION...]\nsections: fabric hostlink datapath hier (default: all)\n",
+                   argv[0]);
             return 0;
-        } else {
-            fprintf(stderr, "tm3-bench: unknown argument '%s'\n", argv[i]);
+        }
+        size_t k = 0;
+        while (k < BENCH_NSECTIONS && strcmp(argv[i], bench_sections[k])) k++;
+        if (k == BENCH_NSECTIONS) {
+            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier)\n", argv[i]);
             return 2;
         }
+        want[k] = any = 1;
     }
-    printf("## fabric: window barrier (tm3-bench)\n\n");
-    printf("| chips | windows | windows/s | us/window | emulated MHz at 1 window per 4 cycles |\n|---:|---:|---:|---:|---:|\n");
-    for (unsigned n = 2; n <= 4; n++) {
-        uint64_t w = 200000;
-        double r = barrier_rate(n, w);
-        printf("| %u | %llu | %.0f | %.2f | %.2f |\n", n, (unsigned long long)w, r, 1e6 / r, r * 4 / 1e6);
-    }
-    printf("\n");
+    if (!any)
+        for (size_t k = 0; k < BENCH_NSECTIONS; k++) want[k] = 1;
     int rc = 0;
-    rc |= bench_hostdrv(stdout, bindir);
-    printf("\n");
-    rc |= bench_isect(stdout);
+    if (want[0]) {
+        printf("## fabric: window barrier (tm3-bench)\n\n");
+        printf("| chips | windows | windows/s | us/window | emulated MHz at 1 window per 4 cycles |\n"
+               "|---:|---:|---:|---:|---:|\n");
+        for (unsigned n = 2; n <= 4; n++) {
+            uint64_t w = 200000;
+            double r = barrier_rate(n, w);
+            printf("| %u | %llu | %.0f | %.2f | %.2f |\n", n, (unsigned long long)w, r, 1e6 / r, r * 4 / 1e6);
+        }
+        printf("\n");
+    }
+    if (want[1]) {
+        rc |= bench_hostdrv(stdout, bindir);
+        printf("\n");
+    }
+    if (want[2]) {
+        rc |= bench_isect(stdout);
+        printf("\n");
+    }
+    if (want[3]) rc |= bench_hier(stdout, bindir);
     return rc ? 1 : 0;
 }

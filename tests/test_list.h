@@ -87,3 +87,57 @@ TEST_ENTRY(reftrace_shared_vertex_tie, 10)
 TEST_ENTRY(reftrace_refuses_bad_mesh, 10)
 TEST_ENTRY(reftrace_refuses_bad_view, 10)
 TEST_ENTRY(reftrace_mismatch_fraction, 10)
+
+/* bounding-hierarchy builder and traversal reference (tests/test_hier_build.c) */
+/* HIER-BUILD-TESTS */
+TEST_ENTRY(hier_build_random_meshes, 60)
+TEST_ENTRY(hier_build_options, 60)
+TEST_ENTRY(hier_build_flat_and_huge_boxes, 30)
+TEST_ENTRY(hier_build_deterministic, 60)
+TEST_ENTRY(hier_build_too_big, 60)
+TEST_ENTRY(hier_build_traversal_random, 120)
+TEST_ENTRY(hier_build_trace_rules, 10)
+TEST_ENTRY(hier_build_exact_edge_exit, 10)
+TEST_ENTRY(hier_build_box_entry, 60)
+TEST_ENTRY(hier_build_scene_landscape_a, 120)
+TEST_ENTRY(hier_build_scene_landscape_b, 120)
+TEST_ENTRY(hier_build_scene_rainstorm, 120)
+TEST_ENTRY(hier_build_scene_sphere, 120)
+TEST_ENTRY(hier_build_scene_tm3_model, 120)
+
+/* bounding hierarchy unit on the board against the software traversal (tests/test_hier.c) */
+/* HIER-UNIT-TESTS */
+TEST_ENTRY(hier_unit_random_mesh, 120)
+TEST_ENTRY(hier_unit_sphere_scene, 120)
+TEST_ENTRY(hier_two_controllers, 120)
+
+/* the shader chip and `tm3 render` end to end (tests/test_render.c, tests/test_render_cmd.c) */
+/* RENDER-CMD-TESTS */
+TEST_ENTRY(render_shader_bit_exact, 60)
+TEST_ENTRY(render_shader_tiles, 60)
+TEST_ENTRY(render_shader_cycle_model, 60)
+TEST_ENTRY(render_shader_faults, 60)
+TEST_ENTRY(render_cmd_scenes_paper, 90)
+TEST_ENTRY(render_cmd_scenes_exact, 90)
+TEST_ENTRY(render_cmd_brute_force, 90)
+TEST_ENTRY(render_cmd_exr_channels, 60)
+TEST_ENTRY(render_cmd_mesh_file, 60)
+TEST_ENTRY(render_cmd_errors, 90)
+TEST_ENTRY(render_cmd_help_and_progress, 90)
+
+/* POV-Ray export and comparison (tests/test_pov.c) */
+/* POV-TESTS */
+TEST_ENTRY(pov_camera_rays_match_reference, 10)
+TEST_ENTRY(pov_stats_parse, 10)
+TEST_ENTRY(pov_mask_counts, 10)
+TEST_ENTRY(pov_export_renders, 30)
+TEST_ENTRY(pov_silhouette_landscape_a, 60)
+TEST_ENTRY(pov_silhouette_landscape_b, 60)
+TEST_ENTRY(pov_silhouette_rainstorm, 60)
+TEST_ENTRY(pov_silhouette_sphere, 30)
+TEST_ENTRY(pov_silhouette_tm3_model, 30)
+TEST_ENTRY(pov_orientation_upper_left, 30)
+TEST_ENTRY(pov_silhouette_wide_image, 30)
+TEST_ENTRY(pov_errors, 30)
+TEST_ENTRY(pov_timeout, 30)
+TEST_ENTRY(pov_tool_export, 60)

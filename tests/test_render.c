@@ -3,10 +3,13 @@
  * (chip 2) sends eye rays to the intersection unit (chip 0), which tests them
  * against every triangle.  Every pixel must equal the host's bit-exact reference,
  * the cycle-stepped and fast fidelities must agree on bits and cycles, and the
- * cycle count must follow the timing model.
+ * cycle count must follow the timing model.  With a shading table the shader
+ * (chip 3) must give the host's RGB bit for bit, in any tiling, on the cycle its
+ * timing model says, and stop the run on a bad table or parameter.
  */
 #include "tm3test.h"
 
+#include <fcntl.h>
 #include <math.h>
 #include <stdlib.h>
 
@@ -165,4 +168,275 @@ TM3_TEST(render_tiles)
     free(r.hits);
     tm3drv_close(d);
     scene_image_free(&img);
+}
+
+/* ---- the shader (chip 3, our extension) ------------------------------------------- */
+
+/* Give last_mesh a random colour per triangle, so every channel of the rule is exercised. */
+static void colour_last_mesh(uint64_t seed)
+{
+    uint64_t s = seed;
+    last_mesh.colors = malloc((size_t)last_mesh.ntris * sizeof *last_mesh.colors);
+    CHECK(last_mesh.colors);
+    for (uint32_t t = 0; t < last_mesh.ntris; t++)
+        for (int i = 0; i < 3; i++) last_mesh.colors[t][i] = (float)unit(&s);
+}
+
+static void shade_table_or_fail(const struct scene_image *img, struct render_shade_table *t)
+{
+    char err[256];
+    if (render_shade_table_build(&last_mesh, NULL, img->stats.triangles, RENDER_DEFAULT_RGB, t, err, sizeof err))
+        TM3_FAIL("shading table: %s", err);
+}
+
+/* Shaded render options for the last view. */
+static struct render_opts shaded_opts(const struct render_shade_table *t)
+{
+    struct render_opts o = render_opts_default();
+    double l[3];
+    render_default_light(&last_view, l);
+    CHECK(render_light_pack(l, &o.light) == 0);
+    o.shade = t;
+    return o;
+}
+
+/* The shader's RGB is the host's recomputation for every pixel, bit for bit; with
+ * full ambient a hit pixel is exactly its record's colour, a miss the background. */
+TM3_TEST(render_shader_bit_exact)
+{
+    struct scene_image img;
+    struct tm3_camera cam;
+    setup(&img, &cam, 60, 40, 30);
+    colour_last_mesh(11);
+    struct render_shade_table t;
+    shade_table_or_fail(&img, &t);
+    tm3drv *d = embedded();
+    char err[512];
+    for (int pass = 0; pass < 3; pass++) {
+        struct render_opts o = shaded_opts(&t);
+        o.ambient = pass == 0 ? RENDER_DEFAULT_AMBIENT : pass == 1 ? 0 : TM3_SHADE_AMBIENT_MAX;
+        o.background = pass == 2 ? 0x123456 : RENDER_DEFAULT_BACKGROUND;
+        o.fidelity = pass == 1 ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
+        struct render_result r;
+        if (render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+        CHECK(r.rgb != NULL);
+        uint64_t hits = 0;
+        for (uint32_t y = 0; y < cam.height; y++)
+            for (uint32_t x = 0; x < cam.width; x++) {
+                size_t i = (size_t)y * cam.width + x;
+                uint8_t want[3];
+                render_shade_reference(&t, &r.hits[i], o.light, o.ambient, o.background, want);
+                if (memcmp(&r.rgb[3 * i], want, 3))
+                    TM3_FAIL("pass %d pixel (%u,%u) hit %u tri %u: shader %02x%02x%02x, host %02x%02x%02x", pass, x, y,
+                             r.hits[i].hit, r.hits[i].tri_id, r.rgb[3 * i], r.rgb[3 * i + 1], r.rgb[3 * i + 2],
+                             want[0], want[1], want[2]);
+                hits += r.hits[i].hit;
+                if (!r.hits[i].hit) {
+                    CHECK(r.rgb[3 * i] == (uint8_t)(o.background >> 16) && r.rgb[3 * i + 2] == (uint8_t)o.background);
+                } else if (pass == 2) {
+                    struct tm3_shade_rec rec;
+                    CHECK(tm3_shade_rec_unpack(tm3_get_le64(t.bytes + 8 * ((size_t)r.hits[i].tri_id + 1)), &rec) == 0);
+                    CHECK(memcmp(&r.rgb[3 * i], rec.rgb, 3) == 0);
+                }
+            }
+        CHECK_EQ_U64(r.shaded_hits, hits);
+        CHECK(hits > 0 && hits < (uint64_t)cam.width * cam.height);
+        render_result_free(&r);
+    }
+    tm3drv_close(d);
+    render_shade_table_free(&t);
+    scene_image_free(&img);
+    mesh_free(&last_mesh);
+}
+
+/* Small tiles give the same image, pixel for pixel, as one tile. */
+TM3_TEST(render_shader_tiles)
+{
+    struct scene_image img;
+    struct tm3_camera cam;
+    setup(&img, &cam, 60, 40, 30);
+    colour_last_mesh(12);
+    struct render_shade_table t;
+    shade_table_or_fail(&img, &t);
+    tm3drv *d = embedded();
+    char err[512];
+    static const uint32_t rows[] = {0, 1, 7};
+    static const uint32_t tiles[] = {1, 30, 5};
+    struct render_result r[3];
+    for (int k = 0; k < 3; k++) {
+        struct render_opts o = shaded_opts(&t);
+        o.tile_rows = rows[k];
+        if (render_run(d, &img, &cam, &o, &r[k], err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+        CHECK_EQ_U64(r[k].tiles, tiles[k]);
+        if (k) {
+            CHECK(memcmp(r[k].rgb, r[0].rgb, (size_t)cam.width * cam.height * 3) == 0);
+            CHECK(memcmp(r[k].hits, r[0].hits, (size_t)cam.width * cam.height * sizeof *r[0].hits) == 0);
+            CHECK_EQ_U64(r[k].shaded_hits, r[0].shaded_hits);
+        }
+    }
+    for (int k = 0; k < 3; k++) render_result_free(&r[k]);
+    tm3drv_close(d);
+    render_shade_table_free(&t);
+    scene_image_free(&img);
+    mesh_free(&last_mesh);
+}
+
+/* Shader timing (docs/render.md): the jig's count is unchanged; the run ends at
+ * the last pixel's write: SHADE wire time (7 beats - 1 + latency 4) after the last
+ * result, then 1 + w cycles per pixel (w = SRAM words its 3 bytes touch) and the
+ * last pixel's write LATENCY - 2 + w after its issue. */
+TM3_TEST(render_shader_cycle_model)
+{
+    static const struct { uint32_t w, h; uint64_t tail; } shapes[] = {
+        /* 18 pixels: last group 15, 16, 17 (one word each): issue +0, +2, +4, done +4 + 6 - 2 + 1 */
+        {9, 2, 10 + 9},
+        /* 14 pixels: last group 12 (one word), 13 (bytes 39..41, two words): issue +0, +2, done +2 + 6 - 2 + 2 */
+        {7, 2, 10 + 8},
+    };
+    for (size_t k = 0; k < sizeof shapes / sizeof shapes[0]; k++) {
+        struct scene_image img;
+        struct tm3_camera cam;
+        setup(&img, &cam, 25, shapes[k].w, shapes[k].h);
+        struct render_shade_table t;
+        shade_table_or_fail(&img, &t);
+        tm3drv *d = embedded();
+        char err[512];
+        struct render_result plain, shaded;
+        struct render_opts o = render_opts_default();
+        o.credits = 1; /* groups far apart: the shader is idle when each arrives */
+        if (render_run(d, &img, &cam, &o, &plain, err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+        o = shaded_opts(&t);
+        o.credits = 1;
+        if (render_run(d, &img, &cam, &o, &shaded, err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+        CHECK_EQ_U64(shaded.jig_cycles, plain.jig_cycles);
+        CHECK(memcmp(shaded.hits, plain.hits, (size_t)cam.width * cam.height * sizeof *plain.hits) == 0);
+        /* first send at relative cycle 3, so the last result arrives at jig_cycles + 2 */
+        CHECK_EQ_U64(plain.run_cycles, plain.jig_cycles + 3);
+        CHECK_EQ_U64(shaded.run_cycles, shaded.jig_cycles + 2 + shapes[k].tail + 1);
+        /* the status words: every pixel, and the last write where the run ends */
+        uint8_t st[TM3_SHADE_STATUS_WORDS * 8];
+        CHECK(tm3drv_dma_read(d, RENDER_CHIP_SHADER, RENDER_SHADER_STATUS_ADDR, st, sizeof st) == 0);
+        CHECK_EQ_U64(tm3_get_le64(st), (uint64_t)cam.width * cam.height);
+        CHECK_EQ_U64(tm3_get_le64(st + 8), shaded.shaded_hits);
+        CHECK(tm3_get_le64(st + 16) < tm3_get_le64(st + 24));
+        render_result_free(&plain);
+        render_result_free(&shaded);
+        tm3drv_close(d);
+        render_shade_table_free(&t);
+        scene_image_free(&img);
+        mesh_free(&last_mesh);
+    }
+}
+
+/* An embedded board whose stderr (its role messages) goes to `path`. */
+static tm3drv *embedded_logging(const char *path)
+{
+    fflush(stderr);
+    int saved = dup(2), fd = open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    CHECK(saved >= 0 && fd >= 0);
+    dup2(fd, 2);
+    close(fd);
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
+    dup2(saved, 2);
+    close(saved);
+    if (!d) TM3_FAIL("embedded board: %s", err);
+    return d;
+}
+
+/* What the board has written to its log so far. */
+static void read_log(const char *path, char *buf, size_t len)
+{
+    FILE *f = fopen(path, "r");
+    CHECK(f != NULL);
+    size_t n = fread(buf, 1, len - 1, f);
+    buf[n] = 0;
+    fclose(f);
+}
+
+/* A bad shading table, an id past its end, or bad parameters stop the run (or
+ * the PROGRAM) with a chip error and a message naming the problem; the board
+ * renders again afterwards. */
+TM3_TEST(render_shader_faults)
+{
+    struct scene_image img;
+    struct tm3_camera cam;
+    setup(&img, &cam, 60, 40, 30);
+    struct render_shade_table good, bad;
+    shade_table_or_fail(&img, &good);
+    char logpath[300], log[8192], err[512];
+    snprintf(logpath, sizeof logpath, "%s/board.log", tm3test_tmpdir());
+    tm3drv *d = embedded_logging(logpath);
+    static const struct { int kind; const char *msg; } cases[] = {
+        {0, "has no record (the table holds 1)"}, /* header count 1: every id >= 1 is out of range */
+        {1, "no shading table (magic TM3C)"},
+        {2, "reserved bits set"},
+        {3, "record count is 0"},
+    };
+    for (size_t k = 0; k < sizeof cases / sizeof cases[0]; k++) {
+        bad = good;
+        bad.bytes = malloc(good.len);
+        CHECK(bad.bytes);
+        memcpy(bad.bytes, good.bytes, good.len);
+        if (cases[k].kind == 0) tm3_put_le64(bad.bytes, (uint64_t)TM3_SHADE_MAGIC | 1ull << 32);
+        if (cases[k].kind == 1) bad.bytes[0] ^= 1;
+        if (cases[k].kind == 2)
+            for (uint32_t r = 0; r < bad.count; r++)
+                tm3_put_le64(bad.bytes + 8 * (r + 1), tm3_get_le64(bad.bytes + 8 * (r + 1)) | 1ull << 63);
+        if (cases[k].kind == 3) tm3_put_le64(bad.bytes, (uint64_t)TM3_SHADE_MAGIC);
+        struct render_opts o = shaded_opts(&bad);
+        struct render_result r;
+        CHECK(render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0);
+        CHECK_STR_CONTAINS(err, "chip 3 (role shader) stopped with an error");
+        read_log(logpath, log, sizeof log);
+        CHECK_STR_CONTAINS(log, cases[k].msg);
+        free(bad.bytes);
+        /* and the board still renders */
+        o = shaded_opts(&good);
+        if (render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0) TM3_FAIL("render after fault %zu: %s", k, err);
+        render_result_free(&r);
+    }
+    /* The host refuses a table whose size does not match the scene before touching the board. */
+    bad = good;
+    bad.count = good.count - 1;
+    bad.len = 8 * ((size_t)bad.count + 1);
+    struct render_opts o = shaded_opts(&bad);
+    struct render_result r;
+    CHECK(render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0);
+    CHECK_STR_CONTAINS(err, "the shading table has 59 records but the scene has 60");
+    /* Parameters the shader refuses at PROGRAM. */
+    static const struct { unsigned param; uint32_t value; const char *msg; } params[] = {
+        {TM3_SHADER_FB, RENDER_SHADER_FB_ADDR + 4, "8-byte aligned"},
+        {TM3_SHADER_TABLE, 4, "8-byte aligned"},
+        {TM3_SHADER_TILE_WH, 0, "TILE_WH must be 1..16384"},
+        {TM3_SHADER_TILE_XY, 16000, "reaches past pixel 16383"},
+        {TM3_SHADER_FB, 0x1ff000, "past the end of the 2 MiB SRAM"},
+        {TM3_SHADER_LIGHT, 0, "LIGHT is the zero vector"},
+        {TM3_SHADER_LIGHT, 1u << 30, "bits 30..31 zero"},
+        {TM3_SHADER_LIGHT, 0x200, "-511..511"},
+        {TM3_SHADER_AMBIENT, 257, "AMBIENT must be 0..256"},
+        {TM3_SHADER_BACKGROUND, 0x1000000, "BACKGROUND must be 0xRRGGBB"},
+        {TM3_SHADER_STATUS, RENDER_SHADER_FB_ADDR, "STATUS overlaps the framebuffer"},
+        {TM3_SHADER_STATUS, RENDER_SHADER_STATUS_ADDR + 4, "STATUS must be 8-byte aligned"},
+    };
+    for (size_t k = 0; k < sizeof params / sizeof params[0]; k++) {
+        uint32_t p[TM3_NUM_PARAMS] = {0};
+        p[TM3_SHADER_TABLE] = RENDER_SHADER_TABLE_ADDR;
+        p[TM3_SHADER_FB] = RENDER_SHADER_FB_ADDR;
+        p[TM3_SHADER_TILE_WH] = 100 | 100u << 16;
+        p[TM3_SHADER_LIGHT] = render_opts_default().light;
+        p[TM3_SHADER_AMBIENT] = 51;
+        p[TM3_SHADER_STATUS] = RENDER_SHADER_STATUS_ADDR;
+        CHECK(tm3drv_program(d, RENDER_CHIP_SHADER, TM3_ROLE_SHADER, p) == 0); /* the base set is fine */
+        p[params[k].param] = params[k].value;
+        if (params[k].param == TM3_SHADER_TILE_XY) p[TM3_SHADER_TILE_WH] = 1000 | 1u << 16;
+        if (tm3drv_program(d, RENDER_CHIP_SHADER, TM3_ROLE_SHADER, p) == 0)
+            TM3_FAIL("parameter case %zu (%s) was accepted", k, params[k].msg);
+        read_log(logpath, log, sizeof log);
+        CHECK_STR_CONTAINS(log, params[k].msg);
+    }
+    tm3drv_close(d);
+    render_shade_table_free(&good);
+    scene_image_free(&img);
+    mesh_free(&last_mesh);
 }

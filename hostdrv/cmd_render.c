@@ -1,0 +1,681 @@
+/*
+ * cmd_render.c - `tm3 [--board SOCKET] render SCENE [options]`: the main job of
+ * the product.  Loads a built-in scene (scenes/scenes.h) or an OBJ/PLY file,
+ * compiles it (with the bounding hierarchy by default, or brute force), builds the
+ * shading table, uploads everything to the board by DMA, programs the chips
+ * (FPGA 0 intersection unit, FPGA 1 hierarchy unit, FPGA 2 test jig, FPGA 3
+ * shader), traces the image tile by tile, reads the framebuffer back by DMA and
+ * writes it with OpenImageIO (hostdrv/image.h; EXR adds id/t/u/v).  It then
+ * compares every pixel's triangle with the double-precision reference tracer
+ * (hostdrv/reftrace.h), prints a summary and, with --stats, writes the numbers as
+ * JSON.  Every failure is one line on stderr naming the problem, exit 1 (2 for
+ * usage), and leaves no output file behind.  docs/render.md.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <inttypes.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "../scenes/scenes.h"
+#include "cli_scene.h"
+#include "hier_build.h"
+#include "image.h"
+#include "mesh.h"
+#include "reftrace.h"
+#include "render.h"
+#include "render_hier.h"
+#include "scene_compile.h"
+#include "tm3drv.h"
+
+/* >>> The default of --hierarchy: 1 = on (the paper's design), 0 = brute force. <<< */
+#define CMD_RENDER_DEFAULT_HIERARCHY 1
+
+#if CMD_RENDER_DEFAULT_HIERARCHY
+#define HIERARCHY_DEFAULT_TEXT "on"
+#else
+#define HIERARCHY_DEFAULT_TEXT "off"
+#endif
+
+#define EXIT_FAIL 1
+#define EXIT_USAGE 2
+#define DEFAULT_SIZE 256u
+#define DEFAULT_TILES 8u                 /* tiles per image unless --tile-rows: progress steps */
+#define NO_TIMEOUT_MS (24 * 3600 * 1000) /* per tile, when --timeout is not given */
+#define MIN_FILL (1.0 / 1024)            /* smallest scene scale (scene_opts.fill) an eye may force */
+#define PROGRESS_AFTER_S 1.0
+#define PROGRESS_BAR 30
+
+static const char help_text[] =
+    "usage: tm3 [--board SOCKET] [--timeout SEC] render SCENE [options]\n"
+    "\n"
+    "Render SCENE on the board: upload it by DMA, program the four chips, trace the\n"
+    "image tile by tile, read the framebuffer back and write it.  SCENE is a built-in\n"
+    "scene (landscape-a, landscape-b, rainstorm, sphere, tm3-model) or a mesh file\n"
+    "(OBJ, PLY or anything assimp reads).\n"
+    "\n"
+    "options:\n"
+    "  -W, --width N        image width in pixels, 1..16384 (default 256)\n"
+    "  -H, --height N       image height in pixels, 1..16384 (default 256)\n"
+    "  -o FILE              write the image: .png, .tif/.tiff (RGB8) or .exr (RGB plus\n"
+    "                       channels id (mesh triangle, 0xffffffff = miss), t (distance\n"
+    "                       from the eye in scene units), u, v (the board's barycentrics))\n"
+    "  --camera EYE:LOOK[:FOV[:UP]]\n"
+    "                       pinhole camera: EYE and LOOK as x,y,z in scene units, FOV\n"
+    "                       the vertical field of view in degrees (0..180, default 45),\n"
+    "                       UP as x,y,z (default 0,0,1 for built-in scenes, 0,1,0 for\n"
+    "                       files).  Example: --camera 3,-4,2:0,0,0:40.  Default: the\n"
+    "                       built-in scene's camera, or for a file a camera that frames\n"
+    "                       its bounding box from the front right, above.\n"
+    "  --stats FILE         write the run's numbers as one JSON object (docs/render.md)\n"
+    "  --hierarchy on|off   trace through the bounding hierarchy unit (FPGA 1), or brute\n"
+    "                       force over every triangle on FPGA 0 (default " HIERARCHY_DEFAULT_TEXT ")\n"
+    "  --traversal paper|exact\n"
+    "                       hierarchy rule: paper = a ray stops in the first leaf it\n"
+    "                       hits in (default), exact = the true nearest hit\n"
+    "  --controllers 1|2    hierarchy controllers sharing FPGA 0 (default 2)\n"
+    "  --fidelity cycle|fast\n"
+    "                       FPGA 0 model: cycle-stepped pipeline, or the same arithmetic\n"
+    "                       timed by formula (default fast; same bits and cycles)\n"
+    "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
+    "                       what the jig's SRAM holds)\n"
+    "  --no-reference       skip the comparison with the double-precision reference\n"
+    "  --progress           show the progress bar even when stderr is not a terminal\n"
+    "                       (it is shown for renders over a second)\n"
+    "  --quiet              no summary on stdout\n"
+    "  -h, --help           this text\n"
+    "\n"
+    "--timeout SEC (before `render`) limits every reply and each tile's run; without\n"
+    "it a tile may run as long as it needs.\n"
+    "exit status: 0 rendered, 1 failed (bad scene, board error, unwritable output),\n"
+    "2 usage error\n";
+
+struct render_args {
+    const char *scene;
+    uint32_t width, height;
+    const char *out, *stats;
+    const char *camera;  /* the --camera text, or NULL */
+    int hierarchy;
+    uint32_t traversal, controllers, fidelity, tile_rows;
+    int reference, quiet, progress;
+};
+
+/* Everything a render holds, so one cleanup frees it. */
+struct render_job {
+    struct render_args a;
+    int builtin;
+    struct mesh mesh;
+    struct scene_camera scam;
+    struct scene_image img;  /* brute force */
+    struct hier_image hier;  /* hierarchy */
+    int have_img, have_hier;
+    const struct scene_image *geom;
+    const uint32_t *tri_order;
+    struct render_view view;
+    double fill;               /* scene_opts.fill that keeps the eye inside the world */
+    struct tm3_camera cam;
+    struct render_shade_table shade;
+    struct render_result res;
+    struct render_hier rh;
+    uint32_t *ref_ids;
+    struct tm3_hit *mesh_hits; /* res.hits with record ids turned into mesh ids */
+    tm3drv *d;
+    char stats_tmp[4096];      /* temporary stats file, "" when none */
+};
+
+/* Print "tm3 render: message" on stderr and return code. */
+__attribute__((format(printf, 2, 3)))
+static int fail(int code, const char *fmt, ...)
+{
+    va_list ap;
+    fputs("tm3 render: ", stderr);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+    if (code == EXIT_USAGE) fputs("(see tm3 render --help)\n", stderr);
+    return code;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+/* ---- arguments ------------------------------------------------------------------ */
+
+/* 1 when path ends in an extension image_write supports. */
+static int image_ext_ok(const char *path)
+{
+    const char *dot = strrchr(path, '.'), *slash = strrchr(path, '/');
+    if (!dot || (slash && dot < slash)) return 0;
+    static const char *const ok[] = {".png", ".tif", ".tiff", ".exr"};
+    for (size_t i = 0; i < sizeof ok / sizeof ok[0]; i++)
+        if (!strcasecmp(dot, ok[i])) return 1;
+    return 0;
+}
+
+/* Parse argv (argv[0] "render"); 0, EXIT_USAGE after a message, or -1 for --help. */
+static int parse_args(int argc, char **argv, struct render_args *a)
+{
+    *a = (struct render_args){.width = DEFAULT_SIZE, .height = DEFAULT_SIZE,
+                              .hierarchy = CMD_RENDER_DEFAULT_HIERARCHY,
+                              .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
+                              .fidelity = TM3_FIDELITY_FAST, .reference = 1};
+    int set_traversal = 0, set_controllers = 0;
+    for (int i = 1; i < argc; i++) {
+        const char *o = argv[i];
+        const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        int takes = 1;
+        if (!strcmp(o, "-h") || !strcmp(o, "--help")) {
+            return -1;
+        } else if (!strcmp(o, "-W") || !strcmp(o, "--width") || !strcmp(o, "-H") || !strcmp(o, "--height")) {
+            int w = o[1] == 'W' || o[2] == 'w';
+            if (!v) return fail(EXIT_USAGE, "%s needs a number of pixels", o);
+            if (cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, w ? &a->width : &a->height))
+                return fail(EXIT_USAGE, "%s '%s': the image %s must be an integer in 1..%u", o, v,
+                            w ? "width" : "height", TM3_IMAGE_MAX_DIM);
+        } else if (!strcmp(o, "-o") || !strcmp(o, "--stats")) {
+            if (!v || !*v) return fail(EXIT_USAGE, "%s needs a file name", o);
+            if (o[1] == 'o') {
+                if (!image_ext_ok(v))
+                    return fail(EXIT_USAGE, "-o '%s': unsupported image type (use .png, .tif, .tiff or .exr)", v);
+                a->out = v;
+            } else {
+                a->stats = v;
+            }
+        } else if (!strcmp(o, "--camera")) {
+            if (!v) return fail(EXIT_USAGE, "--camera needs EYE:LOOK[:FOV[:UP]]");
+            struct cli_camera c;
+            const char *why;
+            if (cli_parse_camera(v, &c, &why)) return fail(EXIT_USAGE, "--camera '%s': %s", v, why);
+            a->camera = v;
+        } else if (!strcmp(o, "--hierarchy")) {
+            if (!v || (strcmp(v, "on") && strcmp(v, "off")))
+                return fail(EXIT_USAGE, "--hierarchy '%s': expected on or off", v ? v : "");
+            a->hierarchy = !strcmp(v, "on");
+        } else if (!strcmp(o, "--traversal")) {
+            if (!v || (strcmp(v, "paper") && strcmp(v, "exact")))
+                return fail(EXIT_USAGE, "--traversal '%s': expected paper or exact", v ? v : "");
+            a->traversal = strcmp(v, "paper") ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER;
+            set_traversal = 1;
+        } else if (!strcmp(o, "--controllers")) {
+            if (!v || cli_parse_u32(v, 1, 2, &a->controllers))
+                return fail(EXIT_USAGE, "--controllers '%s': expected 1 or 2", v ? v : "");
+            set_controllers = 1;
+        } else if (!strcmp(o, "--fidelity")) {
+            if (!v || (strcmp(v, "cycle") && strcmp(v, "fast")))
+                return fail(EXIT_USAGE, "--fidelity '%s': expected cycle or fast", v ? v : "");
+            a->fidelity = strcmp(v, "fast") ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
+        } else if (!strcmp(o, "--tile-rows")) {
+            if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
+                return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
+                            TM3_IMAGE_MAX_DIM);
+        } else {
+            takes = 0;
+            if (!strcmp(o, "--no-reference")) a->reference = 0;
+            else if (!strcmp(o, "--quiet") || !strcmp(o, "-q")) a->quiet = 1;
+            else if (!strcmp(o, "--progress")) a->progress = 1;
+            else if (o[0] == '-' && o[1]) return fail(EXIT_USAGE, "unknown option '%s'", o);
+            else if (a->scene) return fail(EXIT_USAGE, "more than one scene given ('%s' and '%s')", a->scene, o);
+            else a->scene = o;
+        }
+        i += takes;
+    }
+    if (!a->scene) return fail(EXIT_USAGE, "no scene given (a built-in name or a mesh file)");
+    if (!a->hierarchy && (set_traversal || set_controllers))
+        return fail(EXIT_USAGE, "%s applies to the hierarchy unit; it means nothing with --hierarchy off",
+                    set_traversal ? "--traversal" : "--controllers");
+    if (a->out && a->stats && !strcmp(a->out, a->stats))
+        return fail(EXIT_USAGE, "-o and --stats name the same file '%s'", a->out);
+    return 0;
+}
+
+/* ---- output files ----------------------------------------------------------------- */
+
+/* Can a file be created at path?  0, or -1 with the reason in err. */
+static int check_writable(const char *path, char *err, size_t errlen)
+{
+    struct stat st;
+    if (stat(path, &st) == 0 && S_ISDIR(st.st_mode)) {
+        snprintf(err, errlen, "cannot write '%s': it is a directory", path);
+        return -1;
+    }
+    char dir[4096];
+    const char *slash = strrchr(path, '/');
+    if (!slash) snprintf(dir, sizeof dir, ".");
+    else if (slash == path) snprintf(dir, sizeof dir, "/");
+    else snprintf(dir, sizeof dir, "%.*s", (int)(slash - path), path);
+    if (stat(dir, &st) != 0) {
+        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
+        return -1;
+    }
+    if (!S_ISDIR(st.st_mode)) {
+        snprintf(err, errlen, "cannot write '%.400s': '%.400s' is not a directory", path, dir);
+        return -1;
+    }
+    if (access(dir, W_OK | X_OK) != 0) {
+        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
+/* A finite number, or null. */
+static void json_num(FILE *f, double v)
+{
+    if (isfinite(v)) fprintf(f, "%.9g", v);
+    else fputs("null", f);
+}
+
+/* ---- scene and camera --------------------------------------------------------------- */
+
+/* Load the built-in scene or the mesh file; 0, or an exit status after a message. */
+static int load_scene_arg(struct render_job *j)
+{
+    char err[1024];
+    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) == 0) return 0;
+    return fail(EXIT_FAIL, "%s", err);
+}
+
+/* The view in scene units: --camera, the built-in scene's camera, or one that
+ * frames a file's bounds; 0, or an exit status after a message. */
+static int make_view(struct render_job *j)
+{
+    struct render_view *v = &j->view;
+    cli_make_view(j->a.camera, &j->mesh, &j->scam, j->builtin, j->a.width, j->a.height, v);
+    /* Ray origins are 28-bit world points like vertices: the scene is scaled down
+     * (coarser quantisation) as far as it takes to bring the eye inside the world. */
+    j->fill = scene_fill_to_include(&j->mesh, (const double(*)[3])v->eye, 1, 1.0);
+    if (!(j->fill >= MIN_FILL))
+        return fail(j->a.camera ? EXIT_USAGE : EXIT_FAIL,
+                    "%s%s%s: the eye is so far from the scene that the board's 28-bit world would hold the "
+                    "scene at only %.2g of its normal scale (at least 1/%.0f); move the eye closer",
+                    j->a.camera ? "--camera '" : "", j->a.camera ? j->a.camera : "", j->a.camera ? "'" : "", j->fill,
+                    1.0 / MIN_FILL);
+    return 0;
+}
+
+/* The board's fixed-point camera for the compiled world. */
+static int make_camera(struct render_job *j)
+{
+    char err[512];
+    if (render_camera(&j->geom->world, &j->view, &j->cam, err, sizeof err) == 0) return 0;
+    if (j->a.camera) return fail(EXIT_USAGE, "--camera '%s': %s", j->a.camera, err);
+    return fail(EXIT_FAIL, "the camera of '%s': %s", j->a.scene, err);
+}
+
+/* Compile the mesh for the chosen mode and build the shading table. */
+static int compile_scene(struct render_job *j)
+{
+    char err[1024];
+    if (j->a.hierarchy) {
+        struct scene_opts so = scene_opts_default();
+        so.fill = j->fill;
+        int rc = hier_build(&j->mesh, &so, NULL, &j->hier, err, sizeof err);
+        if (rc != HIER_OK) return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
+        j->have_hier = 1;
+        j->geom = &j->hier.geometry;
+        j->tri_order = j->hier.tri_order;
+    } else {
+        struct scene_opts so = scene_opts_default();
+        so.fill = j->fill;
+        if (scene_compile(&j->mesh, &so, &j->img, err, sizeof err) != SCENE_OK)
+            return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
+        j->have_img = 1;
+        j->geom = &j->img;
+        j->tri_order = NULL;
+    }
+    if (render_shade_table_build(&j->mesh, j->tri_order, j->geom->stats.triangles, RENDER_DEFAULT_RGB, &j->shade,
+                                 err, sizeof err) != 0)
+        return fail(EXIT_FAIL, "shading table: %s", err);
+    return 0;
+}
+
+/* ---- progress ------------------------------------------------------------------------ */
+
+struct progress {
+    double t0, last;
+    int enabled, tty, shown;
+};
+
+/* The bar: after the first second, on a terminal redrawn in place, else a line a second. */
+static void progress_cb(void *ctx, uint64_t done, uint64_t total)
+{
+    struct progress *p = ctx;
+    double t = now_s(), dt = t - p->t0;
+    if (!p->enabled || dt < PROGRESS_AFTER_S) return;
+    if (!p->tty && p->shown && t - p->last < 1.0 && done != total) return;
+    double frac = total ? (double)done / (double)total : 1.0;
+    int n = (int)(frac * PROGRESS_BAR + 0.5);
+    char bar[PROGRESS_BAR + 1];
+    for (int i = 0; i < PROGRESS_BAR; i++) bar[i] = i < n ? '#' : '.';
+    bar[PROGRESS_BAR] = 0;
+    fprintf(stderr, "%srender [%s] %3.0f%%  %.1f s%s", p->tty ? "\r" : "", bar, frac * 100, dt, p->tty ? "" : "\n");
+    fflush(stderr);
+    p->shown = 1;
+    p->last = t;
+}
+
+static void progress_end(struct progress *p)
+{
+    if (p->shown && p->tty) fputc('\n', stderr);
+}
+
+/* ---- the render ------------------------------------------------------------------------- */
+
+/* Open the board, render, read the pids and the clock. */
+static int run_board(struct render_job *j, const char *board, int timeout_ms, uint32_t pids[TM3_NUM_CHIPS],
+                     uint32_t *clock_hz, double *wall)
+{
+    char err[1024];
+    int drv_timeout = timeout_ms > 0 ? timeout_ms : TM3DRV_TIMEOUT_DEFAULT_MS;
+    j->d = board ? tm3drv_open(board, drv_timeout, err, sizeof err)
+                 : tm3drv_open_embedded(NULL, drv_timeout, err, sizeof err);
+    if (!j->d) return fail(EXIT_FAIL, "%s", err);
+    if (tm3drv_num_chips(j->d) < TM3_NUM_CHIPS)
+        return fail(EXIT_FAIL, "the board has %u chips; a render needs %u", tm3drv_num_chips(j->d), TM3_NUM_CHIPS);
+    if (tm3drv_read32(j->d, TM3_REG_CLOCK_HZ, clock_hz) != 0) return fail(EXIT_FAIL, "%s", tm3drv_errmsg(j->d));
+
+    struct render_opts o = render_opts_default();
+    o.fidelity = j->a.fidelity;
+    o.timeout_ms = timeout_ms > 0 ? timeout_ms : NO_TIMEOUT_MS;
+    o.shade = &j->shade;
+    double ldir[3];
+    render_default_light(&j->view, ldir);
+    if (render_light_pack(ldir, &o.light) != 0) return fail(EXIT_FAIL, "the camera gives no light direction");
+    uint32_t rows = j->a.tile_rows ? j->a.tile_rows : (j->view.height + DEFAULT_TILES - 1) / DEFAULT_TILES;
+    o.tile_rows = rows;
+    if (j->a.hierarchy &&
+        render_hier_attach(&j->rh, &j->hier, j->a.traversal, j->a.controllers, &o, err, sizeof err) != 0)
+        return fail(EXIT_FAIL, "hierarchy: %s", err);
+    struct progress p = {.t0 = now_s(), .enabled = j->a.progress || isatty(2), .tty = isatty(2)};
+    o.progress = progress_cb;
+    o.progress_ctx = &p;
+    double t0 = now_s();
+    int rc = render_run(j->d, j->geom, &j->cam, &o, &j->res, err, sizeof err);
+    *wall = now_s() - t0;
+    progress_end(&p);
+    if (rc != 0) return fail(EXIT_FAIL, "%s", err);
+    for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
+        struct tm3_chip_info ci;
+        if (tm3drv_chip_info(j->d, c, &ci) != 0) return fail(EXIT_FAIL, "%s", tm3drv_errmsg(j->d));
+        pids[c] = ci.pid;
+    }
+    return 0;
+}
+
+/* The reference's id for every pixel, and how many board pixels (in mesh ids) differ. */
+static int compare_reference(struct render_job *j, uint64_t *mismatched, double *seconds)
+{
+    size_t n = (size_t)j->view.width * j->view.height;
+    char err[512];
+    double t0 = now_s();
+    struct reftrace *rt;
+    if (reftrace_build(&j->mesh, &rt, err, sizeof err) != REFTRACE_OK) return fail(EXIT_FAIL, "reference: %s", err);
+    j->ref_ids = malloc(n * sizeof *j->ref_ids);
+    if (!j->ref_ids) {
+        reftrace_free(rt);
+        return fail(EXIT_FAIL, "out of memory for the reference image");
+    }
+    int rc = reftrace_view(rt, &j->view, j->ref_ids, err, sizeof err);
+    reftrace_free(rt);
+    if (rc != REFTRACE_OK) return fail(EXIT_FAIL, "reference: %s", err);
+    *mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
+    *seconds = now_s() - t0;
+    return 0;
+}
+
+/* Write the image (with the EXR data channels); image_write leaves nothing on failure. */
+static int write_image(struct render_job *j)
+{
+    size_t n = (size_t)j->view.width * j->view.height;
+    uint32_t *id = malloc(n * sizeof *id);
+    float *t = malloc(n * sizeof *t), *u = malloc(n * sizeof *u), *v = malloc(n * sizeof *v);
+    int rc = EXIT_FAIL;
+    if (!id || !t || !u || !v) {
+        fail(EXIT_FAIL, "out of memory for the image channels");
+        goto out;
+    }
+    for (uint32_t y = 0; y < j->view.height; y++)
+        for (uint32_t x = 0; x < j->view.width; x++) {
+            size_t i = (size_t)y * j->view.width + x;
+            const struct tm3_hit *h = &j->mesh_hits[i];
+            struct tm3_ray ray;
+            if (!h->hit || tm3_camera_ray(&j->cam, x, y, &ray) != 0) {
+                id[i] = IMAGE_ID_MISS;
+                t[i] = u[i] = v[i] = NAN;
+                continue;
+            }
+            double dl = sqrt((double)ray.d[0] * ray.d[0] + (double)ray.d[1] * ray.d[1] + (double)ray.d[2] * ray.d[2]);
+            id[i] = h->tri_id;
+            t[i] = (float)(h->t / 65536.0 * dl / j->geom->world.scale); /* Q15.16 units of |d| -> scene units */
+            u[i] = (float)(h->u / 1073741824.0);                          /* Q1.30 */
+            v[i] = (float)(h->v / 1073741824.0);
+        }
+    struct image img = {.width = j->view.width, .height = j->view.height, .rgb = j->res.rgb,
+                        .tri_id = id, .t = t, .u = u, .v = v};
+    char err[1024];
+    if (image_write(j->a.out, &img, err, sizeof err) != IMAGE_OK) {
+        fail(EXIT_FAIL, "%s", err);
+        goto out;
+    }
+    rc = 0;
+out:
+    free(id);
+    free(t);
+    free(u);
+    free(v);
+    return rc;
+}
+
+struct render_numbers {
+    uint32_t pids[TM3_NUM_CHIPS];
+    uint32_t clock_hz;
+    double wall, ref_seconds, total_seconds;
+    uint64_t mismatched, hits;
+    int have_ref;
+};
+
+/* The stats JSON into a temporary file beside the target (renamed at the very end). */
+static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
+{
+    const struct render_result *r = &j->res;
+    const char *slash = strrchr(j->a.stats, '/');
+    int dirlen = slash ? (int)(slash - j->a.stats + 1) : 0;
+    snprintf(j->stats_tmp, sizeof j->stats_tmp, "%.*s.%s.tmp-%ld", dirlen, j->a.stats,
+             slash ? slash + 1 : j->a.stats, (long)getpid());
+    int fd = open(j->stats_tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+    if (fd < 0) {
+        int e = errno;
+        j->stats_tmp[0] = 0;
+        return fail(EXIT_FAIL, "cannot write '%s': %s", j->a.stats, strerror(e));
+    }
+    FILE *f = fdopen(fd, "w");
+    if (!f) {
+        close(fd);
+        return fail(EXIT_FAIL, "cannot write '%s': %s", j->a.stats, strerror(errno));
+    }
+    size_t n = (size_t)j->view.width * j->view.height;
+    fputs("{\"scene\":", f);
+    cli_json_str(f, j->a.scene);
+    fprintf(f, ",\"triangles\":%" PRIu32 ",\"width\":%" PRIu32 ",\"height\":%" PRIu32, j->mesh.ntris,
+            j->view.width, j->view.height);
+    fprintf(f, ",\"cycles\":%" PRIu64 ",\"run_cycles\":%" PRIu64 ",\"clock_hz\":%" PRIu32, r->jig_cycles,
+            r->run_cycles, nb->clock_hz);
+    fputs(",\"hw_seconds\":", f);
+    json_num(f, nb->clock_hz ? (double)r->jig_cycles / nb->clock_hz : NAN);
+    fputs(",\"wall_seconds\":", f);
+    json_num(f, nb->wall);
+    fputs(",\"reference_seconds\":", f);
+    json_num(f, nb->have_ref ? nb->ref_seconds : NAN);
+    fputs(",\"total_seconds\":", f);
+    json_num(f, nb->total_seconds);
+    fputs(",\"triangle_tests\":", f);
+    if (r->have_triangle_tests) fprintf(f, "%" PRIu64, r->triangle_tests);
+    else fputs("null", f);
+    fputs(",\"node_tests\":", f);
+    if (r->have_node_tests) fprintf(f, "%" PRIu64, r->node_tests);
+    else fputs("null", f);
+    fputs(",\"datapath_utilization\":", f);
+    json_num(f, r->have_isect_stats && r->jig_cycles ? (double)r->isect_busy_cycles / (double)r->jig_cycles : NAN);
+    fputs(",\"mismatch_vs_reference\":", f);
+    json_num(f, nb->have_ref ? (double)nb->mismatched / (double)n : NAN);
+    fputs(",\"mismatched_pixels\":", f);
+    if (nb->have_ref) fprintf(f, "%" PRIu64, nb->mismatched);
+    else fputs("null", f);
+    fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
+    fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
+            nb->pids[2], nb->pids[3]);
+    fprintf(f, ",\"hierarchy\":%s", j->a.hierarchy ? "true" : "false");
+    if (j->a.hierarchy)
+        fprintf(f, ",\"traversal\":\"%s\",\"controllers\":%" PRIu32 ",\"nodes\":%" PRIu32,
+                j->a.traversal == TM3_TRAVERSAL_EXACT ? "exact" : "paper", j->a.controllers, j->hier.node_count);
+    else
+        fputs(",\"traversal\":null,\"controllers\":null,\"nodes\":null", f);
+    fputs(",\"fill\":", f);
+    json_num(f, j->fill);
+    fprintf(f, ",\"fidelity\":\"%s\",\"tiles\":%" PRIu32, j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast",
+            r->tiles);
+    fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
+    fputs(",\"output\":", f);
+    if (j->a.out) cli_json_str(f, j->a.out);
+    else fputs("null", f);
+    fputs("}\n", f);
+    int bad = ferror(f);
+    if (fclose(f) != 0) bad = 1;
+    if (bad) return fail(EXIT_FAIL, "cannot write '%s': %s", j->a.stats, strerror(errno));
+    return 0;
+}
+
+/* A count with thousands separators. */
+static const char *commas(uint64_t v, char buf[32])
+{
+    char raw[24];
+    int n = snprintf(raw, sizeof raw, "%" PRIu64, v), o = 0;
+    for (int i = 0; i < n; i++) {
+        buf[o++] = raw[i];
+        if (i < n - 1 && (n - 1 - i) % 3 == 0) buf[o++] = ',';
+    }
+    buf[o] = 0;
+    return buf;
+}
+
+static void print_summary(const struct render_job *j, const struct render_numbers *nb)
+{
+    const struct render_result *r = &j->res;
+    char b1[32], b2[32], b3[32], b4[32];
+    size_t n = (size_t)j->view.width * j->view.height;
+    printf("%s: %s triangles, %ux%u pixels, ", j->a.scene, commas(j->mesh.ntris, b1), j->view.width, j->view.height);
+    if (j->a.hierarchy)
+        printf("bounding hierarchy (%s traversal, %u controller%s, %u nodes)", 
+               j->a.traversal == TM3_TRAVERSAL_EXACT ? "exact" : "paper", j->a.controllers,
+               j->a.controllers == 1 ? "" : "s", j->hier.node_count);
+    else
+        printf("brute force");
+    printf(", %s fidelity, %u tile%s.  ", j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast", r->tiles,
+           r->tiles == 1 ? "" : "s");
+    printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),
+           nb->clock_hz ? (double)r->jig_cycles * 1e3 / nb->clock_hz : 0.0, nb->clock_hz / 1e6, nb->wall);
+    printf("%s triangle tests", r->have_triangle_tests ? commas(r->triangle_tests, b2) : "?");
+    if (j->a.hierarchy) printf(", %s node tests", r->have_node_tests ? commas(r->node_tests, b3) : "?");
+    if (r->have_isect_stats && r->jig_cycles)
+        printf(", datapath busy %.1f%% of the cycles", 100.0 * (double)r->isect_busy_cycles / (double)r->jig_cycles);
+    printf("; %s of %s pixels hit a triangle.  ", commas(nb->hits, b4), commas(n, b1));
+    if (nb->have_ref)
+        printf("%.3f%% of the pixels (%s) name a different triangle than the double-precision reference.",
+               100.0 * (double)nb->mismatched / (double)n, commas(nb->mismatched, b2));
+    else
+        printf("No reference comparison (--no-reference).");
+    if (j->a.out) printf("  Wrote %s", j->a.out);
+    if (j->a.stats) printf("%s%s", j->a.out ? " and " : "  Wrote ", j->a.stats);
+    printf("%s\n", j->a.out || j->a.stats ? "." : "");
+}
+
+static void job_free(struct render_job *j)
+{
+    if (j->stats_tmp[0]) unlink(j->stats_tmp);
+    if (j->d && tm3drv_close(j->d) != 0)
+        fputs("tm3 render: warning: the embedded board did not exit in time and was killed\n", stderr);
+    free(j->ref_ids);
+    free(j->mesh_hits);
+    render_result_free(&j->res);
+    render_shade_table_free(&j->shade);
+    if (j->have_hier) hier_image_free(&j->hier);
+    if (j->have_img) scene_image_free(&j->img);
+    mesh_free(&j->mesh);
+}
+
+int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
+{
+    double t_start = now_s();
+    struct render_job *j = calloc(1, sizeof *j);
+    if (!j) return fail(EXIT_FAIL, "out of memory");
+    char err[1024];
+    struct render_numbers nb = {0};
+    int rc = parse_args(argc, argv, &j->a);
+    if (rc < 0) {
+        fputs(help_text, stdout);
+        free(j);
+        return 0;
+    }
+    if (rc) goto done;
+    /* Output paths first: a render can take minutes, a typo should not. */
+    if ((j->a.out && check_writable(j->a.out, err, sizeof err)) ||
+        (j->a.stats && check_writable(j->a.stats, err, sizeof err))) {
+        rc = fail(EXIT_FAIL, "%s", err);
+        goto done;
+    }
+    if ((rc = load_scene_arg(j)) || (rc = make_view(j)) || (rc = compile_scene(j)) || (rc = make_camera(j))) goto done;
+    if ((rc = run_board(j, board, timeout_ms, nb.pids, &nb.clock_hz, &nb.wall))) goto done;
+
+    size_t n = (size_t)j->view.width * j->view.height;
+    j->mesh_hits = malloc(n * sizeof *j->mesh_hits);
+    if (!j->mesh_hits) {
+        rc = fail(EXIT_FAIL, "out of memory");
+        goto done;
+    }
+    for (size_t i = 0; i < n; i++) {
+        struct tm3_hit *h = &j->mesh_hits[i];
+        *h = j->res.hits[i];
+        if (!h->hit) continue;
+        if (h->tri_id >= j->geom->stats.triangles) {
+            rc = fail(EXIT_FAIL, "the board reports triangle %u at pixel %zu; the scene has %u", h->tri_id, i,
+                      j->geom->stats.triangles);
+            goto done;
+        }
+        nb.hits++;
+        if (j->tri_order) h->tri_id = j->tri_order[h->tri_id];
+    }
+    if (j->a.reference) {
+        if ((rc = compare_reference(j, &nb.mismatched, &nb.ref_seconds))) goto done;
+        nb.have_ref = 1;
+    }
+    nb.total_seconds = now_s() - t_start;
+    if (j->a.stats && (rc = write_stats_tmp(j, &nb))) goto done;
+    if (j->a.out && (rc = write_image(j))) goto done;
+    if (j->a.stats) {
+        if (rename(j->stats_tmp, j->a.stats) != 0) {
+            rc = fail(EXIT_FAIL, "cannot write '%s': %s", j->a.stats, strerror(errno));
+            if (j->a.out) unlink(j->a.out);
+            goto done;
+        }
+        j->stats_tmp[0] = 0;
+    }
+    if (!j->a.quiet) print_summary(j, &nb);
+    rc = 0;
+done:
+    fflush(stdout);
+    job_free(j);
+    free(j);
+    return rc;
+}

@@ -1,0 +1,230 @@
+/*
+ * test_hier.c - the bounding hierarchy unit (chip 1) between the jig (chip 2) and
+ * the intersection unit (chip 0), through the real processes and protocol.  Each
+ * pixel must equal the host's software traversal (hier_trace_ref) under the same
+ * rule, the exact rule must find what brute force finds, the unit's counters must
+ * equal the reference's counts, and two controllers must beat one.
+ */
+#include "tm3test.h"
+
+#include <stdlib.h>
+
+#include "hier_build.h"
+#include "render.h"
+#include "render_hier.h"
+#include "../scenes/scenes.h"
+
+struct hier_run {
+    struct tm3_hit *hits;
+    uint64_t cycles;
+    uint64_t hs[TM3_HS_COUNT];
+    struct render_result r;
+};
+
+static uint64_t rng(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+static double unit(uint64_t *s) { return (double)(rng(s) >> 11) / 9007199254740992.0; }
+
+/* n small random triangles in the unit cube. */
+static void random_mesh(struct mesh *m, uint32_t n, uint64_t seed)
+{
+    char err[256];
+    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == 0);
+    uint64_t s = seed;
+    for (uint32_t t = 0; t < n; t++) {
+        double c[3] = {unit(&s), unit(&s), unit(&s)}, size = 0.02 + 0.1 * unit(&s);
+        for (int v = 0; v < 3; v++) {
+            for (int k = 0; k < 3; k++) m->verts[3 * t + v][k] = (float)(c[k] + size * (unit(&s) - 0.5));
+            m->tris[t][v] = 3 * t + (uint32_t)v;
+        }
+    }
+}
+
+/* A view of the mesh from 0.9 of its longest side away along -z. */
+static struct render_view front_view(const struct mesh *m, uint32_t w, uint32_t h)
+{
+    double lo[3], hi[3], c[3], side = 0;
+    mesh_bounds(m, lo, hi);
+    for (int k = 0; k < 3; k++) {
+        c[k] = (lo[k] + hi[k]) / 2;
+        if (hi[k] - lo[k] > side) side = hi[k] - lo[k];
+    }
+    struct render_view v = {{c[0] + 0.2 * side, c[1] + 0.3 * side, c[2] - 0.85 * side}, {c[0], c[1], c[2]},
+                            {0, 1, 0}, 50, w, h};
+    return v;
+}
+
+/* Trace the whole image through jig -> hierarchy -> isect with the render path's
+ * hooks (render_hier_attach); tile_rows 0 = one tile. */
+static void board_trace(tm3drv *d, const struct hier_image *h, const struct tm3_camera *cam, uint32_t traversal,
+                        uint32_t controllers, uint32_t fidelity, uint32_t tile_rows, struct hier_run *out)
+{
+    char err[512];
+    struct render_opts o = render_opts_default();
+    o.fidelity = fidelity;
+    o.tile_rows = tile_rows;
+    struct render_hier rh;
+    if (render_hier_attach(&rh, h, traversal, controllers, &o, err, sizeof err) != 0)
+        TM3_FAIL("render_hier_attach: %s", err);
+    if (render_run(d, &h->geometry, cam, &o, &out->r, err, sizeof err) != 0) TM3_FAIL("render_run: %s", err);
+    CHECK(out->r.have_isect_stats && out->r.have_node_tests && out->r.have_triangle_tests);
+    out->hits = out->r.hits;
+    out->cycles = out->r.run_cycles;
+    memcpy(out->hs, rh.stats, sizeof out->hs);
+}
+
+/* The host reference over the same groups the jig forms: 3 consecutive pixels. */
+static void reference_trace(const struct hier_image *h, const struct tm3_camera *cam, int exact,
+                            struct tm3_hit *hits, struct hier_trace_counts *total)
+{
+    size_t n = (size_t)cam->width * cam->height;
+    memset(total, 0, sizeof *total);
+    for (size_t k = 0; k < n; k += 3) {
+        struct tm3_ray rays[3];
+        unsigned nr = 0;
+        for (; nr < 3 && k + nr < n; nr++) {
+            uint32_t p = (uint32_t)(k + nr);
+            CHECK(tm3_camera_ray(cam, p % cam->width, p / cam->width, &rays[nr]) == 0);
+        }
+        struct tm3_hit out[3];
+        CHECK(hier_trace_ref(h, rays, nr, exact, out, total) == 0);
+        for (unsigned r = 0; r < nr; r++) hits[k + r] = out[r];
+    }
+}
+
+static void build(const struct mesh *m, const struct render_view *v, struct hier_image *h)
+{
+    char err[512];
+    struct scene_opts co = scene_opts_default();
+    co.fill = scene_fill_to_include(m, (const double(*)[3])v->eye, 1, co.fill);
+    struct hier_opts ho = hier_opts_default();
+    if (hier_build(m, &co, &ho, h, err, sizeof err) != 0) TM3_FAIL("hier_build: %s", err);
+}
+
+static tm3drv *embedded(void)
+{
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
+    if (!d) TM3_FAIL("embedded board: %s", err);
+    return d;
+}
+
+/* Board == software traversal, bit for bit and count for count, under both rules. */
+static void unit_matches_reference(const struct mesh *m, const struct render_view *v, uint32_t fidelity,
+                                   uint32_t tile_rows)
+{
+    struct hier_image h;
+    build(m, v, &h);
+    struct tm3_camera cam;
+    char err[256];
+    if (render_camera(&h.geometry.world, v, &cam, err, sizeof err) != 0) TM3_FAIL("camera: %s", err);
+    tm3drv *d = embedded();
+    size_t n = (size_t)v->width * v->height;
+    struct tm3_hit *ref = calloc(n, sizeof *ref);
+    CHECK(ref != NULL);
+    for (int exact = 0; exact <= 1; exact++) {
+        struct hier_run r;
+        struct hier_trace_counts c;
+        board_trace(d, &h, &cam, exact ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER, 2, fidelity, tile_rows, &r);
+        reference_trace(&h, &cam, exact, ref, &c);
+        size_t hits = 0;
+        for (size_t i = 0; i < n; i++) {
+            if (memcmp(&r.hits[i], &ref[i], sizeof ref[i]))
+                TM3_FAIL("%s rule, pixel %zu: board hit=%u tri=%u t=%u, reference hit=%u tri=%u t=%u",
+                         exact ? "exact" : "paper", i, r.hits[i].hit, r.hits[i].tri_id, r.hits[i].t, ref[i].hit,
+                         ref[i].tri_id, ref[i].t);
+            hits += ref[i].hit;
+        }
+        CHECK(hits > n / 20);
+        CHECK_EQ_U64(r.hs[TM3_HS_GROUPS], (n + 2) / 3);
+        CHECK_EQ_U64(r.hs[TM3_HS_REQUESTS], c.requests);
+        CHECK_EQ_U64(r.hs[TM3_HS_NODE_TESTS], c.node_tests);
+        CHECK_EQ_U64(r.hs[TM3_HS_LEAF_TESTS], c.leaf_tests);
+        CHECK_EQ_U64(r.hs[TM3_HS_TRI_TESTS], c.tri_tests);
+        CHECK_EQ_U64(r.r.isect_requests, c.requests);
+        CHECK_EQ_U64(r.r.isect_records, c.tri_tests + TM3_HIER_BOX_QUADS * c.node_tests);
+        CHECK_EQ_U64(r.r.node_tests, 3 * c.node_tests);
+        CHECK_EQ_U64(r.r.triangle_tests, 3 * c.tri_tests);
+        /* Exact rule: the nearest triangle of all, as brute force finds it. */
+        if (exact)
+            for (size_t i = 0; i < n; i += 7) {
+                struct tm3_hit bf;
+                render_reference_pixel(&h.geometry, &cam, (uint32_t)(i % v->width), (uint32_t)(i / v->width), &bf);
+                if (bf.hit != r.hits[i].hit || (bf.hit && bf.t != r.hits[i].t))
+                    TM3_FAIL("exact rule, pixel %zu: hierarchy t=%u hit=%u, brute force t=%u hit=%u", i,
+                             r.hits[i].t, r.hits[i].hit, bf.t, bf.hit);
+            }
+        printf("%s rule: %zu of %zu pixels hit, %llu cycles, %llu requests\n", exact ? "exact" : "paper", hits, n,
+               (unsigned long long)r.cycles, (unsigned long long)c.requests);
+        render_result_free(&r.r);
+    }
+    free(ref);
+    tm3drv_close(d);
+    hier_image_free(&h);
+}
+
+TM3_TEST(hier_unit_random_mesh)
+{
+    struct mesh m;
+    random_mesh(&m, 700, 11);
+    struct render_view v = front_view(&m, 36, 30);
+    unit_matches_reference(&m, &v, TM3_FIDELITY_FAST, 0);
+    unit_matches_reference(&m, &v, TM3_FIDELITY_CYCLE, 7); /* five tiles: counters summed */
+    mesh_free(&m);
+}
+
+TM3_TEST(hier_unit_sphere_scene)
+{
+    struct mesh m;
+    struct scene_camera sc;
+    char err[256];
+    if (scene_build("sphere", &m, &sc, err, sizeof err) != 0) TM3_FAIL("%s", err);
+    struct render_view v = {{sc.eye[0], sc.eye[1], sc.eye[2]}, {sc.look_at[0], sc.look_at[1], sc.look_at[2]},
+                            {sc.up[0], sc.up[1], sc.up[2]}, sc.fov_y_deg, 40, 40};
+    unit_matches_reference(&m, &v, TM3_FIDELITY_FAST, 0);
+    mesh_free(&m);
+}
+
+/* Two controllers share the pipeline: fewer cycles, token hand-overs, same image;
+ * and runs are deterministic. */
+TM3_TEST(hier_two_controllers)
+{
+    struct mesh m;
+    random_mesh(&m, 700, 5);
+    struct render_view v = front_view(&m, 30, 24);
+    struct hier_image h;
+    build(&m, &v, &h);
+    struct tm3_camera cam;
+    char err[256];
+    if (render_camera(&h.geometry.world, &v, &cam, err, sizeof err) != 0) TM3_FAIL("camera: %s", err);
+    tm3drv *d = embedded();
+    struct hier_run one, two, again;
+    board_trace(d, &h, &cam, TM3_TRAVERSAL_PAPER, 1, TM3_FIDELITY_FAST, 0, &one);
+    board_trace(d, &h, &cam, TM3_TRAVERSAL_PAPER, 2, TM3_FIDELITY_FAST, 0, &two);
+    board_trace(d, &h, &cam, TM3_TRAVERSAL_PAPER, 2, TM3_FIDELITY_FAST, 0, &again);
+    size_t n = (size_t)v.width * v.height;
+    CHECK(memcmp(one.hits, two.hits, n * sizeof *one.hits) == 0);
+    CHECK(memcmp(two.hits, again.hits, n * sizeof *two.hits) == 0);
+    CHECK_EQ_U64(two.cycles, again.cycles);
+    CHECK_EQ_U64(one.hs[TM3_HS_HANDOVERS], 0);
+    CHECK(two.hs[TM3_HS_HANDOVERS] > 0);
+    CHECK(two.cycles < one.cycles);
+    double u1 = (double)one.r.isect_busy_cycles / (double)one.cycles;
+    double u2 = (double)two.r.isect_busy_cycles / (double)two.cycles;
+    printf("datapath utilisation: one controller %.3f, two %.3f; cycles %llu vs %llu; %llu hand-overs\n", u1, u2,
+           (unsigned long long)one.cycles, (unsigned long long)two.cycles,
+           (unsigned long long)two.hs[TM3_HS_HANDOVERS]);
+    CHECK(u2 > u1);
+    render_result_free(&one.r);
+    render_result_free(&two.r);
+    render_result_free(&again.r);
+    tm3drv_close(d);
+    hier_image_free(&h);
+    mesh_free(&m);
+}

@@ -1,0 +1,478 @@
+/*
+ * test_render_cmd.c - `tm3 render` end to end: the built tm3 binary with an
+ * embedded board (real chip processes, real protocol), run as a child with its
+ * stdout and stderr in files.  All five built-in scenes through the hierarchy
+ * (both traversal rules), brute force on a subset, both fidelities, the EXR data
+ * channels, a mesh file with the automatic camera, the stats JSON (every field
+ * present and consistent), the progress bar rule, and every error case: a clear
+ * one-line message, the right exit status, and no output file left behind.  The
+ * mismatch bounds are justified in docs/render.md ("Mismatch against the reference").
+ */
+#include "tm3test.h"
+
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <math.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+
+#include "image.h"
+#include "../scenes/scenes.h"
+
+/* Bounds on mismatch_vs_reference at 64x64 (docs/render.md). */
+#define MISMATCH_EXACT_MAX 0.02 /* nearest-hit rules: fixed-point quantisation only */
+#define MISMATCH_PAPER_MAX 0.05 /* the paper's first-leaf rule adds farther hits */
+
+struct tool_run {
+    int code;            /* exit status, or 128 + signal */
+    char out[16384], err[16384];
+};
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+/* Read a whole small file into buf (NUL-terminated; "" if missing). */
+static void slurp(const char *path, char *buf, size_t len)
+{
+    buf[0] = 0;
+    FILE *f = fopen(path, "r");
+    if (!f) return;
+    size_t n = fread(buf, 1, len - 1, f);
+    buf[n] = 0;
+    fclose(f);
+}
+
+/* A path in the test's scratch directory (four rotating buffers). */
+static const char *tmp(const char *name)
+{
+    static char buf[4][512];
+    static int next;
+    char *b = buf[next++ & 3];
+    snprintf(b, sizeof buf[0], "%s/%s", tm3test_tmpdir(), name);
+    return b;
+}
+
+/* Run build/tm3 with args (NULL-terminated) for at most timeout_s into r. */
+static void tm3(struct tool_run *r, double timeout_s, const char *const *args)
+{
+    char bin[PATH_MAX + 8], dir[PATH_MAX], opath[512], epath[512];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(bin, sizeof bin, "%s/tm3", dir); /* absolute: the child runs in the scratch directory */
+    snprintf(opath, sizeof opath, "%s/.stdout", tm3test_tmpdir());
+    snprintf(epath, sizeof epath, "%s/.stderr", tm3test_tmpdir());
+    char *argv[64] = {bin};
+    int n = 1;
+    for (; args[n - 1] && n < 63; n++) argv[n] = (char *)args[n - 1];
+    argv[n] = NULL;
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int o = open(opath, O_WRONLY | O_CREAT | O_TRUNC, 0600), e = open(epath, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+        if (o < 0 || e < 0 || chdir(tm3test_tmpdir()) != 0) _exit(126);
+        dup2(o, 1);
+        dup2(e, 2);
+        execv(bin, argv);
+        _exit(127);
+    }
+    double deadline = now_s() + timeout_s;
+    int status = 0;
+    for (;;) {
+        pid_t w = waitpid(pid, &status, WNOHANG);
+        if (w == pid) break;
+        if (now_s() > deadline) {
+            kill(pid, SIGKILL);
+            waitpid(pid, &status, 0);
+            slurp(epath, r->err, sizeof r->err);
+            TM3_FAIL("tm3 %s ... did not finish within %.0f s; stderr: %s", args[0] ? args[0] : "", timeout_s, r->err);
+        }
+        struct timespec ts = {0, 5000000};
+        nanosleep(&ts, NULL);
+    }
+    r->code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    slurp(opath, r->out, sizeof r->out);
+    slurp(epath, r->err, sizeof r->err);
+    unlink(opath);
+    unlink(epath);
+    /* a sanitizer build reports through stderr, possibly after the tool's own message */
+    if (strstr(r->err, "Sanitizer") || strstr(r->err, "runtime error:"))
+        TM3_FAIL("tm3 %s: sanitizer report: %s", args[0] ? args[0] : "", r->err);
+}
+
+/* ---- a minimal reader for the flat stats object ----------------------------------- */
+
+/* The text after "key": in js, or NULL. */
+static const char *json_at(const char *js, const char *key)
+{
+    char pat[80];
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *p = strstr(js, pat);
+    return p ? p + strlen(pat) : NULL;
+}
+
+/* The number at key; fails the test if absent or not a number. */
+static double json_number(const char *js, const char *key)
+{
+    const char *p = json_at(js, key);
+    if (!p) TM3_FAIL("stats: no key \"%s\" in %s", key, js);
+    char *end;
+    double v = strtod(p, &end);
+    if (end == p) TM3_FAIL("stats: \"%s\" is not a number: %.40s", key, p);
+    return v;
+}
+
+static int json_is_null(const char *js, const char *key)
+{
+    const char *p = json_at(js, key);
+    if (!p) TM3_FAIL("stats: no key \"%s\"", key);
+    return !strncmp(p, "null", 4);
+}
+
+/* The string at key must be want. */
+static void json_string_is(const char *js, const char *key, const char *want)
+{
+    const char *p = json_at(js, key);
+    if (!p) TM3_FAIL("stats: no key \"%s\"", key);
+    char q[300];
+    snprintf(q, sizeof q, "\"%s\"", want);
+    if (strncmp(p, q, strlen(q))) TM3_FAIL("stats: \"%s\" is %.40s, expected %s", key, p, q);
+}
+
+/* Render and read back the stats; fails unless tm3 exits 0. */
+static void render_ok(struct tool_run *r, char *js, size_t jslen, double timeout_s, const char *const *args)
+{
+    tm3(r, timeout_s, args);
+    if (r->code != 0) TM3_FAIL("tm3 render %s: exit %d, stderr: %s", args[1], r->code, r->err);
+    slurp(tmp("stats.json"), js, jslen);
+    if (!js[0]) TM3_FAIL("tm3 render %s wrote no stats", args[1]);
+}
+
+/* Every field of the stats is there and agrees with the run's facts. */
+static void check_stats(const char *js, const char *scene, uint32_t tris, uint32_t w, uint32_t h, int hierarchy,
+                        const char *traversal, double max_mismatch)
+{
+    json_string_is(js, "scene", scene);
+    CHECK_EQ_U64(json_number(js, "triangles"), tris);
+    CHECK_EQ_U64(json_number(js, "width"), w);
+    CHECK_EQ_U64(json_number(js, "height"), h);
+    double cycles = json_number(js, "cycles"), clock = json_number(js, "clock_hz");
+    CHECK(cycles > 0 && clock == 50e6);
+    CHECK(json_number(js, "run_cycles") >= cycles);
+    CHECK(fabs(json_number(js, "hw_seconds") - cycles / clock) <= 1e-8 * cycles / clock);
+    CHECK(json_number(js, "wall_seconds") > 0);
+    CHECK(json_number(js, "total_seconds") >= json_number(js, "wall_seconds"));
+    double tt = json_number(js, "triangle_tests"), nt = json_number(js, "node_tests");
+    CHECK(tt > 0);
+    if (hierarchy) CHECK(nt > 0);
+    else CHECK(nt == 0 && tt >= (double)w * h * tris); /* brute force: every ray against every triangle */
+    double util = json_number(js, "datapath_utilization");
+    CHECK(util > 0.3 && util <= 1.0);
+    double mm = json_number(js, "mismatch_vs_reference"), px = json_number(js, "pixels");
+    CHECK_EQ_U64(px, (uint64_t)w * h);
+    CHECK_EQ_U64(json_number(js, "mismatched_pixels"), llround(mm * px));
+    double hits = json_number(js, "hit_pixels");
+    CHECK(hits > px / 20 && hits < px); /* the scene is in view and does not fill it */
+    if (!(mm <= max_mismatch)) TM3_FAIL("%s: mismatch_vs_reference %.4f above the bound %.2f", scene, mm, max_mismatch);
+    /* four distinct live-at-the-time chip processes */
+    const char *p = json_at(js, "fpga_pids");
+    CHECK(p && *p == '[');
+    long pid[4];
+    CHECK(sscanf(p, "[%ld,%ld,%ld,%ld]", &pid[0], &pid[1], &pid[2], &pid[3]) == 4);
+    for (int i = 0; i < 4; i++) {
+        CHECK(pid[i] > 1 && pid[i] != getpid());
+        for (int k = 0; k < i; k++) CHECK(pid[i] != pid[k]);
+    }
+    if (hierarchy) {
+        json_string_is(js, "traversal", traversal);
+        CHECK(json_number(js, "controllers") == 2 && json_number(js, "nodes") > 1);
+        CHECK(!strncmp(json_at(js, "hierarchy"), "true", 4));
+    } else {
+        CHECK(json_is_null(js, "traversal") && json_is_null(js, "controllers"));
+        CHECK(!strncmp(json_at(js, "hierarchy"), "false", 5));
+    }
+    json_string_is(js, "fidelity", "fast");
+    CHECK(json_number(js, "tiles") >= 1);
+    double fill = json_number(js, "fill");
+    CHECK(fill > 0.3 && fill <= 1.0);
+}
+
+/* All five scenes through the hierarchy at 64x64 under one traversal rule. */
+static void scenes_through_hierarchy(const char *traversal, double bound)
+{
+    char js[8192];
+    struct tool_run r;
+    for (size_t i = 0; i < scene_count(); i++) {
+        const char *name = scene_name(i);
+        const char *args[] = {"render", name, "-W", "64", "-H", "64", "-o", "out.png", "--stats", "stats.json",
+                              "--traversal", traversal, NULL};
+        render_ok(&r, js, sizeof js, 60, args);
+        check_stats(js, name, scene_triangle_count(i), 64, 64, 1, traversal, bound);
+        json_string_is(js, "output", "out.png");
+        CHECK_EQ_U64(json_number(js, "tiles"), 8);
+        /* the summary paragraph */
+        CHECK_STR_CONTAINS(r.out, name);
+        CHECK_STR_CONTAINS(r.out, "cycles");
+        CHECK_STR_CONTAINS(r.out, "double-precision reference");
+        uint32_t w, h;
+        uint8_t *rgb;
+        char err[512];
+        if (image_read_rgb(tmp("out.png"), &w, &h, &rgb, err, sizeof err) != IMAGE_OK) TM3_FAIL("%s", err);
+        CHECK(w == 64 && h == 64);
+        /* not a blank picture: the top-left corner is background, some pixel is not */
+        int differs = 0;
+        for (size_t k = 0; k < 64 * 64 && !differs; k++) differs = memcmp(rgb + 3 * k, rgb, 3) != 0;
+        CHECK(differs);
+        free(rgb);
+        printf("%s %s: mismatch %.4f, %.0f cycles, wall %.2f s\n", name, traversal,
+               json_number(js, "mismatch_vs_reference"), json_number(js, "cycles"), json_number(js, "wall_seconds"));
+    }
+}
+
+TM3_TEST(render_cmd_scenes_paper) { scenes_through_hierarchy("paper", MISMATCH_PAPER_MAX); }
+TM3_TEST(render_cmd_scenes_exact) { scenes_through_hierarchy("exact", MISMATCH_EXACT_MAX); }
+
+/* Brute force on FPGA 0 alone: the biggest scene at a tiny size, two small ones at
+ * 32x32 in both fidelities (same cycles, same picture); the test count is exact. */
+TM3_TEST(render_cmd_brute_force)
+{
+    static const struct { const char *name; const char *size; uint32_t n; } cases[] = {
+        {"landscape-a", "8", 8}, {"sphere", "32", 32}, {"tm3-model", "32", 32}};
+    char js[8192], js2[8192];
+    struct tool_run r;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const char *args[] = {"render", cases[i].name, "-W", cases[i].size, "-H", cases[i].size, "--hierarchy",
+                              "off", "-o", "fast.png", "--stats", "stats.json", NULL};
+        render_ok(&r, js, sizeof js, 60, args);
+        uint32_t tris = 0;
+        for (size_t k = 0; k < scene_count(); k++)
+            if (!strcmp(scene_name(k), cases[i].name)) tris = scene_triangle_count(k);
+        check_stats(js, cases[i].name, tris, cases[i].n, cases[i].n, 0, NULL, MISMATCH_EXACT_MAX);
+        /* tiles of n/8 rows; each group of 3 rays (the last of a tile may be short) tests all triangles in 3 slots */
+        uint32_t rows = (cases[i].n + 7) / 8, tile = rows * cases[i].n, tiles = cases[i].n / rows;
+        CHECK_EQ_U64(json_number(js, "tiles"), tiles);
+        CHECK_EQ_U64(json_number(js, "triangle_tests"), (uint64_t)tiles * ((tile + 2) / 3) * 3 * tris);
+        if (i == 0) continue;
+        const char *cyc[] = {"render", cases[i].name, "-W", cases[i].size, "-H", cases[i].size, "--hierarchy",
+                             "off", "--fidelity", "cycle", "-o", "cycle.png", "--stats", "stats.json", NULL};
+        render_ok(&r, js2, sizeof js2, 60, cyc);
+        json_string_is(js2, "fidelity", "cycle");
+        CHECK_EQ_U64(json_number(js2, "cycles"), json_number(js, "cycles"));
+        CHECK_EQ_U64(json_number(js2, "run_cycles"), json_number(js, "run_cycles"));
+        uint32_t w, h, w2, h2;
+        uint8_t *a, *b;
+        char err[512];
+        CHECK(image_read_rgb(tmp("fast.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+        CHECK(image_read_rgb(tmp("cycle.png"), &w2, &h2, &b, err, sizeof err) == IMAGE_OK);
+        CHECK(w == w2 && h == h2 && memcmp(a, b, (size_t)w * h * 3) == 0);
+        free(a);
+        free(b);
+    }
+}
+
+/* EXR: the same RGB as PNG, ids of the mesh (misses 0xffffffff), t the distance
+ * from the eye in scene units, u and v barycentrics. */
+TM3_TEST(render_cmd_exr_channels)
+{
+    struct tool_run r;
+    char js[8192];
+    const char *png[] = {"render", "sphere", "-W", "32", "-H", "32", "-o", "a.png", "--stats", "stats.json", NULL};
+    render_ok(&r, js, sizeof js, 30, png);
+    const char *exr[] = {"render", "sphere", "-W", "32", "-H", "32", "-o", "a.exr", "--quiet", NULL};
+    tm3(&r, 30, exr);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK(r.out[0] == 0); /* --quiet */
+    char err[512];
+    uint32_t w, h;
+    uint8_t *p, *e;
+    uint32_t *id;
+    float *t, *u, *v;
+    CHECK(image_read_rgb(tmp("a.png"), &w, &h, &p, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tmp("a.exr"), &w, &h, &e, err, sizeof err) == IMAGE_OK);
+    CHECK(w == 32 && h == 32 && memcmp(p, e, 32 * 32 * 3) == 0);
+    CHECK(image_read_channel_u32(tmp("a.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tmp("a.exr"), "t", &t, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tmp("a.exr"), "u", &u, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tmp("a.exr"), "v", &v, &w, &h, err, sizeof err) == IMAGE_OK);
+    uint32_t hits = 0;
+    for (uint32_t i = 0; i < 32 * 32; i++) {
+        if (id[i] == IMAGE_ID_MISS) {
+            CHECK(isnan(t[i]));
+            continue;
+        }
+        hits++;
+        CHECK(id[i] < 2048);
+        CHECK(u[i] >= 0 && v[i] >= 0 && u[i] + v[i] <= 1.0001f);
+        /* eye (0,-32,10), sphere of radius 10 at the origin: every hit lies 23.5 .. 33.5 away */
+        CHECK(t[i] > 23.0f && t[i] < 34.0f);
+    }
+    CHECK_EQ_U64(hits, json_number(js, "hit_pixels"));
+    /* the centre pixels look straight at the sphere: t = |eye| - 10 */
+    float tc = t[16 * 32 + 16];
+    CHECK(fabsf(tc - (float)(sqrt(32.0 * 32 + 10 * 10) - 10)) < 0.2f);
+    free(p);
+    free(e);
+    free(id);
+    free(t);
+    free(u);
+    free(v);
+}
+
+/* A mesh file with the automatic camera: framed (no hit on the border, a good
+ * share inside), and an explicit camera (with an up vector) works too. */
+TM3_TEST(render_cmd_mesh_file)
+{
+    struct mesh m;
+    char err[512], js[8192];
+    CHECK(scene_build("tm3-model", &m, NULL, err, sizeof err) == 0);
+    CHECK(scene_write_obj(&m, tmp("board.obj"), err, sizeof err) == 0);
+    mesh_free(&m);
+    struct tool_run r;
+    const char *args[] = {"render", "board.obj", "-W", "48", "-H", "32", "-o", "f.exr", "--stats", "stats.json",
+                          NULL};
+    render_ok(&r, js, sizeof js, 30, args);
+    check_stats(js, "board.obj", 1304, 48, 32, 1, "paper", MISMATCH_PAPER_MAX);
+    uint32_t *id, w, h;
+    CHECK(image_read_channel_u32(tmp("f.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
+    uint32_t hits = 0;
+    for (uint32_t y = 0; y < h; y++)
+        for (uint32_t x = 0; x < w; x++) {
+            int border = x == 0 || y == 0 || x == w - 1 || y == h - 1;
+            if (id[y * w + x] == IMAGE_ID_MISS) continue;
+            hits++;
+            if (border) TM3_FAIL("the automatic camera cuts the mesh at pixel (%u,%u)", x, y);
+        }
+    CHECK(hits > w * h / 10);
+    free(id);
+    const char *cam[] = {"render", "board.obj", "-W", "32", "-H", "32", "--camera", "0,-300,300:0,-6,0:45:0,0,1",
+                         "--stats", "stats.json", "--traversal", "exact", NULL};
+    render_ok(&r, js, sizeof js, 30, cam);
+    check_stats(js, "board.obj", 1304, 32, 32, 1, "exact", MISMATCH_EXACT_MAX);
+}
+
+/* No file in the scratch directory but the ones named (the inputs). */
+static void only_files(const char *const *keep)
+{
+    DIR *dir = opendir(tm3test_tmpdir());
+    CHECK(dir != NULL);
+    struct dirent *e;
+    while ((e = readdir(dir))) {
+        if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, "..")) continue;
+        int ok = 0;
+        for (int i = 0; keep[i]; i++) ok |= !strcmp(e->d_name, keep[i]);
+        if (!ok) TM3_FAIL("a failed render left '%s' behind", e->d_name);
+    }
+    closedir(dir);
+}
+
+/* Every error: the exit status, a one-line message naming the problem, no output. */
+TM3_TEST(render_cmd_errors)
+{
+    FILE *f = fopen(tmp("garbage.obj"), "w");
+    CHECK(f != NULL);
+    fputs("this is not\x01\x02 a mesh {{{\n", f);
+    fclose(f);
+    f = fopen(tmp("empty.obj"), "w");
+    CHECK(f != NULL);
+    fputs("# no faces\nv 0 0 0\nv 1 0 0\n", f);
+    fclose(f);
+    f = fopen(tmp("afile"), "w");
+    CHECK(f != NULL);
+    fclose(f);
+    CHECK(mkdir(tmp("adir"), 0700) == 0);
+    static const struct { int code; const char *args[12]; const char *msg; } cases[] = {
+        {2, {"render", NULL}, "no scene given"},
+        {2, {"render", "sphere", "--bogus", NULL}, "unknown option '--bogus'"},
+        {2, {"render", "sphere", "tm3-model", NULL}, "more than one scene"},
+        {2, {"render", "sphere", "-W", "0", NULL}, "-W '0': the image width must be an integer in 1..16384"},
+        {2, {"render", "sphere", "-H", "16385", NULL}, "-H '16385': the image height must be"},
+        {2, {"render", "sphere", "-W", NULL}, "-W needs a number"},
+        {2, {"render", "sphere", "--camera", "1,2:3,4,5", NULL}, "--camera '1,2:3,4,5': expected EYE:LOOK"},
+        {2, {"render", "sphere", "--camera", "1,2,3:1,2,3", NULL}, "the eye and the look-at point are the same"},
+        {2, {"render", "sphere", "--camera", "0,-30,0:0,0,0:200", NULL}, "between 0 and 180 degrees"},
+        {2, {"render", "sphere", "--camera", "0,-30,0:0,0,0:40:0,1,0", NULL}, "parallel to its view direction"},
+        {2, {"render", "sphere", "--camera", "0,-1e9,0:0,0,0", NULL}, "move the eye closer"},
+        {2, {"render", "sphere", "--camera", "nan,0,0:0,0,0", NULL}, "expected EYE:LOOK"},
+        {2, {"render", "sphere", "--hierarchy", "maybe", NULL}, "--hierarchy 'maybe': expected on or off"},
+        {2, {"render", "sphere", "--traversal", "fast", NULL}, "expected paper or exact"},
+        {2, {"render", "sphere", "--controllers", "3", NULL}, "expected 1 or 2"},
+        {2, {"render", "sphere", "--fidelity", "slow", NULL}, "expected cycle or fast"},
+        {2, {"render", "sphere", "--hierarchy", "off", "--traversal", "exact", NULL}, "means nothing with --hierarchy off"},
+        {2, {"render", "sphere", "-o", "out.bmp", NULL}, "unsupported image type"},
+        {2, {"render", "sphere", "-o", "x.png", "--stats", "x.png", NULL}, "name the same file"},
+        {1, {"render", "nosuchscene", NULL}, "'nosuchscene' is neither a built-in scene (landscape-a"},
+        {1, {"render", "/nonexistent/mesh.obj", NULL}, "No such file or directory"},
+        {1, {"render", "adir", NULL}, "adir"},
+        {1, {"render", "garbage.obj", NULL}, "garbage.obj"},
+        {1, {"render", "empty.obj", NULL}, "empty.obj"},
+        {1, {"render", "sphere", "-o", "/nonexistent/dir/out.png", NULL}, "cannot write '/nonexistent/dir/out.png'"},
+        {2, {"render", "sphere", "-o", "adir", NULL}, "unsupported image type"},
+        {1, {"render", "sphere", "-o", "adir.png/x.png", NULL}, "cannot write 'adir.png/x.png'"},
+        {1, {"render", "sphere", "-o", "afile/x.png", NULL}, "'afile' is not a directory"},
+        {1, {"render", "sphere", "--stats", "/nonexistent/s.json", NULL}, "cannot write '/nonexistent/s.json'"},
+        {1, {"--board", "none.sock", "render", "sphere", "-o", "o.png", "--stats", "s.json", NULL}, "none.sock"},
+    };
+    struct tool_run r;
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        tm3(&r, 20, cases[i].args);
+        int code = cases[i].code;
+        if (r.code != code)
+            TM3_FAIL("case %zu (%s): exit %d, expected %d; stderr: %s", i, cases[i].msg, r.code, code, r.err);
+        CHECK_STR_CONTAINS(r.err, cases[i].msg);
+        CHECK(!strncmp(r.err, "tm3", 3));          /* says who is speaking */
+        /* one line, and for a usage error one more pointing at the help */
+        const char *nl = strchr(r.err, '\n');
+        CHECK(nl != NULL);
+        if (code == 2) CHECK_STR_CONTAINS(nl + 1, "(see tm3 render --help)\n");
+        else CHECK(nl[1] == 0);
+        CHECK(r.out[0] == 0);
+        static const char *const keep[] = {"garbage.obj", "empty.obj", "afile", "adir", NULL};
+        only_files(keep);
+    }
+}
+
+/* --help, tm3 --help, the summary, --quiet, and the progress rule: a bar on stderr
+ * only with --progress (stderr is no terminal here) and only past one second. */
+TM3_TEST(render_cmd_help_and_progress)
+{
+    struct tool_run r;
+    const char *help[] = {"render", "--help", NULL};
+    tm3(&r, 10, help);
+    CHECK_EQ_I64(r.code, 0);
+    static const char *const words[] = {"-W, --width", "-H, --height", "-o FILE", "--camera EYE:LOOK[:FOV[:UP]]",
+                                        "--stats FILE", "--traversal paper|exact", "--controllers 1|2",
+                                        "--hierarchy on|off", "--fidelity cycle|fast", "--no-reference",
+                                        "--quiet", "--progress", "--tile-rows", "landscape-a", "exit status"};
+    for (size_t i = 0; i < sizeof words / sizeof words[0]; i++) CHECK_STR_CONTAINS(r.out, words[i]);
+    const char *top[] = {"--help", NULL};
+    tm3(&r, 10, top);
+    CHECK_STR_CONTAINS(r.out, "render SCENE");
+    char js[8192];
+    /* not a terminal, no --progress: never a bar; --no-reference: no mismatch */
+    const char *plain[] = {"render", "sphere", "-W", "32", "-H", "32", "--no-reference", "--stats", "stats.json",
+                           NULL};
+    render_ok(&r, js, sizeof js, 30, plain);
+    CHECK(!strstr(r.err, "render ["));
+    CHECK(json_is_null(js, "mismatch_vs_reference") && json_is_null(js, "mismatched_pixels"));
+    CHECK_STR_CONTAINS(r.out, "--no-reference");
+    /* --progress: the bar appears iff the render took over a second (both ways checked) */
+    const char *prog[] = {"render", "sphere", "-W", "64", "-H", "64", "--hierarchy", "off", "--progress",
+                          "--stats", "stats.json", "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 60, prog);
+    CHECK(r.out[0] == 0);
+    double wall = json_number(js, "wall_seconds");
+    if (wall > 1.3) {
+        CHECK_STR_CONTAINS(r.err, "render [");
+        CHECK_STR_CONTAINS(r.err, "100%");
+    } else if (wall < 0.9) {
+        CHECK(!strstr(r.err, "render ["));
+    }
+    printf("brute-force sphere 64x64: %.2f s wall; stderr: %s\n", wall, r.err);
+}
