@@ -29,7 +29,8 @@ ASSIMP_CFLAGS := $(shell pkg-config --cflags assimp 2>/dev/null)
 ASSIMP_LIBS := $(shell pkg-config --libs assimp 2>/dev/null)
 OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
-HOST_LIBS = $(ASSIMP_LIBS) $(OIIO_LIBS) -lstdc++
+PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
+HOST_LIBS = $(ASSIMP_LIBS) $(OIIO_LIBS) $(PCAP_LIBS) -lstdc++
 
 EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
@@ -70,11 +71,37 @@ $(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/
 test: all
 	$(BUILD)/tm3-tests --bin $(BUILD)
 
+
 bench: all
 	$(BUILD)/tm3-bench --bin $(BUILD)
 
 clean:
 	rm -rf build build-san
 
-.PHONY: all test bench clean
+# ---- fuzzing (tests/fuzz/, docs/reliability.md) --------------------------------------
+# `make fuzz` builds every tests/fuzz/fuzz_NAME.c with clang's libFuzzer, AddressSanitizer
+# and UBSan into build-fuzz/ and runs each for FUZZ_SECONDS; `make fuzz-smoke` replays
+# tests/fuzz/regress/ and runs each for FUZZ_SMOKE_SECONDS (CI).  FUZZ_TARGETS=NAME...
+# picks targets.  The project's sources are built by a sub-make with BUILD=build-fuzz.
+FUZZ_BUILD = build-fuzz
+FUZZ_SECONDS ?= 300
+FUZZ_SMOKE_SECONDS ?= 20
+FUZZ_TARGETS ?= $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
+FUZZ_HARNESS_SRC := $(wildcard tests/fuzz/harness_*.c)
+
+fuzz-build:
+	@test -f "$$(clang -print-file-name=libclang_rt.fuzzer-$$(uname -m).a)" || \
+		{ echo "make fuzz: clang's libFuzzer runtime is missing (Debian: apt-get install libclang-rt-dev)"; exit 1; }
+	$(MAKE) CC=clang CXX=clang++ SANITIZE=fuzzer-no-link,address,undefined BUILD=$(FUZZ_BUILD) \
+		$(FUZZ_TARGETS:%=$(FUZZ_BUILD)/fuzz_%)
+fuzz: fuzz-build
+	sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SECONDS) $(FUZZ_TARGETS)
+fuzz-smoke: fuzz-build
+	sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS) $(FUZZ_TARGETS)
+
+# (used by the sub-make above, where BUILD is build-fuzz and CFLAGS carry the sanitizers)
+$(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ $(HOST_LIBS) $(LDLIBS)
+
+.PHONY: all test bench clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -27,10 +27,12 @@
 #include <unistd.h>
 
 #include "chip.h"
+#include "trace_emu.h"
 
 #define DMA_CHUNK_BYTES (64u * 1024u) /* moved per turn of the loop */
 #define CHIP_REPLY_TIMEOUT_MS 2000
 #define HOST_SEND_TIMEOUT_S 5
+#define TRACE_DRAIN_MS 1 /* a traced run: the chips' trace rings are drained this often */
 
 /* ---- logging ------------------------------------------------------------------ */
 
@@ -48,13 +50,33 @@ static void board_log(const struct board *b, const char *fmt, ...)
 
 /* ---- interrupts and sticky errors ---------------------------------------------- */
 
+/* The CYCLE register's value: during a run, the window the chips have agreed on. */
+static uint64_t cycle_now(const struct board *b)
+{
+    if (b->running && b->fabric && b->fabric->sync.window != TM3_NEVER && b->fabric->sync.window > b->cycle)
+        return b->fabric->sync.window;
+    return b->cycle;
+}
+
+/* Send a frame to the host and, when a trace is on, record it. */
+static int host_send(struct board *b, uint16_t id, uint16_t command, uint16_t type, uint32_t status,
+                     const void *payload, size_t len)
+{
+    int rc = hostlink_send(&b->host, id, command, type, status, payload, len);
+    if (rc == 0 && b->trace) {
+        struct tm3_msg_hdr h = {(uint32_t)(TM3_MSG_HDR_BYTES + len), id, command, type, 0, status};
+        trace_board_host(b->trace, cycle_now(b), TM3_TRACE_LINK_B2H, &h, payload, len);
+    }
+    return rc;
+}
+
 /* Send an IRQ event if IRQ_STATUS & IRQ_ENABLE gained bits since `old_active`. */
 static void irq_notify(struct board *b, uint32_t old_active)
 {
     uint32_t active = b->irq_status & b->irq_enable;
     if (!(active & ~old_active) || b->host.fd < 0) return;
     struct tm3_irq_event ev = {b->irq_status, 0, b->cycle};
-    hostlink_send(&b->host, 0, TM3_CMD_IRQ, TM3_MSGF_EVENT, TM3_OK, &ev, sizeof ev);
+    host_send(b, 0, TM3_CMD_IRQ, TM3_MSGF_EVENT, TM3_OK, &ev, sizeof ev);
 }
 
 static void irq_raise(struct board *b, uint32_t bits)
@@ -73,8 +95,9 @@ static void err_record(struct board *b, uint32_t class_bits, uint32_t code)
 
 /* ---- chip processes ------------------------------------------------------------- */
 
-/* Fork and exec `tm3emu --chip N` with its control socket, SRAM and fabric as fds 3-5. */
-static int chip_spawn(struct board *b, unsigned i)
+/* Fork and exec `tm3emu --chip N` with its control socket, SRAM and fabric as fds
+ * 3-5; *ctl gets the board's end.  The process id, or -errno. */
+static pid_t chip_fork(struct board *b, unsigned i, int *ctl)
 {
     struct board_chip *c = &b->chip[i];
     int sv[2];
@@ -103,8 +126,19 @@ static int chip_spawn(struct board *b, unsigned i)
         _exit(127);
     }
     close(sv[1]);
+    *ctl = sv[0];
+    return pid;
+}
+
+/* Start chip i (a process, or the port's stand-in): blank, no error. */
+static int chip_spawn(struct board *b, unsigned i)
+{
+    struct board_chip *c = &b->chip[i];
+    int ctl = -1;
+    pid_t pid = b->port ? b->port->spawn(b->port->ctx, i) : chip_fork(b, i, &ctl);
+    if (pid < 0) return pid;
     c->pid = pid;
-    c->ctl = sv[0];
+    c->ctl = ctl;
     c->state = TM3_CHIP_BLANK;
     c->loaded_role = TM3_ROLE_BLANK;
     c->error = 0;
@@ -154,6 +188,7 @@ static void chip_died(struct board *b, unsigned i)
 static uint32_t chip_request(struct board *b, unsigned i, struct ctl_msg *m, struct ctl_msg *reply)
 {
     struct board_chip *c = &b->chip[i];
+    if (b->port) return b->port->request(b->port->ctx, i, m, reply);
     if (send(c->ctl, m, sizeof *m, MSG_NOSIGNAL) != (ssize_t)sizeof *m) {
         chip_died(b, i);
         return TM3_E_CHIP_DEAD;
@@ -185,6 +220,7 @@ static uint32_t run_start(struct board *b)
     b->run_start = b->cycle;
     b->run_last = TM3_NEVER;
     b->run_status = TM3_RUN_STATUS_RUNNING;
+    trace_board_run_begin(b->trace);
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         if (!(participants >> i & 1)) continue;
         b->chip[i].state = TM3_CHIP_RUNNING;
@@ -193,7 +229,8 @@ static uint32_t run_start(struct board *b)
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         if (!(participants >> i & 1)) continue;
         struct ctl_msg m = {.type = CTL_RUN, .cycle = b->cycle};
-        if (send(b->chip[i].ctl, &m, sizeof m, MSG_NOSIGNAL) != (ssize_t)sizeof m) chip_died(b, i);
+        if (b->port) b->port->run(b->port->ctx, i, &m);
+        else if (send(b->chip[i].ctl, &m, sizeof m, MSG_NOSIGNAL) != (ssize_t)sizeof m) chip_died(b, i);
     }
     board_log(b, "run started at cycle %llu (chips 0x%x)", (unsigned long long)b->cycle, participants);
     return TM3_OK;
@@ -226,6 +263,7 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
         if (b->chip[k].in_run) return;
     /* Everyone has reported: the run is over. */
     uint64_t cycles = b->run_last == TM3_NEVER ? 0 : b->run_last + 1 - b->run_start;
+    trace_board_run_end(b->trace, b->fabric); /* before the RUN_DONE event it would precede */
     b->running = 0;
     b->run_cycles = cycles;
     b->cycle = b->run_start + cycles;
@@ -262,9 +300,15 @@ static void run_abort_and_settle(struct board *b)
         clock_gettime(CLOCK_MONOTONIC, &t);
         long ms = (t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000;
         if (ms > CHIP_REPLY_TIMEOUT_MS) return;
+        trace_board_drain(b->trace, b->fabric);
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
             struct board_chip *c = &b->chip[i];
             if (!c->in_run) continue;
+            struct ctl_msg m;
+            if (b->port) {
+                if (b->port->report(b->port->ctx, i, &m) == 1 && m.type == CTL_RUN_DONE) run_chip_finished(b, i, &m);
+                continue;
+            }
             struct pollfd p = {c->ctl, POLLIN, 0};
             if (poll(&p, 1, 10) <= 0) continue;
             chip_take_message(b, i);
@@ -315,13 +359,13 @@ static uint32_t dma_check(struct board *b, uint32_t ctrl)
 static uint32_t dma_start(struct board *b, uint32_t ctrl)
 {
     uint32_t rc = dma_check(b, ctrl);
-    b->dma_ctrl = ctrl;
     if (rc != TM3_OK) {
-        b->dma_ctrl &= ~TM3_DMA_CTRL_START;
+        /* refused: DMA_STATUS and the sticky errors change, DMA_CTRL keeps its value (§2) */
         b->dma_status = TM3_DMA_STATUS_ERROR | rc << TM3_DMA_STATUS_CODE_SHIFT;
         err_record(b, TM3_ERR_DMA, rc);
         return rc;
     }
+    b->dma_ctrl = ctrl;
     b->dma_status = TM3_DMA_STATUS_BUSY;
     b->dma_done_bytes = 0;
     return TM3_OK;
@@ -354,6 +398,11 @@ static void dma_step(struct board *b)
         b->dma_ctrl &= ~TM3_DMA_CTRL_START;
         if (b->dma_ctrl & TM3_DMA_CTRL_IRQ) irq_raise(b, TM3_IRQ_DMA_DONE);
     }
+}
+
+void board_dma_step(struct board *b)
+{
+    if (dma_busy(b)) dma_step(b);
 }
 
 /* ---- windows --------------------------------------------------------------------- */
@@ -572,22 +621,57 @@ static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
 
 /* ---- commands --------------------------------------------------------------------- */
 
-/* Handle the frame in b->host; returns the reply status (payload in *out, *outlen). */
-static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
+/* TRACE (docs/protocol.md §9): field checks, then the sink, then the board's state. */
+static uint32_t trace_command(struct board *b, const struct tm3_trace_req *q, struct hostlink *h, uint8_t *out,
+                              size_t *outlen)
+{
+    uint32_t rc = trace_req_check(q);
+    if (rc != TM3_OK) return rc;
+    struct tm3_trace_status st;
+    if (q->op == TM3_TRACE_OP_START) {
+        if (h->nfds != 1 || trace_sink_check(h->fds[0]) != TM3_OK) return TM3_E_TRACE;
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (b->trace) return TM3_E_TRACE;
+        rc = trace_board_start(&b->trace, b->fabric, q, h->fds[0], cycle_now(b), TM3_CLOCK_HZ);
+        if (rc != TM3_OK) return rc;
+        board_log(b, "trace started at cycle %llu", (unsigned long long)b->cycle);
+        trace_board_status(b->trace, b->fabric, cycle_now(b), &st);
+    } else if (q->op == TM3_TRACE_OP_STOP) {
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (b->trace) {
+            rc = trace_board_stop(b->trace, b->fabric, cycle_now(b), &st);
+            b->trace = NULL;
+            board_log(b, "trace stopped: %llu records", (unsigned long long)st.records);
+            if (rc != TM3_OK) return rc;
+        } else {
+            trace_board_status(NULL, b->fabric, cycle_now(b), &st);
+        }
+    } else {
+        trace_board_status(b->trace, b->fabric, cycle_now(b), &st);
+    }
+    memcpy(out, &st, sizeof st);
+    *outlen = sizeof st;
+    return TM3_OK;
+}
+
+/* End the session's trace, if one is on (the host left, or the board stops). */
+static void trace_end(struct board *b)
+{
+    if (!b->trace) return;
+    if (trace_board_stop(b->trace, b->fabric, cycle_now(b), NULL) != TM3_OK)
+        fprintf(stderr, "tm3emu: the trace sink could not be written\n");
+    b->trace = NULL;
+}
+
+/* Carry out a request that passed the frame checks; returns the reply status
+ * (payload in *out, *outlen). */
+static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *out, size_t *outlen)
 {
     struct hostlink *h = &b->host;
-    const struct tm3_msg_hdr *hdr = &h->hdr;
-    const uint8_t *p = h->buf + TM3_MSG_HDR_BYTES;
-    size_t len = hdr->size - TM3_MSG_HDR_BYTES;
-    *outlen = 0;
-    if ((hdr->flags & TM3_MSGF_TYPE_MASK) != TM3_MSGF_REQUEST || (hdr->flags & ~TM3_MSGF_TYPE_MASK) ||
-        hdr->reserved || hdr->status)
-        return TM3_E_FLAGS;
-    switch (hdr->command) {
+    switch (q->command) {
     case TM3_CMD_VERSION: {
-        struct tm3_version v, mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES, 0, 0};
-        if (len != sizeof v) return TM3_E_LEN;
-        memcpy(&v, p, sizeof v);
+        struct tm3_version v = q->u.version,
+                           mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES, TM3_FEAT_TRACE, 0};
         if (v.reserved) return TM3_E_INVAL;
         memcpy(out, &mine, sizeof mine);
         *outlen = sizeof mine;
@@ -595,24 +679,8 @@ static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
         h->negotiated = 1;
         return TM3_OK;
     }
-    case TM3_CMD_REG_READ: case TM3_CMD_REG_WRITE: case TM3_CMD_WINDOW_MAP:
-    case TM3_CMD_WINDOW_UNMAP: case TM3_CMD_CHIP_INFO:
-        break;
-    default:
-        return TM3_E_NO_CMD;
-    }
-    /* Known commands: length first, then negotiation. */
-    static const size_t want[] = {
-        [TM3_CMD_REG_READ] = sizeof(struct tm3_reg_read), [TM3_CMD_REG_WRITE] = sizeof(struct tm3_reg_write),
-        [TM3_CMD_WINDOW_MAP] = sizeof(struct tm3_window_map), [TM3_CMD_WINDOW_UNMAP] = sizeof(struct tm3_window_unmap),
-        [TM3_CMD_CHIP_INFO] = sizeof(struct tm3_chip_info_req),
-    };
-    if (len != want[hdr->command]) return TM3_E_LEN;
-    if (!h->negotiated) return TM3_E_NOT_NEGOTIATED;
-    switch (hdr->command) {
     case TM3_CMD_REG_READ: {
-        struct tm3_reg_read r;
-        memcpy(&r, p, sizeof r);
+        struct tm3_reg_read r = q->u.reg_read;
         uint32_t width;
         if (reg_lookup(r.offset, &width) == REG_NONE) return TM3_E_REG_OFFSET;
         if (r.width != width) return TM3_E_REG_WIDTH;
@@ -623,8 +691,7 @@ static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
         return TM3_OK;
     }
     case TM3_CMD_REG_WRITE: {
-        struct tm3_reg_write w;
-        memcpy(&w, p, sizeof w);
+        struct tm3_reg_write w = q->u.reg_write;
         uint32_t width;
         enum reg_access a = reg_lookup(w.offset, &width);
         if (a == REG_NONE) return TM3_E_REG_OFFSET;
@@ -634,13 +701,10 @@ static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
         return reg_write(b, w.offset, w.value);
     }
     case TM3_CMD_WINDOW_MAP: {
-        struct tm3_window_map m;
-        memcpy(&m, p, sizeof m);
-        return window_map(b, &m, h);
+        return window_map(b, &q->u.window_map, h);
     }
     case TM3_CMD_WINDOW_UNMAP: {
-        struct tm3_window_unmap u;
-        memcpy(&u, p, sizeof u);
+        struct tm3_window_unmap u = q->u.window_unmap;
         if (u.reserved) return TM3_E_INVAL;
         if (u.index >= TM3_NUM_WINDOWS || !b->win[u.index].mapped) return TM3_E_WINDOW;
         if (dma_busy(b) && b->dma_window == u.index) return TM3_E_DMA_BUSY;
@@ -648,8 +712,7 @@ static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
         return TM3_OK;
     }
     case TM3_CMD_CHIP_INFO: {
-        struct tm3_chip_info_req r;
-        memcpy(&r, p, sizeof r);
+        struct tm3_chip_info_req r = q->u.chip_info;
         if (r.chip >= TM3_NUM_CHIPS) return TM3_E_CHIP;
         if (r.reserved) return TM3_E_INVAL;
         struct board_chip *c = &b->chip[r.chip];
@@ -659,12 +722,29 @@ static uint32_t command(struct board *b, uint8_t *out, size_t *outlen)
         *outlen = sizeof ci;
         return TM3_OK;
     }
+    case TM3_CMD_TRACE:
+        return trace_command(b, &q->u.trace, h, out, outlen);
     }
     return TM3_E_NO_CMD;
 }
 
+uint32_t board_command(struct board *b, uint8_t out[TM3_MSG_MAX_BYTES], size_t *outlen)
+{
+    const struct tm3_msg_hdr *hdr = &b->host.hdr;
+    struct hostlink_req q;
+    *outlen = 0;
+    uint32_t st = hostlink_decode(hdr, b->host.buf + TM3_MSG_HDR_BYTES, hdr->size - TM3_MSG_HDR_BYTES,
+                                  b->host.negotiated, &q);
+    if (st == TM3_OK) st = request(b, &q, out, outlen);
+    if (st != TM3_OK) {
+        err_record(b, TM3_ERR_HOST, st);
+        if (hdr->command != TM3_CMD_VERSION) *outlen = 0; /* only VERSION answers a refusal with data */
+    }
+    return st;
+}
+
 /* The host left: end its session state (docs/protocol.md §1 "Disconnect"). */
-static void host_gone(struct board *b)
+void board_host_gone(struct board *b)
 {
     board_log(b, "host disconnected");
     hostlink_close(&b->host);
@@ -673,6 +753,7 @@ static void host_gone(struct board *b)
         b->dma_ctrl &= ~TM3_DMA_CTRL_START;
     }
     run_abort_and_settle(b);
+    trace_end(b);
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
     b->irq_enable = 0;
     if (b->listen_fd < 0) b->quit = 1; /* fd mode: one host only */
@@ -685,20 +766,19 @@ static void host_serve(struct board *b)
         int r = hostlink_read(&b->host);
         if (r == HOSTLINK_AGAIN) return;
         if (r != HOSTLINK_FRAME) {
-            host_gone(b);
+            board_host_gone(b);
             return;
         }
         uint8_t out[TM3_MSG_MAX_BYTES];
         size_t outlen = 0;
-        uint32_t st = command(b, out, &outlen);
-        if (st != TM3_OK) {
-            err_record(b, TM3_ERR_HOST, st);
-            if (b->host.hdr.command != TM3_CMD_VERSION) outlen = 0;
-        }
-        int sent = hostlink_send(&b->host, b->host.hdr.id, b->host.hdr.command, TM3_MSGF_REPLY, st, out, outlen);
+        if (b->trace)
+            trace_board_host(b->trace, cycle_now(b), TM3_TRACE_LINK_H2B, &b->host.hdr, b->host.buf + TM3_MSG_HDR_BYTES,
+                             b->host.hdr.size - TM3_MSG_HDR_BYTES);
+        uint32_t st = board_command(b, out, &outlen);
+        int sent = host_send(b, b->host.hdr.id, b->host.hdr.command, TM3_MSGF_REPLY, st, out, outlen);
         hostlink_next(&b->host);
         if (sent != 0) {
-            host_gone(b);
+            board_host_gone(b);
             return;
         }
     }
@@ -872,7 +952,7 @@ int board_serve(struct board *b)
                 p[n++] = (struct pollfd){b->chip[i].ctl, POLLIN, 0};
             }
         }
-        int timeout = dma_busy(b) ? 0 : -1;
+        int timeout = dma_busy(b) ? 0 : (b->trace && b->running) ? TRACE_DRAIN_MS : -1;
         if (poll(p, (nfds_t)n, timeout) < 0 && errno != EINTR) {
             fprintf(stderr, "tm3emu: poll: %s\n", strerror(errno));
             return 1;
@@ -884,7 +964,8 @@ int board_serve(struct board *b)
         }
         if (host_i >= 0 && p[host_i].revents) host_serve(b);
         if (listen_i >= 0 && p[listen_i].revents) host_accept(b);
-        if (dma_busy(b)) dma_step(b);
+        board_dma_step(b);
+        trace_board_drain(b->trace, b->fabric);
     }
     return 0;
 }
@@ -892,6 +973,7 @@ int board_serve(struct board *b)
 void board_shutdown(struct board *b)
 {
     if (b->running && b->fabric) fabric_abort(b->fabric);
+    if (b->fabric) trace_end(b);
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         struct board_chip *c = &b->chip[i];
         if (c->ctl >= 0) {

@@ -35,6 +35,24 @@ struct board_window {
     int mapped;
 };
 
+struct ctl_msg;
+struct trace_board;
+
+/* How the board reaches its chips.  board_init leaves board.port NULL: chip
+ * processes over control sockets.  A harness that drives the register file without
+ * processes (tests/fuzz/) sets its own; then no chip is ever found dead. */
+struct board_chip_port {
+    void *ctx;
+    /* PROGRAM or RESET chip i (not running): fill *reply, return its status. */
+    uint32_t (*request)(void *ctx, unsigned i, const struct ctl_msg *m, struct ctl_msg *reply);
+    /* RUN: chip i starts its part of a run at m->cycle. */
+    void (*run)(void *ctx, unsigned i, const struct ctl_msg *m);
+    /* Chip i's CTL_RUN_DONE report once it has one (1, in *m), else 0. */
+    int (*report)(void *ctx, unsigned i, struct ctl_msg *m);
+    /* Start dead chip i again: its process id (> 0), or -errno. */
+    int (*spawn)(void *ctx, unsigned i);
+};
+
 struct board_options {
     const char *socket_path; /* serve this path (NULL: serve fd) */
     int fd;                  /* with socket_path NULL: an already connected host */
@@ -65,12 +83,21 @@ struct board {
     int run_aborted;
     int run_fault;           /* a role stopped with an error: CHIP_FAULT at the run's end */
     int quit;
+    const struct board_chip_port *port; /* NULL: real chip processes */
+    struct trace_board *trace;          /* traffic trace of the host's session, NULL: off */
 };
 
 /* Set up: memfds, fabric, four chip processes, the socket.  0 or -1 (err set). */
 int board_init(struct board *b, const struct board_options *opt, char *err, size_t errlen);
 /* Serve until SIGINT/SIGTERM, or (fd mode) until the host goes.  Returns exit code. */
 int board_serve(struct board *b);
+/* The pieces of board_serve's loop, for harnesses that feed frames themselves:
+ * answer the whole frame in b->host (hdr, payload, fds, as hostlink_read leaves it;
+ * the reply status is returned, its payload in out / *outlen, the sticky error
+ * recorded); move one chunk of a DMA transfer in progress; end the host's session. */
+uint32_t board_command(struct board *b, uint8_t out[TM3_MSG_MAX_BYTES], size_t *outlen);
+void board_dma_step(struct board *b);
+void board_host_gone(struct board *b);
 /* Stop chips, reap them, remove the socket, free everything. */
 void board_shutdown(struct board *b);
 

@@ -4,6 +4,7 @@
  * roles use.  See chip.h.
  */
 #include "chip.h"
+#include "trace_emu.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -48,7 +49,7 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
         return TM3_E_INTERNAL;
     }
     if (m.arrive_cycle < c->sent_min) c->sent_min = m.arrive_cycle;
-    if (c->tap) c->tap(c->tap_ctx, l, &m);
+    if (c->tap) c->tap(c->tap_ctx, l, &m, now);
     if (arrive) *arrive = m.arrive_cycle;
     return 0;
 }
@@ -96,6 +97,8 @@ uint64_t chip_link_free(struct chip_ctx *c, unsigned dst)
 static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *state,
                      uint64_t start, struct ctl_msg *done)
 {
+    c->tap = trace_chip_tap_for(c->fabric); /* tracing: the board armed it before RUN */
+    c->tap_ctx = c->fabric;
     int rc = ops->run_begin ? ops->run_begin(c, state, start) : 0;
     int aborted = 0;
     uint64_t t = start;

@@ -1,7 +1,9 @@
 /*
  * hostlink.c - frame reading and writing for the board's host connection.
  * Frames are read exactly (header, then payload) so that descriptors passed with
- * SCM_RIGHTS are known to belong to the frame being read.
+ * SCM_RIGHTS are known to belong to the frame being read.  The checks of a frame
+ * (hostlink_header, hostlink_decode) are pure functions, so they can be tested and
+ * fuzzed without a socket (tests/fuzz/fuzz_hostlink.c).
  */
 #include "hostlink.h"
 
@@ -9,6 +11,36 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <unistd.h>
+
+uint32_t hostlink_header(const uint8_t *p, struct tm3_msg_hdr *hdr)
+{
+    tm3_hdr_decode(p, hdr);
+    if (hdr->size < TM3_MSG_HDR_BYTES || hdr->size > TM3_MSG_MAX_BYTES) return TM3_E_FRAME;
+    return TM3_OK;
+}
+
+uint32_t hostlink_decode(const struct tm3_msg_hdr *hdr, const uint8_t *payload, size_t len, int negotiated,
+                         struct hostlink_req *req)
+{
+    /* Payload bytes of each command's request; 0: not a request command. */
+    static const size_t want[] = {
+        [TM3_CMD_VERSION] = sizeof(struct tm3_version), [TM3_CMD_REG_READ] = sizeof(struct tm3_reg_read),
+        [TM3_CMD_REG_WRITE] = sizeof(struct tm3_reg_write), [TM3_CMD_WINDOW_MAP] = sizeof(struct tm3_window_map),
+        [TM3_CMD_WINDOW_UNMAP] = sizeof(struct tm3_window_unmap),
+        [TM3_CMD_CHIP_INFO] = sizeof(struct tm3_chip_info_req), [TM3_CMD_TRACE] = sizeof(struct tm3_trace_req),
+    };
+    memset(req, 0, sizeof *req);
+    if ((hdr->flags & TM3_MSGF_TYPE_MASK) != TM3_MSGF_REQUEST || (hdr->flags & ~TM3_MSGF_TYPE_MASK) ||
+        hdr->reserved || hdr->status)
+        return TM3_E_FLAGS;
+    if (hdr->command >= sizeof want / sizeof want[0] || want[hdr->command] == 0) return TM3_E_NO_CMD;
+    if (len != want[hdr->command]) return TM3_E_LEN;
+    /* VERSION is how a session becomes negotiated; everything else needs it. */
+    if (hdr->command != TM3_CMD_VERSION && !negotiated) return TM3_E_NOT_NEGOTIATED;
+    req->command = hdr->command;
+    memcpy(&req->u, payload, len);
+    return TM3_OK;
+}
 
 void hostlink_init(struct hostlink *h, int fd)
 {
@@ -89,8 +121,7 @@ int hostlink_read(struct hostlink *h)
         size_t before = h->have;
         h->have += (size_t)n;
         if (before < TM3_MSG_HDR_BYTES && h->have == TM3_MSG_HDR_BYTES) {
-            tm3_hdr_decode(h->buf, &h->hdr);
-            if (h->hdr.size < TM3_MSG_HDR_BYTES || h->hdr.size > TM3_MSG_MAX_BYTES) {
+            if (hostlink_header(h->buf, &h->hdr) != TM3_OK) {
                 hostlink_send(h, h->hdr.id, h->hdr.command, TM3_MSGF_REPLY, TM3_E_FRAME, NULL, 0);
                 return HOSTLINK_BROKEN;
             }

@@ -1,7 +1,8 @@
 /*
  * hostlink.h - the board's end of the host link (docs/protocol.md §1): reads
  * frames from a UNIX stream socket one at a time, with any file descriptors that
- * came with them, and writes replies and events.  It knows framing only; what a
+ * came with them, and writes replies and events.  It knows framing and the frame
+ * checks of §1 (size, type bits, command, payload length, negotiation); what a
  * command means is board.c's business.
  */
 #ifndef TM3_HOSTLINK_H
@@ -30,6 +31,29 @@ enum hostlink_result {
     HOSTLINK_CLOSED = -1, /* the host closed between frames */
     HOSTLINK_BROKEN = -2, /* a framing error was answered; close the connection */
 };
+
+/* A request frame that passed the checks of hostlink_decode, its payload decoded. */
+struct hostlink_req {
+    uint16_t command; /* TM3_CMD_*, one of those with a request payload */
+    union {
+        struct tm3_version version;
+        struct tm3_reg_read reg_read;
+        struct tm3_reg_write reg_write;
+        struct tm3_window_map window_map;
+        struct tm3_window_unmap window_unmap;
+        struct tm3_chip_info_req chip_info;
+        struct tm3_trace_req trace;
+    } u;
+};
+
+/* Decode the 16 header bytes at p into *hdr: TM3_OK, or TM3_E_FRAME for a size
+ * outside 16 .. TM3_MSG_MAX_BYTES.  Pure: no I/O. */
+uint32_t hostlink_header(const uint8_t *p, struct tm3_msg_hdr *hdr);
+/* Check a whole frame (hdr from hostlink_header, len payload bytes at payload) as
+ * a request: type and reserved bits, command, payload length, then negotiation,
+ * in that order; decode the payload into *req.  TM3_OK or the reply status.  Pure. */
+uint32_t hostlink_decode(const struct tm3_msg_hdr *hdr, const uint8_t *payload, size_t len, int negotiated,
+                         struct hostlink_req *req);
 
 void hostlink_init(struct hostlink *h, int fd);
 /* Read without blocking until a frame is complete.  Framing errors (bad size,

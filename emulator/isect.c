@@ -109,6 +109,14 @@ void isect_ray_from_scene(const struct tm3_ray *s, struct isect_ray *r)
     r->id = s->id;
 }
 
+int isect_quad_entered(const struct tm3_tri *q, const struct tm3_ray *ray)
+{
+    int64_t n[3] = {(int64_t)q->e1[1] * q->e2[2] - (int64_t)q->e1[2] * q->e2[1],
+                    (int64_t)q->e1[2] * q->e2[0] - (int64_t)q->e1[0] * q->e2[2],
+                    (int64_t)q->e1[0] * q->e2[1] - (int64_t)q->e1[1] * q->e2[0]};
+    return ray->d[0] * n[0] + ray->d[1] * n[1] + ray->d[2] * n[2] < 0; /* |.| < 3 * 2^46 */
+}
+
 /* ---- register arithmetic ----------------------------------------------------- */
 
 static int fits_signed(int64_t x, unsigned b)

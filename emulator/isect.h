@@ -79,6 +79,12 @@ struct isect_ray {
 
 void isect_tri_from_scene(const struct tm3_tri *s, uint32_t id, struct isect_tri *t);
 void isect_ray_from_scene(const struct tm3_ray *s, struct isect_ray *r);
+/* Bounding-box entry rule (docs/hierarchy.md): does the ray enter the box through
+ * quad q, i.e. run against its outward normal e1 x e2 (the datapath's det > 0
+ * before sign normalisation)?  A box's entry distance is the smallest t among the
+ * hit quads the ray enters through, 0 when it enters through none (it starts
+ * inside). */
+int isect_quad_entered(const struct tm3_tri *q, const struct tm3_ray *ray);
 
 /* ---- overflow flags: which register a value did not fit ------------------------ */
 enum isect_reg_id {

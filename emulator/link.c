@@ -150,7 +150,9 @@ uint64_t fabric_barrier(struct fabric *f, unsigned chip, uint64_t proposal, int 
         uint64_t next = TM3_NEVER;
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
             if ((s->participants >> i & 1) && s->proposal[i] < next) next = s->proposal[i];
-        s->window = next;
+        /* Release: whoever reads the window (the board's trace drain) also sees
+         * everything every chip did before it arrived here. */
+        __atomic_store_n(&s->window, next, __ATOMIC_RELEASE);
         atomic_store(&s->arrived, 0);
         atomic_store(&s->gen, gen + 1);
         futex_wake_shared(&s->gen);

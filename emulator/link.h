@@ -67,6 +67,36 @@ struct fabric_sync {
     uint64_t proposal[TM3_NUM_CHIPS];   /* each chip's earliest pending event */
 };
 
+/* Tracing (emulator/trace_emu.h, docs/tracing.md).  Each chip records what it sends
+ * into its own ring (single producer: that chip; single consumer: the board, which
+ * drains the rings while a run goes on and merges them at its end).  A chip whose
+ * ring is full waits for the board in wall time only; emulated time stands still. */
+#define TRACE_RING_SLOTS 8192u
+
+struct trace_slot {
+    struct tm3_trace_rec rec;             /* native layout; encoded when written out */
+    uint8_t data[TM3_TRACE_DATA_MAX];
+};
+
+struct trace_ring {
+    _Alignas(64) _Atomic uint64_t head;   /* records pushed (the chip) */
+    _Alignas(64) _Atomic uint64_t tail;   /* records taken (the board) */
+    _Atomic uint64_t dropped;             /* records the chip gave up on (run aborted) */
+    struct trace_slot slot[TRACE_RING_SLOTS];
+};
+
+/* The filter as chips apply it; written by the board only while no chip runs. */
+struct fabric_trace {
+    uint32_t enabled;                     /* chips install their tap at run begin */
+    uint32_t link_mask;                   /* chip link ids to keep (no "0 = all" here) */
+    uint32_t chip_mask;                   /* chips whose links are kept */
+    uint32_t snap;                        /* data bytes kept, 0..TM3_TRACE_DATA_MAX */
+    uint64_t from, to;                    /* send cycles kept: [from, to) */
+    uint32_t nkinds;                      /* 0: every kind */
+    uint16_t kinds[TM3_TRACE_MAX_KINDS];
+    struct trace_ring ring[TM3_NUM_CHIPS];
+};
+
 /* The whole shared fabric region. */
 struct fabric {
     uint32_t magic;
@@ -75,10 +105,12 @@ struct fabric {
     uint32_t reserved;
     struct fabric_sync sync;
     struct link link[TM3_NUM_CHIPS * TM3_NUM_CHIPS]; /* index src * 4 + dst; src == dst unused */
+    struct fabric_trace trace;
 };
 
-/* Tracing tap: called in the sending process for every message it sends. */
-typedef void (*link_tap_fn)(void *ctx, const struct link *l, const struct link_msg *m);
+/* Tracing tap: called in the sending process for every message it sends, after
+ * link_push decided its timing; `offered` is the cycle the sender offered it at. */
+typedef void (*link_tap_fn)(void *ctx, const struct link *l, const struct link_msg *m, uint64_t offered);
 
 /* Create the fabric memfd (all links latency / width); returns fd or -errno. */
 int fabric_create(uint32_t latency, uint32_t width_bits, struct fabric **out);

@@ -27,8 +27,9 @@
  *
  * Bounding objects (BOX_REQ, paper §2.2): the same datapath tests the six quads of
  * each box; the wrapper logic around it reports per box and ray whether any quad
- * was hit and the entry distance - the smallest t among hit quads, or 0 when an
- * odd number of quads is hit (the ray starts inside).  Box tests take the same
+ * was hit and the entry distance - the smallest t among the hit quads the ray
+ * enters through (isect_quad_entered: the sign of det before normalisation), or 0
+ * when it enters through none (it starts inside).  Box tests take the same
  * cycles as triangle tests; their arithmetic always runs as one call per test
  * (isect_fixed_ref, bit-exact with the pipeline) since the pipeline model keeps
  * only the nearest hit.
@@ -209,13 +210,14 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
                 isect_stats_add(&s->stats, &out);
                 if (out.hit) {
                     hits[r]++;
-                    if (out.t < tmin[r]) tmin[r] = out.t;
+                    const struct tm3_ray *sr = &q->ray[r < q->nrays ? r : 0];
+                    if (isect_quad_entered(&t, sr) && out.t < tmin[r]) tmin[r] = out.t;
                 }
             }
         }
         for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
             res->hit[b][r] = hits[r] > 0;
-            res->t[b][r] = hits[r] == 0 ? 0 : (hits[r] % 2 ? 0 : tmin[r]);
+            res->t[b][r] = tmin[r] == UINT32_MAX ? 0 : tmin[r]; /* entered through none: starts inside */
         }
     }
     return 0;

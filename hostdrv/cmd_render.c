@@ -34,6 +34,7 @@
 #include "render_hier.h"
 #include "scene_compile.h"
 #include "tm3drv.h"
+#include "trace.h"
 
 /* >>> The default of --hierarchy: 1 = on (the paper's design), 0 = brute force. <<< */
 #define CMD_RENDER_DEFAULT_HIERARCHY 1
@@ -80,12 +81,25 @@ static const char help_text[] =
     "  --traversal paper|exact\n"
     "                       hierarchy rule: paper = a ray stops in the first leaf it\n"
     "                       hits in (default), exact = the true nearest hit\n"
-    "  --controllers 1|2    hierarchy controllers sharing FPGA 0 (default 2)\n"
+    "  --controllers N      hierarchy controllers sharing FPGA 0, 1..6 (default 2; 6\n"
+    "                       with --profile enhanced)\n"
+    "  --profile prototype|enhanced\n"
+    "                       board timing: the paper's prototype (default: 50 MHz, one\n"
+    "                       memory pipe, 3 cycles per triangle read) or its projected\n"
+    "                       enhanced system (paper section 6: 100 MHz, two memory banks\n"
+    "                       each feeding 3 datapaths, a triangle per cycle, 6\n"
+    "                       controllers; fast fidelity only).  Same image, other cycles\n"
     "  --fidelity cycle|fast\n"
     "                       FPGA 0 model: cycle-stepped pipeline, or the same arithmetic\n"
     "                       timed by formula (default fast; same bits and cycles)\n"
     "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
     "                       what the jig's SRAM holds)\n"
+    "  --trace FILE         record every inter-chip and host-link message with its cycle:\n"
+    "                       .pcap (Wireshark, tools/wireshark/tm3.lua), .vcd (GTKWave),\n"
+    "                       .json (Chrome/Perfetto) or .tm3trace (raw); tracing changes\n"
+    "                       no cycle count and no pixel (docs/tracing.md)\n"
+    "  --trace-filter SPEC  what to keep, e.g. chips=0+1,kinds=0x10+0x11,from=N,to=N,\n"
+    "                       links=2>1+host, ring=N (the last N cycles), snap=BYTES\n"
     "  --no-reference       skip the comparison with the double-precision reference\n"
     "  --progress           show the progress bar even when stderr is not a terminal\n"
     "                       (it is shown for renders over a second)\n"
@@ -97,6 +111,12 @@ static const char help_text[] =
     "exit status: 0 rendered, 1 failed (bad scene, board error, unwritable output),\n"
     "2 usage error\n";
 
+/* The enhanced system of paper section 6 (docs/architecture.md, "Board profiles"). */
+#define ENHANCED_CLOCK_HZ 100000000u
+#define ENHANCED_PIPES 2u
+#define ENHANCED_READ_CYCLES 1u
+#define ENHANCED_CONTROLLERS 6u
+
 struct render_args {
     const char *scene;
     uint32_t width, height;
@@ -104,6 +124,8 @@ struct render_args {
     const char *camera;  /* the --camera text, or NULL */
     int hierarchy;
     uint32_t traversal, controllers, fidelity, tile_rows;
+    int enhanced; /* --profile enhanced */
+    const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
 };
 
@@ -171,7 +193,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                               .hierarchy = CMD_RENDER_DEFAULT_HIERARCHY,
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
                               .fidelity = TM3_FIDELITY_FAST, .reference = 1};
-    int set_traversal = 0, set_controllers = 0;
+    int set_traversal = 0, set_controllers = 0, set_fidelity = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -209,10 +231,25 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             a->traversal = strcmp(v, "paper") ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER;
             set_traversal = 1;
         } else if (!strcmp(o, "--controllers")) {
-            if (!v || cli_parse_u32(v, 1, 2, &a->controllers))
-                return fail(EXIT_USAGE, "--controllers '%s': expected 1 or 2", v ? v : "");
+            if (!v || cli_parse_u32(v, 1, 6, &a->controllers))
+                return fail(EXIT_USAGE, "--controllers '%s': expected 1 to 6", v ? v : "");
             set_controllers = 1;
+        } else if (!strcmp(o, "--trace")) {
+            if (!v || trace_format_of(v) == TRACE_FMT_AUTO)
+                return fail(EXIT_USAGE, "--trace '%s': expected FILE.pcap, .vcd, .json or .tm3trace", v ? v : "");
+            a->trace = v;
+        } else if (!strcmp(o, "--trace-filter")) {
+            struct trace_opts to = {0};
+            char why[256];
+            if (!v || trace_opts_parse(&to, v, why, sizeof why))
+                return fail(EXIT_USAGE, "--trace-filter '%s': %s", v ? v : "", v ? why : "needs a filter");
+            a->trace_filter = v;
+        } else if (!strcmp(o, "--profile")) {
+            if (!v || (strcmp(v, "prototype") && strcmp(v, "enhanced")))
+                return fail(EXIT_USAGE, "--profile '%s': expected prototype or enhanced", v ? v : "");
+            a->enhanced = !strcmp(v, "enhanced");
         } else if (!strcmp(o, "--fidelity")) {
+            set_fidelity = 1;
             if (!v || (strcmp(v, "cycle") && strcmp(v, "fast")))
                 return fail(EXIT_USAGE, "--fidelity '%s': expected cycle or fast", v ? v : "");
             a->fidelity = strcmp(v, "fast") ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
@@ -232,6 +269,10 @@ static int parse_args(int argc, char **argv, struct render_args *a)
         i += takes;
     }
     if (!a->scene) return fail(EXIT_USAGE, "no scene given (a built-in name or a mesh file)");
+    if (a->trace_filter && !a->trace) return fail(EXIT_USAGE, "--trace-filter needs --trace FILE");
+    if (a->enhanced && set_fidelity && a->fidelity == TM3_FIDELITY_CYCLE)
+        return fail(EXIT_USAGE, "--fidelity cycle models the prototype's datapath; --profile enhanced runs fast");
+    if (a->enhanced && !set_controllers) a->controllers = ENHANCED_CONTROLLERS;
     if (!a->hierarchy && (set_traversal || set_controllers))
         return fail(EXIT_USAGE, "%s applies to the hierarchy unit; it means nothing with --hierarchy off",
                     set_traversal ? "--traversal" : "--controllers");
@@ -385,9 +426,14 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     if (tm3drv_num_chips(j->d) < TM3_NUM_CHIPS)
         return fail(EXIT_FAIL, "the board has %u chips; a render needs %u", tm3drv_num_chips(j->d), TM3_NUM_CHIPS);
     if (tm3drv_read32(j->d, TM3_REG_CLOCK_HZ, clock_hz) != 0) return fail(EXIT_FAIL, "%s", tm3drv_errmsg(j->d));
+    if (j->a.enhanced) *clock_hz = ENHANCED_CLOCK_HZ; /* the board counts cycles; the profile says how long one is */
 
     struct render_opts o = render_opts_default();
     o.fidelity = j->a.fidelity;
+    if (j->a.enhanced) {
+        o.isect_pipes = ENHANCED_PIPES;
+        o.isect_read_cycles = ENHANCED_READ_CYCLES;
+    }
     o.timeout_ms = timeout_ms > 0 ? timeout_ms : NO_TIMEOUT_MS;
     o.shade = &j->shade;
     double ldir[3];
@@ -401,11 +447,19 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     struct progress p = {.t0 = now_s(), .enabled = j->a.progress || isatty(2), .tty = isatty(2)};
     o.progress = progress_cb;
     o.progress_ctx = &p;
+    struct trace_opts to = {0};
+    struct trace_session *ts = NULL;
+    if (j->a.trace && ((j->a.trace_filter && trace_opts_parse(&to, j->a.trace_filter, err, sizeof err)) ||
+                       !(ts = trace_session_begin(j->d, j->a.trace, &to, err, sizeof err))))
+        return fail(EXIT_FAIL, "--trace: %s", err);
     double t0 = now_s();
     int rc = render_run(j->d, j->geom, &j->cam, &o, &j->res, err, sizeof err);
     *wall = now_s() - t0;
     progress_end(&p);
+    char terr[512];
+    int trc = ts ? trace_session_end(ts, NULL, terr, sizeof terr) : 0;
     if (rc != 0) return fail(EXIT_FAIL, "%s", err);
+    if (trc != 0) return fail(EXIT_FAIL, "--trace: %s", terr);
     for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
         struct tm3_chip_info ci;
         if (tm3drv_chip_info(j->d, c, &ci) != 0) return fail(EXIT_FAIL, "%s", tm3drv_errmsg(j->d));
@@ -527,7 +581,9 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     if (r->have_node_tests) fprintf(f, "%" PRIu64, r->node_tests);
     else fputs("null", f);
     fputs(",\"datapath_utilization\":", f);
-    json_num(f, r->have_isect_stats && r->jig_cycles ? (double)r->isect_busy_cycles / (double)r->jig_cycles : NAN);
+    double pipes = j->a.enhanced ? ENHANCED_PIPES : 1;
+    json_num(f, r->have_isect_stats && r->jig_cycles ? (double)r->isect_busy_cycles / (pipes * (double)r->jig_cycles)
+                                                     : NAN);
     fputs(",\"mismatch_vs_reference\":", f);
     json_num(f, nb->have_ref ? (double)nb->mismatched / (double)n : NAN);
     fputs(",\"mismatched_pixels\":", f);
@@ -544,6 +600,7 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
         fputs(",\"traversal\":null,\"controllers\":null,\"nodes\":null", f);
     fputs(",\"fill\":", f);
     json_num(f, j->fill);
+    fprintf(f, ",\"profile\":\"%s\"", j->a.enhanced ? "enhanced" : "prototype");
     fprintf(f, ",\"fidelity\":\"%s\",\"tiles\":%" PRIu32, j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast",
             r->tiles);
     fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
@@ -589,7 +646,8 @@ static void print_summary(const struct render_job *j, const struct render_number
     printf("%s triangle tests", r->have_triangle_tests ? commas(r->triangle_tests, b2) : "?");
     if (j->a.hierarchy) printf(", %s node tests", r->have_node_tests ? commas(r->node_tests, b3) : "?");
     if (r->have_isect_stats && r->jig_cycles)
-        printf(", datapath busy %.1f%% of the cycles", 100.0 * (double)r->isect_busy_cycles / (double)r->jig_cycles);
+        printf(", datapath busy %.1f%% of the cycles",
+               100.0 * (double)r->isect_busy_cycles / ((j->a.enhanced ? ENHANCED_PIPES : 1) * (double)r->jig_cycles));
     printf("; %s of %s pixels hit a triangle.  ", commas(nb->hits, b4), commas(n, b1));
     if (nb->have_ref)
         printf("%.3f%% of the pixels (%s) name a different triangle than the double-precision reference.",
@@ -631,7 +689,8 @@ int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
     if (rc) goto done;
     /* Output paths first: a render can take minutes, a typo should not. */
     if ((j->a.out && check_writable(j->a.out, err, sizeof err)) ||
-        (j->a.stats && check_writable(j->a.stats, err, sizeof err))) {
+        (j->a.stats && check_writable(j->a.stats, err, sizeof err)) ||
+        (j->a.trace && trace_path_check(j->a.trace, err, sizeof err))) {
         rc = fail(EXIT_FAIL, "%s", err);
         goto done;
     }

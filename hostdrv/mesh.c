@@ -10,7 +10,9 @@
 #include <assimp/material.h>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+#include <ctype.h>
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -106,6 +108,13 @@ static int ai_mesh_has_color(const struct aiScene *sc, const struct aiMesh *am)
     return aiGetMaterialColor(mat, AI_MATKEY_COLOR_DIFFUSE, &c) == aiReturn_SUCCESS;
 }
 
+/* A colour component in [0, 1]: files hold anything (0..255 vertex colours, NaN), and
+ * mesh.h promises [0, 1] (found by tests/fuzz/fuzz_mesh.c); NaN becomes 0. */
+static float unit_clamp(float v)
+{
+    return !(v > 0.0f) ? 0.0f : v > 1.0f ? 1.0f : v;
+}
+
 /* Colour of face f of am: averaged vertex colours, else the material diffuse, else grey. */
 static void ai_face_color(const struct aiScene *sc, const struct aiMesh *am, const struct aiFace *f,
                           float rgb[3])
@@ -114,20 +123,68 @@ static void ai_face_color(const struct aiScene *sc, const struct aiMesh *am, con
         float s[3] = {0, 0, 0};
         for (unsigned j = 0; j < 3; j++) {
             const struct aiColor4D *c = &am->mColors[0][f->mIndices[j]];
-            s[0] += c->r; s[1] += c->g; s[2] += c->b;
+            s[0] += unit_clamp(c->r); s[1] += unit_clamp(c->g); s[2] += unit_clamp(c->b);
         }
-        for (int k = 0; k < 3; k++) rgb[k] = s[k] / 3.0f;
+        for (int k = 0; k < 3; k++) rgb[k] = unit_clamp(s[k] / 3.0f);
         return;
     }
     struct aiColor4D c;
     if (am->mMaterialIndex < sc->mNumMaterials &&
         aiGetMaterialColor(sc->mMaterials[am->mMaterialIndex], AI_MATKEY_COLOR_DIFFUSE, &c) ==
             aiReturn_SUCCESS) {
-        rgb[0] = c.r; rgb[1] = c.g; rgb[2] = c.b;
+        rgb[0] = unit_clamp(c.r); rgb[1] = unit_clamp(c.g); rgb[2] = unit_clamp(c.b);
         return;
     }
     rgb[0] = rgb[1] = rgb[2] = 0.8f;
 }
+
+/* assimp 5.2 loops forever on a PLY file whose header does not end in a whole
+ * "end_header" line, line end included (found by tests/fuzz/fuzz_mesh.c): does head
+ * (a file's first n bytes) start such a file?  PLY is what assimp takes for it:
+ * "ply" after any line ends. */
+#define PLY_HEADER_MAX 65536u /* bytes searched for end_header */
+static int ply_header_unterminated(const unsigned char *head, size_t n)
+{
+    size_t i = 0;
+    while (i < n && (head[i] == '\r' || head[i] == '\n' || head[i] == '\f' || head[i] == 0)) i++;
+    if (n - i < 3 || tolower(head[i]) != 'p' || tolower(head[i + 1]) != 'l' || tolower(head[i + 2]) != 'y') return 0;
+    for (i += 3; i + 10 <= n; i++) {
+        if ((head[i - 1] != '\n' && head[i - 1] != '\r') || memcmp(head + i, "end_header", 10) != 0) continue;
+        size_t e = i + 10;
+        while (e < n && (head[e] == ' ' || head[e] == '\t')) e++;
+        if (e < n && (head[e] == '\n' || head[e] == '\r')) return 0;
+    }
+    return 1;
+}
+
+/* The post-processing of both loaders: triangles only, one flat list, checked by
+ * assimp.  The validation runs at import (as aiImportFile(path, MESH_AI_FLAGS) runs
+ * it), the other steps after mesh_from_scene has checked the faces. */
+#define MESH_AI_FLAGS (aiProcess_Triangulate | aiProcess_JoinIdenticalVertices | aiProcess_PreTransformVertices | \
+                       aiProcess_SortByPType | aiProcess_ValidateDataStructure)
+#define MESH_AI_IMPORT aiProcess_ValidateDataStructure
+
+/* assimp 5.2 (Debian's, assertions on) aborts in its triangulation on a mesh marked
+ * as having polygons with none among its faces, as its PLY importer makes of a face
+ * with no vertices (found by fuzz_mesh.c).  What, if anything, would trip it. */
+static const char *ai_faces_malformed(const struct aiScene *sc)
+{
+    for (unsigned i = 0; i < sc->mNumMeshes; i++) {
+        const struct aiMesh *am = sc->mMeshes[i];
+        unsigned types = 0;
+        for (unsigned fi = 0; fi < am->mNumFaces; fi++) {
+            unsigned n = am->mFaces[fi].mNumIndices;
+            if (n == 0 || !am->mFaces[fi].mIndices) return "a face with no vertices";
+            types |= n == 1 ? aiPrimitiveType_POINT : n == 2 ? aiPrimitiveType_LINE
+                   : n == 3 ? aiPrimitiveType_TRIANGLE : aiPrimitiveType_POLYGON;
+        }
+        if ((am->mPrimitiveTypes & aiPrimitiveType_POLYGON) && !(types & aiPrimitiveType_POLYGON))
+            return "polygons announced but none among the faces";
+    }
+    return NULL;
+}
+
+static int mesh_from_scene(const struct aiScene *sc, const char *path, struct mesh *m, char *err, size_t errlen);
 
 int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen)
 {
@@ -150,16 +207,61 @@ int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen)
         snprintf(err, errlen, "%s: cannot open: %s", path, strerror(errno));
         return MESH_E_OPEN;
     }
+    unsigned char *head = malloc(PLY_HEADER_MAX);
+    size_t nhead = head ? fread(head, 1, PLY_HEADER_MAX, f) : 0;
     fclose(f);
+    int unterminated = head && ply_header_unterminated(head, nhead);
+    free(head);
+    if (unterminated) {
+        snprintf(err, errlen, "%s: a PLY file whose header has no end_header line (ended by a line end) in its first %u bytes", path,
+                 PLY_HEADER_MAX);
+        return MESH_E_FORMAT;
+    }
 
-    const struct aiScene *sc = aiImportFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
-                                                      aiProcess_PreTransformVertices | aiProcess_SortByPType |
-                                                      aiProcess_ValidateDataStructure);
+    const struct aiScene *sc = aiImportFile(path, MESH_AI_IMPORT);
     if (!sc) {
         snprintf(err, errlen, "%s: not a mesh file assimp can read: %s", path, aiGetErrorString());
         return MESH_E_FORMAT;
     }
+    return mesh_from_scene(sc, path, m, err, errlen);
+}
 
+int mesh_load_memory(const void *data, size_t len, const char *hint, struct mesh *m, char *err, size_t errlen)
+{
+    memset(m, 0, sizeof *m);
+    const char *name = hint && *hint ? hint : "mesh data";
+    if (!data || len == 0 || len > UINT_MAX) {
+        snprintf(err, errlen, "%s: %zu bytes in memory is no mesh", name, len);
+        return MESH_E_ARG;
+    }
+    if (ply_header_unterminated(data, len < PLY_HEADER_MAX ? len : PLY_HEADER_MAX)) {
+        snprintf(err, errlen, "%s: PLY data whose header has no end_header line (ended by a line end) in its first %u bytes", name,
+                 PLY_HEADER_MAX);
+        return MESH_E_FORMAT;
+    }
+    const struct aiScene *sc = aiImportFileFromMemory(data, (unsigned)len, MESH_AI_IMPORT, hint ? hint : "");
+    if (!sc) {
+        snprintf(err, errlen, "%s: not a mesh assimp can read: %s", name, aiGetErrorString());
+        return MESH_E_FORMAT;
+    }
+    return mesh_from_scene(sc, name, m, err, errlen);
+}
+
+/* Check and post-process an imported scene, copy every triangle into m (zeroed) and
+ * release the scene; path names the mesh in messages. */
+static int mesh_from_scene(const struct aiScene *sc, const char *path, struct mesh *m, char *err, size_t errlen)
+{
+    const char *why = ai_faces_malformed(sc);
+    if (why) {
+        snprintf(err, errlen, "%s: not a mesh assimp can read: %s", path, why);
+        aiReleaseImport(sc);
+        return MESH_E_FORMAT;
+    }
+    sc = aiApplyPostProcessing(sc, MESH_AI_FLAGS & ~MESH_AI_IMPORT); /* releases the scene on failure */
+    if (!sc) {
+        snprintf(err, errlen, "%s: not a mesh assimp can read: %s", path, aiGetErrorString());
+        return MESH_E_FORMAT;
+    }
     /* Count, with the limits checked in 64 bits so nothing wraps. */
     uint64_t nv = 0, nt = 0;
     int colored = 0;

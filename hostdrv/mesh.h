@@ -39,6 +39,9 @@ int mesh_alloc(struct mesh *m, uint32_t nverts, uint32_t ntris, int with_colors,
 void mesh_free(struct mesh *m);
 /* Load path into m (which is overwritten; mesh_free it after success). */
 int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen);
+/* Load a mesh file held in memory (len bytes at data); hint is its extension ("obj",
+ * "ply", ...) or NULL for assimp to guess.  As mesh_load; used by tests/fuzz/. */
+int mesh_load_memory(const void *data, size_t len, const char *hint, struct mesh *m, char *err, size_t errlen);
 /* Check indices and finiteness; 0 or a MESH_E_* with a message. */
 int mesh_validate(const struct mesh *m, char *err, size_t errlen);
 /* Axis-aligned bounds of the vertices used by triangles (m must be valid, ntris > 0). */

@@ -369,6 +369,8 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
     uint32_t ip[TM3_NUM_PARAMS] = {0};
     ip[TM3_ISECT_FIDELITY] = opts->fidelity;
     ip[TM3_ISECT_STATS] = stats_room ? RENDER_ISECT_STATS_ADDR : 0;
+    ip[TM3_ISECT_PIPES] = opts->isect_pipes;
+    ip[TM3_ISECT_READ_CYCLES] = opts->isect_read_cycles;
     if (tm3drv_program(d, RENDER_CHIP_ISECT, TM3_ROLE_ISECT, ip) != 0) goto drv_fail;
     if (opts->setup_target && opts->setup_target(opts->target_ctx, d, err, errlen) != 0) goto fail;
     /* Tiles: whole rows, as many as the jig's SRAM holds (or tile_rows). */

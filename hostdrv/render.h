@@ -75,6 +75,9 @@ struct render_opts {
     void (*progress)(void *ctx, uint64_t done_pixels, uint64_t total_pixels);
     void *progress_ctx;
     uint32_t tile_rows; /* image rows per tile; 0: as many as the jig's SRAM holds */
+    /* Board profile of the isect unit (docs/architecture.md, "Board profiles"): 0, 0 =
+     * the prototype (1 pipe, 3 cycles per record); the enhanced system is 2, 1. */
+    uint32_t isect_pipes, isect_read_cycles;
     /* Shading: NULL = none (the shader chip is reset to blank and takes no part). */
     const struct render_shade_table *shade;
     uint32_t light;      /* SHADER_LIGHT, packed (render_light_pack) */

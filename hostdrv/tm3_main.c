@@ -64,8 +64,9 @@ static const char usage_text[] =
     "                   --board is ignored.\n"
     "  render SCENE [-W N] [-H N] [-o IMAGE] [--camera EYE:LOOK[:FOV[:UP]]]\n"
     "         [--stats FILE] [--hierarchy on|off] [--traversal paper|exact]\n"
-    "         [--controllers 1|2] [--fidelity cycle|fast] [--tile-rows N]\n"
-    "         [--no-reference] [--progress] [--quiet]\n"
+    "         [--controllers 1..6] [--profile prototype|enhanced]\n"
+    "         [--fidelity cycle|fast] [--tile-rows N] [--trace FILE]\n"
+    "         [--trace-filter SPEC] [--no-reference] [--progress] [--quiet]\n"
     "                   renders a built-in scene (landscape-a, landscape-b, rainstorm,\n"
     "                   sphere, tm3-model) or an OBJ/PLY file on the board: uploads it\n"
     "                   by DMA, programs the four chips, traces the image (default\n"
@@ -73,6 +74,9 @@ static const char usage_text[] =
     "                   cycles, tests and the mismatch against the double-precision\n"
     "                   reference; --stats writes them as JSON.  tm3 render --help\n"
     "                   describes every option.\n"
+    "  trace summary FILE.pcap [--json]\n"
+    "                   per link: messages, bytes, busy cycles, utilisation, longest\n"
+    "                   stall of a trace written by tm3 render --trace (no board)\n"
     "  export-pov SCENE -o FILE.pov [-W N] [-H N] [--camera ...] [--silhouette]\n"
     "         [--render PNG]\n"
     "                   writes the scene and camera as a POV-Ray 3.7 scene (no board);\n"
@@ -427,6 +431,7 @@ int main(int argc, char **argv)
     if (!strcmp(cmd, "info")) return cmd_info(&o, cargc, cargv);
     if (!strcmp(cmd, "selftest")) return cmd_selftest(&o, cargc, cargv);
     if (!strcmp(cmd, "compile")) return tm3_cmd_compile(cargc, cargv);
+    if (!strcmp(cmd, "trace")) { int tm3_cmd_trace(int, char **); /* hostdrv/trace.h */ return tm3_cmd_trace(cargc, cargv); }
     if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     if (!strcmp(cmd, "export-pov")) return tm3_cmd_export_pov(o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     return usage_error("unknown command '%s'", cmd);

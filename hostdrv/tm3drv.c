@@ -38,6 +38,7 @@ struct tm3drv {
     int timeout_ms;     /* reply timeout and default wait timeout */
     uint16_t next_id;   /* id of the next request (never 0) */
     uint32_t board_version; /* major << 16 | minor from the VERSION reply */
+    uint32_t features;      /* TM3_FEAT_* from the VERSION reply */
     uint32_t nchips;        /* from CAPS */
     uint32_t sram_bytes;    /* from CAPS */
     uint32_t irq_pending;   /* IRQ_STATUS bits seen in events, not yet acknowledged */
@@ -104,6 +105,7 @@ void tm3drv_set_timeout(tm3drv *d, int ms) { d->timeout_ms = ms > 0 ? ms : TM3DR
 int tm3drv_timeout(const tm3drv *d) { return d->timeout_ms; }
 pid_t tm3drv_board_pid(const tm3drv *d) { return d->board_pid; }
 uint32_t tm3drv_board_version(const tm3drv *d) { return d->board_version; }
+uint32_t tm3drv_features(const tm3drv *d) { return d->features; }
 uint32_t tm3drv_num_chips(const tm3drv *d) { return d->nchips; }
 uint32_t tm3drv_sram_bytes(const tm3drv *d) { return d->sram_bytes; }
 uint32_t tm3drv_irq_pending(const tm3drv *d) { return d->irq_pending; }
@@ -288,7 +290,7 @@ static int rx_one(tm3drv *d, int64_t deadline, struct tm3_msg_hdr *h, uint8_t *p
 static const char *cmd_name(uint16_t cmd)
 {
     static const char *const names[] = {"?", "VERSION", "REG_READ", "REG_WRITE", "WINDOW_MAP",
-                                        "WINDOW_UNMAP", "IRQ", "CHIP_INFO"};
+                                        "WINDOW_UNMAP", "IRQ", "CHIP_INFO", "TRACE"};
     return cmd < sizeof names / sizeof names[0] ? names[cmd] : "?";
 }
 
@@ -788,6 +790,86 @@ int tm3drv_dma_read(tm3drv *d, uint32_t chip, uint32_t sram_addr, void *dst, siz
     return dma_copy(d, chip, sram_addr, dst, len, 1);
 }
 
+/* ---- tracing ------------------------------------------------------------------------ */
+
+int tm3drv_trace_filter_check(const struct tm3_trace_filter *f, char *msg, size_t msglen)
+{
+    const char *why = NULL;
+    if (f->links & ~(TM3_TRACE_CHIP_LINKS | TM3_TRACE_HOST_BIT))
+        why = "links names a link that does not exist (a chip to itself, or beyond the host bit)";
+    else if (f->chips & ~((1u << TM3_NUM_CHIPS) - 1)) why = "chips names a chip beyond 3";
+    else if (f->cycle_to && f->cycle_to <= f->cycle_from) why = "the cycle window is empty (to <= from)";
+    else if (f->nkinds > TM3_TRACE_MAX_KINDS) why = "more than 8 message kinds";
+    else if (f->ring_cycles > TM3_TRACE_RING_MAX) why = "ring_cycles is above 2^48";
+    else if (f->snap_bytes > TM3_TRACE_DATA_MAX) why = "snap_bytes is above 128";
+    if (why && msg && msglen) snprintf(msg, msglen, "trace filter: %s", why);
+    return why ? TM3DRV_E_USAGE : 0;
+}
+
+/* One TRACE exchange: op with the request fields, fd for START. */
+static int trace_xact(tm3drv *d, const struct tm3_trace_req *q, int fd, struct tm3_trace_status *st)
+{
+    static const char *const ops[] = {"?", "start", "stop", "status"};
+    const char *what = ops[q->op < 4 ? q->op : 0];
+    if (!(d->features & TM3_FEAT_TRACE))
+        return fail(d, TM3DRV_E_USAGE, "trace %s: the board does not offer tracing (no TRACE feature)", what);
+    uint8_t req[64], resp[48];
+    tm3_put_le32(req, q->op);
+    tm3_put_le32(req + 4, q->link_mask);
+    tm3_put_le32(req + 8, q->chip_mask);
+    tm3_put_le32(req + 12, q->snap_bytes);
+    tm3_put_le64(req + 16, q->cycle_from);
+    tm3_put_le64(req + 24, q->cycle_to);
+    tm3_put_le64(req + 32, q->ring_cycles);
+    tm3_put_le32(req + 40, q->nkinds);
+    tm3_put_le32(req + 44, q->reserved);
+    for (unsigned i = 0; i < TM3_TRACE_MAX_KINDS; i++) tm3_put_le16(req + 48 + 2 * i, q->kinds[i]);
+    uint32_t status;
+    int rc = xact(d, TM3_CMD_TRACE, req, sizeof req, fd, resp, sizeof resp, &status);
+    if (rc) return rc;
+    if (status == TM3_E_TRACE && q->op == TM3_TRACE_OP_START)
+        return fail(d, -(int)status, "trace start: the board refused the sink (not a writable regular file) "
+                    "or a trace is already on");
+    if (status == TM3_E_TRACE)
+        return fail(d, -(int)status, "trace %s: the board could not write the trace sink", what);
+    if (status == TM3_E_RUN_BUSY)
+        return fail(d, -(int)status, "trace %s: not while a run is in progress", what);
+    if (status) return fail(d, -(int)status, "trace %s: %s", what, tm3_status_name(status));
+    struct tm3_trace_status s = {
+        tm3_get_le32(resp), tm3_get_le32(resp + 4), tm3_get_le64(resp + 8), tm3_get_le64(resp + 16),
+        tm3_get_le64(resp + 24), tm3_get_le64(resp + 32), tm3_get_le64(resp + 40),
+    };
+    if (s.state > 1 || (q->op == TM3_TRACE_OP_START && s.state != 1) || (q->op == TM3_TRACE_OP_STOP && s.state))
+        return broken(d, fail(d, TM3DRV_E_PROTO, "trace %s: board reports trace state %" PRIu32, what, s.state));
+    if (st) *st = s;
+    return 0;
+}
+
+int tm3drv_trace_start(tm3drv *d, int sink_fd, const struct tm3_trace_filter *f)
+{
+    struct tm3_trace_filter all = {0};
+    if (!f) f = &all;
+    if (tm3drv_trace_filter_check(f, d->err, sizeof d->err)) return TM3DRV_E_USAGE;
+    if (sink_fd < 0) return fail(d, TM3DRV_E_USAGE, "trace start: no sink descriptor");
+    struct tm3_trace_req q = {.op = TM3_TRACE_OP_START, .link_mask = f->links, .chip_mask = f->chips,
+                              .snap_bytes = f->snap_bytes, .cycle_from = f->cycle_from, .cycle_to = f->cycle_to,
+                              .ring_cycles = f->ring_cycles, .nkinds = f->nkinds};
+    memcpy(q.kinds, f->kinds, f->nkinds * sizeof f->kinds[0]);
+    return trace_xact(d, &q, sink_fd, NULL);
+}
+
+int tm3drv_trace_stop(tm3drv *d, struct tm3_trace_status *st)
+{
+    struct tm3_trace_req q = {.op = TM3_TRACE_OP_STOP};
+    return trace_xact(d, &q, -1, st);
+}
+
+int tm3drv_trace_status(tm3drv *d, struct tm3_trace_status *st)
+{
+    struct tm3_trace_req q = {.op = TM3_TRACE_OP_STATUS};
+    return trace_xact(d, &q, -1, st);
+}
+
 /* ---- open and close ------------------------------------------------------------------ */
 
 static void set_err(char *err, size_t errlen, const char *msg)
@@ -813,6 +895,7 @@ static int handshake(tm3drv *d)
                     maj, min, TM3_PROTO_MAJOR, TM3_PROTO_MINOR);
     if (st) return fail(d, -(int)st, "VERSION refused: %s", tm3_status_name(st));
     d->board_version = (uint32_t)maj << 16 | min;
+    d->features = tm3_get_le32(resp + 8);
 
     uint32_t id, caps;
     if ((rc = tm3drv_read32(d, TM3_REG_ID, &id))) return rc;

@@ -129,6 +129,35 @@ int tm3drv_dma_write(tm3drv *d, uint32_t chip, uint32_t sram_addr, const void *s
  * (a dst inside the window is used in place). */
 int tm3drv_dma_read(tm3drv *d, uint32_t chip, uint32_t sram_addr, void *dst, size_t len);
 
+/* ---- traffic tracing (docs/tracing.md, protocol §9) ---------------------------
+ * The board records inter-chip messages and host-link frames into a sink: a
+ * writable regular file (a memfd, a temporary file) the caller owns and reads
+ * after tracing stops; hostdrv/trace.h turns it into pcap, VCD or JSON.  A zeroed
+ * filter keeps everything. */
+struct tm3_trace_filter {
+    uint32_t links;        /* bits TM3_TRACE_LINK_ID(src, dst) and TM3_TRACE_HOST_BIT; 0: all */
+    uint32_t chips;        /* bit i: chip links from or to chip i; 0: all */
+    uint64_t cycle_from;   /* records with cycle >= cycle_from ... */
+    uint64_t cycle_to;     /* ... and < cycle_to; 0: no end */
+    uint16_t kinds[TM3_TRACE_MAX_KINDS]; /* chip-link message kinds kept (first nkinds) */
+    uint32_t nkinds;       /* 0: all kinds */
+    uint64_t ring_cycles;  /* 0: keep everything; N: keep only the last N cycles */
+    uint32_t snap_bytes;   /* data bytes kept per record, 1..128; 0: all */
+};
+
+/* Optional features the board advertised in its VERSION reply (TM3_FEAT_*). */
+uint32_t tm3drv_features(const tm3drv *d);
+/* Check a filter without a board: 0, or TM3DRV_E_USAGE with the reason in msg. */
+int tm3drv_trace_filter_check(const struct tm3_trace_filter *f, char *msg, size_t msglen);
+/* Start tracing into sink_fd (filter NULL: everything).  The board keeps its own
+ * copy of the descriptor until the trace stops; do not move its file offset. */
+int tm3drv_trace_start(tm3drv *d, int sink_fd, const struct tm3_trace_filter *f);
+/* Stop tracing: the board writes what is left and the final header.  *st (may be
+ * NULL) gets the final counts.  Without a trace on, succeeds with state 0. */
+int tm3drv_trace_stop(tm3drv *d, struct tm3_trace_status *st);
+/* The counts of the trace in progress (state 0: none). */
+int tm3drv_trace_status(tm3drv *d, struct tm3_trace_status *st);
+
 /* ---- end of public API ---------------------------------------------------- */
 
 #endif /* TM3DRV_H */

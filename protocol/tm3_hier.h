@@ -8,7 +8,10 @@
  * that every leaf's triangles are contiguous, then `quad_count` quad records: six
  * per bounding object, for nodes 1 .. node_count-1 in node order (the root has no
  * box: processing a node means testing its children's boxes).  The box of node j
- * is records tri_count + 6 (j - 1) .. + 5.
+ * is records tri_count + 6 (j - 1) .. + 5, each quad oriented outward (e1 x e2
+ * points out of the box).  A box test answers, per ray, hit (any quad hit) and
+ * the entry distance: the smallest t among the hit quads the ray enters through
+ * (runs against e1 x e2), 0 when it enters through none (it starts inside).
  *
  * FPGA 1's SRAM holds the structure: a header, then the node table, two words per
  * node, node 0 the root.  The children of a node are consecutive node ids, so one

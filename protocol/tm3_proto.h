@@ -61,6 +61,8 @@ enum tm3_command {
     TM3_CMD_WINDOW_UNMAP = 5, /* forget a window */
     TM3_CMD_IRQ = 6,          /* event only: interrupt raised */
     TM3_CMD_CHIP_INFO = 7,    /* one chip's role, state, pid, sram size (read-only) */
+    TM3_CMD_TRACE = 8,        /* traffic tracing: start (sink fd in SCM_RIGHTS), stop, status;
+                                 optional, boards that have it set TM3_FEAT_TRACE */
 };
 
 /* Status codes: every malformed or refused request gets exactly one of these. */
@@ -88,6 +90,8 @@ enum tm3_status {
     TM3_E_FLAGS = 20,         /* reserved header bits, flags or status nonzero */
     TM3_E_BOARD_BUSY = 21,    /* another host holds the board; connection closed */
     TM3_E_INTERNAL = 22,      /* the board failed (host-side resource), not the request */
+    TM3_E_TRACE = 23,         /* TRACE: sink fd missing or unusable, a trace already on, or the
+                                 board could not write the sink */
     TM3_E_COUNT
 };
 
@@ -101,6 +105,7 @@ static inline const char *tm3_status_name(uint32_t s)
         "invalid value", "bad window", "DMA busy", "DMA range", "bad chip index",
         "chip busy", "chip dead", "bad role", "run in progress", "no programmed chip",
         "reserved bits set", "board busy (another host connected)", "board internal error",
+        "trace sink refused",
     };
     return s < TM3_E_COUNT ? names[s] : "unknown status";
 }
@@ -112,10 +117,11 @@ struct tm3_version {
     uint16_t major;
     uint16_t minor;
     uint32_t max_msg_bytes; /* largest frame the sender accepts */
-    uint32_t features;      /* bit set of TM3_FEAT_*; v1 defines none, send 0 */
+    uint32_t features;      /* bit set of TM3_FEAT_*: the board's optional features; hosts send 0 */
     uint32_t reserved;      /* must be 0 */
 };
 _Static_assert(sizeof(struct tm3_version) == 16, "version payload");
+#define TM3_FEAT_TRACE (1u << 0) /* the board serves TM3_CMD_TRACE (docs/protocol.md §9) */
 
 /* REG_READ request; the reply payload is a struct tm3_reg_value. */
 struct tm3_reg_read {
@@ -181,6 +187,96 @@ struct tm3_chip_info {
     uint32_t reserved;
 };
 _Static_assert(sizeof(struct tm3_chip_info) == 32, "chip info reply");
+
+/* ---- traffic tracing (TM3_CMD_TRACE, docs/protocol.md §9, docs/tracing.md) ----
+ * START (with exactly one writable regular-file fd in SCM_RIGHTS: the sink) makes
+ * the board record every message on every inter-chip link and every host-link
+ * frame that passes the filter; STOP finishes the sink and closes the board's copy
+ * of the fd; STATUS only reports.  Recording never changes emulated time.  The
+ * sink holds a tm3_trace_file_hdr and then records (tm3_trace_rec + data), all
+ * little-endian, sorted by (cycle, link, seq) - both host-link directions sort as
+ * link 16 and share one seq, the frame number, so a reply follows its request. */
+enum tm3_trace_op {
+    TM3_TRACE_OP_START = 1,
+    TM3_TRACE_OP_STOP = 2,   /* no trace on: OK, nothing happens */
+    TM3_TRACE_OP_STATUS = 3,
+};
+
+#define TM3_TRACE_LINK_ID(src, dst) ((src) * TM3_NUM_CHIPS + (dst)) /* chip links 0..15 */
+#define TM3_TRACE_LINK_H2B 16u        /* record link id: host -> board frames */
+#define TM3_TRACE_LINK_B2H 17u        /* record link id: board -> host replies and events */
+#define TM3_TRACE_NLINKS 18u
+#define TM3_TRACE_HOST_BIT (1u << 16) /* link_mask bit selecting the host link (both ways) */
+#define TM3_TRACE_CHIP_LINKS 0x7bdeu  /* link_mask bits of the 12 chip links (src != dst) */
+#define TM3_TRACE_NODE_HOST 4u        /* src/dst of host-link records */
+#define TM3_TRACE_NODE_BOARD 5u
+#define TM3_TRACE_MAX_KINDS 8u
+#define TM3_TRACE_DATA_MAX 128u       /* data bytes kept per record at most */
+#define TM3_TRACE_RING_MAX (1ull << 48) /* largest ring_cycles */
+
+/* TRACE request (64 bytes).  For STOP and STATUS every field but op must be 0. */
+struct tm3_trace_req {
+    uint32_t op;          /* TM3_TRACE_OP_* */
+    uint32_t link_mask;   /* chip link bits TM3_TRACE_CHIP_LINKS | TM3_TRACE_HOST_BIT; 0: all */
+    uint32_t chip_mask;   /* bits 0..3: chip links from or to these chips; 0: all */
+    uint32_t snap_bytes;  /* data bytes kept per record, 1..128; 0: all (up to 128) */
+    uint64_t cycle_from;  /* keep records with cycle >= cycle_from ... */
+    uint64_t cycle_to;    /* ... and cycle < cycle_to; 0: no end (else > cycle_from) */
+    uint64_t ring_cycles; /* 0: keep everything; N: keep only the last N cycles (<= 2^48) */
+    uint32_t nkinds;      /* 0: all kinds; 1..8: chip-link messages of kinds[0..nkinds) only */
+    uint32_t reserved;    /* must be 0 */
+    uint16_t kinds[TM3_TRACE_MAX_KINDS]; /* entries past nkinds must be 0 */
+};
+_Static_assert(sizeof(struct tm3_trace_req) == 64, "trace request");
+
+/* TRACE reply (every op, 48 bytes). */
+struct tm3_trace_status {
+    uint32_t state;       /* 1: a trace is on (after this request), 0: off */
+    uint32_t flags;       /* TM3_TRACE_F_* of the trace */
+    uint64_t records;     /* records written to the sink or kept in the ring so far */
+    uint64_t dropped;     /* records lost: ring overflow, sends during an aborted run */
+    uint64_t bytes;       /* sink bytes written so far (STOP: its final length) */
+    uint64_t start_cycle; /* CYCLE at START */
+    uint64_t end_cycle;   /* CYCLE now (STOP: at the stop) */
+};
+_Static_assert(sizeof(struct tm3_trace_status) == 48, "trace status");
+#define TM3_TRACE_F_COMPLETE (1u << 0) /* sink header: the trace was stopped and is whole */
+#define TM3_TRACE_F_RING (1u << 1)     /* ring mode */
+#define TM3_TRACE_F_DROPS (1u << 2)    /* some records were lost (see dropped) */
+
+/* The sink's header (128 bytes at offset 0). */
+#define TM3_TRACE_MAGIC "TM3TRACE"
+#define TM3_TRACE_FORMAT 1u
+struct tm3_trace_file_hdr {
+    uint8_t magic[8];       /* TM3_TRACE_MAGIC, no NUL */
+    uint32_t format;        /* TM3_TRACE_FORMAT */
+    uint32_t hdr_bytes;     /* 128: records start here */
+    uint32_t clock_hz;      /* board clock: cycle n is at n / clock_hz seconds */
+    uint32_t flags;         /* TM3_TRACE_F_*; COMPLETE once stopped */
+    uint64_t start_cycle, end_cycle;
+    uint64_t records, dropped; /* final at STOP; 0 in a sink still being written */
+    uint64_t ring_cycles;
+    uint16_t latency[TM3_NUM_CHIPS * TM3_NUM_CHIPS]; /* per chip link id, cycles (0: self) */
+    uint16_t width[TM3_NUM_CHIPS * TM3_NUM_CHIPS];   /* per chip link id, bits per cycle */
+};
+_Static_assert(sizeof(struct tm3_trace_file_hdr) == 128, "trace file header");
+
+/* One record (48 bytes), then caplen data bytes, zero-padded to a multiple of 8. */
+#define TM3_TRACE_REC_BYTES 48u
+struct tm3_trace_rec {
+    uint64_t cycle;   /* chip link: first beat on the wires; host link: board CYCLE */
+    uint64_t arrive;  /* chip link: cycle the receiver may act on it; host: = cycle */
+    uint64_t offered; /* chip link: cycle the sender offered it (cycle - offered: stall); host: = cycle */
+    uint64_t seq;     /* chip link: the link's message number since board start; host: frame
+                         number since START, both directions */
+    uint16_t link;    /* TM3_TRACE_LINK_ID(src, dst), TM3_TRACE_LINK_H2B or TM3_TRACE_LINK_B2H */
+    uint16_t kind;    /* chip link: message kind; host link: command */
+    uint8_t src, dst; /* chip 0..3, TM3_TRACE_NODE_HOST, TM3_TRACE_NODE_BOARD */
+    uint16_t caplen;  /* data bytes that follow (<= TM3_TRACE_DATA_MAX) */
+    uint32_t bits;    /* chip link: payload bits; host link: frame bytes * 8 */
+    uint32_t aux;     /* chip link: beats on the wires; host: id | type << 16 | status << 24 */
+};
+_Static_assert(sizeof(struct tm3_trace_rec) == TM3_TRACE_REC_BYTES, "trace record");
 
 /* ---- chip roles (the "bitstreams") and states ------------------------------ */
 enum tm3_role {
@@ -351,6 +447,50 @@ static inline void tm3_hdr_decode(const uint8_t *p, struct tm3_msg_hdr *h)
 {
     h->size = tm3_get_le32(p); h->id = tm3_get_le16(p + 4); h->command = tm3_get_le16(p + 6);
     h->flags = tm3_get_le16(p + 8); h->reserved = tm3_get_le16(p + 10); h->status = tm3_get_le32(p + 12);
+}
+
+/* Encode / decode a trace record at p (TM3_TRACE_REC_BYTES). */
+static inline void tm3_trace_rec_encode(uint8_t *p, const struct tm3_trace_rec *r)
+{
+    tm3_put_le64(p, r->cycle); tm3_put_le64(p + 8, r->arrive); tm3_put_le64(p + 16, r->offered);
+    tm3_put_le64(p + 24, r->seq); tm3_put_le16(p + 32, r->link); tm3_put_le16(p + 34, r->kind);
+    p[36] = r->src; p[37] = r->dst; tm3_put_le16(p + 38, r->caplen); tm3_put_le32(p + 40, r->bits);
+    tm3_put_le32(p + 44, r->aux);
+}
+static inline void tm3_trace_rec_decode(const uint8_t *p, struct tm3_trace_rec *r)
+{
+    r->cycle = tm3_get_le64(p); r->arrive = tm3_get_le64(p + 8); r->offered = tm3_get_le64(p + 16);
+    r->seq = tm3_get_le64(p + 24); r->link = tm3_get_le16(p + 32); r->kind = tm3_get_le16(p + 34);
+    r->src = p[36]; r->dst = p[37]; r->caplen = tm3_get_le16(p + 38); r->bits = tm3_get_le32(p + 40);
+    r->aux = tm3_get_le32(p + 44);
+}
+/* Bytes a record with caplen data bytes takes in a sink. */
+static inline uint32_t tm3_trace_rec_size(uint32_t caplen)
+{
+    return TM3_TRACE_REC_BYTES + ((caplen + 7u) & ~7u);
+}
+/* Encode / decode the sink header at p (128 bytes). */
+static inline void tm3_trace_hdr_encode(uint8_t *p, const struct tm3_trace_file_hdr *h)
+{
+    memcpy(p, h->magic, 8); tm3_put_le32(p + 8, h->format); tm3_put_le32(p + 12, h->hdr_bytes);
+    tm3_put_le32(p + 16, h->clock_hz); tm3_put_le32(p + 20, h->flags); tm3_put_le64(p + 24, h->start_cycle);
+    tm3_put_le64(p + 32, h->end_cycle); tm3_put_le64(p + 40, h->records); tm3_put_le64(p + 48, h->dropped);
+    tm3_put_le64(p + 56, h->ring_cycles);
+    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
+        tm3_put_le16(p + 64 + 2 * i, h->latency[i]);
+        tm3_put_le16(p + 96 + 2 * i, h->width[i]);
+    }
+}
+static inline void tm3_trace_hdr_decode(const uint8_t *p, struct tm3_trace_file_hdr *h)
+{
+    memcpy(h->magic, p, 8); h->format = tm3_get_le32(p + 8); h->hdr_bytes = tm3_get_le32(p + 12);
+    h->clock_hz = tm3_get_le32(p + 16); h->flags = tm3_get_le32(p + 20); h->start_cycle = tm3_get_le64(p + 24);
+    h->end_cycle = tm3_get_le64(p + 32); h->records = tm3_get_le64(p + 40); h->dropped = tm3_get_le64(p + 48);
+    h->ring_cycles = tm3_get_le64(p + 56);
+    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
+        h->latency[i] = tm3_get_le16(p + 64 + 2 * i);
+        h->width[i] = tm3_get_le16(p + 96 + 2 * i);
+    }
 }
 
 #endif /* TM3_PROTO_H */

@@ -6,7 +6,8 @@
  *     how fast any busy multi-chip run can go;
  *   - host link: DMA throughput and register round-trip latency (bench_hostdrv.c);
  *   - datapath: host time per emulated intersection test (bench_isect.c);
- *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c).
+ *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c);
+ *   - trace: wall-time cost of traffic tracing, raw and with the writers (bench_trace.c).
  * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them)
  */
 #include <stdio.h>
@@ -21,8 +22,9 @@
 int bench_hostdrv(FILE *out, const char *bindir);
 int bench_isect(FILE *out);
 int bench_hier(FILE *out, const char *bindir);
+int bench_trace(FILE *out, const char *bindir);
 
-static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier"};
+static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
 
 static double now_s(void)
@@ -71,14 +73,14 @@ int main(int argc, char **argv)
             continue;
         }
         if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
-            printf("usage: %s [--bin DIR] [SECTION...]\nsections: fabric hostlink datapath hier (default: all)\n",
+            printf("usage: %s [--bin DIR] [SECTION...]\nsections: fabric hostlink datapath hier trace (default: all)\n",
                    argv[0]);
             return 0;
         }
         size_t k = 0;
         while (k < BENCH_NSECTIONS && strcmp(argv[i], bench_sections[k])) k++;
         if (k == BENCH_NSECTIONS) {
-            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier)\n", argv[i]);
+            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace)\n", argv[i]);
             return 2;
         }
         want[k] = any = 1;
@@ -106,5 +108,9 @@ int main(int argc, char **argv)
         printf("\n");
     }
     if (want[3]) rc |= bench_hier(stdout, bindir);
+    if (want[4]) {
+        printf("\n");
+        rc |= bench_trace(stdout, bindir);
+    }
     return rc ? 1 : 0;
 }

@@ -90,7 +90,7 @@ static const char *const st_names[] = {
     "OK", "E_FRAME", "E_TRUNCATED", "E_NO_CMD", "E_LEN", "E_VERSION",
     "E_NOT_NEGOTIATED", "E_REG_OFFSET", "E_REG_WIDTH", "E_REG_ACCESS", "E_INVAL",
     "E_WINDOW", "E_DMA_BUSY", "E_DMA_RANGE", "E_CHIP", "E_CHIP_BUSY", "E_CHIP_DEAD",
-    "E_ROLE", "E_RUN_BUSY", "E_NO_CHIPS", "E_FLAGS", "E_BOARD_BUSY", "E_INTERNAL",
+    "E_ROLE", "E_RUN_BUSY", "E_NO_CHIPS", "E_FLAGS", "E_BOARD_BUSY", "E_INTERNAL", "E_TRACE",
 };
 _Static_assert(sizeof st_names / sizeof st_names[0] == TM3_E_COUNT, "status names");
 
@@ -399,6 +399,7 @@ static uint32_t ok_reply_len(uint16_t cmd)
     case TM3_CMD_VERSION: return 16;
     case TM3_CMD_REG_READ: return 8;
     case TM3_CMD_CHIP_INFO: return 32;
+    case TM3_CMD_TRACE: return 48;
     default: return 0;
     }
 }
@@ -1169,7 +1170,7 @@ static int raw_call(struct conn *c, const char *what, uint32_t size, uint16_t cm
 /* Unknown commands are E_NO_CMD, and the connection keeps serving. */
 static int case_frame_unknown_command(struct conn *c)
 {
-    const uint16_t cmds[] = {0, 8, 9, 100, 0x7fff, 0xffff};
+    const uint16_t cmds[] = {0, 9, 10, 100, 0x7fff, 0xffff}; /* 8: TRACE, see trace_fields */
     uint8_t pl[16] = {0};
     for (size_t i = 0; i < sizeof cmds / sizeof cmds[0]; i++) {
         char what[48];
@@ -2336,6 +2337,325 @@ static int case_disconnect_mid_transfer(struct conn *c)
     return clear_errors(c);
 }
 
+/* ---- tracing (spec §9; optional, TM3_FEAT_TRACE) --------------------------------- */
+
+/* A TRACE request's fields (spec §9 table). */
+struct treq {
+    uint32_t op, links, chips, snap;
+    uint64_t from, to, ring;
+    uint32_t nkinds, rsv;
+    uint16_t kinds[8];
+};
+
+static size_t pl_trace(uint8_t *p, const struct treq *q)
+{
+    tm3_put_le32(p, q->op); tm3_put_le32(p + 4, q->links); tm3_put_le32(p + 8, q->chips);
+    tm3_put_le32(p + 12, q->snap); tm3_put_le64(p + 16, q->from); tm3_put_le64(p + 24, q->to);
+    tm3_put_le64(p + 32, q->ring); tm3_put_le32(p + 40, q->nkinds); tm3_put_le32(p + 44, q->rsv);
+    for (int i = 0; i < 8; i++) tm3_put_le16(p + 48 + 2 * i, q->kinds[i]);
+    return 64;
+}
+
+/* TRACE with these fields and fd, demanding status want; st (may be NULL) gets the reply. */
+static int trace_x(struct conn *c, const char *what, const struct treq *q, int fd, uint32_t want,
+                   struct tm3_trace_status *st)
+{
+    uint8_t pl[64];
+    struct frame f;
+    TRY(call(c, what, TM3_CMD_TRACE, pl, pl_trace(pl, q), fd, want, &f));
+    if (want == TM3_OK && st) {
+        *st = (struct tm3_trace_status){tm3_get_le32(f.pl), tm3_get_le32(f.pl + 4), tm3_get_le64(f.pl + 8),
+                                        tm3_get_le64(f.pl + 16), tm3_get_le64(f.pl + 24),
+                                        tm3_get_le64(f.pl + 32), tm3_get_le64(f.pl + 40)};
+        if (st->state > 1) return failf("%s: reply state %u, expected 0 or 1", what, st->state);
+    }
+    return 0;
+}
+
+/* Does the board advertise TRACE (VERSION reply features)?  *yes = 0 or 1. */
+static int trace_feature(struct conn *c, int *yes)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    *yes = (tm3_get_le32(f.pl + 8) & TM3_FEAT_TRACE) != 0;
+    if (!*yes) {
+        struct treq q = {.op = TM3_TRACE_OP_STATUS};
+        TRY(trace_x(c, "TRACE on a board without TM3_FEAT_TRACE", &q, -1, TM3_E_NO_CMD, NULL));
+        vlog("the board does not advertise TM3_FEAT_TRACE: TRACE cases only check E_NO_CMD");
+    }
+    return 0;
+}
+
+/* A parsed sink (spec §9): header, records in order, all fields in range. */
+struct sink_view {
+    struct tm3_trace_file_hdr h;
+    uint64_t n, n_host, n_chip, per_link[16], max_end, min_cycle;
+    uint64_t first_link_seen; /* link of the first record */
+};
+
+static int sink_parse(int fd, struct sink_view *v)
+{
+    memset(v, 0, sizeof *v);
+    v->min_cycle = UINT64_MAX;
+    struct stat st;
+    if (fstat(fd, &st) < 0) return failf("fstat sink: %s", strerror(errno));
+    size_t len = (size_t)st.st_size;
+    if (len < 128) return failf("sink is %zu bytes, shorter than its 128-byte header", len);
+    uint8_t *p = mmap(NULL, len, PROT_READ, MAP_SHARED, fd, 0);
+    if (p == MAP_FAILED) return failf("mmap sink: %s", strerror(errno));
+    tm3_trace_hdr_decode(p, &v->h);
+    int rc = 0;
+    if (memcmp(v->h.magic, "TM3TRACE", 8) || v->h.format != 1 || v->h.hdr_bytes != 128)
+        rc = failf("sink header: magic/format/hdr_bytes wrong (format %u, hdr_bytes %u)", v->h.format,
+                   v->h.hdr_bytes);
+    size_t off = 128;
+    struct tm3_trace_rec prev = {0};
+    while (!rc && off < len) {
+        struct tm3_trace_rec r;
+        if (len - off < 48) { rc = failf("sink: %zu bytes left at %zu, a record needs 48", len - off, off); break; }
+        tm3_trace_rec_decode(p + off, &r);
+        size_t size = 48 + ((r.caplen + 7u) & ~7u);
+        if (r.caplen > 128 || size > len - off || r.link > 17) {
+            rc = failf("sink record %" PRIu64 ": caplen %u link %u out of range", v->n, r.caplen, r.link);
+            break;
+        }
+        /* Both host-link directions sort as link 16, with one frame number. */
+        unsigned lk = r.link < 16 ? r.link : 16, plk = prev.link < 16 ? prev.link : 16;
+        if (v->n && (r.cycle < prev.cycle ||
+                     (r.cycle == prev.cycle && (lk < plk || (lk == plk && r.seq <= prev.seq))))) {
+            rc = failf("sink record %" PRIu64 " (cycle %" PRIu64 " link %u seq %" PRIu64 ") is out of "
+                       "(cycle, link, seq) order", v->n, r.cycle, r.link, r.seq);
+            break;
+        }
+        if (r.link < 16) {
+            if (r.src > 3 || r.dst > 3 || r.src == r.dst || r.link != r.src * 4 + r.dst || r.arrive < r.cycle ||
+                r.offered > r.cycle || r.aux < 1) {
+                rc = failf("sink record %" PRIu64 ": chip-link fields inconsistent", v->n);
+                break;
+            }
+            v->n_chip++;
+            v->per_link[r.link]++;
+            if (r.arrive + 1 > v->max_end) v->max_end = r.arrive + 1;
+        } else {
+            if (r.src != (r.link == 16 ? 4 : 5) || r.dst != (r.link == 16 ? 5 : 4)) {
+                rc = failf("sink record %" PRIu64 ": host-link src %u dst %u", v->n, r.src, r.dst);
+                break;
+            }
+            v->n_host++;
+        }
+        if (!v->n) v->first_link_seen = r.link;
+        if (r.cycle < v->min_cycle) v->min_cycle = r.cycle;
+        prev = r;
+        v->n++;
+        off += size;
+    }
+    munmap(p, len);
+    return rc;
+}
+
+/* Field checks: every bad value is E_INVAL, checked before the sink. */
+static int case_trace_fields(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct tm3_trace_status st;
+    const struct { const char *what; struct treq q; } bad[] = {
+        {"TRACE op 0", {.op = 0}},
+        {"TRACE op 4", {.op = 4}},
+        {"TRACE op 0xffffffff", {.op = 0xffffffffu}},
+        {"TRACE START reserved 1", {.op = 1, .rsv = 1}},
+        {"TRACE START links bit 0 (chip 0 to itself)", {.op = 1, .links = 1}},
+        {"TRACE START links bit 15 (chip 3 to itself)", {.op = 1, .links = 1u << 15}},
+        {"TRACE START links bit 17", {.op = 1, .links = 1u << 17}},
+        {"TRACE START chips 0x10", {.op = 1, .chips = 0x10}},
+        {"TRACE START snap 129", {.op = 1, .snap = 129}},
+        {"TRACE START to == from", {.op = 1, .from = 100, .to = 100}},
+        {"TRACE START to < from", {.op = 1, .from = 100, .to = 50}},
+        {"TRACE START ring 2^48 + 1", {.op = 1, .ring = (1ull << 48) + 1}},
+        {"TRACE START nkinds 9", {.op = 1, .nkinds = 9}},
+        {"TRACE START kinds[2] set with nkinds 2", {.op = 1, .nkinds = 2, .kinds = {1, 2, 3}}},
+        {"TRACE STOP with links set", {.op = 2, .links = 2}},
+        {"TRACE STATUS with ring set", {.op = 3, .ring = 5}},
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) TRY(trace_x(c, bad[i].what, &bad[i].q, -1, TM3_E_INVAL, NULL));
+    const size_t lens[] = {0, 48, 63, 65};
+    for (size_t i = 0; i < sizeof lens / sizeof lens[0]; i++) {
+        uint8_t pl[80] = {0};
+        char what[48];
+        struct frame f;
+        tm3_put_le32(pl, TM3_TRACE_OP_STATUS);
+        snprintf(what, sizeof what, "TRACE with %zu payload bytes", lens[i]);
+        TRY(call(c, what, TM3_CMD_TRACE, pl, lens[i], -1, TM3_E_LEN, &f));
+    }
+    struct treq status = {.op = TM3_TRACE_OP_STATUS}, stop = {.op = TM3_TRACE_OP_STOP};
+    TRY(trace_x(c, "TRACE STATUS with no trace", &status, -1, TM3_OK, &st));
+    if (st.state != 0) return failf("TRACE STATUS on a fresh session: state %u, expected 0", st.state);
+    TRY(trace_x(c, "TRACE STOP with no trace (does nothing)", &stop, -1, TM3_OK, &st));
+    if (st.state != 0) return failf("TRACE STOP with no trace: state %u, expected 0", st.state);
+    return clear_errors(c);
+}
+
+/* Sinks: none, a pipe, a character device, a read-only file: E_TRACE; a memfd works,
+ * a second START is E_TRACE; the sink records exactly the frames in between. */
+static int case_trace_sink(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct treq start = {.op = TM3_TRACE_OP_START, .links = TM3_TRACE_HOST_BIT};
+    struct treq status = {.op = TM3_TRACE_OP_STATUS}, stop = {.op = TM3_TRACE_OP_STOP};
+    struct tm3_trace_status st, st2;
+    int pfd[2] = {-1, -1}, rc = 0;
+    struct win w, w2;
+    TRY(win_new(&w, 4096));
+    if (win_new(&w2, 4096) < 0) { win_free(&w); return -1; }
+    char ro_path[64];
+    snprintf(ro_path, sizeof ro_path, "/proc/self/fd/%d", w.fd);
+    int ro = open(ro_path, O_RDONLY | O_CLOEXEC), dn = open("/dev/null", O_WRONLY | O_CLOEXEC);
+    if (ro < 0 || dn < 0) rc = failf("open: %s", strerror(errno));
+    if (!rc) rc = trace_x(c, "TRACE START without a sink", &start, -1, TM3_E_TRACE, NULL);
+    if (!rc && pipe(pfd) < 0) rc = failf("pipe: %s", strerror(errno));
+    if (!rc) rc = trace_x(c, "TRACE START with a pipe", &start, pfd[1], TM3_E_TRACE, NULL);
+    if (!rc) rc = trace_x(c, "TRACE START with /dev/null", &start, dn, TM3_E_TRACE, NULL);
+    if (!rc) rc = trace_x(c, "TRACE START with a read-only file", &start, ro, TM3_E_TRACE, NULL);
+    struct treq bad = start;
+    bad.snap = 200;
+    if (!rc) rc = trace_x(c, "TRACE START snap 200 with no sink (fields first)", &bad, -1, TM3_E_INVAL, NULL);
+    uint64_t cyc = 0;
+    if (!rc) rc = rd(c, R_CYCLE, &cyc);
+    if (!rc) rc = trace_x(c, "TRACE START with a memfd", &start, w.fd, TM3_OK, &st);
+    if (!rc && (st.state != 1 || st.start_cycle != cyc))
+        rc = failf("TRACE START reply: state %u start_cycle %" PRIu64 ", expected 1 and CYCLE %" PRIu64, st.state,
+                   st.start_cycle, cyc);
+    if (!rc) rc = trace_x(c, "a second TRACE START", &start, w2.fd, TM3_E_TRACE, NULL);
+    if (!rc) rc = trace_x(c, "TRACE STATUS", &status, -1, TM3_OK, &st);
+    if (!rc && st.state != 1) rc = failf("TRACE STATUS while on: state %u", st.state);
+    if (!rc) rc = trace_x(c, "TRACE STOP", &stop, -1, TM3_OK, &st);
+    if (!rc && st.state != 0) rc = failf("TRACE STOP reply: state %u, expected 0", st.state);
+    if (!rc) rc = trace_x(c, "TRACE STATUS after STOP", &status, -1, TM3_OK, &st2);
+    if (!rc && st2.state != 0) rc = failf("TRACE STATUS after STOP: state %u", st2.state);
+    struct sink_view v;
+    if (!rc) rc = sink_parse(w.fd, &v);
+    /* START reply, second START and its refusal, STATUS and its reply, the STOP request. */
+    if (!rc && (v.n != 6 || v.n_host != 6 || v.first_link_seen != 17))
+        rc = failf("sink holds %" PRIu64 " records (%" PRIu64 " host frames, first on link %" PRIu64
+                   "), expected the 6 host frames from the START reply to the STOP request", v.n, v.n_host,
+                   v.first_link_seen);
+    if (!rc && (!(v.h.flags & TM3_TRACE_F_COMPLETE) || v.h.records != 6 || st.records != 6 || v.h.start_cycle != cyc))
+        rc = failf("sink header flags 0x%x records %" PRIu64 " start %" PRIu64 ", STOP reply records %" PRIu64
+                   ": expected COMPLETE, 6, %" PRIu64 ", 6", v.h.flags, v.h.records, v.h.start_cycle, st.records, cyc);
+    struct stat sb;
+    if (!rc && (fstat(w.fd, &sb) < 0 || (uint64_t)sb.st_size != st.bytes))
+        rc = failf("sink is %lld bytes, STOP reply says %" PRIu64, (long long)sb.st_size, st.bytes);
+    if (pfd[0] >= 0) { close(pfd[0]); close(pfd[1]); }
+    if (ro >= 0) close(ro);
+    if (dn >= 0) close(dn);
+    win_free(&w);
+    win_free(&w2);
+    if (!rc) rc = clear_errors(c);
+    return rc;
+}
+
+/* A traced linktest ring: every message is recorded once, in order, and the
+ * records span exactly RUN_CYCLES; a link filter keeps only its link. */
+static int case_trace_linktest(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    static uint8_t src[4][2048];
+    for (uint32_t i = 0; i < 4; i++) fill_pattern(src[i], sizeof src[i], 900 + i);
+    struct treq stop = {.op = TM3_TRACE_OP_STOP};
+    const uint32_t masks[2] = {TM3_TRACE_CHIP_LINKS, 1u << (0 * 4 + 1)};
+    for (int k = 0; k < 2; k++) {
+        struct treq start = {.op = TM3_TRACE_OP_START, .links = masks[k]};
+        struct win w;
+        struct tm3_trace_status st;
+        struct sink_view v;
+        uint64_t cycles = 0, c0 = 0;
+        TRY(reset_all_chips(c));
+        TRY(win_new(&w, 4096));
+        int rc = trace_x(c, "TRACE START (chip links)", &start, w.fd, TM3_OK, &st);
+        if (!rc) rc = rd(c, R_CYCLE, &c0);
+        if (!rc) rc = linktest_ring_run(c, (const uint8_t (*)[2048])src, &cycles);
+        if (!rc) rc = trace_x(c, "TRACE STOP", &stop, -1, TM3_OK, &st);
+        if (!rc) rc = sink_parse(w.fd, &v);
+        win_free(&w);
+        TRY(rc);
+        /* 256 words in bursts of 4: 64 messages on each link of the ring. */
+        for (uint32_t l = 0; l < 16; l++) {
+            uint64_t want = (masks[k] >> l & 1) && (l == 1 || l == 6 || l == 11 || l == 12) ? 64 : 0;
+            if (v.per_link[l] != want)
+                return failf("links 0x%x: %" PRIu64 " records on link %u->%u, expected %" PRIu64, masks[k],
+                             v.per_link[l], l / 4, l % 4, want);
+        }
+        if (v.n_host) return failf("links 0x%x (no host bit): %" PRIu64 " host frames recorded", masks[k], v.n_host);
+        if (v.min_cycle < c0 || v.max_end - v.min_cycle != cycles)
+            return failf("records span cycles %" PRIu64 " .. %" PRIu64 " (trace started at %" PRIu64 "), the run "
+                         "took %" PRIu64, v.min_cycle, v.max_end, c0, cycles);
+    }
+    return reset_all_chips(c);
+}
+
+/* START and STOP during a run are E_RUN_BUSY; STATUS works. */
+static int case_trace_run_busy(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct treq start = {.op = TM3_TRACE_OP_START, .links = TM3_TRACE_HOST_BIT};
+    struct treq status = {.op = TM3_TRACE_OP_STATUS}, stop = {.op = TM3_TRACE_OP_STOP};
+    struct tm3_trace_status st;
+    struct win w, w2;
+    TRY(long_ring_setup(c));
+    TRY(win_new(&w, 4096));
+    if (win_new(&w2, 4096) < 0) { win_free(&w); return -1; }
+    int rc = trace_x(c, "TRACE START", &start, w.fd, TM3_OK, &st);
+    if (!rc) rc = clear_irqs(c);
+    if (!rc) rc = wr(c, R_RUN_CTRL, TM3_RUN_START);
+    if (!rc) rc = trace_x(c, "TRACE STOP during a run", &stop, -1, TM3_E_RUN_BUSY, NULL);
+    if (!rc) rc = trace_x(c, "TRACE STATUS during a run", &status, -1, TM3_OK, &st);
+    if (!rc && st.state != 1) rc = failf("TRACE STATUS during a traced run: state %u", st.state);
+    if (!rc) rc = wr(c, R_RUN_CTRL, TM3_RUN_ABORT);
+    if (!rc) rc = trace_x(c, "TRACE STOP after the run", &stop, -1, TM3_OK, &st);
+    if (!rc) rc = wr(c, R_RUN_CTRL, TM3_RUN_START);
+    if (!rc) rc = trace_x(c, "TRACE START during a run", &start, w2.fd, TM3_E_RUN_BUSY, NULL);
+    if (!rc) rc = wr(c, R_RUN_CTRL, TM3_RUN_ABORT);
+    win_free(&w);
+    win_free(&w2);
+    if (!rc) rc = clear_irqs(c);
+    if (!rc) rc = clear_errors(c);
+    if (!rc) rc = reset_all_chips(c);
+    return rc;
+}
+
+/* A host that leaves ends its trace: the sink is complete, the next host has none. */
+static int case_trace_disconnect(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct treq start = {.op = TM3_TRACE_OP_START}, status = {.op = TM3_TRACE_OP_STATUS};
+    struct tm3_trace_status st;
+    struct win w;
+    TRY(win_new(&w, 4096));
+    int rc = trace_x(c, "TRACE START", &start, w.fd, TM3_OK, &st);
+    if (!rc) rc = wr(c, R_SCRATCH, 7);
+    conn_close(c);
+    if (!rc) rc = open_board(c);
+    if (!rc) rc = trace_x(c, "TRACE STATUS after the tracing host left", &status, -1, TM3_OK, &st);
+    if (!rc && st.state != 0) rc = failf("the next host finds a trace on (state %u)", st.state);
+    struct sink_view v;
+    if (!rc) rc = sink_parse(w.fd, &v);
+    if (!rc && !(v.h.flags & TM3_TRACE_F_COMPLETE)) rc = failf("the sink was not completed when its host left");
+    if (!rc && v.n_host < 3) rc = failf("the sink holds %" PRIu64 " host frames, expected at least 3", v.n_host);
+    win_free(&w);
+    if (!rc) rc = wr(c, R_SCRATCH, 0);
+    return rc;
+}
+
 /* ---- the case table and main ------------------------------------------------------- */
 
 struct tcase {
@@ -2395,6 +2715,11 @@ static const struct tcase cases[] = {
     {"board_busy", case_board_busy, 0},
     {"disconnect_mid_transfer", case_disconnect_mid_transfer, 0},
     {"disconnect_mid_run", case_disconnect_mid_run, 0},
+    {"trace_fields", case_trace_fields, 0},
+    {"trace_sink", case_trace_sink, 0},
+    {"trace_linktest", case_trace_linktest, 0},
+    {"trace_run_busy", case_trace_run_busy, 0},
+    {"trace_disconnect", case_trace_disconnect, 0},
 };
 
 /* Run one case on its own connection, then check the board still serves. */

@@ -179,17 +179,26 @@ TM3_TEST(hier_unit_random_mesh)
     mesh_free(&m);
 }
 
-TM3_TEST(hier_unit_sphere_scene)
+/* A built-in scene at w x h through its own camera. */
+static void scene_matches_reference(const char *name, uint32_t w, uint32_t h)
 {
     struct mesh m;
     struct scene_camera sc;
     char err[256];
-    if (scene_build("sphere", &m, &sc, err, sizeof err) != 0) TM3_FAIL("%s", err);
+    if (scene_build(name, &m, &sc, err, sizeof err) != 0) TM3_FAIL("%s", err);
     struct render_view v = {{sc.eye[0], sc.eye[1], sc.eye[2]}, {sc.look_at[0], sc.look_at[1], sc.look_at[2]},
-                            {sc.up[0], sc.up[1], sc.up[2]}, sc.fov_y_deg, 40, 40};
+                            {sc.up[0], sc.up[1], sc.up[2]}, sc.fov_y_deg, w, h};
     unit_matches_reference(&m, &v, TM3_FIDELITY_FAST, 0);
     mesh_free(&m);
 }
+
+TM3_TEST(hier_unit_sphere_scene) { scene_matches_reference("sphere", 40, 40); }
+
+/* Boxy, overlapping leaves: where the paper and exact rules differ most. */
+TM3_TEST(hier_unit_tm3_model_scene) { scene_matches_reference("tm3-model", 48, 48); }
+
+/* The loose hierarchy of scattered raindrops. */
+TM3_TEST(hier_unit_rainstorm_scene) { scene_matches_reference("rainstorm", 32, 32); }
 
 /* Two controllers share the pipeline: fewer cycles, token hand-overs, same image;
  * and runs are deterministic. */

@@ -109,6 +109,8 @@ TEST_ENTRY(hier_build_scene_tm3_model, 120)
 /* HIER-UNIT-TESTS */
 TEST_ENTRY(hier_unit_random_mesh, 120)
 TEST_ENTRY(hier_unit_sphere_scene, 120)
+TEST_ENTRY(hier_unit_tm3_model_scene, 120)
+TEST_ENTRY(hier_unit_rainstorm_scene, 120)
 TEST_ENTRY(hier_two_controllers, 120)
 
 /* the shader chip and `tm3 render` end to end (tests/test_render.c, tests/test_render_cmd.c) */
@@ -124,6 +126,8 @@ TEST_ENTRY(render_cmd_exr_channels, 60)
 TEST_ENTRY(render_cmd_mesh_file, 60)
 TEST_ENTRY(render_cmd_errors, 90)
 TEST_ENTRY(render_cmd_help_and_progress, 90)
+TEST_ENTRY(render_cmd_trace_changes_nothing, 120)
+TEST_ENTRY(render_cmd_profile_enhanced, 120)
 
 /* POV-Ray export and comparison (tests/test_pov.c) */
 /* POV-TESTS */
@@ -141,3 +145,26 @@ TEST_ENTRY(pov_silhouette_wide_image, 30)
 TEST_ENTRY(pov_errors, 30)
 TEST_ENTRY(pov_timeout, 30)
 TEST_ENTRY(pov_tool_export, 60)
+
+/* inter-chip and host-link traffic tracing (tests/test_trace.c) */
+/* TRACE-TESTS */
+TEST_ENTRY(trace_on_off_identical, 120)
+TEST_ENTRY(trace_backpressure, 120)
+TEST_ENTRY(trace_filters, 60)
+TEST_ENTRY(trace_ring_mode, 60)
+TEST_ENTRY(trace_deterministic, 60)
+TEST_ENTRY(trace_pcap_tshark, 60)
+TEST_ENTRY(trace_vcd_reader, 60)
+TEST_ENTRY(trace_json_python, 60)
+TEST_ENTRY(trace_summary_closed_form, 60)
+TEST_ENTRY(trace_render_summary, 120)
+TEST_ENTRY(trace_refusals, 60)
+
+/* defects found by fuzzing, and the seams the fuzzers drive (tests/test_fuzz_regress.c) */
+/* FUZZ-REGRESS-TESTS */
+TEST_ENTRY(fuzz_regress_dma_ctrl_refused_start, 20)
+TEST_ENTRY(fuzz_regress_frame_checks, 10)
+TEST_ENTRY(fuzz_regress_mesh_load_memory, 10)
+TEST_ENTRY(fuzz_regress_ply_header_without_end, 10)
+TEST_ENTRY(fuzz_regress_ply_face_without_vertices, 10)
+TEST_ENTRY(fuzz_regress_mesh_colours_clamped, 10)

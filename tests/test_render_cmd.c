@@ -402,7 +402,7 @@ TM3_TEST(render_cmd_errors)
         {2, {"render", "sphere", "--camera", "nan,0,0:0,0,0", NULL}, "expected EYE:LOOK"},
         {2, {"render", "sphere", "--hierarchy", "maybe", NULL}, "--hierarchy 'maybe': expected on or off"},
         {2, {"render", "sphere", "--traversal", "fast", NULL}, "expected paper or exact"},
-        {2, {"render", "sphere", "--controllers", "3", NULL}, "expected 1 or 2"},
+        {2, {"render", "sphere", "--controllers", "7", NULL}, "expected 1 to 6"},
         {2, {"render", "sphere", "--fidelity", "slow", NULL}, "expected cycle or fast"},
         {2, {"render", "sphere", "--hierarchy", "off", "--traversal", "exact", NULL}, "means nothing with --hierarchy off"},
         {2, {"render", "sphere", "-o", "out.bmp", NULL}, "unsupported image type"},
@@ -447,7 +447,8 @@ TM3_TEST(render_cmd_help_and_progress)
     tm3(&r, 10, help);
     CHECK_EQ_I64(r.code, 0);
     static const char *const words[] = {"-W, --width", "-H, --height", "-o FILE", "--camera EYE:LOOK[:FOV[:UP]]",
-                                        "--stats FILE", "--traversal paper|exact", "--controllers 1|2",
+                                        "--stats FILE", "--traversal paper|exact", "--controllers N",
+                                        "--profile prototype|enhanced", "--trace FILE", "--trace-filter SPEC",
                                         "--hierarchy on|off", "--fidelity cycle|fast", "--no-reference",
                                         "--quiet", "--progress", "--tile-rows", "landscape-a", "exit status"};
     for (size_t i = 0; i < sizeof words / sizeof words[0]; i++) CHECK_STR_CONTAINS(r.out, words[i]);
@@ -475,4 +476,75 @@ TM3_TEST(render_cmd_help_and_progress)
         CHECK(!strstr(r.err, "render ["));
     }
     printf("brute-force sphere 64x64: %.2f s wall; stderr: %s\n", wall, r.err);
+}
+
+/* --trace through the whole render path (hierarchy unit): same cycles, same
+ * pixels, and the trace holds the hierarchy's traffic. */
+TM3_TEST(render_cmd_trace_changes_nothing)
+{
+    struct tool_run r;
+    char js[8192], js2[8192];
+    const char *plain[] = {"render", "tm3-model", "-W", "24", "-H", "24", "-o", "plain.png", "--stats",
+                           "stats.json", "--no-reference", "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 60, plain);
+    const char *traced[] = {"render", "tm3-model", "-W", "24", "-H", "24", "-o", "traced.png", "--stats",
+                            "stats.json", "--no-reference", "--quiet", "--trace", "t.pcap", NULL};
+    render_ok(&r, js2, sizeof js2, 60, traced);
+    CHECK_EQ_U64(json_number(js, "cycles"), json_number(js2, "cycles"));
+    CHECK_EQ_U64(json_number(js, "run_cycles"), json_number(js2, "run_cycles"));
+    char err[512];
+    uint32_t w, h;
+    uint8_t *a, *b;
+    CHECK(image_read_rgb(tmp("plain.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tmp("traced.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
+    CHECK(memcmp(a, b, (size_t)w * h * 3) == 0);
+    free(a);
+    free(b);
+    const char *sum[] = {"trace", "summary", tmp("t.pcap"), NULL};
+    tm3(&r, 30, sum);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK(strstr(r.out, "1->0") != NULL && strstr(r.out, "2->1") != NULL); /* hierarchy -> isect, jig -> hierarchy */
+    const char *bad[] = {"render", "sphere", "--trace", "t.txt", NULL};
+    tm3(&r, 30, bad);
+    CHECK_EQ_I64(r.code, 2);
+    CHECK(strstr(r.err, "--trace") != NULL);
+    const char *orphan[] = {"render", "sphere", "--trace-filter", "chips=0", NULL};
+    tm3(&r, 30, orphan);
+    CHECK_EQ_I64(r.code, 2);
+}
+
+/* The enhanced profile (paper section 6): the same image in fewer cycles at twice
+ * the clock; cycle fidelity is refused with it. */
+TM3_TEST(render_cmd_profile_enhanced)
+{
+    struct tool_run r;
+    char js[8192], js2[8192];
+    const char *proto[] = {"render", "landscape-a", "-W", "32", "-H", "32", "-o", "proto.png", "--stats",
+                           "stats.json", "--no-reference", "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 60, proto);
+    const char *enh[] = {"render", "landscape-a", "-W", "32", "-H", "32", "-o", "enh.png", "--stats", "stats.json",
+                         "--no-reference", "--quiet", "--profile", "enhanced", NULL};
+    render_ok(&r, js2, sizeof js2, 60, enh);
+    json_string_is(js, "profile", "prototype");
+    json_string_is(js2, "profile", "enhanced");
+    CHECK_EQ_U64(json_number(js2, "controllers"), 6);
+    CHECK_EQ_U64(json_number(js2, "clock_hz"), 100000000);
+    double c1 = json_number(js, "cycles"), c2 = json_number(js2, "cycles");
+    printf("landscape-a 32x32: prototype %.0f cycles, enhanced %.0f (%.2fx)\n", c1, c2, c1 / c2);
+    CHECK(c2 * 3 < c1); /* 3x the tests per cycle at the least (2 pipes, 1-cycle reads) */
+    CHECK(json_number(js2, "datapath_utilization") <= 1.0);
+    char err[512];
+    uint32_t w, h;
+    uint8_t *a, *b;
+    CHECK(image_read_rgb(tmp("proto.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tmp("enh.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
+    CHECK(memcmp(a, b, (size_t)w * h * 3) == 0);
+    free(a);
+    free(b);
+    const char *bad[] = {"render", "sphere", "--profile", "enhanced", "--fidelity", "cycle", NULL};
+    tm3(&r, 30, bad);
+    CHECK_EQ_I64(r.code, 2);
+    const char *bad2[] = {"render", "sphere", "--profile", "fastest", NULL};
+    tm3(&r, 30, bad2);
+    CHECK_EQ_I64(r.code, 2);
 }

@@ -1,0 +1,184 @@
+/*
+ * test_fuzz_regress.c - one test per defect the fuzzers found (docs/reliability.md),
+ * each the smallest input that showed it, run by the normal suite under gcc, clang
+ * and the sanitizers; and the pure seams the fuzzers drive (hostlink_header,
+ * hostlink_decode, mesh_load_memory).  The fuzzers' own reproducers are in
+ * tests/fuzz/regress/ and are replayed by `make fuzz-smoke`.
+ */
+#include "tm3test.h"
+
+#include <math.h>
+
+#include "hostlink.h"
+#include "mesh.h"
+#include "tm3drv.h"
+
+#define DRV_OK(d, expr)                                                              \
+    do {                                                                             \
+        int rc_ = (expr);                                                            \
+        if (rc_ != 0) TM3_FAIL("%s: %d: %s", #expr, rc_, tm3drv_errmsg(d));          \
+    } while (0)
+
+static tm3drv *open_board(void)
+{
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 0, err, sizeof err);
+    if (!d) TM3_FAIL("embedded board: %s", err);
+    return d;
+}
+
+/* Found by fuzz_hostlink: a refused DMA start wrote its TO_HOST and IRQ bits into
+ * DMA_CTRL; a refused write must change nothing but DMA_STATUS and the sticky
+ * errors (docs/protocol.md §2). */
+TM3_TEST(fuzz_regress_dma_ctrl_refused_start)
+{
+    tm3drv *d = open_board();
+    uint32_t v;
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_DMA_CHIP, 9));
+    CHECK_EQ_I64(tm3drv_write32(d, TM3_REG_DMA_CTRL, TM3_DMA_CTRL_START | TM3_DMA_CTRL_TO_HOST | TM3_DMA_CTRL_IRQ),
+                 -TM3_E_CHIP);
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_CTRL, &v));
+    CHECK_EQ_U64(v, 0);
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_STATUS, &v));
+    CHECK_EQ_U64(v, TM3_DMA_STATUS_ERROR | TM3_E_CHIP << TM3_DMA_STATUS_CODE_SHIFT);
+    /* After a transfer DMA_CTRL holds its bits; a refused start keeps them. */
+    DRV_OK(d, tm3drv_dma_from_sram(d, 0, 0, 0, 64));
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_CTRL, &v));
+    uint32_t after = v;
+    CHECK((after & TM3_DMA_CTRL_START) == 0 && (after & TM3_DMA_CTRL_TO_HOST));
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_DMA_LEN, 0));
+    CHECK_EQ_I64(tm3drv_write32(d, TM3_REG_DMA_CTRL, TM3_DMA_CTRL_START), -TM3_E_DMA_RANGE);
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_CTRL, &v));
+    CHECK_EQ_U64(v, after);
+    CHECK_EQ_I64(tm3drv_close(d), 0);
+}
+
+/* The frame checks the board and fuzz_hostlink share: size, then type and reserved
+ * bits, command, length, negotiation (docs/protocol.md §1). */
+TM3_TEST(fuzz_regress_frame_checks)
+{
+    uint8_t f[TM3_MSG_HDR_BYTES + 16] = {0};
+    struct tm3_msg_hdr h = {15, 3, TM3_CMD_REG_READ, TM3_MSGF_REQUEST, 0, 0};
+    struct hostlink_req q;
+    tm3_hdr_encode(f, &h);
+    CHECK_EQ_U64(hostlink_header(f, &h), TM3_E_FRAME);
+    h.size = TM3_MSG_MAX_BYTES + 1;
+    tm3_hdr_encode(f, &h);
+    CHECK_EQ_U64(hostlink_header(f, &h), TM3_E_FRAME);
+    h.size = TM3_MSG_HDR_BYTES + 8;
+    tm3_hdr_encode(f, &h);
+    CHECK_EQ_U64(hostlink_header(f, &h), TM3_OK);
+    CHECK_EQ_U64(h.id, 3);
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 8, 0, &q), TM3_E_NOT_NEGOTIATED);
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 7, 0, &q), TM3_E_LEN);
+    tm3_put_le32(f + 16, TM3_REG_SCRATCH);
+    tm3_put_le32(f + 20, 4);
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 8, 1, &q), TM3_OK);
+    CHECK_EQ_U64(q.command, TM3_CMD_REG_READ);
+    CHECK_EQ_U64(q.u.reg_read.offset, TM3_REG_SCRATCH);
+    CHECK_EQ_U64(q.u.reg_read.width, 4);
+    h.flags = TM3_MSGF_REPLY;
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 7, 1, &q), TM3_E_FLAGS); /* flags before length */
+    h.flags = 0;
+    h.status = 1;
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 8, 1, &q), TM3_E_FLAGS);
+    h.status = 0;
+    h.command = TM3_CMD_IRQ;
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 16, 1, &q), TM3_E_NO_CMD);
+    h.command = 0;
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 0, 1, &q), TM3_E_NO_CMD);
+    h.command = TM3_CMD_VERSION; /* the one command allowed before negotiation */
+    CHECK_EQ_U64(hostlink_decode(&h, f + 16, 16, 0, &q), TM3_OK);
+}
+
+static const char obj_tri[] = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
+
+/* mesh_load_memory reads what mesh_load reads. */
+TM3_TEST(fuzz_regress_mesh_load_memory)
+{
+    struct mesh m;
+    char err[256];
+    CHECK_EQ_U64(mesh_load_memory(obj_tri, sizeof obj_tri - 1, "obj", &m, err, sizeof err), MESH_OK);
+    CHECK_EQ_U64(m.ntris, 1);
+    CHECK_EQ_U64(m.nverts, 3);
+    CHECK(m.verts[1][0] == 1.0f && m.colors == NULL);
+    mesh_free(&m);
+    CHECK_EQ_U64(mesh_load_memory(obj_tri, 0, "obj", &m, err, sizeof err), MESH_E_ARG);
+    CHECK_EQ_U64(mesh_load_memory("garbage", 7, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK(m.verts == NULL && m.ntris == 0);
+}
+
+/* Found by fuzz_mesh: assimp 5.2 loops forever on a PLY header that does not end in
+ * an end_header line with its line end (tm3 compile hung on a 19-byte file). */
+TM3_TEST(fuzz_regress_ply_header_without_end)
+{
+    static const char *const bad[] = {
+        "ply\nformat ascii 1.0\n",
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n0\n",
+        "\n\nPLY\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n0000",
+        "ply\nformat ascii \noperty list\nend_header", /* end_header without its line end */
+        "ply\nformat ascii 1.0\nprend_header\n",
+    };
+    struct mesh m;
+    char err[256], path[512];
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        CHECK_EQ_U64(mesh_load_memory(bad[i], strlen(bad[i]), "ply", &m, err, sizeof err), MESH_E_FORMAT);
+        CHECK_STR_CONTAINS(err, "end_header");
+    }
+    snprintf(path, sizeof path, "%s/truncated.ply", tm3test_tmpdir());
+    FILE *f = fopen(path, "w");
+    CHECK(f && fputs(bad[0], f) >= 0 && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "end_header");
+    /* a header that does end still loads */
+    static const char good[] = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                               "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                               "end_header \r\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    CHECK_EQ_U64(mesh_load_memory(good, sizeof good - 1, "ply", &m, err, sizeof err), MESH_OK);
+    CHECK_EQ_U64(m.ntris, 1);
+    mesh_free(&m);
+}
+
+/* Found by fuzz_mesh: a binary PLY face with no vertices made assimp 5.2's
+ * triangulation assert and abort the process (tm3 compile died of SIGABRT). */
+TM3_TEST(fuzz_regress_ply_face_without_vertices)
+{
+    static const char hdr[] = "ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
+                              "property float y\nproperty float z\nelement face 1\n"
+                              "property list uchar int vertex_indices\nend_header\n";
+    uint8_t buf[sizeof hdr + 37];
+    memcpy(buf, hdr, sizeof hdr - 1);
+    size_t n = sizeof hdr - 1;
+    const float v[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+    memcpy(buf + n, v, sizeof v); /* little-endian host, as the rest of tm3rt */
+    n += sizeof v;
+    buf[n++] = 0; /* the face: zero vertex indices */
+    struct mesh m;
+    char err[256], path[512];
+    CHECK_EQ_U64(mesh_load_memory(buf, n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "no vertices");
+    snprintf(path, sizeof path, "%s/zeroface.ply", tm3test_tmpdir());
+    FILE *f = fopen(path, "wb");
+    CHECK(f && fwrite(buf, 1, n, f) == n && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
+}
+
+/* Found by fuzz_mesh: colours outside [0, 1] (OBJ vertex colours of 0..255, NaN)
+ * came out of the loader as they were, against mesh.h's promise. */
+TM3_TEST(fuzz_regress_mesh_colours_clamped)
+{
+    static const char obj[] = "v 0 0 0 255 0.5 nan\nv 1 0 0 255 0.5 nan\nv 0 1 0 255 0.5 nan\n"
+                              "v 0 0 1 -3 2 0.25\nf 1 2 3\nf 1 2 4\n";
+    struct mesh m;
+    char err[256];
+    CHECK_EQ_U64(mesh_load_memory(obj, sizeof obj - 1, "obj", &m, err, sizeof err), MESH_OK);
+    CHECK(m.colors != NULL);
+    CHECK_EQ_U64(m.ntris, 2);
+    for (uint32_t t = 0; t < m.ntris; t++)
+        for (int k = 0; k < 3; k++)
+            if (!(m.colors[t][k] >= 0.0f && m.colors[t][k] <= 1.0f))
+                TM3_FAIL("triangle %u colour %d is %g", t, k, (double)m.colors[t][k]);
+    CHECK(m.colors[0][0] == 1.0f && m.colors[0][1] == 0.5f && m.colors[0][2] == 0.0f);
+    CHECK(fabsf(m.colors[1][0] - 2.0f / 3.0f) < 1e-6f && fabsf(m.colors[1][2] - 0.25f / 3.0f) < 1e-6f);
+    mesh_free(&m);
+}
