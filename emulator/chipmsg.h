@@ -13,8 +13,9 @@
  *   BOX_RES    (isect unit -> hierarchy unit), 1 + ceil(3*children/2) words:
  *     word 0: tag (32) | nrays (8) | children (8) | reserved (16)
  *     then per child c, per ray r, entry 3c+r as 32 bits, two per word (low first):
- *     bit 31 hit, bits 0..30 entry distance t (Q15.16, units of |d|; 0 when the ray
- *     starts inside the box: an odd number of its quads is hit)
+ *     bit 31 hit, bits 0..30 entry distance t (Q15.16, units of |d|): the smallest t
+ *     of the hit quads the ray enters through; 0 when it enters through none (it
+ *     starts inside the box; protocol/tm3_hier.h)
  *   SHADE      (jig -> shader, our extension), 7 words = 448 bits, one per result group:
  *     word 0: x (16) | y (16) | nrays (8, 1..3) | reserved (24, 0)
  *             image coordinates of the group's first ray; the others follow it in

@@ -580,6 +580,15 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fputs(",\"node_tests\":", f);
     if (r->have_node_tests) fprintf(f, "%" PRIu64, r->node_tests);
     else fputs("null", f);
+    fputs(",\"datapath_busy_cycles\":", f);
+    if (r->have_isect_stats) fprintf(f, "%" PRIu64, r->isect_busy_cycles);
+    else fputs("null", f);
+    /* the hierarchy unit's own counters (docs/hierarchy.md); null in brute force */
+    if (j->a.hierarchy)
+        fprintf(f, ",\"leaf_tests\":%" PRIu64 ",\"token_handovers\":%" PRIu64 ",\"datapath_bubbles\":%" PRIu64,
+                j->rh.stats[TM3_HS_LEAF_TESTS], j->rh.stats[TM3_HS_HANDOVERS], j->rh.isect_idle_cycles);
+    else
+        fputs(",\"leaf_tests\":null,\"token_handovers\":null,\"datapath_bubbles\":null", f);
     fputs(",\"datapath_utilization\":", f);
     double pipes = j->a.enhanced ? ENHANCED_PIPES : 1;
     json_num(f, r->have_isect_stats && r->jig_cycles ? (double)r->isect_busy_cycles / (pipes * (double)r->jig_cycles)

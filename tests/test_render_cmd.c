@@ -194,8 +194,16 @@ static void check_stats(const char *js, const char *scene, uint32_t tris, uint32
         json_string_is(js, "traversal", traversal);
         CHECK(json_number(js, "controllers") == 2 && json_number(js, "nodes") > 1);
         CHECK(!strncmp(json_at(js, "hierarchy"), "true", 4));
+        /* every leaf test sends its leaf's triangles: at least one record, 3 ray slots */
+        double leaves = json_number(js, "leaf_tests");
+        CHECK(leaves > 0 && 3 * leaves <= tt);
+        CHECK(json_number(js, "token_handovers") > 0); /* two controllers took turns */
+        double busy = json_number(js, "datapath_busy_cycles"), bub = json_number(js, "datapath_bubbles");
+        CHECK(fabs(busy / cycles - util) < 1e-6);
+        CHECK(bub > 0 && busy + bub <= json_number(js, "run_cycles")); /* bubbles fit between first and last */
     } else {
         CHECK(json_is_null(js, "traversal") && json_is_null(js, "controllers"));
+        CHECK(json_is_null(js, "leaf_tests") && json_is_null(js, "token_handovers"));
         CHECK(!strncmp(json_at(js, "hierarchy"), "false", 5));
     }
     json_string_is(js, "fidelity", "fast");
