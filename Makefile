@@ -72,8 +72,18 @@ test: all
 	$(BUILD)/tm3-tests --bin $(BUILD)
 
 
+# `make results` measures the board against the paper and POV-Ray and writes
+# docs/results.md and docs/results/*.png (tools/results.py, 7-9 min here). RESULTS_QUICK=1:
+# small sizes, ~2 min, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
+# after tm3-bench. Without gnuplot it writes the tables and says the charts were skipped.
+RESULTS = python3 tools/results.py --tm3 $(BUILD)/tm3 $(if $(filter-out 0,$(RESULTS_QUICK)),--quick)
+
 bench: all
 	$(BUILD)/tm3-bench --bin $(BUILD)
+	$(RESULTS)
+
+results: $(BUILD)/tm3
+	$(RESULTS)
 
 clean:
 	rm -rf build build-san
@@ -103,5 +113,5 @@ fuzz-smoke: fuzz-build
 $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
-.PHONY: all test bench clean fuzz fuzz-build fuzz-smoke
+.PHONY: all test bench results clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -1,0 +1,1335 @@
+#!/usr/bin/env python3
+"""tools/results.py: measures tm3rt against the paper and POV-Ray and writes
+docs/results.md with its charts in docs/results/ (issue 6).
+
+It makes every run itself: `tm3 render` on the emulated board (the --stats JSON) and
+`tm3 export-pov --render --json` for POV-Ray 3.7. Then it writes the tables, one
+gnuplot script and data file per chart (docs/results/NAME.gp, NAME.dat), runs
+gnuplot on them, and puts the exact commands that made each figure in the document.
+It uses only the Python standard library. Without gnuplot it says so and leaves the
+charts out. `make results` runs it, and `make bench` runs it after tm3-bench.
+
+    python3 tools/results.py --tm3 build/tm3            # full run, 7-9 min on 2 busy cores
+    python3 tools/results.py --tm3 build/tm3 --quick    # small sizes, for development,
+                                                        # into build/results-quick/
+    python3 tools/results.py --tm3 build/tm3 --reuse    # reuse runs already in the work dir
+                                                        # (same command, same tm3 binary)
+"""
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import shlex
+import shutil
+import statistics
+import struct
+import subprocess
+import sys
+import time
+import zlib
+
+# ---- the paper's numbers (Fender & Rose 2003, Tables 1 and 2) -------------------------
+
+SCENES = ["landscape-a", "landscape-b", "rainstorm", "sphere", "tm3-model"]
+PAPER = {
+    #               triangles, POV-Ray 3.1 on a 2 GHz P4 (s), prototype (s), speedup, Table 2 (s)
+    "landscape-a": (51200, 6.93, 0.29, 23.0, 0.024),
+    "landscape-b": (51200, 7.03, 0.40, 17.5, 0.033),
+    "rainstorm":   (30848, 0.29, 0.81, 0.35, 0.068),
+    "sphere":      (2048,  0.48, 0.17, 2.8,  0.014),
+    "tm3-model":   (1304,  0.20, 0.13, 1.5,  0.011),
+}
+PAPER_NAME = {"landscape-a": "Landscape A", "landscape-b": "Landscape B",
+              "rainstorm": "Rain Storm", "sphere": "Shaded Sphere", "tm3-model": "TM3 Model"}
+PROTO_HZ = 50e6            # the prototype's clock (paper §3)
+ENH_HZ = 100e6             # the enhanced system's clock (paper §6)
+PAPER_ENH_TESTS = 600e6    # paper §7: tests per second of the enhanced system
+BACKGROUND = (0x1E, 0x24, 0x30)   # RENDER_DEFAULT_BACKGROUND: a board pixel of this colour is a miss
+
+# ---- sizes ---------------------------------------------------------------------------
+
+FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, pov_reps=3)
+QUICK = dict(fit=[32, 48, 64], big=96, tradeoff=32, pov_reps=1, paper_res=64)
+# Brute force on FPGA 0 costs about pixels x triangles cycles (3-cycle reads, 3 rays per
+# read). Speed/accuracy runs do it where that is small, and for landscape-a and the
+# rainstorm (a large scene with a tight and one with a loose hierarchy) in fast fidelity only.
+BRUTE_CYCLE_BUDGET = 16e6
+BRUTE_BIG = ("landscape-a", "rainstorm")
+BRUTE_BIG_BUDGET = 250e6
+
+
+def log(msg):
+    print(msg, flush=True)
+
+
+def fmt_int(n):
+    return "—" if n is None else f"{int(round(n)):,}"
+
+
+def fmt(x, nd=3):
+    return "—" if x is None else f"{x:.{nd}f}"
+
+
+def fmt_pct(x, nd=2):
+    return "—" if x is None else f"{100 * x:.{nd}f} %"
+
+
+def fmt_ms(s, nd=1):
+    return "—" if s is None else f"{1000 * s:.{nd}f}"
+
+
+def span(values, f):
+    """'lo–hi' of values in format f, or one value when both read the same."""
+    lo, hi = f.format(min(values)), f.format(max(values))
+    return lo if lo == hi else f"{lo}–{hi}"
+
+
+def ratio(a, b):
+    return None if a is None or b is None or b == 0 else a / b
+
+
+# ---- PNG reading (8/16-bit, non-interlaced), for hit/miss masks -----------------------
+
+def png_read(path):
+    """Returns (width, height, channels, rows) with rows a list of bytearrays of 8-bit
+    samples (16-bit samples keep their high byte)."""
+    data = open(path, "rb").read()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError(f"{path}: not a PNG")
+    pos, idat, hdr = 8, [], None
+    while pos + 8 <= len(data):
+        n, typ = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        pos += 12 + n
+        if typ == b"IHDR":
+            hdr = struct.unpack(">IIBBBBB", body)
+        elif typ == b"IDAT":
+            idat.append(body)
+        elif typ == b"IEND":
+            break
+    w, h, depth, ctype, _comp, _filt, interlace = hdr
+    if ctype not in (0, 2, 4, 6) or depth not in (8, 16) or interlace:
+        raise ValueError(f"{path}: PNG colour type {ctype}, depth {depth}, interlace "
+                         f"{interlace} not supported here")
+    ch = {0: 1, 2: 3, 4: 2, 6: 4}[ctype]
+    bpp = ch * depth // 8
+    stride = w * bpp
+    raw = zlib.decompress(b"".join(idat))
+    prev = bytearray(stride)
+    rows = []
+    for y in range(h):
+        base = y * (stride + 1)
+        f = raw[base]
+        line = bytearray(raw[base + 1:base + 1 + stride])
+        if f == 1:
+            for i in range(bpp, stride):
+                line[i] = (line[i] + line[i - bpp]) & 255
+        elif f == 2:
+            line = bytearray((a + b) & 255 for a, b in zip(line, prev))
+        elif f == 3:
+            for i in range(stride):
+                left = line[i - bpp] if i >= bpp else 0
+                line[i] = (line[i] + ((left + prev[i]) >> 1)) & 255
+        elif f == 4:
+            for i in range(stride):
+                a = line[i - bpp] if i >= bpp else 0
+                b = prev[i]
+                c = prev[i - bpp] if i >= bpp else 0
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                pr = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
+                line[i] = (line[i] + pr) & 255
+        elif f != 0:
+            raise ValueError(f"{path}: bad PNG filter {f} in row {y}")
+        prev = line
+        rows.append(line[::2] if depth == 16 else line)
+    return w, h, ch, rows
+
+
+def mask_board(path):
+    """Board image -> hit mask: a pixel is a hit unless it has the background colour."""
+    w, h, ch, rows = png_read(path)
+    bg = bytes(BACKGROUND)
+    return w, h, [row[x * ch:x * ch + 3] != bg for row in rows for x in range(w)]
+
+
+def mask_pov(path):
+    """POV-Ray silhouette -> hit mask: any channel >= 128 (pov_pixel_hit)."""
+    w, h, ch, rows = png_read(path)
+    n = min(ch, 3)
+    return w, h, [max(row[x * ch:x * ch + n]) >= 128 for row in rows for x in range(w)]
+
+
+# ---- running things ------------------------------------------------------------------
+
+class Runs:
+    """Runs tm3 and keeps every command, its result and its time."""
+
+    def __init__(self, tm3, work, reuse):
+        self.tm3 = tm3
+        self.work = work
+        self.reuse = reuse
+        self.commands = []          # (section, command string)
+        self.failures = []
+        self.n = 0
+        self.t0 = time.monotonic()
+        st = os.stat(tm3)
+        self.tm3_id = f"{st.st_size}:{st.st_mtime_ns}"
+        self.cache_path = os.path.join(work, "cache.json")
+        self.cache = {}
+        if reuse and os.path.exists(self.cache_path):
+            try:
+                self.cache = json.load(open(self.cache_path))
+            except (OSError, ValueError):
+                self.cache = {}
+
+    def _save_cache(self):
+        tmp = self.cache_path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(self.cache, f)
+        os.replace(tmp, self.cache_path)
+
+    def path(self, name):
+        return os.path.join(self.work, name)
+
+    def run(self, section, argv, parse, files=()):
+        """Runs argv (or reuses it), returns parse(stdout) with 'cmd' and 'elapsed'."""
+        cmd = " ".join(shlex.quote(a) for a in argv)
+        self.commands.append((section, cmd))
+        self.n += 1
+        key = self.tm3_id + " " + cmd
+        if self.reuse and key in self.cache and all(os.path.exists(f) for f in files):
+            log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] (reused) {cmd}")
+            return self.cache[key]
+        log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] {cmd}")
+        t = time.monotonic()
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        try:
+            p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, timeout=3600)
+        except subprocess.TimeoutExpired:
+            self.failures.append((cmd, "timed out after 3600 s"))
+            log("    timed out")
+            return None
+        elapsed = time.monotonic() - t
+        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        # user + system time of the command and every process it waited for (the
+        # embedded board and its four chip processes)
+        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+        if p.returncode != 0:
+            msg = (p.stderr.strip() or p.stdout.strip()).splitlines()
+            msg = msg[0] if msg else f"exit status {p.returncode}"
+            self.failures.append((cmd, msg))
+            log(f"    failed: {msg}")
+            return None
+        try:
+            res = parse(p.stdout)
+        except (OSError, ValueError, KeyError) as e:
+            self.failures.append((cmd, f"unreadable result: {e}"))
+            log(f"    unreadable result: {e}")
+            return None
+        res["cmd"] = cmd
+        res["elapsed"] = elapsed
+        res["cpu_all"] = cpu
+        self.cache[key] = res
+        self._save_cache()
+        return res
+
+    def render(self, section, scene, size, opts=(), png=False):
+        tag = "-".join(o.lstrip("-") for o in opts) or "default"
+        name = f"{scene}-{size}-{tag}"
+        stats = self.path(name + ".json")
+        argv = [self.tm3, "render", scene, "-W", str(size), "-H", str(size), *opts,
+                "--stats", stats, "--quiet"]
+        files = [stats]
+        if png:
+            argv += ["-o", self.path(name + ".png")]
+            files.append(self.path(name + ".png"))
+
+        def parse(_out):
+            d = json.load(open(stats))
+            if png:
+                d["png"] = self.path(name + ".png")
+            return d
+        return self.run(section, argv, parse, files)
+
+    def pov(self, section, scene, size, silhouette=False, rep=0):
+        name = f"pov-{scene}-{size}-{'sil' if silhouette else 'flat'}-{rep}"
+        argv = [self.tm3, "export-pov", scene, "-W", str(size), "-H", str(size),
+                "-o", self.path(name + ".pov"), "--render", self.path(name + ".png"), "--json"]
+        if silhouette:
+            argv.insert(3, "--silhouette")
+        # the repetition index is not part of the command; keep the cache keys apart
+        return self.run(section, argv, lambda out: json.loads(out), [self.path(name + ".png")])
+
+
+# ---- gnuplot -------------------------------------------------------------------------
+
+class Charts:
+    def __init__(self, outdir, relout):
+        self.outdir = outdir           # docs/results as the filesystem sees it
+        self.relout = relout           # docs/results as the commands in the doc name it
+        self.gnuplot = shutil.which("gnuplot")
+        self.made = {}                 # name -> gnuplot command, or None if skipped
+        self.errors = []
+
+    def chart(self, name, data_text, script):
+        dat = os.path.join(self.outdir, name + ".dat")
+        gp = os.path.join(self.outdir, name + ".gp")
+        png = os.path.join(self.outdir, name + ".png")
+        with open(dat, "w") as f:
+            f.write(data_text)
+        header = (f"# {self.relout}/{name}.gp: written by tools/results.py; run from the "
+                  f"repository root:\n#   gnuplot {self.relout}/{name}.gp\n"
+                  "set terminal pngcairo size 900,520 font 'DejaVu Sans,10' noenhanced\n"
+                  f"set output '{self.relout}/{name}.png'\n"
+                  f"DAT = '{self.relout}/{name}.dat'\n")
+        with open(gp, "w") as f:
+            f.write(header + script)
+        cmd = f"gnuplot {self.relout}/{name}.gp"
+        if os.path.exists(png):
+            os.remove(png)             # no chart from an earlier run may stand for this one
+        if not self.gnuplot:
+            self.made[name] = None
+            return
+        p = subprocess.run([self.gnuplot, gp], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+        if p.returncode != 0 or not os.path.exists(png):
+            self.errors.append((name, p.stderr.strip()))
+            self.made[name] = None
+            return
+        self.made[name] = cmd
+
+    def md(self, name, alt, sources):
+        """The figure and the exact commands that made it, for the document."""
+        cmd = self.made.get(name)
+        srcs = "\n".join(c for c in sources if c)
+        how = (f"<details><summary>commands that made this figure</summary>\n\n```\n"
+               f"gnuplot {self.relout}/{name}.gp    # from the repository root\n"
+               f"# its data, {self.relout}/{name}.dat, comes from (tools/results.py):\n"
+               f"{srcs}\n```\n</details>\n")
+        if cmd is None:
+            why = ("gnuplot is not installed (`apt-get install gnuplot-nox`, or "
+                   "`sh .ci/install-deps`)" if not self.gnuplot else "gnuplot failed")
+            return (f"*(Chart `{name}.png` not drawn: {why}. Its data is in "
+                    f"`{self.relout}/{name}.dat` and its script in `{self.relout}/{name}.gp`.)*\n\n"
+                    + how)
+        return f"![{alt}](results/{name}.png)\n\nChart: `{cmd}`.\n\n" + how
+
+
+# ---- the measurements ----------------------------------------------------------------
+
+def has_option(tm3, sub, opt):
+    p = subprocess.run([tm3, sub, "--help"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                       text=True)
+    return opt in p.stdout
+
+
+def linear_fit(xs, ys):
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx
+    return my - b * mx, b
+
+
+def datapath_tests(d):
+    """Ray tests the datapaths did: each triangle and each of a box's 6 quads, per ray slot."""
+    return (d.get("triangle_tests") or 0) + 6 * (d.get("node_tests") or 0)
+
+
+def hw_s(d):
+    """Emulated hardware seconds of a render (cycles at the run's own clock)."""
+    if not d:
+        return None
+    if d.get("hw_seconds") is not None:
+        return d["hw_seconds"]
+    return d["cycles"] / d["clock_hz"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description="Benchmarks against the paper and POV-Ray (issue 6).")
+    ap.add_argument("--tm3", default="build/tm3", help="the tm3 tool (default build/tm3)")
+    ap.add_argument("--out", help="directory for results.md and results/ (default docs; with "
+                    "--quick results-quick next to tm3, so a quick run never replaces the real "
+                    "results)")
+    ap.add_argument("--work", help="scratch directory for renders (default: results-work next to tm3)")
+    ap.add_argument("--quick", action="store_true", help="small sizes, for development (RESULTS_QUICK=1)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse runs already made in the work dir by the same tm3 binary")
+    args = ap.parse_args()
+    if os.environ.get("RESULTS_QUICK") not in (None, "", "0"):
+        args.quick = True
+
+    if not args.out:
+        args.out = (os.path.join(os.path.dirname(args.tm3) or ".", "results-quick") if args.quick
+                    else "docs")
+    t_start = time.monotonic()
+    load_start = os.getloadavg()
+    tm3 = args.tm3
+    if not os.access(tm3, os.X_OK):
+        sys.exit(f"results.py: '{tm3}' is not an executable tm3 tool (build it with make)")
+    work = args.work or os.path.join(os.path.dirname(tm3) or ".", "results-work")
+    os.makedirs(work, exist_ok=True)
+    outdir = os.path.join(args.out, "results")
+    os.makedirs(outdir, exist_ok=True)
+    P = QUICK if args.quick else FULL
+    runs = Runs(tm3, work, args.reuse)
+    charts = Charts(outdir, outdir)
+    has_profile = has_option(tm3, "render", "--profile")
+    povray = os.environ.get("TM3_POVRAY") or shutil.which("povray")
+    if not charts.gnuplot:
+        log("results.py: gnuplot not found (apt-get install gnuplot-nox): writing tables only, no charts")
+    if not has_profile:
+        log("results.py: this tm3 render has no --profile option: the enhanced-system runs "
+            "(section 6) are skipped and the prototype runs use the default board")
+    if not povray:
+        log("results.py: povray not found: the POV-Ray sections are skipped")
+    proto = ["--profile", "prototype"] if has_profile else []
+    paper_opts = proto + ["--traversal", "paper", "--controllers", "2"]
+
+    # -- 1a. resolution fit: landscape-a at a few square sizes -------------------------
+    fit_runs = {}
+    for s in P["fit"]:
+        fit_runs[s] = runs.render("1. resolution fit", "landscape-a", s, paper_opts, png=True)
+    pts = [(s * s, d["cycles"]) for s, d in fit_runs.items() if d]
+    fit = None
+    if len(pts) >= 2:
+        a, b = linear_fit([p for p, _ in pts], [c for _, c in pts])
+        target = PAPER["landscape-a"][2] * PROTO_HZ
+        px = (target - a) / b
+        fit = dict(a=a, b=b, pixels=px, side_exact=math.sqrt(px) if px > 0 else None)
+        fit["side"] = int(round(fit["side_exact"])) if fit["side_exact"] else None
+    res = P.get("paper_res") or (fit and fit["side"]) or 320
+    big = P["big"]
+
+    # -- 1b. the five scenes at that resolution and at 512x512 (prototype profile) -------
+    table = {res: {}, big: {}}
+    for size in (res, big):
+        for sc in SCENES:
+            if sc == "landscape-a" and fit_runs.get(size):
+                table[size][sc] = fit_runs[size]
+                continue
+            table[size][sc] = runs.render(f"1. Table 1 at {size}x{size}", sc, size,
+                                          paper_opts, png=True)
+
+    # -- 6. the enhanced profile at the paper's resolution ------------------------------
+    enh = {}
+    if has_profile:
+        for sc in SCENES:
+            enh[sc] = runs.render("6. enhanced system", sc, res,
+                                  ["--profile", "enhanced", "--traversal", "paper"])
+
+    # -- 2./3. POV-Ray: timing (flat colours) and silhouettes ---------------------------
+    pov_t = {res: {}, big: {}}
+    pov_s = {res: {}, big: {}}
+    if povray:
+        for size in (res, big):
+            for sc in SCENES:
+                reps = [runs.pov(f"2. POV-Ray timing at {size}x{size}", sc, size, rep=r)
+                        for r in range(P["pov_reps"])]
+                reps = [r for r in reps if r]
+                if reps:
+                    reps.sort(key=lambda r: r["parse_cpu_s"] + r["trace_cpu_s"])
+                    med = dict(reps[len(reps) // 2])
+                    pt = [r["parse_cpu_s"] + r["trace_cpu_s"] for r in reps]
+                    med["pt_min"], med["pt_max"], med["n"] = min(pt), max(pt), len(reps)
+                    med["cpu_med"] = statistics.median(r["cpu_s"] for r in reps)
+                    med["cmds"] = [r["cmd"] for r in reps]
+                    med["wall_med"] = statistics.median(r["wall_s"] for r in reps)
+                    pov_t[size][sc] = med
+                pov_s[size][sc] = runs.pov(f"3. POV-Ray silhouette at {size}x{size}", sc,
+                                           size, silhouette=True)
+
+    # board hit/miss vs POV-Ray hit/miss, pixel by pixel
+    cmp_bp = {res: {}, big: {}}
+    for size in (res, big):
+        for sc in SCENES:
+            d, s = table[size].get(sc), pov_s[size].get(sc)
+            if not d or not s or "png" not in d:
+                continue
+            try:
+                wb, hb, mb = mask_board(d["png"])
+                wp, hp, mp = mask_pov(s["png"])
+            except (OSError, ValueError) as e:
+                runs.failures.append((f"mask {sc} {size}", str(e)))
+                continue
+            if (wb, hb) != (wp, hp):
+                runs.failures.append((f"mask {sc} {size}", "image sizes differ"))
+                continue
+            board_only = sum(1 for x, y in zip(mb, mp) if x and not y)
+            pov_only = sum(1 for x, y in zip(mb, mp) if y and not x)
+            cmp_bp[size][sc] = dict(board_hits=sum(mb), pov_hits=sum(mp), board_only=board_only,
+                                    pov_only=pov_only, pixels=len(mb),
+                                    stats_hits=d.get("hit_pixels"))
+
+    # -- 5. speed against accuracy ---------------------------------------------------------
+    ts = P["tradeoff"]
+    configs = [  # (key, label, options)
+        ("paper-fast", "hierarchy, paper rule, fast", ["--traversal", "paper", "--fidelity", "fast"]),
+        ("paper-cycle", "hierarchy, paper rule, cycle", ["--traversal", "paper", "--fidelity", "cycle"]),
+        ("exact-fast", "hierarchy, exact rule, fast", ["--traversal", "exact", "--fidelity", "fast"]),
+        ("exact-cycle", "hierarchy, exact rule, cycle", ["--traversal", "exact", "--fidelity", "cycle"]),
+        ("brute-fast", "brute force, fast", ["--hierarchy", "off", "--fidelity", "fast"]),
+        ("brute-cycle", "brute force, cycle", ["--hierarchy", "off", "--fidelity", "cycle"]),
+    ]
+    if has_profile:
+        configs += [
+            ("enh-paper", "enhanced, paper rule", ["--profile", "enhanced", "--traversal", "paper"]),
+            ("enh-exact", "enhanced, exact rule", ["--profile", "enhanced", "--traversal", "exact"]),
+        ]
+    trade = {}
+    trade_skipped = []
+    for sc in SCENES:
+        est = ts * ts * PAPER[sc][0]
+        for key, label, opts in configs:
+            if key.startswith("brute"):
+                ok = est <= BRUTE_CYCLE_BUDGET or (key == "brute-fast" and sc in BRUTE_BIG
+                                                   and est <= BRUTE_BIG_BUDGET and not args.quick)
+                if not ok:
+                    trade_skipped.append((sc, label, est))
+                    continue
+            o = opts if key.startswith("enh") else proto + opts
+            trade[(sc, key)] = runs.render(f"5. speed vs accuracy at {ts}x{ts}", sc, ts, o)
+
+    total = time.monotonic() - t_start
+    load_end = os.getloadavg()
+
+    # ---- charts and the document ----------------------------------------------------
+    write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
+              cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
+              load_start, load_end)
+    log(f"results.py: wrote {os.path.join(args.out, 'results.md')} and "
+        f"{len([v for v in charts.made.values() if v])} charts in {outdir} "
+        f"({runs.n} runs, {total:.0f} s)")
+    if runs.failures:
+        log(f"results.py: {len(runs.failures)} run(s) failed; see the document's last section")
+    if charts.errors:
+        for name, err in charts.errors:
+            log(f"results.py: gnuplot failed on {name}: {err}")
+
+
+def machine_info(tm3, povray):
+    cpu = "?"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    pov_v = "?"
+    if povray:
+        p = subprocess.run([povray, "--version"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+        for line in p.stdout.splitlines():
+            if line.startswith("POV-Ray"):
+                pov_v = line.strip()
+    gp_v = "not installed"
+    if shutil.which("gnuplot"):
+        p = subprocess.run(["gnuplot", "--version"], stdout=subprocess.PIPE, text=True)
+        gp_v = p.stdout.strip()
+    git = "?"
+    p = subprocess.run(["git", "describe", "--always", "--dirty"], stdout=subprocess.PIPE,
+                       stderr=subprocess.DEVNULL, text=True)
+    if p.returncode == 0:
+        git = p.stdout.strip()
+    return dict(cpu=cpu, cores=os.cpu_count(), pov=pov_v, gnuplot=gp_v, git=git,
+                python=platform.python_version(), kernel=platform.release())
+
+
+def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
+              cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
+              load_start, load_end):
+    out = []
+    w = out.append
+    info = machine_info(args.tm3, povray)
+    tm3 = args.tm3
+    rel = charts.relout
+
+    w("# Results: the emulated board against the paper and POV-Ray\n")
+    w("*Generated by `tools/results.py` (`make results`, or `make bench` after tm3-bench); "
+      "do not edit by hand: rerun it.*\n")
+    if args.quick:
+        w("> **QUICK MODE** (`RESULTS_QUICK=1`): small sizes for development. The "
+          f"\"paper resolution\" is fixed at {res}×{res} and the large size is {big}×{big}; "
+          "these numbers are not the results.\n")
+    w(f"Machine: {info['cores']} × {info['cpu']}, Linux {info['kernel']}; {info['pov']}; "
+      f"{info['gnuplot']}; tree `{info['git']}`. "
+      f"This run took **{total / 60:.1f} min** ({runs.n} tool runs); load average "
+      f"{load_start[0]:.1f} / {load_start[1]:.1f} / {load_start[2]:.1f} at the start and "
+      f"{load_end[0]:.1f} / {load_end[1]:.1f} / {load_end[2]:.1f} at the end. **The machine is "
+      "shared and noisy**: other sessions build and test on the same two cores, so every "
+      "wall-clock figure (emulator speed, POV-Ray's own elapsed seconds) can be off by tens "
+      "of per cent between runs. Emulated cycles, image errors and CPU-seconds are not "
+      "affected: cycles and images are deterministic (same inputs, same bits and counts).\n")
+    w("Board runs use the prototype settings unless a section says otherwise: "
+      + ("`--profile prototype` (1 pipe, 3-cycle record reads, 50 MHz), " if has_profile else
+         "the board's only profile (1 pipe, 3-cycle record reads, 50 MHz; this `tm3 render` "
+         "has no `--profile` option yet), ")
+      + "the bounding hierarchy with the paper's traversal rule and 2 controllers, FPGA 0 "
+      "in fast fidelity (the same bits and cycles as the cycle-stepped model; "
+      "tests/test_render_cmd.c checks that), 8 tiles. Hardware time is the jig's cycle "
+      "counter ÷ the clock: `hw_seconds` of `tm3 render --stats` (docs/render.md).\n")
+
+    # ---- 1. Table 1 -------------------------------------------------------------------
+    w("## 1. Table 1 reproduced\n")
+    w("### Which resolution did the paper use?\n")
+    w("The paper gives times, not image sizes. Its eye rays are generated per pixel and the "
+      "hierarchy is traced per ray group, so cycles grow about linearly with pixels. We "
+      f"render `landscape-a` at {', '.join(f'{s}²' for s in P['fit'])}, fit "
+      "`cycles = a + b · pixels` by least squares, and solve for the pixel count at which "
+      "the time at 50 MHz is the paper's 0.29 s.\n")
+    w("| size | pixels | cycles | cycles per pixel | hw time at 50 MHz | fit residual |")
+    w("|---:|---:|---:|---:|---:|---:|")
+    for s, d in fit_runs.items():
+        if not d:
+            w(f"| {s}² | {s * s:,} | failed | | | |")
+            continue
+        r = d["cycles"] - (fit["a"] + fit["b"] * s * s) if fit else None
+        w(f"| {s}² | {s * s:,} | {d['cycles']:,} | {d['cycles'] / (s * s):.1f} | "
+          f"{fmt_ms(hw_s(d))} ms | {fmt_pct(ratio(r, d['cycles']), 2)} |")
+    w("")
+    if fit:
+        maxres = max(abs(d["cycles"] - (fit["a"] + fit["b"] * s * s)) / d["cycles"]
+                     for s, d in fit_runs.items() if d)
+        w(f"Fit: `cycles = {fit['a']:,.0f} + {fit['b']:.2f} · pixels`. The paper's 0.29 s is "
+          f"{0.29 * PROTO_HZ:,.0f} cycles, reached at **{fit['pixels']:,.0f} pixels = "
+          f"{fit['side_exact']:.1f}² → {fit['side']}×{fit['side']}**. The straight line fits the "
+          f"measured sizes within {100 * maxres:.2f} %. Its positive intercept takes up the "
+          "slow fall of cycles per pixel with size (at a higher resolution the three rays of "
+          "a group are closer together and share more of their traversal) and the per-tile "
+          "fill and drain. What the fit predicts for landscape-a at common sizes:\n")
+        w("| size | pixels | predicted landscape-a time |")
+        w("|---|---:|---:|")
+        for (ww, hh) in [(256, 256), (320, 240), (320, 320), (400, 300), (512, 384),
+                         (512, 512), (640, 480)]:
+            t = (fit["a"] + fit["b"] * ww * hh) / PROTO_HZ
+            w(f"| {ww}×{hh} | {ww * hh:,} | {1000 * t:.0f} ms |")
+        w("")
+        pred = lambda ww, hh: (fit["a"] + fit["b"] * ww * hh) / PROTO_HZ
+        common = min([(256, 256), (320, 240), (320, 320), (400, 300), (512, 384), (512, 512),
+                      (640, 480)], key=lambda s: abs(pred(*s) - 0.29))
+        w(f"So we take **{res}×{res}** as the paper's resolution"
+          + (" (quick mode overrides it with a small size)" if args.quick else "")
+          + f". Of the usual sizes of 2003, {common[0]}×{common[1]} comes closest "
+          f"({1000 * pred(*common):.0f} ms); the paper does not say which it used, and the "
+          "fit only says that about "
+          f"{fit['pixels'] / 1000:.0f}k pixels make our landscape-a take 0.29 s. "
+          "This rests on our reconstruction of the scenes "
+          "(docs/scenes.md) and of the hierarchy, so it is an estimate of the size, not a "
+          "fact about the paper. The check is whether the *other* scenes then land where "
+          "the paper's did.\n")
+    fig_fit = "fit_resolution"
+    if fit:
+        dat = "# pixels cycles hw_ms\n" + "".join(
+            f"{s * s} {d['cycles']} {1000 * hw_s(d):.4f}\n" for s, d in fit_runs.items() if d)
+        charts.chart(fig_fit, dat, f"""set title 'landscape-a: hardware time at 50 MHz against image size (prototype, paper rule, 2 controllers)'
+set xlabel 'pixels (square images)'
+set ylabel 'emulated hardware time (ms)'
+set key left top
+set grid
+a = {fit['a']!r}; b = {fit['b']!r}
+set xrange [0:{max(max(s * s for s in fit_runs), fit['pixels']) * 1.1:.0f}]
+set arrow from {fit['pixels']:.0f}, graph 0 to {fit['pixels']:.0f}, graph 1 nohead dt 2
+set label 'fit: {fit['side']}x{fit['side']}' at {fit['pixels']:.0f}, graph 0.92 offset 1,0
+plot (a + b*x)/50e3 title 'fit: cycles = a + b * pixels' lw 2, \\
+     290 title 'paper: 0.29 s' dt 3 lw 2, \\
+     DAT using 1:3 with points pt 7 ps 1.5 title 'measured'
+""")
+        w(charts.md(fig_fit, "landscape-a hardware time against pixels, with the fit",
+                    [d["cmd"] for d in fit_runs.values() if d]))
+
+    w(f"### Hardware time per scene at {res}×{res} and {big}×{big}\n")
+    w(f"| scene | triangles | paper prototype | ours {res}² | ours ÷ paper | ours {big}² | "
+      f"cycles {res}² | datapath busy | mismatch vs ref {res}² |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for sc in SCENES:
+        d, e = table[res].get(sc), table[big].get(sc)
+        pp = PAPER[sc][2]
+        w(f"| `{sc}` | {PAPER[sc][0]:,} | {pp * 1000:.0f} ms | {fmt_ms(hw_s(d))} ms | "
+          f"{fmt(ratio(hw_s(d), pp), 2)} | {fmt_ms(hw_s(e))} ms | "
+          f"{fmt_int(d and d['cycles'])} | {fmt_pct(d and d.get('datapath_utilization'), 1)} | "
+          f"{fmt_pct(d and d.get('mismatch_vs_reference'))} |")
+    w("")
+    w(f"**Where the cycles go** ({res}², from the same runs). FPGA 0 reads one 184-bit record "
+      "per 3 cycles and tests it against the group's 3 rays, so cycles = 3 · records ÷ "
+      "datapath busy. A record is a triangle or one of the 6 quads of a bounding box "
+      "(docs/hierarchy.md); the box share is 6 · `node_tests` ÷ (`triangle_tests` + "
+      "6 · `node_tests`), both counted per ray slot. A request is one node's child boxes or "
+      "one leaf's triangles for a ray group (`isect_requests`).\n")
+    w("| scene | hit pixels | cycles per pixel | records per pixel | of them box quads | "
+      "records per request | triangle tests per ray | box tests per ray | datapath busy |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for sc in SCENES:
+        d = table[res].get(sc)
+        if not d:
+            continue
+        px = d["pixels"]
+        tt, nt = d.get("triangle_tests") or 0, d.get("node_tests") or 0
+        w(f"| `{sc}` | {fmt_pct(d['hit_pixels'] / px, 1)} | {d['cycles'] / px:.1f} | "
+          f"{fmt(ratio(d.get('isect_records'), px), 1)} | {fmt_pct(ratio(6 * nt, tt + 6 * nt), 1)} | "
+          f"{fmt(ratio(d.get('isect_records'), d.get('isect_requests')), 1)} | {tt / px:.1f} | {nt / px:.1f} | {fmt_pct(d.get('datapath_utilization'), 1)} |")
+    w("")
+    w("### The pattern across scenes (normalised to landscape-a)\n")
+    base_p = PAPER["landscape-a"][2]
+    base_r = hw_s(table[res].get("landscape-a"))
+    base_b = hw_s(table[big].get("landscape-a"))
+    w(f"| scene | paper | ours {res}² | ours {big}² | ours {res}² ÷ paper |")
+    w("|---|---:|---:|---:|---:|")
+    pat = {}
+    for sc in SCENES:
+        p = PAPER[sc][2] / base_p
+        r = ratio(hw_s(table[res].get(sc)), base_r)
+        b = ratio(hw_s(table[big].get(sc)), base_b)
+        pat[sc] = (p, r, b)
+        w(f"| `{sc}` | {p:.2f} | {fmt(r, 2)} | {fmt(b, 2)} | {fmt(ratio(r, p), 2)} |")
+    w("")
+    w(pattern_text(pat, table, res, big))
+    dat = "# scene paper ours_res ours_big\n" + "".join(
+        f"{sc} {pat[sc][0]:.4f} {pat[sc][1] if pat[sc][1] is not None else 'NaN'} "
+        f"{pat[sc][2] if pat[sc][2] is not None else 'NaN'}\n" for sc in SCENES)
+    charts.chart("pattern", dat, f"""set title 'Hardware time per scene, normalised to landscape-a (prototype, 50 MHz)'
+set ylabel 'time / landscape-a time'
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set key left top
+set yrange [0:*]
+plot DAT using 2:xtic(1) title 'paper Table 1', \\
+     '' using 3 title 'ours {res}x{res}', \\
+     '' using 4 title 'ours {big}x{big}'
+""")
+    t1_cmds = [d["cmd"] for size in (res, big) for d in table[size].values() if d]
+    w(charts.md("pattern", "hardware time per scene normalised to landscape-a, paper and ours",
+                t1_cmds))
+    dat = "# scene paper_ms ours_res_ms ours_big_ms\n" + "".join(
+        f"{sc} {PAPER[sc][2] * 1000:.1f} {fmt_ms(hw_s(table[res].get(sc)), 3).replace('—', 'NaN')} "
+        f"{fmt_ms(hw_s(table[big].get(sc)), 3).replace('—', 'NaN')}\n" for sc in SCENES)
+    charts.chart("table1", dat, f"""set title 'Table 1: prototype hardware time at 50 MHz, paper and emulated'
+set ylabel 'hardware time (ms)'
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set key left top
+set yrange [0:*]
+plot DAT using 2:xtic(1) title 'paper (resolution not stated)', \\
+     '' using 3 title 'ours {res}x{res}', \\
+     '' using 4 title 'ours {big}x{big}'
+""")
+    w(charts.md("table1", "Table 1: paper and emulated hardware times", t1_cmds))
+    w(f"The {res}² and {big}² board runs also write the board's PNG, used in section 3.\n")
+
+    # ---- 2. POV-Ray -------------------------------------------------------------------
+    w("## 2. POV-Ray 3.7 on the same scenes and cameras\n")
+    if not povray:
+        w("*Skipped: povray is not installed (`sh .ci/install-deps`).*\n")
+    else:
+        w("`tm3 export-pov SCENE -W N -H N -o S.pov --render S.png --json` writes the scene as "
+          "one `mesh2` with the board's camera (docs/povray.md) and runs "
+          "`povray +Q0 -A +WT1 -D -V +FN File_Gamma=1.0`: lowest quality (the paper's "
+          "\"lowest quality setting\", \"no textures\"), no antialiasing, one thread. "
+          "POV-Ray is timed by its own figures: **parse + trace CPU-seconds** (parse "
+          "includes building the mesh's own bounding tree; bounding was 0.000 s), and the "
+          "process CPU time (which adds start-up and writing the PNG). Wall time is not used: "
+          "it carries about 0.65 s of idle waiting per run here (docs/povray.md). "
+          f"Each figure is the median of {P['pov_reps']} runs (by parse + trace CPU).\n")
+        for size in (res, big):
+            w(f"**{size}×{size}**\n")
+            w("| scene | parse CPU s | trace CPU s | parse + trace (min … max) | process CPU s | "
+              "wall s | board (emulated) | speedup today | trace only | paper 2003 speedup |")
+            w("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+            for sc in SCENES:
+                t = pov_t[size].get(sc)
+                d = table[size].get(sc)
+                if not t:
+                    w(f"| `{sc}` | failed | | | | | | | | {PAPER[sc][3]}× |")
+                    continue
+                pt = t["parse_cpu_s"] + t["trace_cpu_s"]
+                sp = ratio(pt, hw_s(d))
+                w(f"| `{sc}` | {t['parse_cpu_s']:.3f} | {t['trace_cpu_s']:.3f} | {pt:.3f} "
+                  f"({t['pt_min']:.3f} … {t['pt_max']:.3f}) | {t['cpu_med']:.3f} | "
+                  f"{t['wall_med']:.2f} | {fmt_ms(hw_s(d))} ms | "
+                  f"{fmt(sp, 2)}× | {fmt(ratio(t['trace_cpu_s'], hw_s(d)), 2)}× | "
+                  f"{PAPER[sc][3]}× |")
+            w("")
+        w("*Speedup* is POV-Ray's time ÷ the emulated prototype's time, as the paper's "
+          "\"Performance Increase\" column is (POV-Ray 3.1 on a 2 GHz Pentium 4 ÷ the "
+          "prototype at 50 MHz). Today's is POV-Ray 3.7's parse + trace CPU-seconds on one "
+          "core of this machine ÷ our board's time at the same resolution; *trace only* leaves "
+          "out parsing (and so the building of POV-Ray's mesh tree, which our host does "
+          "before the board's clock starts). POV-Ray reports its times in milliseconds, so "
+          "the small scenes' figures carry ±1 ms.\n")
+        w(pov_text(pov_t, table, res, big))
+        dat = "# scene paper today_res today_big paper_pov31_s pov37_res_s\n"
+        for sc in SCENES:
+            vals = []
+            for size in (res, big):
+                t, d = pov_t[size].get(sc), table[size].get(sc)
+                v = ratio(t and t["parse_cpu_s"] + t["trace_cpu_s"], hw_s(d))
+                vals.append("NaN" if v is None else f"{v:.5f}")
+            t = pov_t[res].get(sc)
+            dat += (f"{sc} {PAPER[sc][3]} {vals[0]} {vals[1]} {PAPER[sc][1]} "
+                    f"{(t['parse_cpu_s'] + t['trace_cpu_s']) if t else 'NaN'}\n")
+        charts.chart("speedup", dat, f"""set title 'Hardware (prototype, 50 MHz) against POV-Ray: speedup = software time / hardware time'
+set ylabel 'speedup (log scale)'
+set logscale y
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set key right top
+set yrange [0.01:100]
+set arrow from graph 0, first 1 to graph 1, first 1 nohead dt 2
+plot DAT using 2:xtic(1) title 'paper: POV-Ray 3.1, 2 GHz P4', \\
+     '' using 3 title 'today: POV-Ray 3.7 (parse+trace CPU), {res}x{res}', \\
+     '' using 4 title 'today: POV-Ray 3.7 (parse+trace CPU), {big}x{big}'
+""")
+        w(charts.md("speedup", "speedup of the hardware over POV-Ray, 2003 and today",
+                    [c for size in (res, big) for t in pov_t[size].values() for c in t["cmds"]]
+                    + t1_cmds))
+
+    # ---- 3. accuracy ------------------------------------------------------------------
+    w("## 3. Accuracy against POV-Ray and the double-precision reference\n")
+    w("Three pairs, pixel by pixel, on the images of sections 1 and 2 (same scenes, cameras "
+      "and sizes; board runs with the paper's traversal rule):\n\n"
+      "- **POV-Ray ↔ reference (hit/miss)**: `tm3 export-pov --silhouette --render --json` "
+      "renders every triangle white on black and compares POV-Ray's mask with our "
+      "double-precision reference tracer (`reftrace_view`, docs/reference.md): its "
+      "`disagree` count.\n"
+      "- **board ↔ POV-Ray (hit/miss)**: this script reads the board's PNG (`tm3 render -o`; "
+      "a pixel is a miss iff it has the background colour #1e2430) and POV-Ray's "
+      "silhouette PNG (a hit iff a channel ≥ 128) and counts pixels that differ. The "
+      "board mask is checked against the `hit_pixels` count of the board's stats (column "
+      "\"mask check\").\n"
+      "- **board ↔ reference (triangle id)**: `mismatch_vs_reference` of the board's stats: "
+      "pixels whose triangle (or miss) differs from the reference's. This is stricter than "
+      "hit/miss: a neighbouring triangle counts.\n")
+    for size in (res, big):
+        w(f"**{size}×{size}** ({size * size:,} pixels)\n")
+        w("| scene | POV-Ray ↔ ref, hit/miss | board ↔ POV-Ray, hit/miss (board-only / "
+          "POV-only) | mask check | board ↔ ref, triangle id |")
+        w("|---|---:|---:|---|---:|")
+        for sc in SCENES:
+            s, c, d = pov_s[size].get(sc), cmp_bp[size].get(sc), table[size].get(sc)
+            a = "—" if not s else f"{s['disagree']:,} ({fmt_pct(s['disagreement'], 3)})"
+            if c:
+                n = c["board_only"] + c["pov_only"]
+                b = (f"{n:,} ({fmt_pct(n / c['pixels'], 3)}; {c['board_only']:,} / "
+                     f"{c['pov_only']:,})")
+                chk = ("= hit_pixels" if c["stats_hits"] == c["board_hits"] else
+                       f"{c['board_hits']:,} vs hit_pixels {c['stats_hits']}")
+            else:
+                b, chk = "—", "—"
+            m = "—" if not d else (f"{d['mismatched_pixels']:,} "
+                                   f"({fmt_pct(d['mismatch_vs_reference'], 3)})")
+            w(f"| `{sc}` | {a} | {b} | {chk} | {m} |")
+        w("")
+    w(accuracy_text(pov_s, cmp_bp, table, res, big))
+
+    # ---- 4. emulator speed ------------------------------------------------------------
+    w("## 4. Emulator speed\n")
+    w("From the runs of section 1 (fast fidelity, embedded board, 4 chip processes plus the "
+      "host on 2 cores). *Board wall* is `wall_seconds` (upload, runs, read-back); *command* "
+      "is the whole `tm3 render` process (scene build, compile, reference, image); *CPU* is "
+      "the user + system time of that command and all its processes (board and chips), "
+      "which the load of other sessions disturbs less than wall time. "
+      "Emulated cycles per host second = cycles ÷ board wall; real-time factor = that ÷ "
+      "50 MHz (1 would be as fast as the real prototype).\n")
+    w("| scene | size | cycles | board wall s | command s | CPU s | cycles per host s | "
+      "cycles per CPU-s | real-time factor |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    speed = {}
+    for size in (res, big):
+        for sc in SCENES:
+            d = table[size].get(sc)
+            if not d:
+                continue
+            cps = d["cycles"] / d["wall_seconds"]
+            speed[(sc, size)] = cps
+            cpu = d.get("cpu_all")
+            w(f"| `{sc}` | {size}² | {d['cycles']:,} | {d['wall_seconds']:.2f} | "
+              f"{d['elapsed']:.2f} | {fmt(cpu, 2)} | {cps / 1e6:.2f} M | "
+              f"{fmt(ratio(d['cycles'], cpu) and ratio(d['cycles'], cpu) / 1e6, 2)} M | "
+              f"1/{PROTO_HZ / cps:.0f} |")
+    w("")
+    cyc = [(k, trade.get((k[0], 'paper-cycle')), trade.get((k[0], 'paper-fast')))
+           for k in [(sc, ts) for sc in SCENES for ts in [P['tradeoff']]]]
+    w(f"Cycle-stepped against fast fidelity (section 5's runs, {P['tradeoff']}²): "
+      + "; ".join(f"`{k[0]}` {c['cycles'] / c['wall_seconds'] / 1e6:.2f} M vs "
+                  f"{f['cycles'] / f['wall_seconds'] / 1e6:.2f} M cycles/s"
+                  for k, c, f in cyc if c and f) + ". "
+      + speed_text(table, trade, res, big, P) + "\n")
+    dat = "# scene cps_res cps_big (million emulated cycles per host second)\n" + "".join(
+        f"{sc} {speed.get((sc, res), float('nan')) / 1e6:.4f} "
+        f"{speed.get((sc, big), float('nan')) / 1e6:.4f}\n" for sc in SCENES)
+    charts.chart("emulator_speed", dat, f"""set title 'Emulator speed: emulated cycles per host second (fast fidelity, board wall time)'
+set ylabel 'million emulated cycles per second'
+set y2label 'real-time factor (emulated cycles per second / 50 MHz)'
+set format y2 '%.3f'
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set key left top
+set yrange [0:*]
+set y2range [0:*]
+set link y2 via y/50 inverse y*50
+set y2tics
+set ytics nomirror
+plot DAT using 2:xtic(1) title '{res}x{res}', '' using 3 title '{big}x{big}'
+""")
+    w(charts.md("emulator_speed", "emulated cycles per host second per scene", t1_cmds))
+
+    # ---- 5. speed against accuracy ------------------------------------------------------
+    ts = P["tradeoff"]
+    w("## 5. Speed against accuracy\n")
+    w(f"Every option of `tm3 render` that trades speed for accuracy, as one point per scene "
+      f"and setting, at **{ts}×{ts}** (small, because brute force over 51,200 triangles costs "
+      f"about pixels × triangles cycles: {ts * ts * 51200 / 1e6:.0f} M for a landscape here). "
+      "Error is `mismatch_vs_reference` (triangle id per pixel against the double reference). "
+      "Speed is shown twice: the emulator's board wall time (what the option costs us) and "
+      "the emulated hardware time (what it would cost the hardware).\n\n"
+      "- **traversal** `paper` (a ray stops in the first leaf it hits) against `exact` "
+      "(nearest hit): hardware time against image error.\n"
+      "- **fidelity** `cycle` (cycle-stepped pipeline) against `fast` (timed by formula): "
+      "the same bits and cycles, so only wall time moves — a check, not a trade.\n"
+      "- **hierarchy** `off` (brute force): the exact nearest hit over every triangle; its "
+      "error is the fixed-point error alone.\n"
+      + ("- **profile** `enhanced`: the same arithmetic and rule, less hardware time.\n"
+         if has_profile else "")
+      + "- **Number formats**: `tm3 render` has no option to change them (28-bit world, "
+      "16-bit offsets and ray directions are fixed in the datapath), so there is no point "
+      "for them yet.\n")
+    if trade_skipped:
+        w("Not run (too slow for this budget): " + "; ".join(
+            f"`{sc}` {label} (≈ {est / 1e6:.0f} M cycles)" for sc, label, est in trade_skipped)
+          + ".\n")
+    w("| scene | setting | cycles | hw time | board wall s | mismatch vs ref |")
+    w("|---|---|---:|---:|---:|---:|")
+    for sc in SCENES:
+        for key, label, _ in configs:
+            d = trade.get((sc, key))
+            if not d:
+                continue
+            w(f"| `{sc}` | {label} | {d['cycles']:,} | {fmt_ms(hw_s(d), 2)} ms | "
+              f"{d['wall_seconds']:.2f} | {fmt_pct(d['mismatch_vs_reference'])} |")
+    w("")
+    w(trade_text(trade, ts))
+    # one series per setting; the point label is the scene
+    abbrev = {"landscape-a": "LA", "landscape-b": "LB", "rainstorm": "RS", "sphere": "SP",
+              "tm3-model": "TM"}
+    dat = "# blocks per setting: scene wall_s hw_ms mismatch_pct\n"
+    series = []
+    for key, label, _ in configs:
+        rows = [(sc, trade[(sc, key)]) for sc in SCENES if trade.get((sc, key))]
+        if not rows:
+            continue
+        dat += f"# {label}\n" + "".join(
+            f"{abbrev[sc]} {d['wall_seconds']:.4f} {1000 * hw_s(d):.5f} "
+            f"{100 * d['mismatch_vs_reference']:.4f}\n" for sc, d in rows) + "\n\n"
+        series.append(label)
+    pts = [1, 2, 4, 6, 8, 10, 12, 14]
+    plots_w, plots_h = [], []
+    for i, label in enumerate(series):
+        plots_w.append(f"DAT index {i} using 2:4 with points pt {pts[i % len(pts)]} ps 1.6 lw 2 "
+                       f"lc {i + 1} title '{label}'")
+        if "cycle" not in label:   # cycle fidelity: the same cycles as fast, the same point
+            plots_h.append(f"DAT index {i} using 3:4 with points pt {pts[i % len(pts)]} ps 1.6 "
+                           f"lw 2 lc {i + 1} notitle")
+    labels_w = [f"DAT index {i} using 2:4:1 with labels offset 1.2,0.6 notitle"
+                for i in range(len(series))]
+    labels_h = [f"DAT index {i} using 3:4:1 with labels offset 1.2,0.6 notitle"
+                for i, label in enumerate(series) if "cycle" not in label]
+    errs = [d["mismatch_vs_reference"] for d in trade.values() if d]
+    ylog = bool(errs) and min(errs) > 0 and max(errs) / min(errs) > 5
+    charts.chart("speed_accuracy", dat, f"""set terminal pngcairo size 1200,560 font 'DejaVu Sans,10' noenhanced
+set output '{rel}/speed_accuracy.png'
+set multiplot layout 1,2 title 'Speed against accuracy, {ts}x{ts} (labels: LA landscape-a, LB landscape-b, RS rainstorm, SP sphere, TM tm3-model)'
+set logscale x
+set grid
+set ylabel 'pixels differing from the double reference (%{", log" if ylog else ""})'
+{"set logscale y" if ylog else "set yrange [0:*]"}
+set key top right font ',9'
+set xlabel 'emulator: board wall time (s, log)'
+plot {', '.join(plots_w + labels_w)}
+set xlabel 'emulated hardware time (ms, log; cycle fidelity = fast, not repeated)'
+plot {', '.join(plots_h + labels_h)}
+unset multiplot
+""")
+    w(charts.md("speed_accuracy", "speed against accuracy",
+                [d["cmd"] for d in trade.values() if d]))
+
+    # ---- 6. enhanced --------------------------------------------------------------------
+    w("## 6. The enhanced system (paper §6–7, Table 2)\n")
+    if not has_profile:
+        w("**Skipped: this build's `tm3 render` has no `--profile` option** (the enhanced "
+          "board profile: 2 pipes, 1-cycle record reads, 6 controllers, 100 MHz, "
+          "docs/architecture.md \"Board profiles\"). Rerun `make results` once it exists; "
+          "this section then fills in by itself.\n")
+        w("The paper's projection for reference (Table 2; each is Table 1 ÷ 12, the factor "
+          "of §7: twice the clock × six datapaths):\n")
+        w("| scene | paper prototype | paper Table 2 | ratio |")
+        w("|---|---:|---:|---:|")
+        for sc in SCENES:
+            w(f"| `{sc}` | {PAPER[sc][2] * 1000:.0f} ms | {PAPER[sc][4] * 1000:.0f} ms | "
+              f"{PAPER[sc][2] / PAPER[sc][4]:.1f} |")
+        w("")
+    else:
+        w(f"`tm3 render SCENE -W {res} -H {res} --profile enhanced --traversal paper`: two "
+          "pipes (memory banks) with 1-cycle record reads (three datapaths each), six "
+          "controllers, 100 MHz (`clock_hz` of the stats), at the resolution of section 1. "
+          "The paper's Table 2 is its Table 1 ÷ 12 for every scene, the factor of §7 "
+          "(2 × clock, 6 datapaths): a projection that assumes the six datapaths stay as "
+          "busy as the prototype's one, i.e. 600 M tests/s. *Tests per s* counts what the "
+          "datapaths test: `triangle_tests` + 6 · `node_tests` (a box is 6 quads, each a "
+          "ray test), per emulated second; the prototype's peak is 50 M.\n")
+        w(f"| scene | paper Table 2 | ours enhanced | ours ÷ paper | our prototype ÷ 12 | "
+          "speedup over our prototype (time) | cycles ratio | tests per s | datapath busy |")
+        w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for sc in SCENES:
+            d, p = enh.get(sc), table[res].get(sc)
+            if not d:
+                w(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | failed | | | | | | |")
+                continue
+            tests = datapath_tests(d)
+            w(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | {fmt_ms(hw_s(d), 2)} ms | "
+              f"{fmt(ratio(hw_s(d), PAPER[sc][4]), 2)} | {fmt_ms(hw_s(p) and hw_s(p) / 12, 2)} ms | "
+              f"{fmt(ratio(hw_s(p), hw_s(d)), 2)}× | "
+              f"{fmt(ratio(p and p['cycles'], d['cycles']), 2)}× | "
+              f"{tests / hw_s(d) / 1e6:.0f} M | {fmt_pct(d.get('datapath_utilization'), 1)} |")
+        w("")
+        w(enh_text(enh, table, res, pov_t))
+        dat = "# scene paper_ms ours_enh_ms ours_proto_div12_ms\n" + "".join(
+            f"{sc} {PAPER[sc][4] * 1000:.1f} "
+            f"{fmt_ms(hw_s(enh.get(sc)), 4).replace('—', 'NaN')} "
+            f"{fmt_ms(hw_s(table[res].get(sc)) and hw_s(table[res].get(sc)) / 12, 4).replace('—', 'NaN')}\n"
+            for sc in SCENES)
+        charts.chart("enhanced", dat, f"""set title 'Enhanced system: paper Table 2 against the emulated enhanced profile ({res}x{res})'
+set ylabel 'hardware time (ms)'
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set key left top
+set yrange [0:*]
+plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
+     '' using 3 title 'ours: --profile enhanced', \\
+     '' using 4 title 'ours: prototype / 12 (perfect scaling)'
+""")
+        w(charts.md("enhanced", "enhanced system times",
+                    [d["cmd"] for d in enh.values() if d]
+                    + [d["cmd"] for d in table[res].values() if d]))
+
+    # ---- commands -----------------------------------------------------------------------
+    w("## How this was made\n")
+    w(f"`python3 tools/results.py --tm3 {tm3}{' --quick' if args.quick else ''}` "
+      "(`make results`), from the repository root. It ran these commands (grouped by "
+      "section, in order within each); "
+      f"their `--stats` JSON, images and .pov files are in `{runs.work}/`, and every number "
+      f"above with its command is in `{rel}/runs.json`. Each chart is "
+      f"`gnuplot {rel}/NAME.gp` over `{rel}/NAME.dat`.\n")
+    w("<details><summary>all commands</summary>\n\n```")
+    sections = []
+    for section, _ in runs.commands:
+        if section not in sections:
+            sections.append(section)
+    for section in sections:
+        w(f"# {section}")
+        for sec, cmd in runs.commands:
+            if sec == section:
+                w(cmd)
+    w("```\n</details>\n")
+    if runs.failures or charts.errors:
+        w("### Failures in this run\n")
+        for cmd, msg in runs.failures:
+            w(f"- `{cmd}`: {msg}")
+        for name, msg in charts.errors:
+            w(f"- gnuplot on `{name}`: {msg}")
+        w("")
+
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "results.md")
+    with open(path + ".tmp", "w") as f:
+        f.write("\n".join(out))
+    os.replace(path + ".tmp", path)
+    dump = dict(quick=args.quick, resolution=res, big=big, fit=fit, machine=info,
+                total_seconds=total, load=[load_start, load_end],
+                table={str(k): v for k, v in table.items()},
+                enhanced=enh, pov_timing={str(k): v for k, v in pov_t.items()},
+                pov_silhouette={str(k): v for k, v in pov_s.items()},
+                board_vs_pov={str(k): v for k, v in cmp_bp.items()},
+                tradeoff={f"{k[0]} {k[1]}": v for k, v in trade.items()},
+                failures=runs.failures)
+    with open(os.path.join(charts.outdir, "runs.json"), "w") as f:
+        json.dump(dump, f, indent=1, sort_keys=True)
+
+
+# ---- observations (worded from the numbers) ----------------------------------------------
+
+def pattern_text(pat, table, res, big):
+    ok = [sc for sc in SCENES if pat[sc][1] is not None]
+    if len(ok) < len(SCENES):
+        return "*Some runs failed; the pattern is incomplete.*\n"
+    lines = []
+    order_p = sorted(SCENES, key=lambda s: pat[s][0])
+    order_r = sorted(SCENES, key=lambda s: pat[s][1])
+    lines.append(f"Order from fastest to slowest: paper {' < '.join(order_p)}; ours "
+                 f"{' < '.join(order_r)}.")
+    far = [(sc, pat[sc][1] / pat[sc][0]) for sc in SCENES if sc != "landscape-a"]
+    close = [f"`{sc}` ({q:.2f})" for sc, q in far if 0.8 <= q <= 1.25]
+    off = [f"`{sc}` ({q:.2f})" for sc, q in far if not 0.8 <= q <= 1.25]
+    if close:
+        lines.append(f"Within 25 % of the paper's ratio: {', '.join(close)}.")
+    if off:
+        lines.append(f"Further off (ours ÷ paper): {', '.join(off)}.")
+    d = {sc: table[res].get(sc) for sc in SCENES}
+    if all(d.values()):
+        share = {sc: 6 * (x.get("node_tests") or 0) / ((x.get("triangle_tests") or 0)
+                                                     + 6 * (x.get("node_tests") or 0))
+                 for sc, x in d.items()}
+        rpp = {sc: x["isect_records"] / x["pixels"] for sc, x in d.items()
+               if x.get("isect_records")}
+        small = [sc for sc in ("sphere", "tm3-model")]
+        lo_s, hi_s = (round(100 * min(share[s] for s in small)),
+                      round(100 * max(share[s] for s in small)))
+        rpr = {sc: x["isect_records"] / x["isect_requests"] for sc, x in d.items()
+               if x.get("isect_records") and x.get("isect_requests")}
+        if len(rpp) == len(SCENES) and len(rpr) == len(SCENES):
+            lines.append(
+                "Our small scenes cost more, relative to landscape-a, than the paper's did. The "
+                "table above says where: in `sphere` and `tm3-model` "
+                + (f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %")
+                + " of the records FPGA 0 reads are box quads, against "
+                f"{100 * share['landscape-a']:.0f} % for landscape-a; their three-level "
+                "trees over leaves of about 8 triangles cost "
+                + ", ".join(f"`{s}` {rpp[s]:.0f}" for s in small)
+                + f" records per pixel against landscape-a's {rpp['landscape-a']:.0f}. "
+                "Their datapath is also idle more often (lower \"busy\"): a request brings "
+                + ", ".join(f"{rpr[s]:.0f}" for s in small)
+                + f" records against landscape-a's {rpr['landscape-a']:.0f}, which leaves the "
+                "pipeline's fill and the controllers' turn-arounds exposed: the "
+                "\"hardware overhead required for each ray\" of the paper's §5.2. The paper's hierarchy for these scenes (its shape, leaf sizes and "
+                "box tests) is not given, and neither is how much of the frame they fill; "
+                f"ours hit {100 * d['sphere']['hit_pixels'] / d['sphere']['pixels']:.0f} % "
+                f"(sphere) and "
+                f"{100 * d['tm3-model']['hit_pixels'] / d['tm3-model']['pixels']:.0f} % "
+                "(tm3-model) of the pixels.")
+    drift = max(abs(pat[sc][2] / pat[sc][1] - 1) for sc in SCENES if pat[sc][2])
+    lines.append(f"The pattern hardly depends on the size (at most {100 * drift:.0f} % change "
+                 f"from {res}² to {big}²), so it cannot pin the resolution down; it tests our "
+                 "scenes and hierarchy against the paper's instead. Where a scene is off, the "
+                 "cause is in how our reconstruction of it is built and bounded "
+                 "(docs/scenes.md, docs/hierarchy.md): the paper gives triangle counts and "
+                 "pictures, not the meshes or their hierarchy.")
+    return " ".join(lines) + "\n"
+
+
+def pov_text(pov_t, table, res, big):
+    t = pov_t[res]
+    if len(t) < len(SCENES):
+        return ""
+    parts = []
+    la = t.get("landscape-a")
+    if la:
+        parts.append(f"POV-Ray 3.1 took 6.93 s on landscape-a in 2003; POV-Ray 3.7 here takes "
+                     f"{la['parse_cpu_s'] + la['trace_cpu_s']:.3f} CPU-s at {res}² "
+                     f"({(la['parse_cpu_s'] + la['trace_cpu_s']) / 6.93 * 100:.1f} % of it), "
+                     f"of which {la['parse_cpu_s']:.3f} s is parsing and building the mesh tree.")
+    rs = t.get("rainstorm")
+    if la and rs:
+        today = (la["parse_cpu_s"] + la["trace_cpu_s"]) / (rs["parse_cpu_s"] + rs["trace_cpu_s"])
+        parts.append(f"In 2003 POV-Ray 3.1 took {6.93 / 0.29:.0f}× as long on landscape-a as on "
+                     f"the rainstorm; POV-Ray 3.7 takes {today:.1f}× as long. Whatever made "
+                     "the 2003 landscapes slow (perhaps how 3.1 stored and bounded 51,200 "
+                     "triangles: the paper does not say how they were written) is gone, and "
+                     "with it most of the paper's 23× and 17.5×.")
+    sp = {sc: ratio(t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"], hw_s(table[res].get(sc)))
+          for sc in SCENES}
+    faster = [sc for sc in SCENES if sp[sc] is not None and sp[sc] > 1]
+    if faster:
+        parts.append("The emulated 2003 prototype is still faster than today's software on "
+                     + ", ".join(f"`{s}`" for s in faster) + ".")
+    else:
+        parts.append("Today's software, on one core, beats the 2003 prototype on every scene. "
+                     "The paper credits its lead to memory bandwidth against a 2003 desktop; "
+                     "a CPU of today, with the scene in its caches, no longer loses that race.")
+    return " ".join(parts) + "\n"
+
+
+def accuracy_text(pov_s, cmp_bp, table, res, big):
+    parts = []
+    for size in (res, big):
+        s = [pov_s[size].get(sc) for sc in SCENES]
+        if all(s):
+            n = sum(x["disagree"] for x in s)
+            parts.append(f"At {size}² POV-Ray and the reference disagree on {n} of "
+                         f"{5 * size * size:,} pixels over the five scenes.")
+        c = [cmp_bp[size].get(sc) for sc in SCENES]
+        if all(c):
+            n = sum(x["board_only"] + x["pov_only"] for x in c)
+            parts.append(f"The board and POV-Ray disagree on hit/miss for {n} pixels "
+                         f"({100 * n / (5 * size * size):.3f} %).")
+    parts.append("Since POV-Ray and our double reference agree on what is hit, the "
+                 "board ↔ POV-Ray differences are the board's own fixed-point effects on "
+                 "silhouettes (its 16-bit ray directions and quantised vertices, "
+                 "docs/render.md \"Mismatch against the reference\"); the triangle-id "
+                 "mismatch is larger because it also counts the neighbouring triangle at "
+                 "interior edges, and under the paper's traversal rule a farther triangle "
+                 "(tm3-model).")
+    return " ".join(parts) + "\n"
+
+
+def speed_text(table, trade, res, big, P):
+    d = [table[s].get(sc) for s in (res, big) for sc in SCENES]
+    d = [x for x in d if x]
+    if not d:
+        return ""
+    us = [x["wall_seconds"] / x["cycles"] * 1e6 for x in d]
+    cu = [x["cpu_all"] / x["cycles"] * 1e6 for x in d if x.get("cpu_all")]
+    txt = (f"Across the section-1 runs the emulator spends {min(us):.2f}–{max(us):.2f} µs of "
+           "board wall time per emulated cycle")
+    if cu:
+        txt += f" and {min(cu):.2f}–{max(cu):.2f} µs of CPU time (all processes)"
+    txt += (". The four chip processes meet at a barrier every window of link latency while "
+            "busy, so the cost follows emulated cycles rather than triangles or pixels; the "
+            "spread between rows is mostly the machine's load changing during the run (the "
+            "same command repeated varies by tens of per cent here), so read these as an "
+            "order of magnitude: the emulator runs the board about "
+            f"{PROTO_HZ / (1e6 / statistics.median(us)):.0f} times slower than the real "
+            "prototype at 50 MHz.")
+    return txt
+
+
+def trade_text(trade, ts):
+    parts = []
+    for sc in SCENES:
+        p, e = trade.get((sc, "paper-fast")), trade.get((sc, "exact-fast"))
+        b = trade.get((sc, "brute-fast"))
+        if p and e:
+            x = (f"`{sc}`: exact rule {fmt_pct(e['mismatch_vs_reference'])} against paper "
+                 f"{fmt_pct(p['mismatch_vs_reference'])}, for {e['cycles'] / p['cycles']:.2f}× "
+                 "the hardware time")
+            if b:
+                x += (f"; brute force {fmt_pct(b['mismatch_vs_reference'])} for "
+                      f"{b['cycles'] / p['cycles']:.0f}× the hardware time and "
+                      f"{b['wall_seconds'] / p['wall_seconds']:.1f}× the wall time")
+            parts.append(x)
+    txt = ("; ".join(parts) + ". ") if parts else ""
+    same = [sc for sc in SCENES if trade.get((sc, "exact-fast")) and trade.get((sc, "brute-fast"))]
+    if same:
+        eq = [sc for sc in same if trade[(sc, "exact-fast")]["mismatched_pixels"]
+              == trade[(sc, "brute-fast")]["mismatched_pixels"]]
+        if len(eq) == len(same):
+            txt += ("Where both ran, the exact rule has exactly the error of brute force: it "
+                    "finds the same nearest triangle, so the hierarchy costs no accuracy and "
+                    "brute force only costs time. ")
+        else:
+            txt += ("The exact rule and brute force differ in error on "
+                    + ", ".join(f"`{sc}`" for sc in same if sc not in eq) + ". ")
+    fid = [(sc, k) for sc in SCENES for k in ("paper", "exact", "brute")
+           if trade.get((sc, k + "-fast")) and trade.get((sc, k + "-cycle"))]
+    if fid:
+        same_bits = all(trade[(sc, k + "-fast")]["cycles"] == trade[(sc, k + "-cycle")]["cycles"]
+                        and trade[(sc, k + "-fast")]["mismatched_pixels"]
+                        == trade[(sc, k + "-cycle")]["mismatched_pixels"] for sc, k in fid)
+        r = [trade[(sc, k + "-cycle")]["wall_seconds"] / trade[(sc, k + "-fast")]["wall_seconds"]
+             for sc, k in fid]
+        txt += (("Cycle-stepped and fast fidelity gave the same cycles and the same error in "
+                 "every pair" if same_bits else
+                 "**Cycle-stepped and fast fidelity differ in cycles or error in some pair**")
+                + f"; the cycle-stepped model took {min(r):.1f}–{max(r):.1f}× the wall time of "
+                "the fast one (median "
+                f"{statistics.median(r):.1f}×; below about a second a run is dominated by "
+                "start-up and the machine's noise). ")
+    gain = [(sc, trade[(sc, "paper-fast")]["mismatch_vs_reference"]
+             - trade[(sc, "exact-fast")]["mismatch_vs_reference"],
+             trade[(sc, "exact-fast")]["cycles"] / trade[(sc, "paper-fast")]["cycles"])
+            for sc in SCENES if trade.get((sc, "paper-fast")) and trade.get((sc, "exact-fast"))]
+    if gain:
+        best = max(gain, key=lambda g: g[1])
+        txt += (f"The one real trade is the traversal rule: the paper's first-leaf rule saves "
+                f"{100 * (1 - 1 / max(g[2] for g in gain)):.0f} % of the hardware time at most "
+                f"and costs up to {100 * best[1]:.2f} points of error (`{best[0]}`).")
+    return txt + "\n"
+
+
+def enh_text(enh, table, res, pov_t):
+    rows = [(sc, enh.get(sc), table[res].get(sc)) for sc in SCENES]
+    rows = [(sc, e, p) for sc, e, p in rows if e and p]
+    if not rows:
+        return "*The enhanced runs failed; see the failures at the end.*\n"
+    crs = {sc: p["cycles"] / e["cycles"] for sc, e, p in rows}
+    rate = {sc: datapath_tests(e) / hw_s(e) for sc, e, _ in rows}
+    lo, hi = min(crs, key=crs.get), max(crs, key=crs.get)
+    txt = (f"Our enhanced profile needs {crs[lo]:.2f}× (`{lo}`) to {crs[hi]:.2f}× (`{hi}`) "
+           "fewer cycles than our prototype on the same images; the paper's factor 12 is 6× "
+           "fewer cycles and then 2× the clock. Its test rate is "
+           f"{min(rate.values()) / 1e6:.0f}–{max(rate.values()) / 1e6:.0f} M tests/s against "
+           "the paper's 600 M (6 datapaths × 100 MHz, every datapath busy every cycle). ")
+    proto_rate = {sc: datapath_tests(p) / hw_s(p) for sc, _, p in rows}
+    txt += ("Our prototype runs at "
+            f"{min(proto_rate.values()) / 1e6:.0f}–{max(proto_rate.values()) / 1e6:.0f} M "
+            "tests/s of its 50 M peak. ")
+    short = [sc for sc in crs if crs[sc] < 5.7]
+    if not short:
+        txt += ("So the emulated enhanced system reaches the paper's assumption of six times "
+                "the prototype's tests per cycle on every scene (within 5 %). ")
+    else:
+        txt += ("Short of 6× (below 5.7): " + ", ".join(f"`{sc}`" for sc in short) + ". ")
+        busy = {sc: (p.get("datapath_utilization"), e.get("datapath_utilization"))
+                for sc, e, p in rows}
+        rpr = {sc: ratio(p.get("isect_records"), p.get("isect_requests")) for sc, _, p in rows}
+        if all(busy[sc][0] and busy[sc][1] and rpr[sc] for sc in short):
+            txt += ("There the datapaths are busy less of the time than in the prototype ("
+                    + ", ".join(f"`{sc}` {100 * busy[sc][0]:.0f} % → {100 * busy[sc][1]:.0f} %"
+                                for sc in short)
+                    + "). Their requests are short ("
+                    + ", ".join(f"{rpr[sc]:.0f}" for sc in short)
+                    + " records; section 1): with one record per cycle a request streams in "
+                    "a third of the prototype's time, while what each request costs around it "
+                    "(the controllers' queue and depth-sort work, the link latency the profile "
+                    "keeps from the four-chip board, the pipeline's fill) stays the same "
+                    "number of cycles, so it is hidden less. ")
+            rest = [sc for sc in crs if sc not in short]
+            if rest:
+                txt += ("The other scenes' longer requests ("
+                        + ", ".join(f"`{sc}` {rpr[sc]:.0f}" for sc in rest)
+                        + " records) keep the datapaths fed: "
+                        + span([crs[sc] for sc in rest], "{:.2f}") + "× fewer cycles. ")
+        else:
+            txt += ("There the six datapaths are not all fed: every request's fixed cost "
+                    "(controllers, link latency, pipeline fill) is hidden less once records "
+                    "stream three times faster. ")
+        txt += "The paper projected from peak throughput and did not model this. "
+    t1 = {sc: ratio(hw_s(p), PAPER[sc][2]) for sc, _, p in rows}
+    t2 = {sc: ratio(hw_s(e), PAPER[sc][4]) for sc, e, _ in rows}
+    txt += ("Against the paper's Table 2 itself, ours ÷ paper is "
+            + ", ".join(f"`{sc}` {t2[sc]:.2f}" for sc in t2)
+            + "; in Table 1 it was " + ", ".join(f"{t1[sc]:.2f}" for sc in t1)
+            + ": the difference from Table 2 is mostly the Table 1 difference carried over "
+            "(our reconstruction of the scenes and hierarchy), and for the scenes short of "
+            "6× the lost scaling on top. ")
+    txt += ("Not modelled by our profile either way: on-die links of a single chip, DDR "
+            "refresh and bank conflicts (docs/architecture.md \"Board profiles\").")
+    t = pov_t.get(res, {})
+    sp = [(sc, ratio(t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"], hw_s(e)))
+          for sc, e, _ in rows if t.get(sc)]
+    if sp:
+        txt += (" Against today's POV-Ray (section 2, parse + trace CPU) the enhanced "
+                "profile's speedup would be " + ", ".join(f"`{sc}` {v:.1f}×" for sc, v in sp)
+                + " (paper Table 2: 288×, 213×, 4×, 34×, 18× against POV-Ray 3.1).")
+    return txt + "\n"
+
+
+if __name__ == "__main__":
+    main()
