@@ -36,13 +36,13 @@ EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
 DRV_LIB_CXX := $(wildcard hostdrv/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
-TEST_SRC := $(filter-out tests/conformance.c $(BENCH_SRC),$(wildcard tests/*.c))
+TEST_SRC := $(filter-out tests/conformance.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
 EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
 DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o) $(DRV_LIB_CXX:%.cpp=$(BUILD)/%.o)
 TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench)
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -67,9 +67,17 @@ $(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 $(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
+$(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
 test: all
 	$(BUILD)/tm3-tests --bin $(BUILD)
+
+# `make soak` renders SOAK_N times (default 1000) back to back on one board, checking
+# every image and the memory and descriptors of every process (docs/reliability.md).
+SOAK_N ?= 1000
+soak: all
+	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
 
 # `make results` measures the board against the paper and POV-Ray and writes
@@ -113,5 +121,5 @@ fuzz-smoke: fuzz-build
 $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
-.PHONY: all test bench results clean fuzz fuzz-build fuzz-smoke
+.PHONY: all test soak bench results clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -168,3 +168,18 @@ TEST_ENTRY(fuzz_regress_mesh_load_memory, 10)
 TEST_ENTRY(fuzz_regress_ply_header_without_end, 10)
 TEST_ENTRY(fuzz_regress_ply_face_without_vertices, 10)
 TEST_ENTRY(fuzz_regress_mesh_colours_clamped, 10)
+
+/* injected faults, security checks and a short soak against real boards (tests/test_faults.c) */
+/* FAULT-TESTS */
+TEST_ENTRY(faults_chip_kill_mid_render, 90)
+TEST_ENTRY(faults_chip_hung_resumed, 90)
+TEST_ENTRY(faults_chip_hung_killed, 90)
+TEST_ENTRY(faults_host_gone_mid_dma, 60)
+TEST_ENTRY(faults_host_killed_mid_render, 60)
+TEST_ENTRY(faults_two_hosts, 60)
+TEST_ENTRY(faults_board_crash_restart, 60)
+TEST_ENTRY(faults_corrupt_sram, 180)
+TEST_ENTRY(faults_security_socket_mode, 20)
+TEST_ENTRY(faults_security_windows, 20)
+TEST_ENTRY(faults_security_descriptors, 20)
+TEST_ENTRY(faults_soak_short, 180)
