@@ -79,7 +79,6 @@ SOAK_N ?= 1000
 soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
-
 # `make results` measures the board against the paper and POV-Ray and writes
 # docs/results.md and docs/results/*.png (tools/results.py, 7-9 min here). RESULTS_QUICK=1:
 # small sizes, ~2 min, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
@@ -104,6 +103,9 @@ clean:
 FUZZ_BUILD = build-fuzz
 FUZZ_SECONDS ?= 300
 FUZZ_SMOKE_SECONDS ?= 20
+# targets fuzz-smoke only replays (reproducers and seeds), e.g. mesh should assimp,
+# large and uninstrumented, turn out to fail at random again (docs/reliability.md)
+FUZZ_SMOKE_REPLAY_ONLY ?=
 FUZZ_TARGETS ?= $(patsubst tests/fuzz/fuzz_%.c,%,$(wildcard tests/fuzz/fuzz_*.c))
 FUZZ_HARNESS_SRC := $(wildcard tests/fuzz/harness_*.c)
 
@@ -115,11 +117,14 @@ fuzz-build:
 fuzz: fuzz-build
 	sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SECONDS) $(FUZZ_TARGETS)
 fuzz-smoke: fuzz-build
-	sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS) $(FUZZ_TARGETS)
+	FUZZ_REPLAY_ONLY="$(FUZZ_SMOKE_REPLAY_ONLY)" sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS) $(FUZZ_TARGETS)
 
-# (used by the sub-make above, where BUILD is build-fuzz and CFLAGS carry the sanitizers)
+# (used by the sub-make above, where BUILD is build-fuzz and CFLAGS carry the sanitizers;
+# --as-needed keeps libraries no target calls - OpenImageIO and its plugins, with their
+# own constructors and destructors - out of the fuzzed process)
 $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
-	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ $(HOST_LIBS) $(LDLIBS)
+	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 
+.PRECIOUS: $(BUILD)/tests/fuzz/%.o
 .PHONY: all test soak bench results clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -463,7 +463,7 @@ static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
         switch (r) {
         case TM3_CHIP_ROLE: return REG_RW;
         case TM3_CHIP_CTRL: return REG_WO;
-        case TM3_CHIP_STATE: case TM3_CHIP_ERROR: case TM3_CHIP_PID: case TM3_CHIP_SRAM_SIZE:
+        case TM3_CHIP_STATE: case TM3_CHIP_ERROR_REG: case TM3_CHIP_PID: case TM3_CHIP_SRAM_SIZE:
         case TM3_CHIP_LOADED_ROLE:
             return REG_RO;
         }
@@ -509,7 +509,7 @@ static uint64_t reg_value(struct board *b, uint32_t off)
         switch (r) {
         case TM3_CHIP_ROLE: return c->role_reg;
         case TM3_CHIP_STATE: return c->state;
-        case TM3_CHIP_ERROR: return c->error;
+        case TM3_CHIP_ERROR_REG: return c->error;
         case TM3_CHIP_PID: return (uint32_t)c->pid;
         case TM3_CHIP_SRAM_SIZE: return TM3_SRAM_BYTES;
         case TM3_CHIP_LOADED_ROLE: return c->loaded_role;

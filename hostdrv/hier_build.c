@@ -645,16 +645,6 @@ static void queue_insert(struct queue *q, const struct qentry *x)
     q->n++;
 }
 
-/* Does the ray run against quad t's normal e1 x e2 (outward, as box_quads writes
- * it), i.e. enter the box through it?  The datapath's det = -D . (e1 x e2) > 0. */
-static int quad_entered(const struct tm3_tri *t, const struct tm3_ray *ray)
-{
-    int64_t n[3] = {(int64_t)t->e1[1] * t->e2[2] - (int64_t)t->e1[2] * t->e2[1],
-                    (int64_t)t->e1[2] * t->e2[0] - (int64_t)t->e1[0] * t->e2[2],
-                    (int64_t)t->e1[0] * t->e2[1] - (int64_t)t->e1[1] * t->e2[0]};
-    return ray->d[0] * n[0] + ray->d[1] * n[1] + ray->d[2] * n[2] < 0; /* |.| < 3 * 2^46 */
-}
-
 /* Node j's box against one ray (scene form and datapath form): 1 hit with *entry
  * the smallest t of the quads the ray enters through (0: none, it starts inside),
  * 0 miss, -1 a record that is not a quad. */
@@ -673,7 +663,7 @@ static int box_entry(const struct hier_image *h, uint32_t tri_count, uint32_t j,
         isect_fixed_ref(w, &it, ir, &res);
         if (!res.hit) continue;
         hits++;
-        if (quad_entered(&t, ray) && res.t < tmin) tmin = res.t;
+        if (isect_quad_entered(&t, ray) && res.t < tmin) tmin = res.t;
     }
     *entry = tmin == UINT32_MAX ? 0 : tmin;
     return hits > 0;

@@ -2,7 +2,9 @@
  * mesh.c - float triangle meshes and their loader (assimp C API).  The loader
  * checks the file itself first (so a missing file says so plainly), then lets
  * assimp parse, triangulate and flatten the node hierarchy, and copies every
- * triangle into one struct mesh with checked counts.
+ * triangle into one struct mesh with checked counts.  Inputs on which assimp 5.2
+ * hangs, exhausts memory, overruns its heap or aborts are refused before it sees them
+ * (the PLY guard, ai_faces_malformed; docs/reliability.md).
  */
 #include "mesh.h"
 
@@ -138,23 +140,235 @@ static void ai_face_color(const struct aiScene *sc, const struct aiMesh *am, con
     rgb[0] = rgb[1] = rgb[2] = 0.8f;
 }
 
-/* assimp 5.2 loops forever on a PLY file whose header does not end in a whole
- * "end_header" line, line end included (found by tests/fuzz/fuzz_mesh.c): does head
- * (a file's first n bytes) start such a file?  PLY is what assimp takes for it:
- * "ply" after any line ends. */
+/* ---- PLY guard ------------------------------------------------------------------
+ * assimp 5.2 trusts what a PLY file says about itself (all found by
+ * tests/fuzz/fuzz_mesh.c, docs/reliability.md): it loops forever on a header that
+ * does not end in a whole end_header line; allocates and loops over every element a
+ * header declares however few bytes follow; overruns a heap buffer when an element is
+ * declared twice; and allocates whatever a list's count in the body says (a 300-byte
+ * file took 15 GB).  ply_refused checks a file for these before assimp sees it. */
 #define PLY_HEADER_MAX 65536u /* bytes searched for end_header */
-static int ply_header_unterminated(const unsigned char *head, size_t n)
+#define PLY_MAX_ELEMENTS 64u  /* element declarations in one header */
+#define PLY_MAX_PROPS 256u    /* properties of one element */
+
+struct ply_prop {
+    unsigned list;         /* 0 scalar, 1 list */
+    unsigned csize, isize; /* bytes of the list count (lists) and of a value; 0: unknown type */
+    int csigned, cfloat;   /* the list count's type */
+};
+struct ply_elem {
+    uint64_t count;
+    unsigned nprops;
+    size_t name_at, name_len;
+    struct ply_prop prop[PLY_MAX_PROPS];
+};
+
+/* The bytes after the header: in memory, or the rest of an open file. */
+struct ply_src {
+    const unsigned char *mem; /* NULL: read f */
+    FILE *f;
+    uint64_t pos, total;      /* offset in the file, file size */
+};
+
+static int ply_getc(struct ply_src *s)
+{
+    if (s->pos >= s->total) return -1;
+    int c = s->mem ? s->mem[s->pos] : getc(s->f);
+    if (c != EOF) s->pos++;
+    return c == EOF ? -1 : c;
+}
+
+static int ply_skip(struct ply_src *s, uint64_t n)
+{
+    if (n > s->total - s->pos) return -1;
+    s->pos += n;
+    return s->mem ? 0 : fseeko(s->f, (off_t)s->pos, SEEK_SET);
+}
+
+/* Bytes and signedness of a PLY type name at p (len bytes); 0 bytes if unknown. */
+static unsigned ply_type(const unsigned char *p, size_t len, int *is_signed, int *is_float)
+{
+    static const struct { const char *name; unsigned bytes; int sign, flt; } t[] = {
+        {"char", 1, 1, 0}, {"int8", 1, 1, 0}, {"uchar", 1, 0, 0}, {"uint8", 1, 0, 0},
+        {"short", 2, 1, 0}, {"int16", 2, 1, 0}, {"ushort", 2, 0, 0}, {"uint16", 2, 0, 0},
+        {"int", 4, 1, 0}, {"int32", 4, 1, 0}, {"uint", 4, 0, 0}, {"uint32", 4, 0, 0},
+        {"float", 4, 1, 1}, {"float32", 4, 1, 1}, {"double", 8, 1, 1}, {"float64", 8, 1, 1},
+    };
+    for (size_t k = 0; k < sizeof t / sizeof t[0]; k++)
+        if (strlen(t[k].name) == len && memcmp(t[k].name, p, len) == 0) {
+            *is_signed = t[k].sign;
+            *is_float = t[k].flt;
+            return t[k].bytes;
+        }
+    return 0;
+}
+
+/* The next word of the header line at head[*e .. n): its start, *e past it. */
+static size_t ply_word(const unsigned char *head, size_t n, size_t *e, size_t *len)
+{
+    while (*e < n && (head[*e] == ' ' || head[*e] == '\t')) (*e)++;
+    size_t at = *e;
+    while (*e < n && !isspace(head[*e])) (*e)++;
+    *len = *e - at;
+    return at;
+}
+
+static const char *ply_too_long(double count, char *why, size_t whylen)
+{
+    snprintf(why, whylen, "a list in its PLY data claims %.0f values, more than follow it", count);
+    return why;
+}
+
+/* Walk the body (src at its first byte; fmt 1 ascii, 2 little-, 3 big-endian): every
+ * list must fit in what follows it.  NULL, or why not. */
+static const char *ply_body_refused(const struct ply_elem *el, unsigned nel, int fmt, struct ply_src *src, char *why,
+                                    size_t whylen)
+{
+    for (unsigned k = 0; k < nel; k++)
+        for (uint64_t i = 0; i < el[k].count; i++)
+            for (unsigned j = 0; j < el[k].nprops; j++) {
+                const struct ply_prop *pp = &el[k].prop[j];
+                if (pp->isize == 0 || (pp->list && pp->csize == 0)) return NULL; /* assimp refuses those */
+                double count = 0;
+                if (fmt == 1) { /* a word; a list's count is a number */
+                    int c;
+                    while ((c = ply_getc(src)) >= 0 && isspace(c)) {}
+                    if (c < 0) return NULL;
+                    char word[64];
+                    size_t w = 0;
+                    for (; c >= 0 && !isspace(c); c = ply_getc(src))
+                        if (w < sizeof word - 1) word[w++] = (char)c;
+                    word[w] = 0;
+                    if (!pp->list) continue;
+                    char *end;
+                    count = strtod(word, &end);
+                    if (end == word) return NULL;
+                    /* each value takes a digit and a separator at least */
+                    if (!(count >= 0) || count > (double)(src->total - src->pos) / 2 + 1) /* NaN and < 0 too */
+                        return ply_too_long(count, why, whylen);
+                    for (uint64_t v = 0; v < (uint64_t)count; v++) {
+                        while ((c = ply_getc(src)) >= 0 && isspace(c)) {}
+                        while (c >= 0 && !isspace(c)) c = ply_getc(src);
+                        if (c < 0) return NULL;
+                    }
+                    continue;
+                }
+                if (!pp->list) {
+                    if (ply_skip(src, pp->isize) != 0) return NULL;
+                    continue;
+                }
+                unsigned char b[8];
+                for (unsigned q = 0; q < pp->csize; q++) {
+                    int c = ply_getc(src);
+                    if (c < 0) return NULL;
+                    b[fmt == 2 ? q : pp->csize - 1 - q] = (unsigned char)c; /* little-endian in b */
+                }
+                uint64_t u = 0;
+                for (unsigned q = pp->csize; q-- > 0;) u = u << 8 | b[q];
+                if (pp->cfloat) {
+                    if (pp->csize == 4) {
+                        float fl;
+                        uint32_t u32 = (uint32_t)u;
+                        memcpy(&fl, &u32, sizeof fl);
+                        count = fl;
+                    } else {
+                        memcpy(&count, &u, sizeof count);
+                    }
+                } else if (pp->csigned && (u >> (8 * pp->csize - 1))) {
+                    count = -1; /* negative */
+                } else {
+                    count = (double)u;
+                }
+                if (!(count >= 0) || count * pp->isize > (double)(src->total - src->pos))
+                    return ply_too_long(count, why, whylen);
+                if (ply_skip(src, (uint64_t)count * pp->isize) != 0) return NULL;
+            }
+    return NULL;
+}
+
+/* Would assimp choke on this file?  head: its first n bytes; src: the whole file,
+ * positioned at its start (its pos and total are used); NULL, or why (in why).  PLY is
+ * what assimp takes for it: "ply" after any line ends. */
+static const char *ply_refused(const unsigned char *head, size_t n, struct ply_src *src, char *why, size_t whylen)
 {
     size_t i = 0;
     while (i < n && (head[i] == '\r' || head[i] == '\n' || head[i] == '\f' || head[i] == 0)) i++;
-    if (n - i < 3 || tolower(head[i]) != 'p' || tolower(head[i + 1]) != 'l' || tolower(head[i + 2]) != 'y') return 0;
-    for (i += 3; i + 10 <= n; i++) {
-        if ((head[i - 1] != '\n' && head[i - 1] != '\r') || memcmp(head + i, "end_header", 10) != 0) continue;
-        size_t e = i + 10;
-        while (e < n && (head[e] == ' ' || head[e] == '\t')) e++;
-        if (e < n && (head[e] == '\n' || head[e] == '\r')) return 0;
+    if (n - i < 3 || tolower(head[i]) != 'p' || tolower(head[i + 1]) != 'l' || tolower(head[i + 2]) != 'y')
+        return NULL;
+    struct ply_elem *el = calloc(PLY_MAX_ELEMENTS, sizeof *el);
+    if (!el) return NULL; /* assimp will run short of memory before we would */
+    unsigned nel = 0;
+    int fmt = 0;
+    uint64_t declared = 0; /* element instances, saturating */
+    const char *res = NULL;
+    for (i += 3; i < n; i++) {
+        if (head[i - 1] != '\n' && head[i - 1] != '\r') continue;
+        size_t e = i, len, at = ply_word(head, n, &e, &len);
+        if (at != i) continue; /* assimp wants keywords at the start of the line */
+        if (len == 6 && memcmp(head + at, "format", 6) == 0) {
+            at = ply_word(head, n, &e, &len);
+            fmt = len == 5 && memcmp(head + at, "ascii", 5) == 0 ? 1
+                : len == 20 && memcmp(head + at, "binary_little_endian", 20) == 0 ? 2
+                : len == 17 && memcmp(head + at, "binary_big_endian", 17) == 0 ? 3 : 0;
+        } else if (len == 7 && memcmp(head + at, "element", 7) == 0) {
+            at = ply_word(head, n, &e, &len);
+            for (unsigned k = 0; k < nel; k++)
+                if (el[k].name_len == len && memcmp(head + el[k].name_at, head + at, len) == 0) {
+                    snprintf(why, whylen, "its PLY header declares element \"%.*s\" twice", (int)(len > 40 ? 40 : len),
+                             (const char *)head + at);
+                    res = why;
+                    goto done;
+                }
+            if (nel == PLY_MAX_ELEMENTS) {
+                snprintf(why, whylen, "its PLY header declares more than %u elements", PLY_MAX_ELEMENTS);
+                res = why;
+                goto done;
+            }
+            struct ply_elem *x = &el[nel++];
+            x->name_at = at;
+            x->name_len = len;
+            at = ply_word(head, n, &e, &len);
+            for (size_t d = at; d < at + len && isdigit(head[d]); d++)
+                x->count = x->count > (UINT64_MAX - 9) / 10 ? UINT64_MAX : x->count * 10 + (uint64_t)(head[d] - '0');
+            declared = declared > UINT64_MAX - x->count ? UINT64_MAX : declared + x->count;
+        } else if (len == 8 && memcmp(head + at, "property", 8) == 0 && nel > 0) {
+            struct ply_elem *x = &el[nel - 1];
+            if (x->nprops == PLY_MAX_PROPS) {
+                snprintf(why, whylen, "its PLY header gives an element more than %u properties", PLY_MAX_PROPS);
+                res = why;
+                goto done;
+            }
+            struct ply_prop *pp = &x->prop[x->nprops++];
+            int sg, fl;
+            at = ply_word(head, n, &e, &len);
+            if (len == 4 && memcmp(head + at, "list", 4) == 0) {
+                pp->list = 1;
+                at = ply_word(head, n, &e, &len);
+                pp->csize = ply_type(head + at, len, &pp->csigned, &pp->cfloat);
+                at = ply_word(head, n, &e, &len);
+            }
+            pp->isize = ply_type(head + at, len, &sg, &fl);
+        } else if (len == 10 && memcmp(head + at, "end_header", 10) == 0) {
+            while (e < n && (head[e] == ' ' || head[e] == '\t')) e++;
+            if (e == n || (head[e] != '\n' && head[e] != '\r')) continue;
+            e += e + 1 < n && head[e] == '\r' && head[e + 1] == '\n' ? 2 : 1;
+            uint64_t body = src->total > e ? src->total - e : 0;
+            if (declared > body) { /* every element instance takes a byte at least */
+                snprintf(why, whylen, "its PLY header declares %llu elements, but only %llu bytes follow it",
+                         (unsigned long long)declared, (unsigned long long)body);
+                res = why;
+            } else if (fmt && ply_skip(src, e) == 0) {
+                res = ply_body_refused(el, nel, fmt, src, why, whylen);
+            }
+            goto done;
+        }
     }
-    return 1;
+    snprintf(why, whylen, "a PLY header with no end_header line (with its line end) in its first %u bytes",
+             PLY_HEADER_MAX);
+    res = why;
+done:
+    free(el);
+    return res;
 }
 
 /* The post-processing of both loaders: triangles only, one flat list, checked by
@@ -209,12 +423,13 @@ int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen)
     }
     unsigned char *head = malloc(PLY_HEADER_MAX);
     size_t nhead = head ? fread(head, 1, PLY_HEADER_MAX, f) : 0;
+    char why[160];
+    struct ply_src src = {NULL, f, 0, (uint64_t)st.st_size};
+    const char *refused = head && fseeko(f, 0, SEEK_SET) == 0 ? ply_refused(head, nhead, &src, why, sizeof why) : NULL;
     fclose(f);
-    int unterminated = head && ply_header_unterminated(head, nhead);
     free(head);
-    if (unterminated) {
-        snprintf(err, errlen, "%s: a PLY file whose header has no end_header line (ended by a line end) in its first %u bytes", path,
-                 PLY_HEADER_MAX);
+    if (refused) {
+        snprintf(err, errlen, "%s: %s", path, refused);
         return MESH_E_FORMAT;
     }
 
@@ -234,9 +449,11 @@ int mesh_load_memory(const void *data, size_t len, const char *hint, struct mesh
         snprintf(err, errlen, "%s: %zu bytes in memory is no mesh", name, len);
         return MESH_E_ARG;
     }
-    if (ply_header_unterminated(data, len < PLY_HEADER_MAX ? len : PLY_HEADER_MAX)) {
-        snprintf(err, errlen, "%s: PLY data whose header has no end_header line (ended by a line end) in its first %u bytes", name,
-                 PLY_HEADER_MAX);
+    char why[160];
+    struct ply_src src = {data, NULL, 0, len};
+    const char *refused = ply_refused(data, len < PLY_HEADER_MAX ? len : PLY_HEADER_MAX, &src, why, sizeof why);
+    if (refused) {
+        snprintf(err, errlen, "%s: %s", name, refused);
         return MESH_E_FORMAT;
     }
     const struct aiScene *sc = aiImportFileFromMemory(data, (unsigned)len, MESH_AI_IMPORT, hint ? hint : "");

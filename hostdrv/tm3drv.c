@@ -511,7 +511,7 @@ int tm3drv_program(tm3drv *d, uint32_t chip, uint32_t role, const uint32_t param
     if (!rc) rc = tm3drv_write32(d, tm3_chip_reg(chip, TM3_CHIP_CTRL), TM3_CHIP_CTRL_PROGRAM);
     if (rc == -TM3_E_ROLE) {
         uint32_t e = 0;
-        if (tm3drv_read32(d, tm3_chip_reg(chip, TM3_CHIP_ERROR), &e) == 0)
+        if (tm3drv_read32(d, tm3_chip_reg(chip, TM3_CHIP_ERROR_REG), &e) == 0)
             return fail(d, -TM3_E_ROLE, "%s: role refused (role unknown or parameters out of range; "
                         "CHIP_ERROR %s)", what, tm3_status_name(e));
     }

@@ -387,12 +387,13 @@ static inline const char *tm3_chip_state_name(uint32_t s)
 #define TM3_CHIP_CTRL_PROGRAM (1u << 0)
 #define TM3_CHIP_CTRL_RESET (1u << 1)  /* back to blank; respawns a dead chip */
 #define TM3_CHIP_STATE 0x08     /* RO reset TM3_CHIP_BLANK */
-#define TM3_CHIP_ERROR 0x0c     /* RO reset 0 */
+#define TM3_CHIP_ERROR_REG 0x0c /* RO reset 0 (not TM3_CHIP_ERROR: that is the state, 3) */
 #define TM3_CHIP_PID 0x10       /* RO: OS process id (0 when dead) */
 #define TM3_CHIP_SRAM_SIZE 0x14 /* RO reset TM3_SRAM_BYTES */
 #define TM3_CHIP_LOADED_ROLE 0x18 /* RO reset 0: role now loaded */
 #define TM3_CHIP_PARAM0 0x20    /* RW reset 0: PARAM0..7 at 0x20..0x3c */
 #define TM3_REG_CHIP_END (TM3_REG_CHIP_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE)
+_Static_assert(TM3_CHIP_ERROR == 3, "no register macro may shadow a chip state");
 
 static inline uint32_t tm3_chip_reg(uint32_t chip, uint32_t reg)
 {

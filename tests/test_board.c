@@ -205,7 +205,7 @@ TM3_TEST(board_role_error_faults_chip)
     uint32_t v;
     DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(1, TM3_CHIP_STATE), &v));
     CHECK_EQ_U64(v, TM3_CHIP_ERROR);
-    DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(1, TM3_CHIP_ERROR), &v));
+    DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(1, TM3_CHIP_ERROR_REG), &v));
     CHECK_EQ_U64(v, TM3_E_ROLE);
     DRV_OK(d, tm3drv_read32(d, TM3_REG_ERR_CODE, &v));
     CHECK_EQ_U64(v, TM3_E_ROLE | 2u << 16);
@@ -242,7 +242,7 @@ TM3_TEST(board_link_overflow_is_an_error)
     CHECK(tm3drv_run(d, 5000, &cycles) != 0);
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "chip 0");
     uint32_t v;
-    DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(0, TM3_CHIP_ERROR), &v));
+    DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(0, TM3_CHIP_ERROR_REG), &v));
     CHECK_EQ_U64(v, TM3_E_INTERNAL);
     tm3drv_close(d);
     board_stop(&b);

@@ -139,6 +139,101 @@ TM3_TEST(fuzz_regress_ply_header_without_end)
     mesh_free(&m);
 }
 
+/* Found by fuzz_mesh: assimp 5.2 allocates and loops over every element a PLY header
+ * declares, however few bytes follow (about 140 bytes and 1 us per face: a 300-byte
+ * file declaring 61 million faces took a minute and 8 GB). */
+TM3_TEST(fuzz_regress_ply_declared_counts)
+{
+    static const char hdr[] = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                              "property float z\nelement face %s\nproperty list uchar int vertex_indices\n"
+                              "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    static const char *const counts[] = {"61111111", "4294967297", "99999999999999999999999"};
+    struct mesh m;
+    char data[512], err[256], path[512];
+    for (size_t i = 0; i < sizeof counts / sizeof counts[0]; i++) {
+        int n = snprintf(data, sizeof data, hdr, counts[i]);
+        CHECK_EQ_U64(mesh_load_memory(data, (size_t)n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+        CHECK_STR_CONTAINS(err, "bytes follow");
+    }
+    int n = snprintf(data, sizeof data, hdr, "61111111");
+    snprintf(path, sizeof path, "%s/counts.ply", tm3test_tmpdir());
+    FILE *f = fopen(path, "w");
+    CHECK(f && fwrite(data, 1, (size_t)n, f) == (size_t)n && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
+    n = snprintf(data, sizeof data, hdr, "1");
+    CHECK_EQ_U64(mesh_load_memory(data, (size_t)n, "ply", &m, err, sizeof err), MESH_OK);
+    CHECK_EQ_U64(m.ntris, 1);
+    mesh_free(&m);
+}
+
+/* Found by fuzz_mesh (after valgrind named the input of heap damage ASan saw later):
+ * assimp 5.2 overruns a heap buffer when a PLY header declares an element twice, the
+ * second time with more instances - and then reports success. */
+TM3_TEST(fuzz_regress_ply_element_twice)
+{
+    static const char ply[] = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                              "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                              "element face 3\nproperty list uchar int vertex_indices\nend_header\n"
+                              "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 2\n3 0 1 2\n3 0 2 1\n";
+    struct mesh m;
+    char err[256], path[512];
+    CHECK_EQ_U64(mesh_load_memory(ply, sizeof ply - 1, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "declares element \"face\" twice");
+    snprintf(path, sizeof path, "%s/twice.ply", tm3test_tmpdir());
+    FILE *f = fopen(path, "w");
+    CHECK(f && fputs(ply, f) >= 0 && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
+}
+
+/* Found by fuzz_mesh: assimp 5.2 allocates whatever a list's count in a PLY body says
+ * (an ascii face "1000000000 0 1 2" in a 200-byte file took 24 s and 15 GB). */
+TM3_TEST(fuzz_regress_ply_list_counts)
+{
+    static const char ascii[] = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                                "end_header\n0 0 0\n1 0 0\n0 1 0\n1000000000 0 1 2\n";
+    static const char bin_hdr[] = "ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\n"
+                                  "property float y\nproperty float z\nelement face 1\n"
+                                  "property list uint int vertex_indices\nend_header\n";
+    struct mesh m;
+    char err[256], path[512];
+    CHECK_EQ_U64(mesh_load_memory(ascii, sizeof ascii - 1, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "claims 1000000000 values");
+    char odd[sizeof ascii + 8];
+    for (int k = 0; k < 2; k++) { /* counts the guard itself once mishandled (NaN), and negative ones */
+        int keep = (int)(strstr(ascii, "1000000000") - ascii);
+        snprintf(odd, sizeof odd, "%.*s%s 0 1 2\n", keep, ascii, k ? "-4" : "nan");
+        CHECK_EQ_U64(mesh_load_memory(odd, strlen(odd), "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    }
+    uint8_t bin[sizeof bin_hdr + 64] = {0};
+    size_t n = sizeof bin_hdr - 1;
+    memcpy(bin, bin_hdr, n);
+    n += 36; /* three vertices, all zero */
+    const uint8_t count[4] = {0x1d, 0xcd, 0x65, 0x00}; /* 500000000, big-endian */
+    memcpy(bin + n, count, 4);
+    n += 4 + 12; /* and three indices */
+    CHECK_EQ_U64(mesh_load_memory(bin, n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "claims 500000000 values");
+    snprintf(path, sizeof path, "%s/list.ply", tm3test_tmpdir());
+    FILE *f = fopen(path, "wb");
+    CHECK(f && fwrite(bin, 1, n, f) == n && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
+    /* the same file with a count of 3 loads, from memory and from the file */
+    bin[sizeof bin_hdr - 1 + 36] = 0;
+    bin[sizeof bin_hdr - 1 + 37] = 0;
+    bin[sizeof bin_hdr - 1 + 38] = 0;
+    bin[sizeof bin_hdr - 1 + 39] = 3;
+    bin[n - 1] = 2; /* indices 0 0 2 ... */
+    bin[n - 5] = 1; /* ... 0 1 2 */
+    CHECK_EQ_U64(mesh_load_memory(bin, n, "ply", &m, err, sizeof err), MESH_OK);
+    CHECK_EQ_U64(m.ntris, 1);
+    mesh_free(&m);
+    f = fopen(path, "wb");
+    CHECK(f && fwrite(bin, 1, n, f) == n && fclose(f) == 0);
+    CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_OK);
+    mesh_free(&m);
+}
+
 /* Found by fuzz_mesh: a binary PLY face with no vertices made assimp 5.2's
  * triangulation assert and abort the process (tm3 compile died of SIGABRT). */
 TM3_TEST(fuzz_regress_ply_face_without_vertices)

@@ -148,7 +148,8 @@ struct guard {
 
 static void put_win(int fd, uint64_t off, const void *p, size_t n)
 {
-    if (pwrite(fd, p, n, (off_t)off) != (ssize_t)n) fuzz_fail("cannot write a window at 0x%llx", (unsigned long long)off);
+    if (pwrite(fd, p, n, (off_t)off) != (ssize_t)n)
+        fuzz_fail("cannot write a window at 0x%llx", (unsigned long long)off);
 }
 
 static uint8_t get_win(int fd, uint64_t off)
@@ -227,7 +228,8 @@ static void do_start(struct fuzz_board *fb, const enum fuzz_fd_kind *win_kind, u
 static void drain(struct fuzz_board *fb)
 {
     uint64_t v;
-    for (int k = 0; k < 64 && (fb->b.dma_status & TM3_DMA_STATUS_BUSY); k++) fuzz_board_read(fb, TM3_REG_DMA_STATUS, &v);
+    for (int k = 0; k < 64 && (fb->b.dma_status & TM3_DMA_STATUS_BUSY); k++)
+        fuzz_board_read(fb, TM3_REG_DMA_STATUS, &v);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)

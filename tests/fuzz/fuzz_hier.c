@@ -9,8 +9,9 @@
  * scene compiler's records in tri_order (a permutation) then six quads per box; the
  * node table is a tree whose levels and fan-out are within the options, whose leaves
  * cover every record exactly once; every box holds the exact vertices of the records
- * below it (boxes need not nest: each is rounded outward on its own); the exact-rule traversal finds brute force's hit and t, the paper rule
- * hits exactly when brute force does and never nearer.  A refusal leaves no image.
+ * below it (boxes need not nest: each is rounded outward on its own); the exact-rule
+ * traversal finds brute force's hit and t, the paper rule hits exactly when brute
+ * force does and never nearer.  A refusal leaves no image.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -69,19 +70,22 @@ static void check_tree(const struct mesh *m, const struct scene_opts *co, const 
                        const struct hier_image *h)
 {
     uint32_t n = h->node_count, nt = m->ntris;
-    if (h->tri_count != nt || n < 1 || n > TM3_HIER_MAX_NODES) fuzz_fail("%u records, %u nodes for %u triangles", h->tri_count, n, nt);
+    if (h->tri_count != nt || n < 1 || n > TM3_HIER_MAX_NODES)
+        fuzz_fail("%u records, %u nodes for %u triangles", h->tri_count, n, nt);
     const struct scene_image *g = &h->geometry;
     uint64_t quads = (uint64_t)TM3_HIER_BOX_QUADS * (n - 1);
     if (g->len != TM3_SCENE_HDR_BYTES + (nt + quads) * TM3_TRI_BYTES) fuzz_fail("geometry image of %zu bytes", g->len);
     uint64_t hw[3];
     tm3_words_load(g->sram, hw, 3);
     struct tm3_scene_hdr sh;
-    if (tm3_scene_hdr_unpack(hw, &sh) != 0 || sh.tri_count != nt || sh.quad_count != quads) fuzz_fail("geometry header");
+    if (tm3_scene_hdr_unpack(hw, &sh) != 0 || sh.tri_count != nt || sh.quad_count != quads)
+        fuzz_fail("geometry header");
     /* records are the scene compiler's, in tri_order */
     uint8_t *seen = calloc(nt ? nt : 1, 1);
     struct scene_image plain;
     char err[256];
-    if (!seen || scene_compile(m, co, &plain, err, sizeof err) != SCENE_OK) fuzz_fail("scene_compile refuses a built mesh: %s", err);
+    if (!seen || scene_compile(m, co, &plain, err, sizeof err) != SCENE_OK)
+        fuzz_fail("scene_compile refuses a built mesh: %s", err);
     for (uint32_t r = 0; r < nt; r++) {
         uint32_t t = h->tri_order[r];
         if (t >= nt || seen[t]++) fuzz_fail("tri_order[%u] = %u is not a permutation", r, t);
@@ -108,7 +112,8 @@ static void check_tree(const struct mesh *m, const struct scene_opts *co, const 
         int64_t lo[3], hi[3];
         if (i > 0 && hier_box_get(h, i, lo, hi) != 0) fuzz_fail("node %u has no box", i);
         if (nd.kind == TM3_NODE_LEAF) {
-            if ((uint64_t)nd.first_tri + nd.ntris > nt) fuzz_fail("leaf %u holds records %u+%u of %u", i, nd.first_tri, nd.ntris, nt);
+            if ((uint64_t)nd.first_tri + nd.ntris > nt)
+                fuzz_fail("leaf %u holds records %u+%u of %u", i, nd.first_tri, nd.ntris, nt);
             for (uint32_t r = nd.first_tri; r < nd.first_tri + nd.ntris; r++) {
                 if (seen[r]++) fuzz_fail("record %u in two leaves", r);
                 struct tm3_tri t;
@@ -117,7 +122,8 @@ static void check_tree(const struct mesh *m, const struct scene_opts *co, const 
                 for (uint32_t a = i; a > 0; a = parent[a]) {
                     int64_t alo[3], ahi[3];
                     hier_box_get(h, a, alo, ahi);
-                    if (!box_holds(alo, ahi, &t)) fuzz_fail("node %u's box does not hold record %u of leaf %u", a, r, i);
+                    if (!box_holds(alo, ahi, &t))
+                        fuzz_fail("node %u's box does not hold record %u of leaf %u", a, r, i);
                 }
             }
             covered += nd.ntris;
@@ -133,7 +139,8 @@ static void check_tree(const struct mesh *m, const struct scene_opts *co, const 
         }
     }
     if (qt != n || covered != nt) fuzz_fail("tree reaches %u of %u nodes, %u of %u records", qt, n, covered, nt);
-    if (ho->levels <= TM3_HIER_LEVELS && h->stats.levels > ho->levels) fuzz_fail("%u levels, %u asked", h->stats.levels, ho->levels);
+    if (ho->levels <= TM3_HIER_LEVELS && h->stats.levels > ho->levels)
+        fuzz_fail("%u levels, %u asked", h->stats.levels, ho->levels);
     free(level);
     free(parent);
     free(queue);

@@ -23,6 +23,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
+    fuzz_log_input(data, size);
     if (size < 2) return 0;
     const char *hint = (data[0] & 1) ? "ply" : "obj";
     struct mesh m;
@@ -45,7 +46,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     double lo[3], hi[3];
     mesh_bounds(&m, lo, hi);
     for (int k = 0; k < 3; k++)
-        if (!(lo[k] <= hi[k]) || !isfinite(lo[k]) || !isfinite(hi[k])) fuzz_fail("bounds axis %d: %g .. %g", k, lo[k], hi[k]);
+        if (!(lo[k] <= hi[k]) || !isfinite(lo[k]) || !isfinite(hi[k]))
+            fuzz_fail("bounds axis %d: %g .. %g", k, lo[k], hi[k]);
     struct scene_image img;
     int src = scene_compile(&m, NULL, &img, err, sizeof err);
     if (src == SCENE_OK && img.len != TM3_SCENE_HDR_BYTES + (size_t)m.ntris * TM3_TRI_BYTES)

@@ -27,7 +27,8 @@ static void check_image(const struct mesh *m, const struct scene_opts *o, const 
         fuzz_fail("image of %u triangles is %zu bytes (budget %zu)", m->ntris, img->len, o->max_bytes);
     const struct scene_stats *st = &img->stats;
     if (st->triangles != m->ntris || st->sram_bytes != img->len || st->degenerate > m->ntris)
-        fuzz_fail("stats: %u triangles, %llu bytes, %u degenerate", st->triangles, (unsigned long long)st->sram_bytes, st->degenerate);
+        fuzz_fail("stats: %u triangles, %llu bytes, %u degenerate", st->triangles,
+                  (unsigned long long)st->sram_bytes, st->degenerate);
     if (!(st->mean_quant_error >= 0 && st->mean_quant_error <= st->max_quant_error + 1e-9))
         fuzz_fail("stats: mean error %g, max %g", st->mean_quant_error, st->max_quant_error);
     if (!(img->world.scale > 0) || !isfinite(img->world.scale)) fuzz_fail("world scale %g", img->world.scale);
@@ -63,7 +64,8 @@ static void check_image(const struct mesh *m, const struct scene_opts *o, const 
             if (worst < best) best = worst;
         }
         if (!(best <= slack * (1 + 1e-9) + 1e-6))
-            fuzz_fail("record %u (scale %u) is %g world units from its triangle, rounding allows %g", t, tri.scale, best, slack);
+            fuzz_fail("record %u (scale %u) is %g world units from its triangle, rounding allows %g", t,
+                      tri.scale, best, slack);
         if (!(best <= st->max_quant_error * (1 + 1e-9) + 1e-6))
             fuzz_fail("record %u is %g world units off, above the reported maximum %g", t, best, st->max_quant_error);
     }
@@ -83,7 +85,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         check_image(&m, &o, &img);
         for (; pos + 48 <= size; pos += 48) {
             double eye[3], dir[3];
-            for (int k = 0; k < 3; k++) eye[k] = fuzz_get_f64(data + pos + 8 * k), dir[k] = fuzz_get_f64(data + pos + 24 + 8 * k);
+            for (int k = 0; k < 3; k++) {
+                eye[k] = fuzz_get_f64(data + pos + 8 * k);
+                dir[k] = fuzz_get_f64(data + pos + 24 + 8 * k);
+            }
             struct tm3_ray ray;
             if (scene_ray_to_fixed(&img.world, eye, dir, 7, &ray) != 0) continue;
             int big = 0;
@@ -92,7 +97,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                 if (ray.d[k] == TM3_DIR_MAX || ray.d[k] == -TM3_DIR_MAX) big = 1;
                 if (ray.d[k] < -TM3_DIR_MAX) fuzz_fail("ray direction component %d", ray.d[k]);
             }
-            if (!big || ray.id != 7) fuzz_fail("ray direction (%d, %d, %d) not scaled to +-32767", ray.d[0], ray.d[1], ray.d[2]);
+            if (!big || ray.id != 7)
+                fuzz_fail("ray direction (%d, %d, %d) not scaled to +-32767", ray.d[0], ray.d[1], ray.d[2]);
         }
     } else {
         if (img.sram || img.len) fuzz_fail("refused compile (%d: %s) left an image", rc, err);

@@ -33,16 +33,10 @@
 
 #define FAKE_PID_BASE 4000 /* CHIP_PID of the stand-in chips: 4000 + index + 4 * restarts */
 
-/* Open defect (docs/reliability.md, "Defects found"): tm3_proto.h names both the chip
- * state "error" (enum, 3) and the CHIP_ERROR register offset (#define, 0x0c)
- * TM3_CHIP_ERROR; the macro wins, so a chip whose role stopped with an error reads
- * CHIP_STATE 12.  Tolerated here until the header is fixed (then 12 never occurs);
- * build with -DFUZZ_STRICT_CHIP_STATE to see it. */
-#ifdef FUZZ_STRICT_CHIP_STATE
+/* Fixed defect (docs/reliability.md, "Defects found", 2): the CHIP_ERROR register
+ * macro used to shadow the chip state TM3_CHIP_ERROR, so an errored chip read
+ * CHIP_STATE 12.  No state is tolerated any more: this is past the last state. */
 #define KNOWN_BAD_ERROR_STATE TM3_CHIP_STATE_COUNT
-#else
-#define KNOWN_BAD_ERROR_STATE 0x0cu
-#endif
 
 void fuzz_fail(const char *fmt, ...)
 {
@@ -53,6 +47,32 @@ void fuzz_fail(const char *fmt, ...)
     fputc('\n', stderr);
     va_end(ap);
     abort();
+}
+
+void fuzz_log_input(const uint8_t *data, size_t size)
+{
+    /* harness statics: the setting, read once, and the inputs seen in this process */
+    static const char *dir;
+    static int checked;
+    static unsigned long count;
+    if (!checked) {
+        dir = getenv("FUZZ_INPUT_LOG");
+        checked = 1;
+    }
+    if (!dir) return;
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%lu", dir, count % 256);
+    FILE *f = fopen(path, "wb");
+    if (f) {
+        fwrite(data, 1, size, f);
+        fclose(f);
+    }
+    snprintf(path, sizeof path, "%s/last", dir);
+    if ((f = fopen(path, "w"))) {
+        fprintf(f, "%lu\n", count % 256);
+        fclose(f);
+    }
+    count++;
 }
 
 /* ---- the reference register map (docs/protocol.md §3), kept apart from board.c ---- */
@@ -281,13 +301,15 @@ static void check_state(const struct fuzz_board *fb)
     int in_run = 0;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         const struct board_chip *c = &b->chip[i];
-        if (c->state >= TM3_CHIP_STATE_COUNT && c->state != KNOWN_BAD_ERROR_STATE) fuzz_fail("chip %u in state %u", i, c->state);
+        if (c->state >= TM3_CHIP_STATE_COUNT && c->state != KNOWN_BAD_ERROR_STATE)
+            fuzz_fail("chip %u in state %u", i, c->state);
         if ((c->state == TM3_CHIP_RUNNING) && !b->running) fuzz_fail("chip %u running outside a run", i);
         if ((c->state == TM3_CHIP_READY || c->state == TM3_CHIP_RUNNING) && c->loaded_role == TM3_ROLE_BLANK)
             fuzz_fail("chip %u in state %u with no role loaded", i, c->state);
         if (c->state == TM3_CHIP_BLANK && c->loaded_role != TM3_ROLE_BLANK)
             fuzz_fail("blank chip %u has role %u loaded", i, c->loaded_role);
-        if ((c->state == TM3_CHIP_DEAD) != (c->pid == 0)) fuzz_fail("chip %u state %u pid %d", i, c->state, (int)c->pid);
+        if ((c->state == TM3_CHIP_DEAD) != (c->pid == 0))
+            fuzz_fail("chip %u state %u pid %d", i, c->state, (int)c->pid);
         in_run |= c->in_run;
     }
     if (in_run && !b->running) fuzz_fail("a chip is in a run the board has not");
@@ -302,16 +324,19 @@ static void check_state(const struct fuzz_board *fb)
         if (!(b->dma_ctrl & TM3_DMA_CTRL_START)) fuzz_fail("DMA BUSY but DMA_CTRL 0x%x", b->dma_ctrl);
         if (b->dma_chip >= TM3_NUM_CHIPS) fuzz_fail("DMA BUSY to chip %u", b->dma_chip);
         uint32_t st = b->chip[b->dma_chip].state;
-        if (st == TM3_CHIP_RUNNING || st == TM3_CHIP_DEAD) fuzz_fail("DMA BUSY to chip %u in state %u", b->dma_chip, st);
+        if (st == TM3_CHIP_RUNNING || st == TM3_CHIP_DEAD)
+            fuzz_fail("DMA BUSY to chip %u in state %u", b->dma_chip, st);
         if (b->dma_window >= TM3_NUM_WINDOWS || !b->win[b->dma_window].mapped)
             fuzz_fail("DMA BUSY on window %u, not mapped", b->dma_window);
         const struct board_window *win = &b->win[b->dma_window];
         uint32_t need = (b->dma_ctrl & TM3_DMA_CTRL_TO_HOST) ? TM3_WIN_WRITE : TM3_WIN_READ;
-        if (!(win->prot & need)) fuzz_fail("DMA BUSY on window %u with prot 0x%x, needs 0x%x", b->dma_window, win->prot, need);
+        if (!(win->prot & need))
+            fuzz_fail("DMA BUSY on window %u with prot 0x%x, needs 0x%x", b->dma_window, win->prot, need);
         if (!ref_ranges_ok(b->dma_sram_addr, b->dma_len, b->dma_win_offset, win->size))
             fuzz_fail("DMA BUSY out of range: SRAM 0x%x + 0x%x, window 0x%llx of 0x%llx", b->dma_sram_addr, b->dma_len,
                       (unsigned long long)b->dma_win_offset, (unsigned long long)win->size);
-        if (b->dma_done_bytes >= b->dma_len) fuzz_fail("DMA BUSY with %u of %u bytes done", b->dma_done_bytes, b->dma_len);
+        if (b->dma_done_bytes >= b->dma_len)
+            fuzz_fail("DMA BUSY with %u of %u bytes done", b->dma_done_bytes, b->dma_len);
     } else if (b->dma_ctrl & TM3_DMA_CTRL_START) {
         fuzz_fail("DMA_CTRL 0x%x reads START while not BUSY", b->dma_ctrl);
     }
@@ -388,7 +413,8 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
     if (st == TM3_OK && hdr->command == TM3_CMD_CHIP_INFO) want_len = sizeof(struct tm3_chip_info);
     if (st == TM3_OK && hdr->command == TM3_CMD_TRACE) want_len = sizeof(struct tm3_trace_status);
     if (st == TM3_E_VERSION) want_len = sizeof(struct tm3_version);
-    if (outlen != want_len) fuzz_fail("command %u status %u: reply payload %zu bytes, expected %zu", hdr->command, st, outlen, want_len);
+    if (outlen != want_len)
+        fuzz_fail("command %u status %u: reply payload %zu bytes, expected %zu", hdr->command, st, outlen, want_len);
     if (st != TM3_OK) {
         if (!(b->err_status & TM3_ERR_HOST)) fuzz_fail("refused request (%u) did not set ERR_STATUS.HOST", st);
         uint32_t code = before->err_status ? before->err_code : st;
@@ -411,11 +437,15 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
         uint32_t width;
         int a = ref_lookup(q->u.reg_read.offset, &width);
         uint32_t want = a == REF_NONE ? TM3_E_REG_OFFSET : q->u.reg_read.width != width ? TM3_E_REG_WIDTH : TM3_OK;
-        if (st != want) fuzz_fail("REG_READ 0x%x width %u: %u, the map says %u", q->u.reg_read.offset, q->u.reg_read.width, st, want);
+        if (st != want)
+            fuzz_fail("REG_READ 0x%x width %u: %u, the map says %u",
+                      q->u.reg_read.offset, q->u.reg_read.width, st, want);
         if (st == TM3_OK) {
             uint64_t v = tm3_get_le64(out);
-            if (a == REF_WO && v) fuzz_fail("write-only 0x%x reads 0x%llx", q->u.reg_read.offset, (unsigned long long)v);
-            if (width == 4 && (v >> 32)) fuzz_fail("4-byte 0x%x reads 0x%llx", q->u.reg_read.offset, (unsigned long long)v);
+            if (a == REF_WO && v)
+                fuzz_fail("write-only 0x%x reads 0x%llx", q->u.reg_read.offset, (unsigned long long)v);
+            if (width == 4 && (v >> 32))
+                fuzz_fail("4-byte 0x%x reads 0x%llx", q->u.reg_read.offset, (unsigned long long)v);
         }
         break;
     }
@@ -496,9 +526,11 @@ static void dma_step_checked(struct fuzz_board *fb)
     if (b->dma_status & TM3_DMA_STATUS_BUSY) return;
     if (b->dma_status != TM3_DMA_STATUS_DONE) fuzz_fail("transfer ended with DMA_STATUS 0x%x", b->dma_status);
     if (b->dma_done_bytes != b->dma_len) fuzz_fail("transfer done after %u of %u bytes", b->dma_done_bytes, b->dma_len);
-    if (b->cycle != cycle + (b->dma_len + 3ull) / 4) fuzz_fail("transfer of %u bytes advanced CYCLE by %llu", b->dma_len, (unsigned long long)(b->cycle - cycle));
+    if (b->cycle != cycle + (b->dma_len + 3ull) / 4)
+        fuzz_fail("transfer of %u bytes advanced CYCLE by %llu", b->dma_len, (unsigned long long)(b->cycle - cycle));
     if ((b->dma_ctrl & TM3_DMA_CTRL_IRQ) && !(b->irq_status & TM3_IRQ_DMA_DONE)) fuzz_fail("DMA_DONE not raised");
-    if (!(b->dma_ctrl & TM3_DMA_CTRL_IRQ) && b->irq_status != irq) fuzz_fail("transfer without IRQ raised 0x%x", b->irq_status);
+    if (!(b->dma_ctrl & TM3_DMA_CTRL_IRQ) && b->irq_status != irq)
+        fuzz_fail("transfer without IRQ raised 0x%x", b->irq_status);
     const uint8_t *s = b->chip[b->dma_chip].sram.base + b->dma_sram_addr;
     const uint8_t *w = b->win[b->dma_window].base + b->dma_win_offset;
     if (memcmp(s, w, b->dma_len) != 0) fuzz_fail("transfer of %u bytes: SRAM and window differ", b->dma_len);
@@ -560,7 +592,8 @@ void fuzz_board_end(struct fuzz_board *fb)
     struct board *b = &fb->b;
     board_host_gone(b);
     if (b->running || b->irq_enable || (b->dma_status & TM3_DMA_STATUS_BUSY))
-        fuzz_fail("after the host left: running %d IRQ_ENABLE 0x%x DMA_STATUS 0x%x", b->running, b->irq_enable, b->dma_status);
+        fuzz_fail("after the host left: running %d IRQ_ENABLE 0x%x DMA_STATUS 0x%x", b->running, b->irq_enable,
+                  b->dma_status);
     for (unsigned w = 0; w < TM3_NUM_WINDOWS; w++)
         if (b->win[w].mapped) fuzz_fail("window %u still mapped after the host left", w);
     if (b->trace) fuzz_fail("a trace is still on after the host left");

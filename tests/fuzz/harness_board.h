@@ -62,6 +62,10 @@ uint32_t fuzz_board_read(struct fuzz_board *fb, uint32_t offset, uint64_t *value
 void fuzz_board_kill_chip(struct fuzz_board *fb, unsigned i);
 /* End the input: the host disconnects (board_host_gone), memfds are cleared. */
 void fuzz_board_end(struct fuzz_board *fb);
+/* With FUZZ_INPUT_LOG=DIR set, keep the last 256 inputs as DIR/0..255 (DIR/last holds
+ * the newest's number): for finding the input behind a crash that shows later, such
+ * as heap damage done by an uninstrumented library.  No-op otherwise. */
+void fuzz_log_input(const uint8_t *data, size_t size);
 /* Report a broken promise with the frame that broke it and abort. */
 void fuzz_fail(const char *fmt, ...) __attribute__((format(printf, 1, 2), noreturn));
 

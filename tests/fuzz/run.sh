@@ -6,8 +6,10 @@
 # plus a working corpus BUILD/corpus/TARGET/ that persists between runs.  Crashes go
 # to BUILD/artifacts/TARGET/, the log to BUILD/logs/TARGET.log.  One worker per
 # target (-jobs is not used: the machine is shared).  tests/fuzz/TARGET.dict is the
-# target's dictionary, tests/fuzz/TARGET.lsan its LeakSanitizer suppressions.  Prints a line per target
-# (executions, exec/s, coverage, corpus) and exits 1 if any target failed.
+# target's dictionary, tests/fuzz/TARGET.lsan its LeakSanitizer suppressions.
+# Targets named in $FUZZ_REPLAY_ONLY are replayed (reproducers and seeds), not fuzzed.
+# Prints a line per target (executions, exec/s, coverage, corpus) and exits 1 if any
+# target failed.
 set -u
 build=$1 seconds=$2
 shift 2
@@ -31,6 +33,16 @@ for t in "$@"; do
             fail=1
         fi
     fi
+    case " ${FUZZ_REPLAY_ONLY:-} " in
+    *" $t "*)
+        # replay only: the reproducers above and the seeds, no fuzzing
+        if [ "$result" = ok ] && ! "$bin" $dict -runs=0 "$here/corpus/$t" >>"$log" 2>&1; then
+            result="SEED FAILS (see $log)"
+            fail=1
+        fi
+        [ "$result" = ok ] && result="ok (replayed only)"
+        ;;
+    esac
     if [ "$result" = ok ]; then
         if ! "$bin" $dict -max_total_time="$seconds" -timeout=25 -rss_limit_mb=4096 -print_final_stats=1 \
             -artifact_prefix="$build/artifacts/$t/" "$build/corpus/$t" "$here/corpus/$t" >>"$log" 2>&1; then
