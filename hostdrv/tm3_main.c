@@ -4,7 +4,8 @@
  * an embedded board for the length of the command.  Commands: info (board and
  * chip status, text or JSON), selftest (linktest ring over all chips, verified
  * bit-exact), compile (hostdrv/cmd_compile.c, the scene compiler; no board),
- * render (hostdrv/cmd_render.c, a scene traced on the board).  Exit status: 0
+ * render (hostdrv/cmd_render.c, a scene traced on the board), reset (chips back
+ * to blank, dead ones respawned), trace and export-pov.  Exit status: 0
  * success, 1 board error or failed check, 2 usage error.
  */
 #include "render.h"        /* tm3_cmd_render: the render command */
@@ -81,6 +82,9 @@ static const char usage_text[] =
     "         [--render PNG]\n"
     "                   writes the scene and camera as a POV-Ray 3.7 scene (no board);\n"
     "                   see tm3 export-pov --help\n"
+    "  reset [CHIP...|all]\n"
+    "                   puts chips back to blank (a dead chip gets a new process);\n"
+    "                   without CHIP, every chip that is dead or stopped in error\n"
     "  help             show this help and exit\n"
     "\n"
     "exit status: 0 success, 1 board error or failed check, 2 usage error\n";
@@ -165,6 +169,52 @@ static void id_text(uint32_t id, char out[16])
     }
     t[4] = 0;
     snprintf(out, 16, "%s", t);
+}
+
+/* ---- reset ----------------------------------------------------------------------- */
+
+/* `reset [CHIP...|all]`: chips back to blank; a dead chip gets a new process.  With
+ * no CHIP, every chip that is dead or in error. */
+static int cmd_reset(const struct opts *o, int argc, char **argv)
+{
+    int want[TM3_NUM_CHIPS] = {0}, any = 0, all = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+            fputs(usage_text, stdout);
+            return 0;
+        }
+        if (!strcmp(argv[i], "all")) {
+            all = any = 1;
+            continue;
+        }
+        char *end;
+        errno = 0;
+        unsigned long c = strtoul(argv[i], &end, 10);
+        if (!argv[i][0] || *end || errno || c >= TM3_NUM_CHIPS || argv[i][0] == '-' || argv[i][0] == '+')
+            return usage_error("reset: '%s' is not a chip (0..%u or all)", argv[i], TM3_NUM_CHIPS - 1);
+        want[c] = any = 1;
+    }
+    tm3drv *d = open_board(o);
+    if (!d) return EXIT_BOARD;
+    int rc = 0;
+    for (uint32_t c = 0; c < tm3drv_num_chips(d) && c < TM3_NUM_CHIPS && !rc; c++) {
+        struct tm3_chip_info ci;
+        if ((rc = tm3drv_chip_info(d, c, &ci)) != 0) break;
+        int broken = ci.state == TM3_CHIP_DEAD || ci.state == TM3_CHIP_ERROR;
+        if (!(all || want[c] || (!any && broken))) continue;
+        if ((rc = tm3drv_reset_chip(d, c)) != 0) break;
+        struct tm3_chip_info after;
+        if ((rc = tm3drv_chip_info(d, c, &after)) != 0) break;
+        printf("chip %u: %s -> %s (pid %u)\n", c, tm3_chip_state_name(ci.state), tm3_chip_state_name(after.state),
+               after.pid);
+    }
+    if (rc) {
+        die(EXIT_BOARD, "reset: %s", tm3drv_errmsg(d));
+        close_board(d);
+        return EXIT_BOARD;
+    }
+    close_board(d);
+    return 0;
 }
 
 /* ---- info ---------------------------------------------------------------------- */
@@ -430,6 +480,7 @@ int main(int argc, char **argv)
     }
     if (!strcmp(cmd, "info")) return cmd_info(&o, cargc, cargv);
     if (!strcmp(cmd, "selftest")) return cmd_selftest(&o, cargc, cargv);
+    if (!strcmp(cmd, "reset")) return cmd_reset(&o, cargc, cargv);
     if (!strcmp(cmd, "compile")) return tm3_cmd_compile(cargc, cargv);
     if (!strcmp(cmd, "trace")) { int tm3_cmd_trace(int, char **); /* hostdrv/trace.h */ return tm3_cmd_trace(cargc, cargv); }
     if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);

@@ -353,6 +353,47 @@ TM3_TEST(tool_chip_kill_info)
     emu_stop(&e, SIGTERM);
 }
 
+/* `tm3 reset` after a chip died on a standing board: the chip gets a new process,
+ * the board works again (selftest), and bad chip names are usage errors. */
+TM3_TEST(tool_reset_dead_chip)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct emu e;
+    emu_start(&e);
+    pid_t pids[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, pids);
+    CHECK(kill(pids[1], SIGKILL) == 0);
+    pids_gone(&pids[1], 1, 2.0);
+    struct child c;
+    char *selftest[] = {(char *)bin("tm3"), "--board", e.sock, "selftest", NULL};
+    double deadline = now_s() + 5;
+    while (run(&c, 10, selftest) != 1 || !strstr(c.ebuf, "chip 1")) { /* until the board has seen the death */
+        if (now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", child_code(&c), c.ebuf);
+        sleep_ms(5);
+    }
+    char *reset[] = {(char *)bin("tm3"), "--board", e.sock, "reset", NULL};
+    deadline = now_s() + 5;
+    while (run(&c, 10, reset) != 0) {
+        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("tm3 reset failed: %s", c.ebuf);
+        sleep_ms(5);
+    }
+    CHECK_STR_CONTAINS(c.obuf, "chip 1: dead -> blank");
+    CHECK_EQ_I64(count_str(c.obuf, "chip "), 1); /* only the broken chip */
+    pid_t now[TM3_NUM_CHIPS];
+    emu_chip_pids(&e, now);
+    CHECK(now[1] != pids[1]);
+    CHECK(now[0] == pids[0] && now[2] == pids[2] && now[3] == pids[3]);
+    deadline = now_s() + 5;
+    while (run(&c, 30, selftest) != 0) {
+        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("selftest after reset: %s", c.ebuf);
+        sleep_ms(5);
+    }
+    char *bad[] = {(char *)bin("tm3"), "--board", e.sock, "reset", "4", NULL};
+    CHECK_EQ_I64(run(&c, 10, bad), 2);
+    CHECK_STR_CONTAINS(c.ebuf, "not a chip");
+    emu_stop(&e, SIGTERM);
+}
+
 /* kill -9 of chip 2 while tm3 --board S selftest --words 65536 runs. */
 TM3_TEST(tool_chip_kill_selftest)
 {
