@@ -29,6 +29,7 @@
 #include "hier_build.h"
 #include "image.h"
 #include "mesh.h"
+#include "outpath.h"
 #include "reftrace.h"
 #include "render.h"
 #include "render_hier.h"
@@ -291,24 +292,7 @@ static int check_writable(const char *path, char *err, size_t errlen)
         snprintf(err, errlen, "cannot write '%s': it is a directory", path);
         return -1;
     }
-    char dir[4096];
-    const char *slash = strrchr(path, '/');
-    if (!slash) snprintf(dir, sizeof dir, ".");
-    else if (slash == path) snprintf(dir, sizeof dir, "/");
-    else snprintf(dir, sizeof dir, "%.*s", (int)(slash - path), path);
-    if (stat(dir, &st) != 0) {
-        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
-        return -1;
-    }
-    if (!S_ISDIR(st.st_mode)) {
-        snprintf(err, errlen, "cannot write '%.400s': '%.400s' is not a directory", path, dir);
-        return -1;
-    }
-    if (access(dir, W_OK | X_OK) != 0) {
-        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
-        return -1;
-    }
-    return 0;
+    return outpath_dir_writable(path, err, errlen);
 }
 
 /* A finite number, or null. */

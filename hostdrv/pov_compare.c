@@ -25,6 +25,7 @@
 #include <unistd.h>
 
 #include "image.h"
+#include "outpath.h"
 
 extern char **environ;
 
@@ -118,30 +119,6 @@ static void error_lines(const char *text, char *out, size_t outlen)
 }
 
 /* ---- running povray ----------------------------------------------------------------- */
-
-/* Is the directory of path writable?  0, or -1 with the reason in err. */
-static int dir_writable(const char *path, char *err, size_t errlen)
-{
-    char dir[4096];
-    const char *slash = strrchr(path, '/');
-    if (!slash) snprintf(dir, sizeof dir, ".");
-    else if (slash == path) snprintf(dir, sizeof dir, "/");
-    else snprintf(dir, sizeof dir, "%.*s", (int)(slash - path), path);
-    struct stat st;
-    if (stat(dir, &st) != 0) {
-        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
-        return -1;
-    }
-    if (!S_ISDIR(st.st_mode)) {
-        snprintf(err, errlen, "cannot write '%.400s': '%.400s' is not a directory", path, dir);
-        return -1;
-    }
-    if (access(dir, W_OK | X_OK) != 0) {
-        snprintf(err, errlen, "cannot write '%.400s': directory '%.400s': %s", path, dir, strerror(errno));
-        return -1;
-    }
-    return 0;
-}
 
 struct outbuf {
     char *p;
@@ -330,7 +307,7 @@ int pov_render_ex(const struct pov_render_opts *o, const char *pov_path, unsigne
         snprintf(err, errlen, "cannot write '%.400s': it is a directory", out_png);
         return POV_E_IO;
     }
-    if (dir_writable(out_png, err, errlen)) return POV_E_IO;
+    if (outpath_dir_writable(out_png, err, errlen)) return POV_E_IO;
 
     /* The image goes to DIR/.tm3pov-XXXXXX.png first (povray keeps a .png name as it is). */
     char tmp[4200];

@@ -21,30 +21,8 @@ struct hier_run {
     struct render_result r;
 };
 
-static uint64_t rng(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static double unit(uint64_t *s) { return (double)(rng(s) >> 11) / 9007199254740992.0; }
-
 /* n small random triangles in the unit cube. */
-static void random_mesh(struct mesh *m, uint32_t n, uint64_t seed)
-{
-    char err[256];
-    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == 0);
-    uint64_t s = seed;
-    for (uint32_t t = 0; t < n; t++) {
-        double c[3] = {unit(&s), unit(&s), unit(&s)}, size = 0.02 + 0.1 * unit(&s);
-        for (int v = 0; v < 3; v++) {
-            for (int k = 0; k < 3; k++) m->verts[3 * t + v][k] = (float)(c[k] + size * (unit(&s) - 0.5));
-            m->tris[t][v] = 3 * t + (uint32_t)v;
-        }
-    }
-}
+static void random_mesh(struct mesh *m, uint32_t n, uint64_t seed) { tm3test_random_mesh(m, n, seed, 0.02, 0.1); }
 
 /* A view of the mesh from 0.9 of its longest side away along -z. */
 static struct render_view front_view(const struct mesh *m, uint32_t w, uint32_t h)
@@ -107,13 +85,7 @@ static void build(const struct mesh *m, const struct render_view *v, struct hier
     if (hier_build(m, &co, &ho, h, err, sizeof err) != 0) TM3_FAIL("hier_build: %s", err);
 }
 
-static tm3drv *embedded(void)
-{
-    char err[256];
-    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
-    if (!d) TM3_FAIL("embedded board: %s", err);
-    return d;
-}
+static tm3drv *embedded(void) { return tm3test_embedded(10000); }
 
 /* Board == software traversal, bit for bit and count for count, under both rules. */
 static void unit_matches_reference(const struct mesh *m, const struct render_view *v, uint32_t fidelity,

@@ -18,38 +18,10 @@
 #include "render.h"
 #include "scene_compile.h"
 
-static uint64_t rng(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static double unit(uint64_t *s) { return (double)(rng(s) >> 11) / 9007199254740992.0; }
-
 /* n random triangles in the unit cube, sizes ~0.15 .. 0.6. */
-static void random_mesh(struct mesh *m, uint32_t n, uint64_t seed)
-{
-    char err[256];
-    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == 0);
-    uint64_t s = seed;
-    for (uint32_t t = 0; t < n; t++) {
-        double c[3] = {unit(&s), unit(&s), unit(&s)}, size = 0.15 + 0.45 * unit(&s);
-        for (int v = 0; v < 3; v++) {
-            for (int k = 0; k < 3; k++) m->verts[3 * t + v][k] = (float)(c[k] + size * (unit(&s) - 0.5));
-            m->tris[t][v] = 3 * t + (uint32_t)v;
-        }
-    }
-}
+static void random_mesh(struct mesh *m, uint32_t n, uint64_t seed) { tm3test_random_mesh(m, n, seed, 0.15, 0.45); }
 
-static tm3drv *embedded(void)
-{
-    char err[256];
-    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 10000, err, sizeof err);
-    if (!d) TM3_FAIL("embedded board: %s", err);
-    return d;
-}
+static tm3drv *embedded(void) { return tm3test_embedded(10000); }
 
 static struct mesh last_mesh;       /* the float mesh of the last setup, for the double reference */
 static struct render_view last_view;
@@ -179,7 +151,7 @@ static void colour_last_mesh(uint64_t seed)
     last_mesh.colors = malloc((size_t)last_mesh.ntris * sizeof *last_mesh.colors);
     CHECK(last_mesh.colors);
     for (uint32_t t = 0; t < last_mesh.ntris; t++)
-        for (int i = 0; i < 3; i++) last_mesh.colors[t][i] = (float)unit(&s);
+        for (int i = 0; i < 3; i++) last_mesh.colors[t][i] = (float)tm3test_unit(&s);
 }
 
 static void shade_table_or_fail(const struct scene_image *img, struct render_shade_table *t)

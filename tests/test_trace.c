@@ -35,13 +35,7 @@ extern char **environ;
         if (rc_ != 0) TM3_FAIL("%s: %d %s", #call, rc_, tm3drv_errmsg(d));        \
     } while (0)
 
-static tm3drv *embedded(void)
-{
-    char err[256];
-    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 20000, err, sizeof err);
-    if (!d) TM3_FAIL("embedded board: %s", err);
-    return d;
-}
+static tm3drv *embedded(void) { return tm3test_embedded(20000); }
 
 /* A board process with link options on <tmp>/NAME.sock; returns its pid. */
 static pid_t board_spawn(const char *name, const char *latency, const char *width, char *sock, size_t len)
@@ -156,29 +150,11 @@ static uint64_t count_chip(const struct trace_raw *t)
 
 /* ---- a small brute-force render ---- */
 
-static uint64_t rng(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static double unit(uint64_t *s) { return (double)(rng(s) >> 11) / 9007199254740992.0; }
-
 static void render_setup(struct scene_image *img, struct tm3_camera *cam, uint32_t ntris, uint32_t w, uint32_t h)
 {
     struct mesh m;
     char err[256];
-    CHECK(mesh_alloc(&m, 3 * ntris, ntris, 0, err, sizeof err) == 0);
-    uint64_t s = 11;
-    for (uint32_t t = 0; t < ntris; t++) {
-        double c[3] = {unit(&s), unit(&s), unit(&s)}, size = 0.2 + 0.4 * unit(&s);
-        for (int v = 0; v < 3; v++) {
-            for (int k = 0; k < 3; k++) m.verts[3 * t + v][k] = (float)(c[k] + size * (unit(&s) - 0.5));
-            m.tris[t][v] = 3 * t + (uint32_t)v;
-        }
-    }
+    tm3test_random_mesh(&m, ntris, 11, 0.2, 0.4);
     struct scene_opts o = scene_opts_default();
     if (scene_compile(&m, &o, img, err, sizeof err) != 0) TM3_FAIL("compile: %s", err);
     double lo[3], hi[3], c[3], side = 0;

@@ -54,6 +54,17 @@ const char *tm3test_tmpdir(void);
             TM3_FAIL("%s contains \"%s\": got \"%s\"", #hay, n_, h_ ? h_ : "(null)"); \
     } while (0)
 
+/* Shared helpers (tests/test_util.c). */
+struct mesh;
+struct tm3drv;
+uint64_t tm3test_rng(uint64_t *s); /* splitmix64 */
+double tm3test_unit(uint64_t *s);  /* uniform in [0, 1) */
+/* n independent triangles around random points of the unit cube, each within a
+ * cube of side size_min + size_span * U(0,1); fails the test on allocation failure. */
+void tm3test_random_mesh(struct mesh *m, uint32_t n, uint64_t seed, double size_min, double size_span);
+/* An embedded board from tm3test_bindir(); fails the test if it cannot start. */
+struct tm3drv *tm3test_embedded(int timeout_ms);
+
 #define TM3_TEST(name) void test_##name(void)
 
 #define TEST_ENTRY(name, timeout_s) TM3_TEST(name);

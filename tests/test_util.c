@@ -1,0 +1,42 @@
+/*
+ * test_util.c - helpers several test files share (declared in tm3test.h): a
+ * splitmix64 stream, meshes of random independent triangles, and an embedded
+ * board that fails the test when it cannot start.
+ */
+#include "tm3test.h"
+
+#include "mesh.h"
+#include "tm3drv.h"
+
+uint64_t tm3test_rng(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+double tm3test_unit(uint64_t *s) { return (double)(tm3test_rng(s) >> 11) / 9007199254740992.0; }
+
+void tm3test_random_mesh(struct mesh *m, uint32_t n, uint64_t seed, double size_min, double size_span)
+{
+    char err[256];
+    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == 0);
+    uint64_t s = seed;
+    for (uint32_t t = 0; t < n; t++) {
+        double c[3] = {tm3test_unit(&s), tm3test_unit(&s), tm3test_unit(&s)};
+        double size = size_min + size_span * tm3test_unit(&s);
+        for (int v = 0; v < 3; v++) {
+            for (int k = 0; k < 3; k++) m->verts[3 * t + v][k] = (float)(c[k] + size * (tm3test_unit(&s) - 0.5));
+            m->tris[t][v] = 3 * t + (uint32_t)v;
+        }
+    }
+}
+
+struct tm3drv *tm3test_embedded(int timeout_ms)
+{
+    char err[256];
+    tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), timeout_ms, err, sizeof err);
+    if (!d) TM3_FAIL("embedded board: %s", err);
+    return d;
+}
