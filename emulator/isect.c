@@ -40,6 +40,22 @@ struct isect_widths isect_widths_default(void)
     return isect_widths_derive(&w);
 }
 
+struct isect_widths isect_widths_divider(unsigned quot_bits)
+{
+    struct isect_widths w = isect_widths_default();
+    w.quot_bits = quot_bits;
+    w.t_frac_bits = quot_bits - 15u;  /* t keeps its 15 integer bits */
+    w.uv_frac_bits = quot_bits - 1u;  /* u, v keep their 1 */
+    return w;
+}
+
+unsigned isect_latency(const struct isect_widths *w) { return ISECT_HIT_CYCLES + w->quot_bits; }
+
+uint64_t isect_group_cycles(const struct isect_widths *w, uint32_t n)
+{
+    return (uint64_t)ISECT_TRI_READ_CYCLES * ((uint64_t)n + 1) + isect_latency(w) - 1;
+}
+
 static unsigned cap(unsigned bits, unsigned limit) { return bits < limit ? bits : limit; }
 
 struct isect_widths isect_widths_derive(const struct isect_widths *in)
@@ -74,9 +90,10 @@ int isect_widths_check(const struct isect_widths *w, char *err, size_t errlen)
         {"u_bits", w->u_bits, 2, w->acc_bits},
         {"v_bits", w->v_bits, 2, w->acc_bits},
         {"t_bits", w->t_bits, 2, w->acc_bits},
-        {"quot_bits", w->quot_bits, 2, 32},
-        {"t_frac_bits", w->t_frac_bits, 0, w->quot_bits - 1},
-        {"uv_frac_bits", w->uv_frac_bits, 0, w->quot_bits - 1},
+        {"quot_bits", w->quot_bits, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES},
+        /* the result record holds t as Q15.16 and u, v as Q1.30 (docs/datapath.md) */
+        {"t_frac_bits", w->t_frac_bits, w->quot_bits - 15, w->quot_bits - 15},
+        {"uv_frac_bits", w->uv_frac_bits, w->quot_bits - 1, w->quot_bits - 1},
     };
     for (size_t i = 0; i < sizeof f / sizeof f[0]; i++) {
         if (f[i].v < f[i].lo || f[i].v > f[i].hi) {
@@ -381,8 +398,9 @@ void isect_step_div(const struct isect_widths *w, const struct isect_reg *in, st
 
 /* ---- results and the one-call reference ----------------------------------------- */
 
-void isect_result_from_reg(const struct isect_reg *r, struct isect_result *out)
+void isect_result_from_reg(const struct isect_widths *w, const struct isect_reg *r, struct isect_result *out)
 {
+    unsigned align = ISECT_DIV_CYCLES - w->quot_bits; /* quotient bits fill the record field from the top */
     memset(out, 0, sizeof *out);
     out->tri_id = r->tri_id;
     out->ray_id = r->ray_id;
@@ -394,9 +412,9 @@ void isect_result_from_reg(const struct isect_reg *r, struct isect_result *out)
     out->vn = r->vn;
     out->tn = r->tn;
     if (r->hit) {
-        out->t = r->div[0].quot;
-        out->u = r->div[1].quot;
-        out->v = r->div[2].quot;
+        out->t = r->div[0].quot << align;
+        out->u = r->div[1].quot << align;
+        out->v = r->div[2].quot << align;
     }
 }
 
@@ -413,7 +431,7 @@ void isect_fixed_ref(const struct isect_widths *w, const struct isect_tri *tri,
     isect_step_hit(w, &r, &r);
     if (r.hit)
         for (int i = 0; i < 3; i++) isect_div_finish(w, &r.div[i]);
-    isect_result_from_reg(&r, out);
+    isect_result_from_reg(w, &r, out);
 }
 
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r)
@@ -459,6 +477,7 @@ void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h)
 
 void isect_pipe_init(struct isect_pipe *p, const struct isect_widths *w)
 {
+    assert(w->quot_bits <= ISECT_DIV_CYCLES); /* the slot arrays hold ISECT_LATENCY tests */
     memset(p, 0, sizeof *p);
     p->w = *w;
 }
@@ -467,15 +486,16 @@ void isect_pipe_clock(struct isect_pipe *p, const struct isect_tri *tri, const s
                       struct isect_pipe_out *out)
 {
     /* Every test in flight advances one stage; age a (cycles since entry) means
-     * stage a+1 runs this cycle.  Slots are indexed by entry cycle mod 38, so a
-     * test never moves in memory - only its age changes. */
+     * stage a+1 runs this cycle.  Slots are indexed by entry cycle mod the latency
+     * (38), so a test never moves in memory - only its age changes. */
     memset(out, 0, sizeof *out);
     uint64_t c = p->cycle;
-    for (unsigned s = 0; s < ISECT_LATENCY; s++) {
+    unsigned lat = isect_latency(&p->w);
+    for (unsigned s = 0; s < lat; s++) {
         if (!p->busy[s]) continue;
         uint64_t age = c - p->enter[s];
         struct isect_reg *r = &p->slot[s];
-        assert(age >= 1 && age < ISECT_LATENCY);
+        assert(age >= 1 && age < lat);
         if (age < ISECT_HIT_CYCLES) {
             isect_hit_stages[age - 1](&p->w, r, r);
             if (age == ISECT_HIT_CYCLES - 1) {
@@ -487,14 +507,14 @@ void isect_pipe_clock(struct isect_pipe *p, const struct isect_tri *tri, const s
         } else {
             isect_step_div(&p->w, r, r);
         }
-        if (age == ISECT_LATENCY - 1) {
+        if (age == lat - 1) {
             out->done = 1;
-            isect_result_from_reg(r, &out->result);
+            isect_result_from_reg(&p->w, r, &out->result);
             p->busy[s] = 0;
         }
     }
     if (tri && ray) {
-        unsigned s = (unsigned)(c % ISECT_LATENCY);
+        unsigned s = (unsigned)(c % lat);
         assert(!p->busy[s]);
         isect_step_edges(&p->w, tri, ray, &p->slot[s]);
         p->enter[s] = c;
@@ -521,7 +541,7 @@ int isect_group_run(const struct isect_widths *w, const uint8_t *sram, size_t sr
     struct tm3_tri_rec rd;       /* memory controller's read buffer */
     struct isect_tri cur = {0};  /* triangle register the datapath tests */
     struct isect_tri next = {0}; /* record completed by the last read */
-    uint64_t total = ISECT_GROUP_CYCLES(n);
+    uint64_t total = isect_group_cycles(w, n);
     uint64_t issue_end = (uint64_t)ISECT_TRI_READ_CYCLES * (n + 1);
     int rc = 0;
     for (uint64_t c = 0; c < total; c++) {
@@ -544,7 +564,7 @@ int isect_group_run(const struct isect_widths *w, const uint8_t *sram, size_t sr
         isect_pipe_clock(p, issue ? &cur : NULL, issue ? &rays[c % ISECT_RAYS_PER_TRI] : NULL, &out);
         /* Nearest units: the result's ray slot follows from when it entered. */
         if (out.done) {
-            uint64_t entered = c - (ISECT_LATENCY - 1);
+            uint64_t entered = c - (isect_latency(w) - 1);
             isect_nearest_update(&nearest[entered % ISECT_RAYS_PER_TRI], &out.result);
             if (st) isect_stats_add(st, &out.result);
         }

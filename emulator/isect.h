@@ -24,6 +24,8 @@
 #define ISECT_HIT_CYCLES 7       /* stages until the hit decision */
 #define ISECT_DIV_CYCLES 31      /* divider steps, one quotient bit per cycle */
 #define ISECT_LATENCY (ISECT_HIT_CYCLES + ISECT_DIV_CYCLES) /* input -> result: 38 */
+/* Narrower quotients (isect_widths_divider) shorten the divider: 16 .. 31 steps. */
+#define ISECT_DIV_CYCLES_MIN 16
 #define ISECT_TRI_READ_CYCLES 3  /* SRAM reads per triangle record */
 #define ISECT_RAYS_PER_TRI 3     /* rays tested against each triangle read */
 /* Cycles isect_group_run takes for n triangles: the first record's read, one
@@ -55,6 +57,13 @@ struct isect_widths {
 
 /* The paper's design point (the values in the comments above). */
 struct isect_widths isect_widths_default(void);
+/* The design point with a divider of quot_bits steps (ISECT_DIV_CYCLES_MIN ..
+ * ISECT_DIV_CYCLES): t becomes Q15.(quot_bits-15), u and v Q1.(quot_bits-1). */
+struct isect_widths isect_widths_divider(unsigned quot_bits);
+/* Cycles from a test's entry to its result: the hit stages plus the divider. */
+unsigned isect_latency(const struct isect_widths *w);
+/* Cycles isect_group_run takes for n records (ISECT_GROUP_CYCLES(n) by default). */
+uint64_t isect_group_cycles(const struct isect_widths *w, uint32_t n);
 /* Register widths that can never overflow, derived from the input widths in w
  * (world, offset, dir, scale step, acc, quotient fields kept). */
 struct isect_widths isect_widths_derive(const struct isect_widths *w);
@@ -171,12 +180,13 @@ struct isect_result {
     uint8_t hit;
     uint8_t det_zero;
     uint32_t ovf;              /* ISECT_OV bits; nonzero means the value is not trustworthy */
-    uint32_t t, u, v;          /* quotients (0 when no hit): Q15.16, Q1.30, Q1.30 by default */
+    uint32_t t, u, v;          /* quotients (0 when no hit) as Q15.16, Q1.30, Q1.30: a
+                                  narrower divider's bits fill the top, zeros below */
     int64_t det, un, vn, tn;   /* normalised, shifted numerators (for debugging / tests) */
 };
 
-/* Copy the finished bundle into a result. */
-void isect_result_from_reg(const struct isect_reg *r, struct isect_result *out);
+/* Copy the finished bundle into a result (quotients aligned to the record formats). */
+void isect_result_from_reg(const struct isect_widths *w, const struct isect_reg *r, struct isect_result *out);
 
 /* One test, all stages in one call (divider via isect_div_finish): the bit-exact
  * reference the cycle-stepped models are checked against. */
@@ -208,9 +218,9 @@ int isect_nearest_update(struct isect_nearest *n, const struct isect_result *r);
 void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
 
 /* ---- cycle-stepped pipeline model ----------------------------------------------
- * 7 hit stages and 31 divider stages; a test entering in the clock call of cycle c
- * has its hit decision at the end of cycle c+6 and its result at the end of
- * cycle c+37, returned by that clock call. */
+ * 7 hit stages and quot_bits (31) divider stages; a test entering in the clock
+ * call of cycle c has its hit decision at the end of cycle c+6 and its result at
+ * the end of cycle c+isect_latency-1 (c+37), returned by that clock call. */
 struct isect_pipe {
     struct isect_widths w;
     struct isect_reg slot[ISECT_LATENCY];
@@ -236,7 +246,7 @@ void isect_pipe_clock(struct isect_pipe *p, const struct isect_tri *tri, const s
  * ray group `rays` against records first .. first+n-1 of the scene image in sram,
  * reading each record in 3 cycles while the previous one is tested against the 3
  * rays.  Returns 0, or -1 when a record lies outside sram or is not a triangle
- * record.  *cycles gets the cycle count (ISECT_GROUP_CYCLES(n)). */
+ * record.  *cycles gets the cycle count (isect_group_cycles). */
 int isect_group_run(const struct isect_widths *w, const uint8_t *sram, size_t sram_len,
                     uint32_t first, uint32_t n, const struct isect_ray rays[ISECT_RAYS_PER_TRI],
                     struct isect_nearest nearest[ISECT_RAYS_PER_TRI], struct isect_stats *st,

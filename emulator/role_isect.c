@@ -8,7 +8,7 @@
  * Timing: a request starts when it has arrived and the memory controller is free;
  * the controller reads one record per 3 cycles while the datapath tests the
  * previous record against the 3 rays, one test per cycle; the result leaves the
- * divider ISECT_GROUP_CYCLES(n) cycles after the start (isect_request_cycles) and goes on the link in
+ * divider isect_group_cycles(n) cycles after the start (isect_request_cycles) and goes on the link in
  * the next cycle.  The memory controller is free for the next request 3(n+1)
  * cycles after the start, so a second requester's work overlaps the first one's
  * pipeline drain - the sharing the paper's two controllers exploit (§4.3.2).
@@ -24,6 +24,10 @@
  * tie), takes READ_CYCLES per record, and results may overtake each other across
  * pipes; they leave in completion order.  Only the prototype profile (1 pipe, 3
  * cycles per read) has a cycle-stepped model; the enhanced one runs fast.
+ *
+ * Number format (DIV_BITS, docs/datapath.md §8): a divider of n < 31 quotient
+ * bits is n steps long, so every result leaves 31 - n cycles earlier; t, u, v
+ * keep n bits (the record fields' low bits are 0).
  *
  * Bounding objects (BOX_REQ, paper §2.2): the same datapath tests the six quads of
  * each box; the wrapper logic around it reports per box and ray whether any quad
@@ -92,8 +96,10 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
     }
     s->pipes = p[TM3_ISECT_PIPES] ? p[TM3_ISECT_PIPES] : 1;
     s->read_cycles = p[TM3_ISECT_READ_CYCLES] ? p[TM3_ISECT_READ_CYCLES] : ISECT_TRI_READ_CYCLES;
+    uint32_t div_bits = p[TM3_ISECT_DIV_BITS] ? p[TM3_ISECT_DIV_BITS] : ISECT_DIV_CYCLES;
     const char *why = NULL;
     if (s->pipes > ISECT_MAX_PIPES) why = "PIPES must be 1 or 2";
+    else if (div_bits < ISECT_DIV_CYCLES_MIN || div_bits > ISECT_DIV_CYCLES) why = "DIV_BITS must be 16..31 (0: 31)";
     else if (s->read_cycles != 1 && s->read_cycles != ISECT_TRI_READ_CYCLES) why = "READ_CYCLES must be 1 or 3";
     else if (s->fidelity == TM3_FIDELITY_CYCLE && (s->pipes != 1 || s->read_cycles != ISECT_TRI_READ_CYCLES))
         why = "the cycle-stepped model is the prototype's (1 pipe, 3 cycles per read); use FIDELITY 1 (fast)";
@@ -101,14 +107,14 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s", c->index, why);
         return TM3_E_ROLE;
     }
-    s->widths = isect_widths_default();
+    s->widths = isect_widths_divider(div_bits);
     return 0;
 }
 
 /* Cycles from a request's start to its result: reads, then the pipeline drain. */
 static uint64_t isect_request_cycles(const struct isect_state *s, uint32_t n)
 {
-    return n ? (uint64_t)s->read_cycles * ((uint64_t)n + 1) + ISECT_LATENCY - 1 : 0;
+    return n ? (uint64_t)s->read_cycles * ((uint64_t)n + 1) + isect_latency(&s->widths) - 1 : 0;
 }
 
 /* The pipe whose memory controller is free first (lower index on a tie). */

@@ -28,6 +28,7 @@
 #include "cli_scene.h"
 #include "hier_build.h"
 #include "image.h"
+#include "isect.h"
 #include "mesh.h"
 #include "outpath.h"
 #include "reftrace.h"
@@ -93,6 +94,12 @@ static const char help_text[] =
     "  --fidelity cycle|fast\n"
     "                       FPGA 0 model: cycle-stepped pipeline, or the same arithmetic\n"
     "                       timed by formula (default fast; same bits and cycles)\n"
+    "  --dir-bits N         ray direction format: significant bits per component of the\n"
+    "                       eye rays the jig makes, 4..16 (default 16, the full field);\n"
+    "                       fewer bits, coarser rays, same cycles\n"
+    "  --div-bits N         divider format of FPGA 0: quotient bits, one per cycle,\n"
+    "                       16..31 (default 31, the paper's); t becomes Q15.(N-15),\n"
+    "                       u and v Q1.(N-1), and every result comes 31-N cycles sooner\n"
     "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
     "                       what the jig's SRAM holds)\n"
     "  --trace FILE         record every inter-chip and host-link message with its cycle:\n"
@@ -125,6 +132,7 @@ struct render_args {
     const char *camera;  /* the --camera text, or NULL */
     int hierarchy;
     uint32_t traversal, controllers, fidelity, tile_rows;
+    uint32_t dir_bits, div_bits; /* number formats (docs/datapath.md §8) */
     int enhanced; /* --profile enhanced */
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
@@ -193,7 +201,8 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     *a = (struct render_args){.width = DEFAULT_SIZE, .height = DEFAULT_SIZE,
                               .hierarchy = CMD_RENDER_DEFAULT_HIERARCHY,
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
-                              .fidelity = TM3_FIDELITY_FAST, .reference = 1};
+                              .fidelity = TM3_FIDELITY_FAST, .reference = 1,
+                              .dir_bits = TM3_DIR_BITS, .div_bits = ISECT_DIV_CYCLES};
     int set_traversal = 0, set_controllers = 0, set_fidelity = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
@@ -254,6 +263,14 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!v || (strcmp(v, "cycle") && strcmp(v, "fast")))
                 return fail(EXIT_USAGE, "--fidelity '%s': expected cycle or fast", v ? v : "");
             a->fidelity = strcmp(v, "fast") ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
+        } else if (!strcmp(o, "--dir-bits")) {
+            if (!v || cli_parse_u32(v, TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS, &a->dir_bits))
+                return fail(EXIT_USAGE, "--dir-bits '%s': expected an integer in %u..%u", v ? v : "",
+                            TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS);
+        } else if (!strcmp(o, "--div-bits")) {
+            if (!v || cli_parse_u32(v, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES, &a->div_bits))
+                return fail(EXIT_USAGE, "--div-bits '%s': expected an integer in %u..%u", v ? v : "",
+                            ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
         } else if (!strcmp(o, "--tile-rows")) {
             if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
                 return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
@@ -334,7 +351,10 @@ static int make_view(struct render_job *j)
 static int make_camera(struct render_job *j)
 {
     char err[512];
-    if (render_camera(&j->geom->world, &j->view, &j->cam, err, sizeof err) == 0) return 0;
+    if (render_camera(&j->geom->world, &j->view, &j->cam, err, sizeof err) == 0) {
+        j->cam.dir_bits = j->a.dir_bits;
+        return 0;
+    }
     if (j->a.camera) return fail(EXIT_USAGE, "--camera '%s': %s", j->a.camera, err);
     return fail(EXIT_FAIL, "the camera of '%s': %s", j->a.scene, err);
 }
@@ -414,6 +434,7 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
 
     struct render_opts o = render_opts_default();
     o.fidelity = j->a.fidelity;
+    o.isect_div_bits = j->a.div_bits;
     if (j->a.enhanced) {
         o.isect_pipes = ENHANCED_PIPES;
         o.isect_read_cycles = ENHANCED_READ_CYCLES;
@@ -452,23 +473,78 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     return 0;
 }
 
-/* The reference's id for every pixel, and how many board pixels (in mesh ids) differ. */
-static int compare_reference(struct render_job *j, uint64_t *mismatched, double *seconds)
+struct render_numbers {
+    uint32_t pids[TM3_NUM_CHIPS];
+    uint32_t clock_hz;
+    double wall, ref_seconds, total_seconds;
+    uint64_t mismatched, hits;
+    int have_ref;
+    uint64_t depth_pixels;                  /* pixels where board and reference hit the same triangle */
+    double depth_err_mean, depth_err_max;   /* relative eye-distance error over them */
+};
+
+/* The board's distance from the eye to its hit at pixel (x, y) in scene units
+ * (t is Q15.16 in units of the ray's |d|), or NAN for a miss. */
+static double board_distance(const struct render_job *j, uint32_t x, uint32_t y, const struct tm3_hit *h)
 {
+    struct tm3_ray ray;
+    if (!h->hit || tm3_camera_ray(&j->cam, x, y, &ray) != 0) return NAN;
+    double dl = sqrt((double)ray.d[0] * ray.d[0] + (double)ray.d[1] * ray.d[1] + (double)ray.d[2] * ray.d[2]);
+    return h->t / 65536.0 * dl / j->geom->world.scale;
+}
+
+/* Depth error against the reference over the pixels where both found the same
+ * triangle: mean and largest |board - ref| / ref of the eye distance. */
+static void depth_error(const struct render_job *j, const double *ref_t, struct render_numbers *nb)
+{
+    double sum = 0, max = 0;
+    uint64_t k = 0;
+    for (uint32_t y = 0; y < j->view.height; y++)
+        for (uint32_t x = 0; x < j->view.width; x++) {
+            size_t i = (size_t)y * j->view.width + x;
+            const struct tm3_hit *h = &j->mesh_hits[i];
+            double o[3], d[3];
+            if (!h->hit || j->ref_ids[i] != h->tri_id || reftrace_view_ray(&j->view, x, y, o, d) != 0) continue;
+            double ref = ref_t[i] * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            double got = board_distance(j, x, y, h);
+            if (!(ref > 0) || !isfinite(got)) continue;
+            double e = fabs(got - ref) / ref;
+            sum += e;
+            if (e > max) max = e;
+            k++;
+        }
+    nb->depth_pixels = k;
+    nb->depth_err_mean = k ? sum / (double)k : NAN;
+    nb->depth_err_max = k ? max : NAN;
+}
+
+/* The reference's id for every pixel, how many board pixels (in mesh ids) differ,
+ * and the depth error where they agree. */
+static int compare_reference(struct render_job *j, struct render_numbers *nb)
+{
+    uint64_t *mismatched = &nb->mismatched;
+    double *seconds = &nb->ref_seconds;
     size_t n = (size_t)j->view.width * j->view.height;
     char err[512];
     double t0 = now_s();
     struct reftrace *rt;
     if (reftrace_build(&j->mesh, &rt, err, sizeof err) != REFTRACE_OK) return fail(EXIT_FAIL, "reference: %s", err);
     j->ref_ids = malloc(n * sizeof *j->ref_ids);
-    if (!j->ref_ids) {
+    double *ref_t = malloc(n * sizeof *ref_t);
+    if (!j->ref_ids || !ref_t) {
+        free(ref_t);
         reftrace_free(rt);
         return fail(EXIT_FAIL, "out of memory for the reference image");
     }
-    int rc = reftrace_view(rt, &j->view, j->ref_ids, err, sizeof err);
+    int rc = reftrace_view_t(rt, &j->view, j->ref_ids, ref_t, err, sizeof err);
     reftrace_free(rt);
-    if (rc != REFTRACE_OK) return fail(EXIT_FAIL, "reference: %s", err);
+    if (rc != REFTRACE_OK) {
+        free(ref_t);
+        return fail(EXIT_FAIL, "reference: %s", err);
+    }
     *mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
+    depth_error(j, ref_t, nb);
+    free(ref_t);
     *seconds = now_s() - t0;
     return 0;
 }
@@ -488,15 +564,14 @@ static int write_image(struct render_job *j)
         for (uint32_t x = 0; x < j->view.width; x++) {
             size_t i = (size_t)y * j->view.width + x;
             const struct tm3_hit *h = &j->mesh_hits[i];
-            struct tm3_ray ray;
-            if (!h->hit || tm3_camera_ray(&j->cam, x, y, &ray) != 0) {
+            double dist = board_distance(j, x, y, h);
+            if (!(dist >= 0)) {
                 id[i] = IMAGE_ID_MISS;
                 t[i] = u[i] = v[i] = NAN;
                 continue;
             }
-            double dl = sqrt((double)ray.d[0] * ray.d[0] + (double)ray.d[1] * ray.d[1] + (double)ray.d[2] * ray.d[2]);
             id[i] = h->tri_id;
-            t[i] = (float)(h->t / 65536.0 * dl / j->geom->world.scale); /* Q15.16 units of |d| -> scene units */
+            t[i] = (float)dist;
             u[i] = (float)(h->u / 1073741824.0);                          /* Q1.30 */
             v[i] = (float)(h->v / 1073741824.0);
         }
@@ -516,13 +591,6 @@ out:
     return rc;
 }
 
-struct render_numbers {
-    uint32_t pids[TM3_NUM_CHIPS];
-    uint32_t clock_hz;
-    double wall, ref_seconds, total_seconds;
-    uint64_t mismatched, hits;
-    int have_ref;
-};
 
 /* The stats JSON into a temporary file beside the target (renamed at the very end). */
 static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
@@ -579,6 +647,10 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
                                                      : NAN);
     fputs(",\"mismatch_vs_reference\":", f);
     json_num(f, nb->have_ref ? (double)nb->mismatched / (double)n : NAN);
+    fputs(",\"depth_error_mean\":", f);
+    json_num(f, nb->have_ref ? nb->depth_err_mean : NAN);
+    fputs(",\"depth_error_max\":", f);
+    json_num(f, nb->have_ref ? nb->depth_err_max : NAN);
     fputs(",\"mismatched_pixels\":", f);
     if (nb->have_ref) fprintf(f, "%" PRIu64, nb->mismatched);
     else fputs("null", f);
@@ -596,6 +668,7 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fprintf(f, ",\"profile\":\"%s\"", j->a.enhanced ? "enhanced" : "prototype");
     fprintf(f, ",\"fidelity\":\"%s\",\"tiles\":%" PRIu32, j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast",
             r->tiles);
+    fprintf(f, ",\"dir_bits\":%" PRIu32 ",\"div_bits\":%" PRIu32, j->a.dir_bits, j->a.div_bits);
     fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
     fputs(",\"output\":", f);
     if (j->a.out) cli_json_str(f, j->a.out);
@@ -632,8 +705,10 @@ static void print_summary(const struct render_job *j, const struct render_number
                j->a.controllers == 1 ? "" : "s", j->hier.node_count);
     else
         printf("brute force");
-    printf(", %s fidelity, %u tile%s.  ", j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast", r->tiles,
-           r->tiles == 1 ? "" : "s");
+    printf(", %s fidelity", j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast");
+    if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
+    if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
+    printf(", %u tile%s.  ", r->tiles, r->tiles == 1 ? "" : "s");
     printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),
            nb->clock_hz ? (double)r->jig_cycles * 1e3 / nb->clock_hz : 0.0, nb->clock_hz / 1e6, nb->wall);
     printf("%s triangle tests", r->have_triangle_tests ? commas(r->triangle_tests, b2) : "?");
@@ -645,7 +720,10 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (nb->have_ref)
         printf("%.3f%% of the pixels (%s) name a different triangle than the double-precision reference.",
                100.0 * (double)nb->mismatched / (double)n, commas(nb->mismatched, b2));
-    else
+    if (nb->have_ref && nb->depth_pixels)
+        printf("  Where they agree, the eye distance is off by %.2g on average (at most %.2g) of itself.",
+               nb->depth_err_mean, nb->depth_err_max);
+    if (!nb->have_ref)
         printf("No reference comparison (--no-reference).");
     if (j->a.out) printf("  Wrote %s", j->a.out);
     if (j->a.stats) printf("%s%s", j->a.out ? " and " : "  Wrote ", j->a.stats);
@@ -709,7 +787,7 @@ int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
         if (j->tri_order) h->tri_id = j->tri_order[h->tri_id];
     }
     if (j->a.reference) {
-        if ((rc = compare_reference(j, &nb.mismatched, &nb.ref_seconds))) goto done;
+        if ((rc = compare_reference(j, &nb))) goto done;
         nb.have_ref = 1;
     }
     nb.total_seconds = now_s() - t_start;

@@ -686,8 +686,15 @@ int hier_box_entry(const struct hier_image *h, uint32_t j, const struct tm3_ray 
 int hier_trace_ref(const struct hier_image *h, const struct tm3_ray rays_in[3], unsigned nrays, int exact,
                    struct tm3_hit out[3], struct hier_trace_counts *counts)
 {
-    struct hier_trace_counts cnt = {0};
     struct isect_widths w = isect_widths_default();
+    return hier_trace_ref_widths(h, &w, rays_in, nrays, exact, out, counts);
+}
+
+int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths *wp, const struct tm3_ray rays_in[3],
+                          unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts)
+{
+    struct hier_trace_counts cnt = {0};
+    const struct isect_widths w = *wp;
     struct isect_ray rays[RAYS];
     struct isect_nearest near[RAYS];
     unsigned active = 0;

@@ -16,6 +16,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "isect.h"
 #include "mesh.h"
 #include "scene_compile.h"
 #include "tm3_hier.h"
@@ -127,5 +128,8 @@ int hier_box_entry(const struct hier_image *h, uint32_t j, const struct tm3_ray 
  * in; it hits exactly when brute force does, never nearer. */
 int hier_trace_ref(const struct hier_image *h, const struct tm3_ray rays[3], unsigned nrays, int exact,
                    struct tm3_hit out[3], struct hier_trace_counts *counts);
+/* The same with the datapath widths w (isect_widths_divider for a narrower divider). */
+int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths *w, const struct tm3_ray rays[3],
+                          unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts);
 
 #endif /* HIER_BUILD_H */

@@ -216,6 +216,7 @@ int render_camera(const struct scene_world *world, const struct render_view *v, 
     }
     cam->width = v->width;
     cam->height = v->height;
+    cam->dir_bits = TM3_DIR_BITS;
     uint64_t w[TM3_CAMERA_WORDS];
     tm3_camera_pack(cam, w);
     struct tm3_camera back;
@@ -226,10 +227,10 @@ int render_camera(const struct scene_world *world, const struct render_view *v, 
     return 0;
 }
 
-void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, uint32_t x, uint32_t y,
-                            struct tm3_hit *out)
+void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, const struct isect_widths *wp,
+                            uint32_t x, uint32_t y, struct tm3_hit *out)
 {
-    struct isect_widths w = isect_widths_default();
+    struct isect_widths w = wp ? *wp : isect_widths_default();
     struct tm3_ray ray;
     struct isect_nearest near;
     isect_nearest_reset(&near);
@@ -328,6 +329,11 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
                  opts->target_chip);
         goto fail;
     }
+    if (opts->isect_div_bits && (opts->isect_div_bits < ISECT_DIV_CYCLES_MIN || opts->isect_div_bits > ISECT_DIV_CYCLES)) {
+        snprintf(err, errlen, "a divider of %u quotient bits is outside %u..%u", opts->isect_div_bits,
+                 ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
+        goto fail;
+    }
     if (opts->target_chip >= TM3_NUM_CHIPS || opts->target_chip == RENDER_CHIP_JIG ||
         (shade && opts->target_chip == RENDER_CHIP_SHADER)) {
         snprintf(err, errlen, "target chip %u is not a unit the jig can send rays to", opts->target_chip);
@@ -344,11 +350,18 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
                  shade->count, img->stats.triangles);
         goto fail;
     }
-    /* The scene into the isect unit's SRAM, the camera into the jig's. */
-    if (tm3drv_dma_write(d, RENDER_CHIP_ISECT, 0, img->sram, img->len) != 0) goto drv_fail;
     uint64_t camw[TM3_CAMERA_WORDS];
     uint8_t camb[TM3_CAMERA_BYTES];
+    struct tm3_camera back;
     tm3_camera_pack(cam, camw);
+    if (tm3_camera_unpack(camw, &back) != 0) {
+        snprintf(err, errlen, "the camera record is not valid (image %ux%u, eye inside the world, directions in "
+                 "range, direction bits %u in %u..%u)", cam->width, cam->height, cam->dir_bits,
+                 TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS);
+        goto fail;
+    }
+    /* The scene into the isect unit's SRAM, the camera into the jig's. */
+    if (tm3drv_dma_write(d, RENDER_CHIP_ISECT, 0, img->sram, img->len) != 0) goto drv_fail;
     tm3_words_store(camb, camw, TM3_CAMERA_WORDS);
     if (tm3drv_dma_write(d, RENDER_CHIP_JIG, RENDER_JIG_CAMERA_ADDR, camb, sizeof camb) != 0) goto drv_fail;
     /* The shading table into the shader's SRAM. */
@@ -371,6 +384,7 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
     ip[TM3_ISECT_STATS] = stats_room ? RENDER_ISECT_STATS_ADDR : 0;
     ip[TM3_ISECT_PIPES] = opts->isect_pipes;
     ip[TM3_ISECT_READ_CYCLES] = opts->isect_read_cycles;
+    ip[TM3_ISECT_DIV_BITS] = opts->isect_div_bits;
     if (tm3drv_program(d, RENDER_CHIP_ISECT, TM3_ROLE_ISECT, ip) != 0) goto drv_fail;
     if (opts->setup_target && opts->setup_target(opts->target_ctx, d, err, errlen) != 0) goto fail;
     /* Tiles: whole rows, as many as the jig's SRAM holds (or tile_rows). */

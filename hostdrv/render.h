@@ -22,6 +22,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "isect.h"
 #include "scene_compile.h"
 #include "tm3_render.h"
 #include "tm3drv.h"
@@ -78,6 +79,8 @@ struct render_opts {
     /* Board profile of the isect unit (docs/architecture.md, "Board profiles"): 0, 0 =
      * the prototype (1 pipe, 3 cycles per record); the enhanced system is 2, 1. */
     uint32_t isect_pipes, isect_read_cycles;
+    /* Divider quotient bits of the isect unit, 16..31 (0: 31; TM3_ISECT_DIV_BITS). */
+    uint32_t isect_div_bits;
     /* Shading: NULL = none (the shader chip is reset to blank and takes no part). */
     const struct render_shade_table *shade;
     uint32_t light;      /* SHADER_LIGHT, packed (render_light_pack) */
@@ -116,9 +119,11 @@ int render_camera(const struct scene_world *world, const struct render_view *vie
  * triangles).  0, or negative with the message in err. */
 int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera *cam,
                const struct render_opts *opts, struct render_result *out, char *err, size_t errlen);
-/* Host bit-exact reference for one pixel: the nearest of all triangles. */
-void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, uint32_t x, uint32_t y,
-                            struct tm3_hit *out);
+/* Host bit-exact reference for one pixel: the nearest of all triangles, with the
+ * datapath widths w (NULL: isect_widths_default; isect_widths_divider for a
+ * render_opts.isect_div_bits). */
+void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, const struct isect_widths *w,
+                            uint32_t x, uint32_t y, struct tm3_hit *out);
 /* Independent double-precision reference for one pixel: the float camera's ray
  * through the pixel centre against the original float mesh (brute force).
  * Returns the nearest triangle id, or UINT32_MAX for a miss; *t gets the distance. */

@@ -4,12 +4,14 @@
  * store the results ... a cycle accurate counter"), and the eye-ray generator both
  * the jig and the host's references use, so they trace the very same rays.
  *
- * Camera (fixed point, in the jig's SRAM at JIG_PARAM_CAMERA), 13 words:
+ * Camera (fixed point, in the jig's SRAM at JIG_PARAM_CAMERA), 14 words:
  *   words 0..2   eye x, y, z      world coordinates, 0 .. TM3_WORLD_MAX
  *   words 3..5   base x, y, z     direction through the centre of pixel (0, 0), int64
  *   words 6..8   dx x, y, z       direction step per pixel to the right, int64
  *   words 9..11  dy x, y, z       direction step per pixel down, int64
  *   word 12      width | height << 32   the whole image, 1 .. 16384 each
+ *   word 13      ray direction precision: significant bits per component,
+ *                TM3_CAMERA_DIR_BITS_MIN .. 16 (0: 16, the full field)
  * Directions are in any common fixed-point scale; |base| + width*|dx| +
  * height*|dy| must stay below 2^61 in each component (checked).
  *
@@ -30,12 +32,13 @@
 
 #include "tm3_scene.h"
 
-#define TM3_CAMERA_WORDS 13u
+#define TM3_CAMERA_WORDS 14u
 #define TM3_CAMERA_BYTES (TM3_CAMERA_WORDS * 8u)
 #define TM3_JIG_STATUS_OFFSET 128u
 #define TM3_JIG_STATUS_WORDS 4u
 #define TM3_IMAGE_MAX_DIM 16384u
 #define TM3_CAMERA_DIR_LIMIT (1ll << 61)
+#define TM3_CAMERA_DIR_BITS_MIN 4u /* coarsest ray direction precision the generator makes */
 
 /* Jig parameters (CHIP_PARAMn of a TM3_ROLE_JIG chip). */
 #define TM3_JIG_TARGET 0  /* chip that answers ray groups: the isect unit or the hierarchy unit */
@@ -56,6 +59,11 @@
  * memory banks (pipes), each reading a record per cycle for 3 datapaths. */
 #define TM3_ISECT_PIPES 2       /* memory bank + datapath sets: 1 or 2 (0: 1) */
 #define TM3_ISECT_READ_CYCLES 3 /* cycles per record read: 3 (one datapath) or 1 (three; fast fidelity only) (0: 3) */
+/* Number format of the divider (docs/datapath.md §8): quotient bits = divider
+ * steps, 16 .. 31 (0: 31, the paper's).  t is then Q15.(n-15), u and v Q1.(n-1),
+ * still reported as Q15.16 / Q1.30 with the missing low bits 0; the latency is
+ * 7 + n cycles. */
+#define TM3_ISECT_DIV_BITS 4
 #define TM3_FIDELITY_CYCLE 0u
 #define TM3_FIDELITY_FAST 1u
 
@@ -63,6 +71,7 @@ struct tm3_camera {
     uint32_t eye[3];
     int64_t base[3], dx[3], dy[3];
     uint32_t width, height;
+    uint32_t dir_bits; /* significant bits per direction component, 4 .. TM3_DIR_BITS (0: TM3_DIR_BITS) */
 };
 
 static inline void tm3_camera_pack(const struct tm3_camera *c, uint64_t w[TM3_CAMERA_WORDS])
@@ -74,6 +83,7 @@ static inline void tm3_camera_pack(const struct tm3_camera *c, uint64_t w[TM3_CA
         w[9 + i] = (uint64_t)c->dy[i];
     }
     w[12] = (uint64_t)c->width | (uint64_t)c->height << 32;
+    w[13] = c->dir_bits == TM3_DIR_BITS ? 0 : c->dir_bits; /* 0 stays 0 */
 }
 
 static inline int64_t tm3_abs64(int64_t x) { return x < 0 ? -x : x; }
@@ -84,6 +94,8 @@ static inline int tm3_camera_unpack(const uint64_t w[TM3_CAMERA_WORDS], struct t
     c->width = (uint32_t)w[12];
     c->height = (uint32_t)(w[12] >> 32);
     if (c->width < 1 || c->width > TM3_IMAGE_MAX_DIM || c->height < 1 || c->height > TM3_IMAGE_MAX_DIM) return -1;
+    if (w[13] != 0 && (w[13] < TM3_CAMERA_DIR_BITS_MIN || w[13] > TM3_DIR_BITS)) return -1;
+    c->dir_bits = w[13] ? (uint32_t)w[13] : TM3_DIR_BITS;
     for (int i = 0; i < 3; i++) {
         if (w[i] > TM3_WORLD_MAX) return -1;
         c->eye[i] = (uint32_t)w[i];
@@ -100,7 +112,10 @@ static inline int tm3_camera_unpack(const uint64_t w[TM3_CAMERA_WORDS], struct t
 
 /* The eye ray through pixel (x, y): D = base + x*dx + y*dy, then shifted right
  * (arithmetic) until every component fits 16 bits signed - a priority encoder and
- * a barrel shifter in hardware.  Returns -1 for a zero direction. */
+ * a barrel shifter in hardware.  With dir_bits < 16 each component then keeps only
+ * its dir_bits most significant bits of the 16-bit field (the low 16 - dir_bits
+ * cleared, magnitude truncated towards zero): a narrower direction format in the
+ * same field, so t keeps its range.  Returns -1 for a zero direction. */
 static inline int tm3_camera_ray(const struct tm3_camera *c, uint32_t x, uint32_t y, struct tm3_ray *r)
 {
     int64_t d[3];
@@ -112,9 +127,12 @@ static inline int tm3_camera_ray(const struct tm3_camera *c, uint32_t x, uint32_
     if (big == 0) return -1;
     unsigned shift = 0;
     while ((big >> shift) > TM3_DIR_MAX) shift++;
+    unsigned drop = c->dir_bits && c->dir_bits < TM3_DIR_BITS ? TM3_DIR_BITS - c->dir_bits : 0;
     for (int i = 0; i < 3; i++) {
+        int64_t m = tm3_abs64(d[i] >> shift);
+        m = (m >> drop) << drop;
         r->o[i] = c->eye[i];
-        r->d[i] = (int16_t)(d[i] >> shift);
+        r->d[i] = (int16_t)((d[i] >> shift) < 0 ? -m : m);
     }
     if (r->d[0] == 0 && r->d[1] == 0 && r->d[2] == 0) return -1;
     r->id = y * c->width + x;

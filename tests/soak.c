@@ -354,7 +354,7 @@ static void cfg_check_host(const struct scene_data *sc, const struct cfg *c, con
                 memcpy(&want[k], out, nr * sizeof *out);
             } else {
                 for (unsigned i = 0; i < nr; i++)
-                    render_reference_pixel(&s->brute, &c->cam, (uint32_t)((k + i) % c->w), (uint32_t)((k + i) / c->w),
+                    render_reference_pixel(&s->brute, &c->cam, NULL, (uint32_t)((k + i) % c->w), (uint32_t)((k + i) / c->w),
                                            &want[k + i]);
             }
         }

@@ -3,7 +3,9 @@
  * the intersection unit (chip 0), through the real processes and protocol.  Each
  * pixel must equal the host's software traversal (hier_trace_ref) under the same
  * rule, the exact rule must find what brute force finds, the unit's counters must
- * equal the reference's counts, and two controllers must beat one.
+ * equal the reference's counts, and two controllers must beat one.  A narrower
+ * divider (render_opts.isect_div_bits) must match the reference with the same
+ * widths and save cycles.
  */
 #include "tm3test.h"
 
@@ -40,13 +42,15 @@ static struct render_view front_view(const struct mesh *m, uint32_t w, uint32_t 
 
 /* Trace the whole image through jig -> hierarchy -> isect with the render path's
  * hooks (render_hier_attach); tile_rows 0 = one tile. */
-static void board_trace(tm3drv *d, const struct hier_image *h, const struct tm3_camera *cam, uint32_t traversal,
-                        uint32_t controllers, uint32_t fidelity, uint32_t tile_rows, struct hier_run *out)
+static void board_trace_div(tm3drv *d, const struct hier_image *h, const struct tm3_camera *cam, uint32_t traversal,
+                            uint32_t controllers, uint32_t fidelity, uint32_t tile_rows, uint32_t div_bits,
+                            struct hier_run *out)
 {
     char err[512];
     struct render_opts o = render_opts_default();
     o.fidelity = fidelity;
     o.tile_rows = tile_rows;
+    o.isect_div_bits = div_bits;
     struct render_hier rh;
     if (render_hier_attach(&rh, h, traversal, controllers, &o, err, sizeof err) != 0)
         TM3_FAIL("render_hier_attach: %s", err);
@@ -57,9 +61,15 @@ static void board_trace(tm3drv *d, const struct hier_image *h, const struct tm3_
     memcpy(out->hs, rh.stats, sizeof out->hs);
 }
 
+static void board_trace(tm3drv *d, const struct hier_image *h, const struct tm3_camera *cam, uint32_t traversal,
+                        uint32_t controllers, uint32_t fidelity, uint32_t tile_rows, struct hier_run *out)
+{
+    board_trace_div(d, h, cam, traversal, controllers, fidelity, tile_rows, 0, out);
+}
+
 /* The host reference over the same groups the jig forms: 3 consecutive pixels. */
-static void reference_trace(const struct hier_image *h, const struct tm3_camera *cam, int exact,
-                            struct tm3_hit *hits, struct hier_trace_counts *total)
+static void reference_trace(const struct hier_image *h, const struct tm3_camera *cam, const struct isect_widths *w,
+                            int exact, struct tm3_hit *hits, struct hier_trace_counts *total)
 {
     size_t n = (size_t)cam->width * cam->height;
     memset(total, 0, sizeof *total);
@@ -71,7 +81,7 @@ static void reference_trace(const struct hier_image *h, const struct tm3_camera 
             CHECK(tm3_camera_ray(cam, p % cam->width, p / cam->width, &rays[nr]) == 0);
         }
         struct tm3_hit out[3];
-        CHECK(hier_trace_ref(h, rays, nr, exact, out, total) == 0);
+        CHECK(hier_trace_ref_widths(h, w, rays, nr, exact, out, total) == 0);
         for (unsigned r = 0; r < nr; r++) hits[k + r] = out[r];
     }
 }
@@ -85,17 +95,26 @@ static void build(const struct mesh *m, const struct render_view *v, struct hier
     if (hier_build(m, &co, &ho, h, err, sizeof err) != 0) TM3_FAIL("hier_build: %s", err);
 }
 
+/* build, and the board's camera for v in the built world. */
+static void build_with_camera(const struct mesh *m, const struct render_view *v, struct hier_image *h,
+                              struct tm3_camera *cam)
+{
+    char err[256];
+    build(m, v, h);
+    if (render_camera(&h->geometry.world, v, cam, err, sizeof err) != 0) TM3_FAIL("camera: %s", err);
+}
+
 static tm3drv *embedded(void) { return tm3test_embedded(10000); }
 
-/* Board == software traversal, bit for bit and count for count, under both rules. */
-static void unit_matches_reference(const struct mesh *m, const struct render_view *v, uint32_t fidelity,
-                                   uint32_t tile_rows)
+/* Board == software traversal, bit for bit and count for count, under both rules,
+ * with a divider of div_bits quotient bits (0: the paper's 31). */
+static void unit_matches_reference_div(const struct mesh *m, const struct render_view *v, uint32_t fidelity,
+                                       uint32_t tile_rows, uint32_t div_bits)
 {
+    struct isect_widths w = isect_widths_divider(div_bits ? div_bits : ISECT_DIV_CYCLES);
     struct hier_image h;
-    build(m, v, &h);
     struct tm3_camera cam;
-    char err[256];
-    if (render_camera(&h.geometry.world, v, &cam, err, sizeof err) != 0) TM3_FAIL("camera: %s", err);
+    build_with_camera(m, v, &h, &cam);
     tm3drv *d = embedded();
     size_t n = (size_t)v->width * v->height;
     struct tm3_hit *ref = calloc(n, sizeof *ref);
@@ -103,8 +122,9 @@ static void unit_matches_reference(const struct mesh *m, const struct render_vie
     for (int exact = 0; exact <= 1; exact++) {
         struct hier_run r;
         struct hier_trace_counts c;
-        board_trace(d, &h, &cam, exact ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER, 2, fidelity, tile_rows, &r);
-        reference_trace(&h, &cam, exact, ref, &c);
+        board_trace_div(d, &h, &cam, exact ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER, 2, fidelity, tile_rows,
+                        div_bits, &r);
+        reference_trace(&h, &cam, &w, exact, ref, &c);
         size_t hits = 0;
         for (size_t i = 0; i < n; i++) {
             if (memcmp(&r.hits[i], &ref[i], sizeof ref[i]))
@@ -127,7 +147,7 @@ static void unit_matches_reference(const struct mesh *m, const struct render_vie
         if (exact)
             for (size_t i = 0; i < n; i += 7) {
                 struct tm3_hit bf;
-                render_reference_pixel(&h.geometry, &cam, (uint32_t)(i % v->width), (uint32_t)(i / v->width), &bf);
+                render_reference_pixel(&h.geometry, &cam, &w, (uint32_t)(i % v->width), (uint32_t)(i / v->width), &bf);
                 if (bf.hit != r.hits[i].hit || (bf.hit && bf.t != r.hits[i].t))
                     TM3_FAIL("exact rule, pixel %zu: hierarchy t=%u hit=%u, brute force t=%u hit=%u", i,
                              r.hits[i].t, r.hits[i].hit, bf.t, bf.hit);
@@ -139,6 +159,12 @@ static void unit_matches_reference(const struct mesh *m, const struct render_vie
     free(ref);
     tm3drv_close(d);
     hier_image_free(&h);
+}
+
+static void unit_matches_reference(const struct mesh *m, const struct render_view *v, uint32_t fidelity,
+                                   uint32_t tile_rows)
+{
+    unit_matches_reference_div(m, v, fidelity, tile_rows, 0);
 }
 
 TM3_TEST(hier_unit_random_mesh)
@@ -180,10 +206,8 @@ TM3_TEST(hier_two_controllers)
     random_mesh(&m, 700, 5);
     struct render_view v = front_view(&m, 30, 24);
     struct hier_image h;
-    build(&m, &v, &h);
     struct tm3_camera cam;
-    char err[256];
-    if (render_camera(&h.geometry.world, &v, &cam, err, sizeof err) != 0) TM3_FAIL("camera: %s", err);
+    build_with_camera(&m, &v, &h, &cam);
     tm3drv *d = embedded();
     struct hier_run one, two, again;
     board_trace(d, &h, &cam, TM3_TRAVERSAL_PAPER, 1, TM3_FIDELITY_FAST, 0, &one);
@@ -205,6 +229,33 @@ TM3_TEST(hier_two_controllers)
     render_result_free(&one.r);
     render_result_free(&two.r);
     render_result_free(&again.r);
+    tm3drv_close(d);
+    hier_image_free(&h);
+    mesh_free(&m);
+}
+
+/* A 16- or 20-bit divider: still bit for bit the software traversal with the same
+ * widths, in both fidelities; with one controller every leaf waits for its
+ * results, so the 15 cycles the divider saves show in the count. */
+TM3_TEST(hier_unit_narrow_divider)
+{
+    struct mesh m;
+    random_mesh(&m, 700, 11);
+    struct render_view v = front_view(&m, 36, 30);
+    unit_matches_reference_div(&m, &v, TM3_FIDELITY_FAST, 0, 16);
+    unit_matches_reference_div(&m, &v, TM3_FIDELITY_CYCLE, 7, 20);
+    struct hier_image h;
+    struct tm3_camera cam;
+    build_with_camera(&m, &v, &h, &cam);
+    tm3drv *d = embedded();
+    struct hier_run full, narrow;
+    board_trace_div(d, &h, &cam, TM3_TRAVERSAL_EXACT, 1, TM3_FIDELITY_FAST, 0, 0, &full);
+    board_trace_div(d, &h, &cam, TM3_TRAVERSAL_EXACT, 1, TM3_FIDELITY_FAST, 0, 16, &narrow);
+    printf("one controller, exact rule: %llu cycles with a 31-bit divider, %llu with 16 bits\n",
+           (unsigned long long)full.cycles, (unsigned long long)narrow.cycles);
+    CHECK(narrow.cycles < full.cycles);
+    render_result_free(&full.r);
+    render_result_free(&narrow.r);
     tm3drv_close(d);
     hier_image_free(&h);
     mesh_free(&m);

@@ -226,6 +226,72 @@ TM3_TEST(isect_pipe_matches_ref)
     free(p);
 }
 
+/* A narrower divider (isect_widths_divider, `tm3 render --div-bits`): the pipeline
+ * gives each result 7 + n - 1 clocks after entry, equal to the one-call reference
+ * with the same widths; and that result is the 31-bit one with its low 31 - n
+ * bits cleared (floor division: dropping quotient bits is truncation), with the
+ * same hit decision and the same saturation. */
+TM3_TEST(isect_narrow_divider)
+{
+    const unsigned bits[] = {16, 20, 27, 31};
+    struct isect_widths def = isect_widths_default();
+    char err[128];
+    for (size_t b = 0; b < sizeof bits / sizeof bits[0]; b++) {
+        struct isect_widths w = isect_widths_divider(bits[b]);
+        CHECK(isect_widths_check(&w, err, sizeof err) == 0);
+        unsigned lat = isect_latency(&w);
+        CHECK_EQ_U64(lat, ISECT_HIT_CYCLES + bits[b]);
+        uint32_t mask = ~((1u << (ISECT_DIV_CYCLES - bits[b])) - 1u);
+        struct isect_pipe *p = malloc(sizeof *p);
+        CHECK(p);
+        isect_pipe_init(p, &w);
+        struct isect_result expect[ISECT_LATENCY];
+        uint64_t entered[ISECT_LATENCY];
+        uint64_t seed = 40 + b, issued = 0, done = 0, hits = 0, sat = 0;
+        const uint64_t tests = 30000;
+        struct isect_tri tri = {0};
+        struct isect_ray ray;
+        for (uint64_t c = 0; done < tests; c++) {
+            int issue = issued < tests;
+            if (issue) {
+                if (issued % ISECT_RAYS_PER_TRI == 0) gen_tri(&seed, &tri, (uint32_t)(issued / 3));
+                gen_ray(&seed, &tri, &ray, (uint32_t)issued);
+                struct isect_result *e = &expect[issued % lat], full;
+                isect_fixed_ref(&w, &tri, &ray, e);
+                isect_fixed_ref(&def, &tri, &ray, &full);
+                CHECK_EQ_U64(e->hit, full.hit);
+                CHECK_EQ_U64(e->t, full.t & mask);
+                CHECK_EQ_U64(e->u, full.u & mask);
+                CHECK_EQ_U64(e->v, full.v & mask);
+                CHECK_EQ_U64(e->ovf, full.ovf);
+                hits += e->hit;
+                sat += (e->ovf & ISECT_OV(ISECT_R_QUOT)) != 0;
+                entered[issued % lat] = c;
+            }
+            struct isect_pipe_out out;
+            isect_pipe_clock(p, issue ? &tri : NULL, issue ? &ray : NULL, &out);
+            if (issue) issued++;
+            if (out.done) {
+                CHECK_EQ_U64(c - entered[done % lat], lat - 1);
+                check_same(&out.result, &expect[done % lat], "narrow pipe vs ref", done);
+                done++;
+            }
+        }
+        printf("divider %u bits: latency %u, %" PRIu64 " of %" PRIu64 " tests hit, %" PRIu64 " saturated\n", bits[b],
+               lat, hits, tests, sat);
+        CHECK(hits > tests / 5);
+        free(p);
+    }
+    /* widths the result record cannot hold are refused */
+    struct isect_widths bad = isect_widths_divider(31);
+    bad.t_frac_bits = 17;
+    CHECK(isect_widths_check(&bad, err, sizeof err) != 0);
+    CHECK_STR_CONTAINS(err, "t_frac_bits");
+    bad = isect_widths_divider(15);
+    CHECK(isect_widths_check(&bad, err, sizeof err) != 0);
+    CHECK_STR_CONTAINS(err, "quot_bits");
+}
+
 TM3_TEST(isect_ref_matches_oracle)
 {
     struct isect_widths w = isect_widths_default();
@@ -787,6 +853,14 @@ TM3_TEST(isect_group_run_cycles)
         CHECK(isect_group_run(&w, sram, len, 0, n, rays, got, &st, &cycles) == 0);
         CHECK_EQ_U64(cycles, ISECT_GROUP_CYCLES(n));
         CHECK_EQ_U64(cycles, 3ull * n + 40);
+        /* a 16-bit divider: 15 cycles less; the same rays find a hit */
+        struct isect_widths w16 = isect_widths_divider(16);
+        struct isect_nearest got16[3];
+        uint64_t cycles16;
+        CHECK(isect_group_run(&w16, sram, len, 0, n, rays, got16, NULL, &cycles16) == 0);
+        CHECK_EQ_U64(cycles16, 3ull * n + 25);
+        CHECK_EQ_U64(cycles16, isect_group_cycles(&w16, n));
+        for (int k = 0; k < 3; k++) CHECK_EQ_U64(got16[k].valid, got[k].valid);
         CHECK_EQ_U64(st.tests, 3ull * n);
         for (int k = 0; k < 3; k++) {
             isect_nearest_reset(&want[k]);

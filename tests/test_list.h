@@ -15,11 +15,13 @@ TEST_ENTRY(board_socket_files, 30)
 TEST_ENTRY(board_conformance, 120)
 TEST_ENTRY(render_brute_force_bit_exact, 120)
 TEST_ENTRY(render_brute_force_cycle_model, 60)
+TEST_ENTRY(render_number_formats, 120)
 TEST_ENTRY(render_tiles, 120)
 
 /* datapath arithmetic and scene compiler (tests/test_isect.c) */
 /* ISECT-TESTS */
 TEST_ENTRY(isect_pipe_matches_ref, 300)
+TEST_ENTRY(isect_narrow_divider, 120)
 TEST_ENTRY(isect_ref_matches_oracle, 300)
 TEST_ENTRY(isect_fixed_vs_double, 300)
 TEST_ENTRY(isect_shared_edge, 30)
@@ -113,6 +115,7 @@ TEST_ENTRY(hier_unit_sphere_scene, 120)
 TEST_ENTRY(hier_unit_tm3_model_scene, 120)
 TEST_ENTRY(hier_unit_rainstorm_scene, 120)
 TEST_ENTRY(hier_two_controllers, 120)
+TEST_ENTRY(hier_unit_narrow_divider, 300)
 
 /* the shader chip and `tm3 render` end to end (tests/test_render.c, tests/test_render_cmd.c) */
 /* RENDER-CMD-TESTS */
@@ -120,6 +123,7 @@ TEST_ENTRY(render_shader_bit_exact, 60)
 TEST_ENTRY(render_shader_tiles, 60)
 TEST_ENTRY(render_shader_cycle_model, 60)
 TEST_ENTRY(render_shader_faults, 60)
+TEST_ENTRY(render_format_refusals, 60)
 TEST_ENTRY(render_cmd_scenes_paper, 90)
 TEST_ENTRY(render_cmd_scenes_exact, 90)
 TEST_ENTRY(render_cmd_brute_force, 90)
@@ -129,6 +133,7 @@ TEST_ENTRY(render_cmd_errors, 90)
 TEST_ENTRY(render_cmd_help_and_progress, 90)
 TEST_ENTRY(render_cmd_trace_changes_nothing, 120)
 TEST_ENTRY(render_cmd_profile_enhanced, 120)
+TEST_ENTRY(render_cmd_number_formats, 120)
 
 /* POV-Ray export and comparison (tests/test_pov.c) */
 /* POV-TESTS */

@@ -72,7 +72,7 @@ TM3_TEST(render_brute_force_bit_exact)
     for (uint32_t y = 0; y < cam.height; y++)
         for (uint32_t x = 0; x < cam.width; x++) {
             struct tm3_hit ref;
-            render_reference_pixel(&img, &cam, x, y, &ref);
+            render_reference_pixel(&img, &cam, NULL, x, y, &ref);
             size_t i = (size_t)y * cam.width + x;
             const struct tm3_hit *a = &cyc.hits[i], *b = &fast.hits[i];
             if (memcmp(a, &ref, sizeof ref) || memcmp(b, &ref, sizeof ref))
@@ -121,6 +121,120 @@ TM3_TEST(render_brute_force_cycle_model)
     scene_image_free(&img);
 }
 
+static void render_opts_or_fail(tm3drv *d, const struct scene_image *img, const struct tm3_camera *cam,
+                                const struct render_opts *o, struct render_result *r)
+{
+    char err[512];
+    if (render_run(d, img, cam, o, r, err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+}
+
+/* Number formats (docs/datapath.md §8).  Ray directions of dir_bits significant
+ * bits: every ray the jig makes has the low bits clear, the image still equals
+ * the host reference for the same camera, and it is another image.  A narrower
+ * divider: bit-exact with the reference of the same widths in both fidelities,
+ * and the timing model's 31 - n cycles fewer per ray group. */
+TM3_TEST(render_number_formats)
+{
+    struct scene_image img;
+    struct tm3_camera cam;
+    setup(&img, &cam, 60, 40, 30);
+    tm3drv *d = embedded();
+    size_t n = (size_t)cam.width * cam.height;
+    struct render_result full, coarse;
+    render_or_fail(d, &img, &cam, TM3_FIDELITY_FAST, 2, &full);
+    struct tm3_camera cam8 = cam;
+    cam8.dir_bits = 8;
+    render_or_fail(d, &img, &cam8, TM3_FIDELITY_FAST, 2, &coarse);
+    size_t differ = 0;
+    for (uint32_t y = 0; y < cam.height; y++)
+        for (uint32_t x = 0; x < cam.width; x++) {
+            struct tm3_ray r16, r8;
+            CHECK(tm3_camera_ray(&cam, x, y, &r16) == 0);
+            CHECK(tm3_camera_ray(&cam8, x, y, &r8) == 0);
+            for (int k = 0; k < 3; k++) {
+                CHECK((r8.d[k] < 0 ? -r8.d[k] : r8.d[k]) % 256 == 0);
+                CHECK(abs(r8.d[k] - r16.d[k]) < 256); /* truncated towards zero */
+            }
+            struct tm3_hit ref;
+            render_reference_pixel(&img, &cam8, NULL, x, y, &ref);
+            size_t i = (size_t)y * cam.width + x;
+            if (memcmp(&coarse.hits[i], &ref, sizeof ref))
+                TM3_FAIL("dir_bits 8, pixel (%u,%u): board tri=%u t=%u, reference tri=%u t=%u", x, y,
+                         coarse.hits[i].tri_id, coarse.hits[i].t, ref.tri_id, ref.t);
+            differ += memcmp(&coarse.hits[i], &full.hits[i], sizeof ref) != 0;
+        }
+    printf("8-bit ray directions: %zu of %zu pixels differ from the 16-bit render\n", differ, n);
+    CHECK(differ > 0);
+    CHECK_EQ_U64(coarse.jig_cycles, full.jig_cycles); /* brute force: the same work per ray */
+    render_result_free(&coarse);
+
+    struct isect_widths w20 = isect_widths_divider(20);
+    struct render_opts o = render_opts_default();
+    o.isect_div_bits = 20;
+    struct render_result cyc, fast;
+    o.fidelity = TM3_FIDELITY_CYCLE;
+    render_opts_or_fail(d, &img, &cam, &o, &cyc);
+    o.fidelity = TM3_FIDELITY_FAST;
+    render_opts_or_fail(d, &img, &cam, &o, &fast);
+    CHECK_EQ_U64(cyc.jig_cycles, fast.jig_cycles);
+    CHECK(fast.jig_cycles < full.jig_cycles);
+    for (uint32_t y = 0; y < cam.height; y++)
+        for (uint32_t x = 0; x < cam.width; x++) {
+            struct tm3_hit ref;
+            render_reference_pixel(&img, &cam, &w20, x, y, &ref);
+            size_t i = (size_t)y * cam.width + x;
+            CHECK(memcmp(&cyc.hits[i], &ref, sizeof ref) == 0);
+            CHECK(memcmp(&fast.hits[i], &ref, sizeof ref) == 0);
+            CHECK_EQ_U64(ref.t & 0x7ffu, 0); /* 11 quotient bits fewer */
+        }
+    render_result_free(&cyc);
+    render_result_free(&fast);
+    render_result_free(&full);
+
+    /* the timing model with one credit (render_brute_force_cycle_model) */
+    struct scene_image small;
+    struct tm3_camera scam;
+    const uint32_t ntris = 25;
+    scene_image_free(&img);
+    mesh_free(&last_mesh);
+    setup(&small, &scam, ntris, 9, 2);
+    struct isect_widths w16 = isect_widths_divider(16);
+    o = render_opts_default();
+    o.credits = 1;
+    o.isect_div_bits = 16;
+    struct render_result r1;
+    render_opts_or_fail(d, &small, &scam, &o, &r1);
+    uint64_t group = (11 - 1 + 4) + isect_group_cycles(&w16, ntris) + (7 - 1 + 4);
+    CHECK_EQ_U64(r1.jig_cycles, 6 * group + 1);
+    render_result_free(&r1);
+
+    /* out-of-range formats are refused before anything is loaded; the jig and the
+     * unit check them again (protocol: every role validates its parameters) */
+    char err[512];
+    struct render_result bad;
+    struct tm3_camera cbad = scam;
+    cbad.dir_bits = 17;
+    CHECK(render_run(d, &small, &cbad, &o, &bad, err, sizeof err) != 0);
+    CHECK_STR_CONTAINS(err, "direction bits 17");
+    o.isect_div_bits = 32;
+    CHECK(render_run(d, &small, &scam, &o, &bad, err, sizeof err) != 0);
+    CHECK_STR_CONTAINS(err, "divider of 32");
+    uint64_t w[TM3_CAMERA_WORDS];
+    struct tm3_camera back;
+    tm3_camera_pack(&scam, w);
+    CHECK_EQ_U64(w[13], 0); /* 16 bits: the word a 13-word record left 0 */
+    CHECK(tm3_camera_unpack(w, &back) == 0);
+    CHECK_EQ_U64(back.dir_bits, TM3_DIR_BITS);
+    w[13] = TM3_CAMERA_DIR_BITS_MIN - 1;
+    CHECK(tm3_camera_unpack(w, &back) != 0);
+    w[13] = TM3_CAMERA_DIR_BITS_MIN;
+    CHECK(tm3_camera_unpack(w, &back) == 0);
+    CHECK_EQ_U64(back.dir_bits, TM3_CAMERA_DIR_BITS_MIN);
+    tm3drv_close(d);
+    scene_image_free(&small);
+    mesh_free(&last_mesh);
+}
+
 /* An image taller than one tile is traced in several runs and still matches. */
 TM3_TEST(render_tiles)
 {
@@ -134,7 +248,7 @@ TM3_TEST(render_tiles)
     for (uint32_t y = 0; y < cam.height; y += 13)
         for (uint32_t x = 0; x < cam.width; x += 17) {
             struct tm3_hit ref;
-            render_reference_pixel(&img, &cam, x, y, &ref);
+            render_reference_pixel(&img, &cam, NULL, x, y, &ref);
             CHECK(memcmp(&r.hits[(size_t)y * cam.width + x], &ref, sizeof ref) == 0);
         }
     free(r.hits);
@@ -409,6 +523,47 @@ TM3_TEST(render_shader_faults)
     }
     tm3drv_close(d);
     render_shade_table_free(&good);
+    scene_image_free(&img);
+    mesh_free(&last_mesh);
+}
+
+/* The chips check the number formats themselves, whatever a host sends: the isect
+ * unit refuses a divider outside 16..31 at PROGRAM, the jig a camera record whose
+ * direction-bits word is out of range when the run starts. */
+TM3_TEST(render_format_refusals)
+{
+    struct scene_image img;
+    struct tm3_camera cam;
+    setup(&img, &cam, 20, 12, 6);
+    char logpath[300], log[8192], err[512];
+    snprintf(logpath, sizeof logpath, "%s/board.log", tm3test_tmpdir());
+    tm3drv *d = embedded_logging(logpath);
+    static const uint32_t div[] = {0, 16, 31, 15, 32, 1000};
+    for (size_t k = 0; k < sizeof div / sizeof div[0]; k++) {
+        uint32_t p[TM3_NUM_PARAMS] = {0};
+        p[TM3_ISECT_FIDELITY] = TM3_FIDELITY_CYCLE;
+        p[TM3_ISECT_DIV_BITS] = div[k];
+        int ok = div[k] == 0 || (div[k] >= 16 && div[k] <= 31);
+        int rc = tm3drv_program(d, RENDER_CHIP_ISECT, TM3_ROLE_ISECT, p);
+        if ((rc == 0) != ok) TM3_FAIL("DIV_BITS %u: program returned %d", div[k], rc);
+        if (!ok) {
+            read_log(logpath, log, sizeof log);
+            CHECK_STR_CONTAINS(log, "DIV_BITS must be 16..31 (0: 31)");
+        }
+    }
+    /* a good render leaves the jig programmed; a bad word 13 then stops the next run */
+    struct render_opts o = render_opts_default();
+    struct render_result r;
+    if (render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0) TM3_FAIL("render: %s", err);
+    render_result_free(&r);
+    uint8_t word[8];
+    tm3_put_le64(word, 17);
+    CHECK(tm3drv_dma_write(d, RENDER_CHIP_JIG, RENDER_JIG_CAMERA_ADDR + 13 * 8, word, sizeof word) == 0);
+    uint64_t cycles;
+    CHECK(tm3drv_run(d, 10000, &cycles) != 0);
+    read_log(logpath, log, sizeof log);
+    CHECK_STR_CONTAINS(log, "the camera record is not valid");
+    tm3drv_close(d);
     scene_image_free(&img);
     mesh_free(&last_mesh);
 }

@@ -181,6 +181,12 @@ static void check_stats(const char *js, const char *scene, uint32_t tris, uint32
     double hits = json_number(js, "hit_pixels");
     CHECK(hits > px / 20 && hits < px); /* the scene is in view and does not fill it */
     if (!(mm <= max_mismatch)) TM3_FAIL("%s: mismatch_vs_reference %.4f above the bound %.2f", scene, mm, max_mismatch);
+    /* the default formats, and a depth error small against the quantisation of the world */
+    CHECK_EQ_U64(json_number(js, "dir_bits"), 16);
+    CHECK_EQ_U64(json_number(js, "div_bits"), 31);
+    double de = json_number(js, "depth_error_mean"), dm = json_number(js, "depth_error_max");
+    if (!(de >= 0 && de < 1e-3 && dm >= de && dm < 0.05))
+        TM3_FAIL("%s: depth error mean %.3g, max %.3g", scene, de, dm);
     /* four distinct live-at-the-time chip processes */
     const char *p = json_at(js, "fpga_pids");
     CHECK(p && *p == '[');
@@ -412,6 +418,11 @@ TM3_TEST(render_cmd_errors)
         {2, {"render", "sphere", "--traversal", "fast", NULL}, "expected paper or exact"},
         {2, {"render", "sphere", "--controllers", "7", NULL}, "expected 1 to 6"},
         {2, {"render", "sphere", "--fidelity", "slow", NULL}, "expected cycle or fast"},
+        {2, {"render", "sphere", "--dir-bits", "3", NULL}, "--dir-bits '3': expected an integer in 4..16"},
+        {2, {"render", "sphere", "--dir-bits", "17", NULL}, "--dir-bits '17': expected an integer in 4..16"},
+        {2, {"render", "sphere", "--div-bits", "15", NULL}, "--div-bits '15': expected an integer in 16..31"},
+        {2, {"render", "sphere", "--div-bits", "32x", NULL}, "--div-bits '32x': expected an integer in 16..31"},
+        {2, {"render", "sphere", "--div-bits", NULL}, "--div-bits '': expected an integer"},
         {2, {"render", "sphere", "--hierarchy", "off", "--traversal", "exact", NULL}, "means nothing with --hierarchy off"},
         {2, {"render", "sphere", "-o", "out.bmp", NULL}, "unsupported image type"},
         {2, {"render", "sphere", "-o", "x.png", "--stats", "x.png", NULL}, "name the same file"},
@@ -555,4 +566,38 @@ TM3_TEST(render_cmd_profile_enhanced)
     const char *bad2[] = {"render", "sphere", "--profile", "fastest", NULL};
     tm3(&r, 30, bad2);
     CHECK_EQ_I64(r.code, 2);
+}
+
+/* --dir-bits and --div-bits (docs/datapath.md §8): the stats name the formats;
+ * coarser directions cost accuracy and no cycles in brute force; a narrower
+ * divider costs depth accuracy (the triangle ids stay) and saves cycles. */
+TM3_TEST(render_cmd_number_formats)
+{
+    struct tool_run r;
+    char js[8192], jd[8192], jv[8192];
+    const char *full[] = {"render", "sphere", "-W", "40", "-H", "40", "--hierarchy", "off", "--stats", "stats.json",
+                          "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 60, full);
+    const char *dir[] = {"render", "sphere", "-W", "40", "-H", "40", "--hierarchy", "off", "--stats", "stats.json",
+                         "--dir-bits", "6", NULL};
+    render_ok(&r, jd, sizeof jd, 60, dir);
+    CHECK_STR_CONTAINS(r.out, "6-bit ray directions");
+    const char *div[] = {"render", "sphere", "-W", "40", "-H", "40", "--hierarchy", "off", "--stats", "stats.json",
+                         "--div-bits", "16", "--quiet", NULL};
+    render_ok(&r, jv, sizeof jv, 60, div);
+    CHECK_EQ_U64(json_number(js, "dir_bits"), 16);
+    CHECK_EQ_U64(json_number(js, "div_bits"), 31);
+    CHECK_EQ_U64(json_number(jd, "dir_bits"), 6);
+    CHECK_EQ_U64(json_number(jv, "div_bits"), 16);
+    double m0 = json_number(js, "mismatch_vs_reference"), md = json_number(jd, "mismatch_vs_reference");
+    double e0 = json_number(js, "depth_error_mean"), ev = json_number(jv, "depth_error_mean");
+    printf("sphere 40x40 brute force: mismatch %.4f (16-bit directions) vs %.4f (6-bit); depth error %.3g (31-bit "
+           "divider) vs %.3g (16-bit); cycles %.0f / %.0f / %.0f\n", m0, md, e0, ev, json_number(js, "cycles"),
+           json_number(jd, "cycles"), json_number(jv, "cycles"));
+    CHECK(md > m0);
+    CHECK(ev > e0);
+    CHECK(e0 >= 0 && e0 < 1e-3);
+    CHECK(json_number(jv, "depth_error_max") >= ev);
+    CHECK_EQ_U64(json_number(jd, "cycles"), json_number(js, "cycles"));
+    CHECK(json_number(jv, "cycles") < json_number(js, "cycles"));
 }

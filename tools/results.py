@@ -51,8 +51,12 @@ BACKGROUND = (0x1E, 0x24, 0x30)   # RENDER_DEFAULT_BACKGROUND: a board pixel of 
 
 # ---- sizes ---------------------------------------------------------------------------
 
-FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, pov_reps=3)
-QUICK = dict(fit=[32, 48, 64], big=96, tradeoff=32, pov_reps=1, paper_res=64)
+FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, formats=128, pov_reps=3)
+QUICK = dict(fit=[32, 48, 64], big=96, tradeoff=32, formats=32, pov_reps=1, paper_res=64)
+# number-format sweeps (section 5): ray direction bits and divider quotient bits;
+# the defaults, 16 and 31, are the base run of each scene
+DIR_BITS = [4, 6, 8, 10, 12, 14]
+DIV_BITS = [16, 20, 24, 28]
 # Brute force on FPGA 0 costs about pixels x triangles cycles (3-cycle reads, 3 rays per
 # read). Speed/accuracy runs do it where that is small, and for landscape-a and the
 # rainstorm (a large scene with a tight and one with a loose hierarchy) in fast fidelity only.
@@ -475,6 +479,14 @@ def main():
         ("brute-fast", "brute force, fast", ["--hierarchy", "off", "--fidelity", "fast"]),
         ("brute-cycle", "brute force, cycle", ["--hierarchy", "off", "--fidelity", "cycle"]),
     ]
+    has_formats = has_option(tm3, "render", "--div-bits") and has_option(tm3, "render", "--dir-bits")
+    if has_formats:
+        configs += [
+            ("dir-8", "paper rule, 8-bit ray directions",
+             ["--traversal", "paper", "--fidelity", "fast", "--dir-bits", "8"]),
+            ("div-16", "paper rule, 16-bit divider",
+             ["--traversal", "paper", "--fidelity", "fast", "--div-bits", "16"]),
+        ]
     if has_profile:
         configs += [
             ("enh-paper", "enhanced, paper rule", ["--profile", "enhanced", "--traversal", "paper"]),
@@ -494,13 +506,31 @@ def main():
             o = opts if key.startswith("enh") else proto + opts
             trade[(sc, key)] = runs.render(f"5. speed vs accuracy at {ts}x{ts}", sc, ts, o)
 
+    # -- 5b. number formats: one sweep per format, the rest at the defaults -------------
+    fmts = {}
+    fs = P["formats"]
+    if has_formats:
+        base = proto + ["--traversal", "paper", "--fidelity", "fast"]
+        for sc in SCENES:
+            sect = f"5b. number formats at {fs}x{fs}"
+            fmts[(sc, "base")] = runs.render(sect, sc, fs, base)
+            for b in DIR_BITS:
+                fmts[(sc, f"dir{b}")] = runs.render(sect, sc, fs, base + ["--dir-bits", str(b)])
+            for b in DIV_BITS:
+                fmts[(sc, f"div{b}")] = runs.render(sect, sc, fs, base + ["--div-bits", str(b)])
+            for b in (16, 31):  # one controller: every leaf waits for its results
+                fmts[(sc, f"c1div{b}")] = runs.render(sect, sc, fs,
+                                                     base + ["--controllers", "1", "--div-bits", str(b)])
+    else:
+        log("results.py: this tm3 render has no --dir-bits/--div-bits: no number-format points")
+
     total = time.monotonic() - t_start
     load_end = os.getloadavg()
 
     # ---- charts and the document ----------------------------------------------------
     write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
-              load_start, load_end)
+              load_start, load_end, fmts, has_formats)
     log(f"results.py: wrote {os.path.join(args.out, 'results.md')} and "
         f"{len([v for v in charts.made.values() if v])} charts in {outdir} "
         f"({runs.n} runs, {total:.0f} s)")
@@ -542,7 +572,7 @@ def machine_info(tm3, povray):
 
 def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
-              load_start, load_end):
+              load_start, load_end, fmts, has_formats):
     out = []
     w = out.append
     info = machine_info(args.tm3, povray)
@@ -906,9 +936,13 @@ plot DAT using 2:xtic(1) title '{res}x{res}', '' using 3 title '{big}x{big}'
       "error is the fixed-point error alone.\n"
       + ("- **profile** `enhanced`: the same arithmetic and rule, less hardware time.\n"
          if has_profile else "")
-      + "- **Number formats**: `tm3 render` has no option to change them (28-bit world, "
-      "16-bit offsets and ray directions are fixed in the datapath), so there is no point "
-      "for them yet.\n")
+      + ("- **number formats**: `--dir-bits 8` (eye-ray directions with 8 significant bits "
+         "instead of 16) and `--div-bits 16` (a 16-step divider: t as Q15.1 instead of "
+         "Q15.16, u and v Q1.15) as two points here; section 5b sweeps both. The 28-bit "
+         "world and 16-bit vertex offsets stay fixed: they are the SRAM record format.\n"
+         if has_formats else
+         "- **Number formats**: this `tm3 render` has no `--dir-bits`/`--div-bits`, so there "
+         "is no point for them.\n"))
     if trade_skipped:
         w("Not run (too slow for this budget): " + "; ".join(
             f"`{sc}` {label} (≈ {est / 1e6:.0f} M cycles)" for sc, label, est in trade_skipped)
@@ -967,6 +1001,10 @@ unset multiplot
 """)
     w(charts.md("speed_accuracy", "speed against accuracy",
                 [d["cmd"] for d in trade.values() if d]))
+
+    # ---- 5b. number formats -------------------------------------------------------------
+    if has_formats:
+        write_formats(w, charts, fmts, P["formats"])
 
     # ---- 6. enhanced --------------------------------------------------------------------
     w("## 6. The enhanced system (paper §6–7, Table 2)\n")
@@ -1069,9 +1107,150 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
                 pov_silhouette={str(k): v for k, v in pov_s.items()},
                 board_vs_pov={str(k): v for k, v in cmp_bp.items()},
                 tradeoff={f"{k[0]} {k[1]}": v for k, v in trade.items()},
+                formats={f"{k[0]} {k[1]}": v for k, v in fmts.items()},
                 failures=runs.failures)
     with open(os.path.join(charts.outdir, "runs.json"), "w") as f:
         json.dump(dump, f, indent=1, sort_keys=True)
+
+
+# ---- 5b. number formats ------------------------------------------------------------------
+
+def write_formats(w, charts, fmts, fs):
+    """Tables, chart and findings of the number-format sweeps."""
+    rel = charts.relout
+    w(f"### 5b. Number formats\n")
+    w(f"Each format swept alone at **{fs}×{fs}**, everything else at the defaults (paper rule, "
+      "two controllers, fast fidelity, prototype board). Two formats of the datapath can be "
+      "changed per render (docs/datapath.md §8):\n\n"
+      "- `--dir-bits N`: the eye-ray generator keeps N significant bits of each direction "
+      "component (the 16-bit field's low 16 − N bits cleared). It changes which triangle a "
+      "pixel sees, so its cost is `mismatch_vs_reference`. In hardware it would shrink the "
+      "multipliers that take D (P = D × e2, v = Q · D); in cycles it costs nothing, since the "
+      "pipeline's timing does not depend on operand widths here.\n"
+      "- `--div-bits N`: the divider makes N quotient bits, one per cycle, so every result "
+      "leaves 31 − N cycles sooner; t becomes Q15.(N−15), u and v Q1.(N−1). Triangle ids "
+      "hardly move (the nearest-hit comparison only loses ties it could split before), so "
+      "its cost shows in the distances: `depth_error_mean` is the mean relative error of the "
+      "eye distance against the double reference, over the pixels where both see the same "
+      "triangle.\n")
+    head = "| scene | " + " | ".join(f"{b} bits" for b in DIR_BITS) + " | 16 bits (default) |"
+    w("**Ray directions**: pixels differing from the double reference (cycles relative to "
+      "16-bit directions in brackets; with the hierarchy, other rays visit other boxes).\n")
+    w(head)
+    w("|---|" + "---:|" * (len(DIR_BITS) + 1))
+    for sc in SCENES:
+        b0 = fmts.get((sc, "base"))
+        if not b0:
+            continue
+        cells = []
+        for b in DIR_BITS:
+            d = fmts.get((sc, f"dir{b}"))
+            cells.append(f"{fmt_pct(d['mismatch_vs_reference'])} ({d['cycles'] / b0['cycles']:.2f})"
+                         if d else "—")
+        w(f"| `{sc}` | " + " | ".join(cells) + f" | {fmt_pct(b0['mismatch_vs_reference'])} |")
+    w("")
+    w("**Divider**: mean relative depth error, pixels differing from the reference, and "
+      "hardware time relative to the 31-bit divider — with two controllers (the default) and, "
+      "for 16 bits, with one.\n")
+    w("| scene | divider | depth error (mean) | depth error (max) | mismatch | cycles | rel. time, 2 ctrl | rel. time, 1 ctrl |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for sc in SCENES:
+        b0 = fmts.get((sc, "base"))
+        c31 = fmts.get((sc, "c1div31"))
+        if not b0:
+            continue
+        for b in DIV_BITS + [31]:
+            d = b0 if b == 31 else fmts.get((sc, f"div{b}"))
+            if not d:
+                continue
+            c1 = fmts.get((sc, f"c1div{b}")) if b in (16, 31) else None
+            one = f"{c1['cycles'] / c31['cycles']:.3f}" if c1 and c31 else ""
+            w(f"| `{sc}` | {b} | {d['depth_error_mean']:.2e} | {d['depth_error_max']:.2e} | "
+              f"{fmt_pct(d['mismatch_vs_reference'])} | {d['cycles']:,} | "
+              f"{d['cycles'] / b0['cycles']:.3f} | {one} |")
+    w("")
+    w(formats_text(fmts))
+    abbrev = {"landscape-a": "LA", "landscape-b": "LB", "rainstorm": "RS", "sphere": "SP",
+              "tm3-model": "TM"}
+    dat = "# per scene two blocks: dir bits mismatch_pct cycles_rel; div bits depth_err_mean cycles_rel cycles_rel_1ctrl\n"
+    names = []
+    for sc in SCENES:
+        b0 = fmts.get((sc, "base"))
+        if not b0:
+            continue
+        rows = [(b, fmts.get((sc, f"dir{b}"))) for b in DIR_BITS] + [(16, b0)]
+        dat += f"# {sc} directions\n" + "".join(
+            f"{b} {100 * d['mismatch_vs_reference']:.4f} {d['cycles'] / b0['cycles']:.5f}\n"
+            for b, d in rows if d) + "\n\n"
+        c31 = fmts.get((sc, "c1div31"))
+        rows = [(b, fmts.get((sc, f"div{b}"))) for b in DIV_BITS] + [(31, b0)]
+        out = []
+        for b, d in rows:
+            if not d:
+                continue
+            c1 = fmts.get((sc, f"c1div{b}")) if b in (16, 31) else None
+            r1 = f"{c1['cycles'] / c31['cycles']:.5f}" if c1 and c31 else "NaN"
+            out.append(f"{b} {d['depth_error_mean']:.6e} {d['cycles'] / b0['cycles']:.5f} {r1}\n")
+        dat += f"# {sc} divider\n" + "".join(out) + "\n\n"
+        names.append(sc)
+    p1 = ", ".join(f"DAT index {2 * i} using 1:2 with linespoints lw 2 pt {i + 4} title '{sc}'"
+                   for i, sc in enumerate(names))
+    p2 = ", ".join(f"DAT index {2 * i + 1} using 1:2 with linespoints lw 2 pt {i + 4} title '{sc}'"
+                   for i, sc in enumerate(names))
+    p3 = ", ".join(f"DAT index {2 * i + 1} using 1:3 with linespoints lw 2 pt {i + 4} lc {i + 1} title '{abbrev[sc]}, 2 controllers'"
+                   for i, sc in enumerate(names))
+    p3 += ", " + ", ".join(f"DAT index {2 * i + 1} using 1:4 with points ps 2 pt {i + 4} lc {i + 1} title '{abbrev[sc]}, 1 controller'"
+                           for i, sc in enumerate(names))
+    charts.chart("number_formats", dat, f"""set terminal pngcairo size 1350,480 font 'DejaVu Sans,10' noenhanced
+set output '{rel}/number_formats.png'
+set multiplot layout 1,3 title 'Number formats, {fs}x{fs}, paper rule (one format changed at a time)'
+set grid
+set key top right font ',8'
+set xlabel 'ray direction bits (--dir-bits)'
+set ylabel 'pixels differing from the double reference (%)'
+set xrange [3:17]
+plot {p1}
+set xlabel 'divider quotient bits (--div-bits)'
+set ylabel 'mean relative depth error (log)'
+set logscale y
+set xrange [15:32]
+plot {p2}
+unset logscale y
+set ylabel 'hardware time relative to the 31-bit divider'
+set key bottom right font ',8'
+plot {p3}
+unset multiplot
+""")
+    w(charts.md("number_formats", "number formats: accuracy and hardware time",
+                [d["cmd"] for d in fmts.values() if d]))
+
+
+def formats_text(fmts):
+    parts = []
+    for sc in SCENES:
+        b0 = fmts.get((sc, "base"))
+        if not b0:
+            continue
+        ok = []  # the narrowest formats, coming down from 16, that keep the error near the default's
+        for b in sorted(DIR_BITS, reverse=True):
+            d = fmts.get((sc, f"dir{b}"))
+            if not d or d["mismatch_vs_reference"] > 2 * b0["mismatch_vs_reference"] + 0.001:
+                break
+            ok.append(b)
+        d16, c1a, c1b = fmts.get((sc, "div16")), fmts.get((sc, "c1div16")), fmts.get((sc, "c1div31"))
+        x = f"`{sc}`: "
+        x += (f"{min(ok)}-bit directions keep the error within twice the default's (+0.1 point)"
+              if ok else "every narrower direction format at least doubles the error")
+        if d16:
+            x += (f"; a 16-bit divider saves {100 * (1 - d16['cycles'] / b0['cycles']):.1f} % of the "
+                  f"hardware time with two controllers")
+            if c1a and c1b:
+                x += f" and {100 * (1 - c1a['cycles'] / c1b['cycles']):.1f} % with one"
+            x += (f", for {d16['depth_error_mean'] / b0['depth_error_mean']:.1f}× the depth error "
+                  f"({d16['depth_error_mean']:.1e}) and "
+                  f"{d16['mismatched_pixels'] - b0['mismatched_pixels']:+d} differing pixels")
+        parts.append(x)
+    return ("; ".join(parts) + ". ") if parts else ""
 
 
 # ---- observations (worded from the numbers) ----------------------------------------------
