@@ -179,6 +179,8 @@ class Runs:
         self.commands = []          # (section, command string)
         self.failures = []
         self.n = 0
+        self.reused = 0             # runs taken from the cache (--reuse)
+        self.tool_seconds = 0.0     # elapsed time of every run, reused ones as recorded then
         self.t0 = time.monotonic()
         st = os.stat(tm3)
         self.tm3_id = f"{st.st_size}:{st.st_mtime_ns}"
@@ -207,6 +209,8 @@ class Runs:
         key = self.tm3_id + " " + cmd
         if self.reuse and key in self.cache and all(os.path.exists(f) for f in files):
             log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] (reused) {cmd}")
+            self.reused += 1
+            self.tool_seconds += self.cache[key].get("elapsed", 0)
             return self.cache[key]
         log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] {cmd}")
         t = time.monotonic()
@@ -237,6 +241,7 @@ class Runs:
             return None
         res["cmd"] = cmd
         res["elapsed"] = elapsed
+        self.tool_seconds += elapsed
         res["cpu_all"] = cpu
         self.cache[key] = res
         self._save_cache()
@@ -588,9 +593,14 @@ def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t,
           "these numbers are not the results.\n")
     w(f"Machine: {info['cores']} × {info['cpu']}, Linux {info['kernel']}; {info['pov']}; "
       f"{info['gnuplot']}; tree `{info['git']}`. "
-      f"This run took **{total / 60:.1f} min** ({runs.n} tool runs); load average "
-      f"{load_start[0]:.1f} / {load_start[1]:.1f} / {load_start[2]:.1f} at the start and "
-      f"{load_end[0]:.1f} / {load_end[1]:.1f} / {load_end[2]:.1f} at the end. **The machine is "
+      + (f"This run took **{total / 60:.1f} min** ({runs.n} tool runs); load average "
+         f"{load_start[0]:.1f} / {load_start[1]:.1f} / {load_start[2]:.1f} at the start and "
+         f"{load_end[0]:.1f} / {load_end[1]:.1f} / {load_end[2]:.1f} at the end. "
+         if not runs.reused else
+         f"{runs.reused} of the {runs.n} tool runs were reused (`--reuse`) from an earlier pass "
+         "of the same binary, so their times are from then; the runs' own elapsed times add up "
+         f"to **{runs.tool_seconds / 60:.1f} min**. ")
+      + "**The machine is "
       "shared and noisy**: other sessions build and test on the same two cores, so every "
       "wall-clock figure (emulator speed, POV-Ray's own elapsed seconds) can be off by tens "
       "of per cent between runs. Emulated cycles, image errors and CPU-seconds are not "
@@ -971,14 +981,16 @@ plot DAT using 2:xtic(1) title '{res}x{res}', '' using 3 title '{big}x{big}'
             f"{abbrev[sc]} {d['wall_seconds']:.4f} {1000 * hw_s(d):.5f} "
             f"{100 * d['mismatch_vs_reference']:.4f}\n" for sc, d in rows) + "\n\n"
         series.append(label)
-    pts = [1, 2, 4, 6, 8, 10, 12, 14]
+    # one point type and colour per setting (gnuplot's default colours repeat after 8)
+    pts = [1, 2, 4, 6, 8, 10, 12, 14, 3, 5, 7, 9]
+    cols = ["#9400d3", "#009e73", "#56b4e9", "#e69f00", "#f0e442", "#0072b2", "#e51e10",
+            "#000000", "#cc79a7", "#8b4513", "#808080", "#2e8b57"]
     plots_w, plots_h = [], []
     for i, label in enumerate(series):
-        plots_w.append(f"DAT index {i} using 2:4 with points pt {pts[i % len(pts)]} ps 1.6 lw 2 "
-                       f"lc {i + 1} title '{label}'")
+        style = f"pt {pts[i % len(pts)]} ps 1.6 lw 2 lc rgb '{cols[i % len(cols)]}'"
+        plots_w.append(f"DAT index {i} using 2:4 with points {style} title '{label}'")
         if "cycle" not in label:   # cycle fidelity: the same cycles as fast, the same point
-            plots_h.append(f"DAT index {i} using 3:4 with points pt {pts[i % len(pts)]} ps 1.6 "
-                           f"lw 2 lc {i + 1} notitle")
+            plots_h.append(f"DAT index {i} using 3:4 with points {style} notitle")
     labels_w = [f"DAT index {i} using 2:4:1 with labels offset 1.2,0.6 notitle"
                 for i in range(len(series))]
     labels_h = [f"DAT index {i} using 3:4:1 with labels offset 1.2,0.6 notitle"
@@ -1225,6 +1237,12 @@ unset multiplot
                 [d["cmd"] for d in fmts.values() if d]))
 
 
+def saved(new, old):
+    """'5.9 %', or 'none' when the change is below 0.05 % either way."""
+    x = 100 * (1 - new / old)
+    return "none" if abs(x) < 0.05 else f"{x:.1f} %"
+
+
 def formats_text(fmts):
     parts = []
     for sc in SCENES:
@@ -1242,10 +1260,10 @@ def formats_text(fmts):
         x += (f"{min(ok)}-bit directions keep the error within twice the default's (+0.1 point)"
               if ok else "every narrower direction format at least doubles the error")
         if d16:
-            x += (f"; a 16-bit divider saves {100 * (1 - d16['cycles'] / b0['cycles']):.1f} % of the "
+            x += (f"; a 16-bit divider saves {saved(d16['cycles'], b0['cycles'])} of the "
                   f"hardware time with two controllers")
             if c1a and c1b:
-                x += f" and {100 * (1 - c1a['cycles'] / c1b['cycles']):.1f} % with one"
+                x += f" and {saved(c1a['cycles'], c1b['cycles'])} with one"
             x += (f", for {d16['depth_error_mean'] / b0['depth_error_mean']:.1f}× the depth error "
                   f"({d16['depth_error_mean']:.1e}) and "
                   f"{d16['mismatched_pixels'] - b0['mismatched_pixels']:+d} differing pixels")
