@@ -41,6 +41,10 @@ TEST_SRC := $(filter-out tests/conformance.c tests/soak.c $(BENCH_SRC),$(wildcar
 EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
 DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o) $(DRV_LIB_CXX:%.cpp=$(BUILD)/%.o)
 TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
+# Every external function has a prototype in a header; for the tests that means a
+# TM3_TEST missing from tests/test_list.h (which the runner would never run) fails
+# the build.
+$(EMU_LIB_OBJ) $(filter %.o,$(DRV_LIB_SRC:%.c=$(BUILD)/%.o)) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 
 all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
 

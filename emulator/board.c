@@ -142,6 +142,7 @@ static int chip_spawn(struct board *b, unsigned i)
     c->state = TM3_CHIP_BLANK;
     c->loaded_role = TM3_ROLE_BLANK;
     c->error = 0;
+    c->error_text[0] = 0;
     c->exit_status = 0;
     c->in_run = 0;
     board_log(b, "chip %u started as process %d", i, (int)pid);
@@ -149,6 +150,16 @@ static int chip_spawn(struct board *b, unsigned i)
 }
 
 static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg *m);
+
+/* Keep what a chip said with its error, as printable ASCII: the text comes from
+ * another process and goes to the host (CHIP_ERROR), so it is cleaned here. */
+static void chip_error_text(struct board_chip *c, const char *text, size_t cap)
+{
+    size_t n = 0;
+    for (; n < cap && n + 1 < sizeof c->error_text && text[n]; n++)
+        c->error_text[n] = text[n] >= 0x20 && text[n] < 0x7f ? text[n] : '?';
+    memset(c->error_text + n, 0, sizeof c->error_text - n);
+}
 
 /* The chip's process is gone (its socket closed): reap it and say so. */
 static void chip_died(struct board *b, unsigned i)
@@ -174,6 +185,7 @@ static void chip_died(struct board *b, unsigned i)
     c->pid = 0;
     c->state = TM3_CHIP_DEAD;
     c->error = TM3_E_CHIP_DEAD;
+    c->error_text[0] = 0; /* CHIP_INFO's exit_status tells how it ended */
     err_record(b, TM3_ERR_CHIP, TM3_E_CHIP_DEAD | (i + 1) << 16);
     if (c->in_run) {
         fabric_abort(b->fabric);
@@ -247,6 +259,7 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
         if (m->status != TM3_OK) {
             c->state = TM3_CHIP_ERROR;
             c->error = m->status;
+            chip_error_text(c, m->text, sizeof m->text);
             b->run_aborted = 1;
             fprintf(stderr, "tm3emu: chip %u stopped with an error: %s%s%s\n", i, tm3_status_name(m->status),
                     m->text[0] ? ": " : "", m->text);
@@ -541,6 +554,7 @@ static uint32_t chip_ctrl(struct board *b, unsigned i, uint32_t v)
         c->state = TM3_CHIP_BLANK;
         c->loaded_role = TM3_ROLE_BLANK;
         c->error = 0;
+        c->error_text[0] = 0;
         return TM3_OK;
     }
     if (c->state == TM3_CHIP_DEAD) return TM3_E_CHIP_DEAD;
@@ -551,13 +565,15 @@ static uint32_t chip_ctrl(struct board *b, unsigned i, uint32_t v)
     uint32_t rc = chip_request(b, i, &m, &r);
     if (rc == TM3_E_ROLE) {
         c->error = TM3_E_ROLE;
-        if (r.text[0]) fprintf(stderr, "tm3emu: %s\n", r.text);
+        chip_error_text(c, r.text, sizeof r.text);
+        if (r.text[0]) fprintf(stderr, "tm3emu: %s\n", c->error_text);
         return rc;
     }
     if (rc != TM3_OK) return rc;
     c->state = TM3_CHIP_READY;
     c->loaded_role = c->role_reg;
     c->error = 0;
+    c->error_text[0] = 0;
     return TM3_OK;
 }
 
@@ -671,7 +687,8 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
     switch (q->command) {
     case TM3_CMD_VERSION: {
         struct tm3_version v = q->u.version,
-                           mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES, TM3_FEAT_TRACE, 0};
+                           mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES,
+                                  TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR, 0};
         if (v.reserved) return TM3_E_INVAL;
         memcpy(out, &mine, sizeof mine);
         *outlen = sizeof mine;
@@ -720,6 +737,19 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
                                    TM3_SRAM_BYTES, c->exit_status, 0};
         memcpy(out, &ci, sizeof ci);
         *outlen = sizeof ci;
+        return TM3_OK;
+    }
+    case TM3_CMD_CHIP_ERROR: {
+        struct tm3_chip_info_req r = q->u.chip_info;
+        if (r.chip >= TM3_NUM_CHIPS) return TM3_E_CHIP;
+        if (r.reserved) return TM3_E_INVAL;
+        const struct board_chip *c = &b->chip[r.chip];
+        struct tm3_chip_error ce = {.chip = r.chip, .error = c->error};
+        memcpy(ce.text, c->error_text, sizeof ce.text);
+        ce.length = (uint32_t)strnlen(ce.text, sizeof ce.text - 1);
+        memset(ce.text + ce.length, 0, sizeof ce.text - ce.length);
+        memcpy(out, &ce, sizeof ce);
+        *outlen = sizeof ce;
         return TM3_OK;
     }
     case TM3_CMD_TRACE:

@@ -22,6 +22,7 @@ struct board_chip {
     uint32_t role_reg;       /* CHIP_ROLE */
     uint32_t loaded_role;    /* CHIP_LOADED_ROLE */
     uint32_t error;          /* CHIP_ERROR */
+    char error_text[TM3_CHIP_ERROR_TEXT_BYTES]; /* what the chip said with it (CHIP_ERROR command) */
     uint32_t params[TM3_NUM_PARAMS];
     int32_t exit_status;     /* how a dead chip ended */
     struct sram sram;

@@ -28,6 +28,7 @@ uint32_t hostlink_decode(const struct tm3_msg_hdr *hdr, const uint8_t *payload, 
         [TM3_CMD_REG_WRITE] = sizeof(struct tm3_reg_write), [TM3_CMD_WINDOW_MAP] = sizeof(struct tm3_window_map),
         [TM3_CMD_WINDOW_UNMAP] = sizeof(struct tm3_window_unmap),
         [TM3_CMD_CHIP_INFO] = sizeof(struct tm3_chip_info_req), [TM3_CMD_TRACE] = sizeof(struct tm3_trace_req),
+        [TM3_CMD_CHIP_ERROR] = sizeof(struct tm3_chip_info_req),
     };
     memset(req, 0, sizeof *req);
     if ((hdr->flags & TM3_MSGF_TYPE_MASK) != TM3_MSGF_REQUEST || (hdr->flags & ~TM3_MSGF_TYPE_MASK) ||

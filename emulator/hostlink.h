@@ -41,7 +41,7 @@ struct hostlink_req {
         struct tm3_reg_write reg_write;
         struct tm3_window_map window_map;
         struct tm3_window_unmap window_unmap;
-        struct tm3_chip_info_req chip_info;
+        struct tm3_chip_info_req chip_info; /* CHIP_INFO and CHIP_ERROR */
         struct tm3_trace_req trace;
     } u;
 };

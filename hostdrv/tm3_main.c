@@ -8,6 +8,7 @@
  * to blank, dead ones respawned), trace and export-pov.  Exit status: 0
  * success, 1 board error or failed check, 2 usage error.
  */
+#include "cli_scene.h"     /* cli_json_str */
 #include "render.h"        /* tm3_cmd_render: the render command */
 #include "pov_export.h"    /* tm3_cmd_export_pov: the export-pov command */
 #include "scene_compile.h" /* tm3_cmd_compile: the compile command */
@@ -236,7 +237,9 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
     if (!rc) rc = tm3drv_read64(d, TM3_REG_CYCLE, &cycle);
     uint32_t n = tm3drv_num_chips(d);
     struct tm3_chip_info ci[TM3_NUM_CHIPS];
+    char said[TM3_NUM_CHIPS][TM3_CHIP_ERROR_TEXT_BYTES]; /* each chip's last error in words */
     for (uint32_t c = 0; !rc && c < n; c++) rc = tm3drv_chip_info(d, c, &ci[c]);
+    for (uint32_t c = 0; !rc && c < n; c++) rc = tm3drv_chip_error_text(d, c, said[c], sizeof said[c]);
     if (rc) {
         die(EXIT_BOARD, "info: %s", tm3drv_errmsg(d));
         close_board(d);
@@ -249,9 +252,14 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
         printf("{\"protocol_version\":\"%u.%u\", \"board_id\":\"%s\", \"clock_hz\":%" PRIu32
                ", \"cycle\":%" PRIu64 ", \"chips\":[", ver >> 16, ver & 0xffff, idt, clock_hz, cycle);
         for (uint32_t c = 0; c < n; c++)
+        {
             printf("%s{\"index\":%" PRIu32 ",\"role\":\"%s\",\"state\":\"%s\",\"pid\":%" PRIu32
-                   ",\"sram_bytes\":%" PRIu32 "}", c ? ", " : "", c, tm3_role_name(ci[c].role),
+                   ",\"sram_bytes\":%" PRIu32 ",\"error_text\":", c ? ", " : "", c, tm3_role_name(ci[c].role),
                    tm3_chip_state_name(ci[c].state), ci[c].pid, ci[c].sram_bytes);
+            if (said[c][0]) cli_json_str(stdout, said[c]);
+            else fputs("null", stdout);
+            fputc('}', stdout);
+        }
         printf("]}\n");
     } else {
         printf("board     %s (ID 0x%08" PRIx32 ")%s%s\n", idt, id, o->board ? " at " : " (embedded)",
@@ -261,8 +269,11 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
         printf("cycle     %" PRIu64 "\n", cycle);
         printf("chip  role       state    pid      sram_bytes\n");
         for (uint32_t c = 0; c < n; c++)
+        {
             printf("%-4" PRIu32 "  %-9s  %-7s  %-7" PRIu32 "  %" PRIu32 "\n", c, tm3_role_name(ci[c].role),
                    tm3_chip_state_name(ci[c].state), ci[c].pid, ci[c].sram_bytes);
+            if (said[c][0]) printf("      said: %s\n", said[c]);
+        }
     }
     fflush(stdout);
     rc = tm3drv_check_chips(d);

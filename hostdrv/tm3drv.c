@@ -290,7 +290,7 @@ static int rx_one(tm3drv *d, int64_t deadline, struct tm3_msg_hdr *h, uint8_t *p
 static const char *cmd_name(uint16_t cmd)
 {
     static const char *const names[] = {"?", "VERSION", "REG_READ", "REG_WRITE", "WINDOW_MAP",
-                                        "WINDOW_UNMAP", "IRQ", "CHIP_INFO", "TRACE"};
+                                        "WINDOW_UNMAP", "IRQ", "CHIP_INFO", "TRACE", "CHIP_ERROR"};
     return cmd < sizeof names / sizeof names[0] ? names[cmd] : "?";
 }
 
@@ -455,6 +455,38 @@ int tm3drv_chip_info(tm3drv *d, uint32_t chip, struct tm3_chip_info *info)
     return 0;
 }
 
+int tm3drv_chip_error_text(tm3drv *d, uint32_t chip, char *text, size_t len)
+{
+    if (len) text[0] = 0;
+    if (!(d->features & TM3_FEAT_CHIP_ERROR)) return 0;
+    uint8_t req[8], resp[sizeof(struct tm3_chip_error)];
+    tm3_put_le32(req, chip);
+    tm3_put_le32(req + 4, 0);
+    uint32_t st;
+    int rc = xact(d, TM3_CMD_CHIP_ERROR, req, sizeof req, -1, resp, sizeof resp, &st);
+    if (rc) return rc;
+    if (st) return fail(d, -(int)st, "chip error %" PRIu32 ": %s", chip, tm3_status_name(st));
+    uint32_t n = tm3_get_le32(resp + 8);
+    const char *t = (const char *)resp + 16;
+    if (tm3_get_le32(resp) != chip || n >= TM3_CHIP_ERROR_TEXT_BYTES)
+        return broken(d, fail(d, TM3DRV_E_PROTO, "chip error %" PRIu32 ": malformed reply (chip %" PRIu32
+                              ", length %" PRIu32 ")", chip, tm3_get_le32(resp), n));
+    for (uint32_t i = 0; i < TM3_CHIP_ERROR_TEXT_BYTES; i++)
+        if (i < n ? (t[i] < 0x20 || t[i] > 0x7e) : t[i] != 0)
+            return broken(d, fail(d, TM3DRV_E_PROTO, "chip error %" PRIu32 ": the text is not %" PRIu32
+                                  " printable bytes and NULs", chip, n));
+    if (len) snprintf(text, len, "%.*s", (int)n, t);
+    return 0;
+}
+
+/* ": what the chip said", or "" (for the messages below). */
+static void chip_said(tm3drv *d, uint32_t chip, char *buf, size_t len)
+{
+    char text[TM3_CHIP_ERROR_TEXT_BYTES];
+    buf[0] = 0;
+    if (tm3drv_chip_error_text(d, chip, text, sizeof text) == 0 && text[0]) snprintf(buf, len, ": %s", text);
+}
+
 /* Describe a dead or failed chip from its info; returns TM3DRV_E_CHIP, or 0 if
  * the chip is neither. */
 static int chip_trouble(tm3drv *d, const struct tm3_chip_info *ci)
@@ -469,9 +501,12 @@ static int chip_trouble(tm3drv *d, const struct tm3_chip_info *ci)
         return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " died (%sexited with status %d)", c, proc,
                     (int)ci->exit_status);
     }
-    if (ci->state == TM3_CHIP_ERROR)
-        return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " (role %s) stopped with an error: %s (%" PRIu32 ")",
-                    c, tm3_role_name(ci->role), tm3_status_name(ci->error), ci->error);
+    if (ci->state == TM3_CHIP_ERROR) {
+        char said[TM3_CHIP_ERROR_TEXT_BYTES + 2];
+        chip_said(d, c, said, sizeof said);
+        return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " (role %s) stopped with an error: %s (%" PRIu32 ")%s",
+                    c, tm3_role_name(ci->role), tm3_status_name(ci->error), ci->error, said);
+    }
     return 0;
 }
 
@@ -511,9 +546,13 @@ int tm3drv_program(tm3drv *d, uint32_t chip, uint32_t role, const uint32_t param
     if (!rc) rc = tm3drv_write32(d, tm3_chip_reg(chip, TM3_CHIP_CTRL), TM3_CHIP_CTRL_PROGRAM);
     if (rc == -TM3_E_ROLE) {
         uint32_t e = 0;
-        if (tm3drv_read32(d, tm3_chip_reg(chip, TM3_CHIP_ERROR_REG), &e) == 0)
+        char said[TM3_CHIP_ERROR_TEXT_BYTES + 2];
+        if (tm3drv_read32(d, tm3_chip_reg(chip, TM3_CHIP_ERROR_REG), &e) == 0) {
+            chip_said(d, chip, said, sizeof said);
+            if (said[0]) return fail(d, -TM3_E_ROLE, "%s: role refused%s", what, said);
             return fail(d, -TM3_E_ROLE, "%s: role refused (role unknown or parameters out of range; "
                         "CHIP_ERROR %s)", what, tm3_status_name(e));
+        }
     }
     return chip_refusal(d, rc, chip, what);
 }

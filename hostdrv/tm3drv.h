@@ -97,6 +97,10 @@ int tm3drv_wait_irq(tm3drv *d, uint32_t mask, int timeout_ms, uint32_t *status);
 
 /* CHIP_INFO of one chip. */
 int tm3drv_chip_info(tm3drv *d, uint32_t chip, struct tm3_chip_info *info);
+/* What chip said with its last error (CHIP_ERROR, docs/protocol.md §2) into text
+ * (NUL-terminated, "" when it said nothing or the board lacks TM3_FEAT_CHIP_ERROR).
+ * 0, or negative with the message in tm3drv_errmsg. */
+int tm3drv_chip_error_text(tm3drv *d, uint32_t chip, char *text, size_t len);
 /* Fail (TM3DRV_E_CHIP) naming the first chip that is dead or stopped in error. */
 int tm3drv_check_chips(tm3drv *d);
 /* Load a role with its 8 parameters (CHIP_ROLE, CHIP_PARAM0..7, then PROGRAM). */

@@ -63,6 +63,8 @@ enum tm3_command {
     TM3_CMD_CHIP_INFO = 7,    /* one chip's role, state, pid, sram size (read-only) */
     TM3_CMD_TRACE = 8,        /* traffic tracing: start (sink fd in SCM_RIGHTS), stop, status;
                                  optional, boards that have it set TM3_FEAT_TRACE */
+    TM3_CMD_CHIP_ERROR = 9,   /* one chip's last error as text (read-only); optional,
+                                 boards that have it set TM3_FEAT_CHIP_ERROR */
 };
 
 /* Status codes: every malformed or refused request gets exactly one of these. */
@@ -122,6 +124,7 @@ struct tm3_version {
 };
 _Static_assert(sizeof(struct tm3_version) == 16, "version payload");
 #define TM3_FEAT_TRACE (1u << 0) /* the board serves TM3_CMD_TRACE (docs/protocol.md §9) */
+#define TM3_FEAT_CHIP_ERROR (1u << 1) /* the board serves TM3_CMD_CHIP_ERROR (docs/protocol.md §2) */
 
 /* REG_READ request; the reply payload is a struct tm3_reg_value. */
 struct tm3_reg_read {
@@ -187,6 +190,21 @@ struct tm3_chip_info {
     uint32_t reserved;
 };
 _Static_assert(sizeof(struct tm3_chip_info) == 32, "chip info reply");
+
+/* CHIP_ERROR reply (the request is a tm3_chip_info_req): what the chip said when
+ * it last refused a PROGRAM or stopped a run with an error, e.g. "jig on chip 2:
+ * the camera record is not valid".  text holds `length` (0 .. 127) printable ASCII
+ * bytes and NULs after them; length 0: nothing to say (no error since the chip's
+ * last PROGRAM, RESET or restart, or a dead chip: CHIP_INFO tells how it ended). */
+#define TM3_CHIP_ERROR_TEXT_BYTES 128u
+struct tm3_chip_error {
+    uint32_t chip;
+    uint32_t error;    /* CHIP_ERROR at the time: TM3_E_* or a role's own code */
+    uint32_t length;   /* bytes of text before the NULs */
+    uint32_t reserved; /* 0 */
+    char text[TM3_CHIP_ERROR_TEXT_BYTES];
+};
+_Static_assert(sizeof(struct tm3_chip_error) == 144, "chip error reply");
 
 /* ---- traffic tracing (TM3_CMD_TRACE, docs/protocol.md §9, docs/tracing.md) ----
  * START (with exactly one writable regular-file fd in SCM_RIGHTS: the sink) makes

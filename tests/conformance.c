@@ -400,6 +400,7 @@ static uint32_t ok_reply_len(uint16_t cmd)
     case TM3_CMD_REG_READ: return 8;
     case TM3_CMD_CHIP_INFO: return 32;
     case TM3_CMD_TRACE: return 48;
+    case TM3_CMD_CHIP_ERROR: return 144;
     default: return 0;
     }
 }
@@ -1170,7 +1171,7 @@ static int raw_call(struct conn *c, const char *what, uint32_t size, uint16_t cm
 /* Unknown commands are E_NO_CMD, and the connection keeps serving. */
 static int case_frame_unknown_command(struct conn *c)
 {
-    const uint16_t cmds[] = {0, 9, 10, 100, 0x7fff, 0xffff}; /* 8: TRACE, see trace_fields */
+    const uint16_t cmds[] = {0, 10, 11, 100, 0x7fff, 0xffff}; /* 8, 9: TRACE, CHIP_ERROR, optional */
     uint8_t pl[16] = {0};
     for (size_t i = 0; i < sizeof cmds / sizeof cmds[0]; i++) {
         char what[48];
@@ -1898,6 +1899,89 @@ static int case_chip_info(struct conn *c)
     return chip_info_matches(c, 1);
 }
 
+/* CHIP_ERROR (optional, TM3_FEAT_CHIP_ERROR): fetch chip's text into text[128] and
+ * check the reply's form: chip echoed, length < 128, printable bytes then NULs. */
+static int chip_error(struct conn *c, uint32_t chip, uint32_t rsv, uint32_t want, uint32_t *error,
+                      char text[128])
+{
+    uint8_t pl[8];
+    char what[64];
+    struct frame f;
+    snprintf(what, sizeof what, "CHIP_ERROR chip %u reserved %u", chip, rsv);
+    TRY(call(c, what, TM3_CMD_CHIP_ERROR, pl, pl_2x32(pl, chip, rsv), -1, want, &f));
+    if (want != TM3_OK) return 0;
+    uint32_t n = tm3_get_le32(f.pl + 8);
+    if (tm3_get_le32(f.pl) != chip || n > 127 || tm3_get_le32(f.pl + 12) != 0)
+        return failf("%s: reply chip %u length %u reserved %u, expected chip %u, length 0..127, reserved 0",
+                     what, tm3_get_le32(f.pl), n, tm3_get_le32(f.pl + 12), chip);
+    for (uint32_t i = 0; i < 128; i++) {
+        uint8_t ch = f.pl[16 + i];
+        if (i < n ? (ch < 0x20 || ch > 0x7e) : ch != 0)
+            return failf("%s: text byte %u is 0x%02x (length %u: printable ASCII, then NULs)", what, i, ch, n);
+    }
+    if (error) *error = tm3_get_le32(f.pl + 4);
+    memcpy(text, f.pl + 16, 128);
+    return 0;
+}
+
+/* CHIP_ERROR: bad requests refused; no text on a fresh chip; a refused PROGRAM
+ * leaves words naming the problem and CHIP_ERROR; an accepted PROGRAM and a RESET
+ * clear them.  Without TM3_FEAT_CHIP_ERROR the command must be E_NO_CMD. */
+static int chip_error_feature(struct conn *c, int *yes)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    *yes = (tm3_get_le32(f.pl + 8) & TM3_FEAT_CHIP_ERROR) != 0;
+    return 0;
+}
+
+static int case_chip_error_text(struct conn *c)
+{
+    uint8_t pl[32] = {0};
+    char text[128];
+    uint32_t err = 0, prm[8];
+    int yes;
+    TRY(chip_error_feature(c, &yes));
+    if (!yes) {
+        vlog("the board does not advertise TM3_FEAT_CHIP_ERROR: only E_NO_CMD is checked");
+        return chip_error(c, 0, 0, TM3_E_NO_CMD, NULL, text);
+    }
+    static const size_t lens[] = {0, 4, 7, 9, 16};
+    for (size_t i = 0; i < sizeof lens / sizeof lens[0]; i++) {
+        char what[64];
+        snprintf(what, sizeof what, "CHIP_ERROR with a %zu-byte payload", lens[i]);
+        TRY(raw_call(c, what, (uint32_t)(16 + lens[i]), TM3_CMD_CHIP_ERROR, 0, 0, 0, pl, lens[i], -1, TM3_E_LEN));
+    }
+    TRY(chip_error(c, 4, 0, TM3_E_CHIP, NULL, text));
+    TRY(chip_error(c, 0, 1, TM3_E_INVAL, NULL, text));
+    TRY(reset_all_chips(c));
+    for (uint32_t i = 0; i < 4; i++) {
+        TRY(chip_error(c, i, 0, TM3_OK, &err, text));
+        if (text[0] || err) return failf("CHIP_ERROR %u after RESET: error %u text \"%s\", expected none", i, err, text);
+    }
+    lt_params(prm, 1, 0, 0x1000, 16, 4, 16); /* DEST == itself */
+    TRY(chip_setup(c, 1, TM3_ROLE_LINKTEST, prm));
+    TRY(wr_st(c, creg(1, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_ROLE));
+    TRY(chip_error(c, 1, 0, TM3_OK, &err, text));
+    if (!text[0] || err != TM3_E_ROLE)
+        return failf("CHIP_ERROR after a refused PROGRAM: error %u text \"%s\", expected %u and words", err,
+                     text, TM3_E_ROLE);
+    vlog("chip 1 refused PROGRAM saying \"%s\"", text);
+    lt_params(prm, 2, 0, 0x1000, 0, 1, 0);
+    TRY(chip_setup(c, 1, TM3_ROLE_LINKTEST, prm));
+    TRY(wr(c, creg(1, C_CTRL), TM3_CHIP_CTRL_PROGRAM));
+    TRY(chip_error(c, 1, 0, TM3_OK, &err, text));
+    if (text[0] || err) return failf("CHIP_ERROR after an accepted PROGRAM: error %u text \"%s\"", err, text);
+    TRY(wr_st(c, creg(1, C_ROLE), 99, TM3_OK));
+    TRY(wr_st(c, creg(1, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_ROLE));
+    TRY(chip_reset(c, 1));
+    TRY(chip_error(c, 1, 0, TM3_OK, &err, text));
+    if (text[0] || err) return failf("CHIP_ERROR after RESET: error %u text \"%s\"", err, text);
+    for (uint32_t p = 0; p < 8; p++) TRY(wr(c, creg(1, C_PARAM + 4 * p), 0));
+    return wr(c, creg(1, C_ROLE), 0);
+}
+
 /* CHIP_CTRL accepts exactly PROGRAM or RESET. */
 static int case_chip_ctrl_inval(struct conn *c)
 {
@@ -2181,6 +2265,17 @@ static int case_run_role_error(struct conn *c)
         return failf("ERR_CODE 0x%" PRIx64 " after chip 1's role error (CHIP_ERROR %" PRIu64 "), expected "
                      "0x%" PRIx64 " (the error | (chip + 1) << 16)", code, err, (err & 0xffff) | 2u << 16);
     TRY(chip_info_matches(c, 1));
+    int yes;
+    TRY(chip_error_feature(c, &yes));
+    if (yes) { /* the role said why in words */
+        char text[128];
+        uint32_t e2;
+        TRY(chip_error(c, 1, 0, TM3_OK, &e2, text));
+        if (!text[0] || e2 != err)
+            return failf("CHIP_ERROR of chip 1 after its role error: error %u text \"%s\", expected %" PRIu64
+                         " and words", e2, text, err);
+        vlog("chip 1 stopped saying \"%s\"", text);
+    }
     TRY(chip_reset(c, 0));
     TRY(wr_st(c, R_RUN_CTRL, TM3_RUN_START, TM3_E_NO_CHIPS)); /* chip 1 in error sits out */
     TRY(chip_reset(c, 1));
@@ -2704,6 +2799,7 @@ static const struct tcase cases[] = {
     {"dma_unaligned", case_dma_unaligned, 0},
     {"dma_roundtrip", case_dma_roundtrip, 0},
     {"chip_info", case_chip_info, 0},
+    {"chip_error_text", case_chip_error_text, 0},
     {"chip_ctrl_inval", case_chip_ctrl_inval, 0},
     {"chip_program_bad_role", case_chip_program_bad_role, 0},
     {"chip_linktest_bad_params", case_chip_linktest_bad_params, 0},

@@ -47,6 +47,7 @@ TEST_ENTRY(cmd_compile_output, 30)
 /* TOOL-TESTS */
 TEST_ENTRY(tool_info_json_embedded, 10)
 TEST_ENTRY(tool_info_board_socket, 15)
+TEST_ENTRY(tool_info_chip_error_text, 60)
 TEST_ENTRY(tool_emu_sigterm, 10)
 TEST_ENTRY(tool_emu_sigint, 10)
 TEST_ENTRY(tool_chip_kill_info, 10)

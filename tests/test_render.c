@@ -474,6 +474,7 @@ TM3_TEST(render_shader_faults)
         struct render_result r;
         CHECK(render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0);
         CHECK_STR_CONTAINS(err, "chip 3 (role shader) stopped with an error");
+        CHECK_STR_CONTAINS(err, cases[k].msg); /* the chip's own words reach the host */
         read_log(logpath, log, sizeof log);
         CHECK_STR_CONTAINS(log, cases[k].msg);
         free(bad.bytes);
@@ -549,6 +550,8 @@ TM3_TEST(render_format_refusals)
         if (!ok) {
             read_log(logpath, log, sizeof log);
             CHECK_STR_CONTAINS(log, "DIV_BITS must be 16..31 (0: 31)");
+            /* and the host hears it in words (CHIP_ERROR) */
+            CHECK_STR_CONTAINS(tm3drv_errmsg(d), "role refused: isect on chip 0: DIV_BITS must be 16..31");
         }
     }
     /* a good render leaves the jig programmed; a bad word 13 then stops the next run */
@@ -563,6 +566,14 @@ TM3_TEST(render_format_refusals)
     CHECK(tm3drv_run(d, 10000, &cycles) != 0);
     read_log(logpath, log, sizeof log);
     CHECK_STR_CONTAINS(log, "the camera record is not valid");
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "(role jig) stopped with an error: bad role (17): jig on chip 2: the camera "
+                                         "record is not valid");
+    char said[TM3_CHIP_ERROR_TEXT_BYTES];
+    CHECK(tm3drv_chip_error_text(d, RENDER_CHIP_JIG, said, sizeof said) == 0);
+    CHECK(!strcmp(said, "jig on chip 2: the camera record is not valid"));
+    CHECK(tm3drv_reset_chip(d, RENDER_CHIP_JIG) == 0);
+    CHECK(tm3drv_chip_error_text(d, RENDER_CHIP_JIG, said, sizeof said) == 0);
+    CHECK(said[0] == 0); /* RESET clears it */
     tm3drv_close(d);
     scene_image_free(&img);
     mesh_free(&last_mesh);

@@ -269,7 +269,7 @@ TM3_TEST(tool_info_json_embedded)
     if (rc != 0) TM3_FAIL("tm3 info --json exited %d: %s", rc, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "{\"protocol_version\":\"1.0\", \"board_id\":\"TM3a\", \"clock_hz\":50000000, ");
     CHECK_STR_CONTAINS(c.obuf, "\"chips\":[{\"index\":0,\"role\":\"blank\",\"state\":\"blank\",\"pid\":");
-    CHECK_EQ_I64(count_str(c.obuf, "\"sram_bytes\":2097152}"), 4);
+    CHECK_EQ_I64(count_str(c.obuf, "\"sram_bytes\":2097152,\"error_text\":null}"), 4);
     CHECK_EQ_I64(count_str(c.obuf, "\"state\":\"dead\""), 0);
     pid_t pids[TM3_NUM_CHIPS];
     CHECK_EQ_I64(json_pids(c.obuf, pids), 4);
@@ -278,6 +278,44 @@ TM3_TEST(tool_info_json_embedded)
 }
 
 /* tm3 --board S info against a background tm3emu --socket S. */
+/* A driver session on the standing board, retried while it starts (5 s). */
+static tm3drv *emu_open(const struct emu *e)
+{
+    char err[256];
+    tm3drv *d = NULL;
+    for (double deadline = now_s() + 5; !d && now_s() < deadline;) {
+        d = tm3drv_open(e->sock, 5000, err, sizeof err);
+        if (!d) sleep_ms(5);
+    }
+    if (!d) TM3_FAIL("tm3drv_open: %s", err);
+    return d;
+}
+
+/* What a chip said when it refused a PROGRAM reaches tm3 info in words (the
+ * CHIP_ERROR command), in text and JSON, until the chip is programmed again. */
+TM3_TEST(tool_info_chip_error_text)
+{
+    struct emu e;
+    emu_start(&e);
+    tm3drv *d = emu_open(&e);
+    uint32_t p[TM3_NUM_PARAMS] = {1}; /* linktest DEST 1 on chip 1: itself */
+    CHECK(tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p) != 0);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "role refused: linktest on chip 1: DEST must be another chip");
+    tm3drv_close(d);
+    struct child c;
+    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    int rc = run(&c, 10, argv);
+    if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "      said: linktest on chip 1: DEST must be another chip\n");
+    CHECK_EQ_I64(count_str(c.obuf, "said:"), 1);
+    char *argj[] = {(char *)bin("tm3"), "--board", e.sock, "info", "--json", NULL};
+    rc = run(&c, 10, argj);
+    if (rc != 0) TM3_FAIL("tm3 --board info --json exited %d: %s", rc, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "\"error_text\":\"linktest on chip 1: DEST must be another chip\"}");
+    CHECK_EQ_I64(count_str(c.obuf, "\"error_text\":null"), 3);
+    emu_stop(&e, SIGTERM);
+}
+
 TM3_TEST(tool_info_board_socket)
 {
     struct emu e;
@@ -294,13 +332,7 @@ TM3_TEST(tool_info_board_socket)
     emu_chip_pids(&e, pids);
 
     /* While a host holds the board, a second one is told it is busy. */
-    char err[256];
-    tm3drv *d = NULL;
-    for (double deadline = now_s() + 5; !d && now_s() < deadline;) {
-        d = tm3drv_open(e.sock, 5000, err, sizeof err);
-        if (!d) sleep_ms(5);
-    }
-    if (!d) TM3_FAIL("tm3drv_open: %s", err);
+    tm3drv *d = emu_open(&e);
     rc = run(&c, 10, argv);
     CHECK_EQ_I64(rc, 1);
     CHECK_STR_CONTAINS(c.ebuf, "busy");

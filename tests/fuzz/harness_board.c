@@ -136,6 +136,7 @@ static uint32_t port_request(void *ctx, unsigned i, const struct ctl_msg *m, str
         struct chip_ctx *c = &fb->cctx[i];
         c->errmsg[0] = 0;
         reply->status = !ops ? TM3_E_ROLE : !state ? TM3_E_INTERNAL : (uint32_t)ops->program(c, state, m->params);
+        snprintf(reply->text, sizeof reply->text, "%s", c->errmsg); /* as chip.c answers */
         free(state);
     } else if (m->type != CTL_RESET) {
         fuzz_fail("board sent control message %u to chip %u as a request", m->type, i);
@@ -412,6 +413,7 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
     if (st == TM3_OK && hdr->command == TM3_CMD_REG_READ) want_len = sizeof(struct tm3_reg_value);
     if (st == TM3_OK && hdr->command == TM3_CMD_CHIP_INFO) want_len = sizeof(struct tm3_chip_info);
     if (st == TM3_OK && hdr->command == TM3_CMD_TRACE) want_len = sizeof(struct tm3_trace_status);
+    if (st == TM3_OK && hdr->command == TM3_CMD_CHIP_ERROR) want_len = sizeof(struct tm3_chip_error);
     if (st == TM3_E_VERSION) want_len = sizeof(struct tm3_version);
     if (outlen != want_len)
         fuzz_fail("command %u status %u: reply payload %zu bytes, expected %zu", hdr->command, st, outlen, want_len);
@@ -508,6 +510,21 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
         if (ci.chip != q->u.chip_info.chip || ci.state != c->state || ci.role != c->loaded_role ||
             ci.pid != (uint32_t)c->pid || ci.sram_bytes != TM3_SRAM_BYTES || ci.reserved)
             fuzz_fail("CHIP_INFO of chip %u disagrees with the registers", ci.chip);
+        break;
+    }
+    case TM3_CMD_CHIP_ERROR: { /* the reply's form (docs/protocol.md §2 CHIP_ERROR) */
+        if (st != TM3_OK) break;
+        struct tm3_chip_error ce;
+        memcpy(&ce, out, sizeof ce);
+        const struct board_chip *c = &b->chip[q->u.chip_info.chip];
+        if (ce.chip != q->u.chip_info.chip || ce.error != c->error || ce.reserved ||
+            ce.length >= TM3_CHIP_ERROR_TEXT_BYTES)
+            fuzz_fail("CHIP_ERROR of chip %u: error %u length %u reserved %u", ce.chip, ce.error, ce.length,
+                      ce.reserved);
+        for (uint32_t k = 0; k < TM3_CHIP_ERROR_TEXT_BYTES; k++)
+            if (k < ce.length ? (ce.text[k] < 0x20 || ce.text[k] > 0x7e) : ce.text[k] != 0)
+                fuzz_fail("CHIP_ERROR of chip %u: text byte %u is 0x%02x (length %u)", ce.chip, k,
+                          (unsigned char)ce.text[k], ce.length);
         break;
     }
     }

@@ -11,7 +11,7 @@ import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
-VERSION, REG_READ, REG_WRITE, WINDOW_MAP, WINDOW_UNMAP, IRQ, CHIP_INFO, TRACE = 1, 2, 3, 4, 5, 6, 7, 8
+VERSION, REG_READ, REG_WRITE, WINDOW_MAP, WINDOW_UNMAP, IRQ, CHIP_INFO, TRACE, CHIP_ERROR = 1, 2, 3, 4, 5, 6, 7, 8, 9
 NO_FD, FD_PAGE, FD_SRAM, FD_HUGE, FD_PIPE, FD_EMPTY, FD_TWO = 0, 1, 2, 3, 4, 5, 6
 ID_NOFD = 7  # id & 7 == 7: no descriptors
 
@@ -69,6 +69,9 @@ def hostlink_seeds():
                        wr(0x118, 1) + wr(0x118, 3) + wr(0x100, 9) + wr(0x118, 1) + wr(0x108, 0xffffff00) +
                        wr(0x118, 9),
         "chip_info": version() + b"".join(frame(CHIP_INFO, struct.pack("<II", i, 0)) for i in range(5)),
+        "chip_error": version() + wr(chip(1, 0), 1) + wr(chip(1, 0x20), 1) + wr(chip(1, 4), 1) +
+                      b"".join(frame(CHIP_ERROR, struct.pack("<II", i, 0)) for i in range(5)) +
+                      frame(CHIP_ERROR, struct.pack("<II", 1, 1)) + frame(CHIP_ERROR, b"\0" * 4),
         "run": version() + program_linktest(0) + program_linktest(1) + wr(0x030, 1) + rd(0x034) + rd(0x010, 8) +
                wr(0x030, 1) + wr(chip(0, 0x04), 1) + wr(0x030, 2) + rd(0x038, 8),
         "run_fault": version() + program_linktest(2) + frame(REG_WRITE, struct.pack("<IIQ", 0x030, 4, 1),

@@ -23,6 +23,7 @@ local kinds = {
 local commands = {
     [1] = "VERSION", [2] = "REG_READ", [3] = "REG_WRITE", [4] = "WINDOW_MAP",
     [5] = "WINDOW_UNMAP", [6] = "IRQ", [7] = "CHIP_INFO", [8] = "TRACE",
+    [9] = "CHIP_ERROR",
 }
 local types = { [0] = "request", [1] = "reply", [2] = "event" }
 local links = { [16] = "host -> board", [17] = "board -> host" }
