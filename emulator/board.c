@@ -200,21 +200,32 @@ static void chip_died(struct board *b, unsigned i)
 static uint32_t chip_request(struct board *b, unsigned i, struct ctl_msg *m, struct ctl_msg *reply)
 {
     struct board_chip *c = &b->chip[i];
+    m->seq = ++c->ctl_seq;
     if (b->port) return b->port->request(b->port->ctx, i, m, reply);
     if (send(c->ctl, m, sizeof *m, MSG_NOSIGNAL) != (ssize_t)sizeof *m) {
         chip_died(b, i);
         return TM3_E_CHIP_DEAD;
     }
-    struct pollfd p = {c->ctl, POLLIN, 0};
-    int n = poll(&p, 1, CHIP_REPLY_TIMEOUT_MS);
-    if (n <= 0) return TM3_E_INTERNAL; /* a hung chip: report, do not block the board */
-    ssize_t got = recv(c->ctl, reply, sizeof *reply, 0);
-    if (got <= 0) {
-        chip_died(b, i);
-        return TM3_E_CHIP_DEAD;
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (;;) {
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        long left = CHIP_REPLY_TIMEOUT_MS - ((t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000);
+        struct pollfd p = {c->ctl, POLLIN, 0};
+        int n = left > 0 ? poll(&p, 1, (int)left) : 0;
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) return TM3_E_INTERNAL; /* a hung chip: report, do not block the board */
+        ssize_t got = recv(c->ctl, reply, sizeof *reply, 0);
+        if (got <= 0) {
+            chip_died(b, i);
+            return TM3_E_CHIP_DEAD;
+        }
+        if (got != (ssize_t)sizeof *reply) return TM3_E_INTERNAL;
+        if (reply->seq == m->seq && reply->type == CTL_REPLY) return reply->status;
+        /* the late answer to a request that timed out (the chip was hung): not ours */
+        fprintf(stderr, "tm3emu: chip %u: dropped a late control message (type %u, seq %u; waiting for seq %u)\n",
+                i, reply->type, reply->seq, m->seq);
     }
-    if (got != (ssize_t)sizeof *reply || reply->type != CTL_REPLY) return TM3_E_INTERNAL;
-    return reply->status;
 }
 
 /* ---- runs ----------------------------------------------------------------------- */
@@ -229,6 +240,7 @@ static uint32_t run_start(struct board *b)
     b->running = 1;
     b->run_aborted = 0;
     b->run_fault = 0;
+    b->run_unsettled = 0;
     b->run_start = b->cycle;
     b->run_last = TM3_NEVER;
     b->run_status = TM3_RUN_STATUS_RUNNING;
@@ -240,7 +252,7 @@ static uint32_t run_start(struct board *b)
     }
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         if (!(participants >> i & 1)) continue;
-        struct ctl_msg m = {.type = CTL_RUN, .cycle = b->cycle};
+        struct ctl_msg m = {.type = CTL_RUN, .seq = ++b->chip[i].ctl_seq, .cycle = b->cycle};
         if (b->port) b->port->run(b->port->ctx, i, &m);
         else if (send(b->chip[i].ctl, &m, sizeof m, MSG_NOSIGNAL) != (ssize_t)sizeof m) chip_died(b, i);
     }
@@ -278,6 +290,7 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
     uint64_t cycles = b->run_last == TM3_NEVER ? 0 : b->run_last + 1 - b->run_start;
     trace_board_run_end(b->trace, b->fabric); /* before the RUN_DONE event it would precede */
     b->running = 0;
+    b->run_unsettled = 0;
     b->run_cycles = cycles;
     b->cycle = b->run_start + cycles;
     b->run_status = b->run_aborted ? TM3_RUN_STATUS_ABORTED : TM3_RUN_STATUS_DONE;
@@ -292,7 +305,11 @@ static void chip_take_message(struct board *b, unsigned i)
     struct ctl_msg m;
     ssize_t got = recv(b->chip[i].ctl, &m, sizeof m, MSG_DONTWAIT);
     if (got == 0 || (got < 0 && errno != EAGAIN && errno != EINTR)) chip_died(b, i);
-    else if (got == (ssize_t)sizeof m && m.type == CTL_RUN_DONE) run_chip_finished(b, i, &m);
+    else if (got == (ssize_t)sizeof m && m.type == CTL_RUN_DONE && m.seq == b->chip[i].ctl_seq)
+        run_chip_finished(b, i, &m);
+    else if (got == (ssize_t)sizeof m)
+        fprintf(stderr, "tm3emu: chip %u: dropped a late control message (type %u, seq %u; the run is seq %u)\n",
+                i, m.type, m.seq, b->chip[i].ctl_seq);
 }
 
 static void run_abort(struct board *b)
@@ -312,7 +329,16 @@ static void run_abort_and_settle(struct board *b)
     while (b->running) {
         clock_gettime(CLOCK_MONOTONIC, &t);
         long ms = (t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000;
-        if (ms > CHIP_REPLY_TIMEOUT_MS) return;
+        if (ms > CHIP_REPLY_TIMEOUT_MS) {
+            if (!b->run_unsettled)
+                for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+                    if (b->chip[i].in_run)
+                        fprintf(stderr, "tm3emu: chip %u (process %d) did not stop after the abort; the run stays "
+                                "open until it does, or a host RESETs it (which kills it)\n", i,
+                                (int)b->chip[i].pid);
+            b->run_unsettled = 1;
+            return;
+        }
         trace_board_drain(b->trace, b->fabric);
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
             struct board_chip *c = &b->chip[i];
@@ -537,7 +563,22 @@ static uint32_t chip_ctrl(struct board *b, unsigned i, uint32_t v)
 {
     struct board_chip *c = &b->chip[i];
     if (v != TM3_CHIP_CTRL_PROGRAM && v != TM3_CHIP_CTRL_RESET) return TM3_E_INVAL;
-    if (c->state == TM3_CHIP_RUNNING) return TM3_E_CHIP_BUSY;
+    if (c->state == TM3_CHIP_RUNNING) {
+        /* A chip an ABORT could not stop (hung): RESET kills it, which ends its part
+         * of the run as a chip fault, and starts a new process (protocol §4). */
+        if (v != TM3_CHIP_CTRL_RESET || !b->running || !b->run_unsettled || !c->in_run || b->port || c->pid <= 0)
+            return TM3_E_CHIP_BUSY;
+        fprintf(stderr, "tm3emu: chip %u (process %d) did not stop after the abort: killed for RESET\n", i,
+                (int)c->pid);
+        kill(c->pid, SIGKILL);
+        chip_died(b, i);
+        int rc = chip_spawn(b, i);
+        if (rc < 0) {
+            fprintf(stderr, "tm3emu: cannot restart chip %u: %s\n", i, strerror(-rc));
+            return TM3_E_INTERNAL;
+        }
+        return TM3_OK;
+    }
     struct ctl_msg m = {0}, r = {0};
     if (v == TM3_CHIP_CTRL_RESET) {
         if (c->state == TM3_CHIP_DEAD) {

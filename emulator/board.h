@@ -27,6 +27,7 @@ struct board_chip {
     int32_t exit_status;     /* how a dead chip ended */
     struct sram sram;
     int in_run;              /* awaiting its RUN_DONE */
+    uint32_t ctl_seq;        /* seq of the last control message sent; replies must echo it */
 };
 
 struct board_window {
@@ -83,6 +84,7 @@ struct board {
     uint64_t run_start, run_last;
     int run_aborted;
     int run_fault;           /* a role stopped with an error: CHIP_FAULT at the run's end */
+    int run_unsettled;       /* an ABORT timed out on a chip still running: RESET may kill it */
     int quit;
     const struct board_chip_port *port; /* NULL: real chip processes */
     struct trace_board *trace;          /* traffic trace of the host's session, NULL: off */

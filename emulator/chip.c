@@ -154,6 +154,7 @@ int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
         if ((size_t)n != sizeof m) continue; /* the board sends whole messages only */
         memset(&r, 0, sizeof r);
         r.type = CTL_REPLY;
+        r.seq = m.seq; /* so the board can tell this answer from a late one */
         switch (m.type) {
         case CTL_PROGRAM: {
             const struct chip_role_ops *nops = chip_role_find(m.role);

@@ -84,6 +84,7 @@ enum ctl_type {
 
 struct ctl_msg {
     uint32_t type;
+    uint32_t seq;           /* board -> chip: numbered per chip; chip -> board: the seq answered */
     uint32_t role;
     uint32_t params[TM3_NUM_PARAMS];
     uint32_t status;        /* TM3_OK or TM3_E_* */

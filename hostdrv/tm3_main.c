@@ -84,8 +84,9 @@ static const char usage_text[] =
     "                   writes the scene and camera as a POV-Ray 3.7 scene (no board);\n"
     "                   see tm3 export-pov --help\n"
     "  reset [CHIP...|all]\n"
-    "                   puts chips back to blank (a dead chip gets a new process);\n"
-    "                   without CHIP, every chip that is dead or stopped in error\n"
+    "                   puts chips back to blank (a dead chip gets a new process, so\n"
+    "                   does a hung one an abort could not stop); without CHIP,\n"
+    "                   every chip that is dead, stopped in error or hung in a run\n"
     "  help             show this help and exit\n"
     "\n"
     "exit status: 0 success, 1 board error or failed check, 2 usage error\n";
@@ -175,7 +176,8 @@ static void id_text(uint32_t id, char out[16])
 /* ---- reset ----------------------------------------------------------------------- */
 
 /* `reset [CHIP...|all]`: chips back to blank; a dead chip gets a new process.  With
- * no CHIP, every chip that is dead or in error. */
+ * no CHIP, every chip that is dead, in error, or still running: a run this host
+ * finds open was left by an earlier one and could not be aborted (a hung chip). */
 static int cmd_reset(const struct opts *o, int argc, char **argv)
 {
     int want[TM3_NUM_CHIPS] = {0}, any = 0, all = 0;
@@ -201,7 +203,7 @@ static int cmd_reset(const struct opts *o, int argc, char **argv)
     for (uint32_t c = 0; c < tm3drv_num_chips(d) && c < TM3_NUM_CHIPS && !rc; c++) {
         struct tm3_chip_info ci;
         if ((rc = tm3drv_chip_info(d, c, &ci)) != 0) break;
-        int broken = ci.state == TM3_CHIP_DEAD || ci.state == TM3_CHIP_ERROR;
+        int broken = ci.state == TM3_CHIP_DEAD || ci.state == TM3_CHIP_ERROR || ci.state == TM3_CHIP_RUNNING;
         if (!(all || want[c] || (!any && broken))) continue;
         if ((rc = tm3drv_reset_chip(d, c)) != 0) break;
         struct tm3_chip_info after;

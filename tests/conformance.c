@@ -2190,6 +2190,30 @@ static int run_is_over(struct conn *c, const char *why)
     return 0;
 }
 
+/* A running chip refuses PROGRAM and RESET (E_CHIP_BUSY) while its run is on and
+ * an ABORT has not failed to stop it; the run then ends by ABORT as usual. */
+static int case_run_chip_busy(struct conn *c)
+{
+    uint8_t buf[128];
+    uint16_t ids[4];
+    const uint16_t cmds[4] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
+    const uint32_t want[4] = {TM3_OK, TM3_E_CHIP_BUSY, TM3_E_CHIP_BUSY, TM3_OK};
+    const char *const what[4] = {"RUN_CTRL START", "CHIP0_CTRL RESET during the run",
+                                 "CHIP1_CTRL PROGRAM during the run", "RUN_CTRL ABORT"};
+    TRY(long_ring_setup(c));
+    TRY(clear_errors(c));
+    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
+    n += enc_write(c, buf + n, &ids[1], creg(0, C_CTRL), 4, TM3_CHIP_CTRL_RESET);
+    n += enc_write(c, buf + n, &ids[2], creg(1, C_CTRL), 4, TM3_CHIP_CTRL_PROGRAM);
+    n += enc_write(c, buf + n, &ids[3], R_RUN_CTRL, 4, TM3_RUN_ABORT);
+    TRY(send_bytes(c, buf, n, -1));
+    TRY(batch_replies(c, 4, ids, cmds, want, what));
+    TRY(run_is_over(c, "after ABORT"));
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
 /* START then ABORT in one write: the run ends at once and RUN_DONE is raised. */
 static int case_run_abort(struct conn *c)
 {
@@ -2807,6 +2831,7 @@ static const struct tcase cases[] = {
     {"run_linktest", case_run_linktest, 0},
     {"run_abort", case_run_abort, 0},
     {"run_role_error", case_run_role_error, 0},
+    {"run_chip_busy", case_run_chip_busy, 0},
     {"chip_fault", case_chip_fault, 0},
     {"board_busy", case_board_busy, 0},
     {"disconnect_mid_transfer", case_disconnect_mid_transfer, 0},

@@ -1042,6 +1042,106 @@ TM3_TEST(faults_chip_hung_resumed)
     job_free(&big);
 }
 
+/* A hung chip reset by a host: SIGSTOP mid-run, the host's ABORT cannot stop it
+ * and the run stays open; `tm3 --board S reset` (no CHIP: every dead, errored or
+ * hung chip) kills the hung
+ * process and starts a new one; the run ends ABORTED as a chip fault, every chip is
+ * usable, and the next render equals the reference. */
+TM3_TEST(faults_chip_hung_reset)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct board b;
+    board_start(&b, "board.sock");
+    struct job small, big;
+    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
+    job_init(&big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
+    struct ref want;
+    ref_make(b.sock, &small, &want);
+
+    pid_t stopped = hang_mid_run(&b, &big, 1);
+    tm3drv *d = host_open(b.sock); /* forget the errors the probes of the open run left */
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
+    tm3drv_close(d);
+    char *argv[] = {(char *)bin("tm3"), "--board", b.sock, "reset", NULL};
+    struct child c;
+    child_start(&c, argv);
+    int rc = child_finish(&c, 20, "tm3 reset with chip 1 hung");
+    if (rc != 0) TM3_FAIL("tm3 reset exited %d: %s", rc, c.ebuf);
+    printf("tm3 reset: %s", c.obuf);
+    CHECK_STR_CONTAINS(c.obuf, "chip 1: running -> blank (pid ");
+    CHECK(!strstr(c.obuf, "chip 0:") && !strstr(c.obuf, "chip 2:")); /* the settled ones are left alone */
+    wait_gone(stopped, 2, "the hung chip after RESET");
+    d = host_open(b.sock);
+    uint32_t rs, code;
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
+    CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_ERR_CODE, &code));
+    CHECK_EQ_U64(code, TM3_E_CHIP_DEAD | 2u << 16);
+    struct tm3_chip_info ci;
+    DRV_OK(d, tm3drv_chip_info(d, 1, &ci));
+    CHECK_EQ_U64(ci.state, TM3_CHIP_BLANK);
+    CHECK(ci.pid > 0 && (pid_t)ci.pid != stopped);
+    board_recover(d);
+    tm3drv_close(d);
+    check_processes(b.pid);
+    verify_render(b.sock, &small, &want, "a hung chip reset");
+    board_stop(&b, 5);
+    ref_free(&want);
+    job_free(&small);
+    job_free(&big);
+}
+
+/* A chip hung longer than the board waits for a control reply (2 s): the board
+ * gives up on the PROGRAM, and the chip's answer arrives only after SIGCONT, while
+ * the board waits for the next request's.  That late answer must not be taken for
+ * the next one (control messages carry a sequence number): a PROGRAM with bad
+ * parameters is refused, not "accepted" by the stale OK; a good one is accepted,
+ * and the next render equals the reference. */
+TM3_TEST(faults_chip_late_reply)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    struct board b;
+    board_start(&b, "board.sock");
+    struct job small;
+    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
+    struct ref want;
+    ref_make(b.sock, &small, &want);
+    tm3drv *d = host_open(b.sock);
+    pid_t pids[TM3_NUM_CHIPS];
+    chip_pids(d, pids);
+    /* linktest to chip 2 (nothing to send), or to itself */
+    uint32_t good[TM3_NUM_PARAMS] = {2, 0, 0x1000, 0, 1, 0}, bad[TM3_NUM_PARAMS] = {1, 0, 0x1000, 0, 1, 0};
+    CHECK(kill(pids[1], SIGSTOP) == 0);
+    double t0 = now_s();
+    CHECK(tm3drv_program(d, 1, TM3_ROLE_LINKTEST, good) != 0); /* the board's 2 s pass */
+    printf("PROGRAM of a stopped chip: %s after %.2f s\n", tm3drv_errmsg(d), now_s() - t0);
+    CHECK(now_s() - t0 >= 1.9);
+    /* Resume the chip while the board waits for the next request's reply: the
+     * chip then answers the old PROGRAM (OK) and the new one (refused), in that
+     * order, inside the board's wait. */
+    pid_t waker = fork();
+    CHECK(waker >= 0);
+    if (waker == 0) {
+        usleep(300 * 1000);
+        kill(pids[1], SIGCONT);
+        _exit(0);
+    }
+    int rc = tm3drv_program(d, 1, TM3_ROLE_LINKTEST, bad);
+    int st;
+    CHECK(waitpid(waker, &st, 0) == waker);
+    if (rc == 0) TM3_FAIL("a PROGRAM with DEST = itself was accepted: the late OK was taken for its reply");
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "DEST must be another chip");
+    DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, good));
+    DRV_OK(d, tm3drv_reset_chip(d, 1));
+    board_recover(d);
+    tm3drv_close(d);
+    check_processes(b.pid);
+    verify_render(b.sock, &small, &want, "after a late control reply");
+    board_stop(&b, 5);
+    ref_free(&want);
+    job_free(&small);
+}
+
 /* A hung chip killed: SIGSTOP mid-run, host times out, kill -9 of the stopped
  * process ends the run as a chip fault; RESET and the next render equals the
  * reference.  Then a chip hung while the board is stopped: SIGTERM still stops the

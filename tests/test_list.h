@@ -183,6 +183,8 @@ TEST_ENTRY(fuzz_regress_mesh_colours_clamped, 10)
 /* FAULT-TESTS */
 TEST_ENTRY(faults_chip_kill_mid_render, 90)
 TEST_ENTRY(faults_chip_hung_resumed, 90)
+TEST_ENTRY(faults_chip_late_reply, 120)
+TEST_ENTRY(faults_chip_hung_reset, 120)
 TEST_ENTRY(faults_chip_hung_killed, 90)
 TEST_ENTRY(faults_host_gone_mid_dma, 60)
 TEST_ENTRY(faults_host_killed_mid_render, 60)
