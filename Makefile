@@ -30,7 +30,9 @@ ASSIMP_LIBS := $(shell pkg-config --libs assimp 2>/dev/null)
 OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
 PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
-HOST_LIBS = $(ASSIMP_LIBS) $(OIIO_LIBS) $(PCAP_LIBS) -lstdc++
+# OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
+# loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
+HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) -ldl
 
 EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
@@ -39,14 +41,17 @@ BENCH_SRC := $(wildcard tests/bench*.c)
 TEST_SRC := $(filter-out tests/conformance.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
 EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
-DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o) $(DRV_LIB_CXX:%.cpp=$(BUILD)/%.o)
+DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o)
+IMAGE_MODULE := $(BUILD)/libtm3image.so
+IMAGE_MODULE_OBJ := $(DRV_LIB_CXX:%.cpp=$(BUILD)/%.o)
 TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 # Every external function has a prototype in a header; for the tests that means a
 # TM3_TEST missing from tests/test_list.h (which the runner would never run) fails
 # the build.
-$(EMU_LIB_OBJ) $(filter %.o,$(DRV_LIB_SRC:%.c=$(BUILD)/%.o)) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
+$(EMU_LIB_OBJ) $(DRV_LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
+$(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -57,21 +62,23 @@ $(BUILD)/%.o: %.cpp
 	$(CXX) $(CXXFLAGS) $(OIIO_CFLAGS) -c $< -o $@
 
 $(BUILD)/libtm3emu.a: $(EMU_LIB_OBJ)
-	ar rcs $@ $^
+	rm -f $@ && ar rcs $@ $^
 $(BUILD)/libtm3drv.a: $(DRV_LIB_OBJ)
-	ar rcs $@ $^
+	rm -f $@ && ar rcs $@ $^
+$(IMAGE_MODULE): $(IMAGE_MODULE_OBJ)
+	$(CXX) $(LDFLAGS) -shared -o $@ $^ $(OIIO_LIBS)
 
 $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
-$(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+$(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 $(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
-$(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+$(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+$(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+$(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
 test: all
@@ -124,8 +131,8 @@ fuzz-smoke: fuzz-build
 	FUZZ_REPLAY_ONLY="$(FUZZ_SMOKE_REPLAY_ONLY)" sh tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS) $(FUZZ_TARGETS)
 
 # (used by the sub-make above, where BUILD is build-fuzz and CFLAGS carry the sanitizers;
-# --as-needed keeps libraries no target calls - OpenImageIO and its plugins, with their
-# own constructors and destructors - out of the fuzzed process)
+# --as-needed keeps libraries no target calls out of the fuzzed process; OpenImageIO is
+# never linked, it is the image module)
 $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 

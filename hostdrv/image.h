@@ -3,7 +3,10 @@
  * TIFF, and OpenEXR with the per-pixel hit data (triangle id, distance t,
  * barycentrics u, v) beside the colour.  This is the C face of a small C++ shim
  * over OpenImageIO (hostdrv/image_oiio.cpp), the one library the project uses
- * that has no C API; no C++ type or exception crosses this header.
+ * that has no C API; no C++ type or exception crosses this header.  The shim is a
+ * shared module loaded on the first call (hostdrv/image_load.c), so a tool that
+ * never touches an image does not pay OpenImageIO's start-up; if it cannot be
+ * loaded, every call fails with IMAGE_E_FORMAT and says why.
  *
  * The format comes from the file extension (case-insensitive): .png, .tif, .tiff,
  * .exr.  A write goes to a temporary file in the target directory which is renamed
@@ -48,6 +51,9 @@ struct image {
 
 /* ---- public API ------------------------------------------------------------- */
 
+/* IMAGE_OK if the image module loads (checked before long work that ends in an
+ * image), else IMAGE_E_FORMAT with the reason in err. */
+int image_available(char *err, size_t errlen);
 /* Write img to path in the format its extension names (see above). */
 int image_write(const char *path, const struct image *img, char *err, size_t errlen);
 /* Read any image OpenImageIO can read as 8-bit RGB (grey is replicated, alpha and

@@ -1,12 +1,15 @@
 /*
  * image_oiio.cpp - the image writer and reader behind hostdrv/image.h, a thin shim
  * over OpenImageIO.  It is the project's only C++ file: OpenImageIO has no C API.
- * Every entry point is extern "C", catches every exception, and reports failure as
+ * Built as the shared module libtm3image.so that hostdrv/image_load.c loads on
+ * first use (hostdrv/image_module.h says why); its one export is the table of entry
+ * points.  Every entry point catches every exception, and reports failure as
  * an IMAGE_E_* code plus a message; nothing C++ escapes.  Writes go to a temporary
  * file beside the target (created O_EXCL, mode 0666 less umask) and are renamed
  * into place only after OpenImageIO has closed the file without error.
  */
 #include "image.h"
+#include "image_module.h"
 
 #include <OpenImageIO/half.h>
 #include <OpenImageIO/imageio.h>
@@ -366,13 +369,13 @@ template <class F> int guarded(const char *what, const char *path, char *err, si
 
 } // namespace
 
-extern "C" int image_write(const char *path, const struct image *img, char *err, size_t errlen)
+static int oiio_write(const char *path, const struct image *img, char *err, size_t errlen)
 {
     return guarded("image_write", path, err, errlen,
                    [&] { return write_impl(path, img, err, errlen); });
 }
 
-extern "C" int image_read_rgb(const char *path, uint32_t *w, uint32_t *h, uint8_t **rgb,
+static int oiio_read_rgb(const char *path, uint32_t *w, uint32_t *h, uint8_t **rgb,
                               char *err, size_t errlen)
 {
     if (!path || !w || !h || !rgb) {
@@ -384,7 +387,7 @@ extern "C" int image_read_rgb(const char *path, uint32_t *w, uint32_t *h, uint8_
                    [&] { return read_rgb_impl(path, w, h, rgb, err, errlen); });
 }
 
-extern "C" int image_read_channel(const char *path, const char *channel, float **data,
+static int oiio_read_channel(const char *path, const char *channel, float **data,
                                   uint32_t *w, uint32_t *h, char *err, size_t errlen)
 {
     if (!path || !channel || !data || !w || !h) {
@@ -400,7 +403,7 @@ extern "C" int image_read_channel(const char *path, const char *channel, float *
     });
 }
 
-extern "C" int image_read_channel_u32(const char *path, const char *channel, uint32_t **data,
+static int oiio_read_channel_u32(const char *path, const char *channel, uint32_t **data,
                                       uint32_t *w, uint32_t *h, char *err, size_t errlen)
 {
     if (!path || !channel || !data || !w || !h) {
@@ -414,4 +417,11 @@ extern "C" int image_read_channel_u32(const char *path, const char *channel, uin
         *data = (uint32_t *)p;
         return rc;
     });
+}
+
+extern "C" const struct image_module_ops *tm3_image_module(void)
+{
+    static const struct image_module_ops ops = {TM3_IMAGE_MODULE_ABI, oiio_write, oiio_read_rgb, oiio_read_channel,
+                                                oiio_read_channel_u32};
+    return &ops;
 }

@@ -135,6 +135,7 @@ TEST_ENTRY(render_cmd_help_and_progress, 90)
 TEST_ENTRY(render_cmd_trace_changes_nothing, 120)
 TEST_ENTRY(render_cmd_profile_enhanced, 120)
 TEST_ENTRY(render_cmd_number_formats, 120)
+TEST_ENTRY(render_cmd_without_image_module, 60)
 
 /* POV-Ray export and comparison (tests/test_pov.c) */
 /* POV-TESTS */

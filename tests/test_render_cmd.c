@@ -601,3 +601,25 @@ TM3_TEST(render_cmd_number_formats)
     CHECK_EQ_U64(json_number(jd, "cycles"), json_number(js, "cycles"));
     CHECK(json_number(jv, "cycles") < json_number(js, "cycles"));
 }
+
+/* Without the image module (TM3_IMAGE_MODULE names a missing file) a render that
+ * writes an image stops before the board starts, says why and leaves no file; one
+ * that writes only its stats still runs, and the tool starts without OpenImageIO. */
+TM3_TEST(render_cmd_without_image_module)
+{
+    CHECK(setenv("TM3_IMAGE_MODULE", "/nonexistent/libtm3image.so", 1) == 0);
+    struct tool_run r;
+    const char *img[] = {"render", "sphere", "-W", "16", "-H", "16", "-o", "x.png", "--stats", "stats.json", NULL};
+    double t0 = now_s();
+    tm3(&r, 30, img);
+    CHECK_EQ_I64(r.code, 1);
+    CHECK_STR_CONTAINS(r.err, "tm3 render: image support (OpenImageIO) is not available: /nonexistent/libtm3image.so");
+    CHECK(now_s() - t0 < 5);
+    static const char *const none[] = {NULL};
+    only_files(none);
+    char js[8192];
+    const char *stats[] = {"render", "sphere", "-W", "16", "-H", "16", "--stats", "stats.json", "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 30, stats);
+    CHECK(json_number(js, "hit_pixels") > 0);
+    unsetenv("TM3_IMAGE_MODULE");
+}
