@@ -215,6 +215,9 @@ int tm3_cmd_export_pov(int timeout_ms, int argc, char **argv)
         return 0;
     }
     if (rc) return rc;
+    char ierr[1024];
+    if (a.render && a.silhouette && image_available(ierr, sizeof ierr) != IMAGE_OK) /* it reads povray's PNG */
+        return fail(EXIT_FAIL, "%s", ierr);
     struct mesh m;
     struct scene_camera scam;
     int builtin;

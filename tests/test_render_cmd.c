@@ -604,7 +604,8 @@ TM3_TEST(render_cmd_number_formats)
 
 /* Without the image module (TM3_IMAGE_MODULE names a missing file) a render that
  * writes an image stops before the board starts, says why and leaves no file; one
- * that writes only its stats still runs, and the tool starts without OpenImageIO. */
+ * that writes only its stats still runs; export-pov's silhouette comparison stops
+ * before povray. */
 TM3_TEST(render_cmd_without_image_module)
 {
     CHECK(setenv("TM3_IMAGE_MODULE", "/nonexistent/libtm3image.so", 1) == 0);
@@ -621,5 +622,13 @@ TM3_TEST(render_cmd_without_image_module)
     const char *stats[] = {"render", "sphere", "-W", "16", "-H", "16", "--stats", "stats.json", "--quiet", NULL};
     render_ok(&r, js, sizeof js, 30, stats);
     CHECK(json_number(js, "hit_pixels") > 0);
+    /* export-pov --silhouette --render reads povray's PNG back: refused before povray runs */
+    const char *pov[] = {"export-pov", "sphere", "-W", "16", "-H", "16", "-o", "s.pov", "--render", "s.png",
+                         "--silhouette", NULL};
+    tm3(&r, 30, pov);
+    CHECK_EQ_I64(r.code, 1);
+    CHECK_STR_CONTAINS(r.err, "tm3 export-pov: image support (OpenImageIO) is not available");
+    static const char *const stats_only[] = {"stats.json", NULL};
+    only_files(stats_only);
     unsetenv("TM3_IMAGE_MODULE");
 }

@@ -1454,9 +1454,24 @@ def trade_text(trade, ts):
             for sc in SCENES if trade.get((sc, "paper-fast")) and trade.get((sc, "exact-fast"))]
     if gain:
         best = max(gain, key=lambda g: g[1])
-        txt += (f"The one real trade is the traversal rule: the paper's first-leaf rule saves "
-                f"{100 * (1 - 1 / max(g[2] for g in gain)):.0f} % of the hardware time at most "
-                f"and costs up to {100 * best[1]:.2f} points of error (`{best[0]}`).")
+        txt += (f"Of the rule options, the traversal rule is the trade: the paper's first-leaf rule "
+                f"saves {100 * (1 - 1 / max(g[2] for g in gain)):.0f} % of the hardware time at most "
+                f"and costs up to {100 * best[1]:.2f} points of error (`{best[0]}`). ")
+    d8 = [(sc, trade[(sc, "dir-8")], trade[(sc, "paper-fast")]) for sc in SCENES
+          if trade.get((sc, "dir-8")) and trade.get((sc, "paper-fast"))]
+    d16 = [(sc, trade[(sc, "div-16")], trade[(sc, "paper-fast")]) for sc in SCENES
+           if trade.get((sc, "div-16")) and trade.get((sc, "paper-fast"))]
+    if d8:
+        cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for _, d, p in d8]
+        txt += (f"Of the number formats, 8-bit ray directions cost {min(cost):.1f}–{max(cost):.1f} "
+                "points of error and buy no time here (they would buy multiplier area)")
+        if d16:
+            save = [100 * (1 - d["cycles"] / p["cycles"]) for _, d, p in d16]
+            cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for _, d, p in d16]
+            txt += (f"; a 16-bit divider saves {min(save):.1f}–{max(save):.1f} % of the hardware time "
+                    f"for {min(cost):+.2f} to {max(cost):+.2f} points (its real cost is depth "
+                    "precision, section 5b)")
+        txt += "."
     return txt + "\n"
 
 
