@@ -1466,11 +1466,11 @@ def trade_text(trade, ts):
         txt += (f"Of the number formats, 8-bit ray directions cost {min(cost):.1f}–{max(cost):.1f} "
                 "points of error and buy no time here (they would buy multiplier area)")
         if d16:
-            save = [100 * (1 - d["cycles"] / p["cycles"]) for _, d, p in d16]
+            change = [100 * (d["cycles"] / p["cycles"] - 1) for _, d, p in d16]
             cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for _, d, p in d16]
-            txt += (f"; a 16-bit divider saves {min(save):.1f}–{max(save):.1f} % of the hardware time "
-                    f"for {min(cost):+.2f} to {max(cost):+.2f} points (its real cost is depth "
-                    "precision, section 5b)")
+            txt += (f"; a 16-bit divider changes the hardware time by {min(change):+.1f} to "
+                    f"{max(change):+.1f} % and the error by {min(cost):+.2f} to {max(cost):+.2f} points "
+                    "(its real cost is depth precision, section 5b)")
         txt += "."
     return txt + "\n"
 
