@@ -53,6 +53,9 @@ BACKGROUND = (0x1E, 0x24, 0x30)   # RENDER_DEFAULT_BACKGROUND: a board pixel of 
 
 FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, formats=128, pov_reps=3)
 QUICK = dict(fit=[32, 48, 64], big=96, tradeoff=32, formats=32, pov_reps=1, paper_res=64)
+# the clustered bar charts' common gnuplot settings
+HISTOGRAM = ("set style data histograms\nset style histogram clustered gap 1\n"
+             "set style fill solid 0.8 border -1\nset boxwidth 0.9\nset grid ytics\n")
 # number-format sweeps (section 5): ray direction bits and divider quotient bits;
 # the defaults, 16 and 31, are the base run of each scene
 DIR_BITS = [4, 6, 8, 10, 12, 14]
@@ -733,12 +736,7 @@ plot (a + b*x)/50e3 title 'fit: cycles = a + b * pixels' lw 2, \\
         f"{pat[sc][2] if pat[sc][2] is not None else 'NaN'}\n" for sc in SCENES)
     charts.chart("pattern", dat, f"""set title 'Hardware time per scene, normalised to landscape-a (prototype, 50 MHz)'
 set ylabel 'time / landscape-a time'
-set style data histograms
-set style histogram clustered gap 1
-set style fill solid 0.8 border -1
-set boxwidth 0.9
-set grid ytics
-set key left top
+{HISTOGRAM}set key left top
 set yrange [0:*]
 plot DAT using 2:xtic(1) title 'paper Table 1', \\
      '' using 3 title 'ours {res}x{res}', \\
@@ -752,12 +750,7 @@ plot DAT using 2:xtic(1) title 'paper Table 1', \\
         f"{fmt_ms(hw_s(table[big].get(sc)), 3).replace('—', 'NaN')}\n" for sc in SCENES)
     charts.chart("table1", dat, f"""set title 'Table 1: prototype hardware time at 50 MHz, paper and emulated'
 set ylabel 'hardware time (ms)'
-set style data histograms
-set style histogram clustered gap 1
-set style fill solid 0.8 border -1
-set boxwidth 0.9
-set grid ytics
-set key left top
+{HISTOGRAM}set key left top
 set yrange [0:*]
 plot DAT using 2:xtic(1) title 'paper (resolution not stated)', \\
      '' using 3 title 'ours {res}x{res}', \\
@@ -820,12 +813,7 @@ plot DAT using 2:xtic(1) title 'paper (resolution not stated)', \\
         charts.chart("speedup", dat, f"""set title 'Hardware (prototype, 50 MHz) against POV-Ray: speedup = software time / hardware time'
 set ylabel 'speedup (log scale)'
 set logscale y
-set style data histograms
-set style histogram clustered gap 1
-set style fill solid 0.8 border -1
-set boxwidth 0.9
-set grid ytics
-set key right top
+{HISTOGRAM}set key right top
 set yrange [0.01:100]
 set arrow from graph 0, first 1 to graph 1, first 1 nohead dt 2
 plot DAT using 2:xtic(1) title 'paper: POV-Ray 3.1, 2 GHz P4', \\
@@ -914,12 +902,7 @@ plot DAT using 2:xtic(1) title 'paper: POV-Ray 3.1, 2 GHz P4', \\
 set ylabel 'million emulated cycles per second'
 set y2label 'real-time factor (emulated cycles per second / 50 MHz)'
 set format y2 '%.3f'
-set style data histograms
-set style histogram clustered gap 1
-set style fill solid 0.8 border -1
-set boxwidth 0.9
-set grid ytics
-set key left top
+{HISTOGRAM}set key left top
 set yrange [0:*]
 set y2range [0:*]
 set link y2 via y/50 inverse y*50
@@ -1065,12 +1048,7 @@ unset multiplot
             for sc in SCENES)
         charts.chart("enhanced", dat, f"""set title 'Enhanced system: paper Table 2 against the emulated enhanced profile ({res}x{res})'
 set ylabel 'hardware time (ms)'
-set style data histograms
-set style histogram clustered gap 1
-set style fill solid 0.8 border -1
-set boxwidth 0.9
-set grid ytics
-set key left top
+{HISTOGRAM}set key left top
 set yrange [0:*]
 plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
      '' using 3 title 'ours: --profile enhanced', \\
