@@ -881,26 +881,49 @@ static int window_fd(size_t len, uint64_t seed, uint8_t **map)
 
 /* ---- faults ------------------------------------------------------------------------------- */
 
+/* What most fault tests start from: the tool as a subreaper (no orphan escapes the
+ * test), a standing board, the small job on `scene` with its reference, and with
+ * big the landscape-a job that keeps a tile running long enough to fault it. */
+struct fixture {
+    struct board b;
+    struct job small, big;
+    int have_big;
+    struct ref want;
+};
+
+static void fixture_start(struct fixture *f, const char *scene, int big)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    board_start(&f->b, "board.sock");
+    job_init(&f->small, scene, JOB_SMALL_PX, JOB_SMALL_PX);
+    f->have_big = big;
+    if (big) job_init(&f->big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
+    ref_make(f->b.sock, &f->small, &f->want);
+}
+
+/* The jobs and the reference (the board is stopped by the test, where it says). */
+static void fixture_free(struct fixture *f)
+{
+    ref_free(&f->want);
+    job_free(&f->small);
+    if (f->have_big) job_free(&f->big);
+}
+
 /* kill -9 of each chip in turn while `tm3 render` has its one tile running: the tool
  * exits 1 within 2 s naming the chip and its signal; the board reaps the chip and
  * serves on; the next tool run is refused naming the dead chip; a host's RESET
  * starts a new process and the next render equals the reference. */
 TM3_TEST(faults_chip_kill_mid_render)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 0);
     for (uint32_t chip = 0; chip < TM3_NUM_CHIPS; chip++) {
         pid_t pids[TM3_NUM_CHIPS];
-        tm3drv *d = host_open(b.sock);
+        tm3drv *d = host_open(f.b.sock);
         chip_pids(d, pids);
         tm3drv_close(d);
         struct child c;
-        cli_render_running(&c, b.sock);
+        cli_render_running(&c, f.b.sock);
         double t_kill = now_s();
         CHECK(kill(pids[chip], SIGKILL) == 0);
         int rc = child_finish(&c, 10, "tm3 render after a chip kill");
@@ -913,15 +936,15 @@ TM3_TEST(faults_chip_kill_mid_render)
         wait_gone(pids[chip], 2, "the killed chip");
         CHECK(access(tmp_path("big.png"), F_OK) != 0); /* no output file from a failed render */
         if (chip == 0) { /* a tool on the board with a dead chip is refused, naming it */
-            char *argv[] = {(char *)bin("tm3"), "--board", b.sock, "render", "sphere", "-W", "8", "-H", "8",
+            char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "render", "sphere", "-W", "8", "-H", "8",
                             "--no-reference", "--quiet", NULL};
             struct child c2;
             child_start(&c2, argv);
             CHECK_EQ_I64(child_finish(&c2, 20, "tm3 render on a board with a dead chip"), 1);
             CHECK_STR_CONTAINS(c2.ebuf, "chip 0 died");
         }
-        d = host_open(b.sock);
-        check_board_no_windows(b.pid);
+        d = host_open(f.b.sock);
+        check_board_no_windows(f.b.pid);
         struct tm3_chip_info ci;
         DRV_OK(d, tm3drv_chip_info(d, chip, &ci));
         CHECK_EQ_U64(ci.state, TM3_CHIP_DEAD);
@@ -930,14 +953,13 @@ TM3_TEST(faults_chip_kill_mid_render)
         DRV_OK(d, tm3drv_chip_info(d, chip, &ci));
         CHECK(ci.pid != 0 && (pid_t)ci.pid != pids[chip] && alive((pid_t)ci.pid));
         tm3drv_close(d);
-        check_processes(b.pid);
-        verify_render(b.sock, &small, &want, "a chip kill");
+        check_processes(f.b.pid);
+        verify_render(f.b.sock, &f.small, &f.want, "a chip kill");
         printf("chip %u killed mid-render: tool exit 1 after %.3f s\n", chip, dt);
     }
     check_no_shm();
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* The hung chip's state while its run stays open, as any host sees it: the board
@@ -987,18 +1009,12 @@ static pid_t hang_mid_run(const struct board *b, const struct job *big, uint32_t
  * SIGCONT the next render is right again (the late reply is not taken for another). */
 TM3_TEST(faults_chip_hung_resumed)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small, big;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    job_init(&big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 1);
 
-    pid_t stopped = hang_mid_run(&b, &big, 1);
+    pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
     CHECK(kill(stopped, SIGCONT) == 0);
-    tm3drv *d = host_open(b.sock);
+    tm3drv *d = host_open(f.b.sock);
     double deadline = now_s() + 3;
     uint32_t rs;
     for (;;) {
@@ -1015,16 +1031,16 @@ TM3_TEST(faults_chip_hung_resumed)
     }
     board_recover(d);
     tm3drv_close(d);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "a hung chip resumed");
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "a hung chip resumed");
 
     /* Hung while idle: the host's PROGRAM of chip 0 gets no reply in its 1 s. */
-    d = host_open(b.sock);
+    d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
     chip_pids(d, pids);
     tm3drv_close(d);
     CHECK(kill(pids[0], SIGSTOP) == 0);
-    char *argv[] = {(char *)bin("tm3"), "--board", b.sock, "--timeout", "1", "render", "landscape-a", "-W", "24",
+    char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "--timeout", "1", "render", "landscape-a", "-W", "24",
                     "-H", "24", "--no-reference", "--quiet", NULL};
     struct child c;
     child_start(&c, argv);
@@ -1033,13 +1049,11 @@ TM3_TEST(faults_chip_hung_resumed)
     CHECK_STR_CONTAINS(c.ebuf, "program chip 0 as isect: board did not answer");
     printf("chip 0 hung while idle: %s", c.ebuf);
     CHECK(kill(pids[0], SIGCONT) == 0);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "an idle hung chip resumed");
-    verify_render(b.sock, &small, &want, "an idle hung chip resumed (twice)");
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
-    job_free(&big);
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "an idle hung chip resumed");
+    verify_render(f.b.sock, &f.small, &f.want, "an idle hung chip resumed (twice)");
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* A hung chip reset by a host: SIGSTOP mid-run, the host's ABORT cannot stop it
@@ -1049,20 +1063,14 @@ TM3_TEST(faults_chip_hung_resumed)
  * usable, and the next render equals the reference. */
 TM3_TEST(faults_chip_hung_reset)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small, big;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    job_init(&big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 1);
 
-    pid_t stopped = hang_mid_run(&b, &big, 1);
-    tm3drv *d = host_open(b.sock); /* forget the errors the probes of the open run left */
+    pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
+    tm3drv *d = host_open(f.b.sock); /* forget the errors the probes of the open run left */
     DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
     tm3drv_close(d);
-    char *argv[] = {(char *)bin("tm3"), "--board", b.sock, "reset", NULL};
+    char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "reset", NULL};
     struct child c;
     child_start(&c, argv);
     int rc = child_finish(&c, 20, "tm3 reset with chip 1 hung");
@@ -1071,7 +1079,7 @@ TM3_TEST(faults_chip_hung_reset)
     CHECK_STR_CONTAINS(c.obuf, "chip 1: running -> blank (pid ");
     CHECK(!strstr(c.obuf, "chip 0:") && !strstr(c.obuf, "chip 2:")); /* the settled ones are left alone */
     wait_gone(stopped, 2, "the hung chip after RESET");
-    d = host_open(b.sock);
+    d = host_open(f.b.sock);
     uint32_t rs, code;
     DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
     CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
@@ -1083,12 +1091,10 @@ TM3_TEST(faults_chip_hung_reset)
     CHECK(ci.pid > 0 && (pid_t)ci.pid != stopped);
     board_recover(d);
     tm3drv_close(d);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "a hung chip reset");
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
-    job_free(&big);
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "a hung chip reset");
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* A chip hung longer than the board waits for a control reply (2 s): the board
@@ -1099,14 +1105,9 @@ TM3_TEST(faults_chip_hung_reset)
  * and the next render equals the reference. */
 TM3_TEST(faults_chip_late_reply)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
-    tm3drv *d = host_open(b.sock);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 0);
+    tm3drv *d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
     chip_pids(d, pids);
     /* linktest to chip 2 (nothing to send), or to itself */
@@ -1135,11 +1136,10 @@ TM3_TEST(faults_chip_late_reply)
     DRV_OK(d, tm3drv_reset_chip(d, 1));
     board_recover(d);
     tm3drv_close(d);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "after a late control reply");
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "after a late control reply");
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* A hung chip killed: SIGSTOP mid-run, host times out, kill -9 of the stopped
@@ -1149,19 +1149,13 @@ TM3_TEST(faults_chip_late_reply)
  * new board on the same path renders the reference. */
 TM3_TEST(faults_chip_hung_killed)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small, big;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    job_init(&big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 1);
 
-    pid_t stopped = hang_mid_run(&b, &big, 2);
+    pid_t stopped = hang_mid_run(&f.b, &f.big, 2);
     CHECK(kill(stopped, SIGKILL) == 0);
     wait_gone(stopped, 2, "the killed hung chip");
-    tm3drv *d = host_open(b.sock);
+    tm3drv *d = host_open(f.b.sock);
     double deadline = now_s() + 3;
     struct tm3_chip_info ci;
     for (;;) {
@@ -1175,26 +1169,24 @@ TM3_TEST(faults_chip_hung_killed)
     CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
     board_recover(d);
     tm3drv_close(d);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "a hung chip killed");
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "a hung chip killed");
 
     /* Hung chip 3, then the board is told to stop. */
-    d = host_open(b.sock);
+    d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
     chip_pids(d, pids);
     tm3drv_close(d);
     CHECK(kill(pids[3], SIGSTOP) == 0);
     double t0 = now_s();
-    board_stop(&b, 5);
+    board_stop(&f.b, 5);
     printf("board stopped with chip 3 hung in %.2f s\n", now_s() - t0);
     for (int i = 0; i < 4; i++) CHECK(!alive(pids[i]));
-    board_start(&b, "board.sock");
-    verify_render(b.sock, &small, &want, "a board stopped around a hung chip");
-    check_processes(b.pid);
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
-    job_free(&big);
+    board_start(&f.b, "board.sock");
+    verify_render(f.b.sock, &f.small, &f.want, "a board stopped around a hung chip");
+    check_processes(f.b.pid);
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* The host leaves in the middle of a 2 MiB DMA (both directions, 16 times):
@@ -1203,13 +1195,8 @@ TM3_TEST(faults_chip_hung_killed)
  * and a correct render. */
 TM3_TEST(faults_host_gone_mid_dma)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "sphere", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "sphere", 0);
     const size_t len = TM3_SRAM_BYTES;
     uint8_t *before = malloc(len), *after = malloc(len);
     CHECK(before && after);
@@ -1217,14 +1204,14 @@ TM3_TEST(faults_host_gone_mid_dma)
     for (int rep = 0; rep < 16; rep++) {
         int to_host = rep % 2;
         /* A known SRAM image first. */
-        tm3drv *d = host_open(b.sock);
-        check_board_no_windows(b.pid);
+        tm3drv *d = host_open(f.b.sock);
+        check_board_no_windows(f.b.pid);
         for (size_t i = 0; i < len; i++) before[i] = (uint8_t)(i * 7 + rep);
         DRV_OK(d, tm3drv_dma_write(d, 1, 0, before, len));
         tm3drv_close(d);
         /* The raw host: map, start, see it busy, vanish. */
         struct raw r;
-        raw_open(&r, b.sock);
+        raw_open(&r, f.b.sock);
         uint8_t *win;
         int fd = window_fd(len, 100 + (uint64_t)rep, &win);
         CHECK_EQ_U64(raw_map(&r, 0, TM3_WIN_READ | TM3_WIN_WRITE, len, fd), TM3_OK);
@@ -1234,18 +1221,18 @@ TM3_TEST(faults_host_gone_mid_dma)
          * stopped as it is seen), after START's reply, or after one more request. */
         struct tm3_reg_write go = {TM3_REG_DMA_CTRL, 4, TM3_DMA_CTRL_START | (to_host ? TM3_DMA_CTRL_TO_HOST : 0)};
         int how = rep / 2 % 4;
-        if (how == 0) CHECK(kill(b.pid, SIGSTOP) == 0);
+        if (how == 0) CHECK(kill(f.b.pid, SIGSTOP) == 0);
         raw_send(&r, TM3_CMD_REG_WRITE, &go, sizeof go, NULL, 0);
         uint64_t st = TM3_DMA_STATUS_BUSY;
-        if (how == 0) CHECK(shutdown(r.fd, SHUT_WR) == 0 && kill(b.pid, SIGCONT) == 0);
+        if (how == 0) CHECK(shutdown(r.fd, SHUT_WR) == 0 && kill(f.b.pid, SIGCONT) == 0);
         if (how >= 1) CHECK_EQ_U64(raw_reply(&r, NULL, 0), TM3_OK);
         if (how == 1) { /* watch it move; stop the board once part of it has */
             for (;;) {
                 uint64_t moved = raw_rd(&r, TM3_REG_DMA_DONE_BYTES, 4);
                 if (moved >= len) break;
                 if (moved > 0) {
-                    CHECK(kill(b.pid, SIGSTOP) == 0);
-                    CHECK(shutdown(r.fd, SHUT_WR) == 0 && kill(b.pid, SIGCONT) == 0);
+                    CHECK(kill(f.b.pid, SIGSTOP) == 0);
+                    CHECK(shutdown(r.fd, SHUT_WR) == 0 && kill(f.b.pid, SIGCONT) == 0);
                     break;
                 }
             }
@@ -1258,8 +1245,8 @@ TM3_TEST(faults_host_gone_mid_dma)
         }
         raw_close(&r);
         /* The next host. */
-        d = host_open(b.sock);
-        check_board_no_windows(b.pid);
+        d = host_open(f.b.sock);
+        check_board_no_windows(f.b.pid);
         uint32_t s, done;
         DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_STATUS, &s));
         DRV_OK(d, tm3drv_read32(d, TM3_REG_DMA_DONE_BYTES, &done));
@@ -1291,44 +1278,37 @@ TM3_TEST(faults_host_gone_mid_dma)
     printf("host gone mid-DMA: %d transfers cut short (%d after moving part), %d had completed\n", aborted,
            partial, completed);
     CHECK(aborted >= 4); /* at least the four that left with their START */
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "hosts gone mid-DMA");
-    board_stop(&b, 5);
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "hosts gone mid-DMA");
+    board_stop(&f.b, 5);
     free(before);
     free(after);
-    ref_free(&want);
-    job_free(&small);
+    fixture_free(&f);
 }
 
 /* The host killed -9 in the middle of a render (its tile running): the board aborts
  * the run, unmaps the host's window, and the next host renders the reference. */
 TM3_TEST(faults_host_killed_mid_render)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 0);
     for (int rep = 0; rep < 2; rep++) {
         struct child c;
-        cli_render_running(&c, b.sock);
+        cli_render_running(&c, f.b.sock);
         CHECK(kill(c.pid, SIGKILL) == 0);
         CHECK_EQ_I64(child_finish(&c, 5, "tm3 render after kill -9"), 128 + SIGKILL);
-        tm3drv *d = host_open(b.sock);
-        check_board_no_windows(b.pid);
+        tm3drv *d = host_open(f.b.sock);
+        check_board_no_windows(f.b.pid);
         uint32_t rs;
         DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
         CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
         DRV_OK(d, tm3drv_check_chips(d));
         tm3drv_close(d);
-        check_processes(b.pid);
-        verify_render(b.sock, &small, &want, "a host killed mid-render");
+        check_processes(f.b.pid);
+        verify_render(f.b.sock, &f.small, &f.want, "a host killed mid-render");
     }
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* Two hosts connect at the same moment: exactly one gets the board, the other is
@@ -1337,13 +1317,8 @@ TM3_TEST(faults_host_killed_mid_render)
  * the next host. */
 TM3_TEST(faults_two_hosts)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "tm3-model", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "tm3-model", 0);
     for (int rep = 0; rep < 3; rep++) {
         int go[2], rel[2], rep_fd[2][2];
         CHECK(pipe(go) == 0 && pipe(rel) == 0);
@@ -1358,15 +1333,15 @@ TM3_TEST(faults_two_hosts)
                 close(rep_fd[k][0]);
                 char x, err[512] = "";
                 if (read(go[0], &x, 1) != 1) _exit(3);
-                tm3drv *d = tm3drv_open(b.sock, 10000, err, sizeof err);
+                tm3drv *d = tm3drv_open(f.b.sock, 10000, err, sizeof err);
                 if (!d) {
                     dprintf(rep_fd[k][1], "B%s", err);
                     _exit(1);
                 }
                 if (write(rep_fd[k][1], "W", 1) != 1) _exit(3);
                 struct render_result r;
-                int rc = job_render(d, &small, 0, NULL, NULL, &r, err, sizeof err);
-                if (rc == 0) rc = same_as_ref(&r, &want, err, sizeof err);
+                int rc = job_render(d, &f.small, 0, NULL, NULL, &r, err, sizeof err);
+                if (rc == 0) rc = same_as_ref(&r, &f.want, err, sizeof err);
                 dprintf(rep_fd[k][1], rc ? "E%s" : "O", err);
                 close(rep_fd[k][1]);
                 if (read(rel[0], &x, 1) != 1) _exit(3); /* hold the board until told */
@@ -1390,7 +1365,7 @@ TM3_TEST(faults_two_hosts)
                 said[k][n] = 0;
                 if (said[k][0] == 'W' && n == 1) { /* the winner holds the board: a third host is refused */
                     char err[512];
-                    tm3drv *d3 = tm3drv_open(b.sock, 5000, err, sizeof err);
+                    tm3drv *d3 = tm3drv_open(f.b.sock, 5000, err, sizeof err);
                     if (d3) TM3_FAIL("a third host got the board while host %d held it", k);
                     CHECK_STR_CONTAINS(err, "busy");
                 }
@@ -1408,7 +1383,7 @@ TM3_TEST(faults_two_hosts)
             }
         }
         char err3[512]; /* the winner still holds the board: a third host is refused */
-        tm3drv *d3 = tm3drv_open(b.sock, 5000, err3, sizeof err3);
+        tm3drv *d3 = tm3drv_open(f.b.sock, 5000, err3, sizeof err3);
         if (d3) TM3_FAIL("a third host got the board while another held it");
         CHECK_STR_CONTAINS(err3, "busy");
         CHECK(write(rel[1], "rr", 2) == 2);
@@ -1422,12 +1397,11 @@ TM3_TEST(faults_two_hosts)
         close(go[1]);
         close(rel[0]);
         close(rel[1]);
-        check_processes(b.pid);
-        verify_render(b.sock, &small, &want, "two hosts at once");
+        check_processes(f.b.pid);
+        verify_render(f.b.sock, &f.small, &f.want, "two hosts at once");
     }
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* The board killed -9 in the middle of a render: the tool exits 1 within 2 s; every
@@ -1435,44 +1409,38 @@ TM3_TEST(faults_two_hosts)
  * a new board on the same path replaces it and renders what the first one did. */
 TM3_TEST(faults_board_crash_restart)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "landscape-a", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "landscape-a", 0);
     for (int rep = 0; rep < 2; rep++) {
-        tm3drv *d = host_open(b.sock);
+        tm3drv *d = host_open(f.b.sock);
         pid_t pids[TM3_NUM_CHIPS];
         chip_pids(d, pids);
         tm3drv_close(d);
         struct child c;
-        cli_render_running(&c, b.sock);
+        cli_render_running(&c, f.b.sock);
         double t_kill = now_s();
-        CHECK(kill(b.pid, SIGKILL) == 0);
+        CHECK(kill(f.b.pid, SIGKILL) == 0);
         int rc = child_finish(&c, 10, "tm3 render after the board was killed");
         double dt = now_s() - t_kill;
         CHECK_EQ_I64(rc, 1);
         if (dt > KILL_DEADLINE_S) TM3_FAIL("tm3 render took %.2f s to notice the board's death", dt);
         printf("board killed mid-render: tool exit 1 after %.3f s: %s", dt, c.ebuf);
-        int st = board_reap(&b, 2);
+        int st = board_reap(&f.b, 2);
         CHECK(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
         for (int i = 0; i < 4; i++) wait_gone(pids[i], 2, "a chip of the killed board");
         check_processes(0);
         check_no_shm();
         struct stat s;
-        CHECK(lstat(b.sock, &s) == 0 && S_ISSOCK(s.st_mode)); /* stale: nobody could remove it */
+        CHECK(lstat(f.b.sock, &s) == 0 && S_ISSOCK(s.st_mode)); /* stale: nobody could remove it */
         char err[256];
-        CHECK(tm3drv_open(b.sock, 1000, err, sizeof err) == NULL);
+        CHECK(tm3drv_open(f.b.sock, 1000, err, sizeof err) == NULL);
         CHECK_STR_CONTAINS(err, "cannot connect");
-        board_start(&b, "board.sock");
-        check_processes(b.pid);
-        verify_render(b.sock, &small, &want, "the board restarted after a crash");
+        board_start(&f.b, "board.sock");
+        check_processes(f.b.pid);
+        verify_render(f.b.sock, &f.small, &f.want, "the board restarted after a crash");
     }
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* Random bytes flipped in the scene, node table, camera and shading images before a
@@ -1481,31 +1449,26 @@ TM3_TEST(faults_board_crash_restart)
  * equals the reference. */
 TM3_TEST(faults_corrupt_sram)
 {
-    prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct board b;
-    board_start(&b, "board.sock");
-    struct job small;
-    job_init(&small, "tm3-model", JOB_SMALL_PX, JOB_SMALL_PX);
-    struct ref want;
-    ref_make(b.sock, &small, &want);
+    struct fixture f;
+    fixture_start(&f, "tm3-model", 0);
     uint64_t s = 0x5eed;
     int failed = 0, rounds = 40;
-    tm3drv *d = host_open(b.sock);
+    tm3drv *d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
     chip_pids(d, pids);
     for (int rep = 0; rep < rounds; rep++) {
-        struct hier_image img = small.h;
-        struct job j = small;
-        uint8_t *geo = malloc(img.geometry.len), *nodes = malloc(img.nodes_len), *tab = malloc(small.st.len);
+        struct hier_image img = f.small.h;
+        struct job j = f.small;
+        uint8_t *geo = malloc(img.geometry.len), *nodes = malloc(img.nodes_len), *tab = malloc(f.small.st.len);
         CHECK(geo && nodes && tab);
         memcpy(geo, img.geometry.sram, img.geometry.len);
         memcpy(nodes, img.nodes, img.nodes_len);
-        memcpy(tab, small.st.bytes, small.st.len);
+        memcpy(tab, f.small.st.bytes, f.small.st.len);
         img.geometry.sram = geo;
         img.nodes = nodes;
         j.st.bytes = tab;
         int flips = 1 + rep % 8;
-        for (int f = 0; f < flips; f++) {
+        for (int k = 0; k < flips; k++) {
             s = s * 6364136223846793005ull + 1442695040888963407ull;
             uint64_t x = s >> 16;
             uint8_t bit = (uint8_t)(1u << (x & 7));
@@ -1514,7 +1477,7 @@ TM3_TEST(faults_corrupt_sram)
             case 1: geo[(x >> 8) % img.geometry.len] ^= bit; break;
             case 2: nodes[(x >> 8) % 64] ^= bit; break;      /* the hierarchy header */
             case 3: nodes[(x >> 8) % img.nodes_len] ^= bit; break;
-            default: tab[(x >> 8) % (small.st.len < 64 ? small.st.len : 64)] ^= bit; break;
+            default: tab[(x >> 8) % (f.small.st.len < 64 ? f.small.st.len : 64)] ^= bit; break;
             }
         }
         if (rep % 10 == 9) j.cam.base[rep % 3] ^= 1ll << (rep % 40); /* a wild camera */
@@ -1544,11 +1507,10 @@ TM3_TEST(faults_corrupt_sram)
     }
     tm3drv_close(d);
     printf("corrupted SRAM: %d rounds, %d renders refused or failed, no chip died\n", rounds, failed);
-    check_processes(b.pid);
-    verify_render(b.sock, &small, &want, "corrupted SRAM images");
-    board_stop(&b, 5);
-    ref_free(&want);
-    job_free(&small);
+    check_processes(f.b.pid);
+    verify_render(f.b.sock, &f.small, &f.want, "corrupted SRAM images");
+    board_stop(&f.b, 5);
+    fixture_free(&f);
 }
 
 /* ---- security ------------------------------------------------------------------------------ */
