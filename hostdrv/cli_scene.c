@@ -19,6 +19,22 @@ int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out)
     return 0;
 }
 
+int cli_size_option(const char *o, const char *v, uint32_t *width, uint32_t *height, char *why, size_t whylen)
+{
+    if (strcmp(o, "-W") && strcmp(o, "--width") && strcmp(o, "-H") && strcmp(o, "--height")) return 0;
+    int w = o[1] == 'W' || o[2] == 'w';
+    if (!v) {
+        snprintf(why, whylen, "%s needs a number of pixels", o);
+        return -1;
+    }
+    if (cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, w ? width : height)) {
+        snprintf(why, whylen, "%s '%s': the image %s must be an integer in 1..%u", o, v, w ? "width" : "height",
+                 TM3_IMAGE_MAX_DIM);
+        return -1;
+    }
+    return 1;
+}
+
 /* "x,y,z" (exactly three finite numbers) from *s up to its end or the next ':'. */
 static int parse_vec(const char **s, double v[3])
 {

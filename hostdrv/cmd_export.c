@@ -94,15 +94,12 @@ static int parse_args(int argc, char **argv, struct export_args *a)
     *a = (struct export_args){.width = DEFAULT_SIZE, .height = DEFAULT_SIZE};
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
-        int takes = 1;
+        int takes = 1, sized;
+        char size_why[160];
         if (!strcmp(o, "-h") || !strcmp(o, "--help")) {
             return -1;
-        } else if (!strcmp(o, "-W") || !strcmp(o, "--width") || !strcmp(o, "-H") || !strcmp(o, "--height")) {
-            int w = o[1] == 'W' || o[2] == 'w';
-            if (!v) return fail(EXIT_USAGE, "%s needs a number of pixels", o);
-            if (cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, w ? &a->width : &a->height))
-                return fail(EXIT_USAGE, "%s '%s': the image %s must be an integer in 1..%u", o, v,
-                            w ? "width" : "height", TM3_IMAGE_MAX_DIM);
+        } else if ((sized = cli_size_option(o, v, &a->width, &a->height, size_why, sizeof size_why)) != 0) {
+            if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "-o") || !strcmp(o, "--render")) {
             if (!v || !*v) return fail(EXIT_USAGE, "%s needs a file name", o);
             if (o[1] == 'o') {

@@ -207,15 +207,12 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
-        int takes = 1;
+        int takes = 1, sized;
+        char size_why[160];
         if (!strcmp(o, "-h") || !strcmp(o, "--help")) {
             return -1;
-        } else if (!strcmp(o, "-W") || !strcmp(o, "--width") || !strcmp(o, "-H") || !strcmp(o, "--height")) {
-            int w = o[1] == 'W' || o[2] == 'w';
-            if (!v) return fail(EXIT_USAGE, "%s needs a number of pixels", o);
-            if (cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, w ? &a->width : &a->height))
-                return fail(EXIT_USAGE, "%s '%s': the image %s must be an integer in 1..%u", o, v,
-                            w ? "width" : "height", TM3_IMAGE_MAX_DIM);
+        } else if ((sized = cli_size_option(o, v, &a->width, &a->height, size_why, sizeof size_why)) != 0) {
+            if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "-o") || !strcmp(o, "--stats")) {
             if (!v || !*v) return fail(EXIT_USAGE, "%s needs a file name", o);
             if (o[1] == 'o') {
@@ -522,8 +519,6 @@ static void depth_error(const struct render_job *j, const double *ref_t, struct 
  * and the depth error where they agree. */
 static int compare_reference(struct render_job *j, struct render_numbers *nb)
 {
-    uint64_t *mismatched = &nb->mismatched;
-    double *seconds = &nb->ref_seconds;
     size_t n = (size_t)j->view.width * j->view.height;
     char err[512];
     double t0 = now_s();
@@ -542,10 +537,10 @@ static int compare_reference(struct render_job *j, struct render_numbers *nb)
         free(ref_t);
         return fail(EXIT_FAIL, "reference: %s", err);
     }
-    *mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
+    nb->mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
     depth_error(j, ref_t, nb);
     free(ref_t);
-    *seconds = now_s() - t0;
+    nb->ref_seconds = now_s() - t0;
     return 0;
 }
 
