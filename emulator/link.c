@@ -56,6 +56,14 @@ int fabric_create(uint32_t latency, uint32_t width_bits, struct fabric **out)
     return fd;
 }
 
+int fabric_set_latency(struct fabric *f, uint32_t latency)
+{
+    if (latency < 1) return -EINVAL;
+    f->quantum = latency;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) f->link[i].latency = latency;
+    return 0;
+}
+
 int fabric_attach(int fd, struct fabric **out)
 {
     void *p = mmap(NULL, sizeof(struct fabric), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);

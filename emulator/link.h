@@ -114,6 +114,9 @@ typedef void (*link_tap_fn)(void *ctx, const struct link *l, const struct link_m
 
 /* Create the fabric memfd (all links latency / width); returns fd or -errno. */
 int fabric_create(uint32_t latency, uint32_t width_bits, struct fabric **out);
+/* Set every link's latency (cycles, >= 1); board side, while no chip runs.
+ * Returns 0, or -EINVAL for 0. */
+int fabric_set_latency(struct fabric *f, uint32_t latency);
 /* Map a fabric from an inherited fd; returns 0 or -errno. */
 int fabric_attach(int fd, struct fabric **out);
 /* Unmap. */

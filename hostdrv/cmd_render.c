@@ -588,6 +588,8 @@ out:
 
 
 /* The stats JSON into a temporary file beside the target (renamed at the very end). */
+static uint64_t image_hash(const struct render_job *j);
+
 static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -665,6 +667,7 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
             r->tiles);
     fprintf(f, ",\"dir_bits\":%" PRIu32 ",\"div_bits\":%" PRIu32, j->a.dir_bits, j->a.div_bits);
     fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
+    fprintf(f, ",\"image_hash\":\"%016" PRIx64 "\"", image_hash(j));
     fputs(",\"output\":", f);
     if (j->a.out) cli_json_str(f, j->a.out);
     else fputs("null", f);
@@ -673,6 +676,23 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     if (fclose(f) != 0) bad = 1;
     if (bad) return fail(EXIT_FAIL, "cannot write '%s': %s", j->a.stats, strerror(errno));
     return 0;
+}
+
+/* FNV-1a 64 over every pixel's hit, record id, t, u, v (little-endian words) and,
+ * when shaded, its RGB: two renders with the same key gave the same bits. */
+static uint64_t image_hash(const struct render_job *j)
+{
+    uint64_t h = 0xcbf29ce484222325ull;
+    size_t n = (size_t)j->view.width * j->view.height;
+    for (size_t i = 0; i < n; i++) {
+        const struct tm3_hit *p = &j->res.hits[i];
+        uint32_t w[5] = {p->hit, p->tri_id, p->t, p->u, p->v};
+        for (unsigned k = 0; k < 5; k++)
+            for (unsigned b = 0; b < 4; b++) h = (h ^ ((w[k] >> (8 * b)) & 0xffu)) * 0x100000001b3ull;
+    }
+    if (j->res.rgb)
+        for (size_t i = 0; i < 3 * n; i++) h = (h ^ j->res.rgb[i]) * 0x100000001b3ull;
+    return h;
 }
 
 /* A count with thousands separators. */
