@@ -96,8 +96,20 @@ soak: all
 # after tm3-bench. Without gnuplot it writes the tables and says the charts were skipped.
 RESULTS = python3 tools/results.py --tm3 $(BUILD)/tm3 $(if $(filter-out 0,$(RESULTS_QUICK)),--quick)
 
-bench: all
-	$(BUILD)/tm3-bench --bin $(BUILD)
+# The render section of `make bench` times this build against BENCH_BEFORE, the last
+# commit whose chips met at a barrier every window (issue 12), exported from git and
+# built in $(BUILD)/before; without git history that column is left out.
+BENCH_BEFORE ?= 171beb8
+$(BUILD)/before/build/tm3:
+	rm -rf $(BUILD)/before && mkdir -p $(BUILD)/before
+	if git cat-file -e $(BENCH_BEFORE)^{commit} 2>/dev/null; then \
+	    git archive $(BENCH_BEFORE) | tar -x -C $(BUILD)/before && \
+	    $(MAKE) -C $(BUILD)/before CC=$(CC) build/tm3 build/tm3emu > $(BUILD)/before/build.log 2>&1 || \
+	    echo "bench: building $(BENCH_BEFORE) failed, see $(BUILD)/before/build.log"; \
+	else echo "bench: commit $(BENCH_BEFORE) is not in this clone: no 'before' column"; fi
+
+bench: all $(BUILD)/before/build/tm3
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/emulator_rtf.dat
 	$(RESULTS)
 
 results: $(BUILD)/tm3

@@ -487,7 +487,7 @@ static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
         *width = 8;
         return REG_RO;
     case TM3_REG_SCRATCH: case TM3_REG_IRQ_ENABLE: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
-    case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL:
+    case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL: case TM3_REG_LINK_LATENCY:
         return REG_RW;
     case TM3_REG_DMA_WIN_OFFSET:
         *width = 8;
@@ -533,6 +533,8 @@ static uint64_t reg_value(struct board *b, uint32_t off)
     case TM3_REG_ERR_CODE: return b->err_code;
     case TM3_REG_RUN_STATUS: return b->run_status;
     case TM3_REG_RUN_CYCLES: return b->run_cycles;
+    case TM3_REG_LINK_LATENCY: /* every link has the same latency (fabric_create, fabric_set_latency) */
+        return b->fabric ? fabric_link(b->fabric, 0, 1)->latency : 0;
     case TM3_REG_DMA_CHIP: return b->dma_chip;
     case TM3_REG_DMA_WINDOW: return b->dma_window;
     case TM3_REG_DMA_SRAM_ADDR: return b->dma_sram_addr;
@@ -645,6 +647,13 @@ static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
         if (b->running) return TM3_E_RUN_BUSY;
         if (dma_busy(b)) return TM3_E_DMA_BUSY;
         return run_start(b);
+    case TM3_REG_LINK_LATENCY:
+        /* the value, then the run (as RUN_CTRL); chips read the fabric only in a run */
+        if (v < TM3_LINK_LATENCY_MIN || v > TM3_LINK_LATENCY_MAX) return TM3_E_INVAL;
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (!b->fabric || fabric_set_latency(b->fabric, v) != 0) return TM3_E_INTERNAL;
+        board_log(b, "link latency set to %u cycles", (unsigned)v);
+        return TM3_OK;
     }
     if (off >= TM3_REG_DMA_CHIP && off <= TM3_REG_DMA_CTRL) {
         if (dma_busy(b)) return TM3_E_DMA_BUSY;
@@ -729,7 +738,7 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
     case TM3_CMD_VERSION: {
         struct tm3_version v = q->u.version,
                            mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES,
-                                  TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR, 0};
+                                  TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR | TM3_FEAT_LINK_LATENCY, 0};
         if (v.reserved) return TM3_E_INVAL;
         memcpy(out, &mine, sizeof mine);
         *outlen = sizeof mine;

@@ -1,6 +1,6 @@
 /*
  * chip.c - the chip process runtime: the control loop that takes PROGRAM / RESET /
- * RUN / QUIT from the board, the window loop of a run, and the send/receive calls
+ * RUN / QUIT from the board, the step loop of a run, and the send/receive calls
  * roles use.  See chip.h.
  */
 #include "chip.h"
@@ -10,7 +10,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
+#include <time.h>
 #include <unistd.h>
 
 extern const struct chip_role_ops role_linktest_ops, role_isect_ops, role_jig_ops, role_hier_ops, role_shader_ops;
@@ -43,12 +45,28 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
     m.bits = bits;
     memset(m.payload, 0, sizeof m.payload);
     memcpy(m.payload, payload, (bits + 7) / 8);
-    if (link_push(l, now, &m) != 0) {
-        snprintf(c->errmsg, sizeof c->errmsg, "chip %u: link to chip %u overflowed (%u in flight)",
-                 c->index, dst, LINK_SLOTS);
+    uint64_t start, at;
+    link_timing(l, now, bits, &start, &at);
+    uint64_t promised = fabric_link_promise(c->fabric, c->index, dst);
+    if (at < promised) {
+        snprintf(c->errmsg, sizeof c->errmsg,
+                 "chip %u (%s): lookahead broken: message to chip %u at cycle %llu, link promised %llu",
+                 c->index, c->role_name, dst, (unsigned long long)at, (unsigned long long)promised);
         return TM3_E_INTERNAL;
     }
-    if (m.arrive_cycle < c->sent_min) c->sent_min = m.arrive_cycle;
+    while (link_push(l, now, &m) != 0) {
+        int rc = fabric_sync_wait_room(c->fabric, c->index, dst, now);
+        if (rc == -1) {
+            c->aborted = 1;
+            snprintf(c->errmsg, sizeof c->errmsg, "chip %u: run aborted", c->index);
+            return TM3_E_INTERNAL;
+        }
+        if (rc == -2) {
+            snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): link to chip %u overflowed (%u in flight)",
+                     c->index, c->role_name, dst, LINK_SLOTS);
+            return TM3_E_INTERNAL;
+        }
+    }
     if (c->tap) c->tap(c->tap_ctx, l, &m, now);
     if (arrive) *arrive = m.arrive_cycle;
     return 0;
@@ -93,34 +111,78 @@ uint64_t chip_link_free(struct chip_ctx *c, unsigned dst)
     return fabric_link(c->fabric, c->index, dst)->next_free;
 }
 
-/* One run: windows until the fabric agrees nothing is left, or an abort. */
+static uint64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+/* User + system CPU time of this process so far. */
+static uint64_t cpu_ns_now(void)
+{
+    struct rusage r;
+    if (getrusage(RUSAGE_SELF, &r) != 0) return 0;
+    return ((uint64_t)r.ru_utime.tv_sec + (uint64_t)r.ru_stime.tv_sec) * 1000000000u +
+           ((uint64_t)r.ru_utime.tv_usec + (uint64_t)r.ru_stime.tv_usec) * 1000u;
+}
+
+/* The role's snapshot after it has processed everything before t. */
+static void chip_snapshot(struct chip_ctx *c, const struct chip_role_ops *ops, void *state, uint64_t t,
+                          struct sync_snapshot *snap)
+{
+    snap->time = t;
+    snap->next_event = ops->next_event(c, state);
+    for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
+        snap->next_send[d] = d == c->index ? TM3_NEVER : ops->next_send ? ops->next_send(c, state, d) : snap->next_event;
+}
+
+/* One run: steps until no chip has anything left, or an abort. */
 static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *state,
                      uint64_t start, struct ctl_msg *done)
 {
     c->tap = trace_chip_tap_for(c->fabric); /* tracing: the board armed it before RUN */
     c->tap_ctx = c->fabric;
+    c->aborted = 0;
+    c->role_name = tm3_role_name(ops->role);
     int rc = ops->run_begin ? ops->run_begin(c, state, start) : 0;
     int aborted = 0;
     uint64_t t = start;
     c->last_active = TM3_NEVER;
+    if (rc == 0) {
+        uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
+        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+            for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
+                react[k][d] = k == c->index || d == c->index ? LINK_NO_PATH : ops->reaction ? ops->reaction(c, state, k, d) : 0;
+        fabric_sync_join(c->fabric, c->index, react);
+    }
+    struct chip_sync *cs = &c->fabric->sync.chip[c->index];
+    uint64_t cpu0 = cpu_ns_now(), t0 = mono_ns();
     while (rc == 0) {
-        uint64_t end = t + c->fabric->quantum;
-        c->window_end = end;
-        c->sent_min = TM3_NEVER;
-        rc = ops->run_window(c, state, t, end);
-        if (rc != 0) break;
-        uint64_t next = ops->next_event(c, state);
-        uint64_t in = chip_peek(c, TM3_NEVER);
-        if (in < next) next = in;
-        if (c->sent_min < next) next = c->sent_min;
-        if (next < end) {
-            snprintf(c->errmsg, sizeof c->errmsg, "chip %u: event at %llu inside finished window [%llu,%llu)",
-                     c->index, (unsigned long long)next, (unsigned long long)t, (unsigned long long)end);
+        struct sync_snapshot snap;
+        chip_snapshot(c, ops, state, t, &snap);
+        if (snap.next_event < t) {
+            snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): event at cycle %llu, before cycle %llu it has finished",
+                     c->index, c->role_name, (unsigned long long)snap.next_event, (unsigned long long)t);
             rc = TM3_E_INTERNAL;
             break;
         }
-        t = fabric_barrier(c->fabric, c->index, next, &aborted);
-        if (aborted || t == TM3_NEVER) break;
+        uint64_t h;
+        enum sync_status st = fabric_sync_step(c->fabric, c->index, &snap, &h);
+        uint64_t t1 = mono_ns();
+        cs->sync_ns += t1 - t0;
+        if (st == SYNC_ABORTED) aborted = 1;
+        if (st != SYNC_GO) break;
+        c->window_end = h;
+        rc = ops->run_window(c, state, t, h);
+        t = h;
+        t0 = mono_ns();
+        cs->work_ns += t0 - t1;
+    }
+    cs->cpu_ns = cpu_ns_now() - cpu0;
+    if (rc != 0 && c->aborted) {
+        rc = 0; /* the run was aborted under a waiting send: not this chip's error */
+        aborted = 1;
     }
     if (rc != 0) fabric_abort(c->fabric); /* the others must not wait for us */
     if (rc == 0 && !aborted && ops->run_end) rc = ops->run_end(c, state);

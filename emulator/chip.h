@@ -5,11 +5,12 @@
  *
  * A chip process starts blank.  The board sends it PROGRAM (a role and eight
  * parameters); the role validates them and sets itself up.  On RUN the chip joins
- * the window loop of link.h: for each agreed window [T, T + quantum) it lets its
- * role process everything that happens in it (messages arriving, its own events),
- * then proposes its earliest pending event at the barrier.  A role can be written
- * cycle-stepped (step every cycle of the window) or transaction-timed (jump from
- * event to event); both see the same links and the same clock.
+ * the synchronisation of link.h: it states its reaction lookahead once, then in
+ * each step lets its role process everything before its horizon [t, H) (messages
+ * arriving, its own events, in time order) and publishes what it may still do -
+ * its next event and a lower bound per destination on its next send.  A role can
+ * be written cycle-stepped (step every cycle of the span) or transaction-timed
+ * (jump from event to event); both see the same links and the same clock.
  */
 #ifndef TM3_CHIP_H
 #define TM3_CHIP_H
@@ -26,8 +27,9 @@ struct chip_ctx {
     unsigned index;           /* chip 0..3 */
     struct sram sram;         /* this chip's 2 MiB */
     struct fabric *fabric;    /* links and barrier */
-    uint64_t window_end;      /* end of the current window (exclusive) */
-    uint64_t sent_min;        /* earliest arrival among messages sent this window */
+    uint64_t window_end;      /* end of the current step's span (exclusive): its horizon */
+    const char *role_name;    /* for messages */
+    int aborted;              /* a send found the run aborted */
     uint64_t last_active;     /* last cycle this chip did anything, TM3_NEVER if none */
     link_tap_fn tap;          /* tracing tap, NULL when off */
     void *tap_ctx;
@@ -47,6 +49,14 @@ struct chip_role_ops {
     int (*run_window)(struct chip_ctx *c, void *state, uint64_t start, uint64_t end);
     /* Earliest cycle >= end at which the role has work of its own, or TM3_NEVER. */
     uint64_t (*next_event)(struct chip_ctx *c, void *state);
+    /* Lookahead (optional; without it: next_event, and 0 for every reaction):
+     * next_send - a lower bound of the cycle the role next offers a message to
+     * `dst` if nothing more arrives (TM3_NEVER: never); reaction - the fewest cycles
+     * from a message arriving from `src` to a message it causes being offered to
+     * `dst`, or LINK_NO_PATH if it never causes one (asked once per run, after
+     * run_begin).  A message that breaks them stops the run with an error. */
+    uint64_t (*next_send)(struct chip_ctx *c, void *state, unsigned dst);
+    uint32_t (*reaction)(struct chip_ctx *c, void *state, unsigned src, unsigned dst);
     /* The run is over; is the role's work complete?  0 or an error code. */
     int (*run_end)(struct chip_ctx *c, void *state);
 };
@@ -55,8 +65,11 @@ struct chip_role_ops {
 const struct chip_role_ops *chip_role_find(uint32_t role);
 
 /* Send `bits` of payload to chip `dst`, offered at cycle `now` (inside the current
- * window).  Returns 0, or TM3_E_INTERNAL if the link is full (a flow-control bug of
- * the role).  *arrive, if given, gets the arrival cycle. */
+ * step's span).  A full link waits for the receiver.  Returns 0, or TM3_E_INTERNAL
+ * if the message breaks the link's promised clock or the link can never drain (a
+ * lookahead or flow-control bug of the role) - or the run was aborted while it
+ * waited (c->aborted set; the role just returns the code).  *arrive, if given,
+ * gets the arrival cycle. */
 int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
               const void *payload, uint32_t bits, uint64_t *arrive);
 /* Take the earliest message arriving before `before` from any input link (ties go

@@ -2,24 +2,36 @@
  * link.h - the inter-chip buses of the emulated TM3a and the clock that keeps the
  * four chip processes in step.
  *
- * All links and the synchronisation page live in one shared "fabric" memfd that
+ * All links and the synchronisation state live in one shared "fabric" memfd that
  * every chip process maps.  A link is a one-way point-to-point bus (src -> dst) with
  * a latency in cycles and a width in bits; it carries timestamped messages in a
  * single-producer single-consumer ring.  A message of B bits takes ceil(B / width)
  * cycles on the wires, starts when the link is free, and is seen by the receiver
  * `latency` cycles after its last beat (see docs/architecture.md).
  *
- * Time advances in windows.  Because every message arrives at least `quantum`
- * (the smallest link latency) cycles after it is sent, the chips can each run the
- * window [T, T + quantum) without hearing from each other; at its end they meet
- * at a barrier and agree on the next T: the earliest pending event anywhere.  Idle
- * stretches are skipped, busy ones are stepped.  The result does not depend on OS
- * scheduling: it is the conservative lookahead scheme of FireSim's token links and
- * Simics' link timing, in its barrier (YAWNS) form.
+ * Time: conservative synchronisation with channel clocks (Chandy-Misra-Bryant; the
+ * scheme SST and ns-3 use between ranks, with link latency as lookahead), over
+ * shared memory instead of null messages.  Each chip publishes, at the end of each
+ * step, a snapshot of what it can still do: the cycle it has processed up to, its
+ * earliest own event, a lower bound per destination on its own next send, and (once
+ * per run) its reaction lookahead - per input and output link, the fewest cycles
+ * from a message arriving to a message it causes being offered, or "never".  From
+ * the snapshots and the messages committed to the rings, whoever publishes computes
+ * every link's clock - "nothing not yet in the ring arrives before cycle X" - as the
+ * shortest-path closure over the chips (what CMB's null messages converge to, in
+ * one step rather than one round trip per lookahead), and from the clocks every
+ * chip's horizon: the earliest arrival of any message it has not seen.  A chip may
+ * process everything before its horizon; it sleeps when its next event (own or a
+ * committed message) is not before it, and the publisher wakes exactly those
+ * sleepers whose horizon moved past their next event.  A run ends when no chip has
+ * anything left.  Links that carry nothing promise "never" and hold no one back.
+ * The answers do not depend on OS scheduling: a chip only ever processes events
+ * below a horizon that no later message can undercut, in time order.
  */
 #ifndef TM3_LINK_H
 #define TM3_LINK_H
 
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -54,17 +66,49 @@ struct link {
     uint64_t msgs, bits, busy_cycles;
     _Alignas(64) _Atomic uint64_t head; /* messages pushed (producer) */
     _Alignas(64) _Atomic uint64_t tail; /* messages popped (consumer) */
+    /* under the fabric lock: what the last snapshots of sender and receiver said */
+    _Alignas(64) _Atomic uint64_t head_pub; /* messages the sender has committed */
+    _Atomic uint64_t tail_pub;              /* messages the receiver has committed as taken */
+    _Atomic uint64_t promise;               /* channel clock: nothing uncommitted arrives before it */
     struct link_msg slot[LINK_SLOTS];
 };
 
-/* The barrier at the end of each window. */
+#define LINK_NO_PATH UINT32_MAX /* reaction lookahead: an input never causes a send */
+
+/* One chip's published state (written by that chip under the fabric lock) and the
+ * horizon others computed for it. */
+struct chip_sync {
+    uint64_t time;                               /* everything before this cycle is processed */
+    uint64_t next_event;                         /* earliest own event of any kind, TM3_NEVER: none */
+    uint64_t next_send[TM3_NUM_CHIPS];           /* lower bound of the next own send per destination */
+    uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];/* [src][dst]: arrival on src->me to a send on me->dst */
+    uint64_t horizon;                            /* computed: no unseen message arrives before it */
+    uint32_t sleeping;                           /* waiting for a publisher to wake it */
+    uint32_t reserved;
+    _Alignas(64) _Atomic uint32_t wake;          /* futex word, bumped by whoever wakes the chip */
+    _Atomic uint32_t futex_waiting;              /* the chip is (about to be) in FUTEX_WAIT */
+    /* this run's counters (written by the chip; read by the board after the run):
+     * steps taken, waits for a wake, waits that slept in the kernel, waits a poll
+     * ended, wakes this chip sent; nanoseconds of wall time in the role's work and
+     * in synchronisation, and of CPU time (user + system) over the run */
+    uint64_t steps, waits, futex_waits, spins_won, wakes_sent;
+    uint64_t work_ns, sync_ns, cpu_ns;
+    uint64_t jitter_state;                       /* this chip's generator for the test seam */
+};
+
+/* The synchronisation state of a run. */
 struct fabric_sync {
-    _Alignas(64) _Atomic uint32_t gen;  /* bumped when a window is agreed */
-    _Atomic uint32_t arrived;           /* participants at the barrier */
-    _Atomic uint32_t abort;             /* nonzero: leave the run now */
-    uint32_t participants;              /* bit i: chip i takes part in this run */
-    uint64_t window;                    /* start of the agreed next window */
-    uint64_t proposal[TM3_NUM_CHIPS];   /* each chip's earliest pending event */
+    pthread_mutex_t lock;                        /* process-shared, robust: guards the snapshots */
+    _Atomic uint32_t abort;                      /* nonzero: leave the run now */
+    _Atomic uint32_t over;                       /* nonzero: no chip has anything left */
+    uint32_t participants;                       /* bit i: chip i takes part in this run */
+    uint32_t spin;                               /* polls before a waiting chip sleeps in the kernel */
+    uint32_t yield;                              /* a waiting chip yields its core between polls */
+    uint32_t quiet;                              /* under the lock: only sinks have work left */
+    uint32_t jitter;                             /* test seam: nonzero seeds random sleeps at each step */
+    /* every message offered before this cycle has been pushed (trace drain, CYCLE) */
+    _Atomic uint64_t window;
+    struct chip_sync chip[TM3_NUM_CHIPS];
 };
 
 /* Tracing (emulator/trace_emu.h, docs/tracing.md).  Each chip records what it sends
@@ -101,7 +145,7 @@ struct fabric_trace {
 struct fabric {
     uint32_t magic;
     uint32_t nchips;
-    uint32_t quantum;       /* window length = smallest link latency */
+    uint32_t quantum;       /* smallest link latency (every link has the same one today) */
     uint32_t reserved;
     struct fabric_sync sync;
     struct link link[TM3_NUM_CHIPS * TM3_NUM_CHIPS]; /* index src * 4 + dst; src == dst unused */
@@ -140,13 +184,38 @@ int link_pop(struct link *l, struct link_msg *m);
 /* Messages pushed but not popped. */
 uint64_t link_in_flight(struct link *l);
 
-/* Prepare the barrier for a run of the chips in `participants` starting at `start`
- * (board side, while no chip runs). */
+/* ---- synchronisation (one chip's side) ---- */
+
+/* What a chip publishes at the end of a step. */
+struct sync_snapshot {
+    uint64_t time;                     /* processed everything before this cycle */
+    uint64_t next_event;               /* earliest own event, TM3_NEVER: none */
+    uint64_t next_send[TM3_NUM_CHIPS]; /* per destination, TM3_NEVER: none without new input */
+};
+
+enum sync_status { SYNC_GO, SYNC_OVER, SYNC_ABORTED };
+
+/* Prepare a run of the chips in `participants` starting at `start` (board side,
+ * while no chip runs).  Messages an earlier run left in flight are dropped. */
 void fabric_run_prepare(struct fabric *f, uint32_t participants, uint64_t start);
-/* Chip `chip` proposes its earliest pending event and waits for the others.
- * Returns the agreed start of the next window (TM3_NEVER: the run is over), or
- * sets *aborted and returns TM3_NEVER when the run was aborted. */
-uint64_t fabric_barrier(struct fabric *f, unsigned chip, uint64_t proposal, int *aborted);
+/* Chip `chip` joins the run with its reaction lookahead (react[src][dst], cycles or
+ * LINK_NO_PATH).  Call once, after the role's run_begin, before the first step. */
+void fabric_sync_join(struct fabric *f, unsigned chip, const uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS]);
+/* Publish the snapshot, commit the chip's pushes and pops, and wait until it may
+ * process something: SYNC_GO with *horizon (process every event before it),
+ * SYNC_OVER (nothing is left anywhere), or SYNC_ABORTED. */
+enum sync_status fabric_sync_step(struct fabric *f, unsigned chip, const struct sync_snapshot *snap,
+                                  uint64_t *horizon);
+/* Mid-step, the link chip -> dst is full: publish "nothing before `now`" (the role
+ * processes in time order), commit, and wait for the receiver to take messages.
+ * 0 when there is room, -1 on abort, -2 when the receiver can never take the oldest
+ * message before this chip goes on (the role sent faster than its flow control). */
+int fabric_sync_wait_room(struct fabric *f, unsigned chip, unsigned dst, uint64_t now);
+/* The clock of link src -> dst: no message pushed from now on may arrive before it. */
+static inline uint64_t fabric_link_promise(struct fabric *f, unsigned src, unsigned dst)
+{
+    return atomic_load_explicit(&fabric_link(f, src, dst)->promise, memory_order_relaxed);
+}
 /* Abort the current run and wake every waiter (board, or a chip that failed). */
 void fabric_abort(struct fabric *f);
 

@@ -30,7 +30,9 @@
  *
  * Timing (transaction-timed): reading a node record 2 cycles, a list-handler
  * query 1 cycle, the depth sorter 1 cycle per intersected child, answering the
- * jig 1 cycle; messages take their link time.
+ * jig 1 cycle; messages take their link time.  Lookahead (link.h): a controller
+ * waiting for results sends nothing until one arrives, and then not before 2-3
+ * cycles of its own work.
  */
 #include <stdio.h>
 #include <string.h>
@@ -411,6 +413,37 @@ static uint64_t hier_next(struct chip_ctx *c, void *state)
     return t;
 }
 
+/* Lookahead: a ready controller's send; a finishing one with a group waiting asks
+ * the isect unit about the new group's root HIER_NODE_READ_CYCLES later. */
+static uint64_t hier_next_send(struct chip_ctx *c, void *state, unsigned dst)
+{
+    (void)c;
+    const struct hier_state *s = state;
+    uint64_t t = TM3_NEVER;
+    for (unsigned i = 0; i < s->nctrl; i++) {
+        const struct hier_ctrl *k = &s->ctrl[i];
+        if (k->state != CTRL_READY) continue;
+        uint64_t at = TM3_NEVER;
+        if (dst == s->isect_chip) at = !k->finishing ? k->ready_at : s->q_len ? k->ready_at + HIER_NODE_READ_CYCLES : TM3_NEVER;
+        else if (k->finishing && k->g.from == dst) at = k->ready_at;
+        if (at < t) t = at;
+    }
+    return t;
+}
+
+/* A result lets a controller ask for its next node (a list-handler query and a node
+ * read later) or answer its group (a query and the answer cycle); a new group
+ * starts with its root's read and is never answered before the isect unit has
+ * been asked. */
+static uint32_t hier_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
+{
+    (void)c;
+    const struct hier_state *s = state;
+    if (src == s->isect_chip)
+        return dst == s->isect_chip ? HIER_POP_CYCLES + HIER_NODE_READ_CYCLES : HIER_POP_CYCLES + HIER_DONE_CYCLES;
+    return dst == s->isect_chip ? HIER_NODE_READ_CYCLES : LINK_NO_PATH;
+}
+
 static int hier_end(struct chip_ctx *c, void *state)
 {
     struct hier_state *s = state;
@@ -428,5 +461,7 @@ const struct chip_role_ops role_hier_ops = {
     .run_begin = hier_begin,
     .run_window = hier_window,
     .next_event = hier_next,
+    .next_send = hier_next_send,
+    .reaction = hier_reaction,
     .run_end = hier_end,
 };

@@ -341,6 +341,33 @@ static uint64_t isect_next(struct chip_ctx *c, void *state)
     return next;
 }
 
+/* Lookahead: results computed or queued for `dst` leave no earlier than their
+ * cycle (a queued request: once a memory controller is free, plus its length). */
+static uint64_t isect_next_send(struct chip_ctx *c, void *state, unsigned dst)
+{
+    (void)c;
+    const struct isect_state *s = state;
+    uint64_t t = TM3_NEVER;
+    for (unsigned i = 0; i < s->d_len; i++) {
+        const struct isect_done *d = &s->done[(s->d_head + i) % ISECT_QUEUE];
+        if (d->to == dst && d->at < t) t = d->at;
+    }
+    uint64_t free = s->mc_free[isect_free_pipe(s)];
+    for (unsigned i = 0; i < s->q_len; i++) {
+        const struct isect_job *j = &s->queue[(s->q_head + i) % ISECT_QUEUE];
+        uint64_t at = (j->arrive > free ? j->arrive : free) + isect_request_cycles(s, j->req.count);
+        if (j->from == dst && at < t) t = at;
+    }
+    return t;
+}
+
+/* A request is answered to its sender only, no sooner than an empty one (0 cycles). */
+static uint32_t isect_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
+{
+    (void)c, (void)state;
+    return src == dst ? (uint32_t)isect_request_cycles(state, 0) : LINK_NO_PATH;
+}
+
 static int isect_end(struct chip_ctx *c, void *state)
 {
     struct isect_state *s = state;
@@ -367,5 +394,7 @@ const struct chip_role_ops role_isect_ops = {
     .run_begin = isect_begin,
     .run_window = isect_window,
     .next_event = isect_next,
+    .next_send = isect_next_send,
+    .reaction = isect_reaction,
     .run_end = isect_end,
 };

@@ -9,7 +9,8 @@
  * the previous one started; a group goes out when it is ready, a credit is free
  * (CREDITS groups in flight at most) and the link is free.  Results are written to
  * SRAM as they arrive (two words per ray, hidden behind the next arrival).
- * Transaction-timed: it wakes only at sends and arrivals.
+ * Transaction-timed: it wakes only at sends and arrivals.  Lookahead: its next
+ * group is known; a result makes it send (next group, SHADE) in its arrival cycle.
  *
  * With a shader (PARAM SHADER = TM3_JIG_SHADER_EN | chip; our extension) every
  * result group is also forwarded, as one SHADE message offered on the jig->shader
@@ -213,6 +214,22 @@ static uint64_t jig_next(struct chip_ctx *c, void *state)
     return jig_send_time(c, state);
 }
 
+/* Lookahead: only ray groups to the target go out on their own. */
+static uint64_t jig_next_send(struct chip_ctx *c, void *state, unsigned dst)
+{
+    const struct jig_state *s = state;
+    return dst == s->target ? jig_send_time(c, s) : TM3_NEVER;
+}
+
+/* A result may free a credit (the next group can go at once) and is forwarded to
+ * the shader in its arrival cycle; nothing else makes the jig send. */
+static uint32_t jig_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
+{
+    (void)c;
+    const struct jig_state *s = state;
+    return src == s->target && (dst == s->target || dst == s->shader) ? 0 : LINK_NO_PATH;
+}
+
 /* Write the status record: the cycle counter and what was done. */
 static int jig_end(struct chip_ctx *c, void *state)
 {
@@ -234,5 +251,7 @@ const struct chip_role_ops role_jig_ops = {
     .run_begin = jig_begin,
     .run_window = jig_window,
     .next_event = jig_next,
+    .next_send = jig_next_send,
+    .reaction = jig_reaction,
     .run_end = jig_end,
 };

@@ -91,6 +91,20 @@ static uint64_t linktest_next(struct chip_ctx *c, void *state)
     return ((struct linktest *)state)->next_send;
 }
 
+/* Words go out on their own schedule; what arrives is only stored. */
+static uint64_t linktest_next_send(struct chip_ctx *c, void *state, unsigned dst)
+{
+    (void)c;
+    const struct linktest *s = state;
+    return dst == s->dest ? s->next_send : TM3_NEVER;
+}
+
+static uint32_t linktest_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
+{
+    (void)c, (void)state, (void)src, (void)dst;
+    return LINK_NO_PATH;
+}
+
 static int linktest_end(struct chip_ctx *c, void *state)
 {
     struct linktest *s = state;
@@ -109,5 +123,7 @@ const struct chip_role_ops role_linktest_ops = {
     .run_begin = linktest_begin,
     .run_window = linktest_window,
     .next_event = linktest_next,
+    .next_send = linktest_next_send,
+    .reaction = linktest_reaction,
     .run_end = linktest_end,
 };

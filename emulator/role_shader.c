@@ -242,6 +242,19 @@ static int shader_end(struct chip_ctx *c, void *state)
     return 0;
 }
 
+/* The shader sends nothing. */
+static uint64_t shader_next_send(struct chip_ctx *c, void *state, unsigned dst)
+{
+    (void)c, (void)state, (void)dst;
+    return TM3_NEVER;
+}
+
+static uint32_t shader_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
+{
+    (void)c, (void)state, (void)src, (void)dst;
+    return LINK_NO_PATH;
+}
+
 const struct chip_role_ops role_shader_ops = {
     .role = TM3_ROLE_SHADER,
     .state_bytes = sizeof(struct shader_state),
@@ -249,5 +262,7 @@ const struct chip_role_ops role_shader_ops = {
     .run_begin = shader_begin,
     .run_window = shader_window,
     .next_event = shader_next,
+    .next_send = shader_next_send,
+    .reaction = shader_reaction,
     .run_end = shader_end,
 };

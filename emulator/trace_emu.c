@@ -371,7 +371,7 @@ void trace_board_drain(struct trace_board *t, struct fabric *f)
 {
     if (!t || !t->running) return;
     /* The agreed window first: every record below it has been pushed already. */
-    uint64_t w = __atomic_load_n(&f->sync.window, __ATOMIC_ACQUIRE);
+    uint64_t w = atomic_load_explicit(&f->sync.window, memory_order_acquire);
     rings_take(t, f);
     pend_emit(t, w);
 }

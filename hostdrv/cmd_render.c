@@ -102,6 +102,11 @@ static const char help_text[] =
     "                       u and v Q1.(N-1), and every result comes 31-N cycles sooner\n"
     "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
     "                       what the jig's SRAM holds)\n"
+    "  --link-latency N     inter-chip link latency in cycles for this render, 1..1024\n"
+    "                       (default: the board's as it is, 4 unless tm3emu was started\n"
+    "                       with another --link-latency); same image, other cycles.  On\n"
+    "                       a standing board (--board) the board's latency is put back\n"
+    "                       afterwards\n"
     "  --trace FILE         record every inter-chip and host-link message with its cycle:\n"
     "                       .pcap (Wireshark, tools/wireshark/tm3.lua), .vcd (GTKWave),\n"
     "                       .json (Chrome/Perfetto) or .tm3trace (raw); tracing changes\n"
@@ -133,6 +138,7 @@ struct render_args {
     int hierarchy;
     uint32_t traversal, controllers, fidelity, tile_rows;
     uint32_t dir_bits, div_bits; /* number formats (docs/datapath.md §8) */
+    uint32_t link_latency;       /* --link-latency, cycles; 0: the board's as it is */
     int enhanced; /* --profile enhanced */
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
@@ -150,6 +156,8 @@ struct render_job {
     const struct scene_image *geom;
     const uint32_t *tri_order;
     struct render_view view;
+    uint32_t latency_was;      /* the board's link latency before --link-latency set it */
+    int latency_set;           /* --link-latency was written to the board */
     double fill;               /* scene_opts.fill that keeps the eye inside the world */
     struct tm3_camera cam;
     struct render_shade_table shade;
@@ -268,6 +276,10 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!v || cli_parse_u32(v, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES, &a->div_bits))
                 return fail(EXIT_USAGE, "--div-bits '%s': expected an integer in %u..%u", v ? v : "",
                             ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
+        } else if (!strcmp(o, "--link-latency")) {
+            if (!v || cli_parse_u32(v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, &a->link_latency))
+                return fail(EXIT_USAGE, "--link-latency '%s': expected an integer in %u..%u (cycles)", v ? v : "",
+                            TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX);
         } else if (!strcmp(o, "--tile-rows")) {
             if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
                 return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
@@ -449,6 +461,14 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     struct progress p = {.t0 = now_s(), .enabled = j->a.progress || isatty(2), .tty = isatty(2)};
     o.progress = progress_cb;
     o.progress_ctx = &p;
+    /* The link latency before the trace starts, so that its header names the
+     * latency the runs have; render_run writes it again and reads it back. */
+    o.link_latency = j->a.link_latency;
+    if (o.link_latency) {
+        if (render_link_latency_set(j->d, o.link_latency, &j->latency_was, err, sizeof err) != 0)
+            return fail(EXIT_FAIL, "--link-latency %u: %s", o.link_latency, err);
+        j->latency_set = 1;
+    }
     struct trace_opts to = {0};
     struct trace_session *ts = NULL;
     if (j->a.trace && ((j->a.trace_filter && trace_opts_parse(&to, j->a.trace_filter, err, sizeof err)) ||
@@ -666,6 +686,9 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fprintf(f, ",\"fidelity\":\"%s\",\"tiles\":%" PRIu32, j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast",
             r->tiles);
     fprintf(f, ",\"dir_bits\":%" PRIu32 ",\"div_bits\":%" PRIu32, j->a.dir_bits, j->a.div_bits);
+    fputs(",\"link_latency\":", f); /* as read back from the board; null if it has no LINK_LATENCY */
+    if (r->link_latency) fprintf(f, "%" PRIu32, r->link_latency);
+    else fputs("null", f);
     fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
     fprintf(f, ",\"image_hash\":\"%016" PRIx64 "\"", image_hash(j));
     fputs(",\"output\":", f);
@@ -723,6 +746,7 @@ static void print_summary(const struct render_job *j, const struct render_number
     printf(", %s fidelity", j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast");
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
+    if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
     printf(", %u tile%s.  ", r->tiles, r->tiles == 1 ? "" : "s");
     printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),
            nb->clock_hz ? (double)r->jig_cycles * 1e3 / nb->clock_hz : 0.0, nb->clock_hz / 1e6, nb->wall);
@@ -782,7 +806,15 @@ int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
         goto done;
     }
     if ((rc = load_scene_arg(j)) || (rc = make_view(j)) || (rc = compile_scene(j)) || (rc = make_camera(j))) goto done;
-    if ((rc = run_board(j, board, timeout_ms, nb.pids, &nb.clock_hz, &nb.wall))) goto done;
+    rc = run_board(j, board, timeout_ms, nb.pids, &nb.clock_hz, &nb.wall);
+    /* A standing board gets its link latency back, for its other clients. */
+    if (board && j->latency_set && j->latency_was != j->a.link_latency &&
+        tm3drv_write32(j->d, TM3_REG_LINK_LATENCY, j->latency_was) != 0) {
+        int r2 = fail(EXIT_FAIL, "could not put the board's link latency back to %u cycles: %s", j->latency_was,
+                      tm3drv_errmsg(j->d));
+        if (!rc) rc = r2;
+    }
+    if (rc) goto done;
 
     size_t n = (size_t)j->view.width * j->view.height;
     j->mesh_hits = malloc(n * sizeof *j->mesh_hits);

@@ -281,6 +281,27 @@ static double now_ms(void)
     return (double)ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
 }
 
+int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen)
+{
+    if (cycles < TM3_LINK_LATENCY_MIN || cycles > TM3_LINK_LATENCY_MAX) {
+        snprintf(err, errlen, "a link latency of %u cycles is outside %u..%u", cycles, TM3_LINK_LATENCY_MIN,
+                 TM3_LINK_LATENCY_MAX);
+        return -1;
+    }
+    if (!(tm3drv_features(d) & TM3_FEAT_LINK_LATENCY)) {
+        snprintf(err, errlen, "this board cannot set its link latency (its VERSION reply lacks "
+                 "TM3_FEAT_LINK_LATENCY: no LINK_LATENCY register)");
+        return -1;
+    }
+    uint32_t before;
+    if (tm3drv_read32(d, TM3_REG_LINK_LATENCY, &before) != 0 || tm3drv_write32(d, TM3_REG_LINK_LATENCY, cycles) != 0) {
+        snprintf(err, errlen, "link latency: %s", tm3drv_errmsg(d));
+        return -1;
+    }
+    if (was) *was = before;
+    return 0;
+}
+
 /* One tile's run: start, wait in slices so the progress hook hears from us while
  * the run goes on, abort after opts->timeout_ms. */
 static int run_tile(tm3drv *d, const struct render_opts *opts, uint64_t done, uint64_t total, uint64_t *cycles,
@@ -360,6 +381,11 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
                  TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS);
         goto fail;
     }
+    /* The link latency of every tile's run, and what the board says it is. */
+    if (opts->link_latency && render_link_latency_set(d, opts->link_latency, NULL, err, errlen) != 0) goto fail;
+    if ((tm3drv_features(d) & TM3_FEAT_LINK_LATENCY) &&
+        tm3drv_read32(d, TM3_REG_LINK_LATENCY, &out->link_latency) != 0)
+        goto drv_fail;
     /* The scene into the isect unit's SRAM, the camera into the jig's. */
     if (tm3drv_dma_write(d, RENDER_CHIP_ISECT, 0, img->sram, img->len) != 0) goto drv_fail;
     tm3_words_store(camb, camw, TM3_CAMERA_WORDS);

@@ -81,6 +81,11 @@ struct render_opts {
     uint32_t isect_pipes, isect_read_cycles;
     /* Divider quotient bits of the isect unit, 16..31 (0: 31; TM3_ISECT_DIV_BITS). */
     uint32_t isect_div_bits;
+    /* Inter-chip link latency for the render in cycles, TM3_LINK_LATENCY_MIN..MAX
+     * (register LINK_LATENCY, boards with TM3_FEAT_LINK_LATENCY); 0: the board's
+     * as it is.  render_run writes it before the first tile and leaves it so:
+     * putting the board's earlier latency back is the caller's (render_link_latency_set). */
+    uint32_t link_latency;
     /* Shading: NULL = none (the shader chip is reset to blank and takes no part). */
     const struct render_shade_table *shade;
     uint32_t light;      /* SHADER_LIGHT, packed (render_light_pack) */
@@ -97,6 +102,8 @@ struct render_opts {
 struct render_result {
     struct tm3_hit *hits;     /* width * height, row-major (caller frees with free()) */
     uint64_t run_cycles;      /* sum of RUN_CYCLES over the tiles */
+    uint32_t link_latency;    /* LINK_LATENCY read back before the first tile: the runs' link
+                                 latency in cycles; 0 if the board lacks TM3_FEAT_LINK_LATENCY */
     uint64_t jig_cycles;      /* sum over tiles of the jig's first-ray-to-last-result count */
     uint32_t tiles;
     uint8_t *rgb;             /* width * height * 3 RGB8 from the shader, NULL without shading (free()) */
@@ -130,6 +137,11 @@ void render_reference_pixel(const struct scene_image *img, const struct tm3_came
 uint32_t render_reference_double(const struct mesh *m, const struct render_view *view, uint32_t x, uint32_t y,
                                  double *t);
 struct render_opts render_opts_default(void);
+/* Set every inter-chip link's latency (register LINK_LATENCY) to `cycles`,
+ * TM3_LINK_LATENCY_MIN..MAX; *was (may be NULL) gets the latency before.  0, or -1
+ * with the message in err (out of range, a board without TM3_FEAT_LINK_LATENCY,
+ * or the board refused: E_RUN_BUSY during a run). */
+int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen);
 /* Free what render_run allocated in r (hits, rgb). */
 void render_result_free(struct render_result *r);
 

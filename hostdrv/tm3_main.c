@@ -48,9 +48,9 @@ static const char usage_text[] =
     "\n"
     "commands:\n"
     "  info [--json]    board identity (ID register as text), protocol version, clock,\n"
-    "                   cycle counter, and per chip: index, role, state, pid, SRAM\n"
-    "                   bytes.  If a chip is dead, prints all that, names the chip on\n"
-    "                   stderr and exits 1.\n"
+    "                   cycle counter, inter-chip link latency in cycles, and per\n"
+    "                   chip: index, role, state, pid, SRAM bytes.  If a chip is\n"
+    "                   dead, prints all that, names the chip on stderr and exits 1.\n"
     "  selftest [--words N] [--repeat R]\n"
     "                   programs every chip with the linktest role in a ring\n"
     "                   0->1->2->3->0, DMAs N fixed-seed random 64-bit words (default\n"
@@ -237,6 +237,8 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
     int rc = tm3drv_read32(d, TM3_REG_ID, &id);
     if (!rc) rc = tm3drv_read32(d, TM3_REG_CLOCK_HZ, &clock_hz);
     if (!rc) rc = tm3drv_read64(d, TM3_REG_CYCLE, &cycle);
+    uint32_t latency = 0; /* inter-chip link latency in cycles; 0: the board has no LINK_LATENCY */
+    if (!rc && (tm3drv_features(d) & TM3_FEAT_LINK_LATENCY)) rc = tm3drv_read32(d, TM3_REG_LINK_LATENCY, &latency);
     uint32_t n = tm3drv_num_chips(d);
     struct tm3_chip_info ci[TM3_NUM_CHIPS];
     char said[TM3_NUM_CHIPS][TM3_CHIP_ERROR_TEXT_BYTES]; /* each chip's last error in words */
@@ -252,7 +254,10 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
     uint32_t ver = tm3drv_board_version(d);
     if (json) {
         printf("{\"protocol_version\":\"%u.%u\", \"board_id\":\"%s\", \"clock_hz\":%" PRIu32
-               ", \"cycle\":%" PRIu64 ", \"chips\":[", ver >> 16, ver & 0xffff, idt, clock_hz, cycle);
+               ", \"cycle\":%" PRIu64 ", \"link_latency\":", ver >> 16, ver & 0xffff, idt, clock_hz, cycle);
+        if (latency) printf("%" PRIu32, latency);
+        else fputs("null", stdout);
+        printf(", \"chips\":[");
         for (uint32_t c = 0; c < n; c++)
         {
             printf("%s{\"index\":%" PRIu32 ",\"role\":\"%s\",\"state\":\"%s\",\"pid\":%" PRIu32
@@ -269,6 +274,8 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
         printf("protocol  %u.%u\n", ver >> 16, ver & 0xffff);
         printf("clock     %" PRIu32 " Hz\n", clock_hz);
         printf("cycle     %" PRIu64 "\n", cycle);
+        if (latency) printf("links     latency %" PRIu32 " cycles\n", latency);
+        else printf("links     latency not reported by the board\n");
         printf("chip  role       state    pid      sram_bytes\n");
         for (uint32_t c = 0; c < n; c++)
         {

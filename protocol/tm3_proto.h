@@ -125,6 +125,7 @@ struct tm3_version {
 _Static_assert(sizeof(struct tm3_version) == 16, "version payload");
 #define TM3_FEAT_TRACE (1u << 0) /* the board serves TM3_CMD_TRACE (docs/protocol.md §9) */
 #define TM3_FEAT_CHIP_ERROR (1u << 1) /* the board serves TM3_CMD_CHIP_ERROR (docs/protocol.md §2) */
+#define TM3_FEAT_LINK_LATENCY (1u << 2) /* the board has register TM3_REG_LINK_LATENCY (docs/protocol.md §3) */
 
 /* REG_READ request; the reply payload is a struct tm3_reg_value. */
 struct tm3_reg_read {
@@ -376,6 +377,14 @@ static inline const char *tm3_chip_state_name(uint32_t s)
 #define TM3_RUN_STATUS_DONE (1u << 1)    /* last run ended normally */
 #define TM3_RUN_STATUS_ABORTED (1u << 2) /* last run was aborted or a chip faulted */
 #define TM3_REG_RUN_CYCLES 0x038 /* RO  64-bit reset 0: cycles of the last run */
+
+/* Inter-chip links (optional: boards that have it set TM3_FEAT_LINK_LATENCY). */
+#define TM3_REG_LINK_LATENCY 0x040 /* RW  reset: the board's start-up latency (tm3emu: 4, or
+                                      --link-latency): every link's latency in cycles.  A
+                                      write sets all links; 1 .. TM3_LINK_LATENCY_MAX, else
+                                      E_INVAL; during a run (RUN_STATUS.RUNNING) E_RUN_BUSY */
+#define TM3_LINK_LATENCY_MIN 1u
+#define TM3_LINK_LATENCY_MAX 1024u
 
 /* DMA engine: one descriptor, one transfer at a time. */
 #define TM3_REG_DMA_CHIP 0x100     /* RW reset 0: target chip 0..3 */

@@ -2,17 +2,19 @@
  * bench.c - `make bench`: speed figures measured side by side in one run on this
  * machine.  Each section prints its own table; ratios, not absolute times, are
  * what to compare across machines.
- *   - fabric: cost of one window barrier across four chip processes, which bounds
- *     how fast any busy multi-chip run can go;
+ *   - fabric: cost of one message hand-off between two chip processes (each one
+ *     wakes the receiver), per spin setting: the synchronisation's cost per message;
  *   - host link: DMA throughput and register round-trip latency (bench_hostdrv.c);
  *   - datapath: host time per emulated intersection test (bench_isect.c);
  *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c);
- *   - trace: wall-time cost of traffic tracing, raw and with the writers (bench_trace.c).
+ *   - trace: wall-time cost of traffic tracing, raw and with the writers (bench_trace.c);
+ *   - render: whole renders per scene, this build against an older one (bench_render.c).
  * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them)
  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
@@ -23,8 +25,9 @@ int bench_hostdrv(FILE *out, const char *bindir);
 int bench_isect(FILE *out);
 int bench_hier(FILE *out, const char *bindir);
 int bench_trace(FILE *out, const char *bindir);
+int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
 
-static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace"};
+static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
 
 static double now_s(void)
@@ -34,53 +37,88 @@ static double now_s(void)
     return (double)ts.tv_sec + ts.tv_nsec / 1e9;
 }
 
-/* Windows per second when `nchips` processes meet at the barrier every window. */
-static double barrier_rate(unsigned nchips, uint64_t windows)
+/* Hand-offs per second when two chip processes pass one message back and forth
+ * (each message wakes the other: the synchronisation's cost per message), with
+ * `spin` polls before a waiter sleeps. */
+static double handoff_rate(uint32_t spin, uint64_t messages, double *cpu_s)
 {
     struct fabric *f;
     int fd = fabric_create(4, 64, &f);
     if (fd < 0) return 0;
-    fabric_run_prepare(f, (1u << nchips) - 1, 0);
+    f->sync.spin = spin;
+    fabric_run_prepare(f, 0x3, 0);
+    struct rusage r0, r1;
+    getrusage(RUSAGE_CHILDREN, &r0);
     double t0 = now_s();
-    pid_t kids[TM3_NUM_CHIPS];
-    for (unsigned i = 0; i < nchips; i++) {
+    pid_t kids[2];
+    for (unsigned i = 0; i < 2; i++) {
         kids[i] = fork();
         if (kids[i] == 0) {
-            uint64_t t = 0;
-            while (t != TM3_NEVER) {
-                int aborted;
-                uint64_t next = t + f->quantum < windows * f->quantum ? t + f->quantum : TM3_NEVER;
-                t = fabric_barrier(f, i, next, &aborted);
-                if (aborted) _exit(1);
+            uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
+            for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+                for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) react[k][d] = k == 1 - i && d == 1 - i ? 1 : LINK_NO_PATH;
+            fabric_sync_join(f, i, react);
+            uint64_t t = 0, pending = i == 0 ? 0 : TM3_NEVER, sent = 0;
+            for (;;) {
+                struct sync_snapshot snap = {.time = t, .next_event = pending};
+                for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) snap.next_send[d] = d == 1 - i ? pending : TM3_NEVER;
+                uint64_t h;
+                enum sync_status st = fabric_sync_step(f, i, &snap, &h);
+                if (st != SYNC_GO) _exit(st == SYNC_OVER ? 0 : 1);
+                struct link_msg m = {.kind = 1, .bits = 64};
+                if (pending < h) {
+                    if (link_push(fabric_link(f, i, 1 - i), pending, &m) != 0) _exit(2);
+                    pending = TM3_NEVER;
+                    sent++;
+                }
+                while (link_peek(fabric_link(f, 1 - i, i)) < h) {
+                    link_pop(fabric_link(f, 1 - i, i), &m);
+                    if (sent < messages / 2) pending = m.arrive_cycle + 1;
+                }
+                t = h;
             }
-            _exit(0);
         }
     }
-    for (unsigned i = 0; i < nchips; i++) waitpid(kids[i], NULL, 0);
+    for (unsigned i = 0; i < 2; i++) waitpid(kids[i], NULL, 0);
     double dt = now_s() - t0;
+    getrusage(RUSAGE_CHILDREN, &r1);
+    *cpu_s = (double)(r1.ru_utime.tv_sec - r0.ru_utime.tv_sec + r1.ru_stime.tv_sec - r0.ru_stime.tv_sec) +
+             (double)(r1.ru_utime.tv_usec - r0.ru_utime.tv_usec + r1.ru_stime.tv_usec - r0.ru_stime.tv_usec) / 1e6;
     fabric_detach(f);
     close(fd);
-    return (double)windows / dt;
+    return (double)messages / dt;
 }
 
 int main(int argc, char **argv)
 {
-    const char *bindir = "build";
+    const char *bindir = "build", *before = NULL, *datfile = NULL;
     int want[BENCH_NSECTIONS] = {0}, any = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--bin") && i + 1 < argc) {
             bindir = argv[++i];
             continue;
         }
+        if (!strcmp(argv[i], "--before") && i + 1 < argc) {
+            before = argv[++i];
+            continue;
+        }
+        if (!strcmp(argv[i], "--render-dat") && i + 1 < argc) {
+            datfile = argv[++i];
+            continue;
+        }
         if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
-            printf("usage: %s [--bin DIR] [SECTION...]\nsections: fabric hostlink datapath hier trace (default: all)\n",
+            printf("usage: %s [--bin DIR] [--before DIR] [--render-dat FILE] [SECTION...]\n"
+                   "sections: fabric hostlink datapath hier trace render (default: all)\n"
+                   "--before DIR: the render section also times DIR/tm3 (an older build) side by side\n"
+                   "--render-dat FILE: the render section writes its real-time factors there\n",
                    argv[0]);
             return 0;
         }
         size_t k = 0;
         while (k < BENCH_NSECTIONS && strcmp(argv[i], bench_sections[k])) k++;
         if (k == BENCH_NSECTIONS) {
-            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace)\n", argv[i]);
+            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace render)\n",
+                    argv[i]);
             return 2;
         }
         want[k] = any = 1;
@@ -89,13 +127,14 @@ int main(int argc, char **argv)
         for (size_t k = 0; k < BENCH_NSECTIONS; k++) want[k] = 1;
     int rc = 0;
     if (want[0]) {
-        printf("## fabric: window barrier (tm3-bench)\n\n");
-        printf("| chips | windows | windows/s | us/window | emulated MHz at 1 window per 4 cycles |\n"
+        printf("## fabric: one message hand-off between two chip processes (tm3-bench)\n\n");
+        printf("| spin polls before sleeping | messages | hand-offs/s | us/hand-off | CPU-s |\n"
                "|---:|---:|---:|---:|---:|\n");
-        for (unsigned n = 2; n <= 4; n++) {
-            uint64_t w = 200000;
-            double r = barrier_rate(n, w);
-            printf("| %u | %llu | %.0f | %.2f | %.2f |\n", n, (unsigned long long)w, r, 1e6 / r, r * 4 / 1e6);
+        static const uint32_t spins[] = {0, 200, 2000, 20000};
+        for (unsigned k = 0; k < sizeof spins / sizeof spins[0]; k++) {
+            uint64_t n = 100000;
+            double cpu = 0, r = handoff_rate(spins[k], n, &cpu);
+            printf("| %u | %llu | %.0f | %.2f | %.2f |\n", spins[k], (unsigned long long)n, r, 1e6 / r, cpu);
         }
         printf("\n");
     }
@@ -111,6 +150,10 @@ int main(int argc, char **argv)
     if (want[4]) {
         printf("\n");
         rc |= bench_trace(stdout, bindir);
+    }
+    if (want[5]) {
+        printf("\n");
+        rc |= bench_render(stdout, bindir, before, datfile);
     }
     return rc ? 1 : 0;
 }

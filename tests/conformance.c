@@ -152,6 +152,8 @@ enum { R_ID = 0x000, R_VERSION = 0x004, R_CAPS = 0x008, R_CLOCK = 0x00c,
        R_DMA_WINDOW = 0x104, R_DMA_SRAM = 0x108, R_DMA_LEN = 0x10c,
        R_DMA_WOFF = 0x110, R_DMA_CTRL = 0x118, R_DMA_STATUS = 0x11c,
        R_DMA_DONE_BYTES = 0x120 };
+/* Optional registers (a feature bit of the VERSION reply says the board has them). */
+enum { R_LINK_LATENCY = 0x040 /* TM3_FEAT_LINK_LATENCY */ };
 
 static void build_regs(void)
 {
@@ -213,6 +215,7 @@ static const char *rname(uint32_t off)
     char *b = buf[k++ & 7];
     const struct reg *r = find_reg(off);
     if (r) snprintf(b, 40, "%s(0x%03x)", r->name, off);
+    else if (off == R_LINK_LATENCY) snprintf(b, 40, "LINK_LATENCY(0x%03x)", off);
     else snprintf(b, 40, "0x%03x", off);
     return b;
 }
@@ -1087,7 +1090,7 @@ static int case_reg_width(struct conn *c)
 static int case_reg_bad_offset(struct conn *c)
 {
     const uint32_t offs[] = {
-        0x001, 0x002, 0x003, 0x005, 0x00e, 0x014, 0x01c, 0x01a, 0x03c, 0x040, 0x044,
+        0x001, 0x002, 0x003, 0x005, 0x00e, 0x014, 0x01c, 0x01a, 0x03c, 0x044, 0x048, /* 0x040: link_latency */
         0x080, 0x0fc, 0x114, 0x11a, 0x124, 0x128, 0x1fc, 0x201, 0x21c, 0x23e, 0x25c,
         0x29c, 0x2dc, 0x2fe, 0x300, 0x304, 0x400, 0x1000, 0x10000, 0x7fffffff,
         0x80000000, 0xfffffffc, 0xffffffff,
@@ -1123,7 +1126,7 @@ static int case_reg_high_bits(struct conn *c)
 static int case_sticky_errors(struct conn *c)
 {
     TRY(clear_errors(c));
-    TRY(rd_x(c, 0x040, 4, TM3_E_REG_OFFSET, NULL));
+    TRY(rd_x(c, 0x044, 4, TM3_E_REG_OFFSET, NULL));
     TRY(expect_reg(c, R_ERR_STATUS, TM3_ERR_HOST, "after a refused request"));
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_OFFSET, "(the first error)"));
     TRY(rd_x(c, R_ID, 8, TM3_E_REG_WIDTH, NULL));
@@ -2214,6 +2217,91 @@ static int case_run_chip_busy(struct conn *c)
     return reset_all_chips(c);
 }
 
+/* LINK_LATENCY's rules on a board that has it; orig is its value on entry. */
+static int link_latency_checks(struct conn *c, uint64_t orig)
+{
+    static uint8_t src[4][2048];
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
+    static const uint64_t bad_values[] = {0, 1025, 0x10000, 0xffffffffu, 1ull << 32 | 8};
+    static const uint64_t good[] = {1, 1024, 8};
+    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
+        TRY(rd_x(c, R_LINK_LATENCY, bad_widths[k], TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, R_LINK_LATENCY, bad_widths[k], 8, TM3_E_REG_WIDTH));
+    }
+    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
+        TRY(wr_st(c, R_LINK_LATENCY, bad_values[k], TM3_E_INVAL));
+    TRY(expect_reg(c, R_LINK_LATENCY, orig, "(refused writes change nothing)"));
+    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
+        TRY(wr(c, R_LINK_LATENCY, good[k]));
+        TRY(expect_reg(c, R_LINK_LATENCY, good[k], "after writing it"));
+    }
+    /* It is every link's latency: a linktest ring run (each chip sends to the next)
+     * lasts (M - 1) * beats + S + L cycles (§4, docs/architecture.md), so five more
+     * cycles of latency make it exactly five cycles longer. */
+    uint64_t cyc4, cyc9;
+    for (uint32_t i = 0; i < 4; i++) fill_pattern(src[i], sizeof src[i], 700 + i);
+    TRY(reset_all_chips(c));
+    TRY(wr(c, R_LINK_LATENCY, 4));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc4));
+    TRY(wr(c, R_LINK_LATENCY, 9));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc9));
+    if (cyc9 != cyc4 + 5)
+        return failf("a linktest ring run took %" PRIu64 " cycles with LINK_LATENCY 4 and %" PRIu64
+                     " with 9, expected %" PRIu64 " (5 more)", cyc4, cyc9, cyc4 + 5);
+    vlog("linktest ring run: %" PRIu64 " cycles at latency 4, %" PRIu64 " at 9", cyc4, cyc9);
+    /* During a run a write is E_RUN_BUSY and changes nothing. */
+    uint8_t buf[128];
+    uint16_t ids[3];
+    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
+    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
+    const char *const what[3] = {"RUN_CTRL START", "LINK_LATENCY = 2 during the run", "RUN_CTRL ABORT"};
+    TRY(long_ring_setup(c));
+    TRY(clear_errors(c));
+    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
+    n += enc_write(c, buf + n, &ids[1], R_LINK_LATENCY, 4, 2);
+    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
+    TRY(send_bytes(c, buf, n, -1));
+    TRY(batch_replies(c, 3, ids, cmds, want, what));
+    TRY(run_is_over(c, "after ABORT"));
+    TRY(expect_reg(c, R_LINK_LATENCY, 9, "(the write during the run was refused)"));
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
+/* LINK_LATENCY (optional, TM3_FEAT_LINK_LATENCY, spec §3): every inter-chip link's
+ * latency in cycles, 1..1024.  It reads the board's start-up latency (4 on tm3emu
+ * with its defaults; any value in range passes), writes read back, wrong widths are
+ * E_REG_WIDTH, 0 and 1025 E_INVAL, a write changes the links' timing, and a write
+ * during a run is E_RUN_BUSY.  The latency found is put back, for the later cases.
+ * Without the feature the offset must name no register. */
+static int case_link_latency(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    uint64_t orig;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_LINK_LATENCY)) {
+        vlog("the board does not advertise TM3_FEAT_LINK_LATENCY: only E_REG_OFFSET at 0x%03x is checked",
+             R_LINK_LATENCY);
+        TRY(rd_x(c, R_LINK_LATENCY, 4, TM3_E_REG_OFFSET, NULL));
+        TRY(wr_x(c, R_LINK_LATENCY, 4, 4, TM3_E_REG_OFFSET));
+        return clear_errors(c);
+    }
+    TRY(rd(c, R_LINK_LATENCY, &orig));
+    if (orig < 1 || orig > 1024)
+        return failf("LINK_LATENCY reads %" PRIu64 " before any write, expected a latency in 1..1024", orig);
+    vlog("LINK_LATENCY reads %" PRIu64 " (4 on a board started with tm3emu's defaults)", orig);
+    if (link_latency_checks(c, orig) == 0) {
+        TRY(wr(c, R_LINK_LATENCY, orig));
+        return expect_reg(c, R_LINK_LATENCY, orig, "after putting it back");
+    }
+    /* failed: on a fresh connection, stop any run and put the latency back anyway */
+    conn_abort(c);
+    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_LINK_LATENCY, orig);
+    return -1;
+}
+
 /* START then ABORT in one write: the run ends at once and RUN_DONE is raised. */
 static int case_run_abort(struct conn *c)
 {
@@ -2832,6 +2920,7 @@ static const struct tcase cases[] = {
     {"run_abort", case_run_abort, 0},
     {"run_role_error", case_run_role_error, 0},
     {"run_chip_busy", case_run_chip_busy, 0},
+    {"link_latency", case_link_latency, 0},
     {"chip_fault", case_chip_fault, 0},
     {"board_busy", case_board_busy, 0},
     {"disconnect_mid_transfer", case_disconnect_mid_transfer, 0},

@@ -221,7 +221,10 @@ TM3_TEST(board_role_error_faults_chip)
     board_stop(&b);
 }
 
-/* A role that outruns a link's 256 slots is stopped with an error, not a hang. */
+/* More messages in flight than a link's 256 slots: the sender waits for the
+ * receiver in wall time only, and the run keeps its closed-form cycle count; a
+ * link whose receiver takes no part in the run can never drain, and that is an
+ * error naming the sender, not a hang. */
 TM3_TEST(board_link_overflow_is_an_error)
 {
     const char *extra[] = {"--link-latency", "1024", "--link-width", "1024", NULL};
@@ -230,7 +233,7 @@ TM3_TEST(board_link_overflow_is_an_error)
     tm3drv *d = board_open(&b);
     uint32_t p[TM3_NUM_PARAMS] = {0};
     p[TM3_LINKTEST_DEST] = 1;
-    p[TM3_LINKTEST_WORDS] = 2000; /* one beat each, 1024 per window > 256 slots */
+    p[TM3_LINKTEST_WORDS] = 2000; /* one beat each: 1024 in flight > 256 slots */
     p[TM3_LINKTEST_BURST] = 1;
     DRV_OK(d, tm3drv_program(d, 0, TM3_ROLE_LINKTEST, p));
     p[TM3_LINKTEST_DEST] = 0;
@@ -239,8 +242,13 @@ TM3_TEST(board_link_overflow_is_an_error)
     p[TM3_LINKTEST_DST] = 0x10000;
     DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p));
     uint64_t cycles;
+    DRV_OK(d, tm3drv_run(d, 5000, &cycles));
+    CHECK_EQ_U64(cycles, ring_expect(2000, 1, 1024, 1024));
+    /* chip 1 blank: nobody takes chip 0's words */
+    DRV_OK(d, tm3drv_reset_chip(d, 1));
     CHECK(tm3drv_run(d, 5000, &cycles) != 0);
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "chip 0");
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "overflowed");
     uint32_t v;
     DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(0, TM3_CHIP_ERROR_REG), &v));
     CHECK_EQ_U64(v, TM3_E_INTERNAL);

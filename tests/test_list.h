@@ -5,8 +5,11 @@
 /* SPINE-TESTS */
 TEST_ENTRY(link_timing, 10)
 TEST_ENTRY(link_ring_fifo_and_full, 10)
-TEST_ENTRY(barrier_deterministic_across_processes, 60)
-TEST_ENTRY(barrier_abort_releases_waiters, 10)
+TEST_ENTRY(sync_deterministic_across_processes, 60)
+TEST_ENTRY(sync_abort_releases_waiters, 10)
+TEST_ENTRY(sync_broken_lookahead_is_an_error, 10)
+TEST_ENTRY(answers_unchanged, 240)
+TEST_ENTRY(answers_unchanged_under_jitter, 240)
 TEST_ENTRY(board_linktest_closed_form, 60)
 TEST_ENTRY(board_cycle_deterministic, 60)
 TEST_ENTRY(board_role_error_faults_chip, 30)
@@ -136,6 +139,7 @@ TEST_ENTRY(render_cmd_trace_changes_nothing, 120)
 TEST_ENTRY(render_cmd_profile_enhanced, 120)
 TEST_ENTRY(render_cmd_number_formats, 120)
 TEST_ENTRY(render_cmd_without_image_module, 60)
+TEST_ENTRY(render_cmd_link_latency, 120)
 
 /* POV-Ray export and comparison (tests/test_pov.c) */
 /* POV-TESTS */

@@ -632,3 +632,113 @@ TM3_TEST(render_cmd_without_image_module)
     only_files(stats_only);
     unsetenv("TM3_IMAGE_MODULE");
 }
+
+/* Like tm3(), but a standing board may still be busy with the last command's
+ * connection for a moment: retry while it says so (at most 5 s). */
+static void tm3_board(struct tool_run *r, double timeout_s, const char *const *args)
+{
+    double deadline = now_s() + 5;
+    for (;;) {
+        tm3(r, timeout_s, args);
+        if (r->code == 0 || !strstr(r->err, "busy") || now_s() > deadline) return;
+        struct timespec ts = {0, 5000000};
+        nanosleep(&ts, NULL);
+    }
+}
+
+/* --link-latency N (register LINK_LATENCY, docs/protocol.md §3): the stats name the
+ * latency the render ran with; longer links, same image, more cycles; the trace
+ * header names it; a standing board gets its own latency back (tm3 info shows it);
+ * bad values are usage errors. */
+TM3_TEST(render_cmd_link_latency)
+{
+    struct tool_run r;
+    char js4[8192], js8[8192];
+    const char *dflt[] = {"render", "tm3-model", "-W", "24", "-H", "24", "--stats", "stats.json", "--no-reference",
+                          "--quiet", NULL};
+    render_ok(&r, js4, sizeof js4, 60, dflt);
+    const char *longer[] = {"render", "tm3-model", "-W", "24", "-H", "24", "--stats", "stats.json", "--no-reference",
+                            "--link-latency", "8", "--trace", "t.tm3trace", NULL};
+    render_ok(&r, js8, sizeof js8, 60, longer);
+    CHECK_EQ_U64(json_number(js4, "link_latency"), 4); /* tm3emu's default, left as it is */
+    CHECK_EQ_U64(json_number(js8, "link_latency"), 8);
+    CHECK_STR_CONTAINS(r.out, "8-cycle link latency");
+    double c4 = json_number(js4, "cycles"), c8 = json_number(js8, "cycles");
+    printf("tm3-model 24x24: %.0f cycles with 4-cycle links, %.0f with 8-cycle links\n", c4, c8);
+    CHECK(c8 > c4);
+    CHECK(json_number(js8, "run_cycles") > json_number(js4, "run_cycles"));
+    const char *h4 = json_at(js4, "image_hash"), *h8 = json_at(js8, "image_hash");
+    CHECK(h4 && h8 && !strncmp(h4, h8, 19)); /* "0123456789abcdef" with its quotes */
+    /* the trace's header (tm3_trace_file_hdr) names the latency of every chip link */
+    uint8_t hdr[128];
+    FILE *f = fopen(tmp("t.tm3trace"), "rb");
+    CHECK(f && fread(hdr, 1, sizeof hdr, f) == sizeof hdr);
+    fclose(f);
+    for (unsigned l = 0; l < 16; l++) CHECK_EQ_U64(hdr[64 + 2 * l] | hdr[65 + 2 * l] << 8, l % 5 ? 8 : 0);
+
+    /* A standing board started with 6-cycle links: a render at 8 leaves it at 6. */
+    char sock[600], emu[PATH_MAX + 16], dir[PATH_MAX];
+    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) dup2(null, 1);
+        execl(emu, emu, "--socket", sock, "--link-latency", "6", (char *)NULL);
+        _exit(127);
+    }
+    double deadline = now_s() + 5;
+    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
+        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+            kill(pid, SIGKILL);
+            TM3_FAIL("tm3emu --socket %s did not come up", sock);
+        }
+        struct timespec ts = {0, 2000000};
+        nanosleep(&ts, NULL);
+    }
+    const char *info_json[] = {"--board", sock, "info", "--json", NULL};
+    tm3_board(&r, 10, info_json);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, "\"link_latency\":6,");
+    const char *on_board[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "off",
+                              "--stats", "stats.json", "--no-reference", "--quiet", "--link-latency", "8", NULL};
+    tm3_board(&r, 60, on_board);
+    if (r.code != 0) TM3_FAIL("tm3 --board render --link-latency 8: exit %d, stderr: %s", r.code, r.err);
+    slurp(tmp("stats.json"), js8, sizeof js8);
+    CHECK_EQ_U64(json_number(js8, "link_latency"), 8);
+    const char *info[] = {"--board", sock, "info", NULL};
+    tm3_board(&r, 10, info);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, "links     latency 6 cycles");
+    const char *as_is[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "off",
+                           "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+    tm3_board(&r, 60, as_is);
+    if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
+    slurp(tmp("stats.json"), js8, sizeof js8);
+    CHECK_EQ_U64(json_number(js8, "link_latency"), 6); /* without the option: the board's latency */
+    kill(pid, SIGTERM);
+    int status;
+    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+
+    /* Bad values: a usage error naming the option and the range; --help tells of it. */
+    static const char *const bad[] = {"0", "1025", "4x", "-1", ""};
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        const char *args[] = {"render", "sphere", "--link-latency", bad[i], NULL};
+        tm3(&r, 20, args);
+        CHECK_EQ_I64(r.code, 2);
+        char want[96];
+        snprintf(want, sizeof want, "tm3 render: --link-latency '%s': expected an integer in 1..1024 (cycles)\n",
+                 bad[i]);
+        CHECK_STR_CONTAINS(r.err, want);
+        CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
+    }
+    const char *missing[] = {"render", "sphere", "--link-latency", NULL};
+    tm3(&r, 20, missing);
+    CHECK_EQ_I64(r.code, 2);
+    CHECK_STR_CONTAINS(r.err, "--link-latency '': expected an integer in 1..1024");
+    const char *help[] = {"render", "--help", NULL};
+    tm3(&r, 10, help);
+    CHECK_STR_CONTAINS(r.out, "--link-latency N");
+}

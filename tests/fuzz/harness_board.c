@@ -89,7 +89,7 @@ static const struct ref_reg ref_top[] = {
     {0x000, 4, REF_RO}, {0x004, 4, REF_RO}, {0x008, 4, REF_RO}, {0x00c, 4, REF_RO},
     {0x010, 8, REF_RO}, {0x018, 4, REF_RW}, {0x020, 4, REF_W1C}, {0x024, 4, REF_RW},
     {0x028, 4, REF_W1C}, {0x02c, 4, REF_RO}, {0x030, 4, REF_WO}, {0x034, 4, REF_RO},
-    {0x038, 8, REF_RO}, {0x100, 4, REF_RW}, {0x104, 4, REF_RW}, {0x108, 4, REF_RW},
+    {0x038, 8, REF_RO}, {0x040, 4, REF_RW}, {0x100, 4, REF_RW}, {0x104, 4, REF_RW}, {0x108, 4, REF_RW},
     {0x10c, 4, REF_RW}, {0x110, 8, REF_RW}, {0x118, 4, REF_RW}, {0x11c, 4, REF_RO},
     {0x120, 4, REF_RO},
 };
@@ -226,6 +226,7 @@ struct fuzz_board *fuzz_board_fresh(void)
     b->listen_fd = b->signal_fd = b->fabric_fd = -1;
     b->host.fd = -1; /* no socket: replies are returned, events not sent */
     b->fabric = fb->cctx[0].fabric;
+    fabric_set_latency(b->fabric, LINK_DEFAULT_LATENCY); /* an input's LINK_LATENCY write must not carry over */
     b->port = &fb->port;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         b->chip[i].pid = FAKE_PID_BASE + (pid_t)i;

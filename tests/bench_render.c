@@ -1,0 +1,169 @@
+/*
+ * bench_render.c - `make bench`, the emulator's speed on whole renders (issue 12):
+ * each built-in scene at 256x256 and 512x512 through `tm3 render` on an embedded
+ * board (four chip processes, fast fidelity, no reference), with this build and,
+ * when given (--before DIR: the tools of the last commit with the window barrier,
+ * which `make bench` builds into $(BUILD)/before), with that one too, the two runs
+ * of each configuration back to back so the machine's load hits both alike.
+ * Printed per run: emulated cycles, wall seconds, CPU seconds of all processes
+ * (the command and every process it waited for: board and chips), emulated cycles
+ * per wall second and per CPU-second, the real-time factor (hardware seconds at
+ * 50 MHz / wall seconds), context switches of all processes, and synchronisation
+ * steps per intersection request (when the board reports them).  Then the ratios
+ * after / before, and a data file for the chart (docs/results/emulator_rtf.dat).
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#define BENCH_SCENES 5
+static const char *const bench_scene[BENCH_SCENES] = {"landscape-a", "landscape-b", "rainstorm", "sphere", "tm3-model"};
+static const unsigned bench_size[] = {256, 512};
+#define BENCH_NSIZES (sizeof bench_size / sizeof bench_size[0])
+
+struct render_run {
+    int ok;
+    double cycles, hw_s, wall_s, cpu_s, csw, steps, requests;
+};
+
+static double bench_render_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+/* The number after "key": in js, or -1 (absent or null). */
+static double stat_num(const char *js, const char *key)
+{
+    char pat[64];
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *p = strstr(js, pat);
+    if (!p) return -1;
+    p += strlen(pat);
+    char *end;
+    double v = strtod(p, &end);
+    return end == p ? -1 : v;
+}
+
+/* One `DIR/tm3 render SCENE -W S -H S`: its stats and the rusage of it and all it waited for. */
+static struct render_run bench_render_one(const char *dir, const char *scene, unsigned size)
+{
+    struct render_run r = {0};
+    char bin[PATH_MAX], stats[PATH_MAX], sz[16];
+    snprintf(bin, sizeof bin, "%s/tm3", dir);
+    snprintf(stats, sizeof stats, "%s/bench-render-%d.json", dir, (int)getpid());
+    snprintf(sz, sizeof sz, "%u", size);
+    unlink(stats);
+    fflush(NULL);
+    double t0 = bench_render_now();
+    pid_t pid = fork();
+    if (pid < 0) return r;
+    if (pid == 0) {
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) dup2(null, 1);
+        execl(bin, bin, "render", scene, "-W", sz, "-H", sz, "--stats", stats, "--quiet", "--no-reference",
+              (char *)NULL);
+        _exit(127);
+    }
+    int st;
+    struct rusage ru;
+    if (wait4(pid, &st, 0, &ru) != pid || !WIFEXITED(st) || WEXITSTATUS(st) != 0) return r;
+    double wall = bench_render_now() - t0;
+    FILE *f = fopen(stats, "r");
+    if (!f) return r;
+    char js[8192];
+    size_t n = fread(js, 1, sizeof js - 1, f);
+    js[n] = 0;
+    fclose(f);
+    unlink(stats);
+    r.cycles = stat_num(js, "cycles");
+    r.hw_s = stat_num(js, "hw_seconds");
+    r.wall_s = wall;
+    r.cpu_s = (double)ru.ru_utime.tv_sec + (double)ru.ru_stime.tv_sec +
+              ((double)ru.ru_utime.tv_usec + (double)ru.ru_stime.tv_usec) / 1e6;
+    r.csw = (double)ru.ru_nvcsw + (double)ru.ru_nivcsw;
+    r.steps = stat_num(js, "sync_steps");
+    r.requests = stat_num(js, "isect_requests");
+    r.ok = r.cycles > 0;
+    return r;
+}
+
+static void bench_render_row(FILE *out, const char *build, const char *scene, unsigned size, const struct render_run *r)
+{
+    if (!r->ok) {
+        fprintf(out, "| `%s` | %u² | %s | failed |||||||\n", scene, size, build);
+        return;
+    }
+    char spr[32] = "-";
+    if (r->steps >= 0 && r->requests > 0) snprintf(spr, sizeof spr, "%.2f", r->steps / r->requests);
+    fprintf(out, "| `%s` | %u² | %s | %.0f | %.2f | %.2f | %.2f M | %.2f M | %.3f | %.0f | %s |\n", scene, size, build,
+            r->cycles, r->wall_s, r->cpu_s, r->cycles / r->wall_s / 1e6, r->cycles / r->cpu_s / 1e6,
+            r->hw_s / r->wall_s, r->csw, spr);
+}
+
+int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
+
+int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile)
+{
+    char before_tm3[PATH_MAX];
+    snprintf(before_tm3, sizeof before_tm3, "%s/tm3", before ? before : "");
+    int have_before = before && access(before_tm3, X_OK) == 0;
+    fprintf(out, "## render: emulator speed on whole renders (tm3-bench)\n\n");
+    if (!have_before)
+        fprintf(out, "(no `before` build%s%s: only this build is measured)\n\n", before ? " at " : "",
+                before ? before : "");
+    fprintf(out, "| scene | size | build | cycles | wall s | CPU s | cycles/wall-s | cycles/CPU-s | real-time factor | "
+                 "context switches | sync steps/request |\n|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    struct render_run now[BENCH_SCENES][BENCH_NSIZES], old[BENCH_SCENES][BENCH_NSIZES];
+    memset(old, 0, sizeof old);
+    int rc = 0;
+    for (size_t z = 0; z < BENCH_NSIZES; z++)
+        for (int s = 0; s < BENCH_SCENES; s++) {
+            if (have_before) {
+                old[s][z] = bench_render_one(before, bench_scene[s], bench_size[z]);
+                bench_render_row(out, "before", bench_scene[s], bench_size[z], &old[s][z]);
+            }
+            now[s][z] = bench_render_one(bindir, bench_scene[s], bench_size[z]);
+            bench_render_row(out, "after", bench_scene[s], bench_size[z], &now[s][z]);
+            if (!now[s][z].ok) rc = 1;
+            if (have_before && old[s][z].ok && now[s][z].ok && old[s][z].cycles != now[s][z].cycles) {
+                fprintf(out, "| | | **cycles differ** |||||||||\n");
+                rc = 1;
+            }
+            fflush(out);
+        }
+    if (have_before) {
+        fprintf(out, "\n| scene | size | wall speed-up | CPU speed-up | context switches before / after |\n"
+                     "|---|---:|---:|---:|---:|\n");
+        for (size_t z = 0; z < BENCH_NSIZES; z++)
+            for (int s = 0; s < BENCH_SCENES; s++) {
+                const struct render_run *a = &old[s][z], *b = &now[s][z];
+                if (!a->ok || !b->ok) continue;
+                fprintf(out, "| `%s` | %u² | %.1f× | %.1f× | %.1f× |\n", bench_scene[s], bench_size[z],
+                        a->wall_s / b->wall_s, a->cpu_s / b->cpu_s, a->csw / b->csw);
+            }
+    }
+    fprintf(out, "\n");
+    FILE *d = datfile ? fopen(datfile, "w") : NULL;
+    if (d) {
+        fprintf(d, "# scene rtf_before_256 rtf_after_256 rtf_before_512 rtf_after_512 (tm3-bench render; -1: not run)\n");
+        for (int s = 0; s < BENCH_SCENES; s++) {
+            fprintf(d, "%s", bench_scene[s]);
+            for (size_t z = 0; z < BENCH_NSIZES; z++)
+                fprintf(d, " %.5f %.5f", old[s][z].ok ? old[s][z].hw_s / old[s][z].wall_s : -1,
+                        now[s][z].ok ? now[s][z].hw_s / now[s][z].wall_s : -1);
+            fprintf(d, "\n");
+        }
+        fclose(d);
+    }
+    return rc;
+}

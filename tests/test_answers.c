@@ -1,0 +1,112 @@
+/*
+ * test_answers.c - the board's answers do not move.  tests/answers.txt holds, for
+ * 38 configurations (five scenes x paper/exact traversal x cycle/fast fidelity x
+ * prototype/enhanced profile, brute force, controllers, number formats), the
+ * cycle counts, counters and image hash of a 32x32 render as recorded before the
+ * synchronisation was rewritten (tools/answers.sh).  Every one must come out the
+ * same - and again with random sleeps at every synchronisation step
+ * (TM3_SYNC_JITTER), so that no answer depends on how the OS schedules the chips.
+ */
+#include "tm3test.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <sys/wait.h>
+
+#define ANSWERS_MAX 64
+
+/* tests/answers.txt beside the build directory (the repository root). */
+static FILE *open_answers(void)
+{
+    char dir[PATH_MAX], path[PATH_MAX + 32];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(path, sizeof path, "%s/../tests/answers.txt", dir);
+    FILE *f = fopen(path, "r");
+    if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
+    return f;
+}
+
+/* Run tm3 render with the configuration's arguments (space-separated) at 32x32;
+ * the stats JSON into js. */
+static void render_config(const char *config, char *js, size_t jslen)
+{
+    char dir[PATH_MAX], bin[PATH_MAX + 8], stats[512], buf[2048];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory: %s", strerror(errno));
+    snprintf(bin, sizeof bin, "%s/tm3", dir);
+    snprintf(stats, sizeof stats, "%s/stats.json", tm3test_tmpdir());
+    snprintf(buf, sizeof buf, "%s", config);
+    char *argv[40] = {bin, "render"};
+    int n = 2;
+    for (char *tok = strtok(buf, " "); tok && n < 30; tok = strtok(NULL, " ")) argv[n++] = tok;
+    const char *tail[] = {"-W", "32", "-H", "32", "--stats", stats, "--quiet", "--no-reference", NULL};
+    for (int k = 0; tail[k]; k++) argv[n++] = (char *)tail[k];
+    argv[n] = NULL;
+    unlink(stats);
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) dup2(null, 1);
+        execv(bin, argv);
+        _exit(127);
+    }
+    int st;
+    CHECK(waitpid(pid, &st, 0) == pid);
+    if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) TM3_FAIL("tm3 render %s: status 0x%x", config, st);
+    FILE *f = fopen(stats, "r");
+    if (!f) TM3_FAIL("tm3 render %s wrote no stats", config);
+    size_t got = fread(js, 1, jslen - 1, f);
+    js[got] = 0;
+    fclose(f);
+}
+
+/* Every key=value of the recorded answer must appear as "key":value in js. */
+static void check_answer(const char *config, const char *answer, const char *js)
+{
+    char buf[1024];
+    snprintf(buf, sizeof buf, "%s", answer);
+    for (char *tok = strtok(buf, " \n"); tok; tok = strtok(NULL, " \n")) {
+        char *eq = strchr(tok, '=');
+        if (!eq) TM3_FAIL("answers.txt: bad entry '%s'", tok);
+        *eq = 0;
+        const char *val = eq + 1;
+        char want[256];
+        if (!strcmp(val, "None")) snprintf(want, sizeof want, "\"%s\":null", tok);
+        else if (!strcmp(tok, "image_hash")) snprintf(want, sizeof want, "\"%s\":\"%s\"", tok, val);
+        else snprintf(want, sizeof want, "\"%s\":%s,", tok, val);
+        if (!strstr(js, want)) {
+            const char *at = strstr(js, tok);
+            TM3_FAIL("%s: expected %s, got %.40s", config, want, at ? at - 1 : "(missing)");
+        }
+    }
+}
+
+/* Check every `stride`-th configuration (from `first`). */
+static void answers(unsigned first, unsigned stride)
+{
+    FILE *f = open_answers();
+    char line[2048], js[8192];
+    unsigned k = 0, checked = 0;
+    while (fgets(line, sizeof line, f)) {
+        if (line[0] == '#' || line[0] == '\n') continue;
+        char *bar = strstr(line, " | ");
+        if (!bar) TM3_FAIL("answers.txt: no ' | ' in %s", line);
+        *bar = 0;
+        if (k++ % stride != first) continue;
+        render_config(line, js, sizeof js);
+        check_answer(line, bar + 3, js);
+        checked++;
+    }
+    fclose(f);
+    CHECK(checked >= (first == 0 && stride == 1 ? 38u : 5u));
+}
+
+TM3_TEST(answers_unchanged) { answers(0, 1); }
+
+TM3_TEST(answers_unchanged_under_jitter)
+{
+    setenv("TM3_SYNC_JITTER", "12345", 1); /* the embedded board's chips inherit it */
+    answers(1, 5);
+}
