@@ -109,7 +109,7 @@ $(BUILD)/before/build/tm3:
 	else echo "bench: commit $(BENCH_BEFORE) is not in this clone: no 'before' column"; fi
 
 bench: all $(BUILD)/before/build/tm3
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/emulator_rtf.dat
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/bench_render.dat
 	$(RESULTS)
 
 results: $(BUILD)/tm3

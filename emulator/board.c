@@ -50,7 +50,9 @@ static void board_log(const struct board *b, const char *fmt, ...)
 
 /* ---- interrupts and sticky errors ---------------------------------------------- */
 
-/* The CYCLE register's value: during a run, the window the chips have agreed on. */
+/* The CYCLE register's value: during a run, sync.window - the cycle below which
+ * every chip has offered all its messages - once it has passed the run's start;
+ * otherwise the board's own count. */
 static uint64_t cycle_now(const struct board *b)
 {
     if (b->running && b->fabric && b->fabric->sync.window != TM3_NEVER && b->fabric->sync.window > b->cycle)
@@ -246,6 +248,7 @@ static uint32_t run_start(struct board *b)
     b->run_status = TM3_RUN_STATUS_RUNNING;
     trace_board_run_begin(b->trace);
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        memset(&b->chip[i].run, 0, sizeof b->chip[i].run); /* every chip's: the last run is this one */
         if (!(participants >> i & 1)) continue;
         b->chip[i].state = TM3_CHIP_RUNNING;
         b->chip[i].in_run = 1;
@@ -266,6 +269,13 @@ static void run_chip_finished(struct board *b, unsigned i, const struct ctl_msg 
     struct board_chip *c = &b->chip[i];
     if (!c->in_run) return;
     c->in_run = 0;
+    if (c->state != TM3_CHIP_DEAD) {
+        /* Its counters are final: the chip wrote them before sending RUN_DONE (a chip
+         * that died keeps the zeros of run_start). */
+        const struct chip_sync *cs = &b->fabric->sync.chip[i];
+        c->run = (struct board_chip_run){cs->steps, cs->waits, cs->futex_waits, cs->work_ns, cs->sync_ns, cs->cpu_ns,
+                                         cs->late};
+    }
     if (m->aborted) b->run_aborted = 1;
     if (c->state == TM3_CHIP_RUNNING) {
         if (m->status != TM3_OK) {
@@ -488,6 +498,7 @@ static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
         return REG_RO;
     case TM3_REG_SCRATCH: case TM3_REG_IRQ_ENABLE: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
     case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL: case TM3_REG_LINK_LATENCY:
+    case TM3_REG_SYNC_QUANTUM: case TM3_REG_UNTIMED:
         return REG_RW;
     case TM3_REG_DMA_WIN_OFFSET:
         *width = 8;
@@ -508,6 +519,13 @@ static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
         }
         if (r >= TM3_CHIP_PARAM0 && r < TM3_CHIP_PARAM0 + 4 * TM3_NUM_PARAMS && r % 4 == 0) return REG_RW;
     }
+    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END) {
+        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
+        if (r % 8 == 0 && r >= TM3_CHIP_SYNC_STEPS && r <= TM3_CHIP_RUN_LATE) {
+            *width = 8;
+            return REG_RO;
+        }
+    }
     *width = 0;
     return REG_NONE;
 }
@@ -522,7 +540,9 @@ static uint64_t reg_value(struct board *b, uint32_t off)
                TM3_NUM_WINDOWS << TM3_CAPS_WINDOWS_SHIFT;
     case TM3_REG_CLOCK_HZ: return TM3_CLOCK_HZ;
     case TM3_REG_CYCLE:
-        /* During a run: the start of the window the chips have agreed on. */
+        /* As cycle_now: during a run, sync.window - the cycle below which every chip
+         * has offered all its messages - once it has passed the run's start; before
+         * that, and outside runs, the board's own count. */
         if (b->running && b->fabric->sync.window != TM3_NEVER && b->fabric->sync.window > b->cycle)
             return b->fabric->sync.window;
         return b->cycle;
@@ -535,6 +555,8 @@ static uint64_t reg_value(struct board *b, uint32_t off)
     case TM3_REG_RUN_CYCLES: return b->run_cycles;
     case TM3_REG_LINK_LATENCY: /* every link has the same latency (fabric_create, fabric_set_latency) */
         return b->fabric ? fabric_link(b->fabric, 0, 1)->latency : 0;
+    case TM3_REG_SYNC_QUANTUM: return b->fabric ? b->fabric->sync.quantum_len : 0;
+    case TM3_REG_UNTIMED: return b->fabric ? b->fabric->sync.untimed : 0;
     case TM3_REG_DMA_CHIP: return b->dma_chip;
     case TM3_REG_DMA_WINDOW: return b->dma_window;
     case TM3_REG_DMA_SRAM_ADDR: return b->dma_sram_addr;
@@ -556,6 +578,18 @@ static uint64_t reg_value(struct board *b, uint32_t off)
         case TM3_CHIP_LOADED_ROLE: return c->loaded_role;
         }
         if (r >= TM3_CHIP_PARAM0) return c->params[(r - TM3_CHIP_PARAM0) / 4];
+    }
+    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END) {
+        const struct board_chip_run *run = &b->chip[(off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE].run;
+        switch ((off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK) {
+        case TM3_CHIP_SYNC_STEPS: return run->sync_steps;
+        case TM3_CHIP_SYNC_WAITS: return run->sync_waits;
+        case TM3_CHIP_SYNC_SLEEPS: return run->sync_sleeps;
+        case TM3_CHIP_RUN_WORK_NS: return run->work_ns;
+        case TM3_CHIP_RUN_SYNC_NS: return run->sync_ns;
+        case TM3_CHIP_RUN_CPU_NS: return run->cpu_ns;
+        case TM3_CHIP_RUN_LATE: return run->late;
+        }
     }
     return 0; /* write-only registers read as 0 */
 }
@@ -654,6 +688,22 @@ static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
         if (!b->fabric || fabric_set_latency(b->fabric, v) != 0) return TM3_E_INTERNAL;
         board_log(b, "link latency set to %u cycles", (unsigned)v);
         return TM3_OK;
+    case TM3_REG_SYNC_QUANTUM:
+        /* the value, then the run (as LINK_LATENCY); chips read it at their run's start */
+        if (v > TM3_SYNC_QUANTUM_MAX) return TM3_E_INVAL;
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (!b->fabric) return TM3_E_INTERNAL;
+        b->fabric->sync.quantum_len = v;
+        board_log(b, "sync quantum set to %u cycles%s", (unsigned)v, v ? "" : " (exact channel clocks)");
+        return TM3_OK;
+    case TM3_REG_UNTIMED:
+        /* the value, then the run (as SYNC_QUANTUM); fabric_run_prepare and the roles read it in a run */
+        if (v > 1) return TM3_E_INVAL;
+        if (b->running) return TM3_E_RUN_BUSY;
+        if (!b->fabric) return TM3_E_INTERNAL;
+        b->fabric->sync.untimed = v;
+        board_log(b, "runs %s", v ? "untimed (no cycles modelled)" : "timed");
+        return TM3_OK;
     }
     if (off >= TM3_REG_DMA_CHIP && off <= TM3_REG_DMA_CTRL) {
         if (dma_busy(b)) return TM3_E_DMA_BUSY;
@@ -738,7 +788,8 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
     case TM3_CMD_VERSION: {
         struct tm3_version v = q->u.version,
                            mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES,
-                                  TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR | TM3_FEAT_LINK_LATENCY, 0};
+                                  TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR | TM3_FEAT_LINK_LATENCY |
+                                      TM3_FEAT_RUN_STATS | TM3_FEAT_QUANTUM | TM3_FEAT_UNTIMED, 0};
         if (v.reserved) return TM3_E_INVAL;
         memcpy(out, &mine, sizeof mine);
         *outlen = sizeof mine;

@@ -15,6 +15,15 @@
 #include "sram.h"
 #include "tm3_proto.h"
 
+/* What a chip counted in its last run (registers SYNC_STEPS .. RUN_CPU_NS,
+ * TM3_FEAT_RUN_STATS, and RUN_LATE, TM3_FEAT_QUANTUM): copied from its struct
+ * chip_sync in the fabric when its RUN_DONE arrives, zeroed when a run starts. */
+struct board_chip_run {
+    uint64_t sync_steps, sync_waits, sync_sleeps; /* steps, waits, waits that slept (futex_waits) */
+    uint64_t work_ns, sync_ns, cpu_ns;
+    uint64_t late;                                /* messages handled late (SYNC_QUANTUM != 0) */
+};
+
 struct board_chip {
     pid_t pid;               /* 0 when dead */
     int ctl;                 /* control socket, -1 when dead */
@@ -28,6 +37,7 @@ struct board_chip {
     struct sram sram;
     int in_run;              /* awaiting its RUN_DONE */
     uint32_t ctl_seq;        /* seq of the last control message sent; replies must echo it */
+    struct board_chip_run run; /* its last run's counters */
 };
 
 struct board_window {

@@ -72,6 +72,20 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
     return 0;
 }
 
+/* Arrival of link l's oldest message as this chip sees it, or TM3_NEVER.  With
+ * --quantum: only messages sent before the window began, and one that arrived
+ * before it counts as arriving at its start. */
+static uint64_t input_arrival(const struct chip_ctx *c, struct link *l)
+{
+    uint64_t tail = atomic_load_explicit(&l->tail, memory_order_relaxed);
+    uint64_t head = atomic_load_explicit(&l->head, memory_order_acquire);
+    if (head == tail) return TM3_NEVER;
+    const struct link_msg *m = &l->slot[tail % LINK_SLOTS];
+    if (!c->decoupled) return m->arrive_cycle;
+    if (m->send_cycle >= c->window_start) return TM3_NEVER;
+    return m->arrive_cycle > c->window_start ? m->arrive_cycle : c->window_start;
+}
+
 /* The input link whose oldest message arrives first and before `before`
  * (ties to the lower sender), or TM3_NUM_CHIPS; *t gets that arrival. */
 static unsigned earliest_input(struct chip_ctx *c, uint64_t before, uint64_t *t)
@@ -80,7 +94,7 @@ static unsigned earliest_input(struct chip_ctx *c, uint64_t before, uint64_t *t)
     uint64_t best_t = TM3_NEVER;
     for (unsigned s = 0; s < TM3_NUM_CHIPS; s++) {
         if (s == c->index) continue;
-        uint64_t a = link_peek(fabric_link(c->fabric, s, c->index));
+        uint64_t a = input_arrival(c, fabric_link(c->fabric, s, c->index));
         if (a < before && a < best_t) {
             best_t = a;
             best = s;
@@ -96,6 +110,10 @@ int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m)
     unsigned s = earliest_input(c, before, &t);
     if (s == TM3_NUM_CHIPS) return 0;
     link_pop(fabric_link(c->fabric, s, c->index), m);
+    if (m->arrive_cycle < t) { /* --quantum: handled late, at the window's start */
+        m->arrive_cycle = t;
+        c->fabric->sync.chip[c->index].late++;
+    }
     return 1;
 }
 
@@ -137,6 +155,35 @@ static void chip_snapshot(struct chip_ctx *c, const struct chip_role_ops *ops, v
         snap->next_send[d] = d == c->index ? TM3_NEVER : ops->next_send ? ops->next_send(c, state, d) : snap->next_event;
 }
 
+/* A run with --quantum: windows of q cycles from `t`, a barrier after each, until
+ * nothing is left anywhere; 0 or an error (*aborted set on an abort). */
+static int chip_run_decoupled(struct chip_ctx *c, const struct chip_role_ops *ops, void *state, uint64_t t, uint32_t q,
+                              int *aborted)
+{
+    struct chip_sync *cs = &c->fabric->sync.chip[c->index];
+    uint64_t t0 = mono_ns();
+    for (;;) {
+        uint64_t end = t > TM3_NEVER - q ? TM3_NEVER : t + q;
+        c->window_start = t;
+        c->window_end = end;
+        int rc = ops->run_window(c, state, t, end);
+        if (rc) return rc;
+        uint64_t next = ops->next_event(c, state);
+        if (next < end) {
+            snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): event at cycle %llu, before cycle %llu it has finished",
+                     c->index, c->role_name, (unsigned long long)next, (unsigned long long)end);
+            return TM3_E_INTERNAL;
+        }
+        uint64_t t1 = mono_ns();
+        cs->work_ns += t1 - t0;
+        enum sync_status st = fabric_quantum_barrier(c->fabric, c->index, end, next, &t);
+        t0 = mono_ns();
+        cs->sync_ns += t0 - t1;
+        if (st == SYNC_ABORTED) *aborted = 1;
+        if (st != SYNC_GO) return 0;
+    }
+}
+
 /* One run: steps until no chip has anything left, or an abort. */
 static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *state,
                      uint64_t start, struct ctl_msg *done)
@@ -158,7 +205,10 @@ static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *
     }
     struct chip_sync *cs = &c->fabric->sync.chip[c->index];
     uint64_t cpu0 = cpu_ns_now(), t0 = mono_ns();
-    while (rc == 0) {
+    uint32_t q = c->fabric->sync.quantum_len;
+    c->decoupled = q != 0;
+    if (rc == 0 && q) rc = chip_run_decoupled(c, ops, state, t, q, &aborted);
+    while (rc == 0 && !q) { /* exact: steps to each horizon */
         struct sync_snapshot snap;
         chip_snapshot(c, ops, state, t, &snap);
         if (snap.next_event < t) {
@@ -191,6 +241,13 @@ static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *
     done->aborted = (uint32_t)aborted;
     done->last_active = c->last_active;
     snprintf(done->text, sizeof done->text, "%s", rc ? c->errmsg : "");
+}
+
+/* Free a role's state and what it allocated. */
+static void chip_state_free(const struct chip_role_ops *ops, void *state)
+{
+    if (state && ops && ops->release) ops->release(state);
+    free(state);
 }
 
 int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
@@ -226,7 +283,7 @@ int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
             else if (!nstate) r.status = TM3_E_INTERNAL;
             else r.status = (uint32_t)nops->program(&c, nstate, m.params);
             if (r.status == TM3_OK) {
-                free(state);
+                chip_state_free(ops, state);
                 ops = nops;
                 state = nstate;
             } else {
@@ -236,7 +293,7 @@ int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
             break;
         }
         case CTL_RESET:
-            free(state);
+            chip_state_free(ops, state);
             state = NULL;
             ops = NULL;
             break;
@@ -250,7 +307,7 @@ int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
             }
             break;
         case CTL_QUIT:
-            free(state);
+            chip_state_free(ops, state);
             return 0;
         default:
             r.status = TM3_E_INVAL;
@@ -258,6 +315,6 @@ int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd)
         }
         if (send(ctl, &r, sizeof r, MSG_NOSIGNAL) != (ssize_t)sizeof r) break;
     }
-    free(state);
+    chip_state_free(ops, state);
     return 0;
 }

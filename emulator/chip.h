@@ -30,6 +30,8 @@ struct chip_ctx {
     uint64_t window_end;      /* end of the current step's span (exclusive): its horizon */
     const char *role_name;    /* for messages */
     int aborted;              /* a send found the run aborted */
+    uint64_t window_start;    /* --quantum: the window's start; only messages sent before it are seen */
+    int decoupled;            /* --quantum is on for this run */
     uint64_t last_active;     /* last cycle this chip did anything, TM3_NEVER if none */
     link_tap_fn tap;          /* tracing tap, NULL when off */
     void *tap_ctx;
@@ -59,6 +61,8 @@ struct chip_role_ops {
     uint32_t (*reaction)(struct chip_ctx *c, void *state, unsigned src, unsigned dst);
     /* The run is over; is the role's work complete?  0 or an error code. */
     int (*run_end)(struct chip_ctx *c, void *state);
+    /* Optional: free what the role allocated beyond its state (before the state is freed). */
+    void (*release)(void *state);
 };
 
 /* The role table: NULL if the role is not built into this emulator. */
@@ -79,6 +83,12 @@ int chip_recv(struct chip_ctx *c, uint64_t before, struct link_msg *m);
 uint64_t chip_peek(struct chip_ctx *c, uint64_t before);
 /* First cycle the link to `dst` can start a new message. */
 uint64_t chip_link_free(struct chip_ctx *c, unsigned dst);
+/* Is this run untimed (--fidelity untimed)?  Roles then do all their work - the
+ * same messages, the same arithmetic - but spend no cycles on it. */
+static inline int chip_untimed(const struct chip_ctx *c)
+{
+    return c->fabric->sync.untimed != 0;
+}
 /* Note that the chip did something at `cycle` (sets the run's length). */
 static inline void chip_active(struct chip_ctx *c, uint64_t cycle)
 {

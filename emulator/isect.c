@@ -16,7 +16,10 @@
  * offsets are 2^4k too large and t is unchanged (§4.1: "only a shift to the right
  * of the resulting (u,v)").  Every register is range-checked against its width
  * in struct isect_widths; a misfit wraps like the hardware register and raises
- * an ISECT_OV bit.  No global mutable state.
+ * an ISECT_OV bit.  The fast path (isect_fast_*) leaves the checks out only where
+ * the widths prove no register can misfit, and runs the checked reference
+ * otherwise, so its results are the reference's bit for bit.  No global mutable
+ * state.
  */
 #include "isect.h"
 
@@ -432,6 +435,176 @@ void isect_fixed_ref(const struct isect_widths *w, const struct isect_tri *tri,
     if (r.hit)
         for (int i = 0; i < 3; i++) isect_div_finish(w, &r.div[i]);
     isect_result_from_reg(w, &r, out);
+}
+
+/* ---- the fast path ----------------------------------------------------------------- */
+
+void isect_fast_init(struct isect_fast *f, const struct isect_widths *w)
+{
+    /* The proof.  isect_widths_derive's rule bounds every register by the input
+     * widths: T = O - V0 of two W-bit unsigned values fits W + 1 bits, a product
+     * of a- and b-bit values a + b bits, a sum of two one more, of three two more;
+     * every multiplier and adder output is a product or partial sum inside one of
+     * those formulas, so it fits too.  Each bound has slack (no value exceeds
+     * half of what its register holds), so none reaches -2^(b-1) and the sign
+     * stage's negation cannot wrap.  So when every register of w is at least as
+     * wide as the rule gives from w's input widths, and the rule's widths are not
+     * capped (u, v, t <= acc_bits <= 64, det <= 62), no register wraps for inputs
+     * inside the input widths: every value is the exact integer, below 2^63 in
+     * magnitude, which plain int64 holds.  Only the t divider can still flag
+     * (saturate).  Anything else is not covered and runs the reference. */
+    char err[4];
+    memset(f, 0, sizeof *f);
+    f->w = *w;
+    if (isect_widths_check(w, err, sizeof err) != 0) return;
+    unsigned W = w->world_bits, o = w->offset_bits, d = w->dir_bits, acc = w->acc_bits;
+    unsigned tv = W + 1, p = d + o + 1, q = tv + o + 1;
+    unsigned det = p + o + 2, u = p + tv + 2, v = q + d + 2, t = q + o + 2;
+    if (det > 62 || det > acc || u > acc || v > acc || t > acc) return;
+    if (w->tvec_bits < tv || w->p_bits < p || w->q_bits < q || w->det_bits < det || w->u_bits < u ||
+        w->v_bits < v || w->t_bits < t)
+        return;
+    f->covered = 1;
+    f->step = w->scale_log2_step;
+    f->world_max = (int64_t)((1ull << W) - 1);
+    f->off_lim = (int64_t)1 << (o - 1);
+    f->dir_lim = (int64_t)1 << (d - 1);
+    f->t_frac = w->t_frac_bits;
+    f->uv_frac = w->uv_frac_bits;
+    f->t_sat = w->quot_bits - w->t_frac_bits;
+    f->align = ISECT_DIV_CYCLES - w->quot_bits;
+    f->sat_quot = (1u << w->quot_bits) - 1;
+    f->t_mul = (double)(1ull << f->t_frac) * (1.0 - 0x1p-48); /* exact */
+    f->uv_mul = (double)(1ull << f->uv_frac) * (1.0 - 0x1p-48);
+}
+
+/* -lim <= x < lim, in unsigned arithmetic (one compare, no overflow for any x). */
+static int in_signed(int64_t x, uint64_t lim) { return (uint64_t)x + lim < 2 * lim; }
+
+void isect_fast_tri_prepare(const struct isect_fast *f, const struct isect_tri *t, struct isect_fast_tri *p)
+{
+    uint64_t wm = (uint64_t)f->world_max, ol = (uint64_t)f->off_lim;
+    int ok = t->scale < TM3_NUM_SCALES;
+    for (int i = 0; i < 3; i++) {
+        p->v0[i] = t->v0[i];
+        p->e1[i] = t->e1[i];
+        p->e2[i] = t->e2[i];
+        ok &= ((uint64_t)t->v0[i] <= wm) & in_signed(t->e1[i], ol) & in_signed(t->e2[i], ol);
+    }
+    p->scale = t->scale;
+    p->id = t->id;
+    p->quad = t->quad ? 1 : 0;
+    p->tri_mask = t->quad ? 0 : -1;
+    p->slow = (uint8_t)!(ok & f->covered);
+    if (p->slow) { /* raw values may be anything: compute nothing from them */
+        memset(p->n, 0, sizeof p->n);
+        p->shift = 0;
+        return;
+    }
+    p->shift = t->scale * f->step;
+    p->n[0] = t->e1[1] * t->e2[2] - t->e1[2] * t->e2[1];
+    p->n[1] = t->e1[2] * t->e2[0] - t->e1[0] * t->e2[2];
+    p->n[2] = t->e1[0] * t->e2[1] - t->e1[1] * t->e2[0];
+}
+
+void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *r, struct isect_fast_ray *p)
+{
+    uint64_t wm = (uint64_t)f->world_max, dl = (uint64_t)f->dir_lim;
+    int ok = f->covered;
+    for (int i = 0; i < 3; i++) {
+        p->o[i] = r->o[i];
+        p->d[i] = r->d[i];
+        ok &= ((uint64_t)r->o[i] <= wm) & in_signed(r->d[i], dl);
+    }
+    p->id = r->id;
+    p->slow = (uint8_t)!ok;
+}
+
+/* asr for a shift below 64, without asr's branches (compiles to one sar). */
+static int64_t asr_lt64(int64_t x, unsigned s) { return x >= 0 ? x >> s : ~(~x >> s); }
+
+/* The reference on the raw record and ray the prepared ones were made from. */
+static __attribute__((noinline)) void fast_fallback(const struct isect_fast *f, const struct isect_fast_tri *t,
+                                                    const struct isect_fast_ray *r, struct isect_result *out)
+{
+    struct isect_tri it = {.scale = t->scale, .quad = t->quad, .id = t->id};
+    struct isect_ray ir = {.id = r->id};
+    for (int i = 0; i < 3; i++) {
+        it.v0[i] = t->v0[i];
+        it.e1[i] = t->e1[i];
+        it.e2[i] = t->e2[i];
+        ir.o[i] = r->o[i];
+        ir.d[i] = r->d[i];
+    }
+    isect_fixed_ref(&f->w, &it, &ir, out);
+}
+
+/* floor(num * 2^frac / den), below 2^31, from an estimate est in (Q - 1, Q) for
+ * the exact quotient Q = num * 2^frac / den (or est = Q = 0): floor(est) is
+ * floor(Q) or one less, and the remainder num * 2^frac - floor(est) * den, which
+ * is in [0, 2 den) and so exact when taken modulo 2^64 (den < 2^61), says which. */
+static uint32_t fast_quot(uint64_t num, uint64_t den, unsigned frac, double est)
+{
+    uint64_t q = (uint64_t)(int64_t)est;
+    uint64_t r = (num << frac) - q * den;
+    return (uint32_t)(q + (r >= den));
+}
+
+void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
+                     struct isect_result *out)
+{
+    if (__builtin_expect(t->slow | r->slow, 0)) {
+        fast_fallback(f, t, r, out);
+        return;
+    }
+    /* In the covered range every value below is the exact integer the reference
+     * registers hold (isect_fast_init), so the identities hold exactly. */
+    const int64_t *d = r->d;
+    int64_t T0 = r->o[0] - t->v0[0], T1 = r->o[1] - t->v0[1], T2 = r->o[2] - t->v0[2];
+    int64_t C0 = d[1] * T2 - d[2] * T1, C1 = d[2] * T0 - d[0] * T2, C2 = d[0] * T1 - d[1] * T0; /* D x T */
+    int64_t det = -(d[0] * t->n[0] + d[1] * t->n[1] + d[2] * t->n[2]); /* (D x e2) . e1 */
+    int64_t tn = T0 * t->n[0] + T1 * t->n[1] + T2 * t->n[2];            /* (T x e1) . e2 */
+    int64_t un = -(C0 * t->e2[0] + C1 * t->e2[1] + C2 * t->e2[2]);      /* (D x e2) . T */
+    int64_t vn = C0 * t->e1[0] + C1 * t->e1[1] + C2 * t->e1[2];         /* (T x e1) . D */
+    int64_t m = asr_lt64(det, 63); /* all ones when det < 0: negate all four */
+    det = (det ^ m) - m;
+    tn = (tn ^ m) - m;
+    un = asr_lt64((un ^ m) - m, t->shift);
+    vn = asr_lt64((vn ^ m) - m, t->shift);
+    memset(out, 0, sizeof *out);
+    out->tri_id = t->id;
+    out->ray_id = r->id;
+    out->det_zero = det == 0;
+    out->det = det;
+    out->un = un;
+    out->vn = vn;
+    out->tn = tn;
+    /* The hit rule as one sign test: each term is >= 0 iff one of the rule's
+     * comparisons holds (isect_step_hit), a quad's mask clears the u + v <= det
+     * one.  No term overflows: |u|, |v| <= 3 2^60 and det <= 3 2^58 (the bounds
+     * of isect_fast_init with u, det at most 64, 62 bits). */
+    int64_t all = (det - 1) | un | vn | (det - un) | (det - vn) | ((det - un - vn) & t->tri_mask) | (tn - 1);
+    if (all < 0) return;
+    uint64_t ud = (uint64_t)det;
+    out->hit = 1;
+    /* The dividers.  One reciprocal for all three, scaled by c = 2^frac (1 - 2^-48):
+     * the estimate carries at most five roundings (den, 1/den, the scaling, num,
+     * the product; relative error < 2^-50.6) of Q (1 - 2^-48), so it lies in
+     * (Q - 1, Q) for any Q < 2^31, as fast_quot needs. */
+    double inv = 1.0 / (double)det;
+    uint32_t qt;
+    if ((uint64_t)tn >> f->t_sat >= ud) { /* the t quotient does not fit: saturate, flag (isect_div_init) */
+        qt = f->sat_quot;
+        out->ovf = ISECT_OV(ISECT_R_QUOT);
+    } else {
+        qt = fast_quot((uint64_t)tn, ud, f->t_frac, (double)tn * (inv * f->t_mul));
+    }
+    /* u and v never saturate: that needs u >> 1 >= det (isect_widths_check pins
+     * uv_frac_bits to quot_bits - 1), and a hit has u, v <= det. */
+    double iuv = inv * f->uv_mul;
+    out->t = qt << f->align;
+    out->u = fast_quot((uint64_t)un, ud, f->uv_frac, (double)un * iuv) << f->align;
+    out->v = fast_quot((uint64_t)vn, ud, f->uv_frac, (double)vn * iuv) << f->align;
 }
 
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r)

@@ -2,9 +2,11 @@
  * isect.h - the fixed-point ray-triangle datapath of FPGA 0 (paper §2.1, §4.1,
  * §4.2): Moller-Trumbore by Cramer's rule on integers, as one pure function per
  * pipeline stage, a bit-serial 31-step divider, the nearest comparison unit, a
- * one-call bit-exact reference (isect_fixed_ref), a cycle-stepped model of the
- * pipeline (isect_pipe) and of one intersection unit run over a triangle list
- * (isect_group_run), and a double-precision reference (isect_ref_double).
+ * one-call bit-exact reference (isect_fixed_ref), a fast path bit-exact with it
+ * (isect_fast_*: plain int64 where no register can overflow, the reference
+ * otherwise), a cycle-stepped model of the pipeline (isect_pipe) and of one
+ * intersection unit run over a triangle list (isect_group_run), and a
+ * double-precision reference (isect_ref_double).
  *
  * Every width lives in struct isect_widths; isect_widths_default() gives the
  * paper's design point.  A value that does not fit the register it lands in is
@@ -192,6 +194,61 @@ void isect_result_from_reg(const struct isect_widths *w, const struct isect_reg 
  * reference the cycle-stepped models are checked against. */
 void isect_fixed_ref(const struct isect_widths *w, const struct isect_tri *tri,
                      const struct isect_ray *ray, struct isect_result *out);
+
+/* ---- fast path: bit-exact with isect_fixed_ref, plain int64 ---------------------
+ * For a width set whose registers are all at least as wide as isect_widths_derive
+ * says (uncapped: none can overflow) and inputs inside the input widths, every
+ * register value is the exact integer, so the arithmetic runs in plain int64 with
+ * no per-operation checks (det = -D.(e1 x e2), t = T.(e1 x e2), u = -e2.(D x T),
+ * v = e1.(D x T): the same integers by the triple-product identities) and only
+ * the quotient can saturate.  Anything else - widths not covered (isect_fast.covered
+ * = 0), an input out of range or a scale code >= 4 (the prepared record's slow
+ * flag) - runs isect_fixed_ref itself, so every result field, ovf included, is
+ * the reference's.  docs/datapath.md §3 ("Fast path") has the proof, §6 the numbers.
+ *
+ * Use: isect_fast_init once per width set (e.g. per request), isect_fast_tri_prepare
+ * once per record, isect_fast_ray_prepare once per ray, then isect_fast_test for
+ * each pair, all with the same struct isect_fast. */
+struct isect_fast {
+    struct isect_widths w;     /* the widths (the fallback runs isect_fixed_ref with them) */
+    uint8_t covered;           /* 1: w is a width set the no-overflow proof covers */
+    unsigned step;             /* scale_log2_step */
+    int64_t world_max;         /* inputs the proof covers: 0 <= V0, O <= world_max, */
+    int64_t off_lim, dir_lim;  /* -lim <= e < lim, -lim <= d < lim */
+    unsigned t_frac, uv_frac;  /* quotient fraction bits */
+    unsigned t_sat;            /* the t divider saturates iff (tn >> t_sat) >= det */
+    unsigned align;            /* ISECT_DIV_CYCLES - quot_bits */
+    uint32_t sat_quot;         /* a saturated quotient, quot_bits ones */
+    double t_mul, uv_mul;      /* 2^t_frac, 2^uv_frac, times 1 - 2^-48 (isect_fast_test) */
+};
+
+/* A triangle or quad record, decoded and widened once per request. */
+struct isect_fast_tri {
+    int64_t v0[3], e1[3], e2[3]; /* as given (the fallback rebuilds the isect_tri from them) */
+    int64_t n[3];                /* e1 x e2 (fast records only) */
+    int64_t tri_mask;            /* -1: a triangle (u + v <= det), 0: a quad */
+    unsigned scale;              /* as given */
+    unsigned shift;              /* scale * scale_log2_step */
+    uint32_t id;
+    uint8_t quad;                /* 0 / 1 */
+    uint8_t slow;                /* 1: not covered, run isect_fixed_ref */
+};
+
+struct isect_fast_ray {
+    int64_t o[3], d[3];
+    uint32_t id;
+    uint8_t slow;                /* 1: not covered, run isect_fixed_ref */
+};
+
+/* Whether w is covered (any w is accepted: one not covered makes every record slow). */
+void isect_fast_init(struct isect_fast *f, const struct isect_widths *w);
+/* Range-check a record against f's input widths and compute its invariants. */
+void isect_fast_tri_prepare(const struct isect_fast *f, const struct isect_tri *t, struct isect_fast_tri *p);
+/* Range-check a ray against f's input widths. */
+void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *r, struct isect_fast_ray *p);
+/* One test; *out is exactly what isect_fixed_ref(&f->w, tri, ray, out) gives. */
+void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
+                     struct isect_result *out);
 
 /* ---- statistics --------------------------------------------------------------- */
 struct isect_stats {

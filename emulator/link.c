@@ -17,7 +17,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#define FABRIC_SPIN_DEFAULT 2000u /* polls (about 2-20 us) before FUTEX_WAIT */
+#define FABRIC_SPIN_DEFAULT 50u   /* polls before FUTEX_WAIT, each a sched_yield (docs/results.md §4) */
 #define LOCK_POLL_NS 20000000L   /* a waiter for the lock looks at the abort flag this often */
 
 /* Cross-process futex wait on *addr == val, bounded by timeout_ms. */
@@ -33,7 +33,9 @@ static void futex_wake_shared(_Atomic uint32_t *addr)
 }
 
 /* Polls a waiting chip makes before it sleeps in the kernel: TM3_SYNC_SPIN (0 ..
- * 10^7) if set, else the default measured best on two cores (docs/results.md §4). */
+ * 10^7) if set, else the default measured best on two cores (docs/results.md §4).
+ * Each poll yields the core (sched_yield) unless TM3_SYNC_YIELD=0: with four chip
+ * processes on two cores the peer a chip waits for often needs that very core. */
 static uint32_t fabric_spin_default(void)
 {
     const char *e = getenv("TM3_SYNC_SPIN");
@@ -70,8 +72,8 @@ int fabric_create(uint32_t latency, uint32_t width_bits, struct fabric **out)
     }
     pthread_mutexattr_destroy(&ma);
     f->sync.spin = fabric_spin_default();
-    const char *y = getenv("TM3_SYNC_YIELD");
-    f->sync.yield = y && *y == '1';
+    const char *y = getenv("TM3_SYNC_YIELD"); /* 0: poll with the pause instruction instead */
+    f->sync.yield = !(y && *y == '0');
     const char *j = getenv("TM3_SYNC_JITTER"); /* test seam: move the OS scheduling around */
     f->sync.jitter = j && *j ? (uint32_t)strtoul(j, NULL, 10) : 0;
     f->magic = FABRIC_MAGIC;
@@ -99,7 +101,9 @@ int fabric_set_latency(struct fabric *f, uint32_t latency)
 
 int fabric_attach(int fd, struct fabric **out)
 {
-    void *p = mmap(NULL, sizeof(struct fabric), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    /* Populated at once: the rings' pages are then resident from the start instead
+     * of a few more each render (what `make soak` watches for growth). */
+    void *p = mmap(NULL, sizeof(struct fabric), PROT_READ | PROT_WRITE, MAP_SHARED | MAP_POPULATE, fd, 0);
     if (p == MAP_FAILED) return -errno;
     *out = p;
     return 0;
@@ -110,12 +114,19 @@ void fabric_detach(struct fabric *f)
     if (f) munmap(f, sizeof *f);
 }
 
+/* Wire cycles of a message of `bits` (0 on an untimed run). */
+static uint64_t link_beats(const struct link *l, uint32_t bits)
+{
+    if (l->zero_time) return 0;
+    return bits ? ((uint64_t)bits + l->width_bits - 1) / l->width_bits : 1;
+}
+
 void link_timing(const struct link *l, uint64_t now, uint32_t bits, uint64_t *start, uint64_t *arrive)
 {
-    uint64_t beats = bits ? ((uint64_t)bits + l->width_bits - 1) / l->width_bits : 1;
+    uint64_t beats = link_beats(l, bits);
     uint64_t s = now > l->next_free ? now : l->next_free;
     *start = s;
-    *arrive = s + beats - 1 + l->latency;
+    *arrive = s + (beats ? beats - 1 : 0) + l->latency;
 }
 
 int link_push(struct link *l, uint64_t now, struct link_msg *m)
@@ -127,7 +138,7 @@ int link_push(struct link *l, uint64_t now, struct link_msg *m)
     if (head - tail >= LINK_SLOTS) return -1;
     uint64_t start, arrive;
     link_timing(l, now, m->bits, &start, &arrive);
-    uint64_t beats = arrive - l->latency - start + 1;
+    uint64_t beats = link_beats(l, m->bits);
     m->send_cycle = start;
     m->arrive_cycle = arrive;
     m->src = (uint8_t)l->src;
@@ -195,18 +206,23 @@ void fabric_run_prepare(struct fabric *f, uint32_t participants, uint64_t start)
             for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) c->react[k][d] = in ? 0 : LINK_NO_PATH;
         }
         c->horizon = start;
+        c->need = in ? start : TM3_NEVER;
+        c->mute = 0;
         c->sleeping = 0;
         c->reserved = TM3_NUM_CHIPS;
         atomic_store(&c->futex_waiting, 0);
         c->steps = c->waits = c->futex_waits = c->spins_won = c->wakes_sent = 0;
-        c->work_ns = c->sync_ns = c->cpu_ns = 0;
+        c->work_ns = c->sync_ns = c->cpu_ns = c->late = 0;
         c->jitter_state = (uint64_t)s->jitter * 0x9e3779b97f4a7c15ull + i + start;
     }
+    s->q_arrived = 0;
+    s->q_start = start;
     /* A run starts with every link idle and empty: messages an aborted run left in
      * flight are dropped. */
     for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
         struct link *l = &f->link[i];
         if (l->next_free < start) l->next_free = start;
+        l->zero_time = s->untimed;
         uint64_t h = atomic_load(&l->head);
         atomic_store(&l->tail, h);
         atomic_store(&l->tail_pub, h);
@@ -259,15 +275,18 @@ static void commit_rings(struct fabric *f, unsigned i)
     for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) {
         if (k == i) continue;
         struct link *out = fabric_link(f, i, k), *in = fabric_link(f, k, i);
-        atomic_store(&out->head_pub, atomic_load(&out->head));
-        atomic_store(&in->tail_pub, atomic_load(&in->tail));
+        atomic_store_explicit(&out->head_pub, atomic_load_explicit(&out->head, memory_order_relaxed),
+                              memory_order_release);
+        atomic_store_explicit(&in->tail_pub, atomic_load_explicit(&in->tail, memory_order_relaxed),
+                              memory_order_release);
     }
 }
 
 /* Arrival of the oldest committed message on l not yet committed as taken. */
 static uint64_t committed_oldest(struct link *l)
 {
-    uint64_t tp = atomic_load(&l->tail_pub), hp = atomic_load(&l->head_pub);
+    uint64_t tp = atomic_load_explicit(&l->tail_pub, memory_order_acquire);
+    uint64_t hp = atomic_load_explicit(&l->head_pub, memory_order_acquire);
     return tp < hp ? l->slot[tp % LINK_SLOTS].arrive_cycle : TM3_NEVER;
 }
 
@@ -288,11 +307,9 @@ static uint64_t chip_need(struct fabric *f, unsigned j)
  * per message would cost a context switch and let nobody else go on sooner. */
 static int chip_is_sink(const struct chip_sync *c)
 {
-    for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) {
+    if (!c->mute) return 0;
+    for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
         if (c->next_send[d] != TM3_NEVER) return 0;
-        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
-            if (c->react[k][d] != LINK_NO_PATH) return 0;
-    }
     return 1;
 }
 
@@ -377,7 +394,10 @@ static void sync_recompute(struct fabric *f, unsigned self)
             if (S[j][k] < gvt) gvt = S[j][k];
         }
         if (h > c->horizon) c->horizon = h;
-        need[j] = chip_need(f, j);
+        need[j] = c->next_event;
+        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+            if (A[k][j] < need[j]) need[j] = A[k][j];
+        c->need = need[j];
         if (need[j] != TM3_NEVER) {
             over = 0;
             if (!chip_is_sink(c)) quiet = 0;
@@ -432,7 +452,12 @@ static void jitter_sleep(struct chip_sync *c)
 void fabric_sync_join(struct fabric *f, unsigned chip, const uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS])
 {
     /* Written before the chip's first snapshot, which the lock publishes. */
-    memcpy(f->sync.chip[chip].react, react, sizeof f->sync.chip[chip].react);
+    struct chip_sync *c = &f->sync.chip[chip];
+    memcpy(c->react, react, sizeof c->react);
+    c->mute = 1;
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+        for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
+            if (react[k][d] != LINK_NO_PATH) c->mute = 0;
 }
 
 enum sync_status fabric_sync_step(struct fabric *f, unsigned chip, const struct sync_snapshot *snap,
@@ -457,7 +482,7 @@ enum sync_status fabric_sync_step(struct fabric *f, unsigned chip, const struct 
             sync_unlock(f);
             return SYNC_ABORTED;
         }
-        if (chip_can_go(f, chip, chip_need(f, chip), s->quiet)) {
+        if (chip_can_go(f, chip, c->need, s->quiet)) {
             c->sleeping = 0;
             c->steps++;
             *horizon = c->horizon;
@@ -477,11 +502,60 @@ enum sync_status fabric_sync_step(struct fabric *f, unsigned chip, const struct 
     }
 }
 
+enum sync_status fabric_quantum_barrier(struct fabric *f, unsigned chip, uint64_t end, uint64_t next_event,
+                                        uint64_t *start)
+{
+    struct fabric_sync *s = &f->sync;
+    struct chip_sync *c = &s->chip[chip];
+    if (s->jitter) jitter_sleep(c);
+    if (sync_lock(f) != 0) return SYNC_ABORTED;
+    c->time = end;
+    c->next_event = next_event;
+    commit_rings(f, chip);
+    uint32_t gen = s->q_gen;
+    if (++s->q_arrived == (uint32_t)__builtin_popcount(s->participants)) {
+        /* Last to arrive: every message sent before `end` is committed.  The next
+         * window starts at the earliest event anywhere (a late message counts at
+         * `end`), so idle stretches are skipped. */
+        uint64_t next = TM3_NEVER;
+        for (unsigned j = 0; j < TM3_NUM_CHIPS; j++) {
+            if (!(s->participants >> j & 1)) continue;
+            uint64_t need = chip_need(f, j);
+            if (need < next) next = need;
+        }
+        s->q_start = next == TM3_NEVER ? TM3_NEVER : next > end ? next : end;
+        s->q_arrived = 0;
+        s->q_gen++;
+        if (s->q_start > atomic_load(&s->window)) atomic_store_explicit(&s->window, s->q_start, memory_order_release);
+        if (s->q_start == TM3_NEVER) atomic_store(&s->over, 1);
+        for (unsigned j = 0; j < TM3_NUM_CHIPS; j++)
+            if (j != chip && (s->participants >> j & 1) && s->chip[j].sleeping) {
+                wake_chip(f, j);
+                c->wakes_sent++;
+            }
+    } else {
+        while (s->q_gen == gen && !atomic_load(&s->abort)) {
+            c->sleeping = 1;
+            uint32_t w = atomic_load(&c->wake);
+            sync_unlock(f);
+            sync_wait(f, chip, w);
+            if (sync_lock(f) != 0) return SYNC_ABORTED;
+        }
+    }
+    c->sleeping = 0;
+    c->steps++;
+    *start = s->q_start;
+    enum sync_status st = atomic_load(&s->abort) ? SYNC_ABORTED : *start == TM3_NEVER ? SYNC_OVER : SYNC_GO;
+    sync_unlock(f);
+    return st;
+}
+
 int fabric_sync_wait_room(struct fabric *f, unsigned chip, unsigned dst, uint64_t now)
 {
     struct fabric_sync *s = &f->sync;
     struct chip_sync *c = &s->chip[chip];
     struct link *l = fabric_link(f, chip, dst);
+    if (s->quantum_len) return -2; /* the receiver sees nothing of this window before its end */
     if (sync_lock(f) != 0) return -1;
     /* Everything before `now` is done (a role works in time order): say so. */
     if (now > c->time) c->time = now;
@@ -501,9 +575,9 @@ int fabric_sync_wait_room(struct fabric *f, unsigned chip, unsigned dst, uint64_
             break;
         }
         /* The receiver takes the oldest message only if it may reach its arrival
-         * without us going on, and is not itself stuck the same way. */
+         * without us going on, and does not itself wait for room on a link to us. */
         struct chip_sync *r = &s->chip[dst];
-        if (!(s->participants >> dst & 1) || r->reserved < TM3_NUM_CHIPS ||
+        if (!(s->participants >> dst & 1) || r->reserved == chip ||
             committed_oldest(l) >= sat_add(c->time, l->latency)) {
             rc = -2;
             break;

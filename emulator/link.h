@@ -39,7 +39,7 @@
 #include "tm3_proto.h"
 
 #define TM3_NEVER UINT64_MAX
-#define LINK_SLOTS 256u            /* messages a link can hold in flight */
+#define LINK_SLOTS 4096u           /* messages a link's ring holds (an untimed wave of a tile fits) */
 #define LINK_PAYLOAD_BYTES 128u    /* largest message payload: 1024 bits */
 #define LINK_DEFAULT_LATENCY 4u    /* cycles, see docs/architecture.md */
 #define LINK_DEFAULT_WIDTH 64u     /* bits per cycle */
@@ -61,6 +61,8 @@ struct link {
     uint32_t src, dst;
     uint32_t latency;       /* cycles from last beat to arrival, >= 1 */
     uint32_t width_bits;    /* bits per cycle, >= 1 */
+    uint32_t zero_time;     /* this run is untimed: a message takes no wire time */
+    uint32_t reserved;
     /* producer-owned */
     uint64_t next_free;     /* first cycle a new message may start */
     uint64_t msgs, bits, busy_cycles;
@@ -83,6 +85,8 @@ struct chip_sync {
     uint64_t next_send[TM3_NUM_CHIPS];           /* lower bound of the next own send per destination */
     uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];/* [src][dst]: arrival on src->me to a send on me->dst */
     uint64_t horizon;                            /* computed: no unseen message arrives before it */
+    uint64_t need;                               /* computed: its next event, own or a committed message */
+    uint32_t mute;                               /* no input ever makes it send (react all never) */
     uint32_t sleeping;                           /* waiting for a publisher to wake it */
     uint32_t reserved;
     _Alignas(64) _Atomic uint32_t wake;          /* futex word, bumped by whoever wakes the chip */
@@ -93,6 +97,7 @@ struct chip_sync {
      * in synchronisation, and of CPU time (user + system) over the run */
     uint64_t steps, waits, futex_waits, spins_won, wakes_sent;
     uint64_t work_ns, sync_ns, cpu_ns;
+    uint64_t late;                               /* messages handled after their arrival (--quantum) */
     uint64_t jitter_state;                       /* this chip's generator for the test seam */
 };
 
@@ -105,6 +110,16 @@ struct fabric_sync {
     uint32_t spin;                               /* polls before a waiting chip sleeps in the kernel */
     uint32_t yield;                              /* a waiting chip yields its core between polls */
     uint32_t quiet;                              /* under the lock: only sinks have work left */
+    /* temporal decoupling (--quantum): 0 = exact channel clocks; else every chip runs
+     * windows of this many cycles and meets the others at the end of each; a
+     * message is seen from the window after the one it was sent in, and one that
+     * arrived before that window began is handled at its start ("late") */
+    uint32_t quantum_len;
+    /* untimed (--fidelity untimed): roles do their work but model no time, and a
+     * message takes no wire time; set by the board between runs */
+    uint32_t untimed;
+    uint32_t q_arrived, q_gen;                   /* under the lock: the window barrier */
+    uint64_t q_start;                            /* start of the agreed next window */
     uint32_t jitter;                             /* test seam: nonzero seeds random sleeps at each step */
     /* every message offered before this cycle has been pushed (trace drain, CYCLE) */
     _Atomic uint64_t window;
@@ -206,6 +221,12 @@ void fabric_sync_join(struct fabric *f, unsigned chip, const uint32_t react[TM3_
  * SYNC_OVER (nothing is left anywhere), or SYNC_ABORTED. */
 enum sync_status fabric_sync_step(struct fabric *f, unsigned chip, const struct sync_snapshot *snap,
                                   uint64_t *horizon);
+/* Temporal decoupling: chip `chip` has done everything before `end` (its window)
+ * and its next own event is `next_event`; commit and wait for the others.  SYNC_GO
+ * with *start, the next window's start (the earliest event anywhere, at least
+ * `end`), SYNC_OVER, or SYNC_ABORTED. */
+enum sync_status fabric_quantum_barrier(struct fabric *f, unsigned chip, uint64_t end, uint64_t next_event,
+                                        uint64_t *start);
 /* Mid-step, the link chip -> dst is full: publish "nothing before `now`" (the role
  * processes in time order), commit, and wait for the receiver to take messages.
  * 0 when there is room, -1 on abort, -2 when the receiver can never take the oldest

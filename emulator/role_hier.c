@@ -28,6 +28,10 @@
  * finished when no queued entry is strictly nearer for it; popped entries no ray
  * takes part in are dropped (one list-handler cycle each).
  *
+ * Untimed runs (chip_untimed): a controller per ray group of the tile (up to
+ * HIER_UNTIMED_CTRL), no cycles for any of it, so every group advances one node per
+ * round trip with the isect unit: the tile's groups move as one wavefront.
+ *
  * Timing (transaction-timed): reading a node record 2 cycles, a list-handler
  * query 1 cycle, the depth sorter 1 cycle per intersected child, answering the
  * jig 1 cycle; messages take their link time.  Lookahead (link.h): a controller
@@ -35,6 +39,7 @@
  * cycles of its own work.
  */
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "chip.h"
@@ -42,6 +47,7 @@
 #include "tm3_hier.h"
 
 #define HIER_MAX_CTRL 6u /* the prototype has 2; the enhanced profile (paper §6, Fig. 10) 3 per pipe */
+#define HIER_UNTIMED_CTRL 4096u /* untimed runs: a controller per ray group of a tile (at most this many) */
 #define HIER_GROUP_QUEUE 16u
 #define HIER_NODE_READ_CYCLES 2u
 #define HIER_POP_CYCLES 1u
@@ -85,7 +91,13 @@ struct hier_ctrl {
 struct hier_state {
     uint32_t traversal, nctrl, isect_chip, stats_addr;
     struct tm3_hier_hdr hdr;
-    struct hier_ctrl ctrl[HIER_MAX_CTRL];
+    uint32_t nrun;                     /* controllers in use this run: nctrl, or HIER_UNTIMED_CTRL */
+    uint32_t c_read, c_pop, c_sort, c_done; /* the cycle costs, 0 on an untimed run */
+    uint16_t ready[HIER_UNTIMED_CTRL]; /* untimed: ready controllers in the order they became ready */
+    unsigned r_head, r_len;
+    struct hier_ctrl *ctrl;            /* ctrl_timed, or on untimed runs `wave` */
+    struct hier_ctrl ctrl_timed[HIER_MAX_CTRL];
+    struct hier_ctrl *wave;            /* HIER_UNTIMED_CTRL controllers, allocated on the first untimed run */
     struct hier_group queue[HIER_GROUP_QUEUE];
     unsigned q_head, q_len;
     int last_requester;                /* controller of the last request, -1 none */
@@ -128,7 +140,17 @@ static int hier_begin(struct chip_ctx *c, void *state, uint64_t start)
     uint64_t table_end = (uint64_t)s->hdr.node_base + (uint64_t)s->hdr.node_count * TM3_HIER_NODE_WORDS * 8;
     if (s->stats_addr && s->stats_addr < table_end && s->stats_addr + TM3_HS_COUNT * 8 > s->hdr.node_base)
         return hier_fail(c, "the counter block overlaps the node table", 0);
-    memset(s->ctrl, 0, sizeof s->ctrl);
+    int untimed = chip_untimed(c);
+    if (untimed && !s->wave && !(s->wave = calloc(HIER_UNTIMED_CTRL, sizeof *s->wave)))
+        return hier_fail(c, "out of memory for an untimed run's controllers", 0);
+    s->ctrl = untimed ? s->wave : s->ctrl_timed;
+    s->nrun = untimed ? HIER_UNTIMED_CTRL : s->nctrl;
+    s->c_read = untimed ? 0 : HIER_NODE_READ_CYCLES;
+    s->c_pop = untimed ? 0 : HIER_POP_CYCLES;
+    s->c_sort = untimed ? 0 : HIER_SORT_CYCLES;
+    s->c_done = untimed ? 0 : HIER_DONE_CYCLES;
+    s->r_head = s->r_len = 0;
+    memset(s->ctrl, 0, s->nrun * sizeof s->ctrl[0]);
     s->q_head = s->q_len = 0;
     s->last_requester = -1;
     memset(s->counters, 0, sizeof s->counters);
@@ -174,6 +196,17 @@ static void finish_rays_exact(struct hier_ctrl *k)
     }
 }
 
+/* Controller k has become ready; untimed runs keep the ready ones in a queue, since
+ * thousands of them would make the timed scan for the earliest quadratic. */
+static void ctrl_ready(struct hier_state *s, struct hier_ctrl *k)
+{
+    k->state = CTRL_READY;
+    if (s->nrun == HIER_UNTIMED_CTRL) {
+        s->ready[(s->r_head + s->r_len) % HIER_UNTIMED_CTRL] = (uint16_t)(k - s->ctrl);
+        s->r_len++;
+    }
+}
+
 /* Prepare the test of node `id` (its children's boxes, or its triangles) to be
  * sent at cycle t.  Returns 0 or an error. */
 static int visit(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *k, uint32_t id, uint64_t t)
@@ -191,9 +224,9 @@ static int visit(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *k, 
         k->g.req.first = tm3_box_record(s->hdr.tri_count, n.first_child);
         k->g.req.count = TM3_HIER_BOX_QUADS * n.nchildren;
     }
-    k->state = CTRL_READY;
     k->finishing = 0;
-    k->ready_at = t + HIER_NODE_READ_CYCLES;
+    k->ready_at = t + s->c_read;
+    ctrl_ready(s, k);
     return 0;
 }
 
@@ -202,16 +235,16 @@ static int visit(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *k, 
 static int next_node(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *k, uint64_t t)
 {
     for (;;) {
-        t += HIER_POP_CYCLES;
+        t += s->c_pop;
         if (s->traversal == TM3_TRAVERSAL_EXACT) finish_rays_exact(k);
         int all_done = 1;
         for (unsigned r = 0; r < k->g.req.nrays; r++) all_done &= k->finished[r];
         int level = TM3_HIER_LEVELS;
         while (level >= 1 && k->q[level].n == 0) level--;
         if (level < 1 || all_done) {
-            k->state = CTRL_READY;
             k->finishing = 1;
-            k->ready_at = t + HIER_DONE_CYCLES;
+            k->ready_at = t + s->c_done;
+            ctrl_ready(s, k);
             return 0;
         }
         struct hier_queue *q = &k->q[level];
@@ -267,7 +300,7 @@ static int on_boxes(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl *
         if (rc) return rc;
         inserted++;
     }
-    return next_node(c, s, k, a + (uint64_t)inserted * HIER_SORT_CYCLES);
+    return next_node(c, s, k, a + (uint64_t)inserted * s->c_sort);
 }
 
 /* Triangle results of the leaf k->pend_node arrived at cycle a. */
@@ -301,6 +334,10 @@ static int ctrl_send(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl 
     uint8_t buf[LINK_PAYLOAD_BYTES];
     uint64_t t = k->ready_at;
     int rc;
+    if (s->nrun == HIER_UNTIMED_CTRL) { /* k is the head of the ready queue */
+        s->r_head = (s->r_head + 1) % HIER_UNTIMED_CTRL;
+        s->r_len--;
+    }
     if (k->finishing) {
         struct chipmsg_isect_res res = {0};
         res.tag = k->g.req.tag;
@@ -343,7 +380,7 @@ static int hier_receive(struct chip_ctx *c, struct hier_state *s, const struct l
     if (m->kind == CHIPMSG_ISECT_REQ && m->src != s->isect_chip) {
         struct hier_group g = {a, m->src, {0}};
         if (chipmsg_isect_req_unpack(m->payload, m->bits, &g.req) != 0) return hier_fail(c, "malformed ray group", 0);
-        for (unsigned i = 0; i < s->nctrl; i++)
+        for (unsigned i = 0; i < s->nrun; i++)
             if (s->ctrl[i].state == CTRL_IDLE) return start_group(c, s, &s->ctrl[i], &g, a);
         if (s->q_len == HIER_GROUP_QUEUE) return hier_fail(c, "ray group queue overflow", 0);
         s->queue[(s->q_head + s->q_len) % HIER_GROUP_QUEUE] = g;
@@ -354,14 +391,14 @@ static int hier_receive(struct chip_ctx *c, struct hier_state *s, const struct l
     s->counters[TM3_HS_LAST_CYCLE] = a;
     if (m->kind == CHIPMSG_BOX_RES) {
         struct chipmsg_box_res b;
-        if (chipmsg_box_res_unpack(m->payload, m->bits, &b) != 0 || b.tag >= s->nctrl ||
+        if (chipmsg_box_res_unpack(m->payload, m->bits, &b) != 0 || b.tag >= s->nrun ||
             s->ctrl[b.tag].state != CTRL_WAIT || s->ctrl[b.tag].pend_kind != CHIPMSG_BOX_REQ)
             return hier_fail(c, "unexpected box result", 0);
         return on_boxes(c, s, &s->ctrl[b.tag], &b, a);
     }
     if (m->kind == CHIPMSG_ISECT_RES) {
         struct chipmsg_isect_res r;
-        if (chipmsg_isect_res_unpack(m->payload, m->bits, &r) != 0 || r.tag >= s->nctrl ||
+        if (chipmsg_isect_res_unpack(m->payload, m->bits, &r) != 0 || r.tag >= s->nrun ||
             s->ctrl[r.tag].state != CTRL_WAIT || s->ctrl[r.tag].pend_kind != CHIPMSG_ISECT_REQ)
             return hier_fail(c, "unexpected triangle result", 0);
         return on_triangles(c, s, &s->ctrl[r.tag], &r, a);
@@ -374,6 +411,12 @@ static int next_ready(const struct hier_state *s, uint64_t *t)
 {
     int best = -1;
     *t = TM3_NEVER;
+    if (s->nrun == HIER_UNTIMED_CTRL) { /* untimed: the queue is in ready order */
+        if (!s->r_len) return -1;
+        best = s->ready[s->r_head];
+        *t = s->ctrl[best].ready_at;
+        return best;
+    }
     for (unsigned i = 0; i < s->nctrl; i++)
         if (s->ctrl[i].state == CTRL_READY && s->ctrl[i].ready_at < *t) {
             *t = s->ctrl[i].ready_at;
@@ -420,11 +463,15 @@ static uint64_t hier_next_send(struct chip_ctx *c, void *state, unsigned dst)
     (void)c;
     const struct hier_state *s = state;
     uint64_t t = TM3_NEVER;
+    if (s->nrun == HIER_UNTIMED_CTRL) { /* ready in time order: the head is the earliest */
+        (void)dst;
+        return s->r_len ? s->ctrl[s->ready[s->r_head]].ready_at : TM3_NEVER;
+    }
     for (unsigned i = 0; i < s->nctrl; i++) {
         const struct hier_ctrl *k = &s->ctrl[i];
         if (k->state != CTRL_READY) continue;
         uint64_t at = TM3_NEVER;
-        if (dst == s->isect_chip) at = !k->finishing ? k->ready_at : s->q_len ? k->ready_at + HIER_NODE_READ_CYCLES : TM3_NEVER;
+        if (dst == s->isect_chip) at = !k->finishing ? k->ready_at : s->q_len ? k->ready_at + s->c_read : TM3_NEVER;
         else if (k->finishing && k->g.from == dst) at = k->ready_at;
         if (at < t) t = at;
     }
@@ -440,18 +487,26 @@ static uint32_t hier_reaction(struct chip_ctx *c, void *state, unsigned src, uns
     (void)c;
     const struct hier_state *s = state;
     if (src == s->isect_chip)
-        return dst == s->isect_chip ? HIER_POP_CYCLES + HIER_NODE_READ_CYCLES : HIER_POP_CYCLES + HIER_DONE_CYCLES;
-    return dst == s->isect_chip ? HIER_NODE_READ_CYCLES : LINK_NO_PATH;
+        return dst == s->isect_chip ? s->c_pop + s->c_read : s->c_pop + s->c_done;
+    return dst == s->isect_chip ? s->c_read : LINK_NO_PATH;
 }
 
 static int hier_end(struct chip_ctx *c, void *state)
 {
     struct hier_state *s = state;
     if (s->stats_addr) tm3_words_store(c->sram.base + s->stats_addr, s->counters, TM3_HS_COUNT);
-    for (unsigned i = 0; i < s->nctrl; i++)
+    for (unsigned i = 0; i < s->nrun; i++)
         if (s->ctrl[i].state != CTRL_IDLE) return hier_fail(c, "a controller was still tracing at the end", 0);
     if (s->q_len) return hier_fail(c, "ray groups left unanswered", 0);
     return 0;
+}
+
+/* Free what an untimed run allocated. */
+static void hier_release(void *state)
+{
+    struct hier_state *s = state;
+    free(s->wave);
+    s->wave = NULL;
 }
 
 const struct chip_role_ops role_hier_ops = {
@@ -464,4 +519,5 @@ const struct chip_role_ops role_hier_ops = {
     .next_send = hier_next_send,
     .reaction = hier_reaction,
     .run_end = hier_end,
+    .release = hier_release,
 };

@@ -15,7 +15,8 @@
  *
  * Fidelity (PARAM0): cycle-stepped runs isect_group_run, the 38-stage pipeline
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
- * (isect_fixed_ref) and takes the cycle count from the formula.  Both give the
+ * (isect_fast_test, bit-exact with the one-call reference isect_fixed_ref; records
+ * prepared once per request) and takes the cycle count from the formula.  Both give the
  * same bits and cycles (tested).
  *
  * Profiles (PIPES, READ_CYCLES; paper §6): the enhanced system has two memory banks,
@@ -24,6 +25,9 @@
  * tie), takes READ_CYCLES per record, and results may overtake each other across
  * pipes; they leave in completion order.  Only the prototype profile (1 pipe, 3
  * cycles per read) has a cycle-stepped model; the enhanced one runs fast.
+ *
+ * Untimed runs (chip_untimed): every request is answered at its arrival, with no
+ * memory-controller or pipeline time; the arithmetic and the counters are the same.
  *
  * Number format (DIV_BITS, docs/datapath.md §8): a divider of n < 31 quotient
  * bits is n steps long, so every result leaves 31 - n cycles earlier; t, u, v
@@ -35,7 +39,7 @@
  * enters through (isect_quad_entered: the sign of det before normalisation), or 0
  * when it enters through none (it starts inside).  Box tests take the same
  * cycles as triangle tests; their arithmetic always runs as one call per test
- * (isect_fixed_ref, bit-exact with the pipeline) since the pipeline model keeps
+ * (isect_fast_test, bit-exact with the pipeline) since the pipeline model keeps
  * only the nearest hit.
  */
 #include <stdio.h>
@@ -166,17 +170,27 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
                             cycles) != 0)
             return -1;
     } else {
-        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_nearest_reset(&near[i]);
+        /* the fast path, bit-exact with isect_fixed_ref: each record prepared once
+         * for its 3 rays, each ray once per request */
+        struct isect_fast f;
+        struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+        isect_fast_init(&f, &s->widths);
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+            isect_nearest_reset(&near[i]);
+            isect_fast_ray_prepare(&f, &rays[i], &fr[i]);
+        }
         for (uint32_t k = 0; k < q->count; k++) {
             struct tm3_tri_rec rec;
             struct tm3_tri t;
             struct isect_tri tri;
+            struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(q->first + k), rec.w, TM3_TRI_WORDS);
             if (tm3_tri_unpack(&rec, &t) != 0) return -1;
             isect_tri_from_scene(&t, q->first + k, &tri);
+            isect_fast_tri_prepare(&f, &tri, &ft);
             for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
                 struct isect_result r;
-                isect_fixed_ref(&s->widths, &tri, &rays[i], &r);
+                isect_fast_test(&f, &ft, &fr[i], &r);
                 isect_nearest_update(&near[i], &r);
                 isect_stats_add(&s->stats, &r);
             }
@@ -194,7 +208,13 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
                                struct chipmsg_box_res *res)
 {
     struct isect_ray rays[ISECT_RAYS_PER_TRI];
-    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_ray_from_scene(&q->ray[i < q->nrays ? i : 0], &rays[i]);
+    struct isect_fast f;
+    struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+    isect_fast_init(&f, &s->widths); /* bit-exact with isect_fixed_ref */
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+        isect_ray_from_scene(&q->ray[i < q->nrays ? i : 0], &rays[i]);
+        isect_fast_ray_prepare(&f, &rays[i], &fr[i]);
+    }
     memset(res, 0, sizeof *res);
     res->tag = q->tag;
     res->nrays = q->nrays;
@@ -207,12 +227,14 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
             struct tm3_tri_rec rec;
             struct tm3_tri t;
             struct isect_tri tri;
+            struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
             if (tm3_tri_unpack(&rec, &t) != 0 || !t.quad) return -1;
             isect_tri_from_scene(&t, id, &tri);
+            isect_fast_tri_prepare(&f, &tri, &ft);
             for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
                 struct isect_result out;
-                isect_fixed_ref(&s->widths, &tri, &rays[r], &out);
+                isect_fast_test(&f, &ft, &fr[r], &out);
                 isect_stats_add(&s->stats, &out);
                 if (out.hit) {
                     hits[r]++;
@@ -235,7 +257,8 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
     while (s->q_len) {
         struct isect_job *j = &s->queue[s->q_head];
         unsigned pipe = isect_free_pipe(s);
-        uint64_t start = j->arrive > s->mc_free[pipe] ? j->arrive : s->mc_free[pipe];
+        int untimed = chip_untimed(c);
+        uint64_t start = j->arrive > s->mc_free[pipe] || untimed ? j->arrive : s->mc_free[pipe];
         if (start >= end) return 0;
         if (s->d_len == ISECT_QUEUE) break;
         const struct chipmsg_isect_req *q = &j->req;
@@ -258,6 +281,7 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
             return TM3_E_ROLE;
         }
         d->kind = box ? CHIPMSG_BOX_RES : CHIPMSG_ISECT_RES;
+        if (untimed) cycles = 0;
         d->at = start + cycles;
         d->to = j->from;
         /* keep the done list in completion order: a short request on the other pipe
@@ -278,12 +302,32 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
         if (q->count && start + cycles - 1 > s->counters[TM3_IS_LAST_CYCLE])
             s->counters[TM3_IS_LAST_CYCLE] = start + cycles - 1;
         s->d_len++;
-        s->mc_free[pipe] = start + (q->count ? (uint64_t)s->read_cycles * (q->count + 1) : 1);
+        if (!untimed) s->mc_free[pipe] = start + (q->count ? (uint64_t)s->read_cycles * (q->count + 1) : 1);
         chip_active(c, start);
         s->q_head = (s->q_head + 1) % ISECT_QUEUE;
         s->q_len--;
     }
     return 0;
+}
+
+/* Start what may start before `end` and send every result due before it; results
+ * leave in completion order, and finishing work frees room to start more. */
+static int isect_drain(struct chip_ctx *c, struct isect_state *s, uint64_t end)
+{
+    for (;;) {
+        int rc = isect_start_jobs(c, s, end);
+        if (rc) return rc;
+        if (!s->d_len || s->done[s->d_head].at >= end) return 0;
+        struct isect_done *d = &s->done[s->d_head];
+        uint8_t buf[LINK_PAYLOAD_BYTES];
+        uint32_t bits = d->kind == CHIPMSG_BOX_RES ? chipmsg_box_res_pack(&d->box, buf)
+                                                   : chipmsg_isect_res_pack(&d->res, buf);
+        rc = chip_send(c, d->to, d->at, d->kind, buf, bits, NULL);
+        if (rc) return rc;
+        chip_active(c, d->at);
+        s->d_head = (s->d_head + 1) % ISECT_QUEUE;
+        s->d_len--;
+    }
 }
 
 static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_t end)
@@ -309,23 +353,12 @@ static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_
         j->kind = m.kind;
         s->q_len++;
         chip_active(c, m.arrive_cycle);
+        if (chip_untimed(c)) { /* a wavefront of a whole tile: answer each request as it comes */
+            int rc = isect_drain(c, s, end);
+            if (rc) return rc;
+        }
     }
-    /* Results leave in completion order; finishing work frees room to start more. */
-    for (;;) {
-        int rc = isect_start_jobs(c, s, end);
-        if (rc) return rc;
-        if (!s->d_len || s->done[s->d_head].at >= end) break;
-        struct isect_done *d = &s->done[s->d_head];
-        uint8_t buf[LINK_PAYLOAD_BYTES];
-        uint32_t bits = d->kind == CHIPMSG_BOX_RES ? chipmsg_box_res_pack(&d->box, buf)
-                                                   : chipmsg_isect_res_pack(&d->res, buf);
-        rc = chip_send(c, d->to, d->at, d->kind, buf, bits, NULL);
-        if (rc) return rc;
-        chip_active(c, d->at);
-        s->d_head = (s->d_head + 1) % ISECT_QUEUE;
-        s->d_len--;
-    }
-    return 0;
+    return isect_drain(c, s, end);
 }
 
 static uint64_t isect_next(struct chip_ctx *c, void *state)

@@ -12,6 +12,9 @@
  * Transaction-timed: it wakes only at sends and arrivals.  Lookahead: its next
  * group is known; a result makes it send (next group, SHADE) in its arrival cycle.
  *
+ * Untimed runs (chip_untimed): every group of the tile goes out at the start, with
+ * no generator time and no credit limit; the results are stored as they come.
+ *
  * With a shader (PARAM SHADER = TM3_JIG_SHADER_EN | chip; our extension) every
  * result group is also forwarded, as one SHADE message offered on the jig->shader
  * link at the cycle the group arrived; the link's timing model does the rest.
@@ -95,7 +98,7 @@ static int jig_begin(struct chip_ctx *c, void *state, uint64_t start)
     s->rays_total = (uint64_t)s->tw * s->th;
     s->rays_sent = s->rays_done = 0;
     s->in_flight = 0;
-    s->gen_ready = start + CHIPMSG_GROUP * JIG_RAY_CYCLES;
+    s->gen_ready = chip_untimed(c) ? start : start + CHIPMSG_GROUP * JIG_RAY_CYCLES;
     s->not_before = start;
     s->first_send = s->last_result = TM3_NEVER;
     s->groups = 0;
@@ -105,7 +108,9 @@ static int jig_begin(struct chip_ctx *c, void *state, uint64_t start)
 /* The cycle the next group may go out, or TM3_NEVER if it must wait for a credit. */
 static uint64_t jig_send_time(struct chip_ctx *c, const struct jig_state *s)
 {
-    if (s->rays_sent == s->rays_total || s->in_flight == s->credits) return TM3_NEVER;
+    if (s->rays_sent == s->rays_total) return TM3_NEVER;
+    if (chip_untimed(c)) return s->gen_ready; /* every group at once: no generator time, no credits */
+    if (s->in_flight == s->credits) return TM3_NEVER;
     uint64_t t = s->gen_ready, free = chip_link_free(c, s->target);
     if (free > t) t = free;
     return s->not_before > t ? s->not_before : t;
@@ -183,7 +188,7 @@ static int jig_send(struct chip_ctx *c, struct jig_state *s, uint64_t t)
     chip_active(c, t);
     s->groups++;
     s->in_flight++;
-    s->gen_ready = t + CHIPMSG_GROUP * JIG_RAY_CYCLES;
+    s->gen_ready = chip_untimed(c) ? t : t + CHIPMSG_GROUP * JIG_RAY_CYCLES;
     return 0;
 }
 

@@ -21,7 +21,8 @@
  * the shader keeps up with its input; groups that must wait sit in an input FIFO
  * of SHADER_FIFO_GROUPS, and overflowing it (possible only on much wider links)
  * stops the run with an error.  The role jumps from arrival to arrival and
- * proposes the last pixel's write as its event.
+ * proposes the last pixel's write as its event.  Untimed runs: each group is shaded
+ * at its arrival, with no port timing.
  */
 #include <stdio.h>
 #include <string.h>
@@ -168,11 +169,11 @@ static int shader_receive(struct chip_ctx *c, struct shader_state *s, const stru
     }
     uint64_t k0 = (uint64_t)(g.y - s->y0) * s->tw + (g.x - s->x0);
     if (k0 + g.nrays > (uint64_t)s->tw * s->th) return shader_fail(c, "a group runs past the end of the tile");
-    uint64_t issue = m->arrive_cycle > s->pipe_free ? m->arrive_cycle : s->pipe_free;
+    uint64_t issue = m->arrive_cycle > s->pipe_free || chip_untimed(c) ? m->arrive_cycle : s->pipe_free;
     /* The FIFO holds groups that have arrived but not issued; the group accepted
      * SHADER_FIFO_GROUPS ago still waiting means this one finds it full. */
     uint64_t *slot = &s->fifo_start[s->groups % SHADER_FIFO_GROUPS];
-    if (issue > m->arrive_cycle && s->groups >= SHADER_FIFO_GROUPS && *slot > m->arrive_cycle) {
+    if (!chip_untimed(c) && issue > m->arrive_cycle && s->groups >= SHADER_FIFO_GROUPS && *slot > m->arrive_cycle) {
         snprintf(c->errmsg, sizeof c->errmsg,
                  "shader on chip %u: input FIFO overflow at cycle %llu (%u groups waiting)", c->index,
                  (unsigned long long)m->arrive_cycle, SHADER_FIFO_GROUPS);

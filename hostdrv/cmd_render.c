@@ -91,9 +91,21 @@ static const char help_text[] =
     "                       enhanced system (paper section 6: 100 MHz, two memory banks\n"
     "                       each feeding 3 datapaths, a triangle per cycle, 6\n"
     "                       controllers; fast fidelity only).  Same image, other cycles\n"
-    "  --fidelity cycle|fast\n"
-    "                       FPGA 0 model: cycle-stepped pipeline, or the same arithmetic\n"
-    "                       timed by formula (default fast; same bits and cycles)\n"
+    "  --fidelity cycle|fast|untimed|auto\n"
+    "                       how much of the board is modelled (default auto):\n"
+    "                       cycle    FPGA 0 as a cycle-stepped pipeline; the same bits\n"
+    "                                and cycles as fast, slower\n"
+    "                       fast     cycle-exact: every unit timed by formula (the\n"
+    "                                board's cycles, hardware time, utilisation)\n"
+    "                       untimed  the same pixels as the cycle-exact run, and the\n"
+    "                                same triangle/node counts for the same tiles,\n"
+    "                                but no time is modelled: no cycles, much faster\n"
+    "                                (a tile is at most 12,288 pixels, an image at\n"
+    "                                most 12,288 wide)\n"
+    "                       auto     the cheapest level that gives what was asked:\n"
+    "                                fast with --stats, --trace or --quantum (the\n"
+    "                                stats carry the board's timing), else untimed\n"
+    "                                (only an image was asked for)\n"
     "  --dir-bits N         ray direction format: significant bits per component of the\n"
     "                       eye rays the jig makes, 4..16 (default 16, the full field);\n"
     "                       fewer bits, coarser rays, same cycles\n"
@@ -107,6 +119,17 @@ static const char help_text[] =
     "                       with another --link-latency); same image, other cycles.  On\n"
     "                       a standing board (--board) the board's latency is put back\n"
     "                       afterwards\n"
+    "  --quantum N          temporal decoupling, 0..1048576 cycles (default: the board's\n"
+    "                       as it is, 0 unless set): the chips meet every N cycles\n"
+    "                       instead of following each link's clock; a message that\n"
+    "                       arrives in a chip's past (sent within the same N cycles) is\n"
+    "                       handled late, at the next meeting, so the cycle counts\n"
+    "                       become approximate (the image stays the same).  N = the\n"
+    "                       link latency gives the exact cycles; 0 is the exact\n"
+    "                       channel clocks.  Not faster than the default for this\n"
+    "                       design.  On a standing board (--board) the board's value\n"
+    "                       is put back afterwards.  Timed runs only: refused with\n"
+    "                       --fidelity untimed\n"
     "  --trace FILE         record every inter-chip and host-link message with its cycle:\n"
     "                       .pcap (Wireshark, tools/wireshark/tm3.lua), .vcd (GTKWave),\n"
     "                       .json (Chrome/Perfetto) or .tm3trace (raw); tracing changes\n"
@@ -130,15 +153,23 @@ static const char help_text[] =
 #define ENHANCED_READ_CYCLES 1u
 #define ENHANCED_CONTROLLERS 6u
 
+/* --fidelity: what a render models (docs/render.md, "Fidelity"). */
+enum fidelity_level { LEVEL_AUTO, LEVEL_CYCLE, LEVEL_FAST, LEVEL_UNTIMED };
+static const char *const level_names[] = {"auto", "cycle", "fast", "untimed"};
+
 struct render_args {
     const char *scene;
     uint32_t width, height;
     const char *out, *stats;
     const char *camera;  /* the --camera text, or NULL */
     int hierarchy;
-    uint32_t traversal, controllers, fidelity, tile_rows;
+    uint32_t traversal, controllers, fidelity, tile_rows; /* fidelity: FPGA 0's model, TM3_FIDELITY_* */
+    enum fidelity_level requested, level; /* --fidelity as given (auto by default), and what runs */
+    const char *level_why;                /* why auto chose level; NULL when it was named */
     uint32_t dir_bits, div_bits; /* number formats (docs/datapath.md §8) */
     uint32_t link_latency;       /* --link-latency, cycles; 0: the board's as it is */
+    uint32_t quantum;            /* --quantum, cycles; 0: exact channel clocks */
+    int quantum_given;           /* --quantum was given (else the board's as it is) */
     int enhanced; /* --profile enhanced */
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
@@ -158,6 +189,10 @@ struct render_job {
     struct render_view view;
     uint32_t latency_was;      /* the board's link latency before --link-latency set it */
     int latency_set;           /* --link-latency was written to the board */
+    uint32_t quantum_was;      /* the board's SYNC_QUANTUM before --quantum set it */
+    int quantum_set;           /* --quantum was written to the board */
+    uint32_t untimed_was;      /* the board's UNTIMED before this render set it */
+    int untimed_set;           /* UNTIMED was written to the board */
     double fill;               /* scene_opts.fill that keeps the eye inside the world */
     struct tm3_camera cam;
     struct render_shade_table shade;
@@ -209,9 +244,9 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     *a = (struct render_args){.width = DEFAULT_SIZE, .height = DEFAULT_SIZE,
                               .hierarchy = CMD_RENDER_DEFAULT_HIERARCHY,
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
-                              .fidelity = TM3_FIDELITY_FAST, .reference = 1,
+                              .fidelity = TM3_FIDELITY_FAST, .requested = LEVEL_AUTO, .reference = 1,
                               .dir_bits = TM3_DIR_BITS, .div_bits = ISECT_DIV_CYCLES};
-    int set_traversal = 0, set_controllers = 0, set_fidelity = 0;
+    int set_traversal = 0, set_controllers = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -264,10 +299,11 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                 return fail(EXIT_USAGE, "--profile '%s': expected prototype or enhanced", v ? v : "");
             a->enhanced = !strcmp(v, "enhanced");
         } else if (!strcmp(o, "--fidelity")) {
-            set_fidelity = 1;
-            if (!v || (strcmp(v, "cycle") && strcmp(v, "fast")))
-                return fail(EXIT_USAGE, "--fidelity '%s': expected cycle or fast", v ? v : "");
-            a->fidelity = strcmp(v, "fast") ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
+            int known = 0;
+            for (int k = LEVEL_AUTO; k <= LEVEL_UNTIMED; k++)
+                if (v && !strcmp(v, level_names[k])) a->requested = (enum fidelity_level)k, known = 1;
+            if (!known)
+                return fail(EXIT_USAGE, "--fidelity '%s': expected cycle, fast, untimed or auto", v ? v : "");
         } else if (!strcmp(o, "--dir-bits")) {
             if (!v || cli_parse_u32(v, TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS, &a->dir_bits))
                 return fail(EXIT_USAGE, "--dir-bits '%s': expected an integer in %u..%u", v ? v : "",
@@ -280,6 +316,11 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!v || cli_parse_u32(v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, &a->link_latency))
                 return fail(EXIT_USAGE, "--link-latency '%s': expected an integer in %u..%u (cycles)", v ? v : "",
                             TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX);
+        } else if (!strcmp(o, "--quantum")) {
+            if (!v || cli_parse_u32(v, 0, TM3_SYNC_QUANTUM_MAX, &a->quantum))
+                return fail(EXIT_USAGE, "--quantum '%s': expected an integer in 0..%u (cycles; 0 = exact)", v ? v : "",
+                            TM3_SYNC_QUANTUM_MAX);
+            a->quantum_given = 1;
         } else if (!strcmp(o, "--tile-rows")) {
             if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
                 return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
@@ -297,8 +338,30 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     }
     if (!a->scene) return fail(EXIT_USAGE, "no scene given (a built-in name or a mesh file)");
     if (a->trace_filter && !a->trace) return fail(EXIT_USAGE, "--trace-filter needs --trace FILE");
-    if (a->enhanced && set_fidelity && a->fidelity == TM3_FIDELITY_CYCLE)
+    if (a->enhanced && a->requested == LEVEL_CYCLE)
         return fail(EXIT_USAGE, "--fidelity cycle models the prototype's datapath; --profile enhanced runs fast");
+    if (a->requested == LEVEL_UNTIMED && a->quantum_given)
+        return fail(EXIT_USAGE, "--quantum applies to timed runs; --fidelity untimed models no time (use --fidelity "
+                    "fast with --quantum)");
+    if (a->requested == LEVEL_UNTIMED && a->width > RENDER_UNTIMED_MAX_PIXELS)
+        return fail(EXIT_USAGE, "-W %u: an untimed render sends a tile's rays as one wave of at most %u ray groups, "
+                    "so an image at most %u pixels wide; use --fidelity fast for a wider one", a->width,
+                    RENDER_UNTIMED_MAX_GROUPS, RENDER_UNTIMED_MAX_PIXELS);
+    /* auto: the cheapest level that gives what was asked for */
+    a->level = a->requested;
+    if (a->requested == LEVEL_AUTO) {
+        a->level = LEVEL_FAST;
+        if (a->stats) a->level_why = "auto: --stats asks for the board's timing";
+        else if (a->trace) a->level_why = "auto: --trace asks for the cycles of the board's traffic";
+        else if (a->quantum_given) a->level_why = "auto: --quantum applies to timed runs";
+        else if (a->width > RENDER_UNTIMED_MAX_PIXELS)
+            a->level_why = "auto: the image is wider than an untimed tile holds (12,288 pixels)";
+        else {
+            a->level = LEVEL_UNTIMED;
+            a->level_why = "auto: only an image was asked for; --stats or --fidelity fast gives the board's cycles";
+        }
+    }
+    a->fidelity = a->level == LEVEL_CYCLE ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
     if (a->enhanced && !set_controllers) a->controllers = ENHANCED_CONTROLLERS;
     if (!a->hierarchy && (set_traversal || set_controllers))
         return fail(EXIT_USAGE, "%s applies to the hierarchy unit; it means nothing with --hierarchy off",
@@ -469,6 +532,21 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
             return fail(EXIT_FAIL, "--link-latency %u: %s", o.link_latency, err);
         j->latency_set = 1;
     }
+    /* The decoupling window likewise (0 written too: exact, whatever the board had). */
+    o.quantum = j->a.quantum;
+    if (j->a.quantum_given) {
+        if (render_quantum_set(j->d, j->a.quantum, &j->quantum_was, err, sizeof err) != 0)
+            return fail(EXIT_FAIL, "--quantum %u: %s", j->a.quantum, err);
+        j->quantum_set = 1;
+    }
+    /* Timed or untimed: written on every board that has the register (a timed
+     * render is timed whatever the board had), and put back on a standing board. */
+    o.untimed = j->a.level == LEVEL_UNTIMED;
+    if (o.untimed || (tm3drv_features(j->d) & TM3_FEAT_UNTIMED)) {
+        if (render_untimed_set(j->d, o.untimed, &j->untimed_was, err, sizeof err) != 0)
+            return fail(EXIT_FAIL, "--fidelity %s: %s", level_names[j->a.level], err);
+        j->untimed_set = 1;
+    }
     struct trace_opts to = {0};
     struct trace_session *ts = NULL;
     if (j->a.trace && ((j->a.trace_filter && trace_opts_parse(&to, j->a.trace_filter, err, sizeof err)) ||
@@ -610,6 +688,43 @@ out:
 /* The stats JSON into a temporary file beside the target (renamed at the very end). */
 static uint64_t image_hash(const struct render_job *j);
 
+/* The chips' synchronisation counters (registers SYNC_STEPS .. RUN_CPU_NS, summed
+ * over the tiles by render_run): sums over the chips, per-request steps, and each
+ * chip's seconds, null for a chip that took no part; all null for a board
+ * without TM3_FEAT_RUN_STATS. */
+static void write_stats_sync(FILE *f, const struct render_result *r)
+{
+    uint64_t steps = 0, waits = 0, sleeps = 0;
+    for (unsigned c = 0; c < TM3_NUM_CHIPS; c++) {
+        steps += r->chip_runs[c].sync_steps;
+        waits += r->chip_runs[c].sync_waits;
+        sleeps += r->chip_runs[c].sync_sleeps;
+    }
+    if (r->have_chip_runs)
+        fprintf(f, ",\"sync_steps\":%" PRIu64 ",\"sync_waits\":%" PRIu64 ",\"sync_sleeps\":%" PRIu64, steps, waits,
+                sleeps);
+    else
+        fputs(",\"sync_steps\":null,\"sync_waits\":null,\"sync_sleeps\":null", f);
+    fputs(",\"sync_steps_per_request\":", f);
+    json_num(f, r->have_chip_runs && r->have_isect_stats && r->isect_requests
+                    ? (double)steps / (double)r->isect_requests : NAN);
+    static const char *const keys[3] = {"chip_work_seconds", "chip_sync_seconds", "chip_cpu_seconds"};
+    for (unsigned k = 0; k < 3; k++) {
+        fprintf(f, ",\"%s\":", keys[k]);
+        if (!r->have_chip_runs) {
+            fputs("null", f);
+            continue;
+        }
+        for (unsigned c = 0; c < TM3_NUM_CHIPS; c++) {
+            const struct tm3drv_run_stats *s = &r->chip_runs[c];
+            uint64_t ns = k == 0 ? s->work_ns : k == 1 ? s->sync_ns : s->cpu_ns;
+            fputs(c ? "," : "[", f);
+            json_num(f, r->chips_in_runs >> c & 1 ? (double)ns / 1e9 : NAN);
+        }
+        fputs("]", f);
+    }
+}
+
 static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -633,10 +748,14 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     cli_json_str(f, j->a.scene);
     fprintf(f, ",\"triangles\":%" PRIu32 ",\"width\":%" PRIu32 ",\"height\":%" PRIu32, j->mesh.ntris,
             j->view.width, j->view.height);
-    fprintf(f, ",\"cycles\":%" PRIu64 ",\"run_cycles\":%" PRIu64 ",\"clock_hz\":%" PRIu32, r->jig_cycles,
-            r->run_cycles, nb->clock_hz);
+    int timed = j->a.level != LEVEL_UNTIMED; /* untimed: every count of cycles is null */
+    if (timed)
+        fprintf(f, ",\"cycles\":%" PRIu64 ",\"run_cycles\":%" PRIu64, r->jig_cycles, r->run_cycles);
+    else
+        fputs(",\"cycles\":null,\"run_cycles\":null", f);
+    fprintf(f, ",\"clock_hz\":%" PRIu32, nb->clock_hz);
     fputs(",\"hw_seconds\":", f);
-    json_num(f, nb->clock_hz ? (double)r->jig_cycles / nb->clock_hz : NAN);
+    json_num(f, timed && nb->clock_hz ? (double)r->jig_cycles / nb->clock_hz : NAN);
     fputs(",\"wall_seconds\":", f);
     json_num(f, nb->wall);
     fputs(",\"reference_seconds\":", f);
@@ -650,18 +769,22 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     if (r->have_node_tests) fprintf(f, "%" PRIu64, r->node_tests);
     else fputs("null", f);
     fputs(",\"datapath_busy_cycles\":", f);
-    if (r->have_isect_stats) fprintf(f, "%" PRIu64, r->isect_busy_cycles);
+    if (timed && r->have_isect_stats) fprintf(f, "%" PRIu64, r->isect_busy_cycles);
     else fputs("null", f);
-    /* the hierarchy unit's own counters (docs/hierarchy.md); null in brute force */
-    if (j->a.hierarchy)
+    /* the hierarchy unit's own counters (docs/hierarchy.md); null in brute force, and
+     * those of timing (handovers, bubbles) null untimed */
+    if (j->a.hierarchy && timed)
         fprintf(f, ",\"leaf_tests\":%" PRIu64 ",\"token_handovers\":%" PRIu64 ",\"datapath_bubbles\":%" PRIu64,
                 j->rh.stats[TM3_HS_LEAF_TESTS], j->rh.stats[TM3_HS_HANDOVERS], j->rh.isect_idle_cycles);
+    else if (j->a.hierarchy)
+        fprintf(f, ",\"leaf_tests\":%" PRIu64 ",\"token_handovers\":null,\"datapath_bubbles\":null",
+                j->rh.stats[TM3_HS_LEAF_TESTS]);
     else
         fputs(",\"leaf_tests\":null,\"token_handovers\":null,\"datapath_bubbles\":null", f);
     fputs(",\"datapath_utilization\":", f);
     double pipes = j->a.enhanced ? ENHANCED_PIPES : 1;
-    json_num(f, r->have_isect_stats && r->jig_cycles ? (double)r->isect_busy_cycles / (pipes * (double)r->jig_cycles)
-                                                     : NAN);
+    json_num(f, timed && r->have_isect_stats && r->jig_cycles
+                    ? (double)r->isect_busy_cycles / (pipes * (double)r->jig_cycles) : NAN);
     fputs(",\"mismatch_vs_reference\":", f);
     json_num(f, nb->have_ref ? (double)nb->mismatched / (double)n : NAN);
     fputs(",\"depth_error_mean\":", f);
@@ -683,13 +806,19 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fputs(",\"fill\":", f);
     json_num(f, j->fill);
     fprintf(f, ",\"profile\":\"%s\"", j->a.enhanced ? "enhanced" : "prototype");
-    fprintf(f, ",\"fidelity\":\"%s\",\"tiles\":%" PRIu32, j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast",
-            r->tiles);
+    fprintf(f, ",\"fidelity\":\"%s\",\"fidelity_requested\":\"%s\",\"tiles\":%" PRIu32, level_names[j->a.level],
+            level_names[j->a.requested], r->tiles);
     fprintf(f, ",\"dir_bits\":%" PRIu32 ",\"div_bits\":%" PRIu32, j->a.dir_bits, j->a.div_bits);
     fputs(",\"link_latency\":", f); /* as read back from the board; null if it has no LINK_LATENCY */
     if (r->link_latency) fprintf(f, "%" PRIu32, r->link_latency);
     else fputs("null", f);
+    /* as read back from the board, and RUN_LATE summed; null if it has no SYNC_QUANTUM */
+    if (r->have_quantum)
+        fprintf(f, ",\"quantum\":%" PRIu32 ",\"late_messages\":%" PRIu64, r->quantum, r->late_messages);
+    else
+        fputs(",\"quantum\":null,\"late_messages\":null", f);
     fprintf(f, ",\"isect_requests\":%" PRIu64 ",\"isect_records\":%" PRIu64, r->isect_requests, r->isect_records);
+    write_stats_sync(f, r);
     fprintf(f, ",\"image_hash\":\"%016" PRIx64 "\"", image_hash(j));
     fputs(",\"output\":", f);
     if (j->a.out) cli_json_str(f, j->a.out);
@@ -743,16 +872,32 @@ static void print_summary(const struct render_job *j, const struct render_number
                j->a.controllers == 1 ? "" : "s", j->hier.node_count);
     else
         printf("brute force");
-    printf(", %s fidelity", j->a.fidelity == TM3_FIDELITY_CYCLE ? "cycle" : "fast");
+    int timed = j->a.level != LEVEL_UNTIMED;
+    if (timed) printf(", %s fidelity", level_names[j->a.level]);
+    else printf(", untimed");
+    if (j->a.level_why) printf(" (%s)", j->a.level_why);
+    else if (!timed) printf(" (--fidelity untimed: the pixels of a timed run, no cycles)");
+    if (!timed && j->a.enhanced) printf(", --profile enhanced (it only changes timing: the same image)");
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
     if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
-    printf(", %u tile%s.  ", r->tiles, r->tiles == 1 ? "" : "s");
-    printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),
-           nb->clock_hz ? (double)r->jig_cycles * 1e3 / nb->clock_hz : 0.0, nb->clock_hz / 1e6, nb->wall);
+    if (timed && r->have_quantum && r->quantum)
+        printf(", temporal decoupling, quantum %u cycle%s: %s late message%s, cycles %s", r->quantum,
+               r->quantum == 1 ? "" : "s", commas(r->late_messages, b1), r->late_messages == 1 ? "" : "s",
+               r->late_messages ? "approximate" : "exact");
+    printf(", %u tile%s", r->tiles, r->tiles == 1 ? "" : "s");
+    uint32_t rows = j->a.tile_rows ? j->a.tile_rows : (j->view.height + DEFAULT_TILES - 1) / DEFAULT_TILES;
+    if (!timed && (uint64_t)rows * j->view.width > RENDER_UNTIMED_MAX_PIXELS && r->tiles > 1)
+        printf(" (an untimed tile holds at most 12,288 pixels)");
+    printf(".  ");
+    if (timed)
+        printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),
+               nb->clock_hz ? (double)r->jig_cycles * 1e3 / nb->clock_hz : 0.0, nb->clock_hz / 1e6, nb->wall);
+    else
+        printf("The board ran untimed in %.2f s wall; ", nb->wall);
     printf("%s triangle tests", r->have_triangle_tests ? commas(r->triangle_tests, b2) : "?");
     if (j->a.hierarchy) printf(", %s node tests", r->have_node_tests ? commas(r->node_tests, b3) : "?");
-    if (r->have_isect_stats && r->jig_cycles)
+    if (timed && r->have_isect_stats && r->jig_cycles)
         printf(", datapath busy %.1f%% of the cycles",
                100.0 * (double)r->isect_busy_cycles / ((j->a.enhanced ? ENHANCED_PIPES : 1) * (double)r->jig_cycles));
     printf("; %s of %s pixels hit a triangle.  ", commas(nb->hits, b4), commas(n, b1));
@@ -807,10 +952,22 @@ int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
     }
     if ((rc = load_scene_arg(j)) || (rc = make_view(j)) || (rc = compile_scene(j)) || (rc = make_camera(j))) goto done;
     rc = run_board(j, board, timeout_ms, nb.pids, &nb.clock_hz, &nb.wall);
-    /* A standing board gets its link latency back, for its other clients. */
+    /* A standing board gets its link latency, sync quantum and UNTIMED back, for its other clients. */
     if (board && j->latency_set && j->latency_was != j->a.link_latency &&
         tm3drv_write32(j->d, TM3_REG_LINK_LATENCY, j->latency_was) != 0) {
         int r2 = fail(EXIT_FAIL, "could not put the board's link latency back to %u cycles: %s", j->latency_was,
+                      tm3drv_errmsg(j->d));
+        if (!rc) rc = r2;
+    }
+    if (board && j->quantum_set && j->quantum_was != j->a.quantum &&
+        tm3drv_write32(j->d, TM3_REG_SYNC_QUANTUM, j->quantum_was) != 0) {
+        int r2 = fail(EXIT_FAIL, "could not put the board's sync quantum back to %u cycles: %s", j->quantum_was,
+                      tm3drv_errmsg(j->d));
+        if (!rc) rc = r2;
+    }
+    if (board && j->untimed_set && j->untimed_was != (j->a.level == LEVEL_UNTIMED) &&
+        tm3drv_write32(j->d, TM3_REG_UNTIMED, j->untimed_was) != 0) {
+        int r2 = fail(EXIT_FAIL, "could not put the board's UNTIMED register back to %u: %s", j->untimed_was,
                       tm3drv_errmsg(j->d));
         if (!rc) rc = r2;
     }

@@ -645,11 +645,12 @@ static void queue_insert(struct queue *q, const struct qentry *x)
     q->n++;
 }
 
-/* Node j's box against one ray (scene form and datapath form): 1 hit with *entry
- * the smallest t of the quads the ray enters through (0: none, it starts inside),
- * 0 miss, -1 a record that is not a quad. */
+/* Node j's box against one ray (scene form and prepared datapath form, the fast
+ * path bit-exact with isect_fixed_ref): 1 hit with *entry the smallest t of the
+ * quads the ray enters through (0: none, it starts inside), 0 miss, -1 a record
+ * that is not a quad. */
 static int box_entry(const struct hier_image *h, uint32_t tri_count, uint32_t j, const struct tm3_ray *ray,
-                     const struct isect_ray *ir, const struct isect_widths *w, uint32_t *entry)
+                     const struct isect_fast_ray *ir, const struct isect_fast *fast, uint32_t *entry)
 {
     unsigned hits = 0;
     uint32_t tmin = UINT32_MAX;
@@ -658,9 +659,11 @@ static int box_entry(const struct hier_image *h, uint32_t tri_count, uint32_t j,
         struct tm3_tri t;
         if (get_record(h, rec, &t) != 0 || !t.quad) return -1;
         struct isect_tri it;
+        struct isect_fast_tri ft;
         isect_tri_from_scene(&t, rec, &it);
+        isect_fast_tri_prepare(fast, &it, &ft);
         struct isect_result res;
-        isect_fixed_ref(w, &it, ir, &res);
+        isect_fast_test(fast, &ft, ir, &res);
         if (!res.hit) continue;
         hits++;
         if (isect_quad_entered(&t, ray) && res.t < tmin) tmin = res.t;
@@ -674,9 +677,13 @@ int hier_box_entry(const struct hier_image *h, uint32_t j, const struct tm3_ray 
     *entry = 0;
     if (j == 0 || j >= h->node_count) return -1;
     struct isect_widths w = isect_widths_default();
+    struct isect_fast fast;
     struct isect_ray ir;
+    struct isect_fast_ray fr;
+    isect_fast_init(&fast, &w);
     isect_ray_from_scene(ray, &ir);
-    return box_entry(h, h->tri_count, j, ray, &ir, &w, entry);
+    isect_fast_ray_prepare(&fast, &ir, &fr);
+    return box_entry(h, h->tri_count, j, ray, &fr, &fast, entry);
 }
 
 /* Steps per popped node: 1 read it; 2 a leaf: test its triangles for the rays that
@@ -694,15 +701,18 @@ int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths 
                           unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts)
 {
     struct hier_trace_counts cnt = {0};
-    const struct isect_widths w = *wp;
-    struct isect_ray rays[RAYS];
+    struct isect_fast fast; /* the fast path, bit-exact with isect_fixed_ref */
+    struct isect_fast_ray rays[RAYS];
     struct isect_nearest near[RAYS];
     unsigned active = 0;
+    isect_fast_init(&fast, wp);
     for (unsigned r = 0; r < RAYS; r++) {
         isect_nearest_reset(&near[r]);
         memset(&out[r], 0, sizeof out[r]);
         if (r < nrays) {
-            isect_ray_from_scene(&rays_in[r], &rays[r]);
+            struct isect_ray ir;
+            isect_ray_from_scene(&rays_in[r], &ir);
+            isect_fast_ray_prepare(&fast, &ir, &rays[r]);
             active |= 1u << r;
         }
     }
@@ -731,11 +741,13 @@ int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths 
                 struct tm3_tri t;
                 if (get_record(h, i, &t) != 0 || t.quad) { rc = -1; break; }
                 struct isect_tri it;
+                struct isect_fast_tri ft;
                 isect_tri_from_scene(&t, i, &it);
+                isect_fast_tri_prepare(&fast, &it, &ft);
                 for (unsigned r = 0; r < RAYS; r++) {
                     if (!(cur.mask >> r & 1)) continue;
                     struct isect_result res;
-                    isect_fixed_ref(&w, &it, &rays[r], &res);
+                    isect_fast_test(&fast, &ft, &rays[r], &res);
                     isect_nearest_update(&near[r], &res);
                 }
             }
@@ -755,7 +767,7 @@ int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths 
                 for (unsigned r = 0; r < RAYS; r++) {
                     if (!(cur.mask >> r & 1)) continue;
                     uint32_t entry;
-                    int hit = box_entry(h, hdr.tri_count, c, &rays_in[r], &rays[r], &w, &entry);
+                    int hit = box_entry(h, hdr.tri_count, c, &rays_in[r], &rays[r], &fast, &entry);
                     if (hit < 0) { rc = -1; break; }
                     if (!hit) continue;
                     e.mask |= 1u << r;

@@ -7,7 +7,8 @@
  * sees the triangles; their quads face outward (e1 x e2 points out of the box).
  * Also the host's software traversal reference (hier_trace_ref): the hierarchy
  * unit's nearest-first traversal of one ray group, paper rule or exact rule,
- * built on isect_fixed_ref - what the chip model is checked against.  Strategy,
+ * built on isect_fast_test (bit-exact with isect_fixed_ref) - what the chip model
+ * is checked against.  Strategy,
  * rules and measured numbers: docs/hierarchy.md.
  */
 #ifndef HIER_BUILD_H

@@ -236,17 +236,23 @@ void render_reference_pixel(const struct scene_image *img, const struct tm3_came
     isect_nearest_reset(&near);
     if (tm3_camera_ray(cam, x, y, &ray) == 0) {
         struct isect_ray r;
+        struct isect_fast f;
+        struct isect_fast_ray fr;
         isect_ray_from_scene(&ray, &r);
+        isect_fast_init(&f, &w); /* bit-exact with isect_fixed_ref */
+        isect_fast_ray_prepare(&f, &r, &fr);
         uint32_t n = img->stats.triangles;
         for (uint32_t k = 0; k < n; k++) {
             struct tm3_tri_rec rec;
             struct tm3_tri t;
             struct isect_tri tri;
+            struct isect_fast_tri ft;
             tm3_words_load(img->sram + tm3_tri_addr(k), rec.w, TM3_TRI_WORDS);
             if (tm3_tri_unpack(&rec, &t) != 0) continue;
             isect_tri_from_scene(&t, k, &tri);
+            isect_fast_tri_prepare(&f, &tri, &ft);
             struct isect_result res;
-            isect_fixed_ref(&w, &tri, &r, &res);
+            isect_fast_test(&f, &ft, &fr, &res);
             isect_nearest_update(&near, &res);
         }
     }
@@ -273,6 +279,29 @@ static int read_isect_stats(tm3drv *d, struct render_result *out, int *seen)
     return 0;
 }
 
+/* Add the run counters of every chip in `in_runs` after a tile's run: to
+ * out->chip_runs with TM3_FEAT_RUN_STATS, RUN_LATE to out->late_messages with
+ * TM3_FEAT_QUANTUM. */
+static int read_chip_runs(tm3drv *d, uint32_t in_runs, struct render_result *out)
+{
+    for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
+        if (!(in_runs >> c & 1)) continue;
+        struct tm3drv_run_stats s;
+        if (tm3drv_chip_run_stats(d, c, &s) != 0) return -1;
+        out->late_messages += s.late;
+        if (!out->have_chip_runs) continue;
+        struct tm3drv_run_stats *t = &out->chip_runs[c];
+        t->sync_steps += s.sync_steps;
+        t->sync_waits += s.sync_waits;
+        t->sync_sleeps += s.sync_sleeps;
+        t->work_ns += s.work_ns;
+        t->sync_ns += s.sync_ns;
+        t->cpu_ns += s.cpu_ns;
+        t->late += s.late;
+    }
+    return 0;
+}
+
 /* Monotonic wall clock in milliseconds. */
 static double now_ms(void)
 {
@@ -296,6 +325,46 @@ int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err
     uint32_t before;
     if (tm3drv_read32(d, TM3_REG_LINK_LATENCY, &before) != 0 || tm3drv_write32(d, TM3_REG_LINK_LATENCY, cycles) != 0) {
         snprintf(err, errlen, "link latency: %s", tm3drv_errmsg(d));
+        return -1;
+    }
+    if (was) *was = before;
+    return 0;
+}
+
+int render_quantum_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen)
+{
+    if (cycles > TM3_SYNC_QUANTUM_MAX) {
+        snprintf(err, errlen, "a quantum of %u cycles is outside 0..%u", cycles, TM3_SYNC_QUANTUM_MAX);
+        return -1;
+    }
+    if (!(tm3drv_features(d) & TM3_FEAT_QUANTUM)) {
+        snprintf(err, errlen, "this board cannot decouple its chips (its VERSION reply lacks "
+                 "TM3_FEAT_QUANTUM: no SYNC_QUANTUM register)");
+        return -1;
+    }
+    uint32_t before;
+    if (tm3drv_read32(d, TM3_REG_SYNC_QUANTUM, &before) != 0 || tm3drv_write32(d, TM3_REG_SYNC_QUANTUM, cycles) != 0) {
+        snprintf(err, errlen, "sync quantum: %s", tm3drv_errmsg(d));
+        return -1;
+    }
+    if (was) *was = before;
+    return 0;
+}
+
+int render_untimed_set(tm3drv *d, uint32_t on, uint32_t *was, char *err, size_t errlen)
+{
+    if (on > 1) {
+        snprintf(err, errlen, "UNTIMED %u: expected 0 (timed) or 1 (untimed)", on);
+        return -1;
+    }
+    if (!(tm3drv_features(d) & TM3_FEAT_UNTIMED)) {
+        snprintf(err, errlen, "this board cannot run untimed (its VERSION reply lacks TM3_FEAT_UNTIMED: no "
+                 "UNTIMED register)");
+        return -1;
+    }
+    uint32_t before;
+    if (tm3drv_read32(d, TM3_REG_UNTIMED, &before) != 0 || tm3drv_write32(d, TM3_REG_UNTIMED, on) != 0) {
+        snprintf(err, errlen, "untimed: %s", tm3drv_errmsg(d));
         return -1;
     }
     if (was) *was = before;
@@ -381,10 +450,30 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
                  TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS);
         goto fail;
     }
+    if (opts->untimed > 1) {
+        snprintf(err, errlen, "untimed %u: expected 0 or 1", opts->untimed);
+        goto fail;
+    }
+    if (opts->untimed && cam->width > RENDER_UNTIMED_MAX_PIXELS) {
+        snprintf(err, errlen, "an image %u pixels wide is too wide for an untimed render (a tile goes out as one "
+                 "wave of at most %u ray groups: %u pixels)", cam->width, RENDER_UNTIMED_MAX_GROUPS,
+                 RENDER_UNTIMED_MAX_PIXELS);
+        goto fail;
+    }
     /* The link latency of every tile's run, and what the board says it is. */
     if (opts->link_latency && render_link_latency_set(d, opts->link_latency, NULL, err, errlen) != 0) goto fail;
     if ((tm3drv_features(d) & TM3_FEAT_LINK_LATENCY) &&
         tm3drv_read32(d, TM3_REG_LINK_LATENCY, &out->link_latency) != 0)
+        goto drv_fail;
+    /* The same for the chips' decoupling window (0: the exact channel clocks). */
+    if (opts->quantum && render_quantum_set(d, opts->quantum, NULL, err, errlen) != 0) goto fail;
+    out->have_quantum = (tm3drv_features(d) & TM3_FEAT_QUANTUM) != 0;
+    if (out->have_quantum && tm3drv_read32(d, TM3_REG_SYNC_QUANTUM, &out->quantum) != 0) goto drv_fail;
+    /* Timed or untimed, whatever the board had (a board without the register is timed). */
+    if ((opts->untimed || (tm3drv_features(d) & TM3_FEAT_UNTIMED)) &&
+        render_untimed_set(d, opts->untimed, NULL, err, errlen) != 0)
+        goto fail;
+    if ((tm3drv_features(d) & TM3_FEAT_UNTIMED) && tm3drv_read32(d, TM3_REG_UNTIMED, &out->untimed) != 0)
         goto drv_fail;
     /* The scene into the isect unit's SRAM, the camera into the jig's. */
     if (tm3drv_dma_write(d, RENDER_CHIP_ISECT, 0, img->sram, img->len) != 0) goto drv_fail;
@@ -421,7 +510,13 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
         goto fail;
     }
     if (opts->tile_rows && opts->tile_rows < rows) rows = opts->tile_rows;
+    if (opts->untimed && rows > RENDER_UNTIMED_MAX_PIXELS / cam->width) rows = RENDER_UNTIMED_MAX_PIXELS / cam->width;
     int isect_seen = stats_room;
+    /* The chips every tile's run has: those the loop above did not reset. */
+    uint32_t in_runs = 1u << RENDER_CHIP_ISECT | 1u << RENDER_CHIP_JIG | 1u << opts->target_chip |
+                       (shade ? 1u << RENDER_CHIP_SHADER : 0);
+    out->have_chip_runs = (tm3drv_features(d) & TM3_FEAT_RUN_STATS) != 0;
+    if (out->have_chip_runs) out->chips_in_runs = in_runs;
     for (uint32_t y0 = 0; y0 < cam->height; y0 += rows) {
         uint32_t th = cam->height - y0 < rows ? cam->height - y0 : rows;
         uint32_t jp[TM3_NUM_PARAMS] = {0};
@@ -455,6 +550,7 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
         uint64_t cycles;
         uint64_t done_before = (uint64_t)y0 * cam->width;
         if (run_tile(d, opts, done_before, pixels, &cycles, err, errlen) != 0) goto fail;
+        if ((out->have_chip_runs || out->have_quantum) && read_chip_runs(d, in_runs, out) != 0) goto drv_fail;
         size_t n = (size_t)cam->width * th;
         if (tm3drv_dma_read(d, RENDER_CHIP_JIG, RENDER_JIG_RESULTS_ADDR, recs, n * sizeof *recs) != 0) goto drv_fail;
         uint8_t stb[TM3_JIG_STATUS_WORDS * 8];

@@ -36,6 +36,10 @@
 #define RENDER_JIG_CAMERA_ADDR 0u      /* camera record and status in the jig's SRAM */
 #define RENDER_JIG_RESULTS_ADDR 4096u  /* tile results after it */
 #define RENDER_TILE_MAX_PIXELS ((TM3_SRAM_BYTES - RENDER_JIG_RESULTS_ADDR) / TM3_HIT_BYTES)
+/* An untimed tile (render_opts.untimed) goes out as one wave: at most this many ray
+ * groups of 3 (the hierarchy unit's controllers and a link's ring on tm3emu). */
+#define RENDER_UNTIMED_MAX_GROUPS 4096u
+#define RENDER_UNTIMED_MAX_PIXELS (3u * RENDER_UNTIMED_MAX_GROUPS) /* 12,288 */
 
 /* The shader's SRAM (chip 3): table at 0 (at most 1 + 87380 words = 699,048 bytes),
  * status words, framebuffer in the upper MiB (room for 349,525 pixels > a tile). */
@@ -86,6 +90,22 @@ struct render_opts {
      * as it is.  render_run writes it before the first tile and leaves it so:
      * putting the board's earlier latency back is the caller's (render_link_latency_set). */
     uint32_t link_latency;
+    /* Temporal decoupling for the render: the chips' window in cycles,
+     * 1..TM3_SYNC_QUANTUM_MAX (register SYNC_QUANTUM, boards with TM3_FEAT_QUANTUM;
+     * docs/protocol.md §3); 0: the board's as it is (its reset value 0 is the exact
+     * channel clocks).  render_run writes it before the first tile and leaves it so:
+     * putting the board's earlier value back is the caller's (render_quantum_set,
+     * which also sets 0). */
+    uint32_t quantum;
+    /* Untimed runs (register UNTIMED, boards with TM3_FEAT_UNTIMED; docs/protocol.md
+     * §3): 1 = the chips do the same work (same pixels and counts of tests) but model
+     * no time, so the cycle counts of the result mean nothing; every tile is then at
+     * most RENDER_UNTIMED_MAX_PIXELS (rows = min(tile_rows, that / width); an image
+     * wider than that is refused).  0 = timed.  render_run writes it, 0 or 1, before
+     * the first tile on a board that has the register (a timed render is timed
+     * whatever the board had) and leaves it so: putting the board's earlier value
+     * back is the caller's (render_untimed_set). */
+    uint32_t untimed;
     /* Shading: NULL = none (the shader chip is reset to blank and takes no part). */
     const struct render_shade_table *shade;
     uint32_t light;      /* SHADER_LIGHT, packed (render_light_pack) */
@@ -104,6 +124,13 @@ struct render_result {
     uint64_t run_cycles;      /* sum of RUN_CYCLES over the tiles */
     uint32_t link_latency;    /* LINK_LATENCY read back before the first tile: the runs' link
                                  latency in cycles; 0 if the board lacks TM3_FEAT_LINK_LATENCY */
+    int have_quantum;         /* the board has TM3_FEAT_QUANTUM; else the two below are 0 */
+    uint32_t quantum;         /* SYNC_QUANTUM read back before the first tile: 0 = exact channel
+                                 clocks, else the runs' window in cycles */
+    uint64_t late_messages;   /* RUN_LATE summed over the chips and tiles: messages handled
+                                 after their arrival cycle (0 when quantum is 0) */
+    uint32_t untimed;         /* UNTIMED read back before the first tile (0 on a board without
+                                 TM3_FEAT_UNTIMED): 1 = the cycle counts here mean nothing */
     uint64_t jig_cycles;      /* sum over tiles of the jig's first-ray-to-last-result count */
     uint32_t tiles;
     uint8_t *rgb;             /* width * height * 3 RGB8 from the shader, NULL without shading (free()) */
@@ -116,6 +143,14 @@ struct render_result {
     uint64_t triangle_tests;
     int have_node_tests;      /* brute force: 0 (no bounding objects); else set by after_tile */
     uint64_t node_tests;
+    /* Each chip's run counters (SYNC_STEPS .. RUN_CPU_NS, TM3_FEAT_RUN_STATS; late:
+     * RUN_LATE, TM3_FEAT_QUANTUM, 0 without), read
+     * after each tile's run and summed over the tiles, for the chips in chips_in_runs
+     * (bit i: chip i took part; a chip reset to blank does not, its sums stay 0).
+     * have_chip_runs 0: the board lacks the feature, everything here is 0. */
+    int have_chip_runs;
+    uint32_t chips_in_runs;
+    struct tm3drv_run_stats chip_runs[TM3_NUM_CHIPS];
 };
 
 /* The fixed-point camera record for `view` in the world of a compiled scene.
@@ -142,6 +177,15 @@ struct render_opts render_opts_default(void);
  * with the message in err (out of range, a board without TM3_FEAT_LINK_LATENCY,
  * or the board refused: E_RUN_BUSY during a run). */
 int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen);
+/* Set the chips' temporal decoupling window (register SYNC_QUANTUM) to `cycles`,
+ * 0 (exact channel clocks) .. TM3_SYNC_QUANTUM_MAX; *was (may be NULL) gets the
+ * value before.  0, or -1 with the message in err (out of range, a board without
+ * TM3_FEAT_QUANTUM, or the board refused: E_RUN_BUSY during a run). */
+int render_quantum_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen);
+/* Set whether the board's runs are untimed (register UNTIMED): on 0 or 1; *was (may
+ * be NULL) gets the value before.  0, or -1 with the message in err (on not 0 or 1,
+ * a board without TM3_FEAT_UNTIMED, or the board refused: E_RUN_BUSY during a run). */
+int render_untimed_set(tm3drv *d, uint32_t on, uint32_t *was, char *err, size_t errlen);
 /* Free what render_run allocated in r (hits, rgb). */
 void render_result_free(struct render_result *r);
 

@@ -123,6 +123,7 @@ int tm3drv_reg_width(uint32_t off)
     case TM3_REG_RUN_STATUS: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
     case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL:
     case TM3_REG_DMA_STATUS: case TM3_REG_DMA_DONE_BYTES: case TM3_REG_LINK_LATENCY:
+    case TM3_REG_SYNC_QUANTUM: case TM3_REG_UNTIMED:
         return 4;
     default:
         break;
@@ -130,6 +131,10 @@ int tm3drv_reg_width(uint32_t off)
     if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END && off % 4 == 0) {
         uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
         if (r <= TM3_CHIP_LOADED_ROLE || r >= TM3_CHIP_PARAM0) return 4;
+    }
+    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END && off % 8 == 0) {
+        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
+        if (r <= TM3_CHIP_RUN_LATE) return 8; /* the run counters (TM3_FEAT_RUN_STATS; RUN_LATE: _QUANTUM) */
     }
     return 0;
 }
@@ -142,7 +147,8 @@ const char *tm3drv_reg_name(uint32_t off, char *buf, size_t len)
         {TM3_REG_IRQ_STATUS, "IRQ_STATUS"}, {TM3_REG_IRQ_ENABLE, "IRQ_ENABLE"},
         {TM3_REG_ERR_STATUS, "ERR_STATUS"}, {TM3_REG_ERR_CODE, "ERR_CODE"},
         {TM3_REG_RUN_CTRL, "RUN_CTRL"}, {TM3_REG_RUN_STATUS, "RUN_STATUS"},
-        {TM3_REG_RUN_CYCLES, "RUN_CYCLES"}, {TM3_REG_LINK_LATENCY, "LINK_LATENCY"}, {TM3_REG_DMA_CHIP, "DMA_CHIP"},
+        {TM3_REG_RUN_CYCLES, "RUN_CYCLES"}, {TM3_REG_LINK_LATENCY, "LINK_LATENCY"},
+        {TM3_REG_SYNC_QUANTUM, "SYNC_QUANTUM"}, {TM3_REG_UNTIMED, "UNTIMED"}, {TM3_REG_DMA_CHIP, "DMA_CHIP"},
         {TM3_REG_DMA_WINDOW, "DMA_WINDOW"}, {TM3_REG_DMA_SRAM_ADDR, "DMA_SRAM_ADDR"},
         {TM3_REG_DMA_LEN, "DMA_LEN"}, {TM3_REG_DMA_WIN_OFFSET, "DMA_WIN_OFFSET"},
         {TM3_REG_DMA_CTRL, "DMA_CTRL"}, {TM3_REG_DMA_STATUS, "DMA_STATUS"},
@@ -151,6 +157,9 @@ const char *tm3drv_reg_name(uint32_t off, char *buf, size_t len)
     static const char *const chip_regs[] = {
         "ROLE", "CTRL", "STATE", "ERROR", "PID", "SRAM_SIZE", "LOADED_ROLE",
     };
+    static const char *const chip_run_regs[TM3_CHIP_RUN_REGS + 1] = {
+        "SYNC_STEPS", "SYNC_WAITS", "SYNC_SLEEPS", "RUN_WORK_NS", "RUN_SYNC_NS", "RUN_CPU_NS", "RUN_LATE",
+    };
     for (size_t i = 0; i < sizeof regs / sizeof regs[0]; i++)
         if (regs[i].off == off) { snprintf(buf, len, "%s", regs[i].name); return buf; }
     if (tm3drv_reg_width(off) == 4 && off >= TM3_REG_CHIP_BASE) {
@@ -158,6 +167,12 @@ const char *tm3drv_reg_name(uint32_t off, char *buf, size_t len)
         uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
         if (r >= TM3_CHIP_PARAM0) snprintf(buf, len, "CHIP%u_PARAM%u", chip, (r - TM3_CHIP_PARAM0) / 4);
         else snprintf(buf, len, "CHIP%u_%s", chip, chip_regs[r / 4]);
+        return buf;
+    }
+    if (tm3drv_reg_width(off) == 8 && off >= TM3_REG_CHIP_RUN_BASE) {
+        uint32_t chip = (off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE;
+        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE;
+        snprintf(buf, len, "CHIP%u_%s", chip, chip_run_regs[r / 8]);
         return buf;
     }
     return NULL;
@@ -452,6 +467,35 @@ int tm3drv_chip_info(tm3drv *d, uint32_t chip, struct tm3_chip_info *info)
         return broken(d, fail(d, TM3DRV_E_PROTO, "chip info %" PRIu32 ": board answered for chip %" PRIu32,
                               chip, info->chip));
     if (chip < TM3_NUM_CHIPS && info->pid) d->chip_pid[chip] = info->pid;
+    return 0;
+}
+
+int tm3drv_chip_run_stats(tm3drv *d, uint32_t chip, struct tm3drv_run_stats *s)
+{
+    memset(s, 0, sizeof *s);
+    int six = (d->features & TM3_FEAT_RUN_STATS) != 0, late = (d->features & TM3_FEAT_QUANTUM) != 0;
+    if (!six && !late)
+        return fail(d, TM3DRV_E_USAGE, "chip %" PRIu32 " run counters: the board has none (no RUN_STATS or "
+                    "QUANTUM feature)", chip);
+    if (chip >= d->nchips)
+        return fail(d, TM3DRV_E_USAGE, "chip %" PRIu32 " run counters: the board has %" PRIu32 " chips", chip,
+                    d->nchips);
+    /* SYNC_STEPS, SYNC_WAITS, SYNC_SLEEPS, RUN_WORK_NS, RUN_SYNC_NS, RUN_CPU_NS, RUN_LATE */
+    uint64_t v[TM3_CHIP_RUN_REGS + 1] = {0};
+    /* Last to first: read during a run, a chip's counters go from 0 to final at
+     * once, so SLEEPS (read before WAITS) can never be seen above WAITS. */
+    if (late) {
+        int rc = reg_read(d, tm3_chip_reg(chip, TM3_CHIP_RUN_LATE), 8, &v[TM3_CHIP_RUN_REGS]);
+        if (rc) return rc;
+    }
+    for (unsigned k = six ? TM3_CHIP_RUN_REGS : 0; k-- > 0;) {
+        int rc = reg_read(d, tm3_chip_reg(chip, TM3_CHIP_SYNC_STEPS + 8 * k), 8, &v[k]);
+        if (rc) return rc;
+    }
+    if (v[2] > v[1])
+        return broken(d, fail(d, TM3DRV_E_PROTO, "chip %" PRIu32 " run counters: SYNC_SLEEPS %" PRIu64
+                              " above SYNC_WAITS %" PRIu64, chip, v[2], v[1]));
+    *s = (struct tm3drv_run_stats){v[0], v[1], v[2], v[3], v[4], v[5], v[6]};
     return 0;
 }
 

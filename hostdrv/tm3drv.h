@@ -101,6 +101,24 @@ int tm3drv_chip_info(tm3drv *d, uint32_t chip, struct tm3_chip_info *info);
  * (NUL-terminated, "" when it said nothing or the board lacks TM3_FEAT_CHIP_ERROR).
  * 0, or negative with the message in tm3drv_errmsg. */
 int tm3drv_chip_error_text(tm3drv *d, uint32_t chip, char *text, size_t len);
+/* What one chip counted in its part of the last run (registers SYNC_STEPS ..
+ * RUN_CPU_NS and RUN_LATE, docs/protocol.md §3): all 0 for a chip that took no
+ * part, or while its part of a run goes on.  The times are the emulator's wall and
+ * CPU time. */
+struct tm3drv_run_stats {
+    uint64_t sync_steps;  /* synchronisation steps taken */
+    uint64_t sync_waits;  /* times it waited to be woken */
+    uint64_t sync_sleeps; /* of those, waits that slept in the kernel */
+    uint64_t work_ns;     /* wall ns in its role's work */
+    uint64_t sync_ns;     /* wall ns in synchronisation, waiting included */
+    uint64_t cpu_ns;      /* CPU ns (user + system) of the chip process */
+    uint64_t late;        /* messages handled late, after their arrival (SYNC_QUANTUM != 0) */
+};
+/* Read the run counters of chip into *s (zeroed on failure): the six SYNC_STEPS ..
+ * RUN_CPU_NS if the board has TM3_FEAT_RUN_STATS (else they are 0), RUN_LATE if
+ * it has TM3_FEAT_QUANTUM (else late is 0).  Fails with TM3DRV_E_USAGE on a board
+ * with neither or for a chip past the board's; a board refusal as -TM3_E_*. */
+int tm3drv_chip_run_stats(tm3drv *d, uint32_t chip, struct tm3drv_run_stats *s);
 /* Fail (TM3DRV_E_CHIP) naming the first chip that is dead or stopped in error. */
 int tm3drv_check_chips(tm3drv *d);
 /* Load a role with its 8 parameters (CHIP_ROLE, CHIP_PARAM0..7, then PROGRAM). */

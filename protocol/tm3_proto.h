@@ -126,6 +126,11 @@ _Static_assert(sizeof(struct tm3_version) == 16, "version payload");
 #define TM3_FEAT_TRACE (1u << 0) /* the board serves TM3_CMD_TRACE (docs/protocol.md §9) */
 #define TM3_FEAT_CHIP_ERROR (1u << 1) /* the board serves TM3_CMD_CHIP_ERROR (docs/protocol.md §2) */
 #define TM3_FEAT_LINK_LATENCY (1u << 2) /* the board has register TM3_REG_LINK_LATENCY (docs/protocol.md §3) */
+#define TM3_FEAT_RUN_STATS (1u << 3) /* the board has the per-chip run counters TM3_CHIP_SYNC_STEPS ..
+                                        TM3_CHIP_RUN_CPU_NS (docs/protocol.md §3) */
+#define TM3_FEAT_QUANTUM (1u << 4) /* the board has registers TM3_REG_SYNC_QUANTUM and the per-chip
+                                      TM3_CHIP_RUN_LATE (docs/protocol.md §3) */
+#define TM3_FEAT_UNTIMED (1u << 5) /* the board has register TM3_REG_UNTIMED (docs/protocol.md §3) */
 
 /* REG_READ request; the reply payload is a struct tm3_reg_value. */
 struct tm3_reg_read {
@@ -386,6 +391,20 @@ static inline const char *tm3_chip_state_name(uint32_t s)
 #define TM3_LINK_LATENCY_MIN 1u
 #define TM3_LINK_LATENCY_MAX 1024u
 
+/* Temporal decoupling (optional: boards that have it set TM3_FEAT_QUANTUM). */
+#define TM3_REG_SYNC_QUANTUM 0x044 /* RW  reset 0: 0 = exact channel clocks; 1 .. TM3_SYNC_QUANTUM_MAX =
+                                      the chips run windows of that many cycles and meet after
+                                      each (cycles approximate; = the link latency: exact).
+                                      Else E_INVAL; during a run (RUN_STATUS.RUNNING) E_RUN_BUSY */
+#define TM3_SYNC_QUANTUM_MAX 1048576u
+
+/* Untimed runs (optional: boards that have it set TM3_FEAT_UNTIMED). */
+#define TM3_REG_UNTIMED 0x048 /* RW  reset 0: 0 = timed runs; 1 = untimed: the chips do the same work
+                                 (the same messages, results and counters) but model no time,
+                                 so CYCLE, RUN_CYCLES and the roles' timings mean nothing.
+                                 Other values E_INVAL; during a run (RUN_STATUS.RUNNING)
+                                 E_RUN_BUSY */
+
 /* DMA engine: one descriptor, one transfer at a time. */
 #define TM3_REG_DMA_CHIP 0x100     /* RW reset 0: target chip 0..3 */
 #define TM3_REG_DMA_WINDOW 0x104   /* RW reset 0: host window index */
@@ -421,6 +440,32 @@ static inline const char *tm3_chip_state_name(uint32_t s)
 #define TM3_CHIP_PARAM0 0x20    /* RW reset 0: PARAM0..7 at 0x20..0x3c */
 #define TM3_REG_CHIP_END (TM3_REG_CHIP_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE)
 _Static_assert(TM3_CHIP_ERROR == 3, "no register macro may shadow a chip state");
+
+/* Per-chip run counters (optional: boards that have them set TM3_FEAT_RUN_STATS).
+ * The first block is full, so each chip has a second one, one whole chip area
+ * above its first: chip i's at TM3_REG_CHIP_RUN_BASE + i * TM3_REG_CHIP_STRIDE, and
+ * the offsets below are relative to the chip's first block, so that
+ * tm3_chip_reg(i, TM3_CHIP_SYNC_STEPS) names chip i's register.  All RO, 64-bit:
+ * what the chip counted in its part of the last run.  They read 0 from the start
+ * of a run until that chip's part of it has ended (then they are final), and 0 for
+ * a chip that took no part in the last run or died in it.  Timing values are the emulator's
+ * wall and CPU time, not emulated cycles: they differ from run to run. */
+#define TM3_REG_CHIP_RUN_BASE TM3_REG_CHIP_END /* 0x300 */
+#define TM3_CHIP_RUN_BLOCK (TM3_REG_CHIP_RUN_BASE - TM3_REG_CHIP_BASE) /* 0x100 */
+#define TM3_CHIP_SYNC_STEPS 0x100  /* RO 64-bit reset 0: synchronisation steps taken */
+#define TM3_CHIP_SYNC_WAITS 0x108  /* RO 64-bit reset 0: times it waited to be woken */
+#define TM3_CHIP_SYNC_SLEEPS 0x110 /* RO 64-bit reset 0: of those waits, the ones that slept in the
+                                      kernel (<= SYNC_WAITS) */
+#define TM3_CHIP_RUN_WORK_NS 0x118 /* RO 64-bit reset 0: wall ns in the role's work */
+#define TM3_CHIP_RUN_SYNC_NS 0x120 /* RO 64-bit reset 0: wall ns in synchronisation, waiting included */
+#define TM3_CHIP_RUN_CPU_NS 0x128  /* RO 64-bit reset 0: CPU ns (user + system) of the chip over its part */
+#define TM3_CHIP_RUN_REGS 6u       /* the six above, 8 bytes apart */
+#define TM3_CHIP_RUN_LATE 0x130    /* RO 64-bit reset 0: messages the chip handled late, after their
+                                      arrival cycle (SYNC_QUANTUM != 0); optional apart from the six:
+                                      boards that have it set TM3_FEAT_QUANTUM */
+#define TM3_REG_CHIP_RUN_END (TM3_REG_CHIP_RUN_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE) /* 0x400 */
+_Static_assert(TM3_CHIP_RUN_BLOCK == TM3_CHIP_SYNC_STEPS, "the run counters start the second block");
+_Static_assert(TM3_CHIP_RUN_LATE + 8 - TM3_CHIP_RUN_BLOCK <= TM3_REG_CHIP_STRIDE, "the run counters fit a block");
 
 static inline uint32_t tm3_chip_reg(uint32_t chip, uint32_t reg)
 {

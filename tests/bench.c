@@ -26,6 +26,7 @@ int bench_isect(FILE *out);
 int bench_hier(FILE *out, const char *bindir);
 int bench_trace(FILE *out, const char *bindir);
 int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
+int bench_render_policies(FILE *out, const char *bindir);
 
 static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
@@ -40,12 +41,13 @@ static double now_s(void)
 /* Hand-offs per second when two chip processes pass one message back and forth
  * (each message wakes the other: the synchronisation's cost per message), with
  * `spin` polls before a waiter sleeps. */
-static double handoff_rate(uint32_t spin, uint64_t messages, double *cpu_s)
+static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, double *cpu_s)
 {
     struct fabric *f;
     int fd = fabric_create(4, 64, &f);
     if (fd < 0) return 0;
     f->sync.spin = spin;
+    f->sync.yield = yield;
     fabric_run_prepare(f, 0x3, 0);
     struct rusage r0, r1;
     getrusage(RUSAGE_CHILDREN, &r0);
@@ -128,14 +130,18 @@ int main(int argc, char **argv)
     int rc = 0;
     if (want[0]) {
         printf("## fabric: one message hand-off between two chip processes (tm3-bench)\n\n");
-        printf("| spin polls before sleeping | messages | hand-offs/s | us/hand-off | CPU-s |\n"
-               "|---:|---:|---:|---:|---:|\n");
-        static const uint32_t spins[] = {0, 200, 2000, 20000};
-        for (unsigned k = 0; k < sizeof spins / sizeof spins[0]; k++) {
+        printf("| waiting | messages | hand-offs/s | us/hand-off | CPU-s |\n|---|---:|---:|---:|---:|\n");
+        static const struct { uint32_t spin, yield; } pol[] = {{0, 0}, {200, 0}, {2000, 0}, {10, 1}, {50, 1}, {400, 1}};
+        for (unsigned k = 0; k < sizeof pol / sizeof pol[0]; k++) {
             uint64_t n = 100000;
-            double cpu = 0, r = handoff_rate(spins[k], n, &cpu);
-            printf("| %u | %llu | %.0f | %.2f | %.2f |\n", spins[k], (unsigned long long)n, r, 1e6 / r, cpu);
+            double cpu = 0, r = handoff_rate(pol[k].spin, pol[k].yield, n, &cpu);
+            char what[64];
+            if (!pol[k].spin) snprintf(what, sizeof what, "futex at once");
+            else snprintf(what, sizeof what, "%u %s, then futex", pol[k].spin, pol[k].yield ? "yields" : "pause polls");
+            printf("| %s | %llu | %.0f | %.2f | %.2f |\n", what, (unsigned long long)n, r, 1e6 / r, cpu);
         }
+        printf("\n");
+        rc |= bench_render_policies(stdout, bindir);
         printf("\n");
     }
     if (want[1]) {

@@ -1,9 +1,10 @@
 /*
  * bench_isect.c - host cost of the emulated FPGA 0 datapath: nanoseconds per
  * intersection test and tests per host second for the one-call fixed-point
- * reference, the cycle-stepped pipeline, the whole unit (memory controller +
- * pipeline + nearest units over an SRAM image) and the double reference, on
- * fixed-seed inputs.  The board at 50 MHz does one test per cycle (§4.2.1), so
+ * reference, its bit-exact fast path (isect_fast_*, with and without the
+ * per-record and per-ray preparation), the cycle-stepped pipeline, the whole
+ * unit (memory controller + pipeline + nearest units over an SRAM image) and the
+ * double reference, on fixed-seed inputs.  The board at 50 MHz does one test per cycle (§4.2.1), so
  * "x slower" compares against 50 M tests/s.  Called by tests/bench.c.
  */
 #include <math.h>
@@ -97,7 +98,52 @@ int bench_isect(FILE *out)
         isect_fixed_ref(&w, &t[k], &r[k], &res);
         hits += res.hit;
     }
-    bench_row(out, "isect_fixed_ref (one call)", BENCH_TESTS, bench_now() - t0, hits);
+    double ref_secs = bench_now() - t0;
+    bench_row(out, "isect_fixed_ref (one call)", BENCH_TESTS, ref_secs, hits);
+
+    /* 1b. the fast path on the same pairs: records and rays prepared beforehand
+     * (as a request prepares each record once for its 3 rays), then with both
+     * prepared inside the loop, once per test (the worst case: 1 ray per record) */
+    struct isect_fast fast;
+    isect_fast_init(&fast, &w);
+    struct isect_fast_tri *ft = malloc(BENCH_PAIRS * sizeof *ft);
+    struct isect_fast_ray *fr = malloc(BENCH_PAIRS * sizeof *fr);
+    if (!ft || !fr) {
+        fprintf(out, "bench_isect: out of memory\n");
+        free(ft); free(fr); free(t); free(r); free(p); free(sram);
+        return 1;
+    }
+    for (uint32_t k = 0; k < BENCH_PAIRS; k++) {
+        isect_fast_tri_prepare(&fast, &t[k], &ft[k]);
+        isect_fast_ray_prepare(&fast, &r[k], &fr[k]);
+    }
+    hits = 0;
+    t0 = bench_now();
+    for (uint32_t i = 0; i < BENCH_TESTS; i++) {
+        struct isect_result res;
+        uint32_t k = i % BENCH_PAIRS;
+        isect_fast_test(&fast, &ft[k], &fr[k], &res);
+        hits += res.hit;
+    }
+    double fast_secs = bench_now() - t0;
+    bench_row(out, "isect_fast_test (prepared inputs)", BENCH_TESTS, fast_secs, hits);
+    hits = 0;
+    t0 = bench_now();
+    for (uint32_t i = 0; i < BENCH_TESTS; i++) {
+        struct isect_result res;
+        struct isect_fast_tri pt;
+        struct isect_fast_ray pr;
+        uint32_t k = i % BENCH_PAIRS;
+        isect_fast_tri_prepare(&fast, &t[k], &pt);
+        isect_fast_ray_prepare(&fast, &r[k], &pr);
+        isect_fast_test(&fast, &pt, &pr, &res);
+        hits += res.hit;
+    }
+    double prep_secs = bench_now() - t0;
+    bench_row(out, "isect_fast + prepare, every test", BENCH_TESTS, prep_secs, hits);
+    fprintf(out, "  fast path vs isect_fixed_ref in this run: %.1fx faster prepared, %.1fx with the prepares\n",
+            ref_secs / fast_secs, ref_secs / prep_secs);
+    free(ft); free(fr);
 
     /* 2. cycle-stepped pipeline, one test entering per clock */
     hits = 0;

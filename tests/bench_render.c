@@ -110,6 +110,67 @@ static void bench_render_row(FILE *out, const char *build, const char *scene, un
             r->hw_s / r->wall_s, r->csw, spr);
 }
 
+/* The table again, as markdown, beside the data file (FILE.dat -> FILE.md), for
+ * docs/results.md §4 (tools/results.py puts it there). */
+static void bench_render_md(const char *datfile, int have_before, struct render_run now[][BENCH_NSIZES],
+                            struct render_run old[][BENCH_NSIZES])
+{
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s", datfile);
+    char *dot = strrchr(path, '.');
+    if (!dot || strlen(dot) < 3) return;
+    strcpy(dot, ".md");
+    FILE *f = fopen(path, "w");
+    if (!f) return;
+    fprintf(f, "| scene | size | build | cycles | wall s | CPU s | cycles/wall-s | cycles/CPU-s | real-time factor | "
+               "context switches | sync steps/request |\n|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for (size_t z = 0; z < BENCH_NSIZES; z++)
+        for (int s = 0; s < BENCH_SCENES; s++) {
+            if (have_before) bench_render_row(f, "barrier", bench_scene[s], bench_size[z], &old[s][z]);
+            bench_render_row(f, "channel clocks", bench_scene[s], bench_size[z], &now[s][z]);
+        }
+    if (have_before) {
+        fprintf(f, "\n| scene | size | wall speed-up | CPU speed-up | context switches, barrier / clocks |\n"
+                   "|---|---:|---:|---:|---:|\n");
+        for (size_t z = 0; z < BENCH_NSIZES; z++)
+            for (int s = 0; s < BENCH_SCENES; s++) {
+                const struct render_run *a = &old[s][z], *b = &now[s][z];
+                if (a->ok && b->ok)
+                    fprintf(f, "| `%s` | %u² | %.1f× | %.1f× | %.1f× |\n", bench_scene[s], bench_size[z],
+                            a->wall_s / b->wall_s, a->cpu_s / b->cpu_s, a->csw / b->csw);
+            }
+    }
+    fclose(f);
+}
+
+int bench_render_policies(FILE *out, const char *bindir);
+
+/* landscape-a at 256x256 once per waiting policy (TM3_SYNC_SPIN / TM3_SYNC_YIELD,
+ * read by the board when it creates the fabric): how chips should wait, on whole
+ * renders with four chip processes, the board and the host on this machine. */
+int bench_render_policies(FILE *out, const char *bindir)
+{
+    static const struct { const char *spin, *yield, *what; } pol[] = {
+        {"0", "0", "futex at once"},           {"200", "0", "200 pause polls, then futex"},
+        {"2000", "0", "2000 pause polls, then futex"}, {"10", "1", "10 yields, then futex"},
+        {"50", "1", "50 yields, then futex (default)"}, {"400", "1", "400 yields, then futex"},
+    };
+    fprintf(out, "## fabric: how a waiting chip waits, on landscape-a 256x256 (tm3-bench)\n\n"
+                 "| waiting | wall s | CPU s | context switches |\n|---|---:|---:|---:|\n");
+    int rc = 0;
+    for (size_t k = 0; k < sizeof pol / sizeof pol[0]; k++) {
+        setenv("TM3_SYNC_SPIN", pol[k].spin, 1);
+        setenv("TM3_SYNC_YIELD", pol[k].yield, 1);
+        struct render_run r = bench_render_one(bindir, "landscape-a", 256);
+        if (!r.ok) rc = 1;
+        fprintf(out, "| %s | %.2f | %.2f | %.0f |\n", pol[k].what, r.wall_s, r.cpu_s, r.csw);
+        fflush(out);
+    }
+    unsetenv("TM3_SYNC_SPIN");
+    unsetenv("TM3_SYNC_YIELD");
+    return rc;
+}
+
 int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
 
 int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile)
@@ -153,6 +214,7 @@ int bench_render(FILE *out, const char *bindir, const char *before, const char *
             }
     }
     fprintf(out, "\n");
+    if (datfile) bench_render_md(datfile, have_before, now, old);
     FILE *d = datfile ? fopen(datfile, "w") : NULL;
     if (d) {
         fprintf(d, "# scene rtf_before_256 rtf_after_256 rtf_before_512 rtf_after_512 (tm3-bench render; -1: not run)\n");

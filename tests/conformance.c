@@ -153,7 +153,16 @@ enum { R_ID = 0x000, R_VERSION = 0x004, R_CAPS = 0x008, R_CLOCK = 0x00c,
        R_DMA_WOFF = 0x110, R_DMA_CTRL = 0x118, R_DMA_STATUS = 0x11c,
        R_DMA_DONE_BYTES = 0x120 };
 /* Optional registers (a feature bit of the VERSION reply says the board has them). */
-enum { R_LINK_LATENCY = 0x040 /* TM3_FEAT_LINK_LATENCY */ };
+enum { R_LINK_LATENCY = 0x040 /* TM3_FEAT_LINK_LATENCY */, R_SYNC_QUANTUM = 0x044 /* TM3_FEAT_QUANTUM */,
+       R_UNTIMED = 0x048 /* TM3_FEAT_UNTIMED */ };
+/* The run counters (TM3_FEAT_RUN_STATS): 8-byte RO registers in a second per-chip
+ * block at 0x300 + 0x40*i, offsets relative to it. */
+enum { R_CHIP_RUN = 0x300, CR_SYNC_STEPS = 0x00, CR_SYNC_WAITS = 0x08, CR_SYNC_SLEEPS = 0x10,
+       CR_RUN_WORK_NS = 0x18, CR_RUN_SYNC_NS = 0x20, CR_RUN_CPU_NS = 0x28, CR_COUNT = 6,
+       CR_RUN_LATE = 0x30 /* apart from the six: TM3_FEAT_QUANTUM */ };
+static const char *const cr_names[CR_COUNT] = {"SYNC_STEPS", "SYNC_WAITS", "SYNC_SLEEPS",
+                                               "RUN_WORK_NS", "RUN_SYNC_NS", "RUN_CPU_NS"};
+static uint32_t crreg(uint32_t chip, uint32_t r) { return R_CHIP_RUN + 0x40 * chip + r; }
 
 static void build_regs(void)
 {
@@ -216,6 +225,12 @@ static const char *rname(uint32_t off)
     const struct reg *r = find_reg(off);
     if (r) snprintf(b, 40, "%s(0x%03x)", r->name, off);
     else if (off == R_LINK_LATENCY) snprintf(b, 40, "LINK_LATENCY(0x%03x)", off);
+    else if (off == R_SYNC_QUANTUM) snprintf(b, 40, "SYNC_QUANTUM(0x%03x)", off);
+    else if (off == R_UNTIMED) snprintf(b, 40, "UNTIMED(0x%03x)", off);
+    else if (off >= R_CHIP_RUN && off < R_CHIP_RUN + 4 * 0x40 && (off - R_CHIP_RUN) % 0x40 == CR_RUN_LATE)
+        snprintf(b, 40, "CHIP%u_RUN_LATE(0x%03x)", (off - R_CHIP_RUN) / 0x40, off);
+    else if (off >= R_CHIP_RUN && off < R_CHIP_RUN + 4 * 0x40 && off % 8 == 0 && (off - R_CHIP_RUN) % 0x40 / 8 < CR_COUNT)
+        snprintf(b, 40, "CHIP%u_%s(0x%03x)", (off - R_CHIP_RUN) / 0x40, cr_names[(off - R_CHIP_RUN) % 0x40 / 8], off);
     else snprintf(b, 40, "0x%03x", off);
     return b;
 }
@@ -1090,9 +1105,9 @@ static int case_reg_width(struct conn *c)
 static int case_reg_bad_offset(struct conn *c)
 {
     const uint32_t offs[] = {
-        0x001, 0x002, 0x003, 0x005, 0x00e, 0x014, 0x01c, 0x01a, 0x03c, 0x044, 0x048, /* 0x040: link_latency */
+        0x001, 0x002, 0x003, 0x005, 0x00e, 0x014, 0x01c, 0x01a, 0x03c, 0x04c, 0x050, /* 0x040..0x048: optional */
         0x080, 0x0fc, 0x114, 0x11a, 0x124, 0x128, 0x1fc, 0x201, 0x21c, 0x23e, 0x25c,
-        0x29c, 0x2dc, 0x2fe, 0x300, 0x304, 0x400, 0x1000, 0x10000, 0x7fffffff,
+        0x29c, 0x2dc, 0x2fe, 0x304, 0x338, 0x3fc, 0x400, 0x1000, 0x10000, 0x7fffffff, /* 0x300: run counters */
         0x80000000, 0xfffffffc, 0xffffffff,
     };
     for (size_t i = 0; i < sizeof offs / sizeof offs[0]; i++) {
@@ -1126,7 +1141,7 @@ static int case_reg_high_bits(struct conn *c)
 static int case_sticky_errors(struct conn *c)
 {
     TRY(clear_errors(c));
-    TRY(rd_x(c, 0x044, 4, TM3_E_REG_OFFSET, NULL));
+    TRY(rd_x(c, 0x04c, 4, TM3_E_REG_OFFSET, NULL));
     TRY(expect_reg(c, R_ERR_STATUS, TM3_ERR_HOST, "after a refused request"));
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_OFFSET, "(the first error)"));
     TRY(rd_x(c, R_ID, 8, TM3_E_REG_WIDTH, NULL));
@@ -2080,8 +2095,9 @@ static int case_run_ctrl(struct conn *c)
     return expect_reg(c, R_IRQ_STATUS, 0, "(ABORT with no run raises nothing)");
 }
 
-/* One linktest ring run 0->1->2->3->0; returns its RUN_CYCLES. */
-static int linktest_ring_run(struct conn *c, const uint8_t src[4][2048], uint64_t *cycles)
+/* One linktest ring run 0->1->2->3->0; returns its RUN_CYCLES.  timed 0: the run
+ * is untimed (UNTIMED = 1), so its cycle counts are not checked. */
+static int linktest_ring_run_x(struct conn *c, const uint8_t src[4][2048], uint64_t *cycles, int timed)
 {
     static const uint8_t zero[2048];
     uint32_t prm[8];
@@ -2109,10 +2125,10 @@ static int linktest_ring_run(struct conn *c, const uint8_t src[4][2048], uint64_
         return failf("RUN_STATUS 0x%" PRIx64 " after RUN_DONE, expected 0x2 (DONE)", rs);
     TRY(rd(c, R_RUN_CYCLES, cycles));
     TRY(rd(c, R_CYCLE, &c1));
-    if (*cycles == 0) return failf("RUN_CYCLES is 0 after a linktest run");
-    if (c1 - c0 != *cycles)
+    if (timed && *cycles == 0) return failf("RUN_CYCLES is 0 after a linktest run");
+    if (timed && c1 - c0 != *cycles)
         return failf("CYCLE advanced by %" PRIu64 " during the run, RUN_CYCLES is %" PRIu64, c1 - c0, *cycles);
-    if (e.cycle != c1) return failf("RUN_DONE event cycle %" PRIu64 ", CYCLE %" PRIu64, e.cycle, c1);
+    if (timed && e.cycle != c1) return failf("RUN_DONE event cycle %" PRIu64 ", CYCLE %" PRIu64, e.cycle, c1);
     TRY(wr(c, R_IRQ_ENABLE, 0));
     for (uint32_t j = 0; j < 4; j++) {
         uint8_t got[2048];
@@ -2129,6 +2145,11 @@ static int linktest_ring_run(struct conn *c, const uint8_t src[4][2048], uint64_
         }
     }
     return 0;
+}
+
+static int linktest_ring_run(struct conn *c, const uint8_t src[4][2048], uint64_t *cycles)
+{
+    return linktest_ring_run_x(c, src, cycles, 1);
 }
 
 /* A real linktest ring run, twice: data exact, RUN_CYCLES reproducible. */
@@ -2299,6 +2320,387 @@ static int case_link_latency(struct conn *c)
     /* failed: on a fresh connection, stop any run and put the latency back anyway */
     conn_abort(c);
     if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_LINK_LATENCY, orig);
+    return -1;
+}
+
+/* Read chip's six run counters into v (SYNC_STEPS .. RUN_CPU_NS). */
+static int chip_run_counters(struct conn *c, uint32_t chip, uint64_t v[CR_COUNT])
+{
+    for (uint32_t k = 0; k < CR_COUNT; k++) TRY(rd_x(c, crreg(chip, 8 * k), 8, TM3_OK, &v[k]));
+    return 0;
+}
+
+/* The counters of a chip that took part in the last run (it ended): steps taken,
+ * sleeps among the waits, and final (a second read gives the same). */
+static int chip_took_part(struct conn *c, uint32_t chip, const char *run)
+{
+    uint64_t v[CR_COUNT], again[CR_COUNT];
+    TRY(chip_run_counters(c, chip, v));
+    TRY(chip_run_counters(c, chip, again));
+    vlog("chip %u after %s: %" PRIu64 " steps, %" PRIu64 " waits, %" PRIu64 " sleeps, work %" PRIu64
+         " ns, sync %" PRIu64 " ns, cpu %" PRIu64 " ns", chip, run, v[0], v[1], v[2], v[3], v[4], v[5]);
+    if (v[0] == 0) return failf("CHIP%u_SYNC_STEPS is 0 after %s, in which the chip took part", chip, run);
+    if (v[2] > v[1])
+        return failf("CHIP%u_SYNC_SLEEPS %" PRIu64 " exceeds CHIP%u_SYNC_WAITS %" PRIu64 " after %s", chip, v[2],
+                     chip, v[1], run);
+    for (uint32_t k = 0; k < CR_COUNT; k++)
+        if (again[k] != v[k])
+            return failf("CHIP%u_%s read 0x%" PRIx64 ", then 0x%" PRIx64 " with no run between: the last run's "
+                         "counters must be final", chip, cr_names[k], v[k], again[k]);
+    return 0;
+}
+
+/* A chip that took no part in the last run reads 0 in every counter. */
+static int chip_sat_out(struct conn *c, uint32_t chip, const char *run)
+{
+    uint64_t v[CR_COUNT];
+    TRY(chip_run_counters(c, chip, v));
+    for (uint32_t k = 0; k < CR_COUNT; k++)
+        if (v[k])
+            return failf("CHIP%u_%s reads %" PRIu64 " after %s, in which the chip took no part: expected 0", chip,
+                         cr_names[k], v[k], run);
+    return 0;
+}
+
+/* The run counters' rules on a board that has them (RUN_LATE, past the six, too
+ * when have_late: TM3_FEAT_QUANTUM). */
+static int chip_run_stats_checks(struct conn *c, int have_late)
+{
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 4, 16};
+    static uint8_t src[4][2048];
+    static const uint8_t zero[2048];
+    /* Each an 8-byte RO register: other widths E_REG_WIDTH, writes E_REG_ACCESS
+     * (a 4-byte write E_REG_WIDTH: the width is checked first), nothing changes. */
+    TRY(clear_errors(c));
+    for (uint32_t i = 0; i < 4; i++)
+        for (uint32_t k = 0; k < CR_COUNT; k++) {
+            uint32_t off = crreg(i, 8 * k);
+            uint64_t before, after;
+            TRY(rd_x(c, off, 8, TM3_OK, &before));
+            for (size_t w = 0; w < sizeof bad_widths / sizeof bad_widths[0]; w++)
+                TRY(rd_x(c, off, bad_widths[w], TM3_E_REG_WIDTH, NULL));
+            TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
+            TRY(wr_x(c, off, 8, 0, TM3_E_REG_ACCESS));
+            TRY(wr_x(c, off, 4, 1, TM3_E_REG_WIDTH));
+            TRY(rd_x(c, off, 8, TM3_OK, &after));
+            if (after != before)
+                return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
+            TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
+        }
+    TRY(rd_x(c, crreg(0, have_late ? 0x38 : 0x30), 8, TM3_E_REG_OFFSET, NULL)); /* past RUN_CPU_NS (RUN_LATE) */
+    TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_WIDTH, "(the first refusal of the reads above)"));
+    TRY(clear_errors(c));
+    /* After a ring run of all four chips, every chip has taken steps. */
+    for (uint32_t i = 0; i < 4; i++) fill_pattern(src[i], sizeof src[i], 900 + i);
+    uint64_t cycles;
+    TRY(reset_all_chips(c));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cycles));
+    for (uint32_t i = 0; i < 4; i++) TRY(chip_took_part(c, i, "a ring run of all four chips"));
+    /* A ring 0 -> 1 -> 2 -> 0 with chip 3 blank: chip 3's counters of the run before
+     * are gone (a run start zeroes every chip's), the others counted again. */
+    uint32_t prm[8];
+    TRY(chip_reset(c, 3));
+    for (uint32_t i = 0; i < 3; i++) {
+        TRY(sram_put(c, i, 0x0, src[i], 2048));
+        TRY(sram_put(c, i, 0x10000, zero, 2048));
+        lt_params(prm, (i + 1) % 3, 0x0, 0x10000, 256, 4, 256);
+        TRY(chip_setup(c, i, TM3_ROLE_LINKTEST, prm));
+        TRY(wr(c, creg(i, C_CTRL), TM3_CHIP_CTRL_PROGRAM));
+    }
+    struct event e;
+    uint64_t rs;
+    TRY(clear_irqs(c));
+    TRY(wr(c, R_IRQ_ENABLE, TM3_IRQ_RUN_DONE | TM3_IRQ_CHIP_FAULT));
+    TRY(wr(c, R_RUN_CTRL, TM3_RUN_START));
+    TRY(wait_event(c, TM3_IRQ_RUN_DONE, RUN_TIMEOUT_MS, &e));
+    TRY(wr(c, R_IRQ_ENABLE, 0));
+    TRY(rd(c, R_RUN_STATUS, &rs));
+    if (rs != TM3_RUN_STATUS_DONE || (e.irq_status & TM3_IRQ_CHIP_FAULT))
+        return failf("a three-chip linktest ring run ended with RUN_STATUS 0x%" PRIx64 ", IRQ 0x%x", rs, e.irq_status);
+    for (uint32_t i = 0; i < 3; i++) TRY(chip_took_part(c, i, "a ring run of chips 0-2"));
+    TRY(chip_sat_out(c, 3, "a ring run of chips 0-2"));
+    /* During a run a chip's counters read 0 until its part ends: START, a read of
+     * chip 0's SYNC_STEPS and ABORT in one write (a long ring run goes on until the
+     * ABORT). */
+    uint8_t buf[128], pl[8];
+    uint16_t ids[3];
+    struct frame f;
+    TRY(long_ring_setup(c));
+    TRY(clear_irqs(c));
+    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
+    ids[1] = new_id(c);
+    n += frame_encode(buf + n, 24, ids[1], TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, crreg(0, CR_SYNC_STEPS), 8));
+    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
+    TRY(send_bytes(c, buf, n, -1));
+    static const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_READ, TM3_CMD_REG_WRITE};
+    static const char *const what[3] = {"RUN_CTRL START", "REG_READ CHIP0_SYNC_STEPS during the run",
+                                        "RUN_CTRL ABORT"};
+    uint64_t during = 0;
+    for (int k = 0; k < 3; k++) {
+        if (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, ids[k], cmds[k]) < 0) return failctx(what[k]);
+        TRY(check_reply(what[k], &f, cmds[k], TM3_OK));
+        if (k == 1) during = tm3_get_le64(f.pl);
+    }
+    TRY(run_is_over(c, "after ABORT"));
+    if (during)
+        return failf("CHIP0_SYNC_STEPS read %" PRIu64 " during a run, before the chip's part of it ended: "
+                     "expected 0", during);
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
+/* The run counters (optional, TM3_FEAT_RUN_STATS, spec §3): SYNC_STEPS,
+ * SYNC_WAITS, SYNC_SLEEPS, RUN_WORK_NS, RUN_SYNC_NS, RUN_CPU_NS of each chip, at
+ * 0x300 + 0x40*i + 0x00 .. 0x28, 8-byte RO: what the chip counted in the last run.
+ * Only the rules are checked, not the timing values (wall and CPU time).  Without
+ * the feature the offsets must name no register. */
+static int case_chip_run_stats(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_RUN_STATS)) {
+        vlog("the board does not advertise TM3_FEAT_RUN_STATS: only E_REG_OFFSET at 0x%03x.. is checked",
+             R_CHIP_RUN);
+        for (uint32_t i = 0; i < 4; i++)
+            for (uint32_t k = 0; k < CR_COUNT; k++) {
+                TRY(rd_x(c, crreg(i, 8 * k), 8, TM3_E_REG_OFFSET, NULL));
+                TRY(wr_x(c, crreg(i, 8 * k), 8, 0, TM3_E_REG_OFFSET));
+            }
+        return clear_errors(c);
+    }
+    if (chip_run_stats_checks(c, (tm3_get_le32(f.pl + 8) & TM3_FEAT_QUANTUM) != 0) == 0) return 0;
+    /* failed: on a fresh connection, stop any run for the later cases */
+    conn_abort(c);
+    if (open_board(c) == 0) (void)wr(c, R_RUN_CTRL, TM3_RUN_ABORT);
+    return -1;
+}
+
+/* Every chip's RUN_LATE after the last run must be 0 (it was exact). */
+static int no_late(struct conn *c, const char *run)
+{
+    for (uint32_t i = 0; i < 4; i++) {
+        uint64_t v;
+        TRY(rd_x(c, crreg(i, CR_RUN_LATE), 8, TM3_OK, &v));
+        if (v) return failf("CHIP%u_RUN_LATE reads %" PRIu64 " after %s: expected 0", i, v, run);
+    }
+    return 0;
+}
+
+/* SYNC_QUANTUM's and RUN_LATE's rules on a board that has them; SYNC_QUANTUM reads
+ * 0 on entry.  have_latency: the board has LINK_LATENCY too. */
+static int quantum_checks(struct conn *c, int have_latency)
+{
+    static uint8_t src[4][2048];
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
+    static const uint32_t late_bad_widths[] = {0, 1, 2, 3, 4, 16};
+    static const uint64_t bad_values[] = {1048577, 0x200000, 0x7fffffff, 0xffffffffu, 1ull << 32, 1ull << 32 | 8};
+    static const uint64_t good[] = {1048576, 1, 64, 0};
+    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
+        TRY(rd_x(c, R_SYNC_QUANTUM, bad_widths[k], TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, R_SYNC_QUANTUM, bad_widths[k], 8, TM3_E_REG_WIDTH));
+    }
+    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
+        TRY(wr_st(c, R_SYNC_QUANTUM, bad_values[k], TM3_E_INVAL));
+    TRY(expect_reg(c, R_SYNC_QUANTUM, 0, "(refused writes change nothing)"));
+    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
+        TRY(wr(c, R_SYNC_QUANTUM, good[k]));
+        TRY(expect_reg(c, R_SYNC_QUANTUM, good[k], "after writing it"));
+    }
+    /* RUN_LATE: each an 8-byte RO register at 0x30 of the chip's second block. */
+    TRY(clear_errors(c));
+    for (uint32_t i = 0; i < 4; i++) {
+        uint32_t off = crreg(i, CR_RUN_LATE);
+        uint64_t before, after;
+        TRY(rd_x(c, off, 8, TM3_OK, &before));
+        for (size_t w = 0; w < sizeof late_bad_widths / sizeof late_bad_widths[0]; w++)
+            TRY(rd_x(c, off, late_bad_widths[w], TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
+        TRY(wr_x(c, off, 8, 0, TM3_E_REG_ACCESS));
+        TRY(wr_x(c, off, 4, 1, TM3_E_REG_WIDTH));
+        TRY(rd_x(c, off, 8, TM3_OK, &after));
+        if (after != before)
+            return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
+        TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
+        TRY(rd_x(c, crreg(i, CR_RUN_LATE + 8), 8, TM3_E_REG_OFFSET, NULL)); /* past it */
+    }
+    TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_WIDTH, "(the first refusal of the reads above)"));
+    TRY(clear_errors(c));
+    /* A linktest ring run with 0 (exact channel clocks): nothing is handled late.
+     * With the links' latency as the window: the same cycles, nothing late.  With
+     * the largest window the ring's run fits one window, so the first message to
+     * each chip is seen only after it: late on every chip, the data still right. */
+    uint64_t cyc0, cyc;
+    for (uint32_t i = 0; i < 4; i++) fill_pattern(src[i], sizeof src[i], 1100 + i);
+    TRY(reset_all_chips(c));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc0));
+    TRY(no_late(c, "a ring run with SYNC_QUANTUM 0"));
+    if (have_latency) {
+        uint64_t lat;
+        TRY(rd(c, R_LINK_LATENCY, &lat));
+        TRY(wr(c, R_SYNC_QUANTUM, lat));
+        TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc));
+        if (cyc != cyc0)
+            return failf("a linktest ring run took %" PRIu64 " cycles with SYNC_QUANTUM 0 and %" PRIu64
+                         " with SYNC_QUANTUM = LINK_LATENCY = %" PRIu64 ": expected the same", cyc0, cyc, lat);
+        TRY(no_late(c, "a ring run with SYNC_QUANTUM = LINK_LATENCY"));
+        vlog("linktest ring run: %" PRIu64 " cycles exact and with a %" PRIu64 "-cycle quantum", cyc0, lat);
+    }
+    TRY(wr(c, R_SYNC_QUANTUM, 1048576));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc));
+    for (uint32_t i = 0; i < 4; i++) {
+        uint64_t v;
+        TRY(rd_x(c, crreg(i, CR_RUN_LATE), 8, TM3_OK, &v));
+        if (v == 0)
+            return failf("CHIP%u_RUN_LATE reads 0 after a ring run with SYNC_QUANTUM 1048576, in which the chip "
+                         "received messages sent in the same window: expected > 0", i);
+        vlog("chip %u: %" PRIu64 " messages late with SYNC_QUANTUM 1048576 (run of %" PRIu64 " cycles)", i, v, cyc);
+    }
+    /* During a run a write is E_RUN_BUSY and changes nothing. */
+    uint8_t buf[128];
+    uint16_t ids[3];
+    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
+    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
+    const char *const what[3] = {"RUN_CTRL START", "SYNC_QUANTUM = 64 during the run", "RUN_CTRL ABORT"};
+    TRY(wr(c, R_SYNC_QUANTUM, 0));
+    TRY(long_ring_setup(c));
+    TRY(clear_errors(c));
+    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
+    n += enc_write(c, buf + n, &ids[1], R_SYNC_QUANTUM, 4, 64);
+    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
+    TRY(send_bytes(c, buf, n, -1));
+    TRY(batch_replies(c, 3, ids, cmds, want, what));
+    TRY(run_is_over(c, "after ABORT"));
+    TRY(expect_reg(c, R_SYNC_QUANTUM, 0, "(the write during the run was refused)"));
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
+/* SYNC_QUANTUM and RUN_LATE (optional, TM3_FEAT_QUANTUM, spec §3): the chips'
+ * temporal decoupling window in cycles, 0 (exact channel clocks) .. 1048576, reset
+ * 0, 4-byte RW; wrong widths E_REG_WIDTH, 1048577 and up E_INVAL, a write during a
+ * run E_RUN_BUSY; and per chip the 8-byte RO count of messages handled late in the
+ * last run, 0 when the run was exact.  SYNC_QUANTUM is put back to 0 at the end.
+ * Without the feature the offsets must name no register. */
+static int case_sync_quantum(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    uint64_t orig;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    uint32_t feat = tm3_get_le32(f.pl + 8);
+    if (!(feat & TM3_FEAT_QUANTUM)) {
+        vlog("the board does not advertise TM3_FEAT_QUANTUM: only E_REG_OFFSET at 0x%03x and 0x%03x + 0x40*i is "
+             "checked", R_SYNC_QUANTUM, crreg(0, CR_RUN_LATE));
+        TRY(rd_x(c, R_SYNC_QUANTUM, 4, TM3_E_REG_OFFSET, NULL));
+        TRY(wr_x(c, R_SYNC_QUANTUM, 4, 0, TM3_E_REG_OFFSET));
+        for (uint32_t i = 0; i < 4; i++) {
+            TRY(rd_x(c, crreg(i, CR_RUN_LATE), 8, TM3_E_REG_OFFSET, NULL));
+            TRY(wr_x(c, crreg(i, CR_RUN_LATE), 8, 0, TM3_E_REG_OFFSET));
+        }
+        return clear_errors(c);
+    }
+    TRY(rd(c, R_SYNC_QUANTUM, &orig));
+    if (orig != 0)
+        return failf("SYNC_QUANTUM reads %" PRIu64 " before any write, expected its reset value 0 (a fresh board)",
+                     orig);
+    if (quantum_checks(c, (feat & TM3_FEAT_LINK_LATENCY) != 0) == 0) {
+        TRY(wr(c, R_SYNC_QUANTUM, 0));
+        return expect_reg(c, R_SYNC_QUANTUM, 0, "after putting it back");
+    }
+    /* failed: on a fresh connection, stop any run and put the quantum back anyway */
+    conn_abort(c);
+    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_SYNC_QUANTUM, 0);
+    return -1;
+}
+
+/* UNTIMED's rules on a board that has it; UNTIMED reads 0 on entry. */
+static int untimed_checks(struct conn *c)
+{
+    static uint8_t src[4][2048];
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
+    static const uint64_t bad_values[] = {2, 3, 0xff, 0x80000000u, 0xffffffffu, 1ull << 32, 1ull << 32 | 1};
+    static const uint64_t good[] = {1, 0, 1};
+    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
+        TRY(rd_x(c, R_UNTIMED, bad_widths[k], TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, R_UNTIMED, bad_widths[k], 1, TM3_E_REG_WIDTH));
+    }
+    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
+        TRY(wr_st(c, R_UNTIMED, bad_values[k], TM3_E_INVAL));
+    TRY(expect_reg(c, R_UNTIMED, 0, "(refused writes change nothing)"));
+    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
+        TRY(wr(c, R_UNTIMED, good[k]));
+        TRY(expect_reg(c, R_UNTIMED, good[k], "after writing it"));
+    }
+    TRY(wr(c, R_UNTIMED, 0));
+    TRY(clear_errors(c));
+    /* An untimed linktest ring run does the same work: every word arrives,
+     * transformed, and the run ends DONE with the chips ready (its cycle counts
+     * mean nothing and are not checked).  Twice, then a timed run after it takes
+     * exactly the cycles of the timed run before it. */
+    uint64_t cyc0, cyc, ucyc;
+    for (uint32_t i = 0; i < 4; i++) fill_pattern(src[i], sizeof src[i], 1300 + i);
+    TRY(reset_all_chips(c));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc0));
+    TRY(wr(c, R_UNTIMED, 1));
+    for (int k = 0; k < 2; k++) TRY(linktest_ring_run_x(c, (const uint8_t (*)[2048])src, &ucyc, 0));
+    vlog("untimed linktest ring run: RUN_CYCLES %" PRIu64 " (meaningless), %" PRIu64 " timed", ucyc, cyc0);
+    TRY(expect_reg(c, R_UNTIMED, 1, "(a run does not change it)"));
+    TRY(wr(c, R_UNTIMED, 0));
+    TRY(linktest_ring_run(c, (const uint8_t (*)[2048])src, &cyc));
+    if (cyc != cyc0)
+        return failf("a timed linktest ring run took %" PRIu64 " cycles before untimed runs and %" PRIu64
+                     " after them: expected the same", cyc0, cyc);
+    /* During a run a write is E_RUN_BUSY and changes nothing. */
+    uint8_t buf[128];
+    uint16_t ids[3];
+    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
+    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
+    const char *const what[3] = {"RUN_CTRL START", "UNTIMED = 1 during the run", "RUN_CTRL ABORT"};
+    TRY(long_ring_setup(c));
+    TRY(clear_errors(c));
+    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
+    n += enc_write(c, buf + n, &ids[1], R_UNTIMED, 4, 1);
+    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
+    TRY(send_bytes(c, buf, n, -1));
+    TRY(batch_replies(c, 3, ids, cmds, want, what));
+    TRY(run_is_over(c, "after ABORT"));
+    TRY(expect_reg(c, R_UNTIMED, 0, "(the write during the run was refused)"));
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
+/* UNTIMED (optional, TM3_FEAT_UNTIMED, spec §3): 0 (timed, reset) or 1 (untimed:
+ * the chips do the same work and model no time), 4-byte RW; wrong widths
+ * E_REG_WIDTH, other values E_INVAL, a write during a run E_RUN_BUSY; an untimed
+ * linktest ring run moves every word, and timed runs after it are as before.
+ * UNTIMED is put back to 0 at the end.  Without the feature the offset must name no
+ * register. */
+static int case_untimed(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    uint64_t orig;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_UNTIMED)) {
+        vlog("the board does not advertise TM3_FEAT_UNTIMED: only E_REG_OFFSET at 0x%03x is checked", R_UNTIMED);
+        TRY(rd_x(c, R_UNTIMED, 4, TM3_E_REG_OFFSET, NULL));
+        TRY(wr_x(c, R_UNTIMED, 4, 0, TM3_E_REG_OFFSET));
+        return clear_errors(c);
+    }
+    TRY(rd(c, R_UNTIMED, &orig));
+    if (orig != 0)
+        return failf("UNTIMED reads %" PRIu64 " before any write, expected its reset value 0 (a fresh board)", orig);
+    if (untimed_checks(c) == 0) {
+        TRY(wr(c, R_UNTIMED, 0));
+        return expect_reg(c, R_UNTIMED, 0, "after putting it back");
+    }
+    /* failed: on a fresh connection, stop any run and put it back anyway */
+    conn_abort(c);
+    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_UNTIMED, 0);
     return -1;
 }
 
@@ -2921,6 +3323,9 @@ static const struct tcase cases[] = {
     {"run_role_error", case_run_role_error, 0},
     {"run_chip_busy", case_run_chip_busy, 0},
     {"link_latency", case_link_latency, 0},
+    {"chip_run_stats", case_chip_run_stats, 0},
+    {"sync_quantum", case_sync_quantum, 0},
+    {"untimed", case_untimed, 0},
     {"chip_fault", case_chip_fault, 0},
     {"board_busy", case_board_busy, 0},
     {"disconnect_mid_transfer", case_disconnect_mid_transfer, 0},

@@ -221,10 +221,11 @@ TM3_TEST(board_role_error_faults_chip)
     board_stop(&b);
 }
 
-/* More messages in flight than a link's 256 slots: the sender waits for the
- * receiver in wall time only, and the run keeps its closed-form cycle count; a
- * link whose receiver takes no part in the run can never drain, and that is an
- * error naming the sender, not a hang. */
+/* A sender that runs ahead of its receiver in wall time fills the link's ring
+ * (4096 slots: the receiver sends nothing back, so nothing holds the sender);
+ * it then waits for the receiver in wall time only, and the run keeps its
+ * closed-form cycle count.  A link whose receiver takes no part in the run can
+ * never drain, and that is an error naming the sender, not a hang. */
 TM3_TEST(board_link_overflow_is_an_error)
 {
     const char *extra[] = {"--link-latency", "1024", "--link-width", "1024", NULL};
@@ -233,17 +234,17 @@ TM3_TEST(board_link_overflow_is_an_error)
     tm3drv *d = board_open(&b);
     uint32_t p[TM3_NUM_PARAMS] = {0};
     p[TM3_LINKTEST_DEST] = 1;
-    p[TM3_LINKTEST_WORDS] = 2000; /* one beat each: 1024 in flight > 256 slots */
+    p[TM3_LINKTEST_WORDS] = 8000; /* one beat each, all offered in one step: more than the 4096 slots */
     p[TM3_LINKTEST_BURST] = 1;
     DRV_OK(d, tm3drv_program(d, 0, TM3_ROLE_LINKTEST, p));
     p[TM3_LINKTEST_DEST] = 0;
     p[TM3_LINKTEST_WORDS] = 0;
-    p[TM3_LINKTEST_EXPECT] = 2000;
+    p[TM3_LINKTEST_EXPECT] = 8000;
     p[TM3_LINKTEST_DST] = 0x10000;
     DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p));
     uint64_t cycles;
     DRV_OK(d, tm3drv_run(d, 5000, &cycles));
-    CHECK_EQ_U64(cycles, ring_expect(2000, 1, 1024, 1024));
+    CHECK_EQ_U64(cycles, ring_expect(8000, 1, 1024, 1024));
     /* chip 1 blank: nobody takes chip 0's words */
     DRV_OK(d, tm3drv_reset_chip(d, 1));
     CHECK(tm3drv_run(d, 5000, &cycles) != 0);

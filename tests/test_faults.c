@@ -37,8 +37,8 @@
 #include "render_hier.h"
 #include "tm3drv.h"
 
-#define BIG_PX "256"       /* `tm3 render` image side that keeps one tile running for seconds */
-#define JOB_BIG_PX 192u    /* in-process render that runs well past the first progress call */
+#define BIG_PX "360"       /* `tm3 render` image side that keeps one tile running for seconds (360²: one tile) */
+#define JOB_BIG_PX 512u    /* in-process render whose tiles run well past the first progress call */
 #define JOB_SMALL_PX 24u   /* the reference and verification render */
 #define KILL_DEADLINE_S 2.0 /* a host must report a dead chip or board this soon */
 
@@ -686,12 +686,12 @@ static int child_finish(struct child *c, double timeout_s, const char *what)
     return WIFEXITED(c->status) ? WEXITSTATUS(c->status) : 128 + WTERMSIG(c->status);
 }
 
-/* `tm3 --board S render landscape-a` at BIG_PX in one tile with progress, started and
+/* `tm3 --board S render landscape-a` at BIG_PX in one timed tile with progress, started and
  * awaited until its progress line shows its one tile's run under way. */
 static void cli_render_running(struct child *c, const char *sock)
 {
     char *argv[] = {(char *)bin("tm3"), "--board", (char *)sock, "render", "landscape-a", "-W", BIG_PX, "-H",
-                    BIG_PX, "--tile-rows", BIG_PX, "--no-reference", "--progress", "--quiet", "-o",
+                    BIG_PX, "--tile-rows", BIG_PX, "--fidelity", "fast", "--no-reference", "--progress", "--quiet", "-o",
                     (char *)tmp_path("big.png"), NULL};
     child_start(c, argv);
     double deadline = now_s() + 30;

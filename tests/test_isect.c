@@ -5,7 +5,8 @@
  * Three independent evaluations are compared: the cycle-stepped pipeline
  * (isect_pipe), the one-call reference (isect_fixed_ref), and an exact oracle
  * written here in 128-bit integers with the true (scaled) edges, which shares no
- * code with isect.c.  The double-precision reference gives the disagreement rate.
+ * code with isect.c.  The fast path (isect_fast_*) must equal the reference in
+ * every field.  The double-precision reference gives the disagreement rate.
  */
 #include "tm3test.h"
 
@@ -884,6 +885,364 @@ TM3_TEST(isect_group_run_cycles)
     sram[tm3_tri_addr(17) + 7] |= 0x80; /* word 0 bit 63: reserved */
     CHECK(isect_group_run(&w, sram, len, 0, n, rays, got, NULL, &cycles) == -1);
     free(sram);
+}
+
+/* ---- the fast path (isect_fast_*) against the reference -------------------------- */
+
+/* The width sets the fast-path tests sweep: every divider width, then a narrower
+ * derived set and a set with wider registers (both covered by the fast path), then
+ * two narrowed sets that overflow (not covered: the reference runs). */
+#define FAST_WIDTH_SETS (ISECT_DIV_CYCLES - ISECT_DIV_CYCLES_MIN + 1 + 4)
+#define FAST_TRI_OUT_OF_RANGE 11 /* the gen_fast_tri and gen_fast_ray kinds with an input out of range */
+#define FAST_RAY_OUT_OF_RANGE 15
+
+static struct isect_widths fast_width_set(unsigned k)
+{
+    unsigned ndiv = ISECT_DIV_CYCLES - ISECT_DIV_CYCLES_MIN + 1;
+    if (k < ndiv) return isect_widths_divider(ISECT_DIV_CYCLES_MIN + k);
+    struct isect_widths w = isect_widths_default();
+    switch (k - ndiv) {
+    case 0: /* narrower inputs, derived registers, 56-bit multipliers */
+        w.world_bits = 24, w.offset_bits = 12, w.dir_bits = 12, w.scale_log2_step = 3, w.acc_bits = 56;
+        return isect_widths_derive(&w);
+    case 1: /* registers wider than they need be */
+        w.tvec_bits = 40, w.p_bits = 40, w.q_bits = 56, w.det_bits = 62;
+        return w;
+    case 2: /* Q and the u numerator too narrow (isect_overflow_detected) */
+        w.q_bits = 40, w.u_bits = 50;
+        return w;
+    default: /* 48-bit multipliers */
+        w.acc_bits = 48, w.u_bits = w.v_bits = w.t_bits = w.det_bits = 48, w.q_bits = 46;
+        return w;
+    }
+}
+
+/* A triangle or quad over the whole input range of w, of one of several kinds:
+ * random sizes as gen_tri, uniform offsets and vertex, extreme values, tiny,
+ * nearly degenerate (e2 almost parallel to e1), or (1 in 12) an input out of range. */
+static void gen_fast_tri(uint64_t *s, const struct isect_widths *w, struct isect_tri *t, uint32_t id, int *kind)
+{
+    int64_t wmax = (int64_t)((1ull << w->world_bits) - 1), ol = (int64_t)1 << (w->offset_bits - 1);
+    memset(t, 0, sizeof *t);
+    t->id = id;
+    t->scale = (unsigned)rnd(s, 0, 3);
+    t->quad = rnd(s, 0, 3) == 0;
+    *kind = (int)rnd(s, 0, FAST_TRI_OUT_OF_RANGE);
+    switch (*kind) {
+    case 0: case 1: case 2: { /* random size class, kept inside the world */
+        int64_t lim = (int64_t)1 << (rnd(s, 2, w->offset_bits) - 1);
+        int64_t margin = ol << (w->scale_log2_step * t->scale);
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, -lim, lim - 1);
+            t->e2[i] = rnd(s, -lim, lim - 1);
+            t->v0[i] = 2 * margin < wmax ? rnd(s, margin, wmax - margin) : rnd(s, 0, wmax);
+        }
+        break;
+    }
+    case 3: case 4: /* uniform over the full ranges */
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, -ol, ol - 1);
+            t->e2[i] = rnd(s, -ol, ol - 1);
+            t->v0[i] = rnd(s, 0, wmax);
+        }
+        break;
+    case 5: { /* extremes */
+        const int64_t ev[] = {-ol, ol - 1, -ol + 1, 0, 1, -1};
+        const int64_t vv[] = {0, wmax, wmax / 2, 1, wmax - 1};
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = ev[rnd(s, 0, 5)];
+            t->e2[i] = ev[rnd(s, 0, 5)];
+            t->v0[i] = rnd(s, 0, 1) ? vv[rnd(s, 0, 4)] : rnd(s, 0, wmax);
+        }
+        break;
+    }
+    case 6: /* tiny */
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, -2, 2);
+            t->e2[i] = rnd(s, -2, 2);
+            t->v0[i] = rnd(s, 0, wmax);
+        }
+        break;
+    case 7: case 8: { /* nearly degenerate: e2 = e1 * a / b + a small perturbation */
+        int64_t a = rnd(s, -4, 4), b = rnd(s, 1, 4), lim = (int64_t)1 << (rnd(s, 3, w->offset_bits) - 1);
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, -lim, lim - 1);
+            int64_t e = t->e1[i] * a / b + rnd(s, -1, 1);
+            t->e2[i] = e < -ol ? -ol : e > ol - 1 ? ol - 1 : e;
+            t->v0[i] = rnd(s, 0, wmax);
+        }
+        break;
+    }
+    case 9: case 10: /* huge: offsets near the ends of their range, coarse scale */
+        t->scale = (unsigned)rnd(s, 2, 3);
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, 0, 1) ? rnd(s, -ol, -ol + 64) : rnd(s, ol - 65, ol - 1);
+            t->e2[i] = rnd(s, 0, 1) ? rnd(s, -ol, -ol + 64) : rnd(s, ol - 65, ol - 1);
+            t->v0[i] = rnd(s, 0, wmax);
+        }
+        break;
+    default: { /* an input out of range: the reference wraps and flags it */
+        for (int i = 0; i < 3; i++) {
+            t->e1[i] = rnd(s, -ol, ol - 1);
+            t->e2[i] = rnd(s, -ol, ol - 1);
+            t->v0[i] = rnd(s, 0, wmax);
+        }
+        int i = (int)rnd(s, 0, 2);
+        switch (rnd(s, 0, 4)) {
+        case 0: t->v0[i] = rnd(s, 0, 1) ? -rnd(s, 1, 1000) : wmax + rnd(s, 1, 1000); break;
+        case 1: t->e1[i] = rnd(s, 0, 1) ? -ol - rnd(s, 1, 1000) : ol + rnd(s, 0, 1000); break;
+        case 2: t->e2[i] = rnd(s, 0, 1) ? INT64_MIN + rnd(s, 0, 9) : INT64_MAX - rnd(s, 0, 9); break;
+        case 3: t->v0[i] = (int64_t)(sm64(s) | 1); break;
+        default: t->scale = (unsigned)rnd(s, TM3_NUM_SCALES, 7); break;
+        }
+    }
+    }
+}
+
+/* A ray for triangle t over the input range of w: aimed at a point near the
+ * triangle (as gen_ray), uniform, exactly through a vertex or edge grid point at
+ * an integer t near the Q15 limit or anywhere, tiny (a t that saturates), parallel
+ * to the plane (det = 0), or (1 in 16) an input out of range.  wild: t itself is
+ * out of range (only the kinds that use it in double). */
+static void gen_fast_ray(uint64_t *s, const struct isect_widths *w, const struct isect_tri *t, int wild,
+                         struct isect_ray *r, uint32_t id, int *kind)
+{
+    int64_t wmax = (int64_t)((1ull << w->world_bits) - 1), dl = (int64_t)1 << (w->dir_bits - 1);
+    int64_t sc = (int64_t)1 << (w->scale_log2_step * (t->scale & 3));
+    memset(r, 0, sizeof *r);
+    r->id = id;
+    *kind = (int)rnd(s, 0, FAST_RAY_OUT_OF_RANGE);
+    if (wild && *kind >= 8 && *kind <= 14) *kind = 6; /* t out of range: no integer arithmetic on it */
+    if (*kind <= 5) { /* aimed, from anywhere or from close by */
+        double a = -0.1 + 1.2 * rnd01(s), b = -0.1 + 1.2 * rnd01(s), tgt[3], d[3], m = 0, size = 1;
+        for (int i = 0; i < 3; i++) {
+            tgt[i] = (double)t->v0[i] + (double)sc * (a * (double)t->e1[i] + b * (double)t->e2[i]);
+            size = fmax(size, (double)sc * fmax(fabs((double)t->e1[i]), fabs((double)t->e2[i])));
+        }
+        int near = rnd(s, 0, 2) == 0;
+        for (int i = 0; i < 3; i++) {
+            double o = near ? tgt[i] + (rnd01(s) * 2 - 1) * 4 * size : (double)rnd(s, 0, wmax);
+            r->o[i] = (int64_t)fmin(fmax(o, 0), (double)wmax);
+            d[i] = tgt[i] - (double)r->o[i];
+            m = fmax(m, fabs(d[i]));
+        }
+        for (int i = 0; i < 3; i++) r->d[i] = m > 0 ? (int64_t)lround(d[i] / m * (double)(dl - 1)) : (i == 0);
+    } else if (*kind <= 7) { /* uniform */
+        for (int i = 0; i < 3; i++) {
+            r->o[i] = rnd(s, 0, wmax);
+            r->d[i] = rnd(s, -dl, dl - 1);
+        }
+    } else if (*kind <= 10) { /* exactly through V0, V1, V2, V0 + E1 + E2 or an edge's midpoint */
+        int64_t P[3], k = rnd(s, 0, 1) ? rnd(s, 32760, 32776) : rnd(s, 1, 40000);
+        int which = (int)rnd(s, 0, 5);
+        int64_t dm = (int64_t)1 << rnd(s, 0, w->dir_bits - 1);
+        for (int i = 0; i < 3; i++) {
+            int64_t E1 = t->e1[i] * sc, E2 = t->e2[i] * sc;
+            P[i] = t->v0[i] + (which == 1 ? E1 : which == 2 ? E2 : which == 3 ? E1 + E2
+                               : which == 4 ? E1 / 2 : which == 5 ? (E1 + E2) / 2 : 0);
+            r->d[i] = rnd(s, -dm, dm - 1);
+            if (r->d[i] < -dl) r->d[i] = -dl;
+            if (r->d[i] > dl - 1) r->d[i] = dl - 1;
+        }
+        for (int tries = 0; tries < 20; tries++) { /* shorten until the origin is in the world */
+            int inside = 1;
+            for (int i = 0; i < 3; i++) {
+                r->o[i] = P[i] - k * r->d[i];
+                inside &= r->o[i] >= 0 && r->o[i] <= wmax;
+            }
+            if (inside) break;
+            k = k / 2 + 1;
+        }
+    } else if (*kind <= 12) { /* tiny direction at the triangle: t beyond Q15 saturates */
+        for (int i = 0; i < 3; i++) {
+            r->o[i] = rnd(s, 0, wmax);
+            int64_t tgt = t->v0[i] + sc * (t->e1[i] + t->e2[i]) / 3;
+            r->d[i] = tgt > r->o[i] ? rnd(s, 0, 3) : -rnd(s, 0, 3);
+        }
+    } else if (*kind <= 14) { /* in the plane of e1 and e2: det = 0 */
+        int64_t a = rnd(s, -1, 1), b = rnd(s, -1, 1);
+        for (int i = 0; i < 3; i++) {
+            int64_t d = a * t->e1[i] + b * t->e2[i];
+            r->d[i] = d < -dl ? -dl : d > dl - 1 ? dl - 1 : d;
+            r->o[i] = rnd(s, 0, wmax);
+        }
+    } else { /* an input out of range */
+        for (int i = 0; i < 3; i++) {
+            r->o[i] = rnd(s, 0, wmax);
+            r->d[i] = rnd(s, -dl, dl - 1);
+        }
+        int i = (int)rnd(s, 0, 2);
+        if (rnd(s, 0, 1)) r->o[i] = rnd(s, 0, 1) ? -rnd(s, 1, 1000) : wmax + rnd(s, 1, 1 << 20);
+        else r->d[i] = rnd(s, 0, 1) ? -dl - rnd(s, 1, 1000) : (int64_t)(sm64(s) >> 1);
+    }
+}
+
+TM3_TEST(isect_fast_matches_ref)
+{
+    /* isect_fast_test equals isect_fixed_ref in every field, ovf included, and
+     * gives equal statistics, on 1.8 M fixed-seed tests: each triangle prepared
+     * once and tested against 3 prepared rays, over every divider width and the
+     * other width sets of fast_width_set, every kind of gen_fast_tri and
+     * gen_fast_ray. */
+    const uint32_t ntri = 600000;
+    struct isect_fast f[FAST_WIDTH_SETS];
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
+        struct isect_widths w = fast_width_set(k);
+        char err[128];
+        CHECK(isect_widths_check(&w, err, sizeof err) == 0);
+        isect_fast_init(&f[k], &w);
+        CHECK_EQ_U64(f[k].covered, k < FAST_WIDTH_SETS - 2); /* the two narrowed sets are not covered */
+    }
+    struct isect_stats sf = {0}, sr = {0};
+    uint64_t seed = 12, n = 0, fast = 0, slow = 0, hits = 0, quad_hits = 0, sat = 0, ovf_reg = 0, exact_ray_hits = 0;
+    uint64_t per_set[FAST_WIDTH_SETS] = {0}, hits_set[FAST_WIDTH_SETS] = {0};
+    for (uint32_t k = 0; k < ntri; k++) {
+        unsigned ws = (unsigned)rnd(&seed, 0, FAST_WIDTH_SETS - 1);
+        const struct isect_widths *w = &f[ws].w;
+        struct isect_tri tri;
+        struct isect_fast_tri ft;
+        int tkind;
+        gen_fast_tri(&seed, w, &tri, k, &tkind);
+        isect_fast_tri_prepare(&f[ws], &tri, &ft);
+        CHECK_EQ_U64(ft.slow, !f[ws].covered || tkind == FAST_TRI_OUT_OF_RANGE);
+        for (int j = 0; j < ISECT_RAYS_PER_TRI; j++, n++) {
+            struct isect_ray ray;
+            struct isect_fast_ray fr;
+            struct isect_result a, b;
+            int rkind;
+            gen_fast_ray(&seed, w, &tri, tkind == FAST_TRI_OUT_OF_RANGE, &ray, (uint32_t)n, &rkind);
+            isect_fast_ray_prepare(&f[ws], &ray, &fr);
+            if (rkind == FAST_RAY_OUT_OF_RANGE) CHECK(fr.slow);
+            isect_fast_test(&f[ws], &ft, &fr, &a);
+            isect_fixed_ref(w, &tri, &ray, &b);
+            check_same(&a, &b, "fast vs ref", n);
+            isect_stats_add(&sf, &a);
+            isect_stats_add(&sr, &b);
+            int path_fast = !ft.slow && !fr.slow;
+            fast += path_fast;
+            slow += !path_fast;
+            per_set[ws]++;
+            hits_set[ws] += b.hit;
+            hits += b.hit;
+            quad_hits += b.hit && tri.quad;
+            sat += (b.ovf & ISECT_OV(ISECT_R_QUOT)) != 0;
+            ovf_reg += (b.ovf & ~ISECT_OV(ISECT_R_QUOT)) != 0;
+            exact_ray_hits += b.hit && rkind >= 8 && rkind <= 10 && path_fast;
+            if (path_fast) CHECK_EQ_U64(b.ovf & ~ISECT_OV(ISECT_R_QUOT), 0); /* the proof: no register wraps */
+        }
+    }
+    CHECK(memcmp(&sf, &sr, sizeof sf) == 0);
+    printf("fast vs ref: %" PRIu64 " tests bit for bit (%" PRIu64 " on the fast path, %" PRIu64
+           " by the reference); hits %" PRIu64 " (quads %" PRIu64 ", exact grid points %" PRIu64
+           "), det==0 %" PRIu64 ", t saturated %" PRIu64 ", a register or input flagged %" PRIu64 "\n",
+           n, fast, slow, hits, quad_hits, exact_ray_hits, sr.det_zero, sat, ovf_reg);
+    CHECK(n >= 1000000);
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
+        CHECK(per_set[k] > n / FAST_WIDTH_SETS / 2);
+        CHECK(hits_set[k] > per_set[k] / 20);
+    }
+    CHECK(fast > n * 3 / 4);
+    CHECK(slow > n / 20);
+    CHECK(sat > 1000);
+    CHECK(ovf_reg > 1000);
+    CHECK(quad_hits > 1000);
+    CHECK(exact_ray_hits > 1000);
+    CHECK(sr.det_zero > 1000);
+}
+
+TM3_TEST(isect_fast_coverage)
+{
+    /* Which width sets and inputs take the fast path, and hand-made cases at its
+     * edges: t exactly at the Q15 limit and one step beyond, u and v exactly 0
+     * and 1 (a quad's far corner), det = 0, and the reference's own saturation
+     * test case. */
+    struct isect_fast f;
+    struct isect_widths w = isect_widths_default();
+    isect_fast_init(&f, &w);
+    CHECK(f.covered);
+    for (unsigned b = ISECT_DIV_CYCLES_MIN; b <= ISECT_DIV_CYCLES; b++) {
+        struct isect_widths wd = isect_widths_divider(b);
+        isect_fast_init(&f, &wd);
+        CHECK(f.covered);
+    }
+    /* derive() caps a 32-bit world's u numerator at 64 bits: not overflow-free */
+    struct isect_widths w32 = w;
+    w32.world_bits = 32;
+    w32 = isect_widths_derive(&w32);
+    isect_fast_init(&f, &w32);
+    CHECK(!f.covered);
+    struct isect_widths nq = w;
+    nq.q_bits = 45; /* one bit short */
+    isect_fast_init(&f, &nq);
+    CHECK(!f.covered);
+    struct isect_widths bad = w;
+    bad.t_frac_bits = 17; /* refused by isect_widths_check */
+    isect_fast_init(&f, &bad);
+    CHECK(!f.covered);
+
+    isect_fast_init(&f, &w);
+    const int64_t M = TM3_WORLD_MAX, c = 1 << 26;
+    struct isect_tri tri = {.v0 = {c, c, 1000}, .e1 = {30000, 0, 0}, .e2 = {0, 30000, 0}, .scale = 0, .quad = 1};
+    struct isect_fast_tri ft;
+    isect_fast_tri_prepare(&f, &tri, &ft);
+    CHECK(!ft.slow);
+    struct {
+        int64_t p[3], d[3], k; /* o = p - k d */
+        int hit, sat;
+        uint32_t t;
+    } cs[] = {
+        {{c + 100, c + 100, 1000}, {0, 0, -1}, 32767, 1, 0, 32767u << 16},  /* t = 32767: the largest */
+        {{c + 100, c + 100, 1000}, {0, 0, -1}, 32768, 1, 1, 0x7fffffffu},   /* t = 32768: saturates */
+        {{c + 100, c + 100, 1000}, {0, 0, 1}, 500, 1, 0, 500u << 16},       /* from below: det < 0 */
+        {{c, c, 1000}, {3, -2, -32767}, 1000, 1, 0, 1000u << 16},           /* V0: u = v = 0 */
+        {{c + 30000, c + 30000, 1000}, {0, 7, -32767}, 7, 1, 0, 7u << 16},  /* the quad's far corner */
+        {{c + 30001, c + 100, 1000}, {0, 0, -32767}, 7, 0, 0, 0},           /* just outside */
+        {{c + 100, c + 100, 1000}, {32767, -5, 0}, 3, 0, 0, 0},             /* in the plane: det = 0 */
+    };
+    for (size_t k = 0; k < sizeof cs / sizeof cs[0]; k++) {
+        struct isect_ray ray = ray_through(cs[k].p, cs[k].d, cs[k].k, (uint32_t)k);
+        struct isect_fast_ray fr;
+        struct isect_result a, b;
+        isect_fast_ray_prepare(&f, &ray, &fr);
+        CHECK(!fr.slow);
+        isect_fast_test(&f, &ft, &fr, &a);
+        isect_fixed_ref(&w, &tri, &ray, &b);
+        check_same(&a, &b, "fast edge case", k);
+        if (a.hit != cs[k].hit || ((a.ovf & ISECT_OV(ISECT_R_QUOT)) != 0) != cs[k].sat || a.t != cs[k].t)
+            TM3_FAIL("case %zu: hit %u t 0x%x ovf 0x%x", k, a.hit, a.t, a.ovf);
+        if (k == 4) CHECK(a.u == 1u << 30 && a.v == 1u << 30);
+        if (k == 3) CHECK(a.u == 0 && a.v == 0);
+        if (k == 6) CHECK(a.det_zero);
+    }
+    /* out-of-range inputs go to the reference, which wraps and flags them */
+    struct isect_tri wide = tri;
+    wide.e1[0] = 40000;
+    isect_fast_tri_prepare(&f, &wide, &ft);
+    CHECK(ft.slow);
+    struct isect_ray ray = ray_through(cs[0].p, cs[0].d, 100, 0), far = ray;
+    far.o[1] = M + 1;
+    struct isect_fast_ray fr;
+    struct isect_result a, b;
+    isect_fast_ray_prepare(&f, &ray, &fr);
+    isect_fast_test(&f, &ft, &fr, &a);
+    isect_fixed_ref(&w, &wide, &ray, &b);
+    check_same(&a, &b, "wide offset", 0);
+    CHECK(a.ovf & ISECT_OV(ISECT_R_INPUT));
+    isect_fast_tri_prepare(&f, &tri, &ft);
+    isect_fast_ray_prepare(&f, &far, &fr);
+    CHECK(fr.slow);
+    isect_fast_test(&f, &ft, &fr, &a);
+    isect_fixed_ref(&w, &tri, &far, &b);
+    check_same(&a, &b, "far origin", 0);
+    CHECK(a.ovf & ISECT_OV(ISECT_R_INPUT));
+    /* the same answer with a width set the fast path does not cover */
+    isect_fast_init(&f, &nq);
+    isect_fast_tri_prepare(&f, &tri, &ft);
+    isect_fast_ray_prepare(&f, &ray, &fr);
+    CHECK(ft.slow && fr.slow);
+    isect_fast_test(&f, &ft, &fr, &a);
+    isect_fixed_ref(&nq, &tri, &ray, &b);
+    check_same(&a, &b, "narrow Q", 0);
 }
 
 TM3_TEST(scene_formats_roundtrip)

@@ -21,6 +21,7 @@
 #include <time.h>
 
 #include "image.h"
+#include "tm3drv.h"
 #include "../scenes/scenes.h"
 
 /* Bounds on mismatch_vs_reference at 64x64 (docs/render.md). */
@@ -417,7 +418,7 @@ TM3_TEST(render_cmd_errors)
         {2, {"render", "sphere", "--hierarchy", "maybe", NULL}, "--hierarchy 'maybe': expected on or off"},
         {2, {"render", "sphere", "--traversal", "fast", NULL}, "expected paper or exact"},
         {2, {"render", "sphere", "--controllers", "7", NULL}, "expected 1 to 6"},
-        {2, {"render", "sphere", "--fidelity", "slow", NULL}, "expected cycle or fast"},
+        {2, {"render", "sphere", "--fidelity", "slow", NULL}, "expected cycle, fast, untimed or auto"},
         {2, {"render", "sphere", "--dir-bits", "3", NULL}, "--dir-bits '3': expected an integer in 4..16"},
         {2, {"render", "sphere", "--dir-bits", "17", NULL}, "--dir-bits '17': expected an integer in 4..16"},
         {2, {"render", "sphere", "--div-bits", "15", NULL}, "--div-bits '15': expected an integer in 16..31"},
@@ -741,4 +742,433 @@ TM3_TEST(render_cmd_link_latency)
     const char *help[] = {"render", "--help", NULL};
     tm3(&r, 10, help);
     CHECK_STR_CONTAINS(r.out, "--link-latency N");
+}
+
+/* A 4-entry array at key: each entry a number (have[i] = 1) or null (have[i] = 0);
+ * fails the test otherwise. */
+static void json_array4(const char *js, const char *key, double v[4], int have[4])
+{
+    const char *p = json_at(js, key);
+    if (!p || *p != '[') TM3_FAIL("stats: \"%s\" is not an array: %.60s", key, p ? p : "(absent)");
+    p++;
+    for (int i = 0; i < 4; i++) {
+        char *end;
+        if (!strncmp(p, "null", 4)) {
+            have[i] = 0;
+            v[i] = 0;
+            end = (char *)p + 4;
+        } else {
+            v[i] = strtod(p, &end);
+            if (end == p) TM3_FAIL("stats: \"%s\" entry %d is not a number: %.40s", key, i, p);
+            have[i] = 1;
+        }
+        if (*end != (i < 3 ? ',' : ']')) TM3_FAIL("stats: \"%s\" is not an array of 4: %.60s", key, json_at(js, key));
+        p = end + 1;
+    }
+}
+
+/* The chips' run counters in the stats (registers SYNC_STEPS .. RUN_CPU_NS,
+ * docs/protocol.md §3; docs/render.md): steps, waits and sleeps summed over the
+ * chips and tiles, steps per isect request, per-chip seconds with null for a chip
+ * that took no part - the hierarchy unit (FPGA 1) in brute force; the shader takes
+ * part in every tm3 render (it always shades).  Timing values only > 0 / >= 0. */
+TM3_TEST(render_cmd_sync_stats)
+{
+    struct tool_run r;
+    char js[8192];
+    static const char *const keys[3] = {"chip_work_seconds", "chip_sync_seconds", "chip_cpu_seconds"};
+    for (int hier = 0; hier < 2; hier++) {
+        const char *args[] = {"render", "sphere", "-W", "24", "-H", "24", "--hierarchy", hier ? "on" : "off",
+                              "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+        render_ok(&r, js, sizeof js, 60, args);
+        double steps = json_number(js, "sync_steps"), waits = json_number(js, "sync_waits"),
+               sleeps = json_number(js, "sync_sleeps"), req = json_number(js, "isect_requests"),
+               per = json_number(js, "sync_steps_per_request");
+        printf("sphere 24x24 %s: %.0f sync steps, %.0f waits, %.0f sleeps, %.3f steps per request\n",
+               hier ? "hierarchy" : "brute force", steps, waits, sleeps, per);
+        CHECK(steps > 0);
+        CHECK(waits >= sleeps && sleeps >= 0);
+        CHECK(req > 0 && per > 0);
+        CHECK(fabs(per - steps / req) <= 1e-6 * per);
+        double v[3][4];
+        int have[3][4];
+        for (int k = 0; k < 3; k++) json_array4(js, keys[k], v[k], have[k]);
+        for (int c = 0; c < 4; c++) {
+            int part = hier || c != 1; /* brute force resets the hierarchy unit to blank */
+            for (int k = 0; k < 3; k++) {
+                if (have[k][c] != part)
+                    TM3_FAIL("%s: \"%s\" entry %d is %s, expected %s", hier ? "hierarchy" : "brute force", keys[k],
+                             c, have[k][c] ? "a number" : "null", part ? "a number" : "null");
+                CHECK(v[k][c] >= 0);
+            }
+            if (part) CHECK(v[0][c] + v[1][c] > 0); /* it spent wall time in its runs */
+        }
+    }
+}
+
+/* The raw text of key's value in js (up to the next ',' or '}'), into buf. */
+static const char *json_raw(const char *js, const char *key, char *buf, size_t len)
+{
+    const char *p = json_at(js, key);
+    if (!p) TM3_FAIL("stats: no key \"%s\" in %s", key, js);
+    size_t n = strcspn(p, ",}");
+    if (n >= len) n = len - 1;
+    memcpy(buf, p, n);
+    buf[n] = 0;
+    return buf;
+}
+
+/* --quantum N (register SYNC_QUANTUM, RUN_LATE; docs/protocol.md §3, docs/render.md):
+ * with the link latency (4, tm3emu's default) as the window, tm3-model gives exactly
+ * the default render's cycles, image and counters and no late message; with 64 some
+ * messages are late and the cycles differ, the image does not (the pixels do not
+ * depend on timing).  --quantum 0 is the exact clocks.  A standing board gets its
+ * own quantum (0) back.  Bad values are usage errors; --help tells of it. */
+TM3_TEST(render_cmd_quantum)
+{
+    struct tool_run r;
+    char js0[8192], js4[8192], js64[8192];
+    const char *dflt[] = {"render", "tm3-model", "-W", "24", "-H", "24", "--stats", "stats.json", "--no-reference",
+                          "--quiet", NULL};
+    render_ok(&r, js0, sizeof js0, 60, dflt);
+    const char *q4[] = {"render", "tm3-model", "-W", "24", "-H", "24", "--stats", "stats.json", "--no-reference",
+                        "--quantum", "4", NULL};
+    render_ok(&r, js4, sizeof js4, 60, q4);
+    CHECK_STR_CONTAINS(r.out, ", temporal decoupling, quantum 4 cycles: 0 late messages, cycles exact,");
+    const char *q64[] = {"render", "tm3-model", "-W", "24", "-H", "24", "--stats", "stats.json", "--no-reference",
+                         "--quantum", "64", NULL};
+    render_ok(&r, js64, sizeof js64, 60, q64);
+    CHECK_STR_CONTAINS(r.out, ", temporal decoupling, quantum 64 cycles: ");
+    CHECK_STR_CONTAINS(r.out, " late messages, cycles approximate,");
+    CHECK_EQ_U64(json_number(js0, "quantum"), 0); /* tm3emu's reset value, left as it is */
+    CHECK_EQ_U64(json_number(js0, "late_messages"), 0);
+    CHECK_EQ_U64(json_number(js4, "link_latency"), 4);
+    CHECK_EQ_U64(json_number(js4, "quantum"), 4);
+    CHECK_EQ_U64(json_number(js4, "late_messages"), 0);
+    CHECK_EQ_U64(json_number(js64, "quantum"), 64);
+    double late = json_number(js64, "late_messages"), c0 = json_number(js0, "cycles"),
+           c64 = json_number(js64, "cycles");
+    printf("tm3-model 24x24: %.0f cycles exact, %.0f with a 64-cycle quantum (%.0f late messages)\n", c0, c64, late);
+    CHECK(late > 0);
+    CHECK(c64 != c0);
+    char a[64], b[64];
+    if (strcmp(json_raw(js64, "image_hash", a, sizeof a), json_raw(js0, "image_hash", b, sizeof b)))
+        TM3_FAIL("\"image_hash\" is %s with --quantum 64 and %s without: expected the same", a, b);
+    static const char *const same[] = {"cycles", "run_cycles", "triangle_tests", "node_tests", "datapath_busy_cycles",
+                                       "leaf_tests", "token_handovers", "datapath_bubbles", "isect_requests",
+                                       "isect_records", "hit_pixels", "tiles", "image_hash"};
+    for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
+        if (strcmp(json_raw(js4, same[k], a, sizeof a), json_raw(js0, same[k], b, sizeof b)))
+            TM3_FAIL("\"%s\" is %s with --quantum 4 and %s without: expected the same", same[k], a, b);
+    const char *q0[] = {"render", "sphere", "-W", "8", "-H", "8", "--stats", "stats.json", "--no-reference",
+                        "--quantum", "0", NULL};
+    render_ok(&r, js4, sizeof js4, 60, q0);
+    CHECK_EQ_U64(json_number(js4, "quantum"), 0);
+    CHECK_EQ_U64(json_number(js4, "late_messages"), 0);
+    CHECK(!strstr(r.out, "temporal decoupling"));
+
+    /* A standing board: a render at 64 leaves it at 0. */
+    char sock[600], emu[PATH_MAX + 16], dir[PATH_MAX];
+    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
+    unlink(sock);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) dup2(null, 1);
+        execl(emu, emu, "--socket", sock, (char *)NULL);
+        _exit(127);
+    }
+    double deadline = now_s() + 5;
+    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
+        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+            kill(pid, SIGKILL);
+            TM3_FAIL("tm3emu --socket %s did not come up", sock);
+        }
+        struct timespec ts = {0, 2000000};
+        nanosleep(&ts, NULL);
+    }
+    const char *on_board[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "on",
+                              "--stats", "stats.json", "--no-reference", "--quiet", "--quantum", "64", NULL};
+    tm3_board(&r, 60, on_board);
+    if (r.code != 0) TM3_FAIL("tm3 --board render --quantum 64: exit %d, stderr: %s", r.code, r.err);
+    slurp(tmp("stats.json"), js64, sizeof js64);
+    CHECK_EQ_U64(json_number(js64, "quantum"), 64);
+    const char *as_is[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "on",
+                           "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+    tm3_board(&r, 60, as_is);
+    if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
+    slurp(tmp("stats.json"), js0, sizeof js0);
+    CHECK_EQ_U64(json_number(js0, "quantum"), 0); /* without the option: the board's, put back */
+    CHECK_EQ_U64(json_number(js0, "late_messages"), 0);
+    kill(pid, SIGTERM);
+    int status;
+    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+
+    /* Bad values: a usage error naming the option and the range; --help tells of it. */
+    static const char *const bad[] = {"1048577", "4x", "-1", "", "99999999999"};
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        const char *args[] = {"render", "sphere", "--quantum", bad[i], NULL};
+        tm3(&r, 20, args);
+        CHECK_EQ_I64(r.code, 2);
+        char want[112];
+        snprintf(want, sizeof want, "tm3 render: --quantum '%s': expected an integer in 0..1048576 (cycles; 0 = exact)\n",
+                 bad[i]);
+        CHECK_STR_CONTAINS(r.err, want);
+        CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
+    }
+    const char *missing[] = {"render", "sphere", "--quantum", NULL};
+    tm3(&r, 20, missing);
+    CHECK_EQ_I64(r.code, 2);
+    CHECK_STR_CONTAINS(r.err, "--quantum '': expected an integer in 0..1048576");
+    const char *help[] = {"render", "--help", NULL};
+    tm3(&r, 10, help);
+    CHECK_STR_CONTAINS(r.out, "--quantum N");
+    CHECK_STR_CONTAINS(r.out, "Not faster than the default");
+}
+
+/* Start tm3emu on sock (in the scratch directory); its pid. */
+static pid_t standing_board(const char *sock)
+{
+    char emu[PATH_MAX + 16], dir[PATH_MAX];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
+    unlink(sock);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) dup2(null, 1);
+        execl(emu, emu, "--socket", sock, (char *)NULL);
+        _exit(127);
+    }
+    double deadline = now_s() + 5;
+    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
+        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+            kill(pid, SIGKILL);
+            TM3_FAIL("tm3emu --socket %s did not come up", sock);
+        }
+        struct timespec ts = {0, 2000000};
+        nanosleep(&ts, NULL);
+    }
+    return pid;
+}
+
+/* Write the standing board's UNTIMED register (set >= 0), then read it back. */
+static uint32_t board_untimed(const char *sock, int set)
+{
+    char err[512];
+    tm3drv *d = NULL;
+    for (double deadline = now_s() + 5; !d;) { /* the last command's connection may still be closing */
+        d = tm3drv_open(sock, 5000, err, sizeof err);
+        if (!d && now_s() > deadline) TM3_FAIL("open %s: %s", sock, err);
+        if (!d) {
+            struct timespec ts = {0, 5000000};
+            nanosleep(&ts, NULL);
+        }
+    }
+    CHECK(tm3drv_features(d) & TM3_FEAT_UNTIMED);
+    uint32_t v = 0;
+    if (set >= 0) CHECK_EQ_I64(tm3drv_write32(d, TM3_REG_UNTIMED, (uint32_t)set), 0);
+    CHECK_EQ_I64(tm3drv_read32(d, TM3_REG_UNTIMED, &v), 0);
+    tm3drv_close(d);
+    return v;
+}
+
+/* --fidelity untimed (register UNTIMED, docs/protocol.md §3; docs/render.md): for
+ * sphere and landscape-a at 40x40 under both traversal rules, the same image and the
+ * same counts of work as --fidelity fast - image_hash, triangle, node and leaf
+ * tests, hit pixels, isect requests and records - and every count of cycles null. */
+TM3_TEST(render_cmd_untimed_same_counts)
+{
+    static const char *const scenes[] = {"sphere", "landscape-a"};
+    static const char *const traversals[] = {"paper", "exact"};
+    static const char *const same[] = {"image_hash", "triangle_tests", "node_tests", "leaf_tests", "hit_pixels",
+                                       "isect_requests", "isect_records", "tiles", "triangles", "nodes"};
+    static const char *const timing[] = {"cycles", "run_cycles", "hw_seconds", "datapath_busy_cycles",
+                                         "datapath_utilization", "token_handovers", "datapath_bubbles"};
+    struct tool_run r;
+    char jf[8192], ju[8192], a[64], b[64];
+    for (size_t s = 0; s < 2; s++)
+        for (size_t t = 0; t < 2; t++) {
+            const char *fast[] = {"render", scenes[s], "-W", "40", "-H", "40", "--traversal", traversals[t],
+                                  "--fidelity", "fast", "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+            render_ok(&r, jf, sizeof jf, 60, fast);
+            const char *untimed[] = {"render", scenes[s], "-W", "40", "-H", "40", "--traversal", traversals[t],
+                                     "--fidelity", "untimed", "--stats", "stats.json", "--no-reference", NULL};
+            render_ok(&r, ju, sizeof ju, 60, untimed);
+            for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
+                if (strcmp(json_raw(ju, same[k], a, sizeof a), json_raw(jf, same[k], b, sizeof b)))
+                    TM3_FAIL("%s %s: \"%s\" is %s untimed and %s fast: expected the same", scenes[s], traversals[t],
+                             same[k], a, b);
+            for (size_t k = 0; k < sizeof timing / sizeof timing[0]; k++) {
+                if (!json_is_null(ju, timing[k]))
+                    TM3_FAIL("%s %s untimed: \"%s\" is %s, expected null (it is timing)", scenes[s], traversals[t],
+                             timing[k], json_raw(ju, timing[k], a, sizeof a));
+                if (json_is_null(jf, timing[k]))
+                    TM3_FAIL("%s %s fast: \"%s\" is null", scenes[s], traversals[t], timing[k]);
+            }
+            CHECK(json_number(jf, "triangle_tests") > 0 && json_number(jf, "node_tests") > 0);
+            json_string_is(jf, "fidelity", "fast");
+            json_string_is(jf, "fidelity_requested", "fast");
+            json_string_is(ju, "fidelity", "untimed");
+            json_string_is(ju, "fidelity_requested", "untimed");
+            CHECK(json_number(ju, "clock_hz") == 50e6 && json_number(ju, "wall_seconds") > 0);
+            CHECK_STR_CONTAINS(r.out, ", untimed (--fidelity untimed: ");
+            CHECK_STR_CONTAINS(r.out, "The board ran untimed in ");
+            CHECK(!strstr(r.out, "MHz") && !strstr(r.out, "The board took") && !strstr(r.out, "datapath busy"));
+            printf("%s 40x40 %s: %.0f sync steps untimed, %.0f fast (%.0f cycles); wall %.3f s / %.3f s\n", scenes[s],
+                   traversals[t], json_number(ju, "sync_steps"), json_number(jf, "sync_steps"),
+                   json_number(jf, "cycles"), json_number(ju, "wall_seconds"), json_number(jf, "wall_seconds"));
+            CHECK(json_number(ju, "sync_steps") < json_number(jf, "sync_steps"));
+        }
+}
+
+/* --fidelity auto, the default: only an image asked for runs untimed (the summary
+ * says so and prints no cycles; the PNG is the fast one's, byte for byte); with
+ * --stats (or --quantum) it runs fast and the stats say what was asked.  Untimed
+ * with --profile enhanced is the same image; untimed with --quantum, and untimed
+ * wider than 12,288 pixels, are usage errors; a standing board keeps its own UNTIMED
+ * (a timed render on a board left untimed still runs timed). */
+TM3_TEST(render_cmd_fidelity_auto)
+{
+    struct tool_run r;
+    char js[8192], jf[8192], jw[8192], a[64], b[64];
+    const char *dflt[] = {"render", "sphere", "-W", "40", "-H", "40", "-o", "auto.png", NULL};
+    tm3(&r, 60, dflt);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, ", untimed (auto: only an image was asked for; --stats or --fidelity fast gives the "
+                              "board's cycles)");
+    CHECK(!strstr(r.out, "MHz") && !strstr(r.out, "The board took"));
+    CHECK_STR_CONTAINS(r.out, "double-precision reference"); /* the rest of the summary as usual */
+    const char *fast[] = {"render", "sphere", "-W", "40", "-H", "40", "-o", "fast.png", "--fidelity", "fast", NULL};
+    tm3(&r, 60, fast);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, "The board took ");
+    CHECK_STR_CONTAINS(r.out, " MHz");
+    /* the PNGs, byte for byte */
+    static char pa[1 << 16], pf[1 << 16];
+    FILE *fa = fopen(tmp("auto.png"), "rb"), *ff = fopen(tmp("fast.png"), "rb");
+    CHECK(fa && ff);
+    size_t na = fread(pa, 1, sizeof pa, fa), nf = fread(pf, 1, sizeof pf, ff);
+    fclose(fa);
+    fclose(ff);
+    CHECK(na > 0 && na < sizeof pa);
+    if (na != nf || memcmp(pa, pf, na)) TM3_FAIL("auto.png (%zu bytes) differs from fast.png (%zu bytes)", na, nf);
+    /* --stats: fast, requested auto (named or by default) */
+    const char *stats[] = {"render", "sphere", "-W", "40", "-H", "40", "--stats", "stats.json", "--fidelity", "auto",
+                           "--no-reference", NULL};
+    render_ok(&r, js, sizeof js, 60, stats);
+    json_string_is(js, "fidelity", "fast");
+    json_string_is(js, "fidelity_requested", "auto");
+    CHECK(json_number(js, "cycles") > 0);
+    CHECK_STR_CONTAINS(r.out, ", fast fidelity (auto: --stats asks for the board's timing)");
+    CHECK_STR_CONTAINS(r.out, "The board took ");
+    const char *stats_dflt[] = {"render", "sphere", "-W", "40", "-H", "40", "--stats", "stats.json", "--no-reference",
+                                "--quiet", NULL};
+    render_ok(&r, jf, sizeof jf, 60, stats_dflt);
+    json_string_is(jf, "fidelity", "fast");
+    json_string_is(jf, "fidelity_requested", "auto");
+    if (strcmp(json_raw(js, "cycles", a, sizeof a), json_raw(jf, "cycles", b, sizeof b)))
+        TM3_FAIL("\"cycles\" %s with --fidelity auto, %s by default", a, b);
+    /* --quantum asks for timed runs: auto runs fast; named untimed refuses it */
+    const char *q[] = {"render", "sphere", "-W", "8", "-H", "8", "--quantum", "4", "--no-reference", NULL};
+    tm3(&r, 60, q);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, ", fast fidelity (auto: --quantum applies to timed runs)");
+    const char *uq[] = {"render", "sphere", "--fidelity", "untimed", "--quantum", "64", NULL};
+    tm3(&r, 20, uq);
+    CHECK_EQ_I64(r.code, 2);
+    CHECK_STR_CONTAINS(r.err, "tm3 render: --quantum applies to timed runs; --fidelity untimed models no time");
+    CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
+    /* wider than an untimed tile: refused untimed, naming --fidelity fast; auto runs fast */
+    const char *wide[] = {"render", "sphere", "-W", "12289", "-H", "2", "--fidelity", "untimed", NULL};
+    tm3(&r, 20, wide);
+    CHECK_EQ_I64(r.code, 2);
+    CHECK_STR_CONTAINS(r.err, "-W 12289: an untimed render");
+    CHECK_STR_CONTAINS(r.err, "at most 12288 pixels wide; use --fidelity fast");
+    CHECK(r.out[0] == 0);
+    /* the widest: one row, 4096 groups in one wave (a narrow camera keeps the sphere
+     * in it), the same as fast */
+    const char *widest[] = {"render", "sphere", "-W", "12288", "-H", "1", "--camera", "0,-32,10:0,0,0:0.004",
+                            "--fidelity", "untimed", "--no-reference", "--stats", "stats.json", NULL};
+    render_ok(&r, js, sizeof js, 60, widest);
+    json_string_is(js, "fidelity", "untimed");
+    CHECK_EQ_U64(json_number(js, "tiles"), 1);
+    CHECK(json_number(js, "hit_pixels") > 4096);
+    const char *widest_fast[] = {"render", "sphere", "-W", "12288", "-H", "1", "--camera", "0,-32,10:0,0,0:0.004",
+                                 "--fidelity", "fast", "--no-reference", "--stats", "stats.json", "--quiet", NULL};
+    render_ok(&r, jw, sizeof jw, 60, widest_fast);
+    static const char *const same[] = {"image_hash", "triangle_tests", "node_tests", "leaf_tests", "hit_pixels"};
+    for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
+        if (strcmp(json_raw(js, same[k], a, sizeof a), json_raw(jw, same[k], b, sizeof b)))
+            TM3_FAIL("12288x1: \"%s\" is %s untimed and %s fast: expected the same", same[k], a, b);
+    const char *wide_auto[] = {"render", "sphere", "-W", "12289", "-H", "1", "--no-reference", NULL};
+    tm3(&r, 60, wide_auto);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, ", fast fidelity (auto: the image is wider than an untimed tile holds");
+    /* an untimed tile holds 12,288 pixels: 40 rows of 300, and --tile-rows does not lift
+     * it (the summary says so); a timed run of the same tiles has the same counts */
+    const char *rows[] = {"render", "sphere", "-W", "300", "-H", "100", "--tile-rows", "100", "--fidelity",
+                          "untimed", "--stats", "stats.json", "--no-reference", NULL};
+    render_ok(&r, js, sizeof js, 60, rows);
+    CHECK_EQ_U64(json_number(js, "tiles"), 3); /* 40 + 40 + 20 rows */
+    CHECK_STR_CONTAINS(r.out, ", 3 tiles (an untimed tile holds at most 12,288 pixels).");
+    const char *rows_fast[] = {"render", "sphere", "-W", "300", "-H", "100", "--tile-rows", "40", "--fidelity",
+                               "fast", "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+    render_ok(&r, jw, sizeof jw, 60, rows_fast);
+    for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
+        if (strcmp(json_raw(js, same[k], a, sizeof a), json_raw(jw, same[k], b, sizeof b)))
+            TM3_FAIL("300x100: \"%s\" is %s untimed and %s fast in tiles of 40 rows: expected the same", same[k],
+                     a, b);
+    /* untimed with --profile enhanced: allowed, the same image, and said so */
+    const char *enh[] = {"render", "sphere", "-W", "40", "-H", "40", "-o", "enh.png", "--profile", "enhanced",
+                         "--fidelity", "untimed", NULL};
+    tm3(&r, 60, enh);
+    CHECK_EQ_I64(r.code, 0);
+    CHECK_STR_CONTAINS(r.out, "--profile enhanced (it only changes timing: the same image)");
+    uint32_t w, h, w2, h2;
+    uint8_t *ia, *ie;
+    char err[512];
+    CHECK(image_read_rgb(tmp("auto.png"), &w, &h, &ia, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tmp("enh.png"), &w2, &h2, &ie, err, sizeof err) == IMAGE_OK);
+    CHECK(w == w2 && h == h2 && memcmp(ia, ie, (size_t)w * h * 3) == 0);
+    free(ia);
+    free(ie);
+    /* --help names the four levels */
+    const char *help[] = {"render", "--help", NULL};
+    tm3(&r, 10, help);
+    CHECK_STR_CONTAINS(r.out, "--fidelity cycle|fast|untimed|auto");
+    CHECK_STR_CONTAINS(r.out, "(default auto)");
+    CHECK_STR_CONTAINS(r.out, "untimed  the same pixels as the cycle-exact run");
+
+    /* A standing board: its UNTIMED is its own.  Left at 1 by another client, a
+     * --stats render still runs timed (the cycles of the embedded board's) and gives
+     * it back at 1; an untimed render on a board at 0 leaves it at 0. */
+    char sock[600];
+    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
+    pid_t pid = standing_board(sock);
+    CHECK_EQ_U64(board_untimed(sock, -1), 0); /* reset value */
+    CHECK_EQ_U64(board_untimed(sock, 1), 1);
+    const char *timed[] = {"--board", sock, "render", "sphere", "-W", "40", "-H", "40", "--stats", "stats.json",
+                           "--no-reference", "--quiet", NULL};
+    tm3_board(&r, 60, timed);
+    if (r.code != 0) TM3_FAIL("tm3 --board render --stats: exit %d, stderr: %s", r.code, r.err);
+    slurp(tmp("stats.json"), js, sizeof js);
+    json_string_is(js, "fidelity", "fast");
+    if (strcmp(json_raw(js, "cycles", a, sizeof a), json_raw(jf, "cycles", b, sizeof b)))
+        TM3_FAIL("\"cycles\" %s on a standing board left untimed, %s on the embedded one", a, b);
+    CHECK_EQ_U64(board_untimed(sock, -1), 1);
+    CHECK_EQ_U64(board_untimed(sock, 0), 0);
+    const char *on_board[] = {"--board", sock, "render", "sphere", "-W", "40", "-H", "40", "-o", "board.png",
+                              "--no-reference", NULL};
+    tm3_board(&r, 60, on_board);
+    if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
+    CHECK_STR_CONTAINS(r.out, ", untimed (auto: ");
+    CHECK_EQ_U64(board_untimed(sock, -1), 0);
+    kill(pid, SIGTERM);
+    int status;
+    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
 }

@@ -14,7 +14,8 @@
  *     exactly DMA_LEN bytes between the right places and advanced CYCLE by
  *     ceil(len / 4);
  *   - the state stays consistent: IRQ and error bits in range, RUN_STATUS.RUNNING
- *     iff a run is in progress, chip states, windows.
+ *     iff a run is in progress, chip states, windows, a chip's run counters 0
+ *     while its part of a run goes on.
  * TRACE frames get their own sink memfd (a START empties its sink, which must not be
  * a file the windows map: the real board has a SIGBUS guard for that, this one not).
  * The stand-in chips: PROGRAM runs the real role's parameter check in process
@@ -89,14 +90,20 @@ static const struct ref_reg ref_top[] = {
     {0x000, 4, REF_RO}, {0x004, 4, REF_RO}, {0x008, 4, REF_RO}, {0x00c, 4, REF_RO},
     {0x010, 8, REF_RO}, {0x018, 4, REF_RW}, {0x020, 4, REF_W1C}, {0x024, 4, REF_RW},
     {0x028, 4, REF_W1C}, {0x02c, 4, REF_RO}, {0x030, 4, REF_WO}, {0x034, 4, REF_RO},
-    {0x038, 8, REF_RO}, {0x040, 4, REF_RW}, {0x100, 4, REF_RW}, {0x104, 4, REF_RW}, {0x108, 4, REF_RW},
-    {0x10c, 4, REF_RW}, {0x110, 8, REF_RW}, {0x118, 4, REF_RW}, {0x11c, 4, REF_RO},
+    {0x038, 8, REF_RO}, {0x040, 4, REF_RW}, {0x044, 4, REF_RW}, {0x048, 4, REF_RW}, {0x100, 4, REF_RW},
+    {0x104, 4, REF_RW}, {0x108, 4, REF_RW}, {0x10c, 4, REF_RW}, {0x110, 8, REF_RW}, {0x118, 4, REF_RW}, {0x11c, 4, REF_RO},
     {0x120, 4, REF_RO},
 };
 static const struct ref_reg ref_chip[] = {
     {0x00, 4, REF_RW}, {0x04, 4, REF_WO}, {0x08, 4, REF_RO}, {0x0c, 4, REF_RO}, {0x10, 4, REF_RO},
     {0x14, 4, REF_RO}, {0x18, 4, REF_RO}, {0x20, 4, REF_RW}, {0x24, 4, REF_RW}, {0x28, 4, REF_RW},
     {0x2c, 4, REF_RW}, {0x30, 4, REF_RW}, {0x34, 4, REF_RW}, {0x38, 4, REF_RW}, {0x3c, 4, REF_RW},
+};
+/* the second per-chip block at 0x300 + 0x40 * i: the run counters (TM3_FEAT_RUN_STATS;
+ * RUN_LATE at 0x30: TM3_FEAT_QUANTUM) */
+static const struct ref_reg ref_chip_run[] = {
+    {0x00, 8, REF_RO}, {0x08, 8, REF_RO}, {0x10, 8, REF_RO}, {0x18, 8, REF_RO}, {0x20, 8, REF_RO}, {0x28, 8, REF_RO},
+    {0x30, 8, REF_RO},
 };
 
 /* Access class and width of offset by the reference map. */
@@ -108,13 +115,17 @@ static int ref_lookup(uint32_t off, uint32_t *width)
     if (off >= 0x200 && off < 0x200 + 4 * 0x40)
         for (size_t i = 0; i < sizeof ref_chip / sizeof ref_chip[0]; i++)
             if (ref_chip[i].off == (off - 0x200) % 0x40) return *width = ref_chip[i].width, ref_chip[i].access;
+    if (off >= 0x300 && off < 0x300 + 4 * 0x40)
+        for (size_t i = 0; i < sizeof ref_chip_run / sizeof ref_chip_run[0]; i++)
+            if (ref_chip_run[i].off == (off - 0x300) % 0x40)
+                return *width = ref_chip_run[i].width, ref_chip_run[i].access;
     return REF_NONE;
 }
 
 /* Plain read-write registers: what is written reads back. */
 static int ref_plain_rw(uint32_t off)
 {
-    if (off >= 0x200) {
+    if (off >= 0x200 && off < 0x300) {
         uint32_t r = (off - 0x200) % 0x40;
         return r == TM3_CHIP_ROLE || r >= TM3_CHIP_PARAM0;
     }
@@ -227,6 +238,8 @@ struct fuzz_board *fuzz_board_fresh(void)
     b->host.fd = -1; /* no socket: replies are returned, events not sent */
     b->fabric = fb->cctx[0].fabric;
     fabric_set_latency(b->fabric, LINK_DEFAULT_LATENCY); /* an input's LINK_LATENCY write must not carry over */
+    b->fabric->sync.quantum_len = 0;                     /* nor its SYNC_QUANTUM write */
+    b->fabric->sync.untimed = 0;                         /* nor its UNTIMED write */
     b->port = &fb->port;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         b->chip[i].pid = FAKE_PID_BASE + (pid_t)i;
@@ -312,6 +325,9 @@ static void check_state(const struct fuzz_board *fb)
             fuzz_fail("blank chip %u has role %u loaded", i, c->loaded_role);
         if ((c->state == TM3_CHIP_DEAD) != (c->pid == 0))
             fuzz_fail("chip %u state %u pid %d", i, c->state, (int)c->pid);
+        if (c->in_run && (c->run.sync_steps || c->run.sync_waits || c->run.sync_sleeps || c->run.work_ns ||
+                          c->run.sync_ns || c->run.cpu_ns || c->run.late))
+            fuzz_fail("chip %u's run counters are not 0 while its part of the run goes on", i);
         in_run |= c->in_run;
     }
     if (in_run && !b->running) fuzz_fail("a chip is in a run the board has not");
@@ -361,6 +377,8 @@ static void check_unchanged(const struct board *a, const struct board *b, int dm
     for (int i = 0; i < (int)TM3_NUM_CHIPS; i++) {
         SAME(chip[i].state); SAME(chip[i].pid); SAME(chip[i].role_reg); SAME(chip[i].loaded_role);
         SAME(chip[i].in_run);
+        SAME(chip[i].run.sync_steps); SAME(chip[i].run.sync_waits); SAME(chip[i].run.sync_sleeps);
+        SAME(chip[i].run.work_ns); SAME(chip[i].run.sync_ns); SAME(chip[i].run.cpu_ns); SAME(chip[i].run.late);
         for (unsigned k = 0; k < TM3_NUM_PARAMS; k++) SAME(chip[i].params[k]);
         if (i != program_chip) SAME(chip[i].error);
     }
@@ -469,6 +487,24 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
         if (off >= TM3_REG_CHIP_BASE && (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE == TM3_CHIP_CTRL &&
             v == TM3_CHIP_CTRL_PROGRAM)
             program_chip = (int)((off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE);
+        if (off == TM3_REG_SYNC_QUANTUM) { /* 0 .. MAX, not during a run; what is written reads back */
+            uint32_t qwant = v > TM3_SYNC_QUANTUM_MAX ? TM3_E_INVAL : before->running ? TM3_E_RUN_BUSY : TM3_OK;
+            uint64_t rb;
+            if (st != qwant)
+                fuzz_fail("SYNC_QUANTUM = %llu (running %d): %u, expected %u", (unsigned long long)v, before->running,
+                          st, qwant);
+            if (st == TM3_OK && (raw_read(fb, off, 4, &rb) != TM3_OK || rb != v))
+                fuzz_fail("SYNC_QUANTUM written %llu reads back %llu", (unsigned long long)v, (unsigned long long)rb);
+        }
+        if (off == TM3_REG_UNTIMED) { /* 0 or 1, not during a run; what is written reads back */
+            uint32_t uwant = v > 1 ? TM3_E_INVAL : before->running ? TM3_E_RUN_BUSY : TM3_OK;
+            uint64_t rb;
+            if (st != uwant)
+                fuzz_fail("UNTIMED = %llu (running %d): %u, expected %u", (unsigned long long)v, before->running, st,
+                          uwant);
+            if (st == TM3_OK && (raw_read(fb, off, 4, &rb) != TM3_OK || rb != v))
+                fuzz_fail("UNTIMED written %llu reads back %llu", (unsigned long long)v, (unsigned long long)rb);
+        }
         if (st != TM3_OK) break;
         if (ref_plain_rw(off)) {
             uint64_t rb;

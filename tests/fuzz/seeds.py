@@ -48,10 +48,12 @@ def program_linktest(i):
 
 def hostlink_seeds():
     regs = [(0x000, 4), (0x004, 4), (0x008, 4), (0x00c, 4), (0x010, 8), (0x018, 4), (0x020, 4), (0x024, 4),
-            (0x028, 4), (0x02c, 4), (0x030, 4), (0x034, 4), (0x038, 8), (0x100, 4), (0x104, 4), (0x108, 4),
-            (0x10c, 4), (0x110, 8), (0x118, 4), (0x11c, 4), (0x120, 4)]
+            (0x028, 4), (0x02c, 4), (0x030, 4), (0x034, 4), (0x038, 8), (0x040, 4), (0x044, 4), (0x048, 4),
+            (0x100, 4), (0x104, 4), (0x108, 4), (0x10c, 4), (0x110, 8), (0x118, 4), (0x11c, 4), (0x120, 4)]
     for r in range(0, 0x40, 4):
         regs.append((chip(1, r), 4))
+    for r in range(0x100, 0x138, 8):  # the run counters SYNC_STEPS .. RUN_CPU_NS, RUN_LATE (second per-chip block)
+        regs.append((chip(1, r), 8))
     dma = (wmap(0, 3, 2 * 1024 * 1024, FD_SRAM) + wr(0x100, 2) + wr(0x104, 0) + wr(0x108, 0x100) +
            wr(0x10c, 0x20000) + wr(0x110, 0x40, 8) + wr(0x024, 0xf) + wr(0x118, 0x5) + rd(0x11c) + rd(0x11c) +
            rd(0x120) + wr(0x118, 0x7) + rd(0x11c) + rd(0x11c) + rd(0x020) + wr(0x020, 0xf))
@@ -60,7 +62,9 @@ def hostlink_seeds():
         "version_mismatch": version(2) + version(),
         "read_all": version() + b"".join(rd(o, w) for o, w in regs),
         "write_rw": version() + wr(0x018, 0xdeadbeef) + rd(0x018) + wr(0x024, 0x5) + wr(0x110, 1 << 40, 8) +
-                    wr(0x028, 0x7) + wr(0x000, 1) + wr(0x018, 1 << 33) + wr(0x010, 0, 4),
+                    wr(0x028, 0x7) + wr(0x000, 1) + wr(0x018, 1 << 33) + wr(0x010, 0, 4) + wr(0x044, 1 << 20) +
+                    rd(0x044) + wr(0x044, (1 << 20) + 1) + wr(0x044, 0) + wr(0x048, 1) + rd(0x048) + wr(0x048, 2) +
+                    wr(0x048, 0),
         "window": version() + wmap(1, 1, 4096, FD_PAGE) + wmap(2, 2, 1 << 32, FD_HUGE) + wmap(3, 3, 1, FD_TWO) +
                   wmap(4, 3, 4096, FD_PIPE) + wmap(5, 1, 1, FD_EMPTY) + wmap(8, 1, 1, FD_PAGE) +
                   frame(WINDOW_UNMAP, struct.pack("<II", 1, 0)) + frame(WINDOW_UNMAP, struct.pack("<II", 1, 0)),
@@ -73,7 +77,9 @@ def hostlink_seeds():
                       b"".join(frame(CHIP_ERROR, struct.pack("<II", i, 0)) for i in range(5)) +
                       frame(CHIP_ERROR, struct.pack("<II", 1, 1)) + frame(CHIP_ERROR, b"\0" * 4),
         "run": version() + program_linktest(0) + program_linktest(1) + wr(0x030, 1) + rd(0x034) + rd(0x010, 8) +
-               wr(0x030, 1) + wr(chip(0, 0x04), 1) + wr(0x030, 2) + rd(0x038, 8),
+               wr(0x030, 1) + wr(chip(0, 0x04), 1) + wr(0x044, 64) + wr(0x030, 2) + rd(0x038, 8) +
+               rd(chip(0, 0x100), 8) + rd(chip(3, 0x128), 8) + wr(chip(0, 0x100), 0, 8) + wr(0x044, 64) +
+               rd(chip(0, 0x130), 8) + wr(0x048, 1) + wr(0x030, 1) + wr(0x048, 0) + wr(0x030, 2) + wr(0x048, 0),
         "run_fault": version() + program_linktest(2) + frame(REG_WRITE, struct.pack("<IIQ", 0x030, 4, 1),
                                                            0x0a67) + wr(0x030, 2) + rd(0x028) + rd(0x02c),
         "dead_chip": version() + frame(REG_READ, struct.pack("<II", chip(3, 0x08), 4), 0x3f) +
