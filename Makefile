@@ -91,8 +91,8 @@ soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
 # `make results` measures the board against the paper and POV-Ray and writes
-# docs/results.md and docs/results/*.png (tools/results.py, 7-9 min here). RESULTS_QUICK=1:
-# small sizes, ~2 min, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
+# docs/results.md and docs/results/*.png (tools/results.py, 213 renders, about 3 min here). RESULTS_QUICK=1:
+# small sizes, under a minute, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
 # after tm3-bench. Without gnuplot it writes the tables and says the charts were skipped.
 RESULTS = python3 tools/results.py --tm3 $(BUILD)/tm3 $(if $(filter-out 0,$(RESULTS_QUICK)),--quick)
 

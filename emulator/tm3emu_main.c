@@ -5,11 +5,13 @@
  * starts its own chip processes; it is not for people.
  */
 #include <errno.h>
+#include <fcntl.h>
 #include <limits.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "board.h"
 #include "chip.h"
@@ -28,7 +30,9 @@ static void usage(FILE *f)
             "  --link-width B    inter-chip link width in bits (default %u, 1..1024)\n"
             "  -v, --verbose     log connections, runs and chip events to stderr\n"
             "  -h, --help        this text\n"
-            "SIGINT or SIGTERM stops the board: chips reaped, socket removed.\n",
+            "SIGINT or SIGTERM stops the board: chips reaped, socket removed.\n"
+            "Exit status: 0 stopped cleanly, 1 the board failed, 2 usage error (a bad\n"
+            "option or value, including an --fd N that is not an open socket).\n",
             LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH);
 }
 
@@ -80,6 +84,18 @@ int main(int argc, char **argv)
         fprintf(stderr, "tm3emu: give exactly one of --socket PATH or --fd N\n");
         usage(stderr);
         return 2;
+    }
+    if (have_fd) {
+        /* A closed fd would otherwise read as a host that left at once: exit 0, silent. */
+        struct stat st;
+        if (fcntl(opt.fd, F_GETFD) < 0 || fstat(opt.fd, &st) < 0) {
+            fprintf(stderr, "tm3emu: --fd %d: not an open file descriptor (%s)\n", opt.fd, strerror(errno));
+            return 2;
+        }
+        if (!S_ISSOCK(st.st_mode)) {
+            fprintf(stderr, "tm3emu: --fd %d: not a socket (--fd wants a connected UNIX stream socket)\n", opt.fd);
+            return 2;
+        }
     }
     struct board *b = calloc(1, sizeof *b);
     if (!b) {

@@ -35,15 +35,26 @@ int cli_size_option(const char *o, const char *v, uint32_t *width, uint32_t *hei
     return 1;
 }
 
-/* "x,y,z" (exactly three finite numbers) from *s up to its end or the next ':'. */
-static int parse_vec(const char **s, double v[3])
+/* The reason a camera was refused when it is more than its syntax (cli_parse_camera's *why). */
+static char camera_why[128];
+
+/* "x,y,z" (exactly three finite numbers) from *s up to its end or the next ':'.
+ * A component that reads as a number but is not finite (nan, inf, 1e999) gets
+ * its own reason in *why, naming the vector and the component. */
+static int parse_vec(const char **s, double v[3], const char *name, const char **why)
 {
     const char *p = *s;
     for (int i = 0; i < 3; i++) {
         char *end;
         errno = 0;
         v[i] = strtod(p, &end);
-        if (end == p || errno || !isfinite(v[i])) return -1;
+        if (end != p && !isfinite(v[i])) {
+            snprintf(camera_why, sizeof camera_why, "%s's %c component '%.*s' is not a finite number", name,
+                     "xyz"[i], (int)(end - p > 32 ? 32 : end - p), p);
+            *why = camera_why;
+            return -1;
+        }
+        if (end == p || errno) return -1;
         p = end;
         if (i < 2) {
             if (*p != ',') return -1;
@@ -59,12 +70,18 @@ int cli_parse_camera(const char *s, struct cli_camera *c, const char **why)
 {
     memset(c, 0, sizeof *c);
     *why = "expected EYE:LOOK[:FOV[:UP]] with EYE, LOOK and UP as x,y,z";
-    if (parse_vec(&s, c->eye) || *s++ != ':' || parse_vec(&s, c->look)) return -1;
+    if (parse_vec(&s, c->eye, "EYE", why) || *s++ != ':' || parse_vec(&s, c->look, "LOOK", why)) return -1;
     if (*s == ':') {
         s++;
         char *end;
         errno = 0;
         c->fov = strtod(s, &end);
+        if (end != s && !isfinite(c->fov)) {
+            snprintf(camera_why, sizeof camera_why, "FOV '%.*s' is not a finite number",
+                     (int)(end - s > 32 ? 32 : end - s), s);
+            *why = camera_why;
+            return -1;
+        }
         if (end == s || errno) return -1;
         if (!(c->fov > 0 && c->fov < 180)) {
             *why = "the field of view must be between 0 and 180 degrees";
@@ -74,7 +91,7 @@ int cli_parse_camera(const char *s, struct cli_camera *c, const char **why)
         s = end;
         if (*s == ':') {
             s++;
-            if (parse_vec(&s, c->up)) return -1;
+            if (parse_vec(&s, c->up, "UP", why)) return -1;
             c->have_up = 1;
         }
     }

@@ -2,7 +2,8 @@
  * cmd_compile.c - `tm3 compile`: load a mesh (OBJ, PLY, ...), compile it to the
  * FPGA 0 SRAM format (paper §4.1) and print what it costs: triangles, SRAM bytes
  * per chip, quantisation error, scale histogram; optionally write the image.
- * Exit 0 when the scene compiles, 1 (message on stderr) when it does not.
+ * Exit 0 when the scene compiles, 1 (message on stderr) when it does not, 2 on a
+ * usage error (the message and the usage on stderr), as the other tm3 commands.
  */
 #include <errno.h>
 #include <stdio.h>
@@ -11,6 +12,9 @@
 
 #include "mesh.h"
 #include "scene_compile.h"
+
+#define EXIT_FAIL 1
+#define EXIT_USAGE 2
 
 static void usage(FILE *f)
 {
@@ -23,7 +27,9 @@ static void usage(FILE *f)
             "  --fill F   longest scene side as a fraction of the largest triangle edge\n"
             "             (default 1.0: every triangle fits; at most %.4f)\n"
             "  -o IMAGE   write the SRAM image (load at chip SRAM address 0)\n"
-            "  --help     this text\n",
+            "  --help     this text\n"
+            "exit status: 0 compiled, 1 failed (unreadable mesh, scene does not compile,\n"
+            "unwritable image), 2 usage error\n",
             SCENE_FILL_MAX);
 }
 
@@ -59,7 +65,8 @@ int tm3_cmd_compile(int argc, char **argv)
         } else if (!strcmp(a, "--fill") || !strcmp(a, "-o")) {
             if (i + 1 >= argc) {
                 fprintf(stderr, "tm3 compile: %s needs a value\n", a);
-                return 1;
+                usage(stderr);
+                return EXIT_USAGE;
             }
             const char *v = argv[++i];
             if (!strcmp(a, "-o")) {
@@ -70,16 +77,17 @@ int tm3_cmd_compile(int argc, char **argv)
                 opts.fill = strtod(v, &end);
                 if (errno || end == v || *end) {
                     fprintf(stderr, "tm3 compile: --fill %s is not a number\n", v);
-                    return 1;
+                    return EXIT_USAGE;
                 }
             }
         } else if (a[0] == '-' && a[1]) {
             fprintf(stderr, "tm3 compile: unknown option %s\n", a);
             usage(stderr);
-            return 1;
+            return EXIT_USAGE;
         } else if (file) {
             fprintf(stderr, "tm3 compile: one FILE only (got %s and %s)\n", file, a);
-            return 1;
+            usage(stderr);
+            return EXIT_USAGE;
         } else {
             file = a;
         }
@@ -87,26 +95,26 @@ int tm3_cmd_compile(int argc, char **argv)
     if (!file) {
         fprintf(stderr, "tm3 compile: no FILE given\n");
         usage(stderr);
-        return 1;
+        return EXIT_USAGE;
     }
 
     char err[512];
     struct mesh m;
     if (mesh_load(file, &m, err, sizeof err) != MESH_OK) {
         fprintf(stderr, "tm3 compile: %s\n", err);
-        return 1;
+        return EXIT_FAIL;
     }
     struct scene_image img;
     int rc = scene_compile(&m, &opts, &img, err, sizeof err);
     mesh_free(&m);
     if (rc != SCENE_OK) {
         fprintf(stderr, "tm3 compile: %s: %s\n", file, err);
-        return 1;
+        return EXIT_FAIL;
     }
     if (out && write_image(out, &img, err, sizeof err) != 0) {
         fprintf(stderr, "tm3 compile: %s\n", err);
         scene_image_free(&img);
-        return 1;
+        return EXIT_FAIL;
     }
     const struct scene_stats *s = &img.stats;
     if (json) {

@@ -186,8 +186,8 @@ static void print_text(const struct export_args *a, const struct mesh *m, const 
 {
     struct pov_camera cam;
     pov_camera_from_view(v, &cam, NULL, 0);
-    printf("wrote %s: %u triangles, %u vertices, %s, camera for %ux%u, vertical fov %.6g deg "
-           "(POV-Ray angle %.6g deg, horizontal)\n",
+    printf("wrote %s: %u triangles, %u vertices, %s, camera for %ux%u, field of view %.6g deg vertical, "
+           "%.6g deg horizontal (the POV-Ray angle)\n",
            a->out, m->ntris, m->nverts, a->silhouette ? "silhouette" : a->flat ? "flat colour" : "shaded", v->width,
            v->height, v->vfov_deg, cam.angle_deg);
     if (!rendered) return;

@@ -67,7 +67,8 @@ static const char usage_text[] =
     "  render SCENE [-W N] [-H N] [-o IMAGE] [--camera EYE:LOOK[:FOV[:UP]]]\n"
     "         [--stats FILE] [--hierarchy on|off] [--traversal paper|exact]\n"
     "         [--controllers 1..6] [--profile prototype|enhanced]\n"
-    "         [--fidelity cycle|fast] [--tile-rows N] [--trace FILE]\n"
+    "         [--fidelity cycle|fast|untimed|auto] [--dir-bits N] [--div-bits N]\n"
+    "         [--tile-rows N] [--link-latency N] [--quantum N] [--trace FILE]\n"
     "         [--trace-filter SPEC] [--no-reference] [--progress] [--quiet]\n"
     "                   renders a built-in scene (landscape-a, landscape-b, rainstorm,\n"
     "                   sphere, tm3-model) or an OBJ/PLY file on the board: uploads it\n"
@@ -281,7 +282,7 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
         {
             printf("%-4" PRIu32 "  %-9s  %-7s  %-7" PRIu32 "  %" PRIu32 "\n", c, tm3_role_name(ci[c].role),
                    tm3_chip_state_name(ci[c].state), ci[c].pid, ci[c].sram_bytes);
-            if (said[c][0]) printf("      said: %s\n", said[c]);
+            if (said[c][0]) printf("      error text: %s\n", said[c]);
         }
     }
     fflush(stdout);

@@ -68,7 +68,10 @@ int trace_summary_pcap(const char *path, struct trace_summary *s, char *err, siz
     char ebuf[PCAP_ERRBUF_SIZE] = "";
     pcap_t *p = pcap_open_offline_with_tstamp_precision(path, PCAP_TSTAMP_PRECISION_NANO, ebuf);
     if (!p) {
-        snprintf(err, errlen, "%s: %s", path, ebuf);
+        /* libpcap's message usually names the file already ("PATH: No such file
+         * or directory"): name it once. */
+        if (strstr(ebuf, path)) snprintf(err, errlen, "%s", ebuf);
+        else snprintf(err, errlen, "%s: %s", path, ebuf);
         return -1;
     }
     if (pcap_datalink(p) != DLT_USER0) {

@@ -160,8 +160,9 @@ int bench_trace(FILE *out, const char *bindir)
                 if (bt_one(d, w, m, &img, &cam, dir, &wall, &cycles, &records)) {
                     fprintf(stderr, "bench trace: %s\n", tm3drv_errmsg(d));
                     rc = 1;
+                } else if (wall < best) {
+                    best = wall;
                 }
-                if (wall < best) best = wall;
             }
             if (rc) break;
             if (m == 0) {
@@ -172,12 +173,22 @@ int bench_trace(FILE *out, const char *bindir)
                         (unsigned long long)cycles, (unsigned long long)base_cycles);
                 rc = 1;
             }
+            /* (traced - untraced) / records.  Both are best-of-N wall times of runs that
+             * jitter by several percent; where tracing costs less than that jitter the
+             * traced best can come out below the untraced one, and the difference is
+             * noise, not a negative cost: say so rather than print a negative time. */
             char per[32] = "-";
-            if (m && records) snprintf(per, sizeof per, "%.3f", 1e6 * (best - base) / (double)records);
+            if (m && records) {
+                if (best > base) snprintf(per, sizeof per, "%.3f", 1e6 * (best - base) / (double)records);
+                else snprintf(per, sizeof per, "< noise");
+            }
             fprintf(out, "| %s | %s | %llu | %llu | %.3f | %.2fx | %s |\n", wl[w], modes[m], (unsigned long long)cycles,
                     (unsigned long long)records, best, base > 0 ? best / base : 0.0, per);
         }
     }
+    fprintf(out, "\nus per record = (traced best - untraced best) / records.  \"< noise\": the traced\n"
+                 "best was not slower than the untraced best, so the cost per record is below the\n"
+                 "run-to-run jitter of the wall times and cannot be read from this run.\n");
     tm3drv_close(d);
     scene_image_free(&img);
     static const char *const ext[] = {"pcap", "vcd", "json"};

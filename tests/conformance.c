@@ -3366,7 +3366,9 @@ static void usage(FILE *f, const char *argv0)
             "  --list          print the case names and exit\n"
             "Case chip_fault sends SIGKILL to chip 2's process (CHIP_PID, only if it descends\n"
             "from the board process) to test chip faults; RESET then respawns it.\n"
-            "Exit status: 0 if every case passed, 1 if any failed, 2 on usage errors.\n",
+            "If SOCKET cannot be connected to, says so once and runs no case (exit 1).\n"
+            "Exit status: 0 if every case passed, 1 if any failed or the board could not\n"
+            "be reached, 2 on usage errors.\n",
             argv0);
 }
 
@@ -3390,6 +3392,21 @@ int main(int argc, char **argv)
     if (!g_board) { usage(stderr, argv[0]); return 2; }
     signal(SIGPIPE, SIG_IGN);
     setvbuf(stdout, NULL, _IOLBF, 0);
+    /* One clear error, not every case failing on connect: can SOCKET be reached at all? */
+    struct sockaddr_un sa = {0};
+    sa.sun_family = AF_UNIX;
+    if (strlen(g_board) >= sizeof sa.sun_path) {
+        fprintf(stderr, "%s: cannot connect to %s: socket path too long (at most %zu bytes)\n", argv[0], g_board,
+                sizeof sa.sun_path - 1);
+        return 1;
+    }
+    strcpy(sa.sun_path, g_board);
+    struct conn probe = {.fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0)};
+    if (probe.fd < 0 || connect(probe.fd, (struct sockaddr *)&sa, sizeof sa) < 0) {
+        fprintf(stderr, "%s: cannot connect to %s: %s\n", argv[0], g_board, strerror(errno));
+        return 1;
+    }
+    conn_close(&probe); /* waits until the board has seen us go, so the first case gets the board */
     build_regs();
     int passed = 0, failed = 0;
     for (size_t i = 0; i < n; i++) {

@@ -541,7 +541,7 @@ int main(int argc, char **argv)
     /* Report: per process, first sample, warm-up baseline, last, growths. */
     if (baseline < 0) baseline = nsamples - 1;
     const struct sample *first = &samples[0], *base = &samples[baseline], *last = &samples[nsamples - 1];
-    printf("soak: %" PRIu64 " renders in %.1f s (%.1f ms mean, %.1f min, %.1f max), %" PRIu64
+    printf("soak: %" PRIu64 " renders in %.1f s (%.1f ms mean, %.1f ms min, %.1f ms max), %" PRIu64
            " pixels; %" PRIu64 " through the hierarchy, %" PRIu64 " shaded; every image correct\n",
            n, wall, 1e3 * wall / (double)n, 1e3 * tmin, 1e3 * tmax, pixels, hier_renders, shaded);
     printf("soak: warm-up baseline: the sample at %" PRIu64 " renders\n", base->renders);

@@ -1597,9 +1597,10 @@ TM3_TEST(cmd_compile_output)
     CHECK_STR_CONTAINS(errs, missing);
     CHECK_EQ_U64(strlen(out), 0);
     char *a5[] = {"compile"};
-    CHECK_EQ_U64(run_compile(1, a5, out, sizeof out, errs, sizeof errs), 1);
+    CHECK_EQ_U64(run_compile(1, a5, out, sizeof out, errs, sizeof errs), 2); /* usage error, as elsewhere */
     CHECK_STR_CONTAINS(errs, "no FILE");
+    CHECK_STR_CONTAINS(errs, "usage: tm3 compile");
     char *a6[] = {"compile", path, "--bogus"};
-    CHECK_EQ_U64(run_compile(3, a6, out, sizeof out, errs, sizeof errs), 1);
+    CHECK_EQ_U64(run_compile(3, a6, out, sizeof out, errs, sizeof errs), 2);
     CHECK_STR_CONTAINS(errs, "--bogus");
 }

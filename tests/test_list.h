@@ -64,6 +64,9 @@ TEST_ENTRY(tool_driver_chip_death, 10)
 TEST_ENTRY(tool_selftest, 40)
 TEST_ENTRY(tool_bad_usage, 20)
 TEST_ENTRY(tool_driver_fake_board, 10)
+TEST_ENTRY(tool_cli_messages, 60)
+TEST_ENTRY(tool_emu_bad_fd, 15)
+TEST_ENTRY(tool_conformance_no_board, 15)
 
 /* image writer over OpenImageIO (tests/test_image.c) */
 /* IMAGE-TESTS */

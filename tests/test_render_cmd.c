@@ -414,7 +414,7 @@ TM3_TEST(render_cmd_errors)
         {2, {"render", "sphere", "--camera", "0,-30,0:0,0,0:200", NULL}, "between 0 and 180 degrees"},
         {2, {"render", "sphere", "--camera", "0,-30,0:0,0,0:40:0,1,0", NULL}, "parallel to its view direction"},
         {2, {"render", "sphere", "--camera", "0,-1e9,0:0,0,0", NULL}, "move the eye closer"},
-        {2, {"render", "sphere", "--camera", "nan,0,0:0,0,0", NULL}, "expected EYE:LOOK"},
+        {2, {"render", "sphere", "--camera", "nan,0,0:0,0,0", NULL}, "EYE's x component 'nan' is not a finite number"},
         {2, {"render", "sphere", "--hierarchy", "maybe", NULL}, "--hierarchy 'maybe': expected on or off"},
         {2, {"render", "sphere", "--traversal", "fast", NULL}, "expected paper or exact"},
         {2, {"render", "sphere", "--controllers", "7", NULL}, "expected 1 to 6"},
@@ -926,7 +926,7 @@ TM3_TEST(render_cmd_quantum)
     const char *help[] = {"render", "--help", NULL};
     tm3(&r, 10, help);
     CHECK_STR_CONTAINS(r.out, "--quantum N");
-    CHECK_STR_CONTAINS(r.out, "Not faster than the default");
+    CHECK_STR_CONTAINS(r.out, "It does not pay for this design");
 }
 
 /* Start tm3emu on sock (in the scratch directory); its pid. */

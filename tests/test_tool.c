@@ -306,8 +306,9 @@ TM3_TEST(tool_info_chip_error_text)
     char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
-    CHECK_STR_CONTAINS(c.obuf, "      said: linktest on chip 1: DEST must be another chip\n");
-    CHECK_EQ_I64(count_str(c.obuf, "said:"), 1);
+    CHECK_STR_CONTAINS(c.obuf, "      error text: linktest on chip 1: DEST must be another chip\n");
+    CHECK_EQ_I64(count_str(c.obuf, "error text:"), 1);
+    CHECK(!strstr(c.obuf, "said:"));
     char *argj[] = {(char *)bin("tm3"), "--board", e.sock, "info", "--json", NULL};
     rc = run(&c, 10, argj);
     if (rc != 0) TM3_FAIL("tm3 --board info --json exited %d: %s", rc, c.ebuf);
@@ -644,6 +645,97 @@ TM3_TEST(tool_bad_usage)
     CHECK(!strstr(c.ebuf, "/nonexistent/tm3emu") && !strstr(c.ebuf, "cannot connect"));
     CHECK(!strstr(c.ebuf, "not built in"));
     unsetenv("TM3EMU");
+}
+
+/* Rough edges of the tools (issue 15): exit statuses, messages that name things once
+ * and say which part of an argument is wrong, the synopsis in tm3 --help.  No board. */
+TM3_TEST(tool_cli_messages)
+{
+    struct child c;
+    /* compile without a FILE is a usage error: exit 2 and the usage. */
+    char *comp[] = {(char *)bin("tm3"), "compile", NULL};
+    CHECK_EQ_I64(run(&c, 5, comp), 2);
+    CHECK_STR_CONTAINS(c.ebuf, "no FILE given");
+    CHECK_STR_CONTAINS(c.ebuf, "usage: tm3 compile FILE");
+    /* trace summary of a missing file names the file once. */
+    char missing[400];
+    snprintf(missing, sizeof missing, "%s/missing.pcap", tm3test_tmpdir());
+    char *trace[] = {(char *)bin("tm3"), "trace", "summary", missing, NULL};
+    CHECK_EQ_I64(run(&c, 5, trace), 1);
+    CHECK_STR_CONTAINS(c.ebuf, "missing.pcap");
+    CHECK_EQ_I64(count_str(c.ebuf, "missing.pcap"), 1);
+    /* The render synopsis of tm3 --help carries the options tm3 render --help has. */
+    char *help[] = {(char *)bin("tm3"), "--help", NULL};
+    CHECK_EQ_I64(run(&c, 5, help), 0);
+    static const char *const syn[] = {"[--dir-bits N]", "[--div-bits N]", "[--link-latency N]", "[--quantum N]",
+                                      "[--fidelity cycle|fast|untimed|auto]"};
+    for (size_t i = 0; i < sizeof syn / sizeof syn[0]; i++) CHECK_STR_CONTAINS(c.obuf, syn[i]);
+    char *rhelp[] = {(char *)bin("tm3"), "render", "--help", NULL};
+    CHECK_EQ_I64(run(&c, 5, rhelp), 0);
+    static const char *const opt[] = {"--dir-bits N", "--div-bits N", "--link-latency N", "--quantum N",
+                                      "--fidelity cycle|fast|untimed|auto"};
+    for (size_t i = 0; i < sizeof opt / sizeof opt[0]; i++) CHECK_STR_CONTAINS(c.obuf, opt[i]);
+    /* A camera component that is not a finite number is named (render and export-pov). */
+    static const struct { const char *cam, *msg; } cams[] = {
+        {"nan,0,0:0,0,1", "EYE's x component 'nan' is not a finite number"},
+        {"0,0,0:0,inf,1", "LOOK's y component 'inf' is not a finite number"},
+        {"0,0,5:0,0,0:45:0,1,1e999", "UP's z component '1e999' is not a finite number"},
+        {"0,0,5:0,0,0:nan", "FOV 'nan' is not a finite number"},
+    };
+    for (size_t i = 0; i < sizeof cams / sizeof cams[0]; i++) {
+        for (int cmd = 0; cmd < 2; cmd++) {
+            char pov[400];
+            snprintf(pov, sizeof pov, "%s/cam.pov", tm3test_tmpdir());
+            char *r[] = {(char *)bin("tm3"), "render", "sphere", "--camera", (char *)cams[i].cam, NULL};
+            char *x[] = {(char *)bin("tm3"), "export-pov", "sphere", "-o", pov, "--camera", (char *)cams[i].cam, NULL};
+            int rc = run(&c, 5, cmd ? x : r);
+            if (rc != 2) TM3_FAIL("%s --camera %s: exit %d, stderr %s", cmd ? "export-pov" : "render", cams[i].cam, rc,
+                                  c.ebuf);
+            CHECK_STR_CONTAINS(c.ebuf, cams[i].msg);
+        }
+    }
+    /* export-pov states both fields of view; the POV-Ray angle is the horizontal one. */
+    char pov[400];
+    snprintf(pov, sizeof pov, "%s/fov.pov", tm3test_tmpdir());
+    char *exp[] = {(char *)bin("tm3"), "export-pov", "sphere", "-o", pov, "-W", "64", "-H", "32", "--camera",
+                   "0,-5,0:0,0,0:45", NULL};
+    int rc = run(&c, 10, exp);
+    if (rc != 0) TM3_FAIL("export-pov exited %d: %s", rc, c.ebuf);
+    /* 2 atan(2 tan 22.5 deg) = 79.2785 deg horizontal for a 2:1 image */
+    CHECK_STR_CONTAINS(c.obuf, "field of view 45 deg vertical, 79.2785 deg horizontal (the POV-Ray angle)");
+    unlink(pov);
+}
+
+/* tm3emu --fd on a descriptor that is not an open socket: an error naming it, exit 2. */
+TM3_TEST(tool_emu_bad_fd)
+{
+    struct child c;
+    char *closed[] = {(char *)bin("tm3emu"), "--fd", "99", NULL};
+    CHECK_EQ_I64(run(&c, 5, closed), 2);
+    CHECK_STR_CONTAINS(c.ebuf, "--fd 99");
+    CHECK_STR_CONTAINS(c.ebuf, "not an open file descriptor");
+    /* An open fd that is not a socket: the child inherits our fd 0 (checked only
+     * when it is not a socket here). */
+    struct stat st;
+    if (fstat(0, &st) == 0 && !S_ISSOCK(st.st_mode)) {
+        char *notsock[] = {(char *)bin("tm3emu"), "--fd", "0", NULL};
+        CHECK_EQ_I64(run(&c, 5, notsock), 2);
+        CHECK_STR_CONTAINS(c.ebuf, "--fd 0: not a socket");
+    }
+    char *help[] = {(char *)bin("tm3emu"), "--help", NULL};
+    CHECK_EQ_I64(run(&c, 5, help), 0);
+    CHECK_STR_CONTAINS(c.obuf, "Exit status:");
+}
+
+/* tm3-conformance against a socket nobody serves: one error, no cases run, exit 1. */
+TM3_TEST(tool_conformance_no_board)
+{
+    struct child c;
+    char *argv[] = {(char *)bin("tm3-conformance"), "--board", "/nonexistent", NULL};
+    CHECK_EQ_I64(run(&c, 10, argv), 1);
+    CHECK_STR_CONTAINS(c.ebuf, "cannot connect to /nonexistent: No such file or directory");
+    CHECK_EQ_I64(count_str(c.ebuf, "cannot connect"), 1);
+    CHECK(!strstr(c.obuf, "FAIL") && !strstr(c.obuf, "ok   ") && !strstr(c.obuf, "passed"));
 }
 
 /* ---- the driver against a fake board on a socketpair ------------------------------- */

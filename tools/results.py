@@ -1203,16 +1203,28 @@ def write_levels(w, charts, lv, fs):
                          min(ok)[1] if ok else None,
                          ex["wall_seconds"] / min(ok)[0] if ok else None))
     if best:
+        fastest = []
+        for sc in SCENES:
+            ex = lv.get((sc, "exact"))
+            qs = [(lv.get((sc, f"q{q}")), q) for q in QUANTA[1:]]
+            qs = [(ex["wall_seconds"] / d["wall_seconds"], abs(d["cycles"] - ex["cycles"]) / ex["cycles"], q)
+                  for d, q in qs if d and ex and d.get("cycles") is not None]
+            if qs:
+                fastest.append((sc, max(qs)))
         w("Untimed runs are " + ", ".join(f"`{sc}` {u:.1f}×" for sc, u, _, _ in best)
-          + " faster than the exact ones. Temporal decoupling within 2 % of the exact cycles: "
-          + ", ".join(f"`{sc}` quantum {q} at {x:.2f}× the exact run's speed" if q else
-                      f"`{sc}` no quantum above the link latency" for sc, _, q, x in best)
-          + ". The hierarchy unit and the intersection unit wait for each other on every "
-          "request, so a window of N cycles delays each round trip by up to N cycles: the "
-          "error grows with N from the first quantum above the link latency, and since the "
-          "channel clocks already synchronise once per message, larger windows do not buy speed "
-          "either. The levels that pay are the exact one (for timing) and the untimed one (for "
-          "images and counters).\n")
+          + " faster than the exact ones (at this size the board's fixed costs - scene upload, "
+          "eight tiles - are much of an untimed run). Temporal decoupling within 2 % of the exact "
+          "cycles: " + ", ".join(f"`{sc}` quantum {q} at {x:.2f}× the exact run's speed" if q else
+                                 f"`{sc}` none" for sc, _, q, x in best)
+          + (" (a quantum of 4 is the link latency: exact, and a barrier every 4 cycles). The "
+             "fastest quantum per scene: " + ", ".join(
+                 f"`{sc}` {sp:.2f}× at quantum {q}, cycles off by {e * 100:.0f} %" for sc, (sp, e, q) in fastest)
+             + ". " if fastest else ". ")
+          + "The hierarchy unit and the intersection unit wait for each other on every request, so "
+          "a window of N cycles delays each round trip by up to N cycles and the run's cycles grow "
+          "with N; the channel clocks already synchronise once per message, so no window buys "
+          "more than a small factor of speed, and none that does keeps the timing. The levels that "
+          "pay are the exact one (for timing) and the untimed one (for images and counters).\n")
     scen = [sc for sc in SCENES if lv.get((sc, "exact"))]
     plots = []
     for i, sc in enumerate(scen):
@@ -1506,8 +1518,11 @@ def speed_text(table, trade, res, big, P):
            f"{statistics.median(rtf):.2f}). The chips synchronise per message, not per window "
            "of link latency (docs/architecture.md, \"Time and determinism\"): a chip takes a "
            "step when a message or its own event is due and its inputs' clocks let it, so the "
-           "cost follows the messages between the chips — about two steps per request to the "
-           "intersection unit — rather than the emulated cycles")
+           "cost follows the messages between the chips rather than the emulated cycles")
+    spr = [x["sync_steps_per_request"] for x in d if x.get("sync_steps_per_request")]
+    if spr:
+        txt += (f" — {min(spr):.1f}–{max(spr):.1f} steps of all four chips per request to the "
+                "intersection unit")
     st = [x for x in d if x.get("sync_steps") and x.get("wall_seconds")]
     if st:
         us = [x["wall_seconds"] / x["sync_steps"] * 1e6 for x in st]
@@ -1522,9 +1537,9 @@ def speed_text(table, trade, res, big, P):
                 f"{min(frac) * 100:.0f}–{max(frac) * 100:.0f} % of the wall time: the rest is waiting "
                 "for a peer to be scheduled on one of the 2 cores")
     txt += (". Before this scheme the four chips met at a barrier every 4-cycle window while "
-            "busy: 338,049 windows and 1.0 M context switches for `landscape-a` at 256², "
-            "60–110 times slower than the prototype; the `make bench` table below measures "
-            "both builds side by side.")
+            "busy (338,049 windows for `landscape-a` at 256²) and the emulator ran 60–110 times "
+            "slower than the prototype; the `make bench` table below measures both builds side "
+            "by side.")
     return txt
 
 
