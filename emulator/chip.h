@@ -89,6 +89,10 @@ static inline int chip_untimed(const struct chip_ctx *c)
 {
     return c->fabric->sync.untimed != 0;
 }
+/* Ray groups an untimed run keeps in flight per tile: the jig holds back the rest
+ * until results come back, the hierarchy unit has a controller for each, and a
+ * link's ring (LINK_SLOTS) holds a whole wave. */
+#define CHIP_UNTIMED_WAVE 4096u
 /* Note that the chip did something at `cycle` (sets the run's length). */
 static inline void chip_active(struct chip_ctx *c, uint64_t cycle)
 {

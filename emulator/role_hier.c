@@ -28,8 +28,8 @@
  * finished when no queued entry is strictly nearer for it; popped entries no ray
  * takes part in are dropped (one list-handler cycle each).
  *
- * Untimed runs (chip_untimed): a controller per ray group of the tile (up to
- * HIER_UNTIMED_CTRL), no cycles for any of it, so every group advances one node per
+ * Untimed runs (chip_untimed): a controller per ray group in flight (the jig keeps
+ * at most CHIP_UNTIMED_WAVE in flight), no cycles for any of it, so every group advances one node per
  * round trip with the isect unit: the tile's groups move as one wavefront.
  *
  * Timing (transaction-timed): reading a node record 2 cycles, a list-handler
@@ -47,7 +47,7 @@
 #include "tm3_hier.h"
 
 #define HIER_MAX_CTRL 6u /* the prototype has 2; the enhanced profile (paper §6, Fig. 10) 3 per pipe */
-#define HIER_UNTIMED_CTRL 4096u /* untimed runs: a controller per ray group of a tile (at most this many) */
+#define HIER_UNTIMED_CTRL CHIP_UNTIMED_WAVE /* untimed runs: a controller per ray group in flight */
 #define HIER_GROUP_QUEUE 16u
 #define HIER_NODE_READ_CYCLES 2u
 #define HIER_POP_CYCLES 1u

@@ -12,8 +12,9 @@
  * Transaction-timed: it wakes only at sends and arrivals.  Lookahead: its next
  * group is known; a result makes it send (next group, SHADE) in its arrival cycle.
  *
- * Untimed runs (chip_untimed): every group of the tile goes out at the start, with
- * no generator time and no credit limit; the results are stored as they come.
+ * Untimed runs (chip_untimed): no generator time, and CHIP_UNTIMED_WAVE credits
+ * instead of CREDITS, so a tile's groups go out as one wave (the rest as results
+ * come back); the results are stored as they come.
  *
  * With a shader (PARAM SHADER = TM3_JIG_SHADER_EN | chip; our extension) every
  * result group is also forwarded, as one SHADE message offered on the jig->shader
@@ -36,6 +37,7 @@ struct jig_state {
     struct tm3_camera cam;
     uint64_t rays_total, rays_sent, rays_done;
     uint32_t in_flight;
+    uint32_t credits_run; /* credits, or CHIP_UNTIMED_WAVE on an untimed run */
     uint64_t gen_ready;   /* cycle the next group is generated */
     uint64_t not_before;  /* a group waiting for a credit goes out no earlier than this */
     uint64_t first_send, last_result;
@@ -99,6 +101,7 @@ static int jig_begin(struct chip_ctx *c, void *state, uint64_t start)
     s->rays_sent = s->rays_done = 0;
     s->in_flight = 0;
     s->gen_ready = chip_untimed(c) ? start : start + CHIPMSG_GROUP * JIG_RAY_CYCLES;
+    s->credits_run = chip_untimed(c) ? CHIP_UNTIMED_WAVE : s->credits;
     s->not_before = start;
     s->first_send = s->last_result = TM3_NEVER;
     s->groups = 0;
@@ -108,9 +111,7 @@ static int jig_begin(struct chip_ctx *c, void *state, uint64_t start)
 /* The cycle the next group may go out, or TM3_NEVER if it must wait for a credit. */
 static uint64_t jig_send_time(struct chip_ctx *c, const struct jig_state *s)
 {
-    if (s->rays_sent == s->rays_total) return TM3_NEVER;
-    if (chip_untimed(c)) return s->gen_ready; /* every group at once: no generator time, no credits */
-    if (s->in_flight == s->credits) return TM3_NEVER;
+    if (s->rays_sent == s->rays_total || s->in_flight == s->credits_run) return TM3_NEVER;
     uint64_t t = s->gen_ready, free = chip_link_free(c, s->target);
     if (free > t) t = free;
     return s->not_before > t ? s->not_before : t;
@@ -160,7 +161,7 @@ static int jig_receive(struct chip_ctx *c, struct jig_state *s, const struct lin
         int rc = jig_forward(c, s, &res, (uint64_t)res.tag * CHIPMSG_GROUP, m->arrive_cycle);
         if (rc) return rc;
     }
-    if (s->in_flight == s->credits && m->arrive_cycle > s->not_before) s->not_before = m->arrive_cycle;
+    if (s->in_flight == s->credits_run && m->arrive_cycle > s->not_before) s->not_before = m->arrive_cycle;
     s->rays_done += res.nrays;
     s->in_flight--;
     s->last_result = m->arrive_cycle;

@@ -97,11 +97,9 @@ static const char help_text[] =
     "                                and cycles as fast, slower\n"
     "                       fast     cycle-exact: every unit timed by formula (the\n"
     "                                board's cycles, hardware time, utilisation)\n"
-    "                       untimed  the same pixels as the cycle-exact run, and the\n"
-    "                                same triangle/node counts for the same tiles,\n"
-    "                                but no time is modelled: no cycles, much faster\n"
-    "                                (a tile is at most 12,288 pixels, an image at\n"
-    "                                most 12,288 wide)\n"
+    "                       untimed  the same pixels and triangle/node counts as the\n"
+    "                                cycle-exact run, but no time is modelled: no\n"
+    "                                cycles, much faster\n"
     "                       auto     the cheapest level that gives what was asked:\n"
     "                                fast with --stats, --trace or --quantum (the\n"
     "                                stats carry the board's timing), else untimed\n"
@@ -346,10 +344,6 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     if (a->requested == LEVEL_UNTIMED && a->quantum_given)
         return fail(EXIT_USAGE, "--quantum applies to timed runs; --fidelity untimed models no time (use --fidelity "
                     "fast with --quantum)");
-    if (a->requested == LEVEL_UNTIMED && a->width > RENDER_UNTIMED_MAX_PIXELS)
-        return fail(EXIT_USAGE, "-W %u: an untimed render sends a tile's rays as one wave of at most %u ray groups, "
-                    "so an image at most %u pixels wide; use --fidelity fast for a wider one", a->width,
-                    RENDER_UNTIMED_MAX_GROUPS, RENDER_UNTIMED_MAX_PIXELS);
     /* auto: the cheapest level that gives what was asked for */
     a->level = a->requested;
     if (a->requested == LEVEL_AUTO) {
@@ -357,8 +351,6 @@ static int parse_args(int argc, char **argv, struct render_args *a)
         if (a->stats) a->level_why = "auto: --stats asks for the board's timing";
         else if (a->trace) a->level_why = "auto: --trace asks for the cycles of the board's traffic";
         else if (a->quantum_given) a->level_why = "auto: --quantum applies to timed runs";
-        else if (a->width > RENDER_UNTIMED_MAX_PIXELS)
-            a->level_why = "auto: the image is wider than an untimed tile holds (12,288 pixels)";
         else {
             a->level = LEVEL_UNTIMED;
             a->level_why = "auto: only an image was asked for; --stats or --fidelity fast gives the board's cycles";
@@ -889,9 +881,6 @@ static void print_summary(const struct render_job *j, const struct render_number
                r->quantum == 1 ? "" : "s", commas(r->late_messages, b1), r->late_messages == 1 ? "" : "s",
                r->late_messages ? "approximate" : "exact");
     printf(", %u tile%s", r->tiles, r->tiles == 1 ? "" : "s");
-    uint32_t rows = j->a.tile_rows ? j->a.tile_rows : (j->view.height + DEFAULT_TILES - 1) / DEFAULT_TILES;
-    if (!timed && (uint64_t)rows * j->view.width > RENDER_UNTIMED_MAX_PIXELS && r->tiles > 1)
-        printf(" (an untimed tile holds at most 12,288 pixels)");
     printf(".  ");
     if (timed)
         printf("The board took %s cycles, %.3f ms at %.0f MHz (%.2f s wall); ", commas(r->jig_cycles, b1),

@@ -454,12 +454,6 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
         snprintf(err, errlen, "untimed %u: expected 0 or 1", opts->untimed);
         goto fail;
     }
-    if (opts->untimed && cam->width > RENDER_UNTIMED_MAX_PIXELS) {
-        snprintf(err, errlen, "an image %u pixels wide is too wide for an untimed render (a tile goes out as one "
-                 "wave of at most %u ray groups: %u pixels)", cam->width, RENDER_UNTIMED_MAX_GROUPS,
-                 RENDER_UNTIMED_MAX_PIXELS);
-        goto fail;
-    }
     /* The link latency of every tile's run, and what the board says it is. */
     if (opts->link_latency && render_link_latency_set(d, opts->link_latency, NULL, err, errlen) != 0) goto fail;
     if ((tm3drv_features(d) & TM3_FEAT_LINK_LATENCY) &&
@@ -510,7 +504,6 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
         goto fail;
     }
     if (opts->tile_rows && opts->tile_rows < rows) rows = opts->tile_rows;
-    if (opts->untimed && rows > RENDER_UNTIMED_MAX_PIXELS / cam->width) rows = RENDER_UNTIMED_MAX_PIXELS / cam->width;
     int isect_seen = stats_room;
     /* The chips every tile's run has: those the loop above did not reset. */
     uint32_t in_runs = 1u << RENDER_CHIP_ISECT | 1u << RENDER_CHIP_JIG | 1u << opts->target_chip |

@@ -36,10 +36,6 @@
 #define RENDER_JIG_CAMERA_ADDR 0u      /* camera record and status in the jig's SRAM */
 #define RENDER_JIG_RESULTS_ADDR 4096u  /* tile results after it */
 #define RENDER_TILE_MAX_PIXELS ((TM3_SRAM_BYTES - RENDER_JIG_RESULTS_ADDR) / TM3_HIT_BYTES)
-/* An untimed tile (render_opts.untimed) goes out as one wave: at most this many ray
- * groups of 3 (the hierarchy unit's controllers and a link's ring on tm3emu). */
-#define RENDER_UNTIMED_MAX_GROUPS 4096u
-#define RENDER_UNTIMED_MAX_PIXELS (3u * RENDER_UNTIMED_MAX_GROUPS) /* 12,288 */
 
 /* The shader's SRAM (chip 3): table at 0 (at most 1 + 87380 words = 699,048 bytes),
  * status words, framebuffer in the upper MiB (room for 349,525 pixels > a tile). */
@@ -99,9 +95,8 @@ struct render_opts {
     uint32_t quantum;
     /* Untimed runs (register UNTIMED, boards with TM3_FEAT_UNTIMED; docs/protocol.md
      * §3): 1 = the chips do the same work (same pixels and counts of tests) but model
-     * no time, so the cycle counts of the result mean nothing; every tile is then at
-     * most RENDER_UNTIMED_MAX_PIXELS (rows = min(tile_rows, that / width); an image
-     * wider than that is refused).  0 = timed.  render_run writes it, 0 or 1, before
+     * no time, so the cycle counts of the result mean nothing; the tiles are the
+     * same as a timed render's.  0 = timed.  render_run writes it, 0 or 1, before
      * the first tile on a board that has the register (a timed render is timed
      * whatever the board had) and leaves it so: putting the board's earlier value
      * back is the caller's (render_untimed_set). */

@@ -1029,8 +1029,8 @@ TM3_TEST(render_cmd_untimed_same_counts)
 /* --fidelity auto, the default: only an image asked for runs untimed (the summary
  * says so and prints no cycles; the PNG is the fast one's, byte for byte); with
  * --stats (or --quantum) it runs fast and the stats say what was asked.  Untimed
- * with --profile enhanced is the same image; untimed with --quantum, and untimed
- * wider than 12,288 pixels, are usage errors; a standing board keeps its own UNTIMED
+ * with --profile enhanced is the same image; untimed with --quantum is a usage error;
+ * a tile of more groups than one untimed wave gives the fast counts; a standing board keeps its own UNTIMED
  * (a timed render on a board left untimed still runs timed). */
 TM3_TEST(render_cmd_fidelity_auto)
 {
@@ -1083,46 +1083,21 @@ TM3_TEST(render_cmd_fidelity_auto)
     CHECK_EQ_I64(r.code, 2);
     CHECK_STR_CONTAINS(r.err, "tm3 render: --quantum applies to timed runs; --fidelity untimed models no time");
     CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
-    /* wider than an untimed tile: refused untimed, naming --fidelity fast; auto runs fast */
-    const char *wide[] = {"render", "sphere", "-W", "12289", "-H", "2", "--fidelity", "untimed", NULL};
-    tm3(&r, 20, wide);
-    CHECK_EQ_I64(r.code, 2);
-    CHECK_STR_CONTAINS(r.err, "-W 12289: an untimed render");
-    CHECK_STR_CONTAINS(r.err, "at most 12288 pixels wide; use --fidelity fast");
-    CHECK(r.out[0] == 0);
-    /* the widest: one row, 4096 groups in one wave (a narrow camera keeps the sphere
-     * in it), the same as fast */
-    const char *widest[] = {"render", "sphere", "-W", "12288", "-H", "1", "--camera", "0,-32,10:0,0,0:0.004",
-                            "--fidelity", "untimed", "--no-reference", "--stats", "stats.json", NULL};
-    render_ok(&r, js, sizeof js, 60, widest);
-    json_string_is(js, "fidelity", "untimed");
+    /* a tile of more ray groups than one untimed wave (4096): 180x100 in one tile is
+     * 6000 groups, the jig sends the rest as results come back; the same tiles and
+     * counts as fast */
+    static const char *const same[] = {"image_hash", "triangle_tests", "node_tests", "leaf_tests", "hit_pixels",
+                                       "isect_requests", "isect_records", "tiles"};
+    const char *big[] = {"render", "sphere", "-W", "180", "-H", "100", "--tile-rows", "100", "--fidelity",
+                         "untimed", "--stats", "stats.json", "--no-reference", NULL};
+    render_ok(&r, js, sizeof js, 60, big);
     CHECK_EQ_U64(json_number(js, "tiles"), 1);
-    CHECK(json_number(js, "hit_pixels") > 4096);
-    const char *widest_fast[] = {"render", "sphere", "-W", "12288", "-H", "1", "--camera", "0,-32,10:0,0,0:0.004",
-                                 "--fidelity", "fast", "--no-reference", "--stats", "stats.json", "--quiet", NULL};
-    render_ok(&r, jw, sizeof jw, 60, widest_fast);
-    static const char *const same[] = {"image_hash", "triangle_tests", "node_tests", "leaf_tests", "hit_pixels"};
+    const char *big_fast[] = {"render", "sphere", "-W", "180", "-H", "100", "--tile-rows", "100", "--fidelity",
+                              "fast", "--stats", "stats.json", "--no-reference", "--quiet", NULL};
+    render_ok(&r, jw, sizeof jw, 60, big_fast);
     for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
         if (strcmp(json_raw(js, same[k], a, sizeof a), json_raw(jw, same[k], b, sizeof b)))
-            TM3_FAIL("12288x1: \"%s\" is %s untimed and %s fast: expected the same", same[k], a, b);
-    const char *wide_auto[] = {"render", "sphere", "-W", "12289", "-H", "1", "--no-reference", NULL};
-    tm3(&r, 60, wide_auto);
-    CHECK_EQ_I64(r.code, 0);
-    CHECK_STR_CONTAINS(r.out, ", fast fidelity (auto: the image is wider than an untimed tile holds");
-    /* an untimed tile holds 12,288 pixels: 40 rows of 300, and --tile-rows does not lift
-     * it (the summary says so); a timed run of the same tiles has the same counts */
-    const char *rows[] = {"render", "sphere", "-W", "300", "-H", "100", "--tile-rows", "100", "--fidelity",
-                          "untimed", "--stats", "stats.json", "--no-reference", NULL};
-    render_ok(&r, js, sizeof js, 60, rows);
-    CHECK_EQ_U64(json_number(js, "tiles"), 3); /* 40 + 40 + 20 rows */
-    CHECK_STR_CONTAINS(r.out, ", 3 tiles (an untimed tile holds at most 12,288 pixels).");
-    const char *rows_fast[] = {"render", "sphere", "-W", "300", "-H", "100", "--tile-rows", "40", "--fidelity",
-                               "fast", "--stats", "stats.json", "--no-reference", "--quiet", NULL};
-    render_ok(&r, jw, sizeof jw, 60, rows_fast);
-    for (size_t k = 0; k < sizeof same / sizeof same[0]; k++)
-        if (strcmp(json_raw(js, same[k], a, sizeof a), json_raw(jw, same[k], b, sizeof b)))
-            TM3_FAIL("300x100: \"%s\" is %s untimed and %s fast in tiles of 40 rows: expected the same", same[k],
-                     a, b);
+            TM3_FAIL("180x100 in one tile: \"%s\" is %s untimed and %s fast: expected the same", same[k], a, b);
     /* untimed with --profile enhanced: allowed, the same image, and said so */
     const char *enh[] = {"render", "sphere", "-W", "40", "-H", "40", "-o", "enh.png", "--profile", "enhanced",
                          "--fidelity", "untimed", NULL};
@@ -1142,7 +1117,7 @@ TM3_TEST(render_cmd_fidelity_auto)
     tm3(&r, 10, help);
     CHECK_STR_CONTAINS(r.out, "--fidelity cycle|fast|untimed|auto");
     CHECK_STR_CONTAINS(r.out, "(default auto)");
-    CHECK_STR_CONTAINS(r.out, "untimed  the same pixels as the cycle-exact run");
+    CHECK_STR_CONTAINS(r.out, "untimed  the same pixels and triangle/node counts as the");
 
     /* A standing board: its UNTIMED is its own.  Left at 1 by another client, a
      * --stats render still runs timed (the cycles of the embedded board's) and gives

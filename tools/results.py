@@ -1051,7 +1051,7 @@ unset multiplot
 
     # ---- 5c. fidelity levels ------------------------------------------------------------
     if has_levels:
-        write_levels(w, charts, levels, P["formats"])
+        write_levels(w, charts, levels, P["formats"], fmts if has_formats else {})
 
     # ---- 6. enhanced --------------------------------------------------------------------
     w("## 6. The enhanced system (paper §6–7, Table 2)\n")
@@ -1157,7 +1157,7 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
 
 # ---- 5b. number formats ------------------------------------------------------------------
 
-def write_levels(w, charts, lv, fs):
+def write_levels(w, charts, lv, fs, fmts):
     """Section 5c: wall time against timing error per fidelity level and quantum."""
     w("### 5c. Fidelity levels: what each costs and what it gets wrong\n")
     w(f"Per scene at **{fs}×{fs}** (paper rule, two controllers, prototype board): the "
@@ -1243,9 +1243,36 @@ plot {', '.join(plots)}
 """)
     w(charts.md("fidelity_levels", "wall time against timing error per fidelity level",
                 [d["cmd"] for d in lv.values() if d]))
-    w("Image error against speed for the number formats is section 5's chart (`dir-8`, "
-      "`div-16` points) and 5b's sweeps: a format changes the image, a fidelity level only the "
-      "timing.\n")
+    # image error against wall time: the levels (one image) and the number formats (5b, same size)
+    dat2 = "# scene kind label wall_seconds image_error_percent (mismatch_vs_reference; 5c)\n"
+    for sc in SCENES:
+        for k in ["exact", "untimed"] + [f"q{q}" for q in (64, 1024)]:
+            d = lv.get((sc, k))
+            if d and d.get("mismatch_vs_reference") is not None:
+                dat2 += f"{sc} level {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
+        for k in [f"dir{b}" for b in DIR_BITS] + [f"div{b}" for b in DIV_BITS]:
+            d = fmts.get((sc, k))
+            if d and d.get("mismatch_vs_reference") is not None:
+                dat2 += f"{sc} format {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
+    plots2 = []
+    for i, sc in enumerate(scen):
+        plots2.append(f"DAT using (strcol(1) eq '{sc}' && strcol(2) eq 'level' ? $4 : 1/0):5 with points lc {i + 1} "
+                      f"pt 7 ps 1.3 title '{sc}: fidelity levels (one image)'")
+        plots2.append(f"DAT using (strcol(1) eq '{sc}' && strcol(2) eq 'format' ? $4 : 1/0):5 with points lc {i + 1} "
+                      f"pt 4 title '{sc}: number formats (5b)'")
+    charts.chart("levels_image_error", dat2, f"""set title 'Wall time against image error ({fs}x{fs}): fidelity levels keep the image, number formats change it'
+set xlabel 'board wall seconds (log scale)'
+set ylabel 'pixels naming another triangle than the double reference, %'
+set logscale x
+set grid
+set key outside right
+plot {', '.join(plots2)}
+""")
+    w(charts.md("levels_image_error", "wall time against image error: levels and number formats",
+                [d["cmd"] for d in list(lv.values()) + list(fmts.values()) if d]))
+    w("Every fidelity level gives the same image (`same image` above), so its image error is "
+      "that of the exact run; the number formats of 5b change the image, and the second chart "
+      "puts both on one axis of wall time.\n")
 
 
 def write_formats(w, charts, fmts, fs):
@@ -1536,6 +1563,17 @@ def speed_text(table, trade, res, big, P):
         txt += (f", and the chips' own work (role code, summed over the four chips) is "
                 f"{min(frac) * 100:.0f}–{max(frac) * 100:.0f} % of the wall time: the rest is waiting "
                 "for a peer to be scheduled on one of the 2 cores")
+        est = []
+        for x in cw:
+            work = [v for v in x["chip_work_seconds"] if v is not None]
+            if x.get("sync_steps"):
+                est.append(x["wall_seconds"] / (sum(work) + x["sync_steps"] * 1e-6))
+        if est:
+            txt += (". With a core per chip that waiting would go: what would remain is the chips' own "
+                    "work (at most their sum, since the hierarchy unit and the intersection unit "
+                    "mostly wait for each other) plus about a microsecond of lock and closure per "
+                    f"step, {min(est):.1f}–{max(est):.1f}× today's speed by these counters (an estimate, "
+                    "not a measurement)")
     txt += (". Before this scheme the four chips met at a barrier every 4-cycle window while "
             "busy (338,049 windows for `landscape-a` at 256²) and the emulator ran 60–110 times "
             "slower than the prototype; the `make bench` table below measures both builds side "
