@@ -2,7 +2,9 @@
  * runner.c - runs the tests of tests/test_list.h, each in its own child process and
  * process group under a timeout, with a scratch directory of its own.  The runner
  * is a child subreaper, so any process a test leaves behind (a board, a chip) is
- * re-parented here: a test that leaves a live process after it ends fails.
+ * re-parented here: a test that leaves a live process after it ends fails.  What a
+ * test and its processes write to stderr is kept in a file and printed only when the
+ * test fails (-v: straight through), and a sanitizer report in it fails the test.
  * Usage: tm3-tests [--bin DIR] [-v] [NAME...]   (NAME: run only tests containing it)
  */
 #include "tm3test.h"
@@ -32,6 +34,26 @@ static char tmpdir_value[256];
 
 const char *tm3test_bindir(void) { return bindir_value; }
 const char *tm3test_tmpdir(void) { return tmpdir_value; }
+
+/* What a test wrote to stderr (the file behind fd), NUL-terminated; if it is
+ * longer than the buffer, its last part, after a note. */
+static size_t captured_stderr(int fd, char *buf, size_t len)
+{
+    buf[0] = 0;
+    off_t end = lseek(fd, 0, SEEK_END);
+    if (end <= 0) return 0;
+    const char cut[] = "[... stderr cut, its end follows ...]\n";
+    size_t keep = (size_t)end < len - 1 ? (size_t)end : len - 1 - (sizeof cut - 1);
+    size_t at = 0;
+    if ((size_t)end > keep) {
+        memcpy(buf, cut, sizeof cut - 1);
+        at = sizeof cut - 1;
+    }
+    ssize_t n = pread(fd, buf + at, keep, end - (off_t)keep);
+    if (n < 0) n = 0;
+    buf[at + (size_t)n] = 0;
+    return at + (size_t)n;
+}
 
 static double now_s(void)
 {
@@ -107,14 +129,23 @@ int main(int argc, char **argv)
         snprintf(tmpdir_value, sizeof tmpdir_value, "/tmp/tm3test.XXXXXX");
         if (!mkdtemp(tmpdir_value)) { perror("mkdtemp"); return 2; }
         fflush(stdout);
+        /* The test's stderr (and its boards' and tools') goes to a file, shown only if
+         * the test fails: expected complaints of passing tests are not noise in the log. */
+        int errfd = -1;
+        if (!verbose) {
+            char errpath[] = "/tmp/tm3test-stderr.XXXXXX";
+            errfd = mkstemp(errpath);
+            if (errfd >= 0) unlink(errpath);
+        }
         double t0 = now_s();
         pid_t pid = fork();
         if (pid < 0) { perror("fork"); return 2; }
         if (pid == 0) {
             setpgid(0, 0);
             if (!verbose) {
-                /* keep stderr (failure messages); tests' stdout chatter goes away */
+                /* tests' stdout chatter goes away; stderr is kept for a failure */
                 freopen("/dev/null", "w", stdout);
+                if (errfd >= 0) dup2(errfd, 2);
             }
             tests[t].fn();
             fflush(NULL);
@@ -138,6 +169,16 @@ int main(int argc, char **argv)
         int alive = reap_leftovers(2.0, leftovers, sizeof leftovers);
         nftw(tmpdir_value, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
         int ok = !timed_out && WIFEXITED(status) && WEXITSTATUS(status) == 0 && alive == 0;
+        static char err[1 << 16];
+        size_t nerr = errfd >= 0 ? captured_stderr(errfd, err, sizeof err) : 0;
+        if (errfd >= 0) close(errfd);
+        /* a sanitizer report from any process of a test fails it */
+        int sanitizer = strstr(err, "Sanitizer") || strstr(err, "runtime error:");
+        if (ok && sanitizer) {
+            ok = 0;
+            alive = 0;
+        }
+        if (!ok && nerr) fwrite(err, 1, nerr, stdout);
         if (ok) {
             passed++;
             printf("ok     %-40s %7.2fs\n", tests[t].name, dt);
@@ -146,6 +187,8 @@ int main(int argc, char **argv)
             if (timed_out) printf("FAIL   %-40s timed out after %ds\n", tests[t].name, tests[t].timeout_s);
             else if (WIFSIGNALED(status)) printf("FAIL   %-40s killed by signal %d\n", tests[t].name, WTERMSIG(status));
             else if (alive) printf("FAIL   %-40s left %d process(es) running:%s\n", tests[t].name, alive, leftovers);
+            else if (sanitizer && WIFEXITED(status) && WEXITSTATUS(status) == 0)
+                printf("FAIL   %-40s a sanitizer report (above)\n", tests[t].name);
             else printf("FAIL   %-40s exit %d\n", tests[t].name, WEXITSTATUS(status));
         }
         fflush(stdout);
