@@ -155,6 +155,14 @@ static void chip_snapshot(struct chip_ctx *c, const struct chip_role_ops *ops, v
         snap->next_send[d] = d == c->index ? TM3_NEVER : ops->next_send ? ops->next_send(c, state, d) : snap->next_event;
 }
 
+/* A role's own event at `next` lies before `done`, the cycle it has finished: an error. */
+static int chip_event_in_past(struct chip_ctx *c, uint64_t next, uint64_t done)
+{
+    snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): event at cycle %llu, before cycle %llu it has finished",
+             c->index, c->role_name, (unsigned long long)next, (unsigned long long)done);
+    return TM3_E_INTERNAL;
+}
+
 /* A run with --quantum: windows of q cycles from `t`, a barrier after each, until
  * nothing is left anywhere; 0 or an error (*aborted set on an abort). */
 static int chip_run_decoupled(struct chip_ctx *c, const struct chip_role_ops *ops, void *state, uint64_t t, uint32_t q,
@@ -169,11 +177,7 @@ static int chip_run_decoupled(struct chip_ctx *c, const struct chip_role_ops *op
         int rc = ops->run_window(c, state, t, end);
         if (rc) return rc;
         uint64_t next = ops->next_event(c, state);
-        if (next < end) {
-            snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): event at cycle %llu, before cycle %llu it has finished",
-                     c->index, c->role_name, (unsigned long long)next, (unsigned long long)end);
-            return TM3_E_INTERNAL;
-        }
+        if (next < end) return chip_event_in_past(c, next, end);
         uint64_t t1 = mono_ns();
         cs->work_ns += t1 - t0;
         enum sync_status st = fabric_quantum_barrier(c->fabric, c->index, end, next, &t);
@@ -212,9 +216,7 @@ static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *
         struct sync_snapshot snap;
         chip_snapshot(c, ops, state, t, &snap);
         if (snap.next_event < t) {
-            snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): event at cycle %llu, before cycle %llu it has finished",
-                     c->index, c->role_name, (unsigned long long)snap.next_event, (unsigned long long)t);
-            rc = TM3_E_INTERNAL;
+            rc = chip_event_in_past(c, snap.next_event, t);
             break;
         }
         uint64_t h;

@@ -310,6 +310,25 @@ static double now_ms(void)
     return (double)ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
 }
 
+/* Write a board-wide run register the board announces with `feature`; *was (if
+ * given) gets its value before.  `lacks` says what the board cannot do without it,
+ * `what` names the register in a driver error. */
+static int board_reg_set(tm3drv *d, uint32_t feature, uint32_t reg, uint32_t value, uint32_t *was, const char *lacks,
+                         const char *what, char *err, size_t errlen)
+{
+    if (!(tm3drv_features(d) & feature)) {
+        snprintf(err, errlen, "%s", lacks);
+        return -1;
+    }
+    uint32_t before;
+    if (tm3drv_read32(d, reg, &before) != 0 || tm3drv_write32(d, reg, value) != 0) {
+        snprintf(err, errlen, "%s: %s", what, tm3drv_errmsg(d));
+        return -1;
+    }
+    if (was) *was = before;
+    return 0;
+}
+
 int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen)
 {
     if (cycles < TM3_LINK_LATENCY_MIN || cycles > TM3_LINK_LATENCY_MAX) {
@@ -317,18 +336,10 @@ int render_link_latency_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err
                  TM3_LINK_LATENCY_MAX);
         return -1;
     }
-    if (!(tm3drv_features(d) & TM3_FEAT_LINK_LATENCY)) {
-        snprintf(err, errlen, "this board cannot set its link latency (its VERSION reply lacks "
-                 "TM3_FEAT_LINK_LATENCY: no LINK_LATENCY register)");
-        return -1;
-    }
-    uint32_t before;
-    if (tm3drv_read32(d, TM3_REG_LINK_LATENCY, &before) != 0 || tm3drv_write32(d, TM3_REG_LINK_LATENCY, cycles) != 0) {
-        snprintf(err, errlen, "link latency: %s", tm3drv_errmsg(d));
-        return -1;
-    }
-    if (was) *was = before;
-    return 0;
+    return board_reg_set(d, TM3_FEAT_LINK_LATENCY, TM3_REG_LINK_LATENCY, cycles, was,
+                         "this board cannot set its link latency (its VERSION reply lacks "
+                         "TM3_FEAT_LINK_LATENCY: no LINK_LATENCY register)",
+                         "link latency", err, errlen);
 }
 
 int render_quantum_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, size_t errlen)
@@ -337,18 +348,10 @@ int render_quantum_set(tm3drv *d, uint32_t cycles, uint32_t *was, char *err, siz
         snprintf(err, errlen, "a quantum of %u cycles is outside 0..%u", cycles, TM3_SYNC_QUANTUM_MAX);
         return -1;
     }
-    if (!(tm3drv_features(d) & TM3_FEAT_QUANTUM)) {
-        snprintf(err, errlen, "this board cannot decouple its chips (its VERSION reply lacks "
-                 "TM3_FEAT_QUANTUM: no SYNC_QUANTUM register)");
-        return -1;
-    }
-    uint32_t before;
-    if (tm3drv_read32(d, TM3_REG_SYNC_QUANTUM, &before) != 0 || tm3drv_write32(d, TM3_REG_SYNC_QUANTUM, cycles) != 0) {
-        snprintf(err, errlen, "sync quantum: %s", tm3drv_errmsg(d));
-        return -1;
-    }
-    if (was) *was = before;
-    return 0;
+    return board_reg_set(d, TM3_FEAT_QUANTUM, TM3_REG_SYNC_QUANTUM, cycles, was,
+                         "this board cannot decouple its chips (its VERSION reply lacks "
+                         "TM3_FEAT_QUANTUM: no SYNC_QUANTUM register)",
+                         "sync quantum", err, errlen);
 }
 
 int render_untimed_set(tm3drv *d, uint32_t on, uint32_t *was, char *err, size_t errlen)
@@ -357,18 +360,10 @@ int render_untimed_set(tm3drv *d, uint32_t on, uint32_t *was, char *err, size_t 
         snprintf(err, errlen, "UNTIMED %u: expected 0 (timed) or 1 (untimed)", on);
         return -1;
     }
-    if (!(tm3drv_features(d) & TM3_FEAT_UNTIMED)) {
-        snprintf(err, errlen, "this board cannot run untimed (its VERSION reply lacks TM3_FEAT_UNTIMED: no "
-                 "UNTIMED register)");
-        return -1;
-    }
-    uint32_t before;
-    if (tm3drv_read32(d, TM3_REG_UNTIMED, &before) != 0 || tm3drv_write32(d, TM3_REG_UNTIMED, on) != 0) {
-        snprintf(err, errlen, "untimed: %s", tm3drv_errmsg(d));
-        return -1;
-    }
-    if (was) *was = before;
-    return 0;
+    return board_reg_set(d, TM3_FEAT_UNTIMED, TM3_REG_UNTIMED, on, was,
+                         "this board cannot run untimed (its VERSION reply lacks TM3_FEAT_UNTIMED: no "
+                         "UNTIMED register)",
+                         "untimed", err, errlen);
 }
 
 /* One tile's run: start, wait in slices so the progress hook hears from us while
