@@ -249,6 +249,7 @@ static uint32_t run_start(struct board *b)
     trace_board_run_begin(b->trace);
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         memset(&b->chip[i].run, 0, sizeof b->chip[i].run); /* every chip's: the last run is this one */
+        if (b->fabric) atomic_store(&b->fabric->sync.chip[i].progress, 0);
         if (!(participants >> i & 1)) continue;
         b->chip[i].state = TM3_CHIP_RUNNING;
         b->chip[i].in_run = 1;
@@ -521,7 +522,7 @@ static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
     }
     if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END) {
         uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
-        if (r % 8 == 0 && r >= TM3_CHIP_SYNC_STEPS && r <= TM3_CHIP_RUN_LATE) {
+        if (r % 8 == 0 && r >= TM3_CHIP_SYNC_STEPS && r <= TM3_CHIP_RUN_PROGRESS) {
             *width = 8;
             return REG_RO;
         }
@@ -589,6 +590,10 @@ static uint64_t reg_value(struct board *b, uint32_t off)
         case TM3_CHIP_RUN_SYNC_NS: return run->sync_ns;
         case TM3_CHIP_RUN_CPU_NS: return run->cpu_ns;
         case TM3_CHIP_RUN_LATE: return run->late;
+        case TM3_CHIP_RUN_PROGRESS: {
+            unsigned i = (off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE;
+            return b->fabric ? atomic_load_explicit(&b->fabric->sync.chip[i].progress, memory_order_relaxed) : 0;
+        }
         }
     }
     return 0; /* write-only registers read as 0 */
@@ -789,7 +794,8 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
         struct tm3_version v = q->u.version,
                            mine = {TM3_PROTO_MAJOR, TM3_PROTO_MINOR, TM3_MSG_MAX_BYTES,
                                   TM3_FEAT_TRACE | TM3_FEAT_CHIP_ERROR | TM3_FEAT_LINK_LATENCY |
-                                      TM3_FEAT_RUN_STATS | TM3_FEAT_QUANTUM | TM3_FEAT_UNTIMED, 0};
+                                      TM3_FEAT_RUN_STATS | TM3_FEAT_QUANTUM | TM3_FEAT_UNTIMED |
+                                      TM3_FEAT_RUN_PROGRESS, 0};
         if (v.reserved) return TM3_E_INVAL;
         memcpy(out, &mine, sizeof mine);
         *outlen = sizeof mine;
@@ -874,20 +880,88 @@ uint32_t board_command(struct board *b, uint8_t out[TM3_MSG_MAX_BYTES], size_t *
     return st;
 }
 
+static int64_t board_now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
+/* End a connection cleanly (struct board_linger): shut its sending side, keep
+ * reading until the peer closes or BOARD_LINGER_MS pass. */
+static void linger_add(struct board *b, int fd)
+{
+    if (fd < 0) return;
+    shutdown(fd, SHUT_WR);
+    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
+        if (b->linger[i].fd < 0) {
+            b->linger[i] = (struct board_linger){fd, board_now_ms() + BOARD_LINGER_MS};
+            return;
+        }
+    }
+    close(fd); /* too many at once: this one may see a reset */
+}
+
+/* Drop what lingering connection i sent; close it at its end of stream or deadline. */
+static void linger_serve(struct board *b, unsigned i, int64_t now)
+{
+    struct board_linger *l = &b->linger[i];
+    char sink[4096];
+    for (;;) {
+        ssize_t n = recv(l->fd, sink, sizeof sink, MSG_DONTWAIT);
+        if (n > 0) continue;
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && now < l->until_ms) return;
+        break; /* end of stream, an error, or out of time */
+    }
+    close(l->fd);
+    l->fd = -1;
+}
+
+static int lingering(const struct board *b)
+{
+    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++)
+        if (b->linger[i].fd >= 0) return 1;
+    return 0;
+}
+
 /* The host left: end its session state (docs/protocol.md §1 "Disconnect"). */
 void board_host_gone(struct board *b)
 {
     board_log(b, "host disconnected");
-    hostlink_close(&b->host);
-    if (dma_busy(b)) {
-        b->dma_status = TM3_DMA_STATUS_ERROR | TM3_E_INTERNAL << TM3_DMA_STATUS_CODE_SHIFT;
-        b->dma_ctrl &= ~TM3_DMA_CTRL_START;
-    }
+    int fd = hostlink_release(&b->host);
+    linger_add(b, fd);
+    b->host_frame_ms = 0;
+    if (dma_busy(b)) dma_fail(b, TM3_E_INTERNAL); /* cut short: ERROR, sticky DMA, DMA_ERROR if asked */
     run_abort_and_settle(b);
     trace_end(b);
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
     b->irq_enable = 0;
-    if (b->listen_fd < 0) b->quit = 1; /* fd mode: one host only */
+    if (b->listen_fd < 0) { /* fd mode: one host only; stop once its connection is closed */
+        b->quit_when_lingered = 1;
+        if (!lingering(b)) b->quit = 1;
+    }
+}
+
+/* Drop a host that sat idle or left a frame unfinished for longer than the board's
+ * timeouts (§1 "Timeouts"), telling it why first.  Returns the ms until the next
+ * deadline (-1: none). */
+static int host_timeouts(struct board *b, int64_t now)
+{
+    if (b->host.fd < 0) return -1;
+    int partial = b->host.have > 0;
+    int limit = partial ? b->opt.frame_timeout_ms : b->opt.idle_timeout_ms;
+    if (limit <= 0) return -1;
+    if (!partial && (b->running || dma_busy(b))) return -1; /* the board works for the host */
+    int64_t since = partial ? b->host_frame_ms : b->host_quiet_ms;
+    int64_t left = since + limit - now;
+    if (left > 0) return left > INT_MAX ? INT_MAX : (int)left;
+    int whole_hdr = b->host.have >= TM3_MSG_HDR_BYTES;
+    board_log(b, partial ? "host dropped: frame incomplete for %d ms" : "host dropped: idle for %d ms", limit);
+    host_send(b, whole_hdr ? b->host.hdr.id : 0, whole_hdr ? b->host.hdr.command : 0, TM3_MSGF_REPLY,
+              TM3_E_TIMEOUT, NULL, 0);
+    board_host_gone(b);
+    return -1;
 }
 
 /* Read and answer every whole frame available now. */
@@ -895,7 +969,10 @@ static void host_serve(struct board *b)
 {
     for (;;) {
         int r = hostlink_read(&b->host);
-        if (r == HOSTLINK_AGAIN) return;
+        if (r == HOSTLINK_AGAIN) {
+            if (b->host.have && !b->host_frame_ms) b->host_frame_ms = board_now_ms();
+            return;
+        }
         if (r != HOSTLINK_FRAME) {
             board_host_gone(b);
             return;
@@ -905,6 +982,8 @@ static void host_serve(struct board *b)
         if (b->trace)
             trace_board_host(b->trace, cycle_now(b), TM3_TRACE_LINK_H2B, &b->host.hdr, b->host.buf + TM3_MSG_HDR_BYTES,
                              b->host.hdr.size - TM3_MSG_HDR_BYTES);
+        b->host_frame_ms = 0;
+        b->host_quiet_ms = board_now_ms();
         uint32_t st = board_command(b, out, &outlen);
         int sent = host_send(b, b->host.hdr.id, b->host.hdr.command, TM3_MSGF_REPLY, st, out, outlen);
         hostlink_next(&b->host);
@@ -922,14 +1001,17 @@ static void host_accept(struct board *b)
     struct timeval tv = {HOST_SEND_TIMEOUT_S, 0};
     setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
     if (b->host.fd >= 0) {
-        /* One host at a time: tell the newcomer and close. */
+        /* One host at a time: tell the newcomer, then end its connection cleanly, so a
+         * newcomer that writes VERSION first still reads this frame. */
         struct hostlink other;
         hostlink_init(&other, fd);
         hostlink_send(&other, 0, 0, TM3_MSGF_REPLY, TM3_E_BOARD_BUSY, NULL, 0);
-        hostlink_close(&other);
+        linger_add(b, hostlink_release(&other));
         return;
     }
     hostlink_init(&b->host, fd);
+    b->host_quiet_ms = board_now_ms();
+    b->host_frame_ms = 0;
     board_log(b, "host connected");
 }
 
@@ -992,6 +1074,7 @@ int board_init(struct board *b, const struct board_options *opt, char *err, size
     b->signal_fd = -1;
     b->fabric_fd = -1;
     b->host.fd = -1;
+    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) b->linger[i].fd = -1;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         b->chip[i].ctl = -1;
         b->chip[i].sram.fd = -1;
@@ -1043,6 +1126,7 @@ int board_init(struct board *b, const struct board_options *opt, char *err, size
         setsockopt(opt->fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
         fcntl(opt->fd, F_SETFD, FD_CLOEXEC);
         hostlink_init(&b->host, opt->fd);
+        b->host_quiet_ms = board_now_ms();
     }
     return 0;
 fail:
@@ -1065,7 +1149,9 @@ static void handle_signals(struct board *b)
 int board_serve(struct board *b)
 {
     while (!b->quit) {
-        struct pollfd p[3 + TM3_NUM_CHIPS];
+        int64_t now = board_now_ms();
+        int host_left = host_timeouts(b, now);
+        struct pollfd p[3 + TM3_NUM_CHIPS + BOARD_LINGER_MAX];
         int n = 0, host_i = -1, listen_i = -1, chip_i[TM3_NUM_CHIPS];
         p[n++] = (struct pollfd){b->signal_fd, POLLIN, 0};
         if (b->listen_fd >= 0) {
@@ -1084,16 +1170,33 @@ int board_serve(struct board *b)
             }
         }
         int timeout = dma_busy(b) ? 0 : (b->trace && b->running) ? TRACE_DRAIN_MS : -1;
+        if (host_left >= 0 && (timeout < 0 || host_left < timeout)) timeout = host_left;
+        int linger_i[BOARD_LINGER_MAX];
+        for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
+            linger_i[i] = -1;
+            if (b->linger[i].fd < 0) continue;
+            linger_i[i] = n;
+            p[n++] = (struct pollfd){b->linger[i].fd, POLLIN, 0};
+            int64_t left = b->linger[i].until_ms - now;
+            int ms = left < 0 ? 0 : left > INT_MAX ? INT_MAX : (int)left;
+            if (timeout < 0 || ms < timeout) timeout = ms;
+        }
         if (poll(p, (nfds_t)n, timeout) < 0 && errno != EINTR) {
             fprintf(stderr, "tm3emu: poll: %s\n", strerror(errno));
             return 1;
         }
+        now = board_now_ms();
+        if (b->running || dma_busy(b)) b->host_quiet_ms = now; /* busy for the host: not idle */
         if (p[0].revents) handle_signals(b);
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
             if (chip_i[i] < 0 || !p[chip_i[i]].revents) continue;
             chip_take_message(b, i);
         }
         if (host_i >= 0 && p[host_i].revents) host_serve(b);
+        for (unsigned i = 0; i < BOARD_LINGER_MAX; i++)
+            if (linger_i[i] >= 0 && b->linger[i].fd >= 0 && (p[linger_i[i]].revents || now >= b->linger[i].until_ms))
+                linger_serve(b, i, now);
+        if (b->quit_when_lingered && !lingering(b)) b->quit = 1;
         if (listen_i >= 0 && p[listen_i].revents) host_accept(b);
         board_dma_step(b);
         trace_board_drain(b->trace, b->fabric);
@@ -1134,6 +1237,10 @@ void board_shutdown(struct board *b)
     }
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) window_unmap(b, i);
     hostlink_close(&b->host);
+    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
+        if (b->linger[i].fd >= 0) close(b->linger[i].fd);
+        b->linger[i].fd = -1;
+    }
     if (b->listen_fd >= 0) {
         close(b->listen_fd);
         unlink(b->opt.socket_path);

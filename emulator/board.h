@@ -71,6 +71,23 @@ struct board_options {
     uint32_t link_latency;   /* cycles */
     uint32_t link_width;     /* bits */
     int verbose;
+    int idle_timeout_ms;     /* drop a host idle this long (no run, no DMA, no frame); 0: never */
+    int frame_timeout_ms;    /* drop a host whose frame is not complete this long after it began; 0: never */
+};
+
+/* Defaults of tm3emu --socket (docs/protocol.md §1 "Timeouts"); --fd serves its one
+ * host without them. */
+#define BOARD_IDLE_TIMEOUT_MS 120000
+#define BOARD_FRAME_TIMEOUT_MS 5000
+#define BOARD_LINGER_MS 1000 /* a connection the board ends may still send this long (read and dropped) */
+#define BOARD_LINGER_MAX 8   /* connections lingering at once; more are closed at once */
+
+/* A connection the board has ended: its sending side is shut, what the peer still
+ * sends is read and dropped until it closes or `until_ms`, so it sees the board's
+ * last frame and then a clean end of stream, never a reset. */
+struct board_linger {
+    int fd;
+    int64_t until_ms;
 };
 
 struct board {
@@ -96,6 +113,10 @@ struct board {
     int run_fault;           /* a role stopped with an error: CHIP_FAULT at the run's end */
     int run_unsettled;       /* an ABORT timed out on a chip still running: RESET may kill it */
     int quit;
+    int quit_when_lingered;  /* fd mode: the host left; stop once its connection is closed */
+    struct board_linger linger[BOARD_LINGER_MAX];
+    int64_t host_quiet_ms;   /* when the host last sent a whole frame or the board last worked for it */
+    int64_t host_frame_ms;   /* when the host began the frame now partly read */
     const struct board_chip_port *port; /* NULL: real chip processes */
     struct trace_board *trace;          /* traffic trace of the host's session, NULL: off */
 };

@@ -93,6 +93,12 @@ static inline int chip_untimed(const struct chip_ctx *c)
  * until results come back, the hierarchy unit has a controller for each, and a
  * link's ring (LINK_SLOTS) holds a whole wave. */
 #define CHIP_UNTIMED_WAVE 4096u
+/* Publish how much of its work the role has finished in this run (RUN_PROGRESS:
+ * the jig counts eye rays with results).  For a host's progress display only. */
+static inline void chip_progress(struct chip_ctx *c, uint64_t done)
+{
+    atomic_store_explicit(&c->fabric->sync.chip[c->index].progress, done, memory_order_relaxed);
+}
 /* Note that the chip did something at `cycle` (sets the run's length). */
 static inline void chip_active(struct chip_ctx *c, uint64_t cycle)
 {

@@ -71,6 +71,14 @@ void hostlink_close(struct hostlink *h)
     h->negotiated = 0;
 }
 
+int hostlink_release(struct hostlink *h)
+{
+    int fd = h->fd;
+    h->fd = -1;
+    hostlink_close(h);
+    return fd;
+}
+
 /* recvmsg up to `want` bytes into buf+have, collecting SCM_RIGHTS descriptors. */
 static ssize_t read_some(struct hostlink *h, size_t want)
 {

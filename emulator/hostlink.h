@@ -66,5 +66,8 @@ int hostlink_send(struct hostlink *h, uint16_t id, uint16_t command, uint16_t ty
                   uint32_t status, const void *payload, size_t len);
 /* Close the connection and anything pending. */
 void hostlink_close(struct hostlink *h);
+/* Forget the connection without closing its socket: the socket is returned (or -1
+ * when there was none), everything else pending is closed. */
+int hostlink_release(struct hostlink *h);
 
 #endif

@@ -98,6 +98,8 @@ struct chip_sync {
     uint64_t steps, waits, futex_waits, spins_won, wakes_sent;
     uint64_t work_ns, sync_ns, cpu_ns;
     uint64_t late;                               /* messages handled after their arrival (--quantum) */
+    _Atomic uint64_t progress;                   /* work the role has finished this run (chip_progress);
+                                                    read live by the board (RUN_PROGRESS) */
     uint64_t jitter_state;                       /* this chip's generator for the test seam */
 };
 

@@ -163,6 +163,7 @@ static int jig_receive(struct chip_ctx *c, struct jig_state *s, const struct lin
     }
     if (s->in_flight == s->credits_run && m->arrive_cycle > s->not_before) s->not_before = m->arrive_cycle;
     s->rays_done += res.nrays;
+    chip_progress(c, s->rays_done);
     s->in_flight--;
     s->last_result = m->arrive_cycle;
     chip_active(c, m->arrive_cycle);

@@ -28,12 +28,33 @@ static void usage(FILE *f)
             "  --fd N            serve the connected socket N; exit when it closes\n"
             "  --link-latency C  inter-chip link latency in cycles (default %u, 1..1024)\n"
             "  --link-width B    inter-chip link width in bits (default %u, 1..1024)\n"
+            "  --idle-timeout S  drop a host that sends nothing for S seconds while no run or\n"
+            "                    DMA works for it (default %d with --socket, none with --fd;\n"
+            "                    0: never; decimals allowed)\n"
+            "  --frame-timeout S drop a host that leaves a frame unfinished for S seconds\n"
+            "                    (default %d with --socket, none with --fd; 0: never)\n"
+            "                    A dropped host is told why (status E_TIMEOUT) first.\n"
             "  -v, --verbose     log connections, runs and chip events to stderr\n"
             "  -h, --help        this text\n"
             "SIGINT or SIGTERM stops the board: chips reaped, socket removed.\n"
             "Exit status: 0 stopped cleanly, 1 the board failed, 2 usage error (a bad\n"
             "option or value, including an --fd N that is not an open socket).\n",
-            LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH);
+            LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH, BOARD_IDLE_TIMEOUT_MS / 1000, BOARD_FRAME_TIMEOUT_MS / 1000);
+}
+
+/* Parse seconds (decimals allowed) in [0, 86400] into milliseconds, or exit 2. */
+static int parse_seconds(const char *opt, const char *s)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (errno || end == s || *end || !(v >= 0 && v <= 86400)) {
+        fprintf(stderr, "tm3emu: %s wants seconds from 0 to 86400 (decimals allowed), not '%s'\n", opt, s);
+        exit(2);
+    }
+    int ms = (int)(v * 1000 + 0.5);
+    if (v > 0 && ms == 0) ms = 1;
+    return ms;
 }
 
 /* Parse a decimal in [lo, hi] or exit 2 with a message naming the option. */
@@ -51,7 +72,7 @@ static long parse_num(const char *opt, const char *s, long lo, long hi)
 
 int main(int argc, char **argv)
 {
-    struct board_options opt = {NULL, -1, LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH, 0};
+    struct board_options opt = {NULL, -1, LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH, 0, -1, -1};
     int have_fd = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -69,6 +90,10 @@ int main(int argc, char **argv)
             opt.link_latency = (uint32_t)parse_num(a, argv[++i], 1, 1024);
         } else if (!strcmp(a, "--link-width") && more) {
             opt.link_width = (uint32_t)parse_num(a, argv[++i], 1, 1024);
+        } else if (!strcmp(a, "--idle-timeout") && more) {
+            opt.idle_timeout_ms = parse_seconds(a, argv[++i]);
+        } else if (!strcmp(a, "--frame-timeout") && more) {
+            opt.frame_timeout_ms = parse_seconds(a, argv[++i]);
         } else if (!strcmp(a, "-v") || !strcmp(a, "--verbose")) {
             opt.verbose = 1;
         } else if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
@@ -85,6 +110,9 @@ int main(int argc, char **argv)
         usage(stderr);
         return 2;
     }
+    /* Timeouts guard a board that several hosts share; --fd serves one host only. */
+    if (opt.idle_timeout_ms < 0) opt.idle_timeout_ms = have_fd ? 0 : BOARD_IDLE_TIMEOUT_MS;
+    if (opt.frame_timeout_ms < 0) opt.frame_timeout_ms = have_fd ? 0 : BOARD_FRAME_TIMEOUT_MS;
     if (have_fd) {
         /* A closed fd would otherwise read as a host that left at once: exit 0, silent. */
         struct stat st;

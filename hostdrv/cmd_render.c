@@ -139,7 +139,8 @@ static const char help_text[] =
     "                       links=2>1+host, ring=N (the last N cycles), snap=BYTES\n"
     "  --no-reference       skip the comparison with the double-precision reference\n"
     "  --progress           show the progress bar even when stderr is not a terminal\n"
-    "                       (it is shown for renders over a second)\n"
+    "                       (it is shown for renders over a second: pixels done, from\n"
+    "                       the board's count while a tile runs, and the time left)\n"
     "  --quiet              no summary on stdout\n"
     "  -h, --help           this text\n"
     "\n"
@@ -460,7 +461,9 @@ struct progress {
     int enabled, tty, shown;
 };
 
-/* The bar: after the first second, on a terminal redrawn in place, else a line a second. */
+/* The bar: after the first second, on a terminal redrawn in place, else a line a
+ * second; pixels done of all (the board's count of eye rays with results, read
+ * while a tile runs) and the time left at the rate so far. */
 static void progress_cb(void *ctx, uint64_t done, uint64_t total)
 {
     struct progress *p = ctx;
@@ -469,10 +472,12 @@ static void progress_cb(void *ctx, uint64_t done, uint64_t total)
     if (!p->tty && p->shown && t - p->last < 1.0 && done != total) return;
     double frac = total ? (double)done / (double)total : 1.0;
     int n = (int)(frac * PROGRESS_BAR + 0.5);
-    char bar[PROGRESS_BAR + 1];
+    char bar[PROGRESS_BAR + 1], eta[48] = "";
     for (int i = 0; i < PROGRESS_BAR; i++) bar[i] = i < n ? '#' : '.';
     bar[PROGRESS_BAR] = 0;
-    fprintf(stderr, "%srender [%s] %3.0f%%  %.1f s%s", p->tty ? "\r" : "", bar, frac * 100, dt, p->tty ? "" : "\n");
+    if (done > 0 && done < total) snprintf(eta, sizeof eta, ", about %.0f s left", dt * (1.0 - frac) / frac + 0.5);
+    fprintf(stderr, "%srender [%s] %3.0f%%  %llu/%llu pixels  %.1f s%s%s", p->tty ? "\r" : "", bar, frac * 100,
+            (unsigned long long)done, (unsigned long long)total, dt, eta, p->tty ? "\033[K" : "\n");
     fflush(stderr);
     p->shown = 1;
     p->last = t;

@@ -367,10 +367,12 @@ int render_untimed_set(tm3drv *d, uint32_t on, uint32_t *was, char *err, size_t 
 }
 
 /* One tile's run: start, wait in slices so the progress hook hears from us while
- * the run goes on, abort after opts->timeout_ms. */
-static int run_tile(tm3drv *d, const struct render_opts *opts, uint64_t done, uint64_t total, uint64_t *cycles,
-                    char *err, size_t errlen)
+ * the run goes on - pixels done before the tile plus the jig's live RUN_PROGRESS
+ * (eye rays with results) where the board has it - abort after opts->timeout_ms. */
+static int run_tile(tm3drv *d, const struct render_opts *opts, uint64_t done, uint64_t tile_pixels, uint64_t total,
+                    uint64_t *cycles, char *err, size_t errlen)
 {
+    int live = (tm3drv_features(d) & TM3_FEAT_RUN_PROGRESS) != 0;
     int limit = opts->timeout_ms > 0 ? opts->timeout_ms : tm3drv_timeout(d);
     if (tm3drv_run_start(d) != 0) {
         snprintf(err, errlen, "%s", tm3drv_errmsg(d));
@@ -391,7 +393,14 @@ static int run_tile(tm3drv *d, const struct render_opts *opts, uint64_t done, ui
             snprintf(err, errlen, "%s", tm3drv_errmsg(d));
             return -1;
         }
-        if (opts->progress) opts->progress(opts->progress_ctx, done, total);
+        if (!opts->progress) continue;
+        uint64_t in_tile = 0;
+        if (live && tm3drv_read64(d, tm3_chip_reg(RENDER_CHIP_JIG, TM3_CHIP_RUN_PROGRESS), &in_tile) != 0) {
+            snprintf(err, errlen, "%s", tm3drv_errmsg(d));
+            return -1;
+        }
+        if (in_tile > tile_pixels) in_tile = tile_pixels; /* a board's word, not trusted past the tile */
+        opts->progress(opts->progress_ctx, done + in_tile, total);
     }
 }
 
@@ -537,7 +546,7 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
         }
         uint64_t cycles;
         uint64_t done_before = (uint64_t)y0 * cam->width;
-        if (run_tile(d, opts, done_before, pixels, &cycles, err, errlen) != 0) goto fail;
+        if (run_tile(d, opts, done_before, (uint64_t)cam->width * th, pixels, &cycles, err, errlen) != 0) goto fail;
         if ((out->have_chip_runs || out->have_quantum) && read_chip_runs(d, in_runs, out) != 0) goto drv_fail;
         size_t n = (size_t)cam->width * th;
         if (tm3drv_dma_read(d, RENDER_CHIP_JIG, RENDER_JIG_RESULTS_ADDR, recs, n * sizeof *recs) != 0) goto drv_fail;

@@ -134,7 +134,8 @@ int tm3drv_reg_width(uint32_t off)
     }
     if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END && off % 8 == 0) {
         uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
-        if (r <= TM3_CHIP_RUN_LATE) return 8; /* the run counters (TM3_FEAT_RUN_STATS; RUN_LATE: _QUANTUM) */
+        if (r <= TM3_CHIP_RUN_PROGRESS) return 8; /* the run counters (TM3_FEAT_RUN_STATS; RUN_LATE: _QUANTUM;
+                                                      RUN_PROGRESS: _RUN_PROGRESS) */
     }
     return 0;
 }
@@ -157,8 +158,9 @@ const char *tm3drv_reg_name(uint32_t off, char *buf, size_t len)
     static const char *const chip_regs[] = {
         "ROLE", "CTRL", "STATE", "ERROR", "PID", "SRAM_SIZE", "LOADED_ROLE",
     };
-    static const char *const chip_run_regs[TM3_CHIP_RUN_REGS + 1] = {
+    static const char *const chip_run_regs[TM3_CHIP_RUN_REGS + 2] = {
         "SYNC_STEPS", "SYNC_WAITS", "SYNC_SLEEPS", "RUN_WORK_NS", "RUN_SYNC_NS", "RUN_CPU_NS", "RUN_LATE",
+        "RUN_PROGRESS",
     };
     for (size_t i = 0; i < sizeof regs / sizeof regs[0]; i++)
         if (regs[i].off == off) { snprintf(buf, len, "%s", regs[i].name); return buf; }
@@ -349,8 +351,11 @@ static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pa
         }
         if (got == 0) continue; /* an event */
         if (r.id == 0 && r.command == 0 && r.status != 0) {
-            /* A board-level refusal not tied to our request (busy, framing): the
-             * board closes the connection after it. */
+            /* A board-level refusal not tied to our request (busy, framing, a timeout):
+             * the board closes the connection after it. */
+            if (r.status == TM3_E_TIMEOUT)
+                return broken(d, fail(d, -(int)r.status, "board dropped the connection: this host was idle "
+                                      "longer than the board's timeout (tm3emu --idle-timeout)"));
             return broken(d, fail(d, -(int)r.status, "board refused the connection: %s",
                                   tm3_status_name(r.status)));
         }

@@ -7,7 +7,7 @@
  * SRAM through one shared-memory window, interrupt waits, chip programming and runs.
  *
  * Error model: functions return 0 on success and a negative code on failure:
- * -TM3_E_* (1..22) when the board refused a request with that status, or one of
+ * -TM3_E_* (1..24) when the board refused a request with that status, or one of
  * the TM3DRV_E_* host-side codes below.  After any failure tm3drv_errmsg() holds a
  * human-readable message naming the problem.  The open functions, which have no
  * device yet, write their message into a caller-supplied buffer.

@@ -94,6 +94,8 @@ enum tm3_status {
     TM3_E_INTERNAL = 22,      /* the board failed (host-side resource), not the request */
     TM3_E_TRACE = 23,         /* TRACE: sink fd missing or unusable, a trace already on, or the
                                  board could not write the sink */
+    TM3_E_TIMEOUT = 24,       /* the board closed an idle session, or a frame not completed in
+                                 time; sent as id 0 command 0 (partial frame: its id, command) */
     TM3_E_COUNT
 };
 
@@ -107,7 +109,7 @@ static inline const char *tm3_status_name(uint32_t s)
         "invalid value", "bad window", "DMA busy", "DMA range", "bad chip index",
         "chip busy", "chip dead", "bad role", "run in progress", "no programmed chip",
         "reserved bits set", "board busy (another host connected)", "board internal error",
-        "trace sink refused",
+        "trace sink refused", "connection timed out (idle or incomplete frame)",
     };
     return s < TM3_E_COUNT ? names[s] : "unknown status";
 }
@@ -131,6 +133,7 @@ _Static_assert(sizeof(struct tm3_version) == 16, "version payload");
 #define TM3_FEAT_QUANTUM (1u << 4) /* the board has registers TM3_REG_SYNC_QUANTUM and the per-chip
                                       TM3_CHIP_RUN_LATE (docs/protocol.md §3) */
 #define TM3_FEAT_UNTIMED (1u << 5) /* the board has register TM3_REG_UNTIMED (docs/protocol.md §3) */
+#define TM3_FEAT_RUN_PROGRESS (1u << 6) /* the board has the per-chip TM3_CHIP_RUN_PROGRESS (docs/protocol.md §3) */
 
 /* REG_READ request; the reply payload is a struct tm3_reg_value. */
 struct tm3_reg_read {
@@ -463,9 +466,13 @@ _Static_assert(TM3_CHIP_ERROR == 3, "no register macro may shadow a chip state")
 #define TM3_CHIP_RUN_LATE 0x130    /* RO 64-bit reset 0: messages the chip handled late, after their
                                       arrival cycle (SYNC_QUANTUM != 0); optional apart from the six:
                                       boards that have it set TM3_FEAT_QUANTUM */
+#define TM3_CHIP_RUN_PROGRESS 0x138 /* RO 64-bit reset 0: work the chip's role has finished in the run in
+                                       progress or the last one (the jig: eye rays with results), read
+                                       live during a run for progress; boards that have it set
+                                       TM3_FEAT_RUN_PROGRESS */
 #define TM3_REG_CHIP_RUN_END (TM3_REG_CHIP_RUN_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE) /* 0x400 */
 _Static_assert(TM3_CHIP_RUN_BLOCK == TM3_CHIP_SYNC_STEPS, "the run counters start the second block");
-_Static_assert(TM3_CHIP_RUN_LATE + 8 - TM3_CHIP_RUN_BLOCK <= TM3_REG_CHIP_STRIDE, "the run counters fit a block");
+_Static_assert(TM3_CHIP_RUN_PROGRESS + 8 - TM3_CHIP_RUN_BLOCK <= TM3_REG_CHIP_STRIDE, "the run counters fit a block");
 
 static inline uint32_t tm3_chip_reg(uint32_t chip, uint32_t reg)
 {

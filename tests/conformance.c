@@ -6,11 +6,14 @@
  * ordinary host, with its own minimal client (framing, SCM_RIGHTS windows, IRQ
  * events), and checks the spec's exact status codes, register map, DMA engine,
  * chip control and runs.  It is written against the spec, never against a board's
- * code.  It assumes a freshly started board that has had no other client, so the
- * first case can check reset values; later cases change state and each opens its
- * own connection.  Every read has a timeout, every board reply is validated before
+ * code.  On a freshly started board the first case checks every reset value; on a
+ * board that served other hosts it says so, puts the board in a known state first
+ * (chips RESET, settable registers written back, errors and interrupts cleared) and
+ * judges the reset values of only the registers a host cannot put back.  Later
+ * cases change state and each opens its own connection.  Every read has a timeout, every board reply is validated before
  * use, so a broken board yields FAIL lines, never a hang or a crash.
  * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list]
+ *                        [--idle-timeout S] [--frame-timeout S]
  */
 #include "tm3_proto.h"
 
@@ -39,6 +42,9 @@
 
 static const char *g_board;
 static int g_verbose;
+static int g_fresh = 1;               /* the board had no other host before the suite (main) */
+static int g_idle_ms, g_frame_ms;     /* the board's timeouts, when the user names them */
+static uint32_t g_features;           /* the features of the board's last VERSION reply */
 static char g_msg[2048]; /* why the current case failed */
 
 /* ---- failure messages --------------------------------------------------- */
@@ -91,6 +97,7 @@ static const char *const st_names[] = {
     "E_NOT_NEGOTIATED", "E_REG_OFFSET", "E_REG_WIDTH", "E_REG_ACCESS", "E_INVAL",
     "E_WINDOW", "E_DMA_BUSY", "E_DMA_RANGE", "E_CHIP", "E_CHIP_BUSY", "E_CHIP_DEAD",
     "E_ROLE", "E_RUN_BUSY", "E_NO_CHIPS", "E_FLAGS", "E_BOARD_BUSY", "E_INTERNAL", "E_TRACE",
+    "E_TIMEOUT",
 };
 _Static_assert(sizeof st_names / sizeof st_names[0] == TM3_E_COUNT, "status names");
 
@@ -227,6 +234,8 @@ static const char *rname(uint32_t off)
     else if (off == R_LINK_LATENCY) snprintf(b, 40, "LINK_LATENCY(0x%03x)", off);
     else if (off == R_SYNC_QUANTUM) snprintf(b, 40, "SYNC_QUANTUM(0x%03x)", off);
     else if (off == R_UNTIMED) snprintf(b, 40, "UNTIMED(0x%03x)", off);
+    else if (off >= R_CHIP_RUN && off < R_CHIP_RUN + 4 * 0x40 && (off - R_CHIP_RUN) % 0x40 == 0x38)
+        snprintf(b, 40, "CHIP%u_RUN_PROGRESS(0x%03x)", (off - R_CHIP_RUN) / 0x40, off);
     else if (off >= R_CHIP_RUN && off < R_CHIP_RUN + 4 * 0x40 && (off - R_CHIP_RUN) % 0x40 == CR_RUN_LATE)
         snprintf(b, 40, "CHIP%u_RUN_LATE(0x%03x)", (off - R_CHIP_RUN) / 0x40, off);
     else if (off >= R_CHIP_RUN && off < R_CHIP_RUN + 4 * 0x40 && off % 8 == 0 && (off - R_CHIP_RUN) % 0x40 / 8 < CR_COUNT)
@@ -266,7 +275,7 @@ static ssize_t read_full(int fd, uint8_t *buf, size_t n, long long deadline)
         if (pr == 0) return -1;
         ssize_t r = read(fd, buf + got, n - got);
         if (r < 0 && (errno == EINTR || errno == EAGAIN)) continue;
-        if (r < 0 && errno == ECONNRESET) return (ssize_t)got;
+        if (r < 0 && errno == ECONNRESET) return -3; /* spec §1: the board ends streams cleanly */
         if (r < 0) return -2;
         if (r == 0) return (ssize_t)got;
         got += (size_t)r;
@@ -283,6 +292,7 @@ static int read_frame(struct conn *c, struct frame *f, int timeout_ms)
     ssize_t n = read_full(c->fd, hb, sizeof hb, dl);
     if (n == 0) return 0;
     if (n == -1) return failf("no frame from the board within %d ms", timeout_ms);
+    if (n == -3) return failf("the board reset the connection (ECONNRESET) instead of ending it cleanly");
     if (n < 0) return failf("read: %s", strerror(errno));
     if (n < (ssize_t)sizeof hb)
         return failf("board closed the connection inside a frame header (%zd bytes)", n);
@@ -293,7 +303,7 @@ static int read_frame(struct conn *c, struct frame *f, int timeout_ms)
     n = read_full(c->fd, f->pl, f->plen, dl);
     if (n != (ssize_t)f->plen)
         return failf("board frame (size %u) incomplete: %s", f->h.size,
-                     n == -1 ? "timeout" : "connection ended");
+                     n == -1 ? "timeout" : n == -3 ? "connection reset" : "connection ended");
     uint16_t type = f->h.flags & TM3_MSGF_TYPE_MASK;
     vlog("<- id %u cmd %u type %u status %s size %u", f->h.id, f->h.command, type,
          stname(f->h.status), f->h.size);
@@ -580,6 +590,7 @@ static int open_board(struct conn *c)
                     conn_abort(c);
                     return failf("VERSION reply has major %u, want 1", tm3_get_le16(f.pl));
                 }
+                g_features = tm3_get_le32(f.pl + 8);
                 return 0;
             }
             conn_abort(c);
@@ -873,7 +884,17 @@ static void lt_params(uint32_t prm[8], uint32_t dest, uint32_t src, uint32_t dst
 
 /* ==== the cases ===================================================================== */
 
-/* Every register of the table reads its reset value (first case: fresh board). */
+/* Registers whose value records what earlier hosts did and that no host can put
+ * back (emulated time, the last run's and transfer's outcome). */
+static int is_history_reg(uint32_t off)
+{
+    return off == R_CYCLE || off == R_RUN_STATUS || off == R_RUN_CYCLES || off == R_DMA_STATUS ||
+           off == R_DMA_DONE_BYTES;
+}
+
+/* Every register of the table reads its reset value (first case).  On a board
+ * that served other hosts (g_fresh 0, settled by main) the history registers are
+ * not judged. */
 static int case_reset_values(struct conn *c)
 {
     uint64_t pids[4] = {0};
@@ -881,6 +902,7 @@ static int case_reset_values(struct conn *c)
         const struct reg *r = &g_regs[i];
         uint64_t v;
         TRY(rd(c, r->off, &v));
+        if (!g_fresh && is_history_reg(r->off)) continue;
         if (r->rst == R_PID) {
             if (v == 0) return failf("%s is 0 on a fresh board, expected a live pid", rname(r->off));
             if (kill((pid_t)v, 0) < 0 && errno != EPERM)
@@ -1107,7 +1129,7 @@ static int case_reg_bad_offset(struct conn *c)
     const uint32_t offs[] = {
         0x001, 0x002, 0x003, 0x005, 0x00e, 0x014, 0x01c, 0x01a, 0x03c, 0x04c, 0x050, /* 0x040..0x048: optional */
         0x080, 0x0fc, 0x114, 0x11a, 0x124, 0x128, 0x1fc, 0x201, 0x21c, 0x23e, 0x25c,
-        0x29c, 0x2dc, 0x2fe, 0x304, 0x338, 0x3fc, 0x400, 0x1000, 0x10000, 0x7fffffff, /* 0x300: run counters */
+        0x29c, 0x2dc, 0x2fe, 0x304, 0x33c, 0x3fc, 0x400, 0x1000, 0x10000, 0x7fffffff, /* 0x300: run counters, 0x338 RUN_PROGRESS */
         0x80000000, 0xfffffffc, 0xffffffff,
     };
     for (size_t i = 0; i < sizeof offs / sizeof offs[0]; i++) {
@@ -1125,7 +1147,9 @@ static int case_reg_high_bits(struct conn *c)
 {
     const uint32_t offs[] = {R_SCRATCH, R_IRQ_ENABLE, R_IRQ_STATUS, R_ERR_STATUS, R_DMA_CHIP,
                              R_DMA_LEN, R_DMA_CTRL, R_RUN_CTRL, 0x200, 0x204, 0x220, 0x2fc};
+    uint64_t dma_status;
     TRY(wr(c, R_SCRATCH, 0x1234));
+    TRY(rd(c, R_DMA_STATUS, &dma_status));
     for (size_t i = 0; i < sizeof offs / sizeof offs[0]; i++) {
         TRY(wr_x(c, offs[i], 4, 1ull << 32, TM3_E_INVAL));
         TRY(wr_x(c, offs[i], 4, 0x8000000000000000ull, TM3_E_INVAL));
@@ -1133,7 +1157,7 @@ static int case_reg_high_bits(struct conn *c)
     TRY(wr_x(c, R_SCRATCH, 4, 0xffffffff00005678ull, TM3_E_INVAL));
     TRY(expect_reg(c, R_SCRATCH, 0x1234, "(refused writes have no effect)"));
     TRY(expect_reg(c, R_DMA_CTRL, 0, "(refused writes have no effect)"));
-    TRY(expect_reg(c, R_DMA_STATUS, 0, "(no transfer may have started)"));
+    TRY(expect_reg(c, R_DMA_STATUS, dma_status, "(no transfer may have started)"));
     return wr(c, R_SCRATCH, 0);
 }
 
@@ -1669,7 +1693,7 @@ static int case_dma_busy(struct conn *c)
     const char *const what_b[5] = {"DMA_CTRL START|TO_HOST (2 MiB)", "WINDOW_UNMAP of the busy window",
                                    "DMA_WINDOW write while busy", "DMA_SRAM_ADDR write while busy",
                                    "RUN_CTRL START (chip 0 ready) while a transfer runs"};
-    uint64_t cyc0, cyc1;
+    uint64_t cyc0, cyc1, run_status0 = 0;
     uint32_t st, prm[8];
     TRY(clear_errors(c));
     TRY(reset_all_chips(c));
@@ -1681,6 +1705,7 @@ static int case_dma_busy(struct conn *c)
     int rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, MIB2, w.fd, TM3_OK);
     if (!rc) rc = dma_desc(c, 2, 0, 0, MIB2, 0);
     if (!rc) rc = rd(c, R_CYCLE, &cyc0);
+    if (!rc) rc = rd(c, R_RUN_STATUS, &run_status0); /* the last run's, maybe another host's */
     if (!rc) {
         size_t n = enc_write(c, buf, &ids[0], R_DMA_CTRL, 4, TM3_DMA_CTRL_START);
         n += enc_write(c, buf + n, &ids[1], R_DMA_CTRL, 4, TM3_DMA_CTRL_START);
@@ -1723,7 +1748,7 @@ static int case_dma_busy(struct conn *c)
     if (!rc) rc = expect_reg(c, R_DMA_WINDOW, 0, "(busy write must have no effect)");
     if (!rc) rc = unmap_x(c, 0, 0, TM3_OK); /* the busy unmap must have left it mapped */
     win_free(&w);
-    if (!rc) rc = expect_reg(c, R_RUN_STATUS, 0, "(the busy RUN_CTRL START must not start a run)");
+    if (!rc) rc = expect_reg(c, R_RUN_STATUS, run_status0, "(the busy RUN_CTRL START must not start a run)");
     if (!rc) rc = reset_all_chips(c);
     if (!rc) rc = clear_errors(c);
     return rc;
@@ -2387,7 +2412,9 @@ static int chip_run_stats_checks(struct conn *c, int have_late)
                 return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
             TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
         }
-    TRY(rd_x(c, crreg(0, have_late ? 0x38 : 0x30), 8, TM3_E_REG_OFFSET, NULL)); /* past RUN_CPU_NS (RUN_LATE) */
+    /* past RUN_CPU_NS (RUN_LATE; with RUN_PROGRESS the block is full: past the last block) */
+    TRY(rd_x(c, !have_late ? crreg(0, 0x30) : !(g_features & TM3_FEAT_RUN_PROGRESS) ? crreg(0, 0x38) : crreg(3, 0x40), 8,
+             TM3_E_REG_OFFSET, NULL));
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_WIDTH, "(the first refusal of the reads above)"));
     TRY(clear_errors(c));
     /* After a ring run of all four chips, every chip has taken steps. */
@@ -2523,7 +2550,7 @@ static int quantum_checks(struct conn *c, int have_latency)
         if (after != before)
             return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
         TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
-        TRY(rd_x(c, crreg(i, CR_RUN_LATE + 8), 8, TM3_E_REG_OFFSET, NULL)); /* past it */
+        if (!(g_features & TM3_FEAT_RUN_PROGRESS)) TRY(rd_x(c, crreg(i, CR_RUN_LATE + 8), 8, TM3_E_REG_OFFSET, NULL));
     }
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_WIDTH, "(the first refusal of the reads above)"));
     TRY(clear_errors(c));
@@ -2853,12 +2880,13 @@ static int case_chip_fault(struct conn *c)
     TRY(wait_event(c, TM3_IRQ_CHIP_FAULT, IO_TIMEOUT_MS, &e));
     TRY(wait_chip_state(c, 2, TM3_CHIP_DEAD));
     TRY(expect_reg(c, creg(2, C_PID), 0, "(dead chip)"));
+    TRY(expect_reg(c, creg(2, C_ERROR), TM3_E_CHIP_DEAD, "(a dead chip's error is E_CHIP_DEAD, spec §4)"));
     TRY(expect_reg(c, R_ERR_STATUS, TM3_ERR_CHIP, "after a chip died"));
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_CHIP_DEAD | 3u << 16, "(E_CHIP_DEAD | (chip 2 + 1) << 16)"));
     TRY(chip_info(c, 2, 0, TM3_OK, info));
-    if (info[2] != TM3_CHIP_DEAD || info[4] != 0 || (int32_t)info[6] != -SIGKILL)
-        return failf("CHIP_INFO of the killed chip: state %u pid %u exit_status %d, expected 4, 0, %d",
-                     info[2], info[4], (int32_t)info[6], -SIGKILL);
+    if (info[2] != TM3_CHIP_DEAD || info[3] != TM3_E_CHIP_DEAD || info[4] != 0 || (int32_t)info[6] != -SIGKILL)
+        return failf("CHIP_INFO of the killed chip: state %u error %u pid %u exit_status %d, expected 4, 16, 0, %d",
+                     info[2], info[3], info[4], (int32_t)info[6], -SIGKILL);
     lt_params(prm, 3, 0, 0x1000, 0, 1, 0);
     TRY(chip_setup(c, 2, TM3_ROLE_LINKTEST, prm));
     TRY(wr_st(c, creg(2, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_CHIP_DEAD));
@@ -2937,12 +2965,21 @@ static int case_disconnect_mid_transfer(struct conn *c)
                      "mid-transfer, expected 0x%x (ERROR, E_INTERNAL) or a completed transfer", st,
                      done, TM3_DMA_STATUS_ERROR | TM3_E_INTERNAL << 16);
     if (done > MIB2) return failf("DMA_DONE_BYTES 0x%" PRIx64 " exceeds the transfer", done);
+    if (st & TM3_DMA_STATUS_ERROR) { /* cut short: a failed transfer (spec §3, §5) */
+        uint64_t es, is;
+        TRY(rd(c, R_ERR_STATUS, &es));
+        TRY(rd(c, R_IRQ_STATUS, &is));
+        if (!(es & TM3_ERR_DMA) || !(is & TM3_IRQ_DMA_ERROR))
+            return failf("a transfer cut short by the disconnect left ERR_STATUS 0x%" PRIx64 " IRQ_STATUS 0x%" PRIx64
+                         ", expected the DMA error class and DMA_ERROR (the START asked for an interrupt)", es, is);
+    }
     TRY(expect_reg(c, R_IRQ_ENABLE, 0, "after the previous host disconnected"));
     TRY(expect_reg(c, R_SCRATCH, 0x5ca7c4, "(registers persist across hosts)"));
     TRY(dma_desc(c, 1, 0, 0, 16, 0));
     TRY(dma_refused(c, 0, TM3_E_WINDOW, "DMA from window 0 after the host that mapped it left"));
     for (uint32_t i = 0; i < 8; i++) TRY(unmap_x(c, i, 0, TM3_E_WINDOW));
     TRY(wr(c, R_SCRATCH, 0));
+    TRY(clear_irqs(c));
     return clear_errors(c);
 }
 
@@ -3267,6 +3304,240 @@ static int case_trace_disconnect(struct conn *c)
 
 /* ---- the case table and main ------------------------------------------------------- */
 
+/* ---- behaviours spec §1/§2/§5 settle (check order, clean close, re-negotiation) ---- */
+
+/* Before VERSION the frame checks still come first, in the order of §1: flags,
+ * command, length, then negotiation. */
+static int case_frame_check_order(struct conn *c)
+{
+    uint8_t pl[16] = {0};
+    TRY(raw_call(c, "unknown command 100 before VERSION", 16, 100, 0, 0, 0, NULL, 0, -1, TM3_E_NO_CMD));
+    TRY(raw_call(c, "REG_READ with 4 payload bytes before VERSION", 20, TM3_CMD_REG_READ, 0, 0, 0, pl, 4, -1,
+                 TM3_E_LEN));
+    TRY(raw_call(c, "REG_READ with flags 0x100 before VERSION", 24, TM3_CMD_REG_READ, 0x100, 0, 0, pl, 8, -1,
+                 TM3_E_FLAGS));
+    TRY(raw_call(c, "unknown command 100 with reserved 1", 16, 100, 0, 1, 0, NULL, 0, -1, TM3_E_FLAGS));
+    TRY(raw_call(c, "unknown command 100 with 4 payload bytes", 20, 100, 0, 0, 0, pl, 4, -1, TM3_E_NO_CMD));
+    TRY(raw_call(c, "REG_READ with 4 payload bytes and status 1", 20, TM3_CMD_REG_READ, 0, 0, 1, pl, 4, -1,
+                 TM3_E_FLAGS));
+    TRY(rd_x(c, R_ID, 4, TM3_E_NOT_NEGOTIATED, NULL)); /* none of it negotiated the session */
+    return negotiate(c);
+}
+
+/* After E_FRAME the host reads the reply and then a clean end of stream, even with
+ * bytes of the bad frame still unread by the board. */
+static int case_frame_error_clean_close(struct conn *c)
+{
+    uint8_t buf[16 + 200];
+    memset(buf, 0x5a, sizeof buf);
+    frame_encode(buf, 4097, 0x4500, TM3_CMD_REG_WRITE, 0, 0, 0, NULL, 0);
+    conn_close(c);
+    return error_then_close("frame of size 4097 followed by 200 payload bytes", buf, sizeof buf, 0, 0x4500,
+                            TM3_CMD_REG_WRITE, TM3_E_FRAME);
+}
+
+/* A second host that sends VERSION at once (before reading) gets no broken pipe:
+ * it reads the E_BOARD_BUSY frame, then a clean end of stream. */
+static int case_board_busy_version_first(struct conn *c)
+{
+    struct conn b;
+    struct frame f;
+    uint8_t pl[16];
+    uint16_t id;
+    TRY(sock_connect(&b));
+    int rc = send_req(&b, TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, &id);
+    if (rc) rc = failctx("VERSION written by a second host right after connecting");
+    int r = rc ? 0 : read_frame(&b, &f, IO_TIMEOUT_MS);
+    if (!rc && r <= 0) rc = r == 0 ? failf("second host: connection closed without the E_BOARD_BUSY frame")
+                                   : failctx("second host");
+    if (!rc && !is_busy_frame(&f))
+        rc = failf("second host got id %u command %u %s, expected the E_BOARD_BUSY frame", f.h.id, f.h.command,
+                   stname(f.h.status));
+    if (!rc) rc = expect_closed(&b, "second host after E_BOARD_BUSY");
+    conn_abort(&b);
+    TRY(rc);
+    return expect_reg(c, R_ID, 0x544d3361, "(the first host keeps the board)");
+}
+
+/* VERSION on a negotiated session: a wrong major is E_VERSION and the session stays
+ * negotiated; max_msg_bytes is informative (16 is accepted, replies stay as long as
+ * the spec's). */
+static int case_version_renegotiate(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION major 2 on a negotiated session", TM3_CMD_VERSION, pl, pl_version(pl, 2, 0, 4096, 0, 0),
+             -1, TM3_E_VERSION, &f));
+    TRY(expect_reg(c, R_ID, 0x544d3361, "(the session stays negotiated after a refused VERSION)"));
+    TRY(call(c, "VERSION 1.0 with max_msg_bytes 16", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 16, 0, 0), -1,
+             TM3_OK, &f));
+    if (tm3_get_le32(f.pl + 4) != TM3_MSG_MAX_BYTES)
+        return failf("VERSION reply max_msg_bytes %u, expected %u (every v1 frame may be that long)",
+                     tm3_get_le32(f.pl + 4), TM3_MSG_MAX_BYTES);
+    TRY(call(c, "CHIP_INFO chip 0 (a 48-byte reply) after max_msg_bytes 16", TM3_CMD_CHIP_INFO, pl,
+             pl_2x32(pl, 0, 0), -1, TM3_OK, &f));
+    return negotiate(c);
+}
+
+/* A WINDOW_MAP whose fd comes on a later piece of the frame (its payload) maps; an
+ * fd sent with another frame is dropped, not kept for the next WINDOW_MAP. */
+static int case_window_fd_placement(struct conn *c)
+{
+    struct win w;
+    uint8_t buf[32], pl[16];
+    struct frame f;
+    TRY(win_new(&w, 4096));
+    uint16_t id = new_id(c);
+    size_t n = frame_encode(buf, 32, id, TM3_CMD_WINDOW_MAP, 0, 0, 0, pl, pl_2x32_64(pl, 2, TM3_WIN_READ, 4096));
+    int rc = send_bytes(c, buf, 16, -1);
+    if (!rc) sleep_ms(20); /* let the board read the header alone */
+    if (!rc) rc = send_bytes(c, buf + 16, n - 16, w.fd);
+    if (!rc && (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, id, TM3_CMD_WINDOW_MAP) < 0))
+        rc = failctx("WINDOW_MAP with its fd on the payload's sendmsg");
+    if (!rc) rc = check_reply("WINDOW_MAP with its fd on the payload's sendmsg", &f, TM3_CMD_WINDOW_MAP, TM3_OK);
+    if (!rc) rc = unmap_x(c, 2, 0, TM3_OK);
+    if (!rc) rc = raw_call(c, "REG_READ ID carrying an fd", 24, TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4),
+                           w.fd, TM3_OK);
+    if (!rc) rc = map_x(c, 2, TM3_WIN_READ, 4096, -1, TM3_E_WINDOW); /* the stray fd was not kept */
+    win_free(&w);
+    return rc;
+}
+
+/* A window that shrinks under a transfer (the file truncated after WINDOW_MAP) ends
+ * the transfer in E_WINDOW: DMA_STATUS ERROR, sticky DMA error, DMA_ERROR. */
+static int case_dma_window_shrunk(struct conn *c)
+{
+    struct win w;
+    uint32_t st;
+    TRY(clear_errors(c));
+    TRY(clear_irqs(c));
+    TRY(reset_all_chips(c));
+    TRY(win_new(&w, 0x10000));
+    int rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, 0x10000, w.fd, TM3_OK);
+    if (!rc && ftruncate(w.fd, 0) < 0) rc = failf("ftruncate: %s", strerror(errno));
+    if (!rc) rc = dma_desc(c, 1, 0, 0, 0x10000, 0);
+    if (!rc) rc = wr(c, R_DMA_CTRL, TM3_DMA_CTRL_START | TM3_DMA_CTRL_IRQ); /* accepted: the size is WINDOW_MAP's */
+    if (!rc) rc = dma_wait(c, &st);
+    if (!rc && st != (TM3_DMA_STATUS_ERROR | (uint32_t)TM3_E_WINDOW << 16))
+        rc = failf("DMA_STATUS 0x%x after a transfer from a window truncated to 0 bytes, expected 0x%x "
+                   "(ERROR, E_WINDOW)", st, TM3_DMA_STATUS_ERROR | TM3_E_WINDOW << 16);
+    if (!rc) rc = expect_reg(c, R_ERR_STATUS, TM3_ERR_DMA, "(a failed transfer sets the DMA error class)");
+    if (!rc) rc = expect_reg(c, R_ERR_CODE, TM3_E_WINDOW, NULL);
+    if (!rc) rc = expect_reg(c, R_IRQ_STATUS, TM3_IRQ_DMA_ERROR, "(the START asked for an interrupt)");
+    if (!rc) rc = unmap_x(c, 0, 0, TM3_OK);
+    win_free(&w);
+    if (!rc) rc = clear_irqs(c);
+    if (!rc) rc = clear_errors(c);
+    return rc;
+}
+
+/* Read the board's last frame and a clean end of stream after a timeout: the
+ * frame must be id, command, E_TIMEOUT, and come no sooner than `min_ms`. */
+static int expect_timeout_drop(struct conn *c, const char *what, long long t0, int min_ms, uint16_t id,
+                               uint16_t cmd)
+{
+    struct frame f;
+    int r = read_frame(c, &f, min_ms + IO_TIMEOUT_MS);
+    long long took = now_ms() - t0;
+    if (r <= 0) return r == 0 ? failf("%s: connection closed without the E_TIMEOUT frame", what) : failctx(what);
+    if (f.h.status != TM3_E_TIMEOUT || f.h.id != id || f.h.command != cmd || f.plen)
+        return failf("%s: got id %u command %u %s (%u payload bytes), expected id %u command %u E_TIMEOUT, "
+                     "no payload", what, f.h.id, f.h.command, stname(f.h.status), f.plen, id, cmd);
+    if (took < min_ms * 9 / 10)
+        return failf("%s: dropped after %lld ms, before the timeout of %d ms", what, took, min_ms);
+    return expect_closed(c, what);
+}
+
+/* (--idle-timeout S) A host that sends nothing is told E_TIMEOUT and dropped after
+ * the board's idle timeout; until then a second host is busy, afterwards it gets
+ * the board. */
+static int case_timeout_idle(struct conn *c)
+{
+    if (!g_idle_ms) return 1; /* skipped: the board's timeout is not known */
+    struct conn b;
+    struct frame f;
+    long long t0 = now_ms();
+    TRY(sock_connect(&b));
+    int r = read_frame(&b, &f, IO_TIMEOUT_MS);
+    conn_abort(&b);
+    if (r != 1 || !is_busy_frame(&f)) return failf("a second host while the first is idle was not told E_BOARD_BUSY");
+    TRY(expect_timeout_drop(c, "a negotiated host that then sends nothing", t0, g_idle_ms, 0, 0));
+    return open_board(c);
+}
+
+/* (--frame-timeout S) A host that sends 24 bytes of a frame claiming 4096 is told
+ * E_TIMEOUT (echoing the header) and dropped after the board's frame timeout. */
+static int case_timeout_partial_frame(struct conn *c)
+{
+    if (!g_frame_ms) return 1; /* skipped */
+    uint8_t buf[24] = {0};
+    uint16_t id = new_id(c);
+    frame_encode(buf, 4096, id, TM3_CMD_REG_WRITE, 0, 0, 0, NULL, 0);
+    long long t0 = now_ms();
+    TRY(send_bytes(c, buf, sizeof buf, -1));
+    TRY(expect_timeout_drop(c, "24 bytes of a frame claiming 4096", t0, g_frame_ms, id, TM3_CMD_REG_WRITE));
+    return open_board(c);
+}
+
+/* RUN_PROGRESS (optional, TM3_FEAT_RUN_PROGRESS, spec §3): an 8-byte read-only
+ * register at 0x38 of each chip's second block; absent, E_REG_OFFSET. */
+static int case_chip_run_progress(struct conn *c)
+{
+    for (uint32_t i = 0; i < 4; i++) {
+        uint32_t off = crreg(i, 0x38);
+        uint64_t before, after;
+        if (!(g_features & TM3_FEAT_RUN_PROGRESS)) {
+            TRY(rd_x(c, off, 8, TM3_E_REG_OFFSET, NULL));
+            continue;
+        }
+        TRY(rd_x(c, off, 8, TM3_OK, &before));
+        TRY(rd_x(c, off, 4, TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
+        TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
+        TRY(rd_x(c, off, 8, TM3_OK, &after));
+        if (after != before)
+            return failf("CHIP%u_RUN_PROGRESS changed 0x%" PRIx64 " -> 0x%" PRIx64 " by a refused write", i, before,
+                         after);
+    }
+    return clear_errors(c);
+}
+
+/* Has the board served other hosts?  Any register a host can change away from
+ * its reset value says so (main reports it and settles the board). */
+static int board_is_fresh(struct conn *c, char *why, size_t len)
+{
+    for (int i = 0; i < g_nregs; i++) {
+        const struct reg *r = &g_regs[i];
+        uint64_t v;
+        if (r->rst != R_EXACT || r->acc == WO) continue;
+        if (rd(c, r->off, &v) < 0) return -1;
+        if (v != r->reset) {
+            snprintf(why, len, "%s is 0x%" PRIx64 ", not its reset value 0x%" PRIx64, rname(r->off), v, r->reset);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Put a used board in the state the cases start from: every chip RESET, every RW
+ * register of the table back to its reset value, SYNC_QUANTUM and UNTIMED 0 where
+ * the board has them, errors and interrupts cleared. */
+static int board_settle(struct conn *c)
+{
+    TRY(wr(c, R_RUN_CTRL, TM3_RUN_ABORT));
+    TRY(reset_all_chips(c));
+    for (int i = 0; i < g_nregs; i++)
+        if (g_regs[i].acc == RW && g_regs[i].rst == R_EXACT) TRY(wr(c, g_regs[i].off, g_regs[i].reset));
+    for (uint32_t off = R_SYNC_QUANTUM; off <= R_UNTIMED; off += 4) {
+        uint64_t v;
+        g_msg[0] = 0;
+        if (rd(c, off, &v) == 0) TRY(wr(c, off, 0));
+        else g_msg[0] = 0; /* an optional register this board does not have */
+    }
+    TRY(clear_irqs(c));
+    return clear_errors(c);
+}
+
 struct tcase {
     const char *name;
     int (*fn)(struct conn *);
@@ -3335,15 +3606,29 @@ static const struct tcase cases[] = {
     {"trace_linktest", case_trace_linktest, 0},
     {"trace_run_busy", case_trace_run_busy, 0},
     {"trace_disconnect", case_trace_disconnect, 0},
+    {"frame_check_order", case_frame_check_order, 1},
+    {"frame_error_clean_close", case_frame_error_clean_close, 0},
+    {"board_busy_version_first", case_board_busy_version_first, 0},
+    {"version_renegotiate", case_version_renegotiate, 0},
+    {"window_fd_placement", case_window_fd_placement, 0},
+    {"dma_window_shrunk", case_dma_window_shrunk, 0},
+    {"chip_run_progress", case_chip_run_progress, 0},
+    {"timeout_idle", case_timeout_idle, 0},
+    {"timeout_partial_frame", case_timeout_partial_frame, 0},
 };
 
-/* Run one case on its own connection, then check the board still serves. */
+/* Run one case on its own connection, then check the board still serves.
+ * 0 passed, 1 skipped (the case needs an option), -1 failed. */
 static int run_case(const struct tcase *t)
 {
     struct conn c = {.fd = -1};
     g_msg[0] = 0;
     int rc = t->raw ? open_raw(&c) : open_board(&c);
     if (rc == 0) rc = t->fn(&c);
+    if (rc == 1) {
+        conn_close(&c);
+        return 1;
+    }
     if (rc == 0) {
         if (c.fd < 0) rc = open_board(&c);
         if (rc == 0 && expect_reg(&c, R_ID, 0x544d3361, NULL) < 0)
@@ -3356,14 +3641,23 @@ static int run_case(const struct tcase *t)
 static void usage(FILE *f, const char *argv0)
 {
     fprintf(f,
-            "usage: %s --board SOCKET [-v] [--only NAME] [--list]\n"
+            "usage: %s --board SOCKET [-v] [--only NAME] [--list] [--idle-timeout S]\n"
+            "       [--frame-timeout S]\n"
             "Protocol v1 conformance suite: connects to the TM3a board listening on the UNIX\n"
-            "stream socket SOCKET (freshly started, no other client yet) and runs every case,\n"
-            "printing \"ok   NAME\" or \"FAIL NAME: reason\" per case and \"N passed, N failed\".\n"
-            "  --board SOCKET  the board's socket path (required)\n"
-            "  -v              log every frame sent and received\n"
-            "  --only NAME     run only the cases whose name contains NAME (repeatable)\n"
-            "  --list          print the case names and exit\n"
+            "stream socket SOCKET and runs every case, printing \"ok   NAME\", \"skip NAME: why\"\n"
+            "or \"FAIL NAME: reason\" per case and \"N passed, N failed, N skipped\".\n"
+            "On a board that has served other hosts it says so, first puts the board in a\n"
+            "known state (chips RESET, settable registers back to their reset values, errors\n"
+            "and interrupts cleared) and does not judge the reset values of CYCLE, RUN_STATUS,\n"
+            "RUN_CYCLES, DMA_STATUS and DMA_DONE_BYTES; a freshly started board gets every check.\n"
+            "  --board SOCKET      the board's socket path (required)\n"
+            "  -v                  log every frame sent and received\n"
+            "  --only NAME         run only the cases whose name contains NAME (repeatable)\n"
+            "  --list              print the case names and exit\n"
+            "  --idle-timeout S    the board drops a host idle for S seconds (tm3emu\n"
+            "                      --idle-timeout): run case timeout_idle (skipped without)\n"
+            "  --frame-timeout S   the board drops a host whose frame stays unfinished for S\n"
+            "                      seconds: run case timeout_partial_frame (skipped without)\n"
             "Case chip_fault sends SIGKILL to chip 2's process (CHIP_PID, only if it descends\n"
             "from the board process) to test chip faults; RESET then respawns it.\n"
             "If SOCKET cannot be connected to, says so once and runs no case (exit 1).\n"
@@ -3381,6 +3675,17 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "-v")) g_verbose = 1;
         else if (!strcmp(argv[i], "--only") && i + 1 < argc && nonly < 32) only[nonly++] = argv[++i];
         else if (!strcmp(argv[i], "--list")) list = 1;
+        else if ((!strcmp(argv[i], "--idle-timeout") || !strcmp(argv[i], "--frame-timeout")) && i + 1 < argc) {
+            char *end;
+            double v = strtod(argv[i + 1], &end);
+            if (end == argv[i + 1] || *end || !(v > 0 && v <= 600)) {
+                fprintf(stderr, "%s: %s wants seconds from 0 to 600 (exclusive of 0), not '%s'\n", argv[0], argv[i],
+                        argv[i + 1]);
+                return 2;
+            }
+            *(argv[i][2] == 'i' ? &g_idle_ms : &g_frame_ms) = (int)(v * 1000 + 0.5);
+            i++;
+        }
         else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) { usage(stdout, argv[0]); return 0; }
         else { usage(stderr, argv[0]); return 2; }
     }
@@ -3408,19 +3713,42 @@ int main(int argc, char **argv)
     }
     conn_close(&probe); /* waits until the board has seen us go, so the first case gets the board */
     build_regs();
-    int passed = 0, failed = 0;
+    /* A board that served other hosts: say so, and settle it before the cases. */
+    struct conn first = {.fd = -1};
+    char why[160] = "";
+    g_msg[0] = 0;
+    int fresh = open_board(&first) == 0 ? board_is_fresh(&first, why, sizeof why) : -1;
+    if (fresh == 0) {
+        g_fresh = 0;
+        printf("note: the board has served other hosts (%s): putting it in a known state first; the reset "
+               "values of CYCLE, RUN_STATUS, RUN_CYCLES, DMA_STATUS and DMA_DONE_BYTES are not judged "
+               "(restart the board for that check)\n", why);
+        if (board_settle(&first) < 0) fresh = -1;
+    }
+    conn_close(&first);
+    if (fresh < 0) {
+        printf("FAIL the board could not be read or settled before the cases: %s\n", g_msg[0] ? g_msg : "failed");
+        printf("0 passed, 1 failed\n");
+        return 1;
+    }
+    int passed = 0, failed = 0, skipped = 0;
     for (size_t i = 0; i < n; i++) {
         int hit = !nonly;
         for (int k = 0; k < nonly; k++) hit |= strstr(cases[i].name, only[k]) != NULL;
         if (!hit) continue;
-        if (run_case(&cases[i]) == 0) {
+        int rc = run_case(&cases[i]);
+        if (rc == 0) {
             passed++;
             printf("ok   %s\n", cases[i].name);
+        } else if (rc == 1) {
+            skipped++;
+            printf("skip %s: the board's timeout was not given (%s)\n", cases[i].name,
+                   strstr(cases[i].name, "idle") ? "--idle-timeout S" : "--frame-timeout S");
         } else {
             failed++;
             printf("FAIL %s: %s\n", cases[i].name, g_msg[0] ? g_msg : "failed");
         }
     }
-    printf("%d passed, %d failed\n", passed, failed);
+    printf("%d passed, %d failed, %d skipped\n", passed, failed, skipped);
     return failed ? 1 : 0;
 }

@@ -122,6 +122,22 @@ static uint64_t ring_run(tm3drv *d, unsigned words, unsigned burst, uint64_t see
     return cycles;
 }
 
+/* Program chip 0 to send `words` one-word messages to chip 1, which expects them
+ * and stores them at dst. */
+static void program_pair(tm3drv *d, unsigned words, uint32_t dst)
+{
+    uint32_t p[TM3_NUM_PARAMS] = {0};
+    p[TM3_LINKTEST_DEST] = 1;
+    p[TM3_LINKTEST_WORDS] = words;
+    p[TM3_LINKTEST_BURST] = 1;
+    DRV_OK(d, tm3drv_program(d, 0, TM3_ROLE_LINKTEST, p));
+    p[TM3_LINKTEST_DEST] = 0;
+    p[TM3_LINKTEST_WORDS] = 0;
+    p[TM3_LINKTEST_EXPECT] = words;
+    p[TM3_LINKTEST_DST] = dst;
+    DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p));
+}
+
 /* Closed form of docs/architecture.md: (M-1)*beats(burst) + beats(last) + L. */
 static uint64_t ring_expect(unsigned words, unsigned burst, unsigned latency, unsigned width)
 {
@@ -232,16 +248,7 @@ TM3_TEST(board_link_overflow_is_an_error)
     struct board_proc b;
     board_start(&b, extra);
     tm3drv *d = board_open(&b);
-    uint32_t p[TM3_NUM_PARAMS] = {0};
-    p[TM3_LINKTEST_DEST] = 1;
-    p[TM3_LINKTEST_WORDS] = 8000; /* one beat each, all offered in one step: more than the 4096 slots */
-    p[TM3_LINKTEST_BURST] = 1;
-    DRV_OK(d, tm3drv_program(d, 0, TM3_ROLE_LINKTEST, p));
-    p[TM3_LINKTEST_DEST] = 0;
-    p[TM3_LINKTEST_WORDS] = 0;
-    p[TM3_LINKTEST_EXPECT] = 8000;
-    p[TM3_LINKTEST_DST] = 0x10000;
-    DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p));
+    program_pair(d, 8000, 0x10000); /* one beat each, all offered in one step: more than the 4096 slots */
     uint64_t cycles;
     DRV_OK(d, tm3drv_run(d, 5000, &cycles));
     CHECK_EQ_U64(cycles, ring_expect(8000, 1, 1024, 1024));
@@ -313,5 +320,89 @@ TM3_TEST(board_conformance)
         if (system(show) < 0) {}
         TM3_FAIL("tm3-conformance failed (exit %d)", WEXITSTATUS(rc));
     }
+    board_stop(&b);
+}
+
+/* Run tm3-conformance with extra arguments against b; its output in conf.txt, the
+ * lines that are not "ok" shown on failure. */
+static void conformance_passes(struct board_proc *b, const char *extra)
+{
+    char cmd[1400];
+    snprintf(cmd, sizeof cmd, "%s/tm3-conformance --board %s %s > %s/conf.txt 2>&1", tm3test_bindir(), b->sock,
+             extra, tm3test_tmpdir());
+    int rc = system(cmd);
+    if (!WIFEXITED(rc) || WEXITSTATUS(rc) != 0) {
+        char show[1400];
+        snprintf(show, sizeof show, "grep -v '^ok' %s/conf.txt >&2", tm3test_tmpdir());
+        if (system(show) < 0) {}
+        TM3_FAIL("tm3-conformance %s failed (exit %d)", extra, WEXITSTATUS(rc));
+    }
+}
+
+/* The conformance suite passes on a board that other hosts used and left in
+ * another state (a render, a run, registers written), and says so. */
+TM3_TEST(board_conformance_after_other_hosts)
+{
+    struct board_proc b;
+    board_start(&b, NULL);
+    char cmd[1200];
+    snprintf(cmd, sizeof cmd, "%s/tm3 --board %s render sphere -W 32 -H 32 --stats %s/s.json > /dev/null 2>&1",
+             tm3test_bindir(), b.sock, tm3test_tmpdir());
+    CHECK(system(cmd) == 0);
+    tm3drv *d = board_open(&b);
+    ring_run(d, 64, 4, 7);
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_SCRATCH, 0x5eed));
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_UNTIMED, 1));
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_IRQ_ENABLE, TM3_IRQ_ALL));
+    tm3drv_close(d);
+    conformance_passes(&b, "");
+    char path[400], line[600];
+    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
+    FILE *f = fopen(path, "r");
+    CHECK(f && fgets(line, sizeof line, f));
+    fclose(f);
+    CHECK_STR_CONTAINS(line, "note: the board has served other hosts");
+    board_stop(&b);
+}
+
+/* Idle and partial-frame timeouts (docs/protocol.md §1 "Timeouts"): the suite's
+ * two timeout cases pass; a host waiting for a run that outlasts the idle timeout
+ * (a chip stopped by SIGSTOP) is not dropped; an idle driver gets an error that
+ * says why. */
+TM3_TEST(board_timeouts)
+{
+    struct board_proc b;
+    const char *extra[] = {"--idle-timeout", "0.4", "--frame-timeout", "0.3", NULL};
+    board_start(&b, extra);
+    conformance_passes(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0.3");
+    char path[400], line[600], last[600] = "";
+    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
+    FILE *f = fopen(path, "r");
+    CHECK(f != NULL);
+    while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
+    fclose(f);
+    CHECK_STR_CONTAINS(last, "2 passed, 0 failed, 0 skipped");
+
+    tm3drv *d = board_open(&b);
+    uint32_t pid;
+    program_pair(d, 8, 0x1000);
+    DRV_OK(d, tm3drv_read32(d, tm3_chip_reg(1, TM3_CHIP_PID), &pid));
+    CHECK(pid > 0 && kill((pid_t)pid, SIGSTOP) == 0);
+    DRV_OK(d, tm3drv_run_start(d));
+    struct timespec nap = {0, 700 * 1000000L}; /* longer than the idle timeout */
+    nanosleep(&nap, NULL);
+    CHECK(kill((pid_t)pid, SIGCONT) == 0);
+    uint64_t cycles = 0;
+    DRV_OK(d, tm3drv_run_wait(d, 5000, &cycles));
+    CHECK(cycles > 0);
+    nanosleep(&nap, NULL); /* now idle for longer than the timeout */
+    uint32_t v;
+    CHECK(tm3drv_read32(d, TM3_REG_ID, &v) != 0);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "idle");
+    tm3drv_close(d);
+    d = board_open(&b); /* the board is free for the next host */
+    DRV_OK(d, tm3drv_read32(d, TM3_REG_ID, &v));
+    CHECK_EQ_U64(v, TM3_BOARD_ID);
+    tm3drv_close(d);
     board_stop(&b);
 }

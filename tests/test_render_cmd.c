@@ -370,6 +370,17 @@ TM3_TEST(render_cmd_mesh_file)
                          "--stats", "stats.json", "--traversal", "exact", NULL};
     render_ok(&r, js, sizeof js, 30, cam);
     check_stats(js, "board.obj", 1304, 32, 32, 1, "exact", MISMATCH_EXACT_MAX);
+    /* the mesh the repo ships for README's example, with README's camera */
+    char torus[1200], *root = NULL;
+    snprintf(torus, sizeof torus, "%s/..", tm3test_bindir());
+    CHECK((root = realpath(torus, NULL)) != NULL);
+    snprintf(torus, sizeof torus, "%s/scenes/meshes/torus.obj", root);
+    free(root);
+    const char *shipped[] = {"render", torus, "--camera", "0,-5,2:0,0,0:40", "-W", "32", "-H", "32", "--stats",
+                             "stats.json", NULL};
+    render_ok(&r, js, sizeof js, 30, shipped);
+    CHECK_EQ_I64((int64_t)json_number(js, "triangles"), 1024);
+    CHECK(json_number(js, "hit_pixels") > 32 * 32 / 10);
 }
 
 /* No file in the scratch directory but the ones named (the inputs). */
@@ -496,6 +507,23 @@ TM3_TEST(render_cmd_help_and_progress)
         CHECK(!strstr(r.err, "render ["));
     }
     printf("brute-force sphere 64x64: %.2f s wall; stderr: %s\n", wall, r.err);
+    /* one tile: a line before the end can only come from the jig's live count
+     * (RUN_PROGRESS), so it must name some pixels, not all, and say what is left */
+    const char *one[] = {"render", "landscape-a", "-W", "320", "-H", "320", "--tile-rows", "320", "--progress",
+                         "--stats", "stats.json", "--quiet", NULL};
+    render_ok(&r, js, sizeof js, 120, one);
+    wall = json_number(js, "wall_seconds");
+    if (wall > 1.5) { /* the first line comes after 1 s */
+        unsigned long long done = 0, total = 0;
+        const char *line = strstr(r.err, "render [");
+        CHECK(line != NULL);
+        const char *nums = strstr(line, "%  ");
+        CHECK(nums != NULL && sscanf(nums + 3, "%llu/%llu pixels", &done, &total) == 2);
+        CHECK_EQ_U64(total, 320 * 320);
+        if (!(done > 0 && done < total)) TM3_FAIL("the first progress line of one tile says %llu of %llu pixels", done, total);
+        CHECK_STR_CONTAINS(line, "s left");
+    }
+    printf("landscape-a 320x320 in one tile: %.2f s wall (live progress checked past 1.5 s)\n", wall);
 }
 
 /* --trace through the whole render path (hierarchy unit): same cycles, same

@@ -100,10 +100,10 @@ static const struct ref_reg ref_chip[] = {
     {0x2c, 4, REF_RW}, {0x30, 4, REF_RW}, {0x34, 4, REF_RW}, {0x38, 4, REF_RW}, {0x3c, 4, REF_RW},
 };
 /* the second per-chip block at 0x300 + 0x40 * i: the run counters (TM3_FEAT_RUN_STATS;
- * RUN_LATE at 0x30: TM3_FEAT_QUANTUM) */
+ * RUN_LATE at 0x30: TM3_FEAT_QUANTUM; RUN_PROGRESS at 0x38: TM3_FEAT_RUN_PROGRESS) */
 static const struct ref_reg ref_chip_run[] = {
     {0x00, 8, REF_RO}, {0x08, 8, REF_RO}, {0x10, 8, REF_RO}, {0x18, 8, REF_RO}, {0x20, 8, REF_RO}, {0x28, 8, REF_RO},
-    {0x30, 8, REF_RO},
+    {0x30, 8, REF_RO}, {0x38, 8, REF_RO},
 };
 
 /* Access class and width of offset by the reference map. */
@@ -236,6 +236,7 @@ struct fuzz_board *fuzz_board_fresh(void)
     memset(b, 0, sizeof *b);
     b->listen_fd = b->signal_fd = b->fabric_fd = -1;
     b->host.fd = -1; /* no socket: replies are returned, events not sent */
+    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) b->linger[i].fd = -1;
     b->fabric = fb->cctx[0].fabric;
     fabric_set_latency(b->fabric, LINK_DEFAULT_LATENCY); /* an input's LINK_LATENCY write must not carry over */
     b->fabric->sync.quantum_len = 0;                     /* nor its SYNC_QUANTUM write */
@@ -424,7 +425,7 @@ static void check_reply(struct fuzz_board *fb, const struct board *before, const
 {
     struct board *b = &fb->b;
     if (st >= TM3_E_COUNT || st == TM3_E_INTERNAL || st == TM3_E_FRAME || st == TM3_E_TRUNCATED ||
-        st == TM3_E_BOARD_BUSY)
+        st == TM3_E_BOARD_BUSY || st == TM3_E_TIMEOUT)
         fuzz_fail("command %u answered with status %u (%s)", hdr->command, st, tm3_status_name(st));
     if (st != dst && dst != TM3_OK) fuzz_fail("frame checks say %u, the board answered %u", dst, st);
     size_t want_len = 0;

@@ -52,7 +52,7 @@ def hostlink_seeds():
             (0x100, 4), (0x104, 4), (0x108, 4), (0x10c, 4), (0x110, 8), (0x118, 4), (0x11c, 4), (0x120, 4)]
     for r in range(0, 0x40, 4):
         regs.append((chip(1, r), 4))
-    for r in range(0x100, 0x138, 8):  # the run counters SYNC_STEPS .. RUN_CPU_NS, RUN_LATE (second per-chip block)
+    for r in range(0x100, 0x140, 8):  # the run counters SYNC_STEPS .. RUN_CPU_NS, RUN_LATE, RUN_PROGRESS (second block)
         regs.append((chip(1, r), 8))
     dma = (wmap(0, 3, 2 * 1024 * 1024, FD_SRAM) + wr(0x100, 2) + wr(0x104, 0) + wr(0x108, 0x100) +
            wr(0x10c, 0x20000) + wr(0x110, 0x40, 8) + wr(0x024, 0xf) + wr(0x118, 0x5) + rd(0x11c) + rd(0x11c) +
