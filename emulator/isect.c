@@ -550,8 +550,11 @@ static uint32_t fast_quot(uint64_t num, uint64_t den, unsigned frac, double est)
     return (uint32_t)(q + (r >= den));
 }
 
-void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
-                     struct isect_result *out)
+/* One test (isect_fast_test), inlined into the one- and three-ray entry points. */
+static inline __attribute__((always_inline)) void fast_test_one(const struct isect_fast *f,
+                                                                const struct isect_fast_tri *t,
+                                                                const struct isect_fast_ray *r,
+                                                                struct isect_result *out)
 {
     if (__builtin_expect(t->slow | r->slow, 0)) {
         fast_fallback(f, t, r, out);
@@ -605,6 +608,22 @@ void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t,
     out->t = qt << f->align;
     out->u = fast_quot((uint64_t)un, ud, f->uv_frac, (double)un * iuv) << f->align;
     out->v = fast_quot((uint64_t)vn, ud, f->uv_frac, (double)vn * iuv) << f->align;
+}
+
+void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
+                     struct isect_result *out)
+{
+    fast_test_one(f, t, r, out);
+}
+
+/* The record stays in registers and the three tests' chains overlap. */
+void isect_fast_test3(const struct isect_fast *f, const struct isect_fast_tri *t,
+                      const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_result out[ISECT_RAYS_PER_TRI])
+{
+    _Static_assert(ISECT_RAYS_PER_TRI == 3, "three inlined tests");
+    fast_test_one(f, t, &r[0], &out[0]);
+    fast_test_one(f, t, &r[1], &out[1]);
+    fast_test_one(f, t, &r[2], &out[2]);
 }
 
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r)

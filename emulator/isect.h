@@ -249,6 +249,11 @@ void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *
 /* One test; *out is exactly what isect_fixed_ref(&f->w, tri, ray, out) gives. */
 void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
                      struct isect_result *out);
+/* A record against the three rays of a group (as FPGA 0 tests each triangle it
+ * reads against three rays, paper §4.2.1): out[i] is isect_fast_test(f, t, &r[i]),
+ * faster because the record is loaded once and the three tests overlap. */
+void isect_fast_test3(const struct isect_fast *f, const struct isect_fast_tri *t,
+                      const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_result out[ISECT_RAYS_PER_TRI]);
 
 /* ---- statistics --------------------------------------------------------------- */
 struct isect_stats {

@@ -15,8 +15,8 @@
  *
  * Fidelity (PARAM0): cycle-stepped runs isect_group_run, the 38-stage pipeline
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
- * (isect_fast_test, bit-exact with the one-call reference isect_fixed_ref; records
- * prepared once per request) and takes the cycle count from the formula.  Both give the
+ * (isect_fast_test3, bit-exact with the one-call reference isect_fixed_ref; records
+ * prepared once per request for its three rays) and takes the cycle count from the formula.  Both give the
  * same bits and cycles (tested).
  *
  * Profiles (PIPES, READ_CYCLES; paper §6): the enhanced system has two memory banks,
@@ -188,11 +188,11 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
             if (tm3_tri_unpack(&rec, &t) != 0) return -1;
             isect_tri_from_scene(&t, q->first + k, &tri);
             isect_fast_tri_prepare(&f, &tri, &ft);
+            struct isect_result r[ISECT_RAYS_PER_TRI];
+            isect_fast_test3(&f, &ft, fr, r);
             for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
-                struct isect_result r;
-                isect_fast_test(&f, &ft, &fr[i], &r);
-                isect_nearest_update(&near[i], &r);
-                isect_stats_add(&s->stats, &r);
+                isect_nearest_update(&near[i], &r[i]);
+                isect_stats_add(&s->stats, &r[i]);
             }
         }
         *cycles = isect_request_cycles(s, q->count);
@@ -232,9 +232,10 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
             if (tm3_tri_unpack(&rec, &t) != 0 || !t.quad) return -1;
             isect_tri_from_scene(&t, id, &tri);
             isect_fast_tri_prepare(&f, &tri, &ft);
+            struct isect_result res3[ISECT_RAYS_PER_TRI];
+            isect_fast_test3(&f, &ft, fr, res3);
             for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
-                struct isect_result out;
-                isect_fast_test(&f, &ft, &fr[r], &out);
+                const struct isect_result out = res3[r];
                 isect_stats_add(&s->stats, &out);
                 if (out.hit) {
                     hits[r]++;

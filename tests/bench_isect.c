@@ -18,10 +18,12 @@
 #define BENCH_PAIRS 65536u  /* distinct inputs, cycled */
 #define BENCH_TESTS 4000000u
 
+/* This thread's CPU time: the rows are single-threaded arithmetic, and on a shared
+ * machine wall time would count the turns other processes take on the core. */
 static double bench_now(void)
 {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
     return (double)ts.tv_sec + ts.tv_nsec / 1e9;
 }
 
@@ -86,7 +88,7 @@ int bench_isect(FILE *out)
     uint64_t seed = 0x15ec7;
     bench_inputs(&seed, t, r, BENCH_PAIRS);
 
-    fprintf(out, "datapath (emulator/isect.c), %u fixed-seed tests per row:\n", BENCH_TESTS);
+    fprintf(out, "datapath (emulator/isect.c), %u fixed-seed tests per row, thread CPU time:\n", BENCH_TESTS);
     fprintf(out, "  %-34s %10s %14s %10s %9s\n", "evaluation", "ns/test", "tests/s", "x slower", "hits");
 
     /* 1. one-call reference */
@@ -143,6 +145,27 @@ int bench_isect(FILE *out)
     bench_row(out, "isect_fast + prepare, every test", BENCH_TESTS, prep_secs, hits);
     fprintf(out, "  fast path vs isect_fixed_ref in this run: %.1fx faster prepared, %.1fx with the prepares\n",
             ref_secs / fast_secs, ref_secs / prep_secs);
+    /* 1c. as the intersection chip tests: each record against the three rays of a
+     * group (record k, rays k .. k+2, so most are misses), one call per ray and
+     * then one isect_fast_test3 call per record */
+    double g1_secs = 0, g3_secs = 0;
+    for (int form = 0; form < 2; form++) {
+        hits = 0;
+        t0 = bench_now();
+        for (uint32_t i = 0; i < BENCH_TESTS / ISECT_RAYS_PER_TRI; i++) {
+            uint32_t k = i % (BENCH_PAIRS - ISECT_RAYS_PER_TRI + 1);
+            struct isect_result res[ISECT_RAYS_PER_TRI];
+            if (form)
+                isect_fast_test3(&fast, &ft[k], &fr[k], res);
+            else
+                for (unsigned g = 0; g < ISECT_RAYS_PER_TRI; g++) isect_fast_test(&fast, &ft[k], &fr[k + g], &res[g]);
+            for (unsigned g = 0; g < ISECT_RAYS_PER_TRI; g++) hits += res[g].hit;
+        }
+        *(form ? &g3_secs : &g1_secs) = bench_now() - t0;
+        bench_row(out, form ? "isect_fast_test3 (record, 3 rays)" : "isect_fast_test x3 (record, 3 rays)",
+                  BENCH_TESTS / ISECT_RAYS_PER_TRI * ISECT_RAYS_PER_TRI, form ? g3_secs : g1_secs, hits);
+    }
+    fprintf(out, "  a record's three rays in one call (the chip's form): %.2fx the three calls\n", g1_secs / g3_secs);
     free(ft); free(fr);
 
     /* 2. cycle-stepped pipeline, one test entering per clock */

@@ -1105,6 +1105,8 @@ TM3_TEST(isect_fast_matches_ref)
         gen_fast_tri(&seed, w, &tri, k, &tkind);
         isect_fast_tri_prepare(&f[ws], &tri, &ft);
         CHECK_EQ_U64(ft.slow, !f[ws].covered || tkind == FAST_TRI_OUT_OF_RANGE);
+        struct isect_fast_ray fr3[ISECT_RAYS_PER_TRI];
+        struct isect_result a3[ISECT_RAYS_PER_TRI];
         for (int j = 0; j < ISECT_RAYS_PER_TRI; j++, n++) {
             struct isect_ray ray;
             struct isect_fast_ray fr;
@@ -1112,8 +1114,10 @@ TM3_TEST(isect_fast_matches_ref)
             int rkind;
             gen_fast_ray(&seed, w, &tri, tkind == FAST_TRI_OUT_OF_RANGE, &ray, (uint32_t)n, &rkind);
             isect_fast_ray_prepare(&f[ws], &ray, &fr);
+            fr3[j] = fr;
             if (rkind == FAST_RAY_OUT_OF_RANGE) CHECK(fr.slow);
             isect_fast_test(&f[ws], &ft, &fr, &a);
+            a3[j] = a;
             isect_fixed_ref(w, &tri, &ray, &b);
             check_same(&a, &b, "fast vs ref", n);
             isect_stats_add(&sf, &a);
@@ -1130,6 +1134,10 @@ TM3_TEST(isect_fast_matches_ref)
             exact_ray_hits += b.hit && rkind >= 8 && rkind <= 10 && path_fast;
             if (path_fast) CHECK_EQ_U64(b.ovf & ~ISECT_OV(ISECT_R_QUOT), 0); /* the proof: no register wraps */
         }
+        /* the three-ray form the chip uses gives the same three results */
+        struct isect_result g3[ISECT_RAYS_PER_TRI];
+        isect_fast_test3(&f[ws], &ft, fr3, g3);
+        for (int j = 0; j < ISECT_RAYS_PER_TRI; j++) check_same(&g3[j], &a3[j], "fast3 vs fast", n - 3 + (uint64_t)j);
     }
     CHECK(memcmp(&sf, &sr, sizeof sf) == 0);
     printf("fast vs ref: %" PRIu64 " tests bit for bit (%" PRIu64 " on the fast path, %" PRIu64
