@@ -51,6 +51,8 @@
 #include "tm3_hier.h"
 #include "tm3_render.h"
 
+_Static_assert(CHIPMSG_GROUP == ISECT_RAYS_PER_TRI, "a message's ray group is what the datapath tests per record");
+
 #define ISECT_QUEUE 16u /* requests that may wait: more than any requester's credits */
 #define ISECT_MAX_PIPES 2u
 
