@@ -84,6 +84,12 @@ static const char usage_text[] =
     "         [--render PNG]\n"
     "                   writes the scene and camera as a POV-Ray 3.7 scene (no board);\n"
     "                   see tm3 export-pov --help\n"
+    "  sweep PLAN.json [-o RESULTS.jsonl] [-j N] [--resume] [--list]\n"
+    "                   runs every point of a design-space plan (axes of scenes,\n"
+    "                   sizes and any render option), each as its own tm3 render on\n"
+    "                   its own embedded board, N at once, one JSON line per run;\n"
+    "                   see tm3 sweep --help and docs/sweep.md (tm3-sweep: the same\n"
+    "                   across hosts under MPI)\n"
     "  reset [CHIP...|all]\n"
     "                   puts chips back to blank (a dead chip gets a new process, so\n"
     "                   does a hung one an abort could not stop); without CHIP,\n"
@@ -506,5 +512,6 @@ int main(int argc, char **argv)
     if (!strcmp(cmd, "trace")) { int tm3_cmd_trace(int, char **); /* hostdrv/trace.h */ return tm3_cmd_trace(cargc, cargv); }
     if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     if (!strcmp(cmd, "export-pov")) return tm3_cmd_export_pov(o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
+    if (!strcmp(cmd, "sweep")) { int tm3_cmd_sweep(int, char **); /* hostdrv/cmd_sweep.c */ return tm3_cmd_sweep(cargc, cargv); }
     return usage_error("unknown command '%s'", cmd);
 }
