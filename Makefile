@@ -101,11 +101,28 @@ SOAK_N ?= 1000
 soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
-# `make results` measures the board against the paper and POV-Ray and writes
-# docs/results.md and docs/results/*.png (tools/results.py, 213 renders, about 3 min here). RESULTS_QUICK=1:
-# small sizes, under a minute, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
-# after tm3-bench. Without gnuplot it writes the tables and says the charts were skipped.
-RESULTS = python3 tools/results.py --tm3 $(BUILD)/tm3 $(if $(filter-out 0,$(RESULTS_QUICK)),--quick)
+# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (208 runs: 168
+# renders on the board and 40 POV-Ray runs) into $(BUILD)/results/runs.jsonl, then
+# tools/results.py reads those runs and writes results.md and results/*.png into
+# $(BUILD)/results/: no tracked file changes.  `make results-update` (or RESULTS_UPDATE=1)
+# writes docs/results.md and docs/results/* instead.  RESULTS_JOBS=N runs N at once
+# (default 1: the timing sections want a quiet machine); RESULTS_RESUME=1 keeps the runs
+# already in runs.jsonl (tm3 sweep --resume).  RESULTS_QUICK=1: docs/results/plan-quick.json,
+# small sizes, into $(BUILD)/results-quick/ (never docs/).  How long it takes: README.md.
+# `make bench` runs it after tm3-bench.  Without gnuplot it writes the tables and says the
+# charts were skipped.
+RESULTS_QUICK_ON = $(filter-out 0,$(RESULTS_QUICK))
+RESULTS_UPDATE_ON = $(and $(filter-out 0,$(RESULTS_UPDATE)),$(if $(RESULTS_QUICK_ON),,1))
+RESULTS_JOBS ?= 1
+RESULTS_PLAN = docs/results/plan$(if $(RESULTS_QUICK_ON),-quick).json
+RESULTS_DIR = $(BUILD)/results$(if $(RESULTS_QUICK_ON),-quick)
+RESULTS_OUT = $(if $(RESULTS_UPDATE_ON),docs,$(RESULTS_DIR))
+RESULTS_SWEEP = $(BUILD)/tm3 sweep $(RESULTS_PLAN) -o $(RESULTS_DIR)/runs.jsonl -j $(RESULTS_JOBS) \
+	$(if $(filter-out 0,$(RESULTS_RESUME)),--resume,--overwrite)
+# (a sweep with failed runs exits 1 and the document lists them; a usage or plan error, 2, stops)
+RESULTS = mkdir -p $(RESULTS_DIR) && { $(RESULTS_SWEEP) || test $$? -eq 1; } && \
+	python3 tools/results.py --tm3 $(BUILD)/tm3 --runs $(RESULTS_DIR)/runs.jsonl --plan $(RESULTS_PLAN) \
+	--sweep "$(RESULTS_SWEEP)" --out $(RESULTS_OUT) $(if $(RESULTS_QUICK_ON),--quick)
 
 # The render section of `make bench` times this build against BENCH_BEFORE, the last
 # commit whose chips met at a barrier every window (issue 12), exported from git and
@@ -120,11 +137,14 @@ $(BUILD)/before/build/tm3:
 	else echo "bench: commit $(BENCH_BEFORE) is not in this clone: no 'before' column"; fi
 
 bench: all $(BUILD)/before/build/tm3
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/bench_render.dat
+	mkdir -p $(RESULTS_OUT)/results
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat
 	$(RESULTS)
 
 results: $(BUILD)/tm3
 	$(RESULTS)
+results-update:
+	$(MAKE) results RESULTS_UPDATE=1
 
 clean:
 	rm -rf build build-san
@@ -160,5 +180,5 @@ $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 
 .PRECIOUS: $(BUILD)/tests/fuzz/%.o
-.PHONY: all test soak bench results clean fuzz fuzz-build fuzz-smoke
+.PHONY: all test soak bench results results-update clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -792,7 +792,7 @@ struct slot {
     pid_t pid; /* 0 = free */
     size_t index;
     const struct sweep_point *pt;
-    double t0;
+    double t0, started; /* monotonic, and the Unix time at the start */
     int timed_out;
     char dir[PATH_MAX];
     char image[PATH_MAX], pov[PATH_MAX];
@@ -863,6 +863,9 @@ void sweep_runner_start(struct sweep_runner *r, const struct sweep_point *pt, si
     s->index = index;
     s->pt = pt;
     s->t0 = now_s();
+    struct timespec rt;
+    clock_gettime(CLOCK_REALTIME, &rt);
+    s->started = (double)rt.tv_sec + rt.tv_nsec / 1e9;
     snprintf(s->dir, sizeof s->dir, "%s/run%u", r->tmp, r->seq++);
     char stats[PATH_MAX + 16], outp[PATH_MAX + 16], errp[PATH_MAX + 16];
     snprintf(stats, sizeof stats, "%s/stats.json", s->dir);
@@ -1029,6 +1032,7 @@ static char *record(struct sweep_runner *r, struct slot *s, int status, const st
     }
     json_object_set_new(rec, "host", json_string(r->host));
     if (r->rank >= 0) json_object_set_new(rec, "rank", json_integer(r->rank));
+    json_object_set_new(rec, "started", json_real(s->started));
     json_object_set_new(rec, "wall_s", json_real(wall));
     if (ru) {
         double cpu = (double)ru->ru_utime.tv_sec + ru->ru_utime.tv_usec / 1e6 + (double)ru->ru_stime.tv_sec +
@@ -1036,7 +1040,7 @@ static char *record(struct sweep_runner *r, struct slot *s, int status, const st
         json_object_set_new(rec, "cpu_s", json_real(cpu));
         json_object_set_new(rec, "csw", json_integer((json_int_t)(ru->ru_nvcsw + ru->ru_nivcsw)));
     }
-    char *line = json_dumps(rec, JSON_COMPACT | JSON_REAL_PRECISION(10));
+    char *line = json_dumps(rec, JSON_COMPACT | JSON_REAL_PRECISION(15));
     json_decref(rec);
     if (!line) {
         fputs("tm3 sweep: out of memory\n", stderr);

@@ -209,3 +209,10 @@ TEST_ENTRY(faults_security_socket_mode, 20)
 TEST_ENTRY(faults_security_windows, 20)
 TEST_ENTRY(faults_security_descriptors, 20)
 TEST_ENTRY(faults_soak_short, 180)
+
+/* design-space sweeps: tm3 sweep and tm3-sweep under MPI (tests/test_sweep.c) */
+TEST_ENTRY(sweep_plan_checks, 20)
+TEST_ENTRY(sweep_options_match_help, 30)
+TEST_ENTRY(sweep_local_resume, 240)
+TEST_ENTRY(sweep_timeout_kills_board, 60)
+TEST_ENTRY(sweep_mpi_equals_local, 300)

@@ -1,19 +1,20 @@
 #!/usr/bin/env python3
 """tools/results.py: measures tm3rt against the paper and POV-Ray and writes
-docs/results.md with its charts in docs/results/ (issue 6).
+results.md with its charts in results/ (issue 6): docs/results.md when asked
+(`make results-update`), else build/results/.
 
-It makes every run itself: `tm3 render` on the emulated board (the --stats JSON) and
-`tm3 export-pov --render --json` for POV-Ray 3.7. Then it writes the tables, one
-gnuplot script and data file per chart (docs/results/NAME.gp, NAME.dat), runs
-gnuplot on them, and puts the exact commands that made each figure in the document.
-It uses only the Python standard library. Without gnuplot it says so and leaves the
-charts out. `make results` runs it, and `make bench` runs it after tm3-bench.
+It starts no runs: it reads the JSON lines `tm3 sweep` wrote for the plan
+docs/results/plan.json (`tm3 render` on the emulated board with its --stats JSON,
+`tm3 export-pov --render --json` for POV-Ray 3.7), looking each run up by its
+point. Then it writes the tables, one gnuplot script and data file per chart
+(results/NAME.gp, NAME.dat), runs gnuplot on them, and puts the exact commands that
+made each figure in the document. It uses only the Python standard library.
+Without gnuplot it says so and leaves the charts out. `make results` runs the sweep
+and then this; `make bench` does both after tm3-bench.
 
-    python3 tools/results.py --tm3 build/tm3            # full run, 7-9 min on 2 busy cores
-    python3 tools/results.py --tm3 build/tm3 --quick    # small sizes, for development,
-                                                        # into build/results-quick/
-    python3 tools/results.py --tm3 build/tm3 --reuse    # reuse runs already in the work dir
-                                                        # (same command, same tm3 binary)
+    build/tm3 sweep docs/results/plan.json -o build/results/runs.jsonl
+    python3 tools/results.py --runs build/results/runs.jsonl --out build/results
+    # --quick: the sizes of docs/results/plan-quick.json (RESULTS_QUICK=1)
 """
 
 import argparse
@@ -51,7 +52,9 @@ BACKGROUND = (0x1E, 0x24, 0x30)   # RENDER_DEFAULT_BACKGROUND: a board pixel of 
 
 # ---- sizes ---------------------------------------------------------------------------
 
-FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, formats=128, pov_reps=3)
+# (they must be the sizes of docs/results/plan.json and plan-quick.json; plan_res
+# is the plan's "paper resolution", which the full run's fit checks)
+FULL = dict(fit=[256, 384, 512], big=512, tradeoff=64, formats=128, pov_reps=3, plan_res=324)
 QUICK = dict(fit=[32, 48, 64], big=96, tradeoff=32, formats=32, pov_reps=1, paper_res=64)
 # the clustered bar charts' common gnuplot settings
 HISTOGRAM = ("set style data histograms\nset style histogram clustered gap 1\n"
@@ -175,111 +178,109 @@ def mask_pov(path):
 # ---- running things ------------------------------------------------------------------
 
 class Runs:
-    """Runs tm3 and keeps every command, its result and its time."""
+    """The runs of a sweep: tm3 sweep's JSON lines (one per run) of the plan
+    docs/results/plan.json. render() and pov() look a run up by its point (scene,
+    size, options) and keep every command, its result and its time; a point the
+    results lack is a failure of this document, and so is a run that failed."""
 
-    def __init__(self, tm3, work, reuse):
-        self.tm3 = tm3
-        self.work = work
-        self.reuse = reuse
+    def __init__(self, path):
+        self.path = path
+        self.records = {}           # point key -> the point's last record
         self.commands = []          # (section, command string)
         self.failures = []
+        self.used = set()
         self.n = 0
-        self.reused = 0             # runs taken from the cache (--reuse)
-        self.tool_seconds = 0.0     # elapsed time of every run, reused ones as recorded then
-        self.t0 = time.monotonic()
-        st = os.stat(tm3)
-        self.tm3_id = f"{st.st_size}:{st.st_mtime_ns}"
-        self.cache_path = os.path.join(work, "cache.json")
-        self.cache = {}
-        if reuse and os.path.exists(self.cache_path):
-            try:
-                self.cache = json.load(open(self.cache_path))
-            except (OSError, ValueError):
-                self.cache = {}
+        self.starts, self.ends = [], []
+        try:
+            f = open(path)
+        except OSError as e:
+            sys.exit(f"results.py: {path}: {e.strerror} (make results runs the sweep first)")
+        with f:
+            for lineno, line in enumerate(f, 1):
+                try:
+                    r = json.loads(line)
+                    key = self.key(r["point"])
+                    r["ok"], r["command"]  # noqa: B018 (both must be there)
+                except (ValueError, KeyError, TypeError, AttributeError) as e:
+                    sys.exit(f"results.py: {path}:{lineno}: not a tm3 sweep record ({e})")
+                self.records[key] = r   # a point's last line wins (--resume reruns failures)
+        for r in self.records.values():
+            if isinstance(r.get("started"), (int, float)) and isinstance(r.get("wall_s"), (int, float)):
+                self.starts.append(r["started"])
+                self.ends.append(r["started"] + r["wall_s"])
 
-    def _save_cache(self):
-        tmp = self.cache_path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(self.cache, f)
-        os.replace(tmp, self.cache_path)
+    @staticmethod
+    def key(point):
+        """A point as tm3 sweep expands it, independent of key order and value types."""
+        p = dict(point)
+        if p.get("command", "render") == "render":
+            p.pop("command", None)
+        if p.get("image") is True:
+            p["image"] = "png"
+        if p.get("image") is False:
+            p.pop("image")
+        for k in [k for k, v in p.items() if v is False]:
+            p.pop(k)
+        return tuple(sorted((k, json.dumps(v) if isinstance(v, bool) else str(v)) for k, v in p.items()))
 
-    def path(self, name):
-        return os.path.join(self.work, name)
-
-    def run(self, section, argv, parse, files=()):
-        """Runs argv (or reuses it), returns parse(stdout) with 'cmd' and 'elapsed'."""
-        cmd = " ".join(shlex.quote(a) for a in argv)
-        self.commands.append((section, cmd))
+    def lookup(self, section, point):
+        """The run of point: its stats (render) or --json result (export-pov) with 'cmd',
+        'elapsed', 'cpu_all', 'csw_all' and 'png', or None (recorded as a failure)."""
         self.n += 1
-        key = self.tm3_id + " " + cmd
-        if self.reuse and key in self.cache and all(os.path.exists(f) for f in files):
-            log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] (reused) {cmd}")
-            self.reused += 1
-            self.tool_seconds += self.cache[key].get("elapsed", 0)
-            return self.cache[key]
-        log(f"[{self.n:3d} {time.monotonic() - self.t0:6.0f} s] {cmd}")
-        t = time.monotonic()
-        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        try:
-            p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, timeout=3600)
-        except subprocess.TimeoutExpired:
-            self.failures.append((cmd, "timed out after 3600 s"))
-            log("    timed out")
+        key = self.key(point)
+        r = self.records.get(key)
+        if r is None:
+            desc = " ".join(f"{k}={v}" for k, v in key)
+            self.failures.append((desc, f"no run of this point in {self.path} (is it in the plan?)"))
+            log(f"    missing: {desc}")
             return None
-        elapsed = time.monotonic() - t
-        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        self.used.add(key)
+        self.commands.append((section, r["command"]))
+        if not r["ok"]:
+            self.failures.append((r["command"], r.get("error") or f"exit status {r.get('status')}"))
+            return None
+        res = dict(r.get("stats") or r.get("result") or {})
+        res["cmd"] = r["command"]
+        res["elapsed"] = r.get("wall_s")
         # user + system time of the command and every process it waited for (the
-        # embedded board and its four chip processes)
-        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
-        csw = (ru1.ru_nvcsw - ru0.ru_nvcsw) + (ru1.ru_nivcsw - ru0.ru_nivcsw)
-        if p.returncode != 0:
-            msg = (p.stderr.strip() or p.stdout.strip()).splitlines()
-            msg = msg[0] if msg else f"exit status {p.returncode}"
-            self.failures.append((cmd, msg))
-            log(f"    failed: {msg}")
-            return None
-        try:
-            res = parse(p.stdout)
-        except (OSError, ValueError, KeyError) as e:
-            self.failures.append((cmd, f"unreadable result: {e}"))
-            log(f"    unreadable result: {e}")
-            return None
-        res["cmd"] = cmd
-        res["elapsed"] = elapsed
-        self.tool_seconds += elapsed
-        res["cpu_all"] = cpu
-        res["csw_all"] = csw
-        self.cache[key] = res
-        self._save_cache()
+        # embedded board and its four chip processes), as tm3 sweep measured it
+        res["cpu_all"] = r.get("cpu_s")
+        res["csw_all"] = r.get("csw")
+        img = (r.get("files") or {}).get("image")
+        if img:
+            res["png"] = img
         return res
 
-    def render(self, section, scene, size, opts=(), png=False):
-        tag = "-".join(o.lstrip("-") for o in opts) or "default"
-        name = f"{scene}-{size}-{tag}"
-        stats = self.path(name + ".json")
-        argv = [self.tm3, "render", scene, "-W", str(size), "-H", str(size), *opts,
-                "--stats", stats, "--quiet"]
-        files = [stats]
-        if png:
-            argv += ["-o", self.path(name + ".png")]
-            files.append(self.path(name + ".png"))
+    def distinct(self):
+        """How many runs the document used, and their wall and CPU seconds."""
+        rs = [self.records[k] for k in self.used]
+        return (len(rs), sum(r.get("wall_s") or 0 for r in rs), sum(r.get("cpu_s") or 0 for r in rs))
 
-        def parse(_out):
-            d = json.load(open(stats))
-            if png:
-                d["png"] = self.path(name + ".png")
-            return d
-        return self.run(section, argv, parse, files)
+    def unused(self):
+        return [r["command"] for k, r in self.records.items() if k not in self.used]
+
+    def render(self, section, scene, size, opts=(), png=False):
+        point = {"scene": scene, "size": size}
+        i = 0
+        while i < len(opts):
+            name = opts[i].lstrip("-")
+            if i + 1 < len(opts) and not opts[i + 1].startswith("--"):
+                point[name] = opts[i + 1]
+                i += 2
+            else:
+                point[name] = True
+                i += 1
+        if png:
+            point["image"] = "png"
+        return self.lookup(section, point)
 
     def pov(self, section, scene, size, silhouette=False, rep=0):
-        name = f"pov-{scene}-{size}-{'sil' if silhouette else 'flat'}-{rep}"
-        argv = [self.tm3, "export-pov", scene, "-W", str(size), "-H", str(size),
-                "-o", self.path(name + ".pov"), "--render", self.path(name + ".png"), "--json"]
+        point = {"command": "export-pov", "scene": scene, "size": size, "image": "png"}
         if silhouette:
-            argv.insert(3, "--silhouette")
-        # the repetition index is not part of the command; keep the cache keys apart
-        return self.run(section, argv, lambda out: json.loads(out), [self.path(name + ".png")])
+            point["silhouette"] = True
+        else:
+            point["tag"] = rep          # the repetitions of one command
+        return self.lookup(section, point)
 
 
 # ---- gnuplot -------------------------------------------------------------------------
@@ -367,32 +368,35 @@ def hw_s(d):
 
 def main():
     ap = argparse.ArgumentParser(description="Benchmarks against the paper and POV-Ray (issue 6).")
-    ap.add_argument("--tm3", default="build/tm3", help="the tm3 tool (default build/tm3)")
-    ap.add_argument("--out", help="directory for results.md and results/ (default docs; with "
-                    "--quick results-quick next to tm3, so a quick run never replaces the real "
-                    "results)")
-    ap.add_argument("--work", help="scratch directory for renders (default: results-work next to tm3)")
+    ap.add_argument("--tm3", default="build/tm3", help="the tm3 tool whose options are asked "
+                    "(--help) and that the sweep ran (default build/tm3)")
+    ap.add_argument("--runs", required=True, help="the sweep's results: tm3 sweep PLAN -o RUNS.jsonl")
+    ap.add_argument("--plan", help="the plan the sweep ran, named in the document (default "
+                    "docs/results/plan.json, with --quick plan-quick.json)")
+    ap.add_argument("--sweep", help="the sweep command, for the document (default: tm3 sweep PLAN)")
+    ap.add_argument("--out", help="directory for results.md and results/ (default: results next "
+                    "to tm3, with --quick results-quick; docs only when asked, as make "
+                    "results-update does)")
     ap.add_argument("--quick", action="store_true", help="small sizes, for development (RESULTS_QUICK=1)")
-    ap.add_argument("--reuse", action="store_true",
-                    help="reuse runs already made in the work dir by the same tm3 binary")
     args = ap.parse_args()
     if os.environ.get("RESULTS_QUICK") not in (None, "", "0"):
         args.quick = True
+    if not args.plan:
+        args.plan = "docs/results/plan-quick.json" if args.quick else "docs/results/plan.json"
+    if not args.sweep:
+        args.sweep = f"{args.tm3} sweep {args.plan} -o {args.runs}"
 
     if not args.out:
-        args.out = (os.path.join(os.path.dirname(args.tm3) or ".", "results-quick") if args.quick
-                    else "docs")
+        args.out = os.path.join(os.path.dirname(args.tm3) or ".",
+                                "results-quick" if args.quick else "results")
     t_start = time.monotonic()
-    load_start = os.getloadavg()
     tm3 = args.tm3
     if not os.access(tm3, os.X_OK):
         sys.exit(f"results.py: '{tm3}' is not an executable tm3 tool (build it with make)")
-    work = args.work or os.path.join(os.path.dirname(tm3) or ".", "results-work")
-    os.makedirs(work, exist_ok=True)
     outdir = os.path.join(args.out, "results")
     os.makedirs(outdir, exist_ok=True)
     P = QUICK if args.quick else FULL
-    runs = Runs(tm3, work, args.reuse)
+    runs = Runs(args.runs)
     charts = Charts(outdir, outdir)
     has_profile = has_option(tm3, "render", "--profile")
     povray = os.environ.get("TM3_POVRAY") or shutil.which("povray")
@@ -418,7 +422,11 @@ def main():
         px = (target - a) / b
         fit = dict(a=a, b=b, pixels=px, side_exact=math.sqrt(px) if px > 0 else None)
         fit["side"] = int(round(fit["side_exact"])) if fit["side_exact"] else None
-    res = P.get("paper_res") or (fit and fit["side"]) or 320
+    res = P.get("paper_res") or P["plan_res"]
+    if fit and not args.quick and fit["side"] != res:
+        fit["plan_differs"] = True
+        log(f"results.py: the fit now gives {fit['side']}x{fit['side']}, the plan's Table 1 runs are "
+            f"at {res}x{res}: change both in {args.plan} and tools/results.py (FULL['plan_res'])")
     big = P["big"]
 
     # -- 1b. the five scenes at that resolution and at 512x512 (prototype profile) -------
@@ -552,15 +560,16 @@ def main():
         log("results.py: this tm3 render has no --quantum / --fidelity untimed: no fidelity-level points")
 
     total = time.monotonic() - t_start
-    load_end = os.getloadavg()
+    for cmd in runs.unused():
+        log(f"results.py: warning: a run in {args.runs} feeds no figure: {cmd}")
 
     # ---- charts and the document ----------------------------------------------------
     write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
-              load_start, load_end, fmts, has_formats, levels, has_levels)
+              fmts, has_formats, levels, has_levels)
     log(f"results.py: wrote {os.path.join(args.out, 'results.md')} and "
         f"{len([v for v in charts.made.values() if v])} charts in {outdir} "
-        f"({runs.n} runs, {total:.0f} s)")
+        f"({runs.distinct()[0]} runs)")
     if runs.failures:
         log(f"results.py: {len(runs.failures)} run(s) failed; see the document's last section")
     if charts.errors:
@@ -599,7 +608,7 @@ def machine_info(tm3, povray):
 
 def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
-              load_start, load_end, fmts, has_formats, levels, has_levels):
+              fmts, has_formats, levels, has_levels):
     out = []
     w = out.append
     info = machine_info(args.tm3, povray)
@@ -615,13 +624,11 @@ def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t,
           "these numbers are not the results.\n")
     w(f"Machine: {info['cores']} × {info['cpu']}, Linux {info['kernel']}; {info['pov']}; "
       f"{info['gnuplot']}; tree `{info['git']}`. "
-      + (f"This run took **{total / 60:.1f} min** ({runs.n} tool runs); load average "
-         f"{load_start[0]:.1f} / {load_start[1]:.1f} / {load_start[2]:.1f} at the start and "
-         f"{load_end[0]:.1f} / {load_end[1]:.1f} / {load_end[2]:.1f} at the end. "
-         if not runs.reused else
-         f"{runs.reused} of the {runs.n} tool runs were reused (`--reuse`) from an earlier pass "
-         "of the same binary, so their times are from then; the runs' own elapsed times add up "
-         f"to **{runs.tool_seconds / 60:.1f} min**. ")
+      + f"Its {runs.distinct()[0]} runs (the plan `{args.plan}`) were made by `{args.sweep}`"
+      + (f": **{(max(runs.ends) - min(runs.starts)) / 60:.1f} min** from the first run's start to "
+         f"the last one's end; the runs' own wall times add up to {runs.distinct()[1] / 60:.1f} min, "
+         f"their CPU time (each command with its board and chips) to {runs.distinct()[2] / 60:.1f} min. "
+         if runs.starts else ". ")
       + "**The machine is "
       "shared and noisy**: other sessions build and test on the same two cores, so every "
       "wall-clock figure (emulator speed, POV-Ray's own elapsed seconds) can be off by tens "
@@ -684,6 +691,10 @@ def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t,
           "(docs/scenes.md) and of the hierarchy, so it is an estimate of the size, not a "
           "fact about the paper. The check is whether the *other* scenes then land where "
           "the paper's did.\n")
+        if fit.get("plan_differs"):
+            w(f"**Note: the fit now gives {fit['side']}×{fit['side']}, but the plan's runs are at "
+              f"{res}×{res}: the plan (`{args.plan}`) and `FULL['plan_res']` in tools/results.py "
+              "should be changed to the fit's size and the results made again.**\n")
     fig_fit = "fit_resolution"
     if fit:
         dat = "# pixels cycles hw_ms\n" + "".join(
@@ -1112,12 +1123,15 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
 
     # ---- commands -----------------------------------------------------------------------
     w("## How this was made\n")
-    w(f"`python3 tools/results.py --tm3 {tm3}{' --quick' if args.quick else ''}` "
-      "(`make results`), from the repository root. It ran these commands (grouped by "
+    w(f"`make results` (`make results-update` for docs/), from the repository root: "
+      f"`{args.sweep}` ran every point of the plan `{args.plan}` (which also names the "
+      "figures each sweep feeds), then "
+      f"`python3 tools/results.py --tm3 {tm3} --runs {args.runs}{' --quick' if args.quick else ''}` "
+      "read the runs' JSON lines and wrote this. These are the commands it used (grouped by "
       "section, in order within each); "
-      f"their `--stats` JSON, images and .pov files are in `{runs.work}/`, and every number "
-      f"above with its command is in `{rel}/runs.json`. Each chart is "
-      f"`gnuplot {rel}/NAME.gp` over `{rel}/NAME.dat`.\n")
+      f"each run's `--stats` JSON is in its line of `{args.runs}`, its images and .pov files in "
+      f"the sweep's files directory, and every number above with its command is in "
+      f"`{rel}/runs.json`. Each chart is `gnuplot {rel}/NAME.gp` over `{rel}/NAME.dat`.\n")
     w("<details><summary>all commands</summary>\n\n```")
     sections = []
     for section, _ in runs.commands:
@@ -1143,7 +1157,7 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
         f.write("\n".join(out))
     os.replace(path + ".tmp", path)
     dump = dict(quick=args.quick, resolution=res, big=big, fit=fit, machine=info,
-                total_seconds=total, load=[load_start, load_end],
+                total_seconds=total, sweep=args.sweep, plan=args.plan,
                 table={str(k): v for k, v in table.items()},
                 enhanced=enh, pov_timing={str(k): v for k, v in pov_t.items()},
                 pov_silhouette={str(k): v for k, v in pov_s.items()},
