@@ -471,6 +471,12 @@ static int expand_sweep(struct expand *x, json_t *s, size_t si)
         }
     size_t nruns = runs ? json_array_size(runs) : 1;
     if (runs && !nruns) return seterr(x->err, x->errlen, "%s: %s.runs: empty", x->name, where);
+    /* refuse an explosion before expanding it */
+    size_t total = nruns;
+    for (size_t a = 0; a < nax && total <= SWEEP_MAX_POINTS; a++) total *= json_array_size(vals[a]);
+    if (total > SWEEP_MAX_POINTS - x->p->n)
+        return seterr(x->err, x->errlen, "%s: %s: the plan expands to more than %u points", x->name, where,
+                      SWEEP_MAX_POINTS);
     for (size_t r = 0; r < nruns; r++) {
         char w[600];
         if (runs) snprintf(w, sizeof w, "%s.runs[%zu]", where, r);

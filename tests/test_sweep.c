@@ -49,7 +49,7 @@ static void write_text(const char *path, const char *text)
 
 static char errtext[65536];
 
-/* Run argv (stdout and stderr into files), at most timeout_s; its exit status, and
+/* Run argv (found on PATH; stdout and stderr into files), at most timeout_s; its exit status, and
  * its stderr in errtext. */
 static int run(double timeout_s, char *const argv[])
 {
@@ -62,7 +62,7 @@ static int run(double timeout_s, char *const argv[])
         if (o < 0 || e < 0) _exit(127);
         dup2(o, 1);
         dup2(e, 2);
-        execv(argv[0], argv);
+        execvp(argv[0], argv);
         _exit(127);
     }
     struct timespec t0, t;
@@ -413,9 +413,8 @@ TM3_TEST(sweep_mpi_equals_local)
     setenv("OMPI_ALLOW_RUN_AS_ROOT", "1", 1);
     setenv("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1", 1);
     setenv("OMPI_MCA_btl", "self,vader", 1); /* one machine: shared memory, no network probing */
-    char *mp[] = {"/usr/bin/mpirun", "--oversubscribe", "-n", "3", (char *)bin("tm3-sweep"), (char *)plan, "-o",
+    char *mp[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)bin("tm3-sweep"), (char *)plan, "-o",
                   (char *)mpi, NULL};
-    if (stat(mp[0], &st)) mp[0] = "/usr/local/bin/mpirun";
     int rc = run(180, mp);
     if (rc != 1) TM3_FAIL("mpirun tm3-sweep: exit %d (want 1: one point fails), stderr %s", rc, errtext);
     CHECK_STR_CONTAINS(errtext, "sweep: [6/6]");
