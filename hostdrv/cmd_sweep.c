@@ -90,6 +90,7 @@ int tm3_cmd_sweep(int argc, char **argv)
             else sweep_progress_done(g, line, sweep_runner_running(r));
             free(line);
         }
+        sweep_progress_tick(g, sweep_runner_running(r));
     }
     unsigned lost = sweep_runner_running(r);
     sweep_runner_free(r);

@@ -1119,9 +1119,16 @@ void sweep_runner_free(struct sweep_runner *r)
 
 struct sweep_progress {
     size_t total, already, done, failed;
-    double t0;
+    double t0, drawn; /* start, and when the status line was last drawn */
     int tty, quiet;
 };
+
+static void hms(double s, char *out, size_t n)
+{
+    long t = (long)(s + 0.5);
+    if (t >= 3600) snprintf(out, n, "%ld:%02ld:%02ld", t / 3600, t / 60 % 60, t % 60);
+    else snprintf(out, n, "%ld:%02ld", t / 60, t % 60);
+}
 
 struct sweep_progress *sweep_progress_new(size_t total, size_t already, int quiet, int force_line)
 {
@@ -1138,11 +1145,25 @@ struct sweep_progress *sweep_progress_new(size_t total, size_t already, int quie
     return g;
 }
 
-static void hms(double s, char *out, size_t n)
+/* The terminal's status line: done/total, failures, running, elapsed, ETA. */
+static void status_line(struct sweep_progress *g, unsigned running)
 {
-    long t = (long)(s + 0.5);
-    if (t >= 3600) snprintf(out, n, "%ld:%02ld:%02ld", t / 3600, t / 60 % 60, t % 60);
-    else snprintf(out, n, "%ld:%02ld", t / 60, t % 60);
+    double el = now_s() - g->t0;
+    size_t left = g->total - g->already - g->done, d = g->already + g->done;
+    char e[32], eta[32];
+    hms(el, e, sizeof e);
+    if (!left) snprintf(eta, sizeof eta, "0:00");
+    else if (g->done) hms(el / (double)g->done * (double)left, eta, sizeof eta);
+    else snprintf(eta, sizeof eta, "?");
+    fprintf(stderr, "\r\033[Ksweep: %zu/%zu (%.0f %%), %zu failed, %u running, %s elapsed, ETA %s", d, g->total,
+            100.0 * (double)d / (double)g->total, g->failed, running, e, eta);
+    fflush(stderr);
+    g->drawn = now_s();
+}
+
+void sweep_progress_tick(struct sweep_progress *g, unsigned running)
+{
+    if (!g->quiet && g->tty && now_s() - g->drawn >= 1.0) status_line(g, running);
 }
 
 void sweep_progress_done(struct sweep_progress *g, const char *line, unsigned running)
@@ -1157,14 +1178,12 @@ void sweep_progress_done(struct sweep_progress *g, const char *line, unsigned ru
     if (!g->quiet) {
         double el = now_s() - g->t0;
         size_t left = g->total - g->already - g->done;
-        char e[32], eta[32];
-        hms(el, e, sizeof e);
+        char eta[32];
         hms(g->done ? el / (double)g->done * (double)left : 0, eta, sizeof eta);
         size_t d = g->already + g->done;
         if (g->tty) {
             if (!ok) fprintf(stderr, "\r\033[Kfailed: %s: %s\n", cmd ? cmd : "?", error ? error : "?");
-            fprintf(stderr, "\r\033[Ksweep: %zu/%zu (%.0f %%), %zu failed, %u running, %s elapsed, ETA %s", d,
-                    g->total, 100.0 * (double)d / (double)g->total, g->failed, running, e, left ? eta : "0:00");
+            status_line(g, running);
         } else {
             fprintf(stderr, "sweep: [%zu/%zu] %s %.1f s %s%s%s; ETA %s\n", d, g->total, ok ? "ok" : "FAILED", wall,
                     cmd ? cmd : "?", ok ? "" : ": ", ok ? "" : (error ? error : "?"), left ? eta : "0:00");

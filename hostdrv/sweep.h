@@ -84,6 +84,8 @@ struct sweep_progress;
 struct sweep_progress *sweep_progress_new(size_t total, size_t already, int quiet, int force_line);
 /* Account one finished run from its JSON line. */
 void sweep_progress_done(struct sweep_progress *g, const char *line, unsigned running);
+/* Redraw the terminal's status line if a second has passed (elapsed, ETA). */
+void sweep_progress_tick(struct sweep_progress *g, unsigned running);
 /* The closing summary; returns the number of failed runs. */
 size_t sweep_progress_end(struct sweep_progress *g, const char *out);
 

@@ -122,6 +122,7 @@ static int run_rank0(const struct sweep_opts *o, const struct sweep_plan *p, int
             else sweep_progress_done(g, line, sweep_runner_running(r) + (unsigned)outstanding);
             free(line);
         }
+        sweep_progress_tick(g, sweep_runner_running(r) + (unsigned)outstanding);
     }
     free(msg);
     sweep_runner_free(r);
