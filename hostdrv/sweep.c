@@ -799,6 +799,7 @@ struct slot {
     size_t index;
     const struct sweep_point *pt;
     double t0, started; /* monotonic, and the Unix time at the start */
+    double load1;       /* the 1-minute load average at the start (-1 unknown) */
     int timed_out;
     char dir[PATH_MAX];
     char image[PATH_MAX], pov[PATH_MAX];
@@ -872,6 +873,7 @@ void sweep_runner_start(struct sweep_runner *r, const struct sweep_point *pt, si
     struct timespec rt;
     clock_gettime(CLOCK_REALTIME, &rt);
     s->started = (double)rt.tv_sec + rt.tv_nsec / 1e9;
+    if (getloadavg(&s->load1, 1) != 1) s->load1 = -1;
     snprintf(s->dir, sizeof s->dir, "%s/run%u", r->tmp, r->seq++);
     char stats[PATH_MAX + 16], outp[PATH_MAX + 16], errp[PATH_MAX + 16];
     snprintf(stats, sizeof stats, "%s/stats.json", s->dir);
@@ -1039,6 +1041,7 @@ static char *record(struct sweep_runner *r, struct slot *s, int status, const st
     json_object_set_new(rec, "host", json_string(r->host));
     if (r->rank >= 0) json_object_set_new(rec, "rank", json_integer(r->rank));
     json_object_set_new(rec, "started", json_real(s->started));
+    if (s->load1 >= 0) json_object_set_new(rec, "load1", json_real(s->load1));
     json_object_set_new(rec, "wall_s", json_real(wall));
     if (ru) {
         double cpu = (double)ru->ru_utime.tv_sec + ru->ru_utime.tv_usec / 1e6 + (double)ru->ru_stime.tv_sec +

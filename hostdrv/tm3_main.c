@@ -5,7 +5,8 @@
  * chip status, text or JSON), selftest (linktest ring over all chips, verified
  * bit-exact), compile (hostdrv/cmd_compile.c, the scene compiler; no board),
  * render (hostdrv/cmd_render.c, a scene traced on the board), reset (chips back
- * to blank, dead ones respawned), trace and export-pov.  Exit status: 0
+ * to blank, dead ones respawned), trace, export-pov and sweep (hostdrv/cmd_sweep.c,
+ * a plan of renders, each its own tm3 render on its own board).  Exit status: 0
  * success, 1 board error or failed check, 2 usage error.
  */
 #include "cli_scene.h"     /* cli_json_str */

@@ -22,8 +22,6 @@ import json
 import math
 import os
 import platform
-import resource
-import shlex
 import shutil
 import statistics
 import struct
@@ -204,6 +202,7 @@ class Runs:
                 except (ValueError, KeyError, TypeError, AttributeError) as e:
                     sys.exit(f"results.py: {path}:{lineno}: not a tm3 sweep record ({e})")
                 self.records[key] = r   # a point's last line wins (--resume reruns failures)
+        self.loads = [r["load1"] for r in self.records.values() if isinstance(r.get("load1"), (int, float))]
         for r in self.records.values():
             if isinstance(r.get("started"), (int, float)) and isinstance(r.get("wall_s"), (int, float)):
                 self.starts.append(r["started"])
@@ -630,6 +629,8 @@ def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t,
          f"the last one's end; the runs' own wall times add up to {runs.distinct()[1] / 60:.1f} min, "
          f"their CPU time (each command with its board and chips) to {runs.distinct()[2] / 60:.1f} min. "
          if runs.starts else ". ")
+      + (f"The machine's 1-minute load average when the runs started: {min(runs.loads):.1f}–"
+         f"{max(runs.loads):.1f} (median {statistics.median(runs.loads):.1f}). " if runs.loads else "")
       + "**The machine is "
       "shared and noisy**: other sessions build and test on the same two cores, so every "
       "wall-clock figure (emulator speed, POV-Ray's own elapsed seconds) can be off by tens "
