@@ -141,7 +141,26 @@ static void same_runs(json_t *a, json_t *b)
     }
 }
 
-/* A plan of five 32x32 points: four renders over two axes and a point that fails. */
+/* As a subreaper, reap every child and orphan within timeout_s; fail if some
+ * process (named by what) is still alive then. */
+static void no_children_left(double timeout_s, const char *what)
+{
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (;;) {
+        pid_t w = waitpid(-1, NULL, WNOHANG);
+        if (w < 0 && errno == ECHILD) return;
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        if ((double)(t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) / 1e9 > timeout_s)
+            TM3_FAIL("%s outlived the sweep by %.0f s", what, timeout_s);
+        if (w == 0) {
+            struct timespec ms = {0, 10000000};
+            nanosleep(&ms, NULL);
+        }
+    }
+}
+
+/* A plan of six 32x32 points: four renders over two axes, a point that fails and one with an image. */
 static const char small_plan[] =
     "{\"tm3_sweep\": 1,\n"
     " \"sweeps\": [\n"
@@ -382,21 +401,65 @@ TM3_TEST(sweep_timeout_kills_board)
     CHECK_EQ_I64(json_integer_value(json_object_get(slow, "status")), 128 + SIGKILL);
     CHECK(json_is_true(json_object_get(json_object_get(a, "tm3 render sphere -W 16 -H 16"), "ok")));
     json_decref(a);
-    /* no tm3emu or chip of that run is left: as our subreaper children they are
-     * all reaped within 2 s, and then there is no child at all */
+    /* no tm3emu or chip of that run is left */
+    no_children_left(2.0, "a process of the timed-out run");
+}
+
+/* SIGINT stops the sweep: the running board is killed, its run not recorded, exit 1
+ * with a word about --resume, nothing left behind; --resume then runs it. */
+TM3_TEST(sweep_sigint_then_resume)
+{
+    prctl(PR_SET_CHILD_SUBREAPER, 1);
+    const char *plan = path_in("int.json"), *out = path_in("int.jsonl");
+    write_text(plan, "{\"tm3_sweep\":1,\"runs\":[{\"scene\":\"sphere\",\"size\":16},"
+                     "{\"scene\":\"landscape-a\",\"size\":512,\"fidelity\":\"cycle\"}]}");
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        int e = open(path_in("int.stderr"), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+        if (e < 0) _exit(127);
+        dup2(e, 2);
+        execl(bin("tm3"), "tm3", "sweep", plan, "-o", out, (char *)NULL);
+        _exit(127);
+    }
+    /* wait for the first record (the slow run is then under way), then interrupt */
+    struct stat st;
+    for (int i = 0; i < 3000 && (stat(out, &st) || st.st_size == 0); i++) {
+        struct timespec ms = {0, 10000000};
+        nanosleep(&ms, NULL);
+    }
+    CHECK(st.st_size > 0);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (;;) {
-        pid_t w = waitpid(-1, NULL, WNOHANG);
-        if (w < 0 && errno == ECHILD) break;
-        clock_gettime(CLOCK_MONOTONIC, &t);
-        if ((double)(t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) / 1e9 > 2.0)
-            TM3_FAIL("a process of the timed-out run outlived the sweep by 2 s");
-        if (w == 0) {
-            struct timespec ms = {0, 10000000};
-            nanosleep(&ms, NULL);
-        }
-    }
+    CHECK(kill(pid, SIGINT) == 0);
+    int ws;
+    CHECK(waitpid(pid, &ws, 0) == pid);
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    CHECK((double)(t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) / 1e9 < 5.0);
+    CHECK(WIFEXITED(ws) && WEXITSTATUS(ws) == 1);
+    FILE *f = fopen(path_in("int.stderr"), "r");
+    CHECK(f != NULL);
+    size_t n = fread(errtext, 1, sizeof errtext - 1, f);
+    errtext[n] = 0;
+    fclose(f);
+    CHECK_STR_CONTAINS(errtext, "stopped by a signal; 1 running run(s) were killed and not recorded");
+    size_t lines;
+    json_t *a = load_results(out, &lines);
+    CHECK_EQ_U64(lines, 1);
+    CHECK(json_object_get(a, "tm3 render sphere -W 16 -H 16") != NULL);
+    json_decref(a);
+    no_children_left(2.0, "a process of the interrupted run");
+    /* --resume runs only the lost point (here with a timeout: it is slow) */
+    char *resume[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--resume", "--timeout", "0.5",
+                      NULL};
+    CHECK_EQ_I64(run(60, resume), 1);
+    CHECK_STR_CONTAINS(errtext, "1 of 2 points already done");
+    a = load_results(out, &lines);
+    CHECK_EQ_U64(lines, 2);
+    CHECK_STR_CONTAINS(json_string_value(json_object_get(
+                           json_object_get(a, "tm3 render landscape-a -W 512 -H 512 --fidelity cycle"), "error")),
+                       "timed out");
+    json_decref(a);
 }
 
 /* mpirun -n 3 tm3-sweep writes the local sweep's records, point for point. */
@@ -433,6 +496,27 @@ TM3_TEST(sweep_mpi_equals_local)
         ranks[k]++;
     }
     CHECK((ranks[0] > 0) + (ranks[1] > 0) + (ranks[2] > 0) >= 2);
-    json_decref(a);
     json_decref(b);
+    /* a job killed after three records: --resume under MPI runs the other points */
+    FILE *f = fopen(mpi, "r");
+    CHECK(f != NULL);
+    char keep[3][65536];
+    for (int i = 0; i < 3; i++) CHECK(fgets(keep[i], sizeof keep[i], f) != NULL);
+    fclose(f);
+    f = fopen(mpi, "w");
+    CHECK(f != NULL);
+    for (int i = 0; i < 3; i++) fputs(keep[i], f);
+    CHECK(fclose(f) == 0);
+    char *mr[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)bin("tm3-sweep"), (char *)plan, "-o",
+                  (char *)mpi, "--resume", NULL};
+    rc = run(180, mr);
+    json_t *c = load_results(mpi, &lb);
+    int failed_kept = strstr(keep[0], "no-such-scene") || strstr(keep[1], "no-such-scene") ||
+                      strstr(keep[2], "no-such-scene");
+    /* 3 kept + the 3 others; a kept failed point is run again (one more line) */
+    CHECK_EQ_U64(lb, 6 + (size_t)failed_kept);
+    CHECK_EQ_I64(rc, 1);
+    same_runs(a, c);
+    json_decref(a);
+    json_decref(c);
 }
