@@ -342,137 +342,93 @@ static inline const char *tm3_chip_state_name(uint32_t s)
 }
 
 /* ---- register map ----------------------------------------------------------
- * Offsets in bytes.  Width 4 unless the name ends in a 64-bit note.  Access:
- * RO read-only, RW read-write, W1C write 1 to clear, WO reads as 0.
- * Any offset not listed below is TM3_E_REG_OFFSET. */
+ * The registers themselves - offsets TM3_REG_* (board) and TM3_CHIP_* (per chip),
+ * widths, access, reset values, feature bits - are the one table of tm3_regs.h,
+ * included below.  Access: RO read-only, RW read-write, W1C write 1 to clear, WO
+ * reads as 0.  Any offset not in the table is TM3_E_REG_OFFSET.  Here: the fields
+ * of the registers and the geometry of the per-chip blocks. */
 
-/* Board identity and clock */
-#define TM3_REG_ID 0x000         /* RO  reset TM3_BOARD_ID */
-#define TM3_REG_VERSION 0x004    /* RO  reset TM3_PROTO_VERSION */
-#define TM3_REG_CAPS 0x008       /* RO  see CAPS fields */
-#define TM3_CAPS_CHIPS_SHIFT 0   /*     bits 0..7   number of chips (4) */
-#define TM3_CAPS_SRAM_LOG2_SHIFT 8 /*   bits 8..15  log2 SRAM bytes per chip (21) */
-#define TM3_CAPS_WINDOWS_SHIFT 16 /*    bits 16..23 number of DMA windows (8) */
-#define TM3_REG_CLOCK_HZ 0x00c   /* RO  reset TM3_CLOCK_HZ */
-#define TM3_REG_CYCLE 0x010      /* RO  64-bit: board cycle counter, reset 0 */
-#define TM3_REG_SCRATCH 0x018    /* RW  reset 0, no effect (for host tests) */
-
-/* Interrupts */
-#define TM3_REG_IRQ_STATUS 0x020 /* W1C reset 0: raised causes */
-#define TM3_REG_IRQ_ENABLE 0x024 /* RW  reset 0: causes that send an IRQ event */
+/* IRQ_STATUS / IRQ_ENABLE bits */
 #define TM3_IRQ_DMA_DONE (1u << 0)   /* a transfer finished without error */
 #define TM3_IRQ_DMA_ERROR (1u << 1)  /* a transfer stopped with an error */
 #define TM3_IRQ_RUN_DONE (1u << 2)   /* a run ended (see RUN_STATUS) */
 #define TM3_IRQ_CHIP_FAULT (1u << 3) /* a chip died or stopped with an error */
 #define TM3_IRQ_ALL 0xfu
 
-/* Sticky errors: the first error since the last clear is kept. */
-#define TM3_REG_ERR_STATUS 0x028 /* W1C reset 0: TM3_ERR_* classes seen */
+/* Sticky errors (ERR_STATUS): the first error since the last clear is kept; ERR_CODE
+ * holds its TM3_E_* (0 when ERR_STATUS is 0), bits 16..23 chip index + 1 for chip
+ * errors, 0 otherwise. */
 #define TM3_ERR_HOST (1u << 0)   /* a host request was refused (any TM3_E_* reply) */
 #define TM3_ERR_DMA (1u << 1)    /* a DMA transfer failed */
 #define TM3_ERR_CHIP (1u << 2)   /* a chip faulted */
 #define TM3_ERR_ALL 0x7u
-#define TM3_REG_ERR_CODE 0x02c   /* RO  reset 0: TM3_E_* of the first error (0 when
-                                    ERR_STATUS is 0); bits 16..23 chip index + 1 for
-                                    chip errors, 0 otherwise */
 
-/* Runs: every chip in state ready takes part; the board clock advances with them. */
-#define TM3_REG_RUN_CTRL 0x030   /* WO  bit 0 START, bit 1 ABORT */
+/* Runs (RUN_CTRL, RUN_STATUS): every chip in state ready takes part; the board clock
+ * advances with them. */
 #define TM3_RUN_START (1u << 0)
 #define TM3_RUN_ABORT (1u << 1)
-#define TM3_REG_RUN_STATUS 0x034 /* RO  reset 0: see RUN_STATUS bits */
 #define TM3_RUN_STATUS_RUNNING (1u << 0)
 #define TM3_RUN_STATUS_DONE (1u << 1)    /* last run ended normally */
 #define TM3_RUN_STATUS_ABORTED (1u << 2) /* last run was aborted or a chip faulted */
-#define TM3_REG_RUN_CYCLES 0x038 /* RO  64-bit reset 0: cycles of the last run */
 
-/* Inter-chip links (optional: boards that have it set TM3_FEAT_LINK_LATENCY). */
-#define TM3_REG_LINK_LATENCY 0x040 /* RW  reset: the board's start-up latency (tm3emu: 4, or
-                                      --link-latency): every link's latency in cycles.  A
-                                      write sets all links; 1 .. TM3_LINK_LATENCY_MAX, else
-                                      E_INVAL; during a run (RUN_STATUS.RUNNING) E_RUN_BUSY */
+/* LINK_LATENCY (optional, TM3_FEAT_LINK_LATENCY): every link's latency in cycles; reset:
+ * the board's start-up latency (tm3emu: 4, or --link-latency).  A write sets all links;
+ * 1 .. TM3_LINK_LATENCY_MAX, else E_INVAL; during a run (RUN_STATUS.RUNNING) E_RUN_BUSY. */
 #define TM3_LINK_LATENCY_MIN 1u
 #define TM3_LINK_LATENCY_MAX 1024u
 
-/* Temporal decoupling (optional: boards that have it set TM3_FEAT_QUANTUM). */
-#define TM3_REG_SYNC_QUANTUM 0x044 /* RW  reset 0: 0 = exact channel clocks; 1 .. TM3_SYNC_QUANTUM_MAX =
-                                      the chips run windows of that many cycles and meet after
-                                      each (cycles approximate; = the link latency: exact).
-                                      Else E_INVAL; during a run (RUN_STATUS.RUNNING) E_RUN_BUSY */
+/* SYNC_QUANTUM (optional, TM3_FEAT_QUANTUM): 0 = exact channel clocks; 1 ..
+ * TM3_SYNC_QUANTUM_MAX = the chips run windows of that many cycles and meet after each
+ * (cycles approximate; = the link latency: exact).  Else E_INVAL; during a run
+ * E_RUN_BUSY.  UNTIMED (optional, TM3_FEAT_UNTIMED): 0 = timed runs; 1 = untimed: the
+ * chips do the same work (the same messages, results and counters) but model no time,
+ * so CYCLE, RUN_CYCLES and the roles' timings mean nothing.  Other values E_INVAL;
+ * during a run E_RUN_BUSY. */
 #define TM3_SYNC_QUANTUM_MAX 1048576u
 
-/* Untimed runs (optional: boards that have it set TM3_FEAT_UNTIMED). */
-#define TM3_REG_UNTIMED 0x048 /* RW  reset 0: 0 = timed runs; 1 = untimed: the chips do the same work
-                                 (the same messages, results and counters) but model no time,
-                                 so CYCLE, RUN_CYCLES and the roles' timings mean nothing.
-                                 Other values E_INVAL; during a run (RUN_STATUS.RUNNING)
-                                 E_RUN_BUSY */
-
-/* DMA engine: one descriptor, one transfer at a time. */
-#define TM3_REG_DMA_CHIP 0x100     /* RW reset 0: target chip 0..3 */
-#define TM3_REG_DMA_WINDOW 0x104   /* RW reset 0: host window index */
-#define TM3_REG_DMA_SRAM_ADDR 0x108 /* RW reset 0: byte address in chip SRAM */
-#define TM3_REG_DMA_LEN 0x10c      /* RW reset 0: bytes, 1 .. SRAM size */
-#define TM3_REG_DMA_WIN_OFFSET 0x110 /* RW 64-bit reset 0: byte offset in window */
-#define TM3_REG_DMA_CTRL 0x118     /* RW reset 0: DIR and IRQ bits; writing START
-                                      begins a transfer; START reads as BUSY */
+/* DMA engine: one descriptor, one transfer at a time.  DMA_CTRL holds the DIR and IRQ
+ * bits; writing START begins a transfer; START reads as BUSY. */
 #define TM3_DMA_CTRL_START (1u << 0)
 #define TM3_DMA_CTRL_TO_HOST (1u << 1) /* 0: window -> SRAM, 1: SRAM -> window */
 #define TM3_DMA_CTRL_IRQ (1u << 2)     /* raise DMA_DONE / DMA_ERROR at the end */
 #define TM3_DMA_CTRL_MASK 0x7u
-#define TM3_REG_DMA_STATUS 0x11c   /* RO reset 0 */
 #define TM3_DMA_STATUS_BUSY (1u << 0)
 #define TM3_DMA_STATUS_DONE (1u << 1)  /* last transfer completed */
 #define TM3_DMA_STATUS_ERROR (1u << 2) /* last transfer failed; code in bits 16..23 */
 #define TM3_DMA_STATUS_CODE_SHIFT 16
-#define TM3_REG_DMA_DONE_BYTES 0x120 /* RO reset 0: bytes moved by the current/last transfer */
 #define TM3_DMA_BYTES_PER_CYCLE 4u   /* 32-bit PCI data path: 4 bytes per board cycle */
 
 /* Per-chip blocks: chip i at TM3_REG_CHIP_BASE + i * TM3_REG_CHIP_STRIDE. */
 #define TM3_REG_CHIP_BASE 0x200
 #define TM3_REG_CHIP_STRIDE 0x40
-#define TM3_CHIP_ROLE 0x00      /* RW reset 0: role to load on PROGRAM */
-#define TM3_CHIP_CTRL 0x04      /* WO: bit 0 PROGRAM, bit 1 RESET */
 #define TM3_CHIP_CTRL_PROGRAM (1u << 0)
 #define TM3_CHIP_CTRL_RESET (1u << 1)  /* back to blank; respawns a dead chip */
-#define TM3_CHIP_STATE 0x08     /* RO reset TM3_CHIP_BLANK */
-#define TM3_CHIP_ERROR_REG 0x0c /* RO reset 0 (not TM3_CHIP_ERROR: that is the state, 3) */
-#define TM3_CHIP_PID 0x10       /* RO: OS process id (0 when dead) */
-#define TM3_CHIP_SRAM_SIZE 0x14 /* RO reset TM3_SRAM_BYTES */
-#define TM3_CHIP_LOADED_ROLE 0x18 /* RO reset 0: role now loaded */
-#define TM3_CHIP_PARAM0 0x20    /* RW reset 0: PARAM0..7 at 0x20..0x3c */
 #define TM3_REG_CHIP_END (TM3_REG_CHIP_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE)
-_Static_assert(TM3_CHIP_ERROR == 3, "no register macro may shadow a chip state");
 
 /* Per-chip run counters (optional: boards that have them set TM3_FEAT_RUN_STATS).
  * The first block is full, so each chip has a second one, one whole chip area
  * above its first: chip i's at TM3_REG_CHIP_RUN_BASE + i * TM3_REG_CHIP_STRIDE, and
- * the offsets below are relative to the chip's first block, so that
- * tm3_chip_reg(i, TM3_CHIP_SYNC_STEPS) names chip i's register.  All RO, 64-bit:
+ * their offsets (TM3_CHIP_SYNC_STEPS ..) are relative to the chip's first block, so
+ * that tm3_chip_reg(i, TM3_CHIP_SYNC_STEPS) names chip i's register.  All RO, 64-bit:
  * what the chip counted in its part of the last run.  They read 0 from the start
  * of a run until that chip's part of it has ended (then they are final), and 0 for
  * a chip that took no part in the last run or died in it.  Timing values are the emulator's
- * wall and CPU time, not emulated cycles: they differ from run to run. */
+ * wall and CPU time, not emulated cycles: they differ from run to run.  RUN_LATE
+ * (optional apart from the six: TM3_FEAT_QUANTUM) counts messages handled after their
+ * arrival cycle (SYNC_QUANTUM != 0); RUN_PROGRESS (TM3_FEAT_RUN_PROGRESS) the work the
+ * chip's role has finished in the run in progress or the last one, read live. */
 #define TM3_REG_CHIP_RUN_BASE TM3_REG_CHIP_END /* 0x300 */
 #define TM3_CHIP_RUN_BLOCK (TM3_REG_CHIP_RUN_BASE - TM3_REG_CHIP_BASE) /* 0x100 */
-#define TM3_CHIP_SYNC_STEPS 0x100  /* RO 64-bit reset 0: synchronisation steps taken */
-#define TM3_CHIP_SYNC_WAITS 0x108  /* RO 64-bit reset 0: times it waited to be woken */
-#define TM3_CHIP_SYNC_SLEEPS 0x110 /* RO 64-bit reset 0: of those waits, the ones that slept in the
-                                      kernel (<= SYNC_WAITS) */
-#define TM3_CHIP_RUN_WORK_NS 0x118 /* RO 64-bit reset 0: wall ns in the role's work */
-#define TM3_CHIP_RUN_SYNC_NS 0x120 /* RO 64-bit reset 0: wall ns in synchronisation, waiting included */
-#define TM3_CHIP_RUN_CPU_NS 0x128  /* RO 64-bit reset 0: CPU ns (user + system) of the chip over its part */
-#define TM3_CHIP_RUN_REGS 6u       /* the six above, 8 bytes apart */
-#define TM3_CHIP_RUN_LATE 0x130    /* RO 64-bit reset 0: messages the chip handled late, after their
-                                      arrival cycle (SYNC_QUANTUM != 0); optional apart from the six:
-                                      boards that have it set TM3_FEAT_QUANTUM */
-#define TM3_CHIP_RUN_PROGRESS 0x138 /* RO 64-bit reset 0: work the chip's role has finished in the run in
-                                       progress or the last one (the jig: eye rays with results), read
-                                       live during a run for progress; boards that have it set
-                                       TM3_FEAT_RUN_PROGRESS */
+#define TM3_CHIP_RUN_REGS 6u       /* SYNC_STEPS .. RUN_CPU_NS, 8 bytes apart */
 #define TM3_REG_CHIP_RUN_END (TM3_REG_CHIP_RUN_BASE + TM3_NUM_CHIPS * TM3_REG_CHIP_STRIDE) /* 0x400 */
+
+#include "tm3_regs.h"
+
+_Static_assert(TM3_CHIP_ERROR == 3, "no register constant may shadow a chip state");
 _Static_assert(TM3_CHIP_RUN_BLOCK == TM3_CHIP_SYNC_STEPS, "the run counters start the second block");
 _Static_assert(TM3_CHIP_RUN_PROGRESS + 8 - TM3_CHIP_RUN_BLOCK <= TM3_REG_CHIP_STRIDE, "the run counters fit a block");
+_Static_assert(TM3_CHIP_PARAM7 == TM3_CHIP_PARAM0 + 4 * (TM3_NUM_PARAMS - 1), "a PARAM row per role parameter");
+_Static_assert(TM3_CHIP_RUN_CPU_NS == TM3_CHIP_SYNC_STEPS + 8 * (TM3_CHIP_RUN_REGS - 1), "six run counters");
 
 static inline uint32_t tm3_chip_reg(uint32_t chip, uint32_t reg)
 {
