@@ -482,121 +482,41 @@ static uint32_t window_map(struct board *b, const struct tm3_window_map *req, st
     return TM3_OK;
 }
 
-/* ---- registers ------------------------------------------------------------------- */
+/* ---- registers ----------------------------------------------------------------------
+ * The register map is the table of tm3_regs.h; here each register's storage (a field of
+ * struct board, or of struct board_chip for per-chip ones) and, where it has its own
+ * rules, a read hook, a write hook or a write guard (QEMU's RegisterAccessInfo).  A
+ * read-only register with neither storage nor hook is a constant: its reset value. */
 
-enum reg_access { REG_NONE, REG_RO, REG_RW, REG_W1C, REG_WO };
+struct reg_impl {
+    size_t field, size;                                   /* storage; size 0: none */
+    uint64_t (*read)(const struct board *b, unsigned chip); /* own read rule */
+    uint32_t (*write)(struct board *b, unsigned chip, uint64_t v); /* own write rule */
+    uint32_t (*guard)(const struct board *b, unsigned chip);       /* refuses plain writes in some states */
+};
+#define BOARD_FIELD(f) .field = offsetof(struct board, f), .size = sizeof(((struct board *)0)->f)
+#define CHIP_FIELD(f) .field = offsetof(struct board_chip, f), .size = sizeof(((struct board_chip *)0)->f)
 
-/* Width and access of the register at `off`; width 0 means no register. */
-static enum reg_access reg_lookup(uint32_t off, uint32_t *width)
+static uint64_t rd_cycle(const struct board *b, unsigned chip) { (void)chip; return cycle_now(b); }
+/* every link has the same latency (fabric_create, fabric_set_latency) */
+static uint64_t rd_link_latency(const struct board *b, unsigned chip)
 {
-    *width = 4;
-    switch (off) {
-    case TM3_REG_ID: case TM3_REG_VERSION: case TM3_REG_CAPS: case TM3_REG_CLOCK_HZ:
-    case TM3_REG_ERR_CODE: case TM3_REG_RUN_STATUS: case TM3_REG_DMA_STATUS: case TM3_REG_DMA_DONE_BYTES:
-        return REG_RO;
-    case TM3_REG_CYCLE: case TM3_REG_RUN_CYCLES:
-        *width = 8;
-        return REG_RO;
-    case TM3_REG_SCRATCH: case TM3_REG_IRQ_ENABLE: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
-    case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL: case TM3_REG_LINK_LATENCY:
-    case TM3_REG_SYNC_QUANTUM: case TM3_REG_UNTIMED:
-        return REG_RW;
-    case TM3_REG_DMA_WIN_OFFSET:
-        *width = 8;
-        return REG_RW;
-    case TM3_REG_IRQ_STATUS: case TM3_REG_ERR_STATUS:
-        return REG_W1C;
-    case TM3_REG_RUN_CTRL:
-        return REG_WO;
-    }
-    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
-        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
-        switch (r) {
-        case TM3_CHIP_ROLE: return REG_RW;
-        case TM3_CHIP_CTRL: return REG_WO;
-        case TM3_CHIP_STATE: case TM3_CHIP_ERROR_REG: case TM3_CHIP_PID: case TM3_CHIP_SRAM_SIZE:
-        case TM3_CHIP_LOADED_ROLE:
-            return REG_RO;
-        }
-        if (r >= TM3_CHIP_PARAM0 && r < TM3_CHIP_PARAM0 + 4 * TM3_NUM_PARAMS && r % 4 == 0) return REG_RW;
-    }
-    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END) {
-        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
-        if (r % 8 == 0 && r >= TM3_CHIP_SYNC_STEPS && r <= TM3_CHIP_RUN_PROGRESS) {
-            *width = 8;
-            return REG_RO;
-        }
-    }
-    *width = 0;
-    return REG_NONE;
+    (void)chip;
+    return b->fabric ? fabric_link(b->fabric, 0, 1)->latency : 0;
 }
-
-static uint64_t reg_value(struct board *b, uint32_t off)
+static uint64_t rd_sync_quantum(const struct board *b, unsigned chip)
 {
-    switch (off) {
-    case TM3_REG_ID: return TM3_BOARD_ID;
-    case TM3_REG_VERSION: return TM3_PROTO_VERSION;
-    case TM3_REG_CAPS:
-        return TM3_NUM_CHIPS << TM3_CAPS_CHIPS_SHIFT | 21u << TM3_CAPS_SRAM_LOG2_SHIFT |
-               TM3_NUM_WINDOWS << TM3_CAPS_WINDOWS_SHIFT;
-    case TM3_REG_CLOCK_HZ: return TM3_CLOCK_HZ;
-    case TM3_REG_CYCLE:
-        /* As cycle_now: during a run, sync.window - the cycle below which every chip
-         * has offered all its messages - once it has passed the run's start; before
-         * that, and outside runs, the board's own count. */
-        if (b->running && b->fabric->sync.window != TM3_NEVER && b->fabric->sync.window > b->cycle)
-            return b->fabric->sync.window;
-        return b->cycle;
-    case TM3_REG_SCRATCH: return b->scratch;
-    case TM3_REG_IRQ_STATUS: return b->irq_status;
-    case TM3_REG_IRQ_ENABLE: return b->irq_enable;
-    case TM3_REG_ERR_STATUS: return b->err_status;
-    case TM3_REG_ERR_CODE: return b->err_code;
-    case TM3_REG_RUN_STATUS: return b->run_status;
-    case TM3_REG_RUN_CYCLES: return b->run_cycles;
-    case TM3_REG_LINK_LATENCY: /* every link has the same latency (fabric_create, fabric_set_latency) */
-        return b->fabric ? fabric_link(b->fabric, 0, 1)->latency : 0;
-    case TM3_REG_SYNC_QUANTUM: return b->fabric ? b->fabric->sync.quantum_len : 0;
-    case TM3_REG_UNTIMED: return b->fabric ? b->fabric->sync.untimed : 0;
-    case TM3_REG_DMA_CHIP: return b->dma_chip;
-    case TM3_REG_DMA_WINDOW: return b->dma_window;
-    case TM3_REG_DMA_SRAM_ADDR: return b->dma_sram_addr;
-    case TM3_REG_DMA_LEN: return b->dma_len;
-    case TM3_REG_DMA_WIN_OFFSET: return b->dma_win_offset;
-    case TM3_REG_DMA_CTRL: return b->dma_ctrl;
-    case TM3_REG_DMA_STATUS: return b->dma_status;
-    case TM3_REG_DMA_DONE_BYTES: return b->dma_done_bytes;
-    }
-    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
-        struct board_chip *c = &b->chip[(off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE];
-        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
-        switch (r) {
-        case TM3_CHIP_ROLE: return c->role_reg;
-        case TM3_CHIP_STATE: return c->state;
-        case TM3_CHIP_ERROR_REG: return c->error;
-        case TM3_CHIP_PID: return (uint32_t)c->pid;
-        case TM3_CHIP_SRAM_SIZE: return TM3_SRAM_BYTES;
-        case TM3_CHIP_LOADED_ROLE: return c->loaded_role;
-        }
-        if (r >= TM3_CHIP_PARAM0) return c->params[(r - TM3_CHIP_PARAM0) / 4];
-    }
-    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END) {
-        const struct board_chip_run *run = &b->chip[(off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE].run;
-        switch ((off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK) {
-        case TM3_CHIP_SYNC_STEPS: return run->sync_steps;
-        case TM3_CHIP_SYNC_WAITS: return run->sync_waits;
-        case TM3_CHIP_SYNC_SLEEPS: return run->sync_sleeps;
-        case TM3_CHIP_RUN_WORK_NS: return run->work_ns;
-        case TM3_CHIP_RUN_SYNC_NS: return run->sync_ns;
-        case TM3_CHIP_RUN_CPU_NS: return run->cpu_ns;
-        case TM3_CHIP_RUN_LATE: return run->late;
-        case TM3_CHIP_RUN_PROGRESS: {
-            unsigned i = (off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE;
-            return b->fabric ? atomic_load_explicit(&b->fabric->sync.chip[i].progress, memory_order_relaxed) : 0;
-        }
-        }
-    }
-    return 0; /* write-only registers read as 0 */
+    (void)chip;
+    return b->fabric ? b->fabric->sync.quantum_len : 0;
+}
+static uint64_t rd_untimed(const struct board *b, unsigned chip)
+{
+    (void)chip;
+    return b->fabric ? b->fabric->sync.untimed : 0;
+}
+static uint64_t rd_run_progress(const struct board *b, unsigned chip)
+{
+    return b->fabric ? atomic_load_explicit(&b->fabric->sync.chip[chip].progress, memory_order_relaxed) : 0;
 }
 
 /* PROGRAM or RESET a chip (CHIP_CTRL write). */
@@ -659,85 +579,198 @@ static uint32_t chip_ctrl(struct board *b, unsigned i, uint32_t v)
     return TM3_OK;
 }
 
-/* A register write that passed offset, width and access checks. */
-static uint32_t reg_write(struct board *b, uint32_t off, uint64_t v64)
+static uint32_t wr_irq_enable(struct board *b, unsigned chip, uint64_t v)
 {
-    uint32_t v = (uint32_t)v64;
-    switch (off) {
-    case TM3_REG_SCRATCH: b->scratch = v; return TM3_OK;
-    case TM3_REG_IRQ_STATUS: b->irq_status &= ~v; return TM3_OK;
-    case TM3_REG_IRQ_ENABLE: {
-        if (v & ~TM3_IRQ_ALL) return TM3_E_INVAL;
-        uint32_t old = b->irq_status & b->irq_enable;
-        b->irq_enable = v;
-        irq_notify(b, old);
+    (void)chip;
+    if (v & ~TM3_IRQ_ALL) return TM3_E_INVAL;
+    uint32_t old = b->irq_status & b->irq_enable;
+    b->irq_enable = (uint32_t)v;
+    irq_notify(b, old);
+    return TM3_OK;
+}
+
+static uint32_t wr_err_status(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    b->err_status &= ~(uint32_t)v;
+    if (!b->err_status) b->err_code = 0;
+    return TM3_OK;
+}
+
+static uint32_t wr_run_ctrl(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    if (v == TM3_RUN_ABORT) {
+        run_abort_and_settle(b); /* "ends a run at once": the reply follows the end */
         return TM3_OK;
     }
-    case TM3_REG_ERR_STATUS:
-        b->err_status &= ~v;
-        if (!b->err_status) b->err_code = 0;
-        return TM3_OK;
-    case TM3_REG_RUN_CTRL:
-        if (v == TM3_RUN_ABORT) {
-            run_abort_and_settle(b); /* "ends a run at once": the reply follows the end */
-            return TM3_OK;
-        }
-        if (v != TM3_RUN_START) return TM3_E_INVAL;
-        if (b->running) return TM3_E_RUN_BUSY;
-        if (dma_busy(b)) return TM3_E_DMA_BUSY;
-        return run_start(b);
-    case TM3_REG_LINK_LATENCY:
-        /* the value, then the run (as RUN_CTRL); chips read the fabric only in a run */
-        if (v < TM3_LINK_LATENCY_MIN || v > TM3_LINK_LATENCY_MAX) return TM3_E_INVAL;
-        if (b->running) return TM3_E_RUN_BUSY;
-        if (!b->fabric || fabric_set_latency(b->fabric, v) != 0) return TM3_E_INTERNAL;
-        board_log(b, "link latency set to %u cycles", (unsigned)v);
-        return TM3_OK;
-    case TM3_REG_SYNC_QUANTUM:
-        /* the value, then the run (as LINK_LATENCY); chips read it at their run's start */
-        if (v > TM3_SYNC_QUANTUM_MAX) return TM3_E_INVAL;
-        if (b->running) return TM3_E_RUN_BUSY;
-        if (!b->fabric) return TM3_E_INTERNAL;
-        b->fabric->sync.quantum_len = v;
-        board_log(b, "sync quantum set to %u cycles%s", (unsigned)v, v ? "" : " (exact channel clocks)");
-        return TM3_OK;
-    case TM3_REG_UNTIMED:
-        /* the value, then the run (as SYNC_QUANTUM); fabric_run_prepare and the roles read it in a run */
-        if (v > 1) return TM3_E_INVAL;
-        if (b->running) return TM3_E_RUN_BUSY;
-        if (!b->fabric) return TM3_E_INTERNAL;
-        b->fabric->sync.untimed = v;
-        board_log(b, "runs %s", v ? "untimed (no cycles modelled)" : "timed");
-        return TM3_OK;
-    }
-    if (off >= TM3_REG_DMA_CHIP && off <= TM3_REG_DMA_CTRL) {
-        if (dma_busy(b)) return TM3_E_DMA_BUSY;
-        switch (off) {
-        case TM3_REG_DMA_CHIP: b->dma_chip = v; return TM3_OK;
-        case TM3_REG_DMA_WINDOW: b->dma_window = v; return TM3_OK;
-        case TM3_REG_DMA_SRAM_ADDR: b->dma_sram_addr = v; return TM3_OK;
-        case TM3_REG_DMA_LEN: b->dma_len = v; return TM3_OK;
-        case TM3_REG_DMA_WIN_OFFSET: b->dma_win_offset = v64; return TM3_OK;
-        case TM3_REG_DMA_CTRL:
-            if (v & ~TM3_DMA_CTRL_MASK) return TM3_E_INVAL;
-            if (!(v & TM3_DMA_CTRL_START)) {
-                b->dma_ctrl = v;
-                return TM3_OK;
-            }
-            return dma_start(b, v);
-        }
-    }
-    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END) {
-        unsigned i = (off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE;
-        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
-        struct board_chip *c = &b->chip[i];
-        if (r == TM3_CHIP_CTRL) return chip_ctrl(b, i, v);
-        if (c->state == TM3_CHIP_RUNNING) return TM3_E_CHIP_BUSY;
-        if (r == TM3_CHIP_ROLE) c->role_reg = v;
-        else c->params[(r - TM3_CHIP_PARAM0) / 4] = v;
+    if (v != TM3_RUN_START) return TM3_E_INVAL;
+    if (b->running) return TM3_E_RUN_BUSY;
+    if (dma_busy(b)) return TM3_E_DMA_BUSY;
+    return run_start(b);
+}
+
+/* the value, then the run (as RUN_CTRL); chips read the fabric only in a run */
+static uint32_t wr_link_latency(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    if (v < TM3_LINK_LATENCY_MIN || v > TM3_LINK_LATENCY_MAX) return TM3_E_INVAL;
+    if (b->running) return TM3_E_RUN_BUSY;
+    if (!b->fabric || fabric_set_latency(b->fabric, (uint32_t)v) != 0) return TM3_E_INTERNAL;
+    board_log(b, "link latency set to %u cycles", (unsigned)v);
+    return TM3_OK;
+}
+
+/* the value, then the run (as LINK_LATENCY); chips read it at their run's start */
+static uint32_t wr_sync_quantum(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    if (v > TM3_SYNC_QUANTUM_MAX) return TM3_E_INVAL;
+    if (b->running) return TM3_E_RUN_BUSY;
+    if (!b->fabric) return TM3_E_INTERNAL;
+    b->fabric->sync.quantum_len = (uint32_t)v;
+    board_log(b, "sync quantum set to %u cycles%s", (unsigned)v, v ? "" : " (exact channel clocks)");
+    return TM3_OK;
+}
+
+/* the value, then the run (as SYNC_QUANTUM); fabric_run_prepare and the roles read it in a run */
+static uint32_t wr_untimed(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    if (v > 1) return TM3_E_INVAL;
+    if (b->running) return TM3_E_RUN_BUSY;
+    if (!b->fabric) return TM3_E_INTERNAL;
+    b->fabric->sync.untimed = (uint32_t)v;
+    board_log(b, "runs %s", v ? "untimed (no cycles modelled)" : "timed");
+    return TM3_OK;
+}
+
+/* DMA_CTRL after its guard: the DIR and IRQ bits, or START. */
+static uint32_t wr_dma_ctrl(struct board *b, unsigned chip, uint64_t v)
+{
+    (void)chip;
+    if (v & ~TM3_DMA_CTRL_MASK) return TM3_E_INVAL;
+    if (!(v & TM3_DMA_CTRL_START)) {
+        b->dma_ctrl = (uint32_t)v;
         return TM3_OK;
     }
-    return TM3_E_INTERNAL; /* reg_lookup and this switch disagree: a board bug */
+    return dma_start(b, (uint32_t)v);
+}
+
+static uint32_t wr_chip_ctrl(struct board *b, unsigned chip, uint64_t v) { return chip_ctrl(b, chip, (uint32_t)v); }
+
+/* The DMA descriptor is not written while a transfer runs. */
+static uint32_t guard_dma_idle(const struct board *b, unsigned chip)
+{
+    (void)chip;
+    return dma_busy(b) ? TM3_E_DMA_BUSY : TM3_OK;
+}
+
+/* A chip's ROLE and PARAMs are not written while it runs. */
+static uint32_t guard_chip_idle(const struct board *b, unsigned chip)
+{
+    return b->chip[chip].state == TM3_CHIP_RUNNING ? TM3_E_CHIP_BUSY : TM3_OK;
+}
+
+/* Storage and hooks of every row of the table (tm3_regs.h), by row index. */
+static const struct reg_impl reg_impl[TM3_RI_COUNT] = {
+    [TM3_RI_REG_CYCLE] = {.read = rd_cycle},
+    [TM3_RI_REG_SCRATCH] = {BOARD_FIELD(scratch)},
+    [TM3_RI_REG_IRQ_STATUS] = {BOARD_FIELD(irq_status)},
+    [TM3_RI_REG_IRQ_ENABLE] = {BOARD_FIELD(irq_enable), .write = wr_irq_enable},
+    [TM3_RI_REG_ERR_STATUS] = {BOARD_FIELD(err_status), .write = wr_err_status},
+    [TM3_RI_REG_ERR_CODE] = {BOARD_FIELD(err_code)},
+    [TM3_RI_REG_RUN_CTRL] = {.write = wr_run_ctrl},
+    [TM3_RI_REG_RUN_STATUS] = {BOARD_FIELD(run_status)},
+    [TM3_RI_REG_RUN_CYCLES] = {BOARD_FIELD(run_cycles)},
+    [TM3_RI_REG_LINK_LATENCY] = {.read = rd_link_latency, .write = wr_link_latency},
+    [TM3_RI_REG_SYNC_QUANTUM] = {.read = rd_sync_quantum, .write = wr_sync_quantum},
+    [TM3_RI_REG_UNTIMED] = {.read = rd_untimed, .write = wr_untimed},
+    [TM3_RI_REG_DMA_CHIP] = {BOARD_FIELD(dma_chip), .guard = guard_dma_idle},
+    [TM3_RI_REG_DMA_WINDOW] = {BOARD_FIELD(dma_window), .guard = guard_dma_idle},
+    [TM3_RI_REG_DMA_SRAM_ADDR] = {BOARD_FIELD(dma_sram_addr), .guard = guard_dma_idle},
+    [TM3_RI_REG_DMA_LEN] = {BOARD_FIELD(dma_len), .guard = guard_dma_idle},
+    [TM3_RI_REG_DMA_WIN_OFFSET] = {BOARD_FIELD(dma_win_offset), .guard = guard_dma_idle},
+    [TM3_RI_REG_DMA_CTRL] = {BOARD_FIELD(dma_ctrl), .guard = guard_dma_idle, .write = wr_dma_ctrl},
+    [TM3_RI_REG_DMA_STATUS] = {BOARD_FIELD(dma_status)},
+    [TM3_RI_REG_DMA_DONE_BYTES] = {BOARD_FIELD(dma_done_bytes)},
+    [TM3_RI_CHIP_ROLE] = {CHIP_FIELD(role_reg), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_CTRL] = {.write = wr_chip_ctrl},
+    [TM3_RI_CHIP_STATE] = {CHIP_FIELD(state)},
+    [TM3_RI_CHIP_ERROR_REG] = {CHIP_FIELD(error)},
+    [TM3_RI_CHIP_PID] = {CHIP_FIELD(pid)},
+    [TM3_RI_CHIP_LOADED_ROLE] = {CHIP_FIELD(loaded_role)},
+    [TM3_RI_CHIP_PARAM0] = {CHIP_FIELD(params[0]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM1] = {CHIP_FIELD(params[1]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM2] = {CHIP_FIELD(params[2]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM3] = {CHIP_FIELD(params[3]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM4] = {CHIP_FIELD(params[4]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM5] = {CHIP_FIELD(params[5]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM6] = {CHIP_FIELD(params[6]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_PARAM7] = {CHIP_FIELD(params[7]), .guard = guard_chip_idle},
+    [TM3_RI_CHIP_SYNC_STEPS] = {CHIP_FIELD(run.sync_steps)},
+    [TM3_RI_CHIP_SYNC_WAITS] = {CHIP_FIELD(run.sync_waits)},
+    [TM3_RI_CHIP_SYNC_SLEEPS] = {CHIP_FIELD(run.sync_sleeps)},
+    [TM3_RI_CHIP_RUN_WORK_NS] = {CHIP_FIELD(run.work_ns)},
+    [TM3_RI_CHIP_RUN_SYNC_NS] = {CHIP_FIELD(run.sync_ns)},
+    [TM3_RI_CHIP_RUN_CPU_NS] = {CHIP_FIELD(run.cpu_ns)},
+    [TM3_RI_CHIP_RUN_LATE] = {CHIP_FIELD(run.late)},
+    [TM3_RI_CHIP_RUN_PROGRESS] = {.read = rd_run_progress},
+};
+_Static_assert(sizeof(pid_t) == 4, "CHIP_PID reads the pid field as 4 bytes");
+_Static_assert(LINK_DEFAULT_LATENCY == TM3_LINK_LATENCY_RESET, "tm3emu starts with the table's LINK_LATENCY reset");
+
+/* The storage of row k for chip `chip`, NULL when it has none. */
+static void *reg_storage(const struct board *b, unsigned k, unsigned chip)
+{
+    const struct reg_impl *im = &reg_impl[k];
+    if (!im->size) return NULL;
+    const char *base = tm3_reg_info(k)->per_chip ? (const char *)&b->chip[chip] : (const char *)b;
+    return (void *)(base + im->field);
+}
+
+/* The value a read of row k for chip `chip` returns (write-only registers: 0). */
+static uint64_t reg_value(const struct board *b, unsigned k, unsigned chip)
+{
+    const struct tm3_reg_info *info = tm3_reg_info(k);
+    const struct reg_impl *im = &reg_impl[k];
+    if (info->access == TM3_ACC_WO) return 0;
+    if (im->read) return im->read(b, chip);
+    const void *p = reg_storage(b, k, chip);
+    if (!p) return info->reset; /* a constant */
+    if (im->size == 8) {
+        uint64_t v;
+        memcpy(&v, p, 8);
+        return v;
+    }
+    uint32_t v;
+    memcpy(&v, p, 4);
+    return v;
+}
+
+/* A write of row k for chip `chip` that passed offset, width and access checks:
+ * the guard, then the register's own rule or the plain store (RW) / clear (W1C). */
+static uint32_t reg_write(struct board *b, unsigned k, unsigned chip, uint64_t v)
+{
+    const struct reg_impl *im = &reg_impl[k];
+    if (im->guard) {
+        uint32_t rc = im->guard(b, chip);
+        if (rc != TM3_OK) return rc;
+    }
+    if (im->write) return im->write(b, chip, v);
+    void *p = reg_storage(b, k, chip);
+    if (!p) return TM3_E_INTERNAL; /* the table and reg_impl disagree: a board bug */
+    if (im->size == 8) {
+        memcpy(p, &v, 8);
+        return TM3_OK;
+    }
+    uint32_t v32 = (uint32_t)v, cur;
+    if (tm3_reg_info(k)->access == TM3_ACC_W1C) {
+        memcpy(&cur, p, 4);
+        v32 = cur & ~v32;
+    }
+    memcpy(p, &v32, 4);
+    return TM3_OK;
 }
 
 /* ---- commands --------------------------------------------------------------------- */
@@ -805,24 +838,25 @@ static uint32_t request(struct board *b, const struct hostlink_req *q, uint8_t *
     }
     case TM3_CMD_REG_READ: {
         struct tm3_reg_read r = q->u.reg_read;
-        uint32_t width;
-        if (reg_lookup(r.offset, &width) == REG_NONE) return TM3_E_REG_OFFSET;
-        if (r.width != width) return TM3_E_REG_WIDTH;
-        struct tm3_reg_value v = {reg_value(b, r.offset)};
-        if (reg_lookup(r.offset, &width) == REG_WO) v.value = 0;
+        uint32_t chip;
+        int k = tm3_reg_find(r.offset, &chip);
+        if (k < 0) return TM3_E_REG_OFFSET;
+        if (r.width != tm3_reg_info((unsigned)k)->width) return TM3_E_REG_WIDTH;
+        struct tm3_reg_value v = {reg_value(b, (unsigned)k, chip)};
         memcpy(out, &v, sizeof v);
         *outlen = sizeof v;
         return TM3_OK;
     }
     case TM3_CMD_REG_WRITE: {
         struct tm3_reg_write w = q->u.reg_write;
-        uint32_t width;
-        enum reg_access a = reg_lookup(w.offset, &width);
-        if (a == REG_NONE) return TM3_E_REG_OFFSET;
-        if (w.width != width) return TM3_E_REG_WIDTH;
-        if (a == REG_RO) return TM3_E_REG_ACCESS;
-        if (width == 4 && (w.value >> 32)) return TM3_E_INVAL;
-        return reg_write(b, w.offset, w.value);
+        uint32_t chip;
+        int k = tm3_reg_find(w.offset, &chip);
+        if (k < 0) return TM3_E_REG_OFFSET;
+        const struct tm3_reg_info *info = tm3_reg_info((unsigned)k);
+        if (w.width != info->width) return TM3_E_REG_WIDTH;
+        if (info->access == TM3_ACC_RO) return TM3_E_REG_ACCESS;
+        if (info->width == 4 && (w.value >> 32)) return TM3_E_INVAL;
+        return reg_write(b, (unsigned)k, chip, w.value);
     }
     case TM3_CMD_WINDOW_MAP: {
         return window_map(b, &q->u.window_map, h);

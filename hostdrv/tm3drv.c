@@ -112,72 +112,21 @@ uint32_t tm3drv_irq_pending(const tm3drv *d) { return d->irq_pending; }
 
 /* ---- register table --------------------------------------------------------- */
 
+/* Both from the one table, protocol/tm3_regs.h (optional registers included). */
 int tm3drv_reg_width(uint32_t off)
 {
-    switch (off) {
-    case TM3_REG_CYCLE: case TM3_REG_RUN_CYCLES: case TM3_REG_DMA_WIN_OFFSET:
-        return 8;
-    case TM3_REG_ID: case TM3_REG_VERSION: case TM3_REG_CAPS: case TM3_REG_CLOCK_HZ:
-    case TM3_REG_SCRATCH: case TM3_REG_IRQ_STATUS: case TM3_REG_IRQ_ENABLE:
-    case TM3_REG_ERR_STATUS: case TM3_REG_ERR_CODE: case TM3_REG_RUN_CTRL:
-    case TM3_REG_RUN_STATUS: case TM3_REG_DMA_CHIP: case TM3_REG_DMA_WINDOW:
-    case TM3_REG_DMA_SRAM_ADDR: case TM3_REG_DMA_LEN: case TM3_REG_DMA_CTRL:
-    case TM3_REG_DMA_STATUS: case TM3_REG_DMA_DONE_BYTES: case TM3_REG_LINK_LATENCY:
-    case TM3_REG_SYNC_QUANTUM: case TM3_REG_UNTIMED:
-        return 4;
-    default:
-        break;
-    }
-    if (off >= TM3_REG_CHIP_BASE && off < TM3_REG_CHIP_END && off % 4 == 0) {
-        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
-        if (r <= TM3_CHIP_LOADED_ROLE || r >= TM3_CHIP_PARAM0) return 4;
-    }
-    if (off >= TM3_REG_CHIP_RUN_BASE && off < TM3_REG_CHIP_RUN_END && off % 8 == 0) {
-        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE + TM3_CHIP_RUN_BLOCK;
-        if (r <= TM3_CHIP_RUN_PROGRESS) return 8; /* the run counters (TM3_FEAT_RUN_STATS; RUN_LATE: _QUANTUM;
-                                                      RUN_PROGRESS: _RUN_PROGRESS) */
-    }
-    return 0;
+    uint32_t chip;
+    int k = tm3_reg_find(off, &chip);
+    return k < 0 ? 0 : (int)tm3_reg_info((unsigned)k)->width;
 }
 
 const char *tm3drv_reg_name(uint32_t off, char *buf, size_t len)
 {
-    static const struct { uint32_t off; const char *name; } regs[] = {
-        {TM3_REG_ID, "ID"}, {TM3_REG_VERSION, "VERSION"}, {TM3_REG_CAPS, "CAPS"},
-        {TM3_REG_CLOCK_HZ, "CLOCK_HZ"}, {TM3_REG_CYCLE, "CYCLE"}, {TM3_REG_SCRATCH, "SCRATCH"},
-        {TM3_REG_IRQ_STATUS, "IRQ_STATUS"}, {TM3_REG_IRQ_ENABLE, "IRQ_ENABLE"},
-        {TM3_REG_ERR_STATUS, "ERR_STATUS"}, {TM3_REG_ERR_CODE, "ERR_CODE"},
-        {TM3_REG_RUN_CTRL, "RUN_CTRL"}, {TM3_REG_RUN_STATUS, "RUN_STATUS"},
-        {TM3_REG_RUN_CYCLES, "RUN_CYCLES"}, {TM3_REG_LINK_LATENCY, "LINK_LATENCY"},
-        {TM3_REG_SYNC_QUANTUM, "SYNC_QUANTUM"}, {TM3_REG_UNTIMED, "UNTIMED"}, {TM3_REG_DMA_CHIP, "DMA_CHIP"},
-        {TM3_REG_DMA_WINDOW, "DMA_WINDOW"}, {TM3_REG_DMA_SRAM_ADDR, "DMA_SRAM_ADDR"},
-        {TM3_REG_DMA_LEN, "DMA_LEN"}, {TM3_REG_DMA_WIN_OFFSET, "DMA_WIN_OFFSET"},
-        {TM3_REG_DMA_CTRL, "DMA_CTRL"}, {TM3_REG_DMA_STATUS, "DMA_STATUS"},
-        {TM3_REG_DMA_DONE_BYTES, "DMA_DONE_BYTES"},
-    };
-    static const char *const chip_regs[] = {
-        "ROLE", "CTRL", "STATE", "ERROR", "PID", "SRAM_SIZE", "LOADED_ROLE",
-    };
-    static const char *const chip_run_regs[TM3_CHIP_RUN_REGS + 2] = {
-        "SYNC_STEPS", "SYNC_WAITS", "SYNC_SLEEPS", "RUN_WORK_NS", "RUN_SYNC_NS", "RUN_CPU_NS", "RUN_LATE",
-        "RUN_PROGRESS",
-    };
-    for (size_t i = 0; i < sizeof regs / sizeof regs[0]; i++)
-        if (regs[i].off == off) { snprintf(buf, len, "%s", regs[i].name); return buf; }
-    if (tm3drv_reg_width(off) == 4 && off >= TM3_REG_CHIP_BASE) {
-        uint32_t chip = (off - TM3_REG_CHIP_BASE) / TM3_REG_CHIP_STRIDE;
-        uint32_t r = (off - TM3_REG_CHIP_BASE) % TM3_REG_CHIP_STRIDE;
-        if (r >= TM3_CHIP_PARAM0) snprintf(buf, len, "CHIP%u_PARAM%u", chip, (r - TM3_CHIP_PARAM0) / 4);
-        else snprintf(buf, len, "CHIP%u_%s", chip, chip_regs[r / 4]);
-        return buf;
-    }
-    if (tm3drv_reg_width(off) == 8 && off >= TM3_REG_CHIP_RUN_BASE) {
-        uint32_t chip = (off - TM3_REG_CHIP_RUN_BASE) / TM3_REG_CHIP_STRIDE;
-        uint32_t r = (off - TM3_REG_CHIP_RUN_BASE) % TM3_REG_CHIP_STRIDE;
-        snprintf(buf, len, "CHIP%u_%s", chip, chip_run_regs[r / 8]);
-        return buf;
-    }
-    return NULL;
+    uint32_t chip;
+    int k = tm3_reg_find(off, &chip);
+    if (k < 0) return NULL;
+    tm3_reg_name((unsigned)k, chip, buf, len);
+    return buf;
 }
 
 /* Register name for messages, or its offset in hex. */

@@ -12,7 +12,7 @@
  * judges the reset values of only the registers a host cannot put back.  Later
  * cases change state and each opens its own connection.  Every read has a timeout, every board reply is validated before
  * use, so a broken board yields FAIL lines, never a hang or a crash.
- * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list]
+ * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list] [--list-registers]
  *                        [--idle-timeout S] [--frame-timeout S]
  */
 #include "tm3_proto.h"
@@ -242,6 +242,30 @@ static const char *rname(uint32_t off)
         snprintf(b, 40, "CHIP%u_%s(0x%03x)", (off - R_CHIP_RUN) / 0x40, cr_names[(off - R_CHIP_RUN) % 0x40 / 8], off);
     else snprintf(b, 40, "0x%03x", off);
     return b;
+}
+
+/* --list-registers: the register map as this suite knows it, one line per register:
+ * name, offset, width, access, reset ("pid": the chip's process id) and the feature
+ * bit that makes it optional (0: always) - the mandatory ones of build_regs, then
+ * the optional ones the cases check.  tests/test_regs.c compares it with the board's
+ * table. */
+static void print_registers(void)
+{
+    static const char *const acc_names[] = {"RO", "RW", "W1C", "WO"};
+    for (int i = 0; i < g_nregs; i++) {
+        const struct reg *r = &g_regs[i];
+        if (r->rst == R_PID) printf("%s 0x%03x %u %s pid 0x0\n", r->name, r->off, r->width, acc_names[r->acc]);
+        else printf("%s 0x%03x %u %s 0x%" PRIx64 " 0x0\n", r->name, r->off, r->width, acc_names[r->acc], r->reset);
+    }
+    printf("LINK_LATENCY 0x%03x 4 RW 0x4 0x%x\n", R_LINK_LATENCY, TM3_FEAT_LINK_LATENCY);
+    printf("SYNC_QUANTUM 0x%03x 4 RW 0x0 0x%x\n", R_SYNC_QUANTUM, TM3_FEAT_QUANTUM);
+    printf("UNTIMED 0x%03x 4 RW 0x0 0x%x\n", R_UNTIMED, TM3_FEAT_UNTIMED);
+    for (uint32_t i = 0; i < 4; i++) {
+        for (uint32_t k = 0; k < CR_COUNT; k++)
+            printf("CHIP%u_%s 0x%03x 8 RO 0x0 0x%x\n", i, cr_names[k], crreg(i, 8 * k), TM3_FEAT_RUN_STATS);
+        printf("CHIP%u_RUN_LATE 0x%03x 8 RO 0x0 0x%x\n", i, crreg(i, CR_RUN_LATE), TM3_FEAT_QUANTUM);
+        printf("CHIP%u_RUN_PROGRESS 0x%03x 8 RO 0x0 0x%x\n", i, crreg(i, 0x38), TM3_FEAT_RUN_PROGRESS);
+    }
 }
 
 /* ---- connection and framing ------------------------------------------------ */
@@ -3654,6 +3678,8 @@ static void usage(FILE *f, const char *argv0)
             "  -v                  log every frame sent and received\n"
             "  --only NAME         run only the cases whose name contains NAME (repeatable)\n"
             "  --list              print the case names and exit\n"
+            "  --list-registers    print the register map the suite checks (name, offset,\n"
+            "                      width, access, reset, feature bit) and exit\n"
             "  --idle-timeout S    the board drops a host idle for S seconds (tm3emu\n"
             "                      --idle-timeout): run case timeout_idle (skipped without)\n"
             "  --frame-timeout S   the board drops a host whose frame stays unfinished for S\n"
@@ -3675,6 +3701,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "-v")) g_verbose = 1;
         else if (!strcmp(argv[i], "--only") && i + 1 < argc && nonly < 32) only[nonly++] = argv[++i];
         else if (!strcmp(argv[i], "--list")) list = 1;
+        else if (!strcmp(argv[i], "--list-registers")) list = 2;
         else if ((!strcmp(argv[i], "--idle-timeout") || !strcmp(argv[i], "--frame-timeout")) && i + 1 < argc) {
             char *end;
             double v = strtod(argv[i + 1], &end);
@@ -3690,6 +3717,11 @@ int main(int argc, char **argv)
         else { usage(stderr, argv[0]); return 2; }
     }
     size_t n = sizeof cases / sizeof cases[0];
+    if (list == 2) {
+        build_regs();
+        print_registers();
+        return 0;
+    }
     if (list) {
         for (size_t i = 0; i < n; i++) puts(cases[i].name);
         return 0;
