@@ -212,6 +212,12 @@ TEST_ENTRY(faults_security_windows, 20)
 TEST_ENTRY(faults_security_descriptors, 20)
 TEST_ENTRY(faults_soak_short, 180)
 
+/* the one register table and the copies checked against it (tests/test_regs.c) */
+TEST_ENTRY(regs_table_consistent, 10)
+TEST_ENTRY(regs_doc_table_matches, 10)
+TEST_ENTRY(regs_conformance_list_matches, 10)
+TEST_ENTRY(regs_fuzz_reference_matches, 10)
+
 /* design-space sweeps: tm3 sweep and tm3-sweep under MPI (tests/test_sweep.c) */
 TEST_ENTRY(sweep_plan_checks, 20)
 TEST_ENTRY(sweep_options_match_help, 30)
