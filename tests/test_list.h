@@ -217,6 +217,7 @@ TEST_ENTRY(regs_table_consistent, 10)
 TEST_ENTRY(regs_doc_table_matches, 10)
 TEST_ENTRY(regs_conformance_list_matches, 10)
 TEST_ENTRY(regs_fuzz_reference_matches, 10)
+TEST_ENTRY(regs_fuzz_seeds_match, 20)
 
 /* design-space sweeps: tm3 sweep and tm3-sweep under MPI (tests/test_sweep.c) */
 TEST_ENTRY(sweep_plan_checks, 20)

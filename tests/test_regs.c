@@ -3,9 +3,11 @@
  * are kept apart from it on purpose agree with it: the register table of
  * docs/protocol.md §3 (parsed from the markdown: offset, name, width, access, reset,
  * and the feature an optional group names), the conformance suite's literal list
- * (tm3-conformance --list-registers) and the fuzz harness's reference map
- * (tests/fuzz/ref_regs.h).  A doc edit or a table edit that disagrees fails here.
- * Also the table itself: no overlaps, lookups round-trip, nothing else decodes.
+ * (tm3-conformance --list-registers), the fuzz harness's reference map
+ * (tests/fuzz/ref_regs.h) and the fuzz seeds' register list (tests/fuzz/seeds.py).
+ * A doc edit or a table edit that disagrees fails here.  Also the table itself: no
+ * overlaps, lookups round-trip, the driver names and sizes from it, nothing else
+ * decodes.
  */
 #include "tm3test.h"
 
@@ -303,4 +305,40 @@ TM3_TEST(regs_fuzz_reference_matches)
         compared += k >= 0;
     }
     CHECK_EQ_I64(compared, TM3_REG_ENTRIES);
+}
+
+/* ---- tests/fuzz/seeds.py ------------------------------------------------------------- */
+
+/* The register list the fuzz seeds read (seeds.py --list-registers) has every board
+ * register and every one of chip 1's with the table's width; anything else it reads
+ * is a hole (no register), read on purpose. */
+TM3_TEST(regs_fuzz_seeds_match)
+{
+    if (system("command -v python3 > /dev/null 2>&1") != 0) {
+        printf("SKIP: python3 not installed\n");
+        return;
+    }
+    char dir[PATH_MAX], cmd[PATH_MAX + 64];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(cmd, sizeof cmd, "python3 %s/../tests/fuzz/seeds.py --list-registers", dir);
+    FILE *p = popen(cmd, "r");
+    if (!p) TM3_FAIL("%s: %s", cmd, strerror(errno));
+    char line[128];
+    int covered[TM3_RI_COUNT] = {0};
+    while (fgets(line, sizeof line, p)) {
+        unsigned off, width;
+        if (sscanf(line, "%x %u", &off, &width) != 2) TM3_FAIL("seeds.py --list-registers: bad line '%s'", line);
+        uint32_t chip;
+        int k = tm3_reg_find(off, &chip);
+        if (k < 0) continue; /* a hole */
+        const struct tm3_reg_info *t = tm3_reg_info((unsigned)k);
+        if (tm3_reg_offset((unsigned)k, chip) != off || width != t->width)
+            TM3_FAIL("seeds.py reads 0x%03x width %u: the table has %s there, width %u", off, width, t->name, t->width);
+        if (!t->per_chip || chip == 1) covered[k] = 1;
+    }
+    int rc = pclose(p);
+    if (rc != 0) TM3_FAIL("%s: exit status %d", cmd, rc);
+    for (unsigned k = 0; k < TM3_RI_COUNT; k++)
+        if (!covered[k]) TM3_FAIL("seeds.py's register list misses %s%s", tm3_reg_info(k)->per_chip ? "CHIP1_" : "",
+                                  tm3_reg_info(k)->name);
 }

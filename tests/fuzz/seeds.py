@@ -46,7 +46,10 @@ def program_linktest(i):
             wr(chip(i, 0x04), 1))
 
 
-def hostlink_seeds():
+def seed_registers():
+    """(offset, width) of the registers the read_all seed reads: the board's and chip 1's,
+    the chip's first block in 4-byte steps (0x1c included: a hole).  `seeds.py
+    --list-registers` prints them; tests/test_regs.c compares them with the register table."""
     regs = [(0x000, 4), (0x004, 4), (0x008, 4), (0x00c, 4), (0x010, 8), (0x018, 4), (0x020, 4), (0x024, 4),
             (0x028, 4), (0x02c, 4), (0x030, 4), (0x034, 4), (0x038, 8), (0x040, 4), (0x044, 4), (0x048, 4),
             (0x100, 4), (0x104, 4), (0x108, 4), (0x10c, 4), (0x110, 8), (0x118, 4), (0x11c, 4), (0x120, 4)]
@@ -54,6 +57,11 @@ def hostlink_seeds():
         regs.append((chip(1, r), 4))
     for r in range(0x100, 0x140, 8):  # the run counters SYNC_STEPS .. RUN_CPU_NS, RUN_LATE, RUN_PROGRESS (second block)
         regs.append((chip(1, r), 8))
+    return regs
+
+
+def hostlink_seeds():
+    regs = seed_registers()
     dma = (wmap(0, 3, 2 * 1024 * 1024, FD_SRAM) + wr(0x100, 2) + wr(0x104, 0) + wr(0x108, 0x100) +
            wr(0x10c, 0x20000) + wr(0x110, 0x40, 8) + wr(0x024, 0xf) + wr(0x118, 0x5) + rd(0x11c) + rd(0x11c) +
            rd(0x120) + wr(0x118, 0x7) + rd(0x11c) + rd(0x11c) + rd(0x020) + wr(0x020, 0xf))
@@ -220,6 +228,10 @@ def hier_seeds():
 def main():
     targets = {"hostlink": hostlink_seeds(), "dma": dma_prog(), "mesh": mesh_seeds(), "scene": scene_seeds(),
                "hier": hier_seeds()}
+    if sys.argv[1:] == ["--list-registers"]:
+        for off, width in seed_registers():
+            print(f"0x{off:03x} {width}")
+        return
     only = sys.argv[1:]
     for t, seeds in targets.items():
         if only and t not in only:
