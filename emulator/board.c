@@ -720,6 +720,23 @@ static const struct reg_impl reg_impl[TM3_RI_COUNT] = {
 _Static_assert(sizeof(pid_t) == 4, "CHIP_PID reads the pid field as 4 bytes");
 _Static_assert(LINK_DEFAULT_LATENCY == TM3_LINK_LATENCY_RESET, "tm3emu starts with the table's LINK_LATENCY reset");
 
+/* The name of a table row reg_impl cannot serve (a writable one with nowhere to
+ * write, a read-only one with no value to read, storage of the wrong width), NULL
+ * when every row is served: a board bug, refused at start. */
+static const char *reg_impl_gap(void)
+{
+    for (unsigned k = 0; k < TM3_RI_COUNT; k++) {
+        const struct tm3_reg_info *info = tm3_reg_info(k);
+        const struct reg_impl *im = &reg_impl[k];
+        int stored = im->size != 0, writes = stored || im->write, reads = stored || im->read;
+        if (stored && im->size != info->width) return info->name;
+        if ((info->access == TM3_ACC_RW || info->access == TM3_ACC_W1C) && !(writes && reads)) return info->name;
+        if (info->access == TM3_ACC_WO && !im->write) return info->name;
+        if (info->access == TM3_ACC_RO && !reads && info->reset == TM3_RESET_VARIES) return info->name;
+    }
+    return NULL;
+}
+
 /* The storage of row k for chip `chip`, NULL when it has none. */
 static void *reg_storage(const struct board *b, unsigned k, unsigned chip)
 {
@@ -1102,6 +1119,11 @@ static int listen_on(struct board *b, char *err, size_t errlen)
 
 int board_init(struct board *b, const struct board_options *opt, char *err, size_t errlen)
 {
+    const char *gap = reg_impl_gap();
+    if (gap) {
+        snprintf(err, errlen, "register %s has no implementation in the board (emulator/board.c reg_impl)", gap);
+        return -1;
+    }
     memset(b, 0, sizeof *b);
     b->opt = *opt;
     b->listen_fd = -1;
