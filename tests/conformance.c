@@ -12,7 +12,7 @@
  * judges the reset values of only the registers a host cannot put back.  Later
  * cases change state and each opens its own connection.  Every read has a timeout, every board reply is validated before
  * use, so a broken board yields FAIL lines, never a hang or a crash.
- * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list] [--list-registers]
+ * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list]
  *                        [--idle-timeout S] [--frame-timeout S]
  */
 #include "tm3_proto.h"
