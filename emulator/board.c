@@ -368,7 +368,9 @@ static void run_abort_and_settle(struct board *b)
 
 /* ---- DMA engine ------------------------------------------------------------------ */
 
-static sigjmp_buf *dma_fault_jmp; /* set only around window copies (SIGBUS guard) */
+/* Set only around window copies (SIGBUS guard).  volatile: the stores around the
+ * memcpy must stay (a compiler may otherwise drop the first as dead - clang does). */
+static sigjmp_buf *volatile dma_fault_jmp;
 
 static void dma_sigbus(int sig)
 {
