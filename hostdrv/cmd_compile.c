@@ -23,7 +23,9 @@ static void usage(FILE *f)
             "  Compile a triangle mesh (OBJ, PLY or any format assimp reads) into the\n"
             "  ray-triangle unit's SRAM format and report its cost.\n"
             "  --json     print one JSON object: triangles, sram_bytes, max_quant_error,\n"
-            "             mean_quant_error (world units), scale_histogram [x1,x16,x256,x4096]\n"
+            "             mean_quant_error (world units), scale_histogram [x1,x16,x256,x4096],\n"
+            "             degenerate_after_quantisation and what loading did: dropped_points,\n"
+            "             dropped_lines, joined_vertices, degenerate_as_loaded, imprecise_vertices\n"
             "  --fill F   longest scene side as a fraction of the largest triangle edge\n"
             "             (default 1.0: every triangle fits; at most %.4f)\n"
             "  -o IMAGE   write the SRAM image (load at chip SRAM address 0)\n"
@@ -104,8 +106,14 @@ int tm3_cmd_compile(int argc, char **argv)
         fprintf(stderr, "tm3 compile: %s\n", err);
         return EXIT_FAIL;
     }
+    struct mesh_report rep;
+    mesh_report(&m, &rep);
+    char prefix[600];
+    snprintf(prefix, sizeof prefix, "tm3 compile: %s", file);
+    mesh_report_warn(&rep, m.ntris, prefix, stderr);
     struct scene_image img;
     int rc = scene_compile(&m, &opts, &img, err, sizeof err);
+    uint32_t m_nverts = m.nverts;
     mesh_free(&m);
     if (rc != SCENE_OK) {
         fprintf(stderr, "tm3 compile: %s: %s\n", file, err);
@@ -119,12 +127,18 @@ int tm3_cmd_compile(int argc, char **argv)
     const struct scene_stats *s = &img.stats;
     if (json) {
         printf("{\"triangles\":%u,\"sram_bytes\":%llu,\"max_quant_error\":%.9g,\"mean_quant_error\":%.9g,"
-               "\"scale_histogram\":[%u,%u,%u,%u]}\n",
+               "\"scale_histogram\":[%u,%u,%u,%u],\"degenerate_after_quantisation\":%u",
                s->triangles, (unsigned long long)s->sram_bytes, s->max_quant_error, s->mean_quant_error,
-               s->scale_hist[0], s->scale_hist[1], s->scale_hist[2], s->scale_hist[3]);
+               s->scale_hist[0], s->scale_hist[1], s->scale_hist[2], s->scale_hist[3], s->degenerate);
+        mesh_report_json(&rep, stdout);
+        printf("}\n");
     } else {
         printf("%s\n", file);
         printf("  triangles         %u (%u degenerate after quantisation)\n", s->triangles, s->degenerate);
+        printf("  as loaded         %u vertices (%u equal copies joined), %u degenerate triangles, %u imprecise "
+               "vertices, %u points and %u lines dropped\n",
+               m_nverts, rep.joined_vertices, rep.degenerate, rep.imprecise_verts, rep.dropped_points,
+               rep.dropped_lines);
         printf("  sram bytes        %llu per chip (%.1f%% of %u)\n", (unsigned long long)s->sram_bytes,
                100.0 * (double)s->sram_bytes / TM3_SRAM_BYTES, TM3_SRAM_BYTES);
         printf("  world scale       %.6g world units per scene unit (fill %g)\n", img.world.scale, opts.fill);

@@ -83,6 +83,9 @@ static const char help_text[] =
     "  --traversal paper|exact\n"
     "                       hierarchy rule: paper = a ray stops in the first leaf it\n"
     "                       hits in (default), exact = the true nearest hit\n"
+    "  --leaf-target N      hierarchy: triangles per leaf aimed at (default: the scene's\n"
+    "                       triangles / 512, at least 8); raise it when the boxes do\n"
+    "                       not fit the SRAM\n"
     "  --controllers N      hierarchy controllers sharing FPGA 0, 1..6 (default 2; 6\n"
     "                       with --profile enhanced)\n"
     "  --profile prototype|enhanced\n"
@@ -174,6 +177,7 @@ struct render_args {
     int enhanced; /* --profile enhanced */
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
+    uint32_t leaf_target;        /* --leaf-target, triangles per leaf; 0: per scene */
 };
 
 /* Everything a render holds, so one cleanup frees it. */
@@ -181,6 +185,7 @@ struct render_job {
     struct render_args a;
     int builtin;
     struct mesh mesh;
+    struct mesh_report mrep;   /* what loading did to the mesh (warned about on stderr) */
     struct scene_camera scam;
     struct scene_image img;  /* brute force */
     struct hier_image hier;  /* hierarchy */
@@ -247,7 +252,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
                               .fidelity = TM3_FIDELITY_FAST, .requested = LEVEL_AUTO, .reference = 1,
                               .dir_bits = TM3_DIR_BITS, .div_bits = ISECT_DIV_CYCLES};
-    int set_traversal = 0, set_controllers = 0;
+    int set_traversal = 0, set_controllers = 0, set_leaf = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -322,6 +327,11 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                 return fail(EXIT_USAGE, "--quantum '%s': expected an integer in 0..%u (cycles; 0 = exact)", v ? v : "",
                             TM3_SYNC_QUANTUM_MAX);
             a->quantum_given = 1;
+        } else if (!strcmp(o, "--leaf-target")) {
+            if (!v || cli_parse_u32(v, 1, TM3_SCENE_MAX_TRIS, &a->leaf_target))
+                return fail(EXIT_USAGE, "--leaf-target '%s': expected an integer in 1..%u (triangles per leaf)",
+                            v ? v : "", TM3_SCENE_MAX_TRIS);
+            set_leaf = 1;
         } else if (!strcmp(o, "--tile-rows")) {
             if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
                 return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
@@ -358,9 +368,9 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     }
     a->fidelity = a->level == LEVEL_CYCLE ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
     if (a->enhanced && !set_controllers) a->controllers = ENHANCED_CONTROLLERS;
-    if (!a->hierarchy && (set_traversal || set_controllers))
+    if (!a->hierarchy && (set_traversal || set_controllers || set_leaf))
         return fail(EXIT_USAGE, "%s applies to the hierarchy unit; it means nothing with --hierarchy off",
-                    set_traversal ? "--traversal" : "--controllers");
+                    set_traversal ? "--traversal" : set_controllers ? "--controllers" : "--leaf-target");
     if (a->out && a->stats && !strcmp(a->out, a->stats))
         return fail(EXIT_USAGE, "-o and --stats name the same file '%s'", a->out);
     return 0;
@@ -392,8 +402,13 @@ static void json_num(FILE *f, double v)
 static int load_scene_arg(struct render_job *j)
 {
     char err[1024];
-    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) == 0) return 0;
-    return fail(EXIT_FAIL, "%s", err);
+    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) != 0)
+        return fail(EXIT_FAIL, "%s", err);
+    mesh_report(&j->mesh, &j->mrep);
+    char prefix[600];
+    snprintf(prefix, sizeof prefix, "tm3 render: %s", j->a.scene);
+    mesh_report_warn(&j->mrep, j->mesh.ntris, prefix, stderr);
+    return 0;
 }
 
 /* The view in scene units: --camera, the built-in scene's camera, or one that
@@ -433,7 +448,9 @@ static int compile_scene(struct render_job *j)
     if (j->a.hierarchy) {
         struct scene_opts so = scene_opts_default();
         so.fill = j->fill;
-        int rc = hier_build(&j->mesh, &so, NULL, &j->hier, err, sizeof err);
+        struct hier_opts ho = hier_opts_default();
+        ho.leaf_target = j->a.leaf_target;
+        int rc = hier_build(&j->mesh, &so, &ho, &j->hier, err, sizeof err);
         if (rc != HIER_OK) return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
         j->have_hier = 1;
         j->geom = &j->hier.geometry;
@@ -790,6 +807,8 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     if (nb->have_ref) fprintf(f, "%" PRIu64, nb->mismatched);
     else fputs("null", f);
     fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
+    mesh_report_json(&j->mrep, f);
+    fprintf(f, ",\"degenerate_after_quantisation\":%" PRIu32, j->geom->stats.degenerate);
     fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
             nb->pids[2], nb->pids[3]);
     fprintf(f, ",\"hierarchy\":%s", j->a.hierarchy ? "true" : "false");

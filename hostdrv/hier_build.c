@@ -372,7 +372,7 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
     uint32_t nn = b.nnodes;
     if (nn > TM3_HIER_MAX_NODES) {
         snprintf(err, errlen, "node table needs %" PRIu64 " bytes of FPGA 1 SRAM (%u nodes) but it has %u: "
-                 "%" PRIu64 " bytes too many; raise leaf_target (now %u)",
+                 "%" PRIu64 " bytes too many; raise --leaf-target of tm3 render (now %u)",
                  (uint64_t)TM3_HIER_NODE_BASE + (uint64_t)nn * 16, nn, TM3_SRAM_BYTES,
                  (uint64_t)TM3_HIER_NODE_BASE + (uint64_t)nn * 16 - TM3_SRAM_BYTES, lt);
         rc = HIER_E_TOO_BIG;
@@ -386,7 +386,7 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
         uint64_t fit = (budget - TM3_SCENE_HDR_BYTES) / TM3_TRI_BYTES;
         snprintf(err, errlen, "scene and hierarchy need %" PRIu64 " bytes of FPGA 0 SRAM (%u triangles + %"
                  PRIu64 " box quads for %u boxes, x %u bytes, + %u header) but the budget is %zu: %" PRIu64
-                 " bytes too many; raise leaf_target (now %u), use fewer levels, or simplify the mesh to at "
+                 " bytes too many; raise --leaf-target of tm3 render (now %u), or simplify the mesh to at "
                  "most %" PRIu64 " triangles", need, n, quads, nn - 1, TM3_TRI_BYTES, TM3_SCENE_HDR_BYTES,
                  budget, need - budget, lt, fit > quads ? fit - quads : 0);
         rc = HIER_E_TOO_BIG;

@@ -96,6 +96,83 @@ void mesh_bounds(const struct mesh *m, double lo[3], double hi[3])
             }
 }
 
+void mesh_report(const struct mesh *m, struct mesh_report *r)
+{
+    memset(r, 0, sizeof *r);
+    r->dropped_points = m->dropped_points;
+    r->dropped_lines = m->dropped_lines;
+    r->joined_vertices = m->joined_vertices;
+    double lo[3], hi[3];
+    mesh_bounds(m, lo, hi);
+    for (int k = 0; k < 3; k++)
+        if (hi[k] - lo[k] > r->extent) r->extent = hi[k] - lo[k];
+    double limit = ldexp(r->extent, -MESH_PRECISION_BITS);
+    for (uint32_t t = 0; t < m->ntris; t++) {
+        const float *a = m->verts[m->tris[t][0]], *b = m->verts[m->tris[t][1]], *c = m->verts[m->tris[t][2]];
+        double e1[3], e2[3];
+        for (int k = 0; k < 3; k++) {
+            e1[k] = (double)b[k] - a[k];
+            e2[k] = (double)c[k] - a[k];
+        }
+        double cx = e1[1] * e2[2] - e1[2] * e2[1], cy = e1[2] * e2[0] - e1[0] * e2[2],
+               cz = e1[0] * e2[1] - e1[1] * e2[0];
+        r->degenerate += cx == 0 && cy == 0 && cz == 0;
+    }
+    /* a vertex is counted once, however many triangles use it */
+    uint8_t *seen = calloc(m->nverts ? m->nverts : 1, 1);
+    for (uint32_t t = 0; t < m->ntris; t++)
+        for (int j = 0; j < 3; j++) {
+            uint32_t vi = m->tris[t][j];
+            if (seen && seen[vi]) continue;
+            if (seen) seen[vi] = 1;
+            int bad = 0;
+            for (int k = 0; k < 3; k++) {
+                float f = fabsf(m->verts[vi][k]);
+                if (f > r->farthest) r->farthest = f;
+                bad |= (double)nextafterf(f, INFINITY) - f > limit;
+            }
+            r->imprecise_verts += bad;
+        }
+    free(seen);
+}
+
+int mesh_report_warn(const struct mesh_report *r, uint32_t ntris, const char *prefix, FILE *f)
+{
+    int n = 0;
+    if (r->dropped_points || r->dropped_lines) {
+        fprintf(f, "%s: warning: %u points and %u lines in the file are not triangles and were dropped; "
+                   "make them faces in the modeller if they belong to a surface\n",
+                prefix, r->dropped_points, r->dropped_lines);
+        n++;
+    }
+    if (r->imprecise_verts) {
+        fprintf(f, "%s: warning: %u vertices lie up to %.3g from the origin, %.3g times the mesh's extent of %.3g, "
+                   "where single precision keeps fewer than %d bits across the mesh (vertices are moved by up to "
+                   "%.3g of the extent); translate the mesh to the origin in the file\n",
+                prefix, r->imprecise_verts, r->farthest, r->extent > 0 ? r->farthest / r->extent : INFINITY,
+                r->extent, MESH_PRECISION_BITS,
+                r->extent > 0 ? ((double)nextafterf((float)r->farthest, INFINITY) - r->farthest) / 2 / r->extent
+                              : INFINITY);
+        n++;
+    }
+    if (r->degenerate) {
+        fprintf(f, "%s: warning: %u of %u triangles have zero area as loaded (single precision) and can never be "
+                   "hit; %s\n",
+                prefix, r->degenerate, ntris,
+                r->imprecise_verts ? "they collapsed far from the origin: translate the mesh to the origin in the file"
+                                   : "remove them from the mesh, or keep them: they are invisible");
+        n++;
+    }
+    return n;
+}
+
+void mesh_report_json(const struct mesh_report *r, FILE *f)
+{
+    fprintf(f, ",\"dropped_points\":%u,\"dropped_lines\":%u,\"joined_vertices\":%u,\"degenerate_as_loaded\":%u,"
+               "\"imprecise_vertices\":%u",
+            r->dropped_points, r->dropped_lines, r->joined_vertices, r->degenerate, r->imprecise_verts);
+}
+
 /* Does this assimp mesh carry a colour of its own (vertex colours or a named material)? */
 static int ai_mesh_has_color(const struct aiScene *sc, const struct aiMesh *am)
 {
@@ -372,10 +449,11 @@ done:
 }
 
 /* The post-processing of both loaders: triangles only, one flat list, checked by
- * assimp.  The validation runs at import (as aiImportFile(path, MESH_AI_FLAGS) runs
+ * assimp.  Not aiProcess_JoinIdenticalVertices: it merges vertices closer than an
+ * epsilon, which collapsed small meshes (issue 14); join_equal_vertices does it exactly.  The validation runs at import (as aiImportFile(path, MESH_AI_FLAGS) runs
  * it), the other steps after mesh_from_scene has checked the faces. */
-#define MESH_AI_FLAGS (aiProcess_Triangulate | aiProcess_JoinIdenticalVertices | aiProcess_PreTransformVertices | \
-                       aiProcess_SortByPType | aiProcess_ValidateDataStructure)
+#define MESH_AI_FLAGS (aiProcess_Triangulate | aiProcess_PreTransformVertices | aiProcess_SortByPType | \
+                       aiProcess_ValidateDataStructure)
 #define MESH_AI_IMPORT aiProcess_ValidateDataStructure
 
 /* assimp 5.2 (Debian's, assertions on) aborts in its triangulation on a mesh marked
@@ -399,6 +477,62 @@ static const char *ai_faces_malformed(const struct aiScene *sc)
 }
 
 static int mesh_from_scene(const struct aiScene *sc, const char *path, struct mesh *m, char *err, size_t errlen);
+
+/* A float's bits with -0 as +0, so equal coordinates have equal keys. */
+static uint32_t coord_key(float f)
+{
+    uint32_t u;
+    if (f == 0.0f) f = 0.0f;
+    memcpy(&u, &f, sizeof u);
+    return u;
+}
+
+static uint64_t vert_hash(const float v[3])
+{
+    uint64_t h = 0xcbf29ce484222325ull;
+    for (int k = 0; k < 3; k++) h = (h ^ coord_key(v[k])) * 0x100000001b3ull;
+    return h ^ h >> 29;
+}
+
+/* Merge vertices whose three coordinates are equal (never merely close), renumber
+ * the triangles, count the merged copies in m->joined_vertices.  m must be valid. */
+static int join_equal_vertices(struct mesh *m, char *err, size_t errlen)
+{
+    size_t cap = 16;
+    while (cap < 2 * (size_t)m->nverts) cap *= 2;
+    uint32_t *slot = malloc(cap * sizeof *slot), *remap = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof *remap);
+    if (!slot || !remap) {
+        free(slot);
+        free(remap);
+        snprintf(err, errlen, "out of memory joining %u vertices", m->nverts);
+        return MESH_E_NOMEM;
+    }
+    memset(slot, 0xff, cap * sizeof *slot);
+    uint32_t kept = 0;
+    for (uint32_t i = 0; i < m->nverts; i++) {
+        size_t h = (size_t)vert_hash(m->verts[i]) & (cap - 1);
+        for (;; h = (h + 1) & (cap - 1)) {
+            if (slot[h] == UINT32_MAX) {
+                memmove(m->verts[kept], m->verts[i], sizeof m->verts[0]);
+                slot[h] = kept;
+                remap[i] = kept++;
+                break;
+            }
+            const float *a = m->verts[slot[h]], *b = m->verts[i];
+            if (a[0] == b[0] && a[1] == b[1] && a[2] == b[2]) {
+                remap[i] = slot[h];
+                break;
+            }
+        }
+    }
+    for (uint32_t t = 0; t < m->ntris; t++)
+        for (int k = 0; k < 3; k++) m->tris[t][k] = remap[m->tris[t][k]];
+    m->joined_vertices = m->nverts - kept;
+    m->nverts = kept;
+    free(slot);
+    free(remap);
+    return MESH_OK;
+}
 
 int mesh_load(const char *path, struct mesh *m, char *err, size_t errlen)
 {
@@ -480,10 +614,14 @@ static int mesh_from_scene(const struct aiScene *sc, const char *path, struct me
         return MESH_E_FORMAT;
     }
     /* Count, with the limits checked in 64 bits so nothing wraps. */
-    uint64_t nv = 0, nt = 0;
+    uint64_t nv = 0, nt = 0, npoints = 0, nlines = 0;
     int colored = 0;
     for (unsigned i = 0; i < sc->mNumMeshes; i++) {
         const struct aiMesh *am = sc->mMeshes[i];
+        for (unsigned fi = 0; fi < am->mNumFaces; fi++) {
+            npoints += am->mFaces[fi].mNumIndices == 1;
+            nlines += am->mFaces[fi].mNumIndices == 2;
+        }
         if (!(am->mPrimitiveTypes & aiPrimitiveType_TRIANGLE)) continue;
         nv += am->mNumVertices;
         for (unsigned fi = 0; fi < am->mNumFaces; fi++) nt += am->mFaces[fi].mNumIndices == 3;
@@ -529,10 +667,15 @@ static int mesh_from_scene(const struct aiScene *sc, const char *path, struct me
     aiReleaseImport(sc);
     sc = NULL;
     rc = mesh_validate(m, aerr, sizeof aerr);
+    if (rc == MESH_OK) rc = join_equal_vertices(m, aerr, sizeof aerr);
     if (rc != MESH_OK) {
         snprintf(err, errlen, "%s: %s", path, aerr);
         mesh_free(m);
+        return rc;
     }
+    /* <= nt <= MESH_MAX_TRIS faces each */
+    m->dropped_points = (uint32_t)(npoints > UINT32_MAX ? UINT32_MAX : npoints);
+    m->dropped_lines = (uint32_t)(nlines > UINT32_MAX ? UINT32_MAX : nlines);
     return rc;
 
 fail:

@@ -246,7 +246,7 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
             double fit = opts.fill * SCENE_MAX_EDGE / (double)worst_span;
             snprintf(err, errlen,
                      "triangle %u spans %lld world units along %c, more than the largest offset "
-                     "%d x 4096 = %.0f; lower the fill from %g to at most %.4f (or split the triangle)",
+                     "%d x 4096 = %.0f; lower --fill of tm3 compile from %g to at most %.4f (or split the triangle)",
                      t, (long long)worst_span, "xyz"[worst_axis], TM3_OFFSET_MAX, SCENE_MAX_EDGE, opts.fill,
                      fit * 0.9999);
             rc = SCENE_E_TRIANGLE;

@@ -553,7 +553,7 @@ TM3_TEST(hier_build_too_big)
     printf("%s\n", err);
     CHECK_STR_CONTAINS(err, "FPGA 0 SRAM");
     CHECK_STR_CONTAINS(err, "bytes too many");
-    CHECK_STR_CONTAINS(err, "raise leaf_target");
+    CHECK_STR_CONTAINS(err, "raise --leaf-target");
     CHECK(h.nodes == NULL && h.geometry.sram == NULL);
     /* the same mesh as one root leaf fits exactly */
     struct hier_opts o = hier_opts_default();

@@ -1516,7 +1516,7 @@ TM3_TEST(scene_refuses_triangle)
     CHECK_EQ_U64(scene_compile(&m, &o, &img, err, sizeof err), SCENE_E_TRIANGLE);
     printf("%s\n", err);
     CHECK_STR_CONTAINS(err, "triangle 0 spans");
-    CHECK_STR_CONTAINS(err, "lower the fill");
+    CHECK_STR_CONTAINS(err, "lower --fill");
     const char *at = strstr(err, "at most ");
     CHECK(at);
     o.fill = atof(at + 8);

@@ -77,6 +77,11 @@ TEST_ENTRY(image_unknown_extension, 10)
 TEST_ENTRY(image_unwritable_path, 10)
 TEST_ENTRY(image_bad_dimensions, 10)
 
+/* stability where methods fail, issue 14 (tests/test_stability.c) */
+TEST_ENTRY(mesh_load_joins_only_equal, 10)
+TEST_ENTRY(mesh_load_reports_far_and_dropped, 10)
+TEST_ENTRY(mesh_load_warnings_in_tools, 30)
+
 /* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
 /* SCENE-TESTS */
 TEST_ENTRY(scenes_table, 10)

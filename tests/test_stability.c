@@ -1,0 +1,148 @@
+/*
+ * test_stability.c - stability where methods fail (issue 14): the mesh loader
+ * never changes a mesh silently (vertices joined only when equal, degenerate and
+ * imprecise geometry and dropped faces counted and warned about, in tm3 compile
+ * and tm3 render; limit errors name their option).
+ */
+#include "tm3test.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+
+#include "mesh.h"
+
+/* Five vertices 1e-6 apart: assimp's epsilon joining made "4 (2 degenerate)" of them. */
+static const char obj_tiny[] =
+    "v 0 0 0\nv 0.000001 0 0\nv 0 0.000001 0\nv 0.000001 0.000001 0\nv 0.000002 0.000001 0\n"
+    "f 1 2 3\nf 2 4 3\nf 2 5 4\nf 1 2 5\n";
+
+TM3_TEST(mesh_load_joins_only_equal)
+{
+    struct mesh m;
+    struct mesh_report r;
+    char err[256];
+    CHECK_EQ_U64(mesh_load_memory(obj_tiny, sizeof obj_tiny - 1, "obj", &m, err, sizeof err), MESH_OK);
+    CHECK_EQ_U64(m.ntris, 4);
+    CHECK_EQ_U64(m.nverts, 5); /* the 12 corners join to the file's 5 distinct vertices, no fewer */
+    CHECK_EQ_U64(m.joined_vertices, 7);
+    mesh_report(&m, &r);
+    CHECK_EQ_U64(r.degenerate, 0);
+    CHECK_EQ_U64(r.imprecise_verts, 0);
+    CHECK_EQ_U64(r.dropped_points + r.dropped_lines, 0);
+    /* the triangles keep their own corners */
+    CHECK(m.verts[m.tris[2][1]][0] == 0.000002f);
+    CHECK(m.tris[0][0] != m.tris[0][1] && m.tris[0][1] != m.tris[0][2]);
+    /* no warning for a clean mesh */
+    char *buf = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&buf, &len);
+    CHECK(f != NULL);
+    CHECK_EQ_I64(mesh_report_warn(&r, m.ntris, "t", f), 0);
+    fclose(f);
+    CHECK_EQ_U64(len, 0);
+    free(buf);
+    mesh_free(&m);
+}
+
+/* An OBJ in memory (open, for more lines): an n x n grid of cells 1/n across at
+ * (at, at, at). */
+static FILE *grid_obj(int n, double at, char **obj, size_t *len)
+{
+    FILE *f = open_memstream(obj, len);
+    if (!f) TM3_FAIL("open_memstream");
+    for (int j = 0; j <= n; j++)
+        for (int i = 0; i <= n; i++) fprintf(f, "v %.9g %.9g %.9g\n", at + i / (double)n, at + j / (double)n, at);
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < n; i++) {
+            int a = j * (n + 1) + i + 1, b = a + 1, c = a + n + 1, d = c + 1;
+            fprintf(f, "f %d %d %d\nf %d %d %d\n", a, b, d, a, d, c);
+        }
+    return f;
+}
+
+/* A 16x16 grid of unit-sized cells moved to 1e7 (float spacing 1 there), plus a
+ * point and a line: every count and its warning, with what to do. */
+TM3_TEST(mesh_load_reports_far_and_dropped)
+{
+    char *obj = NULL;
+    size_t len = 0;
+    const int n = 16;
+    FILE *f = grid_obj(n, 1e7, &obj, &len);
+    fprintf(f, "l 1 2\np 3\n");
+    fclose(f);
+    struct mesh m;
+    char err[256];
+    CHECK_EQ_U64(mesh_load_memory(obj, len, "obj", &m, err, sizeof err), MESH_OK);
+    free(obj);
+    CHECK_EQ_U64(m.ntris, 2 * n * n);
+    struct mesh_report r;
+    mesh_report(&m, &r);
+    CHECK_EQ_U64(r.dropped_points, 1);
+    CHECK_EQ_U64(r.dropped_lines, 1);
+    CHECK(r.degenerate >= 2 * n * n - 2); /* all but the two that span the whole grid */
+    CHECK(r.imprecise_verts > 0);
+    char *w = NULL;
+    f = open_memstream(&w, &len);
+    CHECK(f != NULL);
+    CHECK_EQ_I64(mesh_report_warn(&r, m.ntris, "tm3 compile: x.obj", f), 3);
+    fclose(f);
+    CHECK_STR_CONTAINS(w, "translate the mesh to the origin");
+    CHECK_STR_CONTAINS(w, "were dropped");
+    CHECK_STR_CONTAINS(w, "zero area as loaded");
+    free(w);
+    mesh_free(&m);
+
+    /* the same grid near the origin: nothing to report */
+    fclose(grid_obj(n, 5, &obj, &len));
+    CHECK_EQ_U64(mesh_load_memory(obj, len, "obj", &m, err, sizeof err), MESH_OK);
+    free(obj);
+    mesh_report(&m, &r);
+    CHECK_EQ_U64(r.degenerate + r.imprecise_verts + r.dropped_points + r.dropped_lines, 0);
+    CHECK_EQ_U64(m.nverts, (n + 1) * (n + 1));
+    mesh_free(&m);
+}
+
+/* Run a shell command line, its stdout and stderr into out; returns the exit status. */
+static int run_cmd(const char *cmd, char *out, size_t outlen)
+{
+    FILE *p = popen(cmd, "r");
+    if (!p) TM3_FAIL("popen %s", cmd);
+    size_t n = fread(out, 1, outlen - 1, p);
+    out[n] = 0;
+    int st = pclose(p);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
+}
+
+/* tm3 compile and tm3 render say what loading did, on stderr and in the JSON. */
+TM3_TEST(mesh_load_warnings_in_tools)
+{
+    char path[512], json[512], cmd[2048], out[16384];
+    snprintf(path, sizeof path, "%s/far.obj", tm3test_tmpdir());
+    snprintf(json, sizeof json, "%s/far.json", tm3test_tmpdir());
+    FILE *f = fopen(path, "w");
+    CHECK(f != NULL);
+    fprintf(f, "v 1e7 1e7 1e7\nv 10000001 1e7 1e7\nv 1e7 10000001 1e7\nv 10000000.2 10000000.2 1e7\n"
+               "f 1 2 3\nf 1 4 3\np 2\n");
+    fclose(f);
+    snprintf(cmd, sizeof cmd, "%s/tm3 compile %s --json 2>&1", tm3test_bindir(), path);
+    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":1");
+    CHECK_STR_CONTAINS(out, "\"dropped_points\":1");
+    CHECK_STR_CONTAINS(out, "warning: 1 of 2 triangles have zero area as loaded");
+    CHECK_STR_CONTAINS(out, "translate the mesh to the origin");
+    snprintf(cmd, sizeof cmd, "%s/tm3 render %s -W 8 -H 8 --stats %s 2>&1", tm3test_bindir(), path, json);
+    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_STR_CONTAINS(out, "tm3 render: ");
+    CHECK_STR_CONTAINS(out, "warning: 1 points and 0 lines");
+    snprintf(cmd, sizeof cmd, "cat %s", json);
+    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_STR_CONTAINS(out, "\"imprecise_vertices\":");
+    CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":1");
+    /* a limit error names the option that changes it */
+    snprintf(cmd, sizeof cmd, "%s/tm3 render %s --hierarchy off --leaf-target 9 2>&1", tm3test_bindir(), path);
+    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 2);
+    CHECK_STR_CONTAINS(out, "--leaf-target applies to the hierarchy unit");
+}
