@@ -588,7 +588,16 @@ struct render_numbers {
     int have_ref;
     uint64_t depth_pixels;                  /* pixels where board and reference hit the same triangle */
     double depth_err_mean, depth_err_max;   /* relative eye-distance error over them */
+    /* The mismatch split (reftrace_split) against the reference through the pixel
+     * centres (sp) and against the reference traced along the board's own quantised
+     * eye rays (qsp); ray_format: pixels where those two references differ. */
+    struct reftrace_split sp, qsp;
+    uint64_t ray_format;
+    int paper_rule_shows;                   /* the paper traversal drops nearer hits on > 0.5 % */
 };
+
+/* Share of the pixels above which the summary names --traversal exact (issue 14). */
+#define PAPER_RULE_WARN_SHARE 0.005
 
 /* The board's distance from the eye to its hit at pixel (x, y) in scene units
  * (t is Q15.16 in units of the ray's |d|), or NAN for a miss. */
@@ -625,8 +634,58 @@ static void depth_error(const struct render_job *j, const double *ref_t, struct 
     nb->depth_err_max = k ? max : NAN;
 }
 
+/* Split the mismatch (docs/render.md, "Error figures"): against the pixel-centre
+ * reference (ids j->ref_ids, t ref_t in units of the ray's |d|) and against the
+ * reference traced along the board's own quantised eye rays.  Ties are other
+ * triangles at the same eye distance within the formats' resolution: twice the
+ * compile's largest vertex error plus 2 world units (eye point, t step), and for
+ * the pixel-centre rays 2^(1 - dir_bits) of the distance (the direction format). */
+static int split_mismatch(struct render_job *j, const struct reftrace *rt, const double *ref_t,
+                          struct render_numbers *nb)
+{
+    size_t n = (size_t)j->view.width * j->view.height;
+    uint32_t *bid = malloc(n * sizeof *bid), *qid = malloc(n * sizeof *qid);
+    double *bd = malloc(n * sizeof *bd), *rd = malloc(n * sizeof *rd), *qd = malloc(n * sizeof *qd);
+    if (!bid || !qid || !bd || !rd || !qd) {
+        free(bid), free(qid), free(bd), free(rd), free(qd);
+        return fail(EXIT_FAIL, "out of memory for the reference comparison");
+    }
+    const struct scene_world *w = &j->geom->world;
+    nb->ray_format = 0;
+    for (uint32_t y = 0; y < j->view.height; y++)
+        for (uint32_t x = 0; x < j->view.width; x++) {
+            size_t i = (size_t)y * j->view.width + x;
+            const struct tm3_hit *h = &j->mesh_hits[i];
+            bid[i] = h->hit ? h->tri_id : REFTRACE_MISS;
+            bd[i] = board_distance(j, x, y, h);
+            double o[3], d[3];
+            rd[i] = reftrace_view_ray(&j->view, x, y, o, d) == 0 ? ref_t[i] * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                                                                : INFINITY;
+            struct tm3_ray ray;
+            qid[i] = REFTRACE_MISS;
+            qd[i] = INFINITY;
+            if (tm3_camera_ray(&j->cam, x, y, &ray) == 0) {
+                double qo[3], qv[3], t;
+                for (int k = 0; k < 3; k++) {
+                    qo[k] = w->center[k] + ((double)ray.o[k] - SCENE_WORLD_CENTER) / w->scale;
+                    qv[k] = ray.d[k];
+                }
+                qid[i] = reftrace_ray(rt, qo, qv, &t, NULL, NULL);
+                qd[i] = t * sqrt(qv[0] * qv[0] + qv[1] * qv[1] + qv[2] * qv[2]);
+            }
+            nb->ray_format += qid[i] != j->ref_ids[i];
+        }
+    double tol = (2 * j->geom->stats.max_quant_error + 2) / w->scale;
+    reftrace_split(bid, bd, j->ref_ids, rd, n, tol, ldexp(1.0, 1 - (int)j->a.dir_bits), &nb->sp);
+    reftrace_split(bid, bd, qid, qd, n, tol, 0, &nb->qsp);
+    nb->paper_rule_shows = j->a.hierarchy && j->a.traversal == TM3_TRAVERSAL_PAPER &&
+                           (double)nb->qsp.reference_nearer > PAPER_RULE_WARN_SHARE * (double)n;
+    free(bid), free(qid), free(bd), free(rd), free(qd);
+    return 0;
+}
+
 /* The reference's id for every pixel, how many board pixels (in mesh ids) differ,
- * and the depth error where they agree. */
+ * the depth error where they agree, and the mismatch split. */
 static int compare_reference(struct render_job *j, struct render_numbers *nb)
 {
     size_t n = (size_t)j->view.width * j->view.height;
@@ -642,16 +701,18 @@ static int compare_reference(struct render_job *j, struct render_numbers *nb)
         return fail(EXIT_FAIL, "out of memory for the reference image");
     }
     int rc = reftrace_view_t(rt, &j->view, j->ref_ids, ref_t, err, sizeof err);
-    reftrace_free(rt);
     if (rc != REFTRACE_OK) {
+        reftrace_free(rt);
         free(ref_t);
         return fail(EXIT_FAIL, "reference: %s", err);
     }
     nb->mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
     depth_error(j, ref_t, nb);
+    rc = split_mismatch(j, rt, ref_t, nb);
+    reftrace_free(rt);
     free(ref_t);
     nb->ref_seconds = now_s() - t0;
-    return 0;
+    return rc;
 }
 
 /* Write the image (with the EXR data channels); image_write leaves nothing on failure. */
@@ -737,6 +798,35 @@ static void write_stats_sync(FILE *f, const struct render_result *r)
     }
 }
 
+/* The mismatch split and the comparison along the board's own rays (split_mismatch);
+ * null without a reference. */
+static void write_stats_split(FILE *f, const struct render_numbers *nb, size_t n)
+{
+    static const char *const pre[2] = {"", "quantised_ray_"};
+    for (int q = 0; q < 2; q++) {
+        const struct reftrace_split *s = q ? &nb->qsp : &nb->sp;
+        if (q) {
+            fputs(",\"quantised_ray_mismatched_pixels\":", f);
+            if (nb->have_ref) fprintf(f, "%" PRIu64, s->mismatched);
+            else fputs("null", f);
+        }
+        const char *keys[5] = {"silhouette_board_only_pixels", "silhouette_reference_only_pixels", "tie_pixels",
+                               "real_error_pixels", "reference_nearer_pixels"};
+        uint64_t v[5] = {s->board_only, s->reference_only, s->tie, s->real, s->reference_nearer};
+        for (int k = 0; k < 5; k++) {
+            fprintf(f, ",\"%s%s\":", pre[q], keys[k]);
+            if (nb->have_ref) fprintf(f, "%" PRIu64, v[k]);
+            else fputs("null", f);
+        }
+        fprintf(f, ",\"%serror_vs_reference\":", pre[q]);
+        json_num(f, nb->have_ref && n ? (double)(s->board_only + s->reference_only + s->real) / (double)n : NAN);
+    }
+    fputs(",\"ray_format_pixels\":", f);
+    if (nb->have_ref) fprintf(f, "%" PRIu64, nb->ray_format);
+    else fputs("null", f);
+    fprintf(f, ",\"paper_rule_warning\":%s", nb->have_ref && nb->paper_rule_shows ? "true" : "false");
+}
+
 static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -806,6 +896,7 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fputs(",\"mismatched_pixels\":", f);
     if (nb->have_ref) fprintf(f, "%" PRIu64, nb->mismatched);
     else fputs("null", f);
+    write_stats_split(f, nb, n);
     fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
     mesh_report_json(&j->mrep, f);
     fprintf(f, ",\"degenerate_after_quantisation\":%" PRIu32, j->geom->stats.degenerate);
@@ -874,6 +965,23 @@ static const char *commas(uint64_t v, char buf[32])
     return buf;
 }
 
+/* What the mismatched pixels are (split_mismatch), for the summary. */
+static void print_split(const struct reftrace_split *s, uint64_t ray_format, const struct reftrace_split *q, size_t n)
+{
+    char b[6][32];
+    printf("  Of them %s are silhouette (%s hit only on the board, %s only in the reference), %s ties (another "
+           "triangle at the same depth: not an error) and %s real errors (another triangle at another depth; the "
+           "reference's nearer on %s).",
+           commas(s->board_only + s->reference_only, b[0]), commas(s->board_only, b[1]),
+           commas(s->reference_only, b[2]), commas(s->tie, b[3]), commas(s->real, b[4]),
+           commas(s->reference_nearer, b[5]));
+    printf("  Along the board's own quantised eye rays the reference differs on %s pixels (%.3f%%: %s silhouette, "
+           "%s ties, %s real errors); the ray format alone moves %s.",
+           commas(q->mismatched, b[0]), 100.0 * (double)q->mismatched / (double)n,
+           commas(q->board_only + q->reference_only, b[1]), commas(q->tie, b[2]), commas(q->real, b[3]),
+           commas(ray_format, b[4]));
+}
+
 static void print_summary(const struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -915,9 +1023,15 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (nb->have_ref)
         printf("%.3f%% of the pixels (%s) name a different triangle than the double-precision reference.",
                100.0 * (double)nb->mismatched / (double)n, commas(nb->mismatched, b2));
+    if (nb->have_ref && nb->mismatched) print_split(&nb->sp, nb->ray_format, &nb->qsp, n);
     if (nb->have_ref && nb->depth_pixels)
         printf("  Where they agree, the eye distance is off by %.2g on average (at most %.2g) of itself.",
                nb->depth_err_mean, nb->depth_err_max);
+    if (nb->have_ref && nb->paper_rule_shows)
+        printf("  On %.2f%% of the pixels (%s) the reference finds a nearer triangle than the board: the paper's "
+               "first-leaf rule (--traversal paper, the default) stops a ray in the first leaf it hits; "
+               "--traversal exact finds the nearest hit.",
+               100.0 * (double)nb->qsp.reference_nearer / (double)n, commas(nb->qsp.reference_nearer, b3));
     if (!nb->have_ref)
         printf("No reference comparison (--no-reference).");
     if (j->a.out) printf("  Wrote %s", j->a.out);

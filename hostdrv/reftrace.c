@@ -548,6 +548,27 @@ int reftrace_view(const struct reftrace *r, const struct render_view *view, uint
     return reftrace_view_t(r, view, ids, NULL, err, errlen);
 }
 
+void reftrace_split(const uint32_t *board_ids, const double *board_dist, const uint32_t *ref_ids,
+                    const double *ref_dist, size_t n, double tol_abs, double tol_rel, struct reftrace_split *out)
+{
+    memset(out, 0, sizeof *out);
+    for (size_t i = 0; i < n; i++) {
+        uint32_t b = board_ids[i], r = ref_ids[i];
+        if (b == r) continue;
+        out->mismatched++;
+        if (r == REFTRACE_MISS) {
+            out->board_only++;
+        } else if (b == REFTRACE_MISS) {
+            out->reference_only++;
+        } else if (fabs(board_dist[i] - ref_dist[i]) <= tol_abs + tol_rel * ref_dist[i]) {
+            out->tie++;
+        } else {
+            out->real++;
+            out->reference_nearer += ref_dist[i] < board_dist[i];
+        }
+    }
+}
+
 double reftrace_mismatch(const uint32_t *ref_ids, const struct tm3_hit *hits, size_t n)
 {
     if (n == 0) return 0;

@@ -63,6 +63,24 @@ int reftrace_view_t(const struct reftrace *r, const struct render_view *view, ui
  * miss when hit == 0, else tri_id) differs from the reference id; 0 when n == 0. */
 double reftrace_mismatch(const uint32_t *ref_ids, const struct tm3_hit *hits, size_t n);
 
+/* The pixels where the board and a reference disagree, split by what the
+ * disagreement is (issue 14): a silhouette (one hits, the other misses), a tie (both
+ * hit, other triangles, at the same eye distance within the formats' resolution:
+ * two triangles meeting at an edge, not an error) or a real error (other
+ * triangles at other depths). */
+struct reftrace_split {
+    uint64_t mismatched;          /* all pixels whose ids differ = the four below */
+    uint64_t board_only;          /* silhouette: the board hits, the reference misses */
+    uint64_t reference_only;      /* silhouette: the reference hits, the board misses */
+    uint64_t tie;                 /* |board - reference| <= tol_abs + tol_rel * reference */
+    uint64_t real;                /* farther apart than that */
+    uint64_t reference_nearer;    /* of real: the reference's hit is the nearer one */
+};
+/* Split n pixels: ids (REFTRACE_MISS for a miss) and eye distances of the board
+ * and the reference. */
+void reftrace_split(const uint32_t *board_ids, const double *board_dist, const uint32_t *ref_ids,
+                    const double *ref_dist, size_t n, double tol_abs, double tol_rel, struct reftrace_split *out);
+
 const char *reftrace_status_name(int status);
 
 #endif /* REFTRACE_H */

@@ -2,7 +2,9 @@
  * test_stability.c - stability where methods fail (issue 14): the mesh loader
  * never changes a mesh silently (vertices joined only when equal, degenerate and
  * imprecise geometry and dropped faces counted and warned about, in tm3 compile
- * and tm3 render; limit errors name their option).
+ * and tm3 render; limit errors name their option); the board's mismatch split into
+ * silhouette, ties and real errors, against the pixel-centre reference and the one
+ * along the board's own rays, and the paper-rule warning.
  */
 #include "tm3test.h"
 
@@ -13,6 +15,7 @@
 #include <sys/wait.h>
 
 #include "mesh.h"
+#include "reftrace.h"
 
 /* Five vertices 1e-6 apart: assimp's epsilon joining made "4 (2 degenerate)" of them. */
 static const char obj_tiny[] =
@@ -145,4 +148,66 @@ TM3_TEST(mesh_load_warnings_in_tools)
     snprintf(cmd, sizeof cmd, "%s/tm3 render %s --hierarchy off --leaf-target 9 2>&1", tm3test_bindir(), path);
     CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 2);
     CHECK_STR_CONTAINS(out, "--leaf-target applies to the hierarchy unit");
+}
+
+/* reftrace_split sorts each disagreement into exactly one class. */
+TM3_TEST(mismatch_split_classes)
+{
+    const uint32_t M = REFTRACE_MISS;
+    uint32_t board[7] = {1, 2, M, 4, 5, 6, M};
+    uint32_t ref[7] = {1, M, 3, 9, 9, 9, M};
+    double bd[7] = {10, 10, INFINITY, 10.0005, 12, 10, INFINITY};
+    double rd[7] = {10, INFINITY, 10, 10, 10, 12, INFINITY};
+    struct reftrace_split s;
+    reftrace_split(board, bd, ref, rd, 7, 0.001, 0, &s);
+    CHECK_EQ_U64(s.mismatched, 5);
+    CHECK_EQ_U64(s.board_only, 1);
+    CHECK_EQ_U64(s.reference_only, 1);
+    CHECK_EQ_U64(s.tie, 1);             /* 10.0005 against 10 */
+    CHECK_EQ_U64(s.real, 2);            /* 12 against 10 and 10 against 12 */
+    CHECK_EQ_U64(s.reference_nearer, 1);
+    /* a relative tolerance widens the ties */
+    reftrace_split(board, bd, ref, rd, 7, 0.001, 0.25, &s);
+    CHECK_EQ_U64(s.tie, 3);
+    CHECK_EQ_U64(s.real, 0);
+}
+
+/* A JSON number member of text, or -1 when absent. */
+static double json_field(const char *text, const char *key)
+{
+    char k[128];
+    snprintf(k, sizeof k, "\"%s\":", key);
+    const char *p = strstr(text, k);
+    return p ? strtod(p + strlen(k), NULL) : -1;
+}
+
+/* tm3 render splits its mismatch, compares along its own rays, and names
+ * --traversal exact where the paper's first-leaf rule shows (tm3-model: it does). */
+TM3_TEST(render_mismatch_split)
+{
+    char json[512], cmd[2048], out[16384];
+    snprintf(json, sizeof json, "%s/split.json", tm3test_tmpdir());
+    for (int exact = 0; exact < 2; exact++) {
+        snprintf(cmd, sizeof cmd, "%s/tm3 render tm3-model -W 48 -H 48 --traversal %s --stats %s 2>&1",
+                 tm3test_bindir(), exact ? "exact" : "paper", json);
+        CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+        int warned = strstr(out, "--traversal exact finds the nearest hit") != NULL;
+        CHECK_EQ_I64(warned, !exact);
+        if (!exact) CHECK_STR_CONTAINS(out, "Along the board's own quantised eye rays"); /* printed with a mismatch */
+        snprintf(cmd, sizeof cmd, "cat %s", json);
+        CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+        double mis = json_field(out, "mismatched_pixels");
+        double sum = json_field(out, "silhouette_board_only_pixels") + json_field(out, "silhouette_reference_only_pixels") +
+                     json_field(out, "tie_pixels") + json_field(out, "real_error_pixels");
+        CHECK(mis >= 0 && sum == mis);
+        double qmis = json_field(out, "quantised_ray_mismatched_pixels");
+        double qsum = json_field(out, "quantised_ray_silhouette_board_only_pixels") +
+                      json_field(out, "quantised_ray_silhouette_reference_only_pixels") +
+                      json_field(out, "quantised_ray_tie_pixels") + json_field(out, "quantised_ray_real_error_pixels");
+        CHECK(qmis >= 0 && qsum == qmis);
+        double near = json_field(out, "quantised_ray_reference_nearer_pixels");
+        if (exact) CHECK(near <= 0.005 * 48 * 48);
+        else CHECK(near > 0.005 * 48 * 48);
+        CHECK_STR_CONTAINS(out, exact ? "\"paper_rule_warning\":false" : "\"paper_rule_warning\":true");
+    }
 }
