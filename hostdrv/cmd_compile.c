@@ -19,7 +19,7 @@
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: tm3 compile FILE [--json] [--fill F] [-o IMAGE]\n"
+            "usage: tm3 compile FILE [--json] [--fill F] [--watertight] [-o IMAGE]\n"
             "  Compile a triangle mesh (OBJ, PLY or any format assimp reads) into the\n"
             "  ray-triangle unit's SRAM format and report its cost.\n"
             "  --json     print one JSON object: triangles, sram_bytes, max_quant_error,\n"
@@ -28,6 +28,9 @@ static void usage(FILE *f)
             "             dropped_lines, joined_vertices, degenerate_as_loaded, imprecise_vertices\n"
             "  --fill F   longest scene side as a fraction of the largest triangle edge\n"
             "             (default 1.0: every triangle fits; at most %.4f)\n"
+            "  --watertight  crack-free: snap every vertex to the grid of the coarsest scale\n"
+            "             of its triangles, so it decodes to one point in all of them\n"
+            "             (docs/datapath.md §5); costs quantisation error\n"
             "  -o IMAGE   write the SRAM image (load at chip SRAM address 0)\n"
             "  --help     this text\n"
             "exit status: 0 compiled, 1 failed (unreadable mesh, scene does not compile,\n"
@@ -64,6 +67,8 @@ int tm3_cmd_compile(int argc, char **argv)
             return 0;
         } else if (!strcmp(a, "--json")) {
             json = 1;
+        } else if (!strcmp(a, "--watertight")) {
+            opts.watertight = 1;
         } else if (!strcmp(a, "--fill") || !strcmp(a, "-o")) {
             if (i + 1 >= argc) {
                 fprintf(stderr, "tm3 compile: %s needs a value\n", a);
@@ -119,6 +124,10 @@ int tm3_cmd_compile(int argc, char **argv)
         fprintf(stderr, "tm3 compile: %s: %s\n", file, err);
         return EXIT_FAIL;
     }
+    if (img.stats.unsnapped_triangles)
+        fprintf(stderr, "%s: warning: %u triangles no longer fit once snapped (they span nearly the largest "
+                        "offset) and keep the per-triangle rounding, so their edges may crack; lower --fill\n",
+                prefix, img.stats.unsnapped_triangles);
     if (out && write_image(out, &img, err, sizeof err) != 0) {
         fprintf(stderr, "tm3 compile: %s\n", err);
         scene_image_free(&img);
@@ -131,7 +140,8 @@ int tm3_cmd_compile(int argc, char **argv)
                s->triangles, (unsigned long long)s->sram_bytes, s->max_quant_error, s->mean_quant_error,
                s->scale_hist[0], s->scale_hist[1], s->scale_hist[2], s->scale_hist[3], s->degenerate);
         mesh_report_json(&rep, stdout);
-        printf("}\n");
+        printf(",\"watertight\":%s,\"split_vertices\":%u,\"snapped_vertices\":%u,\"unsnapped_triangles\":%u}\n",
+               opts.watertight ? "true" : "false", s->split_vertices, s->snapped_vertices, s->unsnapped_triangles);
     } else {
         printf("%s\n", file);
         printf("  triangles         %u (%u degenerate after quantisation)\n", s->triangles, s->degenerate);
@@ -146,6 +156,11 @@ int tm3_cmd_compile(int argc, char **argv)
                s->mean_quant_error);
         printf("  scale histogram   x1 %u, x16 %u, x256 %u, x4096 %u\n", s->scale_hist[0], s->scale_hist[1],
                s->scale_hist[2], s->scale_hist[3]);
+        printf("  shared vertices   %u decode to more than one point (cracks can open there)%s\n", s->split_vertices,
+               opts.watertight ? "" : "; --watertight snaps them");
+        if (opts.watertight)
+            printf("  watertight        %u vertices snapped, %u triangles no longer fit snapped\n", s->snapped_vertices,
+                   s->unsnapped_triangles);
         if (out) printf("  image             %s (%zu bytes)\n", out, img.len);
     }
     scene_image_free(&img);

@@ -140,6 +140,9 @@ static const char help_text[] =
     "                       no cycle count and no pixel (docs/tracing.md)\n"
     "  --trace-filter SPEC  what to keep, e.g. chips=0+1,kinds=0x10+0x11,from=N,to=N,\n"
     "                       links=2>1+host, ring=N (the last N cycles), snap=BYTES\n"
+    "  --watertight         crack-free compile: every shared vertex decodes to one point\n"
+    "                       in all its triangles (docs/datapath.md §5); default: the\n"
+    "                       paper's per-triangle rounding, where cracks can open\n"
     "  --no-reference       skip the comparison with the double-precision reference\n"
     "  --progress           show the progress bar even when stderr is not a terminal\n"
     "                       (it is shown for renders over a second)\n"
@@ -178,6 +181,7 @@ struct render_args {
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
     uint32_t leaf_target;        /* --leaf-target, triangles per leaf; 0: per scene */
+    int watertight;              /* --watertight: the crack-free compile */
 };
 
 /* Everything a render holds, so one cleanup frees it. */
@@ -341,6 +345,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!strcmp(o, "--no-reference")) a->reference = 0;
             else if (!strcmp(o, "--quiet") || !strcmp(o, "-q")) a->quiet = 1;
             else if (!strcmp(o, "--progress")) a->progress = 1;
+            else if (!strcmp(o, "--watertight")) a->watertight = 1;
             else if (o[0] == '-' && o[1]) return fail(EXIT_USAGE, "unknown option '%s'", o);
             else if (a->scene) return fail(EXIT_USAGE, "more than one scene given ('%s' and '%s')", a->scene, o);
             else a->scene = o;
@@ -448,6 +453,7 @@ static int compile_scene(struct render_job *j)
     if (j->a.hierarchy) {
         struct scene_opts so = scene_opts_default();
         so.fill = j->fill;
+        so.watertight = j->a.watertight;
         struct hier_opts ho = hier_opts_default();
         ho.leaf_target = j->a.leaf_target;
         int rc = hier_build(&j->mesh, &so, &ho, &j->hier, err, sizeof err);
@@ -458,12 +464,17 @@ static int compile_scene(struct render_job *j)
     } else {
         struct scene_opts so = scene_opts_default();
         so.fill = j->fill;
+        so.watertight = j->a.watertight;
         if (scene_compile(&j->mesh, &so, &j->img, err, sizeof err) != SCENE_OK)
             return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
         j->have_img = 1;
         j->geom = &j->img;
         j->tri_order = NULL;
     }
+    if (j->geom->stats.unsnapped_triangles)
+        fprintf(stderr, "tm3 render: %s: warning: %u triangles no longer fit once snapped (--watertight) and keep "
+                        "the per-triangle rounding, so their edges may crack; move the eye closer to the scene\n",
+                j->a.scene, j->geom->stats.unsnapped_triangles);
     if (render_shade_table_build(&j->mesh, j->tri_order, j->geom->stats.triangles, RENDER_DEFAULT_RGB, &j->shade,
                                  err, sizeof err) != 0)
         return fail(EXIT_FAIL, "shading table: %s", err);
@@ -900,6 +911,11 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
     mesh_report_json(&j->mrep, f);
     fprintf(f, ",\"degenerate_after_quantisation\":%" PRIu32, j->geom->stats.degenerate);
+    fprintf(f, ",\"watertight\":%s,\"split_vertices\":%" PRIu32 ",\"snapped_vertices\":%" PRIu32
+               ",\"unsnapped_triangles\":%" PRIu32 ",\"max_quant_error\":",
+            j->a.watertight ? "true" : "false", j->geom->stats.split_vertices, j->geom->stats.snapped_vertices,
+            j->geom->stats.unsnapped_triangles);
+    json_num(f, j->geom->stats.max_quant_error);
     fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
             nb->pids[2], nb->pids[3]);
     fprintf(f, ",\"hierarchy\":%s", j->a.hierarchy ? "true" : "false");
@@ -1002,6 +1018,7 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (!timed && j->a.enhanced) printf(", --profile enhanced (it only changes timing: the same image)");
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
+    if (j->a.watertight) printf(", crack-free compile (--watertight)");
     if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
     if (timed && r->have_quantum && r->quantum)
         printf(", temporal decoupling, quantum %u cycle%s: %s late message%s, cycles %s", r->quantum,

@@ -9,6 +9,14 @@
  * the sign of det are kept); the rotation needing the finest scale wins, ties go
  * to the smaller quantisation error, then to the first rotation.  Offsets are
  * rounded to the scale's granularity, half away from zero.
+ *
+ * Crack-free compile (opts.watertight, not in the paper): a vertex shared by
+ * triangles of different origins decodes, in the paper's format, to a point
+ * rounded relative to each origin.  Snapping every grid point to the grid of the
+ * coarsest scale among the triangles that use it (2^(4K) in world units, absolute)
+ * makes every offset an exact multiple of its triangle's granularity, so every
+ * copy decodes to the same point; snapping can lengthen an edge into a coarser
+ * scale, so it repeats until no scale changes.
  */
 #include "scene_compile.h"
 
@@ -103,6 +111,7 @@ struct cand {
     double err2;    /* sum of squared displacements */
     int64_t span;   /* largest |offset| in world units (for the refusal message) */
     int axis;
+    int rot;        /* encode_best: the mesh corner that is the origin */
 };
 
 /* Encode triangle with vertices a, b, c (grid points g, exact world points x);
@@ -145,6 +154,127 @@ static int encode(const int64_t g[3][3], const double x[3][3], struct cand *c)
         return 0;
     }
     return -1;
+}
+
+/* A grid point onto the absolute grid of scale code k: nearest multiple of 2^(4k)
+ * (halves up), inside the world. */
+static int64_t snap(int64_t g, unsigned k)
+{
+    int64_t step = (int64_t)1 << (TM3_SCALE_LOG2_STEP * k);
+    int64_t s = (g + step / 2) / step * step;
+    return s > (int64_t)TM3_WORLD_MAX ? s - step : s;
+}
+
+/* Group ids of equal grid points: gid[v] for each of n vertices; *ngroups distinct.
+ * 0, or -1 out of memory. */
+static int group_grid_points(const int64_t (*grid)[3], uint32_t n, uint32_t *gid, uint32_t *ngroups)
+{
+    size_t cap = 16;
+    while (cap < 2 * (size_t)n) cap *= 2;
+    uint32_t *slot = malloc(cap * sizeof *slot), *rep = malloc((size_t)(n ? n : 1) * sizeof *rep);
+    if (!slot || !rep) {
+        free(slot);
+        free(rep);
+        return -1;
+    }
+    memset(slot, 0xff, cap * sizeof *slot);
+    uint32_t ng = 0;
+    for (uint32_t v = 0; v < n; v++) {
+        uint64_t h = 0xcbf29ce484222325ull;
+        for (int k = 0; k < 3; k++) h = (h ^ (uint64_t)grid[v][k]) * 0x100000001b3ull;
+        for (size_t i = (size_t)(h ^ h >> 31) & (cap - 1);; i = (i + 1) & (cap - 1)) {
+            if (slot[i] == UINT32_MAX) {
+                slot[i] = ng;
+                rep[ng] = v;
+                gid[v] = ng++;
+                break;
+            }
+            const int64_t *a = grid[rep[slot[i]]];
+            if (a[0] == grid[v][0] && a[1] == grid[v][1] && a[2] == grid[v][2]) {
+                gid[v] = slot[i];
+                break;
+            }
+        }
+    }
+    free(slot);
+    free(rep);
+    *ngroups = ng;
+    return 0;
+}
+
+/* The best encoding of triangle t from the grid points g (vertex -> point): the
+ * rotation needing the finest scale, ties to the smaller error, then the first.
+ * 0, or -1 when no rotation fits (*span, *axis: the smallest failing span). */
+static int encode_best(const struct mesh *m, uint32_t t, const int64_t (*g)[3], const double (*exact)[3],
+                       struct cand *best, int64_t *span, int *axis)
+{
+    struct cand c;
+    int have = 0;
+    *span = INT64_MAX;
+    *axis = 0;
+    for (int r = 0; r < 3; r++) {
+        int64_t gg[3][3];
+        double x[3][3];
+        for (int j = 0; j < 3; j++) {
+            uint32_t vi = m->tris[t][(j + r) % 3];
+            memcpy(gg[j], g[vi], sizeof gg[j]);
+            memcpy(x[j], exact[vi], sizeof x[j]);
+        }
+        if (encode(gg, x, &c) != 0) {
+            if (c.span < *span) { *span = c.span; *axis = c.axis; }
+            continue;
+        }
+        if (!have || c.tri.scale < best->tri.scale || (c.tri.scale == best->tri.scale && c.err2 < best->err2)) {
+            *best = c;
+            best->rot = r;
+            have = 1;
+        }
+    }
+    return have ? 0 : -1;
+}
+
+/* Crack-free snapping (opts.watertight): grid -> snapped (per vertex), the scale
+ * each group of equal grid points (gid, ng groups) needs raised until stable; fallback[t] = 1 for a
+ * triangle that fits only unsnapped.  0, or -1 out of memory. */
+static int snap_watertight(const struct mesh *m, const int64_t (*grid)[3], const double (*exact)[3],
+                           const uint32_t *gid, uint32_t ng, int64_t (*snapped)[3], uint8_t *fallback,
+                           struct scene_stats *st)
+{
+    uint8_t *level = calloc(ng ? ng : 1, 1);
+    if (!level) return -1;
+    /* A pass starts from snapped points consistent with the levels; a level raised
+     * moves that triangle's copies at once and the others at the next pass; a pass
+     * that raises nothing saw consistent points throughout.  Levels only rise (at
+     * most 3 per group), so this ends. */
+    for (int changed = 1; changed;) {
+        changed = 0;
+        for (uint32_t v = 0; v < m->nverts; v++)
+            for (int k = 0; k < 3; k++) snapped[v][k] = snap(grid[v][k], level[gid[v]]);
+        for (uint32_t t = 0; t < m->ntris; t++) {
+            struct cand c;
+            int64_t span;
+            int axis;
+            fallback[t] = encode_best(m, t, (const int64_t(*)[3])snapped, exact, &c, &span, &axis) != 0;
+            if (fallback[t]) continue;
+            for (int j = 0; j < 3; j++) {
+                uint32_t v = m->tris[t][j];
+                if (level[gid[v]] >= c.tri.scale) continue;
+                level[gid[v]] = c.tri.scale;
+                for (int k = 0; k < 3; k++) snapped[v][k] = snap(grid[v][k], level[gid[v]]);
+                changed = 1;
+            }
+        }
+    }
+    uint8_t *moved = calloc(ng ? ng : 1, 1);
+    if (moved) {
+        for (uint32_t v = 0; v < m->nverts; v++)
+            if (memcmp(snapped[v], grid[v], sizeof snapped[v]) != 0) moved[gid[v]] = 1;
+        for (uint32_t i = 0; i < ng; i++) st->snapped_vertices += moved[i];
+    }
+    for (uint32_t t = 0; t < m->ntris; t++) st->unsnapped_triangles += fallback[t];
+    free(moved);
+    free(level);
+    return moved ? 0 : -1;
 }
 
 int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct scene_image *img,
@@ -195,7 +325,10 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
     img->world.scale = opts.fill * SCENE_MAX_EDGE / extent;
 
     /* 3. Every vertex onto the world grid once. */
-    int64_t (*grid)[3] = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof grid[0]);
+    int64_t (*grid)[3] = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof grid[0]), (*snapped)[3] = NULL;
+    int64_t (*first)[3] = NULL; /* per grid point: the world point its first copy decodes to */
+    uint8_t *fallback = NULL, *seen = NULL; /* seen: 0 no copy yet, 1 one point, 2 split */
+    uint32_t *gid = NULL, ngroups = 0;
     double (*exact)[3] = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof exact[0]);
     img->sram = calloc(1, (size_t)need);
     int rc = SCENE_OK;
@@ -215,32 +348,35 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
         }
     }
 
-    /* 4. Each triangle: best rotation, pack. */
+    /* 3b. Equal grid points, and for the crack-free compile their snapped points. */
     struct scene_stats *st = &img->stats;
+    gid = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof *gid);
+    if (!gid || group_grid_points((const int64_t(*)[3])grid, m->nverts, gid, &ngroups) != 0 ||
+        !(first = malloc((size_t)(ngroups ? ngroups : 1) * sizeof first[0])) || !(seen = calloc(ngroups ? ngroups : 1, 1))) {
+        snprintf(err, errlen, "out of memory compiling %u triangles", m->ntris);
+        rc = SCENE_E_NOMEM;
+        goto fail;
+    }
+    if (opts.watertight) {
+        snapped = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof snapped[0]);
+        fallback = calloc(m->ntris, 1);
+        if (!snapped || !fallback ||
+            snap_watertight(m, (const int64_t(*)[3])grid, (const double(*)[3])exact, gid, ngroups, snapped, fallback,
+                            st) != 0) {
+            snprintf(err, errlen, "out of memory compiling %u triangles", m->ntris);
+            rc = SCENE_E_NOMEM;
+            goto fail;
+        }
+    }
+
+    /* 4. Each triangle: best rotation, pack. */
     double err_sum = 0;
     for (uint32_t t = 0; t < m->ntris; t++) {
-        struct cand best = {0}, c;
-        int have = 0;
-        int64_t worst_span = INT64_MAX; /* smallest span among rotations that failed */
-        int worst_axis = 0;
-        for (int r = 0; r < 3; r++) {
-            int64_t g[3][3];
-            double x[3][3];
-            for (int j = 0; j < 3; j++) {
-                uint32_t vi = m->tris[t][(j + r) % 3];
-                memcpy(g[j], grid[vi], sizeof g[j]);
-                memcpy(x[j], exact[vi], sizeof x[j]);
-            }
-            if (encode(g, x, &c) != 0) {
-                if (c.span < worst_span) { worst_span = c.span; worst_axis = c.axis; }
-                continue;
-            }
-            if (!have || c.tri.scale < best.tri.scale ||
-                (c.tri.scale == best.tri.scale && c.err2 < best.err2)) {
-                best = c;
-                have = 1;
-            }
-        }
+        struct cand best = {0};
+        int64_t worst_span; /* smallest span among rotations that failed */
+        int worst_axis;
+        const int64_t(*g)[3] = (const int64_t(*)[3])(snapped && !fallback[t] ? snapped : grid);
+        int have = encode_best(m, t, g, (const double(*)[3])exact, &best, &worst_span, &worst_axis) == 0;
         if (!have) {
             /* the span shrinks with fill; this fill makes it fit */
             double fit = opts.fill * SCENE_MAX_EDGE / (double)worst_span;
@@ -269,6 +405,21 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
         int64_t cy = (int64_t)best.tri.e1[2] * best.tri.e2[0] - (int64_t)best.tri.e1[0] * best.tri.e2[2];
         int64_t cz = (int64_t)best.tri.e1[0] * best.tri.e2[1] - (int64_t)best.tri.e1[1] * best.tri.e2[0];
         if (cx == 0 && cy == 0 && cz == 0) st->degenerate++;
+        /* the world point each corner decodes to, against its grid point's other copies */
+        int64_t sc = (int64_t)1 << (TM3_SCALE_LOG2_STEP * best.tri.scale);
+        for (int j = 0; j < 3; j++) {
+            uint32_t grp = gid[m->tris[t][(j + best.rot) % 3]];
+            int64_t p[3];
+            for (int k = 0; k < 3; k++)
+                p[k] = (int64_t)best.tri.v0[k] + (j == 0 ? 0 : (int64_t)(j == 1 ? best.tri.e1[k] : best.tri.e2[k]) * sc);
+            if (!seen[grp]) {
+                memcpy(first[grp], p, sizeof p);
+                seen[grp] = 1;
+            } else if (seen[grp] == 1 && memcmp(first[grp], p, sizeof p) != 0) {
+                seen[grp] = 2;
+                st->split_vertices++;
+            }
+        }
     }
 
     /* 5. Header. */
@@ -285,11 +436,21 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
     img->len = (size_t)need;
     free(grid);
     free(exact);
+    free(snapped);
+    free(fallback);
+    free(gid);
+    free(first);
+    free(seen);
     return SCENE_OK;
 
 fail:
     free(grid);
     free(exact);
+    free(snapped);
+    free(fallback);
+    free(gid);
+    free(first);
+    free(seen);
     {
         struct scene_world w = img->world;
         scene_image_free(img);

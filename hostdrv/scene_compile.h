@@ -40,6 +40,11 @@ struct scene_opts {
      * may be refused. */
     double fill;
     size_t max_bytes; /* SRAM bytes available, default TM3_SRAM_BYTES */
+    /* Crack-free compile (`--watertight`, docs/datapath.md §5): every vertex is
+     * snapped to the grid of the coarsest scale any triangle using it needs, so it
+     * decodes to the same world point in every triangle.  0 (default): the paper's
+     * per-triangle rounding, where shared vertices may decode apart. */
+    int watertight;
 };
 
 /* world = SCENE_WORLD_CENTER + (scene - center) * scale, per axis. */
@@ -55,6 +60,14 @@ struct scene_stats {
     double max_quant_error;        /* largest vertex displacement, world units */
     double mean_quant_error;       /* mean over all 3 * triangles vertices */
     uint32_t scale_hist[TM3_NUM_SCALES]; /* triangles per scale code (x1 x16 x256 x4096) */
+    /* With opts.watertight: distinct grid points moved by the snapping, and triangles
+     * that no longer fit once snapped (they keep the per-triangle rounding, so their
+     * edges may still crack).  0 without. */
+    uint32_t snapped_vertices;
+    uint32_t unsnapped_triangles;
+    /* Distinct grid points that decode to more than one world point (some triangle
+     * using them rounds them elsewhere): where cracks can open.  Counted always. */
+    uint32_t split_vertices;
 };
 
 struct scene_image {

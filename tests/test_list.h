@@ -83,6 +83,8 @@ TEST_ENTRY(mesh_load_reports_far_and_dropped, 10)
 TEST_ENTRY(mesh_load_warnings_in_tools, 30)
 TEST_ENTRY(mismatch_split_classes, 10)
 TEST_ENTRY(render_mismatch_split, 60)
+TEST_ENTRY(scene_compile_watertight, 10)
+TEST_ENTRY(scene_compile_watertight_unsnapped, 10)
 
 /* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
 /* SCENE-TESTS */

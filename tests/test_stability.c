@@ -4,7 +4,7 @@
  * imprecise geometry and dropped faces counted and warned about, in tm3 compile
  * and tm3 render; limit errors name their option); the board's mismatch split into
  * silhouette, ties and real errors, against the pixel-centre reference and the one
- * along the board's own rays, and the paper-rule warning.
+ * along the board's own rays, and the paper-rule warning; the crack-free compile.
  */
 #include "tm3test.h"
 
@@ -16,6 +16,7 @@
 
 #include "mesh.h"
 #include "reftrace.h"
+#include "scene_compile.h"
 
 /* Five vertices 1e-6 apart: assimp's epsilon joining made "4 (2 degenerate)" of them. */
 static const char obj_tiny[] =
@@ -210,4 +211,125 @@ TM3_TEST(render_mismatch_split)
         else CHECK(near > 0.005 * 48 * 48);
         CHECK_STR_CONTAINS(out, exact ? "\"paper_rule_warning\":false" : "\"paper_rule_warning\":true");
     }
+}
+
+/* The crack-free compile: a jittered grid whose shared vertices round apart at
+ * x4096 decodes every shared vertex to one point, at a bounded cost; the default
+ * compile is left as it was (bytes equal with watertight 0). */
+TM3_TEST(scene_compile_watertight)
+{
+    char *obj = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&obj, &len);
+    CHECK(f != NULL);
+    uint64_t s = 14;
+    const int n = 8;
+    for (int j = 0; j <= n; j++)
+        for (int i = 0; i <= n; i++) {
+            int in = i > 0 && i < n && j > 0 && j < n;
+            double jx = in ? 0.6 * tm3test_unit(&s) - 0.3 : 0, jy = in ? 0.6 * tm3test_unit(&s) - 0.3 : 0;
+            fprintf(f, "v %.9g %.9g %.9g\n", (i + jx) * 4096, (j + jy) * 4096, in ? (0.4 * tm3test_unit(&s) - 0.2) * 4096 : 0);
+        }
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < n; i++) {
+            int a = j * (n + 1) + i + 1, b = a + 1, c = a + n + 2, d = a + n + 1;
+            fprintf(f, "f %d %d %d\nf %d %d %d\n", a, b, c, a, c, d);
+        }
+    fclose(f);
+    struct mesh m;
+    char err[256];
+    CHECK_EQ_U64(mesh_load_memory(obj, len, "obj", &m, err, sizeof err), MESH_OK);
+    free(obj);
+    struct scene_opts o = scene_opts_default();
+    struct scene_image paper, wt;
+    CHECK_EQ_I64(scene_compile(&m, &o, &paper, err, sizeof err), SCENE_OK);
+    o.watertight = 1;
+    CHECK_EQ_I64(scene_compile(&m, &o, &wt, err, sizeof err), SCENE_OK);
+    CHECK(paper.stats.split_vertices > 40); /* most of the 49 interior vertices */
+    CHECK_EQ_U64(wt.stats.split_vertices, 0);
+    CHECK_EQ_U64(wt.stats.unsnapped_triangles, 0);
+    CHECK(wt.stats.snapped_vertices > 0);
+    CHECK_EQ_U64(paper.stats.snapped_vertices, 0);
+    /* snapping moves a grid point by at most half a x4096 step per axis */
+    CHECK(wt.stats.max_quant_error <= paper.stats.max_quant_error + 2048 * sqrt(3.0) + 1);
+    CHECK(wt.stats.max_quant_error > paper.stats.max_quant_error);
+    /* every mesh vertex decodes to one world point in all its triangles */
+    int64_t (*pt)[3] = calloc(m.nverts, sizeof *pt);
+    uint8_t *seen = calloc(m.nverts, 1);
+    CHECK(pt && seen);
+    for (uint32_t t = 0; t < m.ntris; t++) {
+        struct tm3_tri_rec rec;
+        struct tm3_tri tr;
+        tm3_words_load(wt.sram + tm3_tri_addr(t), rec.w, TM3_TRI_WORDS);
+        CHECK_EQ_I64(tm3_tri_unpack(&rec, &tr), 0);
+        int64_t g = (int64_t)1 << (TM3_SCALE_LOG2_STEP * tr.scale), p[3][3];
+        for (int k = 0; k < 3; k++) {
+            p[0][k] = tr.v0[k];
+            p[1][k] = (int64_t)tr.v0[k] + tr.e1[k] * g;
+            p[2][k] = (int64_t)tr.v0[k] + tr.e2[k] * g;
+        }
+        /* the origin is one of the three corners in cyclic order: find it by the
+         * points already seen, else any (the first triangle) */
+        int found = 0;
+        for (int r = 0; r < 3 && !found; r++) {
+            int ok = 1;
+            for (int j = 0; j < 3; j++) {
+                uint32_t v = m.tris[t][(j + r) % 3];
+                if (seen[v] && memcmp(pt[v], p[j], sizeof p[j])) ok = 0;
+            }
+            if (!ok) continue;
+            found = 1;
+            for (int j = 0; j < 3; j++) {
+                uint32_t v = m.tris[t][(j + r) % 3];
+                memcpy(pt[v], p[j], sizeof p[j]);
+                seen[v] = 1;
+            }
+        }
+        if (!found) TM3_FAIL("triangle %u decodes a shared vertex to another point", t);
+    }
+    free(pt);
+    free(seen);
+    scene_image_free(&wt);
+    /* watertight 0 is the default compile, byte for byte */
+    o = scene_opts_default();
+    o.watertight = 0;
+    CHECK_EQ_I64(scene_compile(&m, &o, &wt, err, sizeof err), SCENE_OK);
+    CHECK_EQ_U64(wt.len, paper.len);
+    CHECK(memcmp(wt.sram, paper.sram, paper.len) == 0);
+    scene_image_free(&wt);
+    scene_image_free(&paper);
+    mesh_free(&m);
+}
+
+/* A triangle that spans nearly the largest offset can be pushed past it by the
+ * snapping (only with a fill above 1: at most 1 the scene's box itself fits one
+ * offset): it keeps the per-triangle rounding, counted. */
+TM3_TEST(scene_compile_watertight_unsnapped)
+{
+    struct mesh m;
+    char err[256];
+    CHECK_EQ_U64(mesh_alloc(&m, 9, 3, 0, err, sizeof err), MESH_OK);
+    /* the box is [0, 1] on x (two small triangles); with fill 1.5, world x =
+     * 2^27 + (x - 0.5) * 1.5 * 32767 * 4096: the long triangle runs from 20000.3 to
+     * 52768.7 steps of 4096 (offsets reach -32768 from the far end), so snapped it
+     * spans 32769 */
+    double step = 4096, unit = 1.5 * SCENE_MAX_EDGE;
+    double lo = 0.5 + (step * (20000 + 0.3) - SCENE_WORLD_CENTER) / unit, hi = lo + 32768.4 * step / unit;
+    float v[9][3] = {{0, 0, 0}, {0.001f, 0, 0}, {0, 0.001f, 0}, {1, 0, 0}, {0.999f, 0, 0}, {1, 0.001f, 0},
+                     {(float)lo, 0.5f, 0}, {(float)hi, 0.5f, 0}, {(float)lo, 0.6f, 0}};
+    memcpy(m.verts, v, sizeof v);
+    uint32_t t[3][3] = {{0, 1, 2}, {3, 4, 5}, {6, 7, 8}};
+    memcpy(m.tris, t, sizeof t);
+    struct scene_opts o = scene_opts_default();
+    o.fill = 1.5;
+    struct scene_image img;
+    CHECK_EQ_I64(scene_compile(&m, &o, &img, err, sizeof err), SCENE_OK);
+    CHECK_EQ_U64(img.stats.unsnapped_triangles, 0);
+    scene_image_free(&img);
+    o.watertight = 1;
+    CHECK_EQ_I64(scene_compile(&m, &o, &img, err, sizeof err), SCENE_OK);
+    CHECK_EQ_U64(img.stats.unsnapped_triangles, 1);
+    CHECK_EQ_U64(img.stats.triangles, 3);
+    scene_image_free(&img);
+    mesh_free(&m);
 }
