@@ -12,6 +12,7 @@
 #include "render.h"        /* tm3_cmd_render: the render command */
 #include "pov_export.h"    /* tm3_cmd_export_pov: the export-pov command */
 #include "scene_compile.h" /* tm3_cmd_compile: the compile command */
+#include "stability.h"     /* tm3_cmd_stability: the stability suite */
 #include "tm3drv.h"
 
 #include <errno.h>
@@ -59,17 +60,22 @@ static const char usage_text[] =
     "                   bit-exact; prints the run's cycles and PASS or FAIL; exits 0\n"
     "                   on PASS, 1 on FAIL.  --repeat R does all that R times\n"
     "                   (default 1).  Progress goes to stderr after the first second.\n"
-    "  compile FILE [--json] [--fill F] [-o IMAGE]\n"
+    "  compile FILE [--json] [--fill F] [--watertight] [-o IMAGE]\n"
     "                   compiles a triangle mesh into the intersection unit's SRAM\n"
     "                   format and reports its cost; -o writes the SRAM image (see\n"
     "                   tm3 compile --help).  Needs no board: none is started and\n"
     "                   --board is ignored.\n"
+    "  stability [--json]\n"
+    "                   traces the stability suite (generated meshes for the classic\n"
+    "                   failure cases, every method on both compiles) and prints its\n"
+    "                   tables of holes, double hits and depth error.  Needs no board.\n"
     "  render SCENE [-W N] [-H N] [-o IMAGE] [--camera EYE:LOOK[:FOV[:UP]]]\n"
     "         [--stats FILE] [--hierarchy on|off] [--traversal paper|exact]\n"
     "         [--controllers 1..6] [--profile prototype|enhanced]\n"
     "         [--fidelity cycle|fast|untimed|auto] [--dir-bits N] [--div-bits N]\n"
     "         [--tile-rows N] [--link-latency N] [--quantum N] [--trace FILE]\n"
-    "         [--trace-filter SPEC] [--no-reference] [--progress] [--quiet]\n"
+    "         [--trace-filter SPEC] [--leaf-target N] [--watertight]\n"
+    "         [--no-reference] [--progress] [--quiet]\n"
     "                   renders a built-in scene (landscape-a, landscape-b, rainstorm,\n"
     "                   sphere, tm3-model) or an OBJ/PLY file on the board: uploads it\n"
     "                   by DMA, programs the four chips, traces the image (default\n"
@@ -503,6 +509,7 @@ int main(int argc, char **argv)
     if (!strcmp(cmd, "selftest")) return cmd_selftest(&o, cargc, cargv);
     if (!strcmp(cmd, "reset")) return cmd_reset(&o, cargc, cargv);
     if (!strcmp(cmd, "compile")) return tm3_cmd_compile(cargc, cargv);
+    if (!strcmp(cmd, "stability")) return tm3_cmd_stability(cargc, cargv);
     if (!strcmp(cmd, "trace")) { int tm3_cmd_trace(int, char **); /* hostdrv/trace.h */ return tm3_cmd_trace(cargc, cargv); }
     if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     if (!strcmp(cmd, "export-pov")) return tm3_cmd_export_pov(o.timeout_given ? o.timeout_ms : 0, cargc, cargv);

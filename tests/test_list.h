@@ -85,6 +85,7 @@ TEST_ENTRY(mismatch_split_classes, 10)
 TEST_ENTRY(render_mismatch_split, 60)
 TEST_ENTRY(scene_compile_watertight, 10)
 TEST_ENTRY(scene_compile_watertight_unsnapped, 10)
+TEST_ENTRY(stability_suite, 120)
 
 /* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
 /* SCENE-TESTS */

@@ -4,7 +4,8 @@
  * imprecise geometry and dropped faces counted and warned about, in tm3 compile
  * and tm3 render; limit errors name their option); the board's mismatch split into
  * silhouette, ties and real errors, against the pixel-centre reference and the one
- * along the board's own rays, and the paper-rule warning; the crack-free compile.
+ * along the board's own rays, and the paper-rule warning; the crack-free compile;
+ * the stability suite's goals.
  */
 #include "tm3test.h"
 
@@ -17,6 +18,7 @@
 #include "mesh.h"
 #include "reftrace.h"
 #include "scene_compile.h"
+#include "stability.h"
 
 /* Five vertices 1e-6 apart: assimp's epsilon joining made "4 (2 degenerate)" of them. */
 static const char obj_tiny[] =
@@ -332,4 +334,57 @@ TM3_TEST(scene_compile_watertight_unsnapped)
     CHECK_EQ_U64(img.stats.triangles, 3);
     scene_image_free(&img);
     mesh_free(&m);
+}
+
+/* The stability suite (hostdrv/stability.c): the goals of issue 14 hold, and the
+ * suite sees what it is there to see. */
+TM3_TEST(stability_suite)
+{
+    struct stab_case *c = calloc(STAB_MAX_CASES, sizeof *c);
+    size_t n = 0;
+    char err[256];
+    CHECK(c != NULL);
+    if (stab_run(c, STAB_MAX_CASES, &n, err, sizeof err) != 0) TM3_FAIL("stab_run: %s", err);
+    CHECK(n >= 15);
+    int cracked = 0, parallel = 0;
+    for (size_t i = 0; i < n; i++) {
+        const struct stab_case *s = &c[i];
+        CHECK(s->expected > 0 && s->expected <= s->rays);
+        /* every ray that must hit lands somewhere for each method (hits + holes) */
+        for (int k = 0; k < STAB_COMPILES; k++)
+            for (int m = 0; m < STAB_METHODS; m++)
+                CHECK_EQ_U64(s->cell[k][m].hits + s->cell[k][m].holes, s->expected);
+        CHECK_EQ_U64(s->split_vertices[STAB_CRACK_FREE], 0);
+        if (s->continuous) {
+            /* the goal: 0 holes with the crack-free compile, fixed point and watertight */
+            if (s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].holes || s->cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].holes)
+                TM3_FAIL("%s: %u holes (paper MT, fixed point) and %u (watertight, double) crack-free", s->name,
+                         s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].holes, s->cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].holes);
+            /* and the depth stays within the formats' resolution */
+            CHECK(s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].depth_err_max < 1e-3);
+        }
+        if (!strcmp(s->name, "jittered-x4096") || !strcmp(s->name, "fan-slivers")) {
+            /* the compile as today cracks there: the suite can fail */
+            CHECK(s->split_vertices[STAB_AS_TODAY] > 0);
+            CHECK(s->cell[STAB_AS_TODAY][STAB_FIXED_MT].holes > 0);
+            cracked++;
+        }
+        if (!strcmp(s->name, "near-parallel")) {
+            CHECK(s->expected < s->rays); /* the 16-bit direction makes some rays parallel */
+            parallel = 1;
+        }
+    }
+    CHECK_EQ_I64(cracked, 2);
+    CHECK(parallel);
+    /* the tables */
+    char *md = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&md, &len);
+    CHECK(f != NULL);
+    stab_markdown(f, c, n);
+    fclose(f);
+    CHECK_STR_CONTAINS(md, "| `jittered-x4096` |");
+    CHECK_STR_CONTAINS(md, "holes: watertight, double, crack-free");
+    free(md);
+    free(c);
 }

@@ -1110,6 +1110,9 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
                     [d["cmd"] for d in enh.values() if d]
                     + [d["cmd"] for d in table[res].values() if d]))
 
+    # ---- 7. stability (issue 14) ----------------------------------------------------------
+    write_stability(w, runs, table, res, has_profile)
+
     # ---- commands -----------------------------------------------------------------------
     w("## How this was made\n")
     w(f"`python3 tools/results.py --tm3 {tm3}{' --quick' if args.quick else ''}` "
@@ -1153,6 +1156,70 @@ plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
                 failures=runs.failures)
     with open(os.path.join(charts.outdir, "runs.json"), "w") as f:
         json.dump(dump, f, indent=1, sort_keys=True)
+
+
+# ---- 7. stability where methods fail (issue 14) ------------------------------------------
+
+def write_stability(w, runs, table, res, has_profile):
+    """Section 7: the mismatch split of the default renders (their stats), what the
+    crack-free compile costs on the five scenes, and the `tm3 stability` tables."""
+    sec = "7. stability"
+    opts = (["--profile", "prototype"] if has_profile else []) + ["--traversal", "paper", "--controllers", "2"]
+    w("## 7. Stability where methods fail\n")
+    w(f"**What the mismatch is** ({res}×{res}, the renders of section 1; `tm3 render --stats`, "
+      "docs/render.md \"Error figures\"): silhouette = hit on the board only (the reference's "
+      "holes) + in the reference only (the board's); ties = another triangle at the same depth "
+      "within the formats' resolution (not an error); real = another triangle at another depth "
+      "(in brackets: the reference's hit nearer). \"Along the board's rays\" is the same split "
+      "against the double reference traced along the board's own quantised eye rays, so what "
+      "remains there is arithmetic, vertex quantisation and the traversal rule; \"ray format\" "
+      "counts the pixels the eye-ray format alone changes.\n")
+    w("| scene | mismatched | silhouette | ties | real (ref. nearer) | error without ties | "
+      "along the board's rays: mismatched (real) | ray format | paper-rule warning |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for sc in SCENES:
+        d = table[res].get(sc)
+        if not d or d.get("tie_pixels") is None:
+            w(f"| `{sc}` | — | — | — | — | — | — | — | — |")
+            continue
+        w(f"| `{sc}` | {d['mismatched_pixels']:,} | {d['silhouette_board_only_pixels']:,} + "
+          f"{d['silhouette_reference_only_pixels']:,} | {d['tie_pixels']:,} | {d['real_error_pixels']:,} "
+          f"({d['reference_nearer_pixels']:,}) | {fmt_pct(d['error_vs_reference'], 3)} | "
+          f"{d['quantised_ray_mismatched_pixels']:,} ({d['quantised_ray_real_error_pixels']:,}) | "
+          f"{d['ray_format_pixels']:,} | {'yes' if d['paper_rule_warning'] else 'no'} |")
+    w("")
+    wt = {sc: runs.render(sec, sc, res, opts + ["--watertight"]) for sc in SCENES}
+    w(f"**The crack-free compile** (`--watertight`, docs/datapath.md §5) against the default, "
+      f"{res}×{res}, same settings:\n")
+    w("| scene | split vertices | snapped | no longer fit | max vertex error (world units) | "
+      "mean depth error | the board's holes along its rays (reference-only silhouette) | cycles |")
+    w("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for sc in SCENES:
+        d, e = table[res].get(sc), wt.get(sc)
+        if not d or not e or e.get("split_vertices") is None:
+            w(f"| `{sc}` | — | — | — | — | — | — | — |")
+            continue
+        w(f"| `{sc}` | {d['split_vertices']:,} → {e['split_vertices']:,} | {e['snapped_vertices']:,} | "
+          f"{e['unsnapped_triangles']:,} | {d['max_quant_error']:,.0f} → {e['max_quant_error']:,.0f} | "
+          f"{d['depth_error_mean']:.3g} → {e['depth_error_mean']:.3g} | "
+          f"{d['quantised_ray_silhouette_reference_only_pixels']:,} → "
+          f"{e['quantised_ray_silhouette_reference_only_pixels']:,} | {d['cycles']:,} → {e['cycles']:,} |")
+    w("")
+    st = runs.run(sec, [runs.tm3, "stability"], lambda out: {"md": out})
+    w("**The stability suite** (`tm3 stability`, hostdrv/stability.c; `make test` checks its "
+      "goals in `stability_suite`): generated meshes for each failure case, traced by brute "
+      "force along rays in the board's format (integer origins, 16-bit directions, the same "
+      "for every method) with the paper's fixed-point Moller-Trumbore (the chip's arithmetic, "
+      "bit-exact), Moller-Trumbore in double and the watertight test of Woop, Benthin and Wald "
+      "(2013) in double, on the triangles as the board decodes them from the compile as today "
+      "and from the crack-free one. A hole is a ray that must hit (its target lies inside a "
+      "continuous surface, or it starts inside a closed one; for the grazing cases: the "
+      "board's ray crosses the plane inside the grid) and hits nothing; a double hit is a "
+      "hitting ray whose nearest depth two or more triangles share (inclusive edges: not an "
+      "error); the depth error is against Moller-Trumbore in double on the float mesh's own "
+      "vertices, whose holes are the column \"float mesh\". The watertight method in fixed "
+      "point (deliverable 2 of issue 14) is not built yet.\n")
+    w(st["md"] if st else "(tm3 stability failed: see the failures below)\n")
 
 
 # ---- 5b. number formats ------------------------------------------------------------------
