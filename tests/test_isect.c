@@ -1578,7 +1578,10 @@ TM3_TEST(cmd_compile_output)
     CHECK_STR_CONTAINS(out, "\"sram_bytes\":144,");
     CHECK_STR_CONTAINS(out, "\"max_quant_error\":");
     CHECK_STR_CONTAINS(out, "\"mean_quant_error\":");
-    CHECK_STR_CONTAINS(out, "\"scale_histogram\":[0,0,0,5]}");
+    CHECK_STR_CONTAINS(out, "\"scale_histogram\":[0,0,0,5],");
+    CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":0,");
+    CHECK_STR_CONTAINS(out, "\"watertight\":false,");
+    CHECK(out[strlen(out) - 2] == '}');
     FILE *f = fopen(img, "rb");
     CHECK(f);
     fseek(f, 0, SEEK_END);
