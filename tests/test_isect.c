@@ -1524,7 +1524,7 @@ TM3_TEST(scene_refuses_triangle)
     CHECK_EQ_U64(scene_compile(&m, &o, &img, err, sizeof err), SCENE_E_TRIANGLE);
     printf("%s\n", err);
     CHECK_STR_CONTAINS(err, "triangle 0 spans");
-    CHECK_STR_CONTAINS(err, "lower the fill");
+    CHECK_STR_CONTAINS(err, "lower --fill");
     const char *at = strstr(err, "at most ");
     CHECK(at);
     o.fill = atof(at + 8);
@@ -1586,7 +1586,10 @@ TM3_TEST(cmd_compile_output)
     CHECK_STR_CONTAINS(out, "\"sram_bytes\":144,");
     CHECK_STR_CONTAINS(out, "\"max_quant_error\":");
     CHECK_STR_CONTAINS(out, "\"mean_quant_error\":");
-    CHECK_STR_CONTAINS(out, "\"scale_histogram\":[0,0,0,5]}");
+    CHECK_STR_CONTAINS(out, "\"scale_histogram\":[0,0,0,5],");
+    CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":0,");
+    CHECK_STR_CONTAINS(out, "\"watertight\":false,");
+    CHECK(out[strlen(out) - 2] == '}');
     FILE *f = fopen(img, "rb");
     CHECK(f);
     fseek(f, 0, SEEK_END);
