@@ -559,13 +559,13 @@ def main():
         log("results.py: this tm3 render has no --quantum / --fidelity untimed: no fidelity-level points")
 
     total = time.monotonic() - t_start
-    for cmd in runs.unused():
-        log(f"results.py: warning: a run in {args.runs} feeds no figure: {cmd}")
 
     # ---- charts and the document ----------------------------------------------------
     write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
               fmts, has_formats, levels, has_levels)
+    for cmd in runs.unused():  # after the document: its sections look runs up too
+        log(f"results.py: warning: a run in {args.runs} feeds no figure: {cmd}")
     log(f"results.py: wrote {os.path.join(args.out, 'results.md')} and "
         f"{len([v for v in charts.made.values() if v])} charts in {outdir} "
         f"({runs.distinct()[0]} runs)")
