@@ -30,9 +30,15 @@ ASSIMP_LIBS := $(shell pkg-config --libs assimp 2>/dev/null)
 OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
 PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
+# USB (docs/protocol.md §10): the driver's transport uses libusb; the bridge that
+# presents an emulated board as a USB device (build/tm3-usbdev) uses umockdev.
+LIBUSB_CFLAGS := $(shell pkg-config --cflags libusb-1.0 2>/dev/null)
+LIBUSB_LIBS := $(shell pkg-config --libs libusb-1.0 2>/dev/null || echo -lusb-1.0)
+UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
+UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null || echo -lumockdev -lgobject-2.0 -lglib-2.0)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
 # loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
-HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) -ldl
+HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(LIBUSB_LIBS) -ldl
 
 EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
@@ -51,7 +57,7 @@ TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 $(EMU_LIB_OBJ) $(DRV_LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 $(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -68,6 +74,10 @@ $(BUILD)/libtm3drv.a: $(DRV_LIB_OBJ)
 $(IMAGE_MODULE): $(IMAGE_MODULE_OBJ)
 	$(CXX) $(LDFLAGS) -shared -o $@ $^ $(OIIO_LIBS)
 
+$(BUILD)/hostdrv/tm3drv_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/usbdev/tm3usbdev.o: CFLAGS += $(UMOCKDEV_CFLAGS) -Wmissing-prototypes
+$(BUILD)/tm3-usbdev: $(BUILD)/usbdev/tm3usbdev.o
+	$(CC) $(LDFLAGS) -o $@ $^ $(UMOCKDEV_LIBS) $(LDLIBS)
 $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
 $(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)

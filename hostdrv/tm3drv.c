@@ -8,6 +8,7 @@
  * TM3DRV_E_PROTO and the connection is not used again.
  */
 #include "tm3drv.h"
+#include "tm3drv_transport.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -32,7 +33,10 @@
 #define EMU_STOP_WAIT_MS 3000 /* embedded board: time to exit after close, then SIGKILL */
 
 struct tm3drv {
-    int fd;             /* connected stream socket, O_NONBLOCK; -1 once closed */
+    const struct tm3drv_transport *tp; /* socket or USB; NULL once closed */
+    void *tp_ctx;       /* the transport's state (&fd for the socket) */
+    char label[96];     /* the board in messages: "board", "usb board 1d50:6140 serial ..." */
+    int fd;             /* connected stream socket, O_NONBLOCK; -1 once closed or on USB */
     int broken;         /* connection unusable: framing lost or peer gone */
     pid_t board_pid;    /* embedded tm3emu child, 0 if none */
     int timeout_ms;     /* reply timeout and default wait timeout */
@@ -46,6 +50,7 @@ struct tm3drv {
     uint32_t chip_pid[TM3_NUM_CHIPS]; /* last live pid seen per chip, for messages */
     int irq_enabled;        /* IRQ_ENABLE has been written this session */
 
+    int sink_fd;            /* the caller's trace sink while a trace is on, else -1 */
     int win_fd;             /* memfd of the DMA window, -1 if none */
     uint8_t *win;           /* its mapping */
     size_t win_size;        /* bytes mapped (and mapped on the board) */
@@ -194,9 +199,13 @@ static int broken(tm3drv *d, int code)
     return code;
 }
 
-/* Send all of buf (one frame), optionally with one fd in SCM_RIGHTS. */
-static int tx_frame(tm3drv *d, const uint8_t *buf, size_t len, int pass_fd, int64_t deadline)
+/* ---- the socket transport (§1) ---------------------------------------------------- */
+
+/* Send all of buf (one frame) on the socket, optionally with one fd in SCM_RIGHTS. */
+static int sock_send(void *ctx, const uint8_t *buf, size_t len, int pass_fd, int64_t deadline,
+                     char *msg, size_t msglen)
 {
+    int fd = *(int *)ctx;
     size_t done = 0;
     while (done < len) {
         ssize_t n;
@@ -211,27 +220,82 @@ static int tx_frame(tm3drv *d, const uint8_t *buf, size_t len, int pass_fd, int6
             c->cmsg_type = SCM_RIGHTS;
             c->cmsg_len = CMSG_LEN(sizeof(int));
             memcpy(CMSG_DATA(c), &pass_fd, sizeof(int));
-            n = sendmsg(d->fd, &mh, MSG_NOSIGNAL);
+            n = sendmsg(fd, &mh, MSG_NOSIGNAL);
         } else {
-            n = send(d->fd, buf + done, len - done, MSG_NOSIGNAL);
+            n = send(fd, buf + done, len - done, MSG_NOSIGNAL);
         }
         if (n > 0) { done += (size_t)n; continue; }
         if (n < 0 && errno == EINTR) continue;
         if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
             int64_t left = deadline - now_ms();
-            if (left <= 0)
-                return broken(d, fail(d, TM3DRV_E_TIMEOUT, "board did not accept a request within %d ms",
-                                      d->timeout_ms));
-            struct pollfd p = {.fd = d->fd, .events = POLLOUT};
-            if (poll(&p, 1, (int)left) < 0 && errno != EINTR)
-                return broken(d, fail(d, TM3DRV_E_IO, "poll: %s", strerror(errno)));
+            if (left <= 0) return TM3DRV_E_TIMEOUT;
+            struct pollfd p = {.fd = fd, .events = POLLOUT};
+            if (poll(&p, 1, (int)left) < 0 && errno != EINTR) {
+                bprintf(msg, msglen, "poll: %s", strerror(errno));
+                return TM3DRV_E_IO;
+            }
             continue;
         }
-        if (n < 0 && (errno == EPIPE || errno == ECONNRESET))
-            return broken(d, fail(d, TM3DRV_E_CLOSED, "board closed the connection"));
-        return broken(d, fail(d, TM3DRV_E_IO, "send to board: %s", strerror(errno)));
+        if (n < 0 && (errno == EPIPE || errno == ECONNRESET)) {
+            bprintf(msg, msglen, "board closed the connection");
+            return TM3DRV_E_CLOSED;
+        }
+        bprintf(msg, msglen, "send to board: %s", strerror(errno));
+        return TM3DRV_E_IO;
     }
     return 0;
+}
+
+/* Receive what the socket has (waiting until deadline for something). */
+static ssize_t sock_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, char *msg, size_t msglen)
+{
+    int fd = *(int *)ctx;
+    for (;;) {
+        ssize_t n = recv(fd, buf, cap, 0);
+        if (n > 0) return n;
+        if (n == 0) { bprintf(msg, msglen, "%s", ""); return TM3DRV_E_CLOSED; }
+        if (errno == EINTR) continue;
+        if (errno == ECONNRESET) {
+            bprintf(msg, msglen, "board reset the connection");
+            return TM3DRV_E_CLOSED;
+        }
+        if (errno != EAGAIN && errno != EWOULDBLOCK) {
+            bprintf(msg, msglen, "receive from board: %s", strerror(errno));
+            return TM3DRV_E_IO;
+        }
+        int64_t left = deadline - now_ms();
+        if (left <= 0) return TM3DRV_E_TIMEOUT;
+        struct pollfd p = {.fd = fd, .events = POLLIN};
+        int r = poll(&p, 1, left > INT_MAX ? INT_MAX : (int)left);
+        if (r < 0 && errno != EINTR) {
+            bprintf(msg, msglen, "poll: %s", strerror(errno));
+            return TM3DRV_E_IO;
+        }
+    }
+}
+
+/* Close the socket (the board unmaps our window on disconnect). */
+static void sock_close(void *ctx)
+{
+    int *fd = ctx;
+    if (*fd >= 0) close(*fd);
+    *fd = -1;
+}
+
+static const struct tm3drv_transport sock_transport = {
+    .name = "socket", .passes_fds = 1, .send = sock_send, .recv = sock_recv, .close = sock_close,
+};
+
+/* ---- frame transport ----------------------------------------------------------- */
+
+/* Send one frame through the transport, optionally with one fd (socket only). */
+static int tx_frame(tm3drv *d, const uint8_t *buf, size_t len, int pass_fd, int64_t deadline)
+{
+    int rc = d->tp->send(d->tp_ctx, buf, len, d->tp->passes_fds ? pass_fd : -1, deadline, d->err, sizeof d->err);
+    if (rc == TM3DRV_E_TIMEOUT)
+        return broken(d, fail(d, TM3DRV_E_TIMEOUT, "%s did not accept a request within %d ms", d->label,
+                              d->timeout_ms));
+    return rc ? broken(d, rc) : 0;
 }
 
 /* Receive one whole frame (header decoded into *h, payload copied to payload,
@@ -242,8 +306,8 @@ static int rx_frame(tm3drv *d, int64_t deadline, struct tm3_msg_hdr *h, uint8_t 
         if (d->rx_len >= TM3_MSG_HDR_BYTES) {
             tm3_hdr_decode(d->rx, h);
             if (h->size < TM3_MSG_HDR_BYTES || h->size > TM3_MSG_MAX_BYTES)
-                return broken(d, fail(d, TM3DRV_E_PROTO, "board sent a frame of %" PRIu32
-                                      " bytes (allowed 16 .. %u)", h->size, TM3_MSG_MAX_BYTES));
+                return broken(d, fail(d, TM3DRV_E_PROTO, "%s sent a frame of %" PRIu32
+                                      " bytes (allowed 16 .. %u)", d->label, h->size, TM3_MSG_MAX_BYTES));
             if (d->rx_len >= h->size) {
                 *plen = h->size - TM3_MSG_HDR_BYTES;
                 memcpy(payload, d->rx + TM3_MSG_HDR_BYTES, *plen);
@@ -252,20 +316,14 @@ static int rx_frame(tm3drv *d, int64_t deadline, struct tm3_msg_hdr *h, uint8_t 
                 return 0;
             }
         }
-        ssize_t n = recv(d->fd, d->rx + d->rx_len, sizeof d->rx - d->rx_len, 0);
+        ssize_t n = d->tp->recv(d->tp_ctx, d->rx + d->rx_len, sizeof d->rx - d->rx_len, deadline, d->err,
+                                sizeof d->err);
         if (n > 0) { d->rx_len += (size_t)n; continue; }
-        if (n == 0)
-            return broken(d, fail(d, TM3DRV_E_CLOSED, d->rx_len ? "board closed the connection inside a frame"
-                                                                : "board closed the connection"));
-        if (errno == EINTR) continue;
-        if (errno == ECONNRESET) return broken(d, fail(d, TM3DRV_E_CLOSED, "board reset the connection"));
-        if (errno != EAGAIN && errno != EWOULDBLOCK)
-            return broken(d, fail(d, TM3DRV_E_IO, "receive from board: %s", strerror(errno)));
-        int64_t left = deadline - now_ms();
-        if (left <= 0) return TM3DRV_E_TIMEOUT; /* caller words the message */
-        struct pollfd p = {.fd = d->fd, .events = POLLIN};
-        int r = poll(&p, 1, left > INT_MAX ? INT_MAX : (int)left);
-        if (r < 0 && errno != EINTR) return broken(d, fail(d, TM3DRV_E_IO, "poll: %s", strerror(errno)));
+        if (n == TM3DRV_E_TIMEOUT) return TM3DRV_E_TIMEOUT; /* caller words the message */
+        if (n == TM3DRV_E_CLOSED && !d->err[0])
+            return broken(d, fail(d, TM3DRV_E_CLOSED, d->rx_len ? "%s closed the connection inside a frame"
+                                                                : "%s closed the connection", d->label));
+        return broken(d, (int)n);
     }
 }
 
@@ -315,7 +373,7 @@ static const char *cmd_name(uint16_t cmd)
 static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pass_fd,
                 uint8_t *resp, size_t resp_len, uint32_t *status)
 {
-    if (d->broken || d->fd < 0) {
+    if (d->broken || !d->tp) {
         if (!d->err[0]) fail(d, TM3DRV_E_CLOSED, "connection to the board is closed");
         return TM3DRV_E_CLOSED;
     }
@@ -341,8 +399,8 @@ static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pa
         size_t plen;
         int got = rx_one(d, deadline, &r, p, &plen);
         if (got == TM3DRV_E_TIMEOUT)
-            return broken(d, fail(d, TM3DRV_E_TIMEOUT, "board did not answer %s within %d ms",
-                                  cmd_name(cmd), d->timeout_ms));
+            return broken(d, fail(d, TM3DRV_E_TIMEOUT, "%s did not answer %s within %d ms",
+                                  d->label, cmd_name(cmd), d->timeout_ms));
         if (got < 0) {
             if (rc == TM3DRV_E_CLOSED) d->broken = 1;
             return got;
@@ -354,7 +412,7 @@ static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pa
             return broken(d, fail(d, -(int)r.status, "board refused the connection: %s",
                                   tm3_status_name(r.status)));
         }
-        if (rc == TM3DRV_E_CLOSED) return broken(d, fail(d, TM3DRV_E_CLOSED, "board closed the connection"));
+        if (rc == TM3DRV_E_CLOSED) return broken(d, fail(d, TM3DRV_E_CLOSED, "%s closed the connection", d->label));
         if (r.id != h.id || r.command != cmd)
             return broken(d, fail(d, TM3DRV_E_PROTO, "board answered %s id %u with command %u id %u",
                                   cmd_name(cmd), h.id, r.command, r.id));
@@ -374,7 +432,7 @@ static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pa
  * want; returns 0, TM3DRV_E_TIMEOUT, or a transport error. */
 static int pump_events(tm3drv *d, int64_t deadline)
 {
-    if (d->broken || d->fd < 0) {
+    if (d->broken || !d->tp) {
         if (!d->err[0]) fail(d, TM3DRV_E_CLOSED, "connection to the board is closed");
         return TM3DRV_E_CLOSED;
     }
@@ -774,6 +832,16 @@ int tm3drv_window(tm3drv *d, void **buf, size_t *bytes)
     return 0;
 }
 
+/* Where the window lives in the device (USB), move its bytes [off, +len) there
+ * (to_device) or back; nothing to do when the board shares our memory. */
+static int window_move(tm3drv *d, size_t off, size_t len, int to_device)
+{
+    if (!d->tp || !d->tp->window_move) return 0;
+    int rc = d->tp->window_move(d->tp_ctx, d->win + off, off, len, to_device, now_ms() + d->timeout_ms, d->err,
+                                sizeof d->err);
+    return rc ? broken(d, rc) : 0;
+}
+
 /* One transfer: program the descriptor, start with IRQ, wait for DMA_DONE or
  * DMA_ERROR (and chip faults), then check DMA_STATUS. */
 static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offset, size_t len, int to_host)
@@ -793,6 +861,7 @@ static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offs
                     what, win_offset, wsize);
     if ((rc = irq_enable_all(d))) return rc;
     if (d->irq_pending & TM3_IRQ_CHIP_FAULT && (rc = chip_fault(d))) return rc;
+    if (!to_host && (rc = window_move(d, win_offset, len, 1))) return fail_ctx(d, rc, "%s", what);
     if (!rc) rc = tm3drv_irq_ack(d, TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR);
     if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_CHIP, chip);
     if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_WINDOW, TM3DRV_WINDOW_INDEX);
@@ -824,6 +893,7 @@ static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offs
     if ((ds & (TM3_DMA_STATUS_BUSY | TM3_DMA_STATUS_DONE)) != TM3_DMA_STATUS_DONE || !(got & TM3_IRQ_DMA_DONE))
         return fail(d, TM3DRV_E_PROTO, "%s: interrupt 0x%" PRIx32 " but DMA_STATUS 0x%" PRIx32 " is not DONE",
                     what, got, ds);
+    if (to_host && (rc = window_move(d, win_offset, len, 0))) return fail_ctx(d, rc, "%s", what);
     return 0;
 }
 
@@ -924,6 +994,13 @@ static int trace_xact(tm3drv *d, const struct tm3_trace_req *q, int fd, struct t
     };
     if (s.state > 1 || (q->op == TM3_TRACE_OP_START && s.state != 1) || (q->op == TM3_TRACE_OP_STOP && s.state))
         return broken(d, fail(d, TM3DRV_E_PROTO, "trace %s: board reports trace state %" PRIu32, what, s.state));
+    if (q->op == TM3_TRACE_OP_STOP && d->sink_fd >= 0 && d->tp->sink_pull) {
+        /* The sink is in the device: bring its bytes into the caller's file. */
+        rc = d->tp->sink_pull(d->tp_ctx, d->sink_fd, now_ms() + d->timeout_ms, d->err, sizeof d->err);
+        if (rc) return fail_ctx(d, broken(d, rc), "trace stop: read the trace sink");
+    }
+    if (q->op == TM3_TRACE_OP_START) d->sink_fd = fd;
+    if (q->op == TM3_TRACE_OP_STOP) d->sink_fd = -1;
     if (st) *st = s;
     return 0;
 }
@@ -1001,6 +1078,19 @@ static int handshake(tm3drv *d)
     return 0;
 }
 
+/* The fields every new device starts with, whatever its transport. */
+static void dev_init(tm3drv *d, int timeout_ms)
+{
+    d->fd = -1;
+    d->win_fd = -1;
+    d->sink_fd = -1;
+    d->next_id = 1;
+    d->win_want = TM3DRV_WINDOW_DEFAULT_BYTES;
+    d->nchips = TM3_NUM_CHIPS;
+    d->sram_bytes = TM3_SRAM_BYTES;
+    tm3drv_set_timeout(d, timeout_ms);
+}
+
 /* Allocate a device around a connected fd; the fd belongs to it from now on. */
 static tm3drv *dev_new(int fd, int timeout_ms, char *err, size_t errlen)
 {
@@ -1010,13 +1100,11 @@ static tm3drv *dev_new(int fd, int timeout_ms, char *err, size_t errlen)
         close(fd);
         return NULL;
     }
+    dev_init(d, timeout_ms);
     d->fd = fd;
-    d->win_fd = -1;
-    d->next_id = 1;
-    d->win_want = TM3DRV_WINDOW_DEFAULT_BYTES;
-    d->nchips = TM3_NUM_CHIPS;
-    d->sram_bytes = TM3_SRAM_BYTES;
-    tm3drv_set_timeout(d, timeout_ms);
+    d->tp = &sock_transport;
+    d->tp_ctx = &d->fd;
+    snprintf(d->label, sizeof d->label, "board");
     int fl = fcntl(fd, F_GETFL);
     if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0) {
         snprintf(d->err, sizeof d->err, "fcntl on board socket: %s", strerror(errno));
@@ -1040,9 +1128,32 @@ tm3drv *tm3drv_open_fd(int fd, int timeout_ms, char *err, size_t errlen)
     return d;
 }
 
+/* Open the USB board spec names (tm3drv_open with "usb[:VID:PID[:SERIAL]]"). */
+static tm3drv *open_usb(const char *spec, int timeout_ms, char *err, size_t errlen)
+{
+    tm3drv *d = calloc(1, sizeof *d);
+    if (!d) {
+        set_err(err, errlen, "out of memory");
+        return NULL;
+    }
+    d->tp_ctx = tm3drv_usb_open(spec, &d->tp, d->label, sizeof d->label, err, errlen);
+    if (!d->tp_ctx) {
+        free(d);
+        return NULL;
+    }
+    dev_init(d, timeout_ms);
+    if (handshake(d)) {
+        set_err(err, errlen, d->err);
+        tm3drv_close(d);
+        return NULL;
+    }
+    return d;
+}
+
 tm3drv *tm3drv_open(const char *path, int timeout_ms, char *err, size_t errlen)
 {
     char msg[256];
+    if (path && tm3drv_spec_is_usb(path)) return open_usb(path, timeout_ms, err, errlen);
     struct sockaddr_un sa = {.sun_family = AF_UNIX};
     if (!path || strlen(path) >= sizeof sa.sun_path) {
         snprintf(msg, sizeof msg, "board socket path %s", path ? "too long" : "missing");
@@ -1236,8 +1347,9 @@ int tm3drv_close(tm3drv *d)
 {
     if (!d) return 0;
     int rc = 0;
-    if (d->fd >= 0) close(d->fd); /* the board unmaps our window on disconnect */
-    d->fd = -1;
+    if (d->tp) d->tp->close(d->tp_ctx); /* the board unmaps our window on disconnect */
+    d->tp = NULL;
+    d->tp_ctx = NULL;
     if (d->win) munmap(d->win, d->win_size);
     if (d->win_fd >= 0) close(d->win_fd);
     if (d->board_pid > 0) {
