@@ -5,6 +5,12 @@
  */
 #include "tm3test.h"
 
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+
 #include "mesh.h"
 #include "tm3drv.h"
 
@@ -39,4 +45,34 @@ struct tm3drv *tm3test_embedded(int timeout_ms)
     tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), timeout_ms, err, sizeof err);
     if (!d) TM3_FAIL("embedded board: %s", err);
     return d;
+}
+
+int tm3test_board_start(const char *name, char *sock, size_t socklen)
+{
+    extern char **environ;
+    char exe[512];
+    snprintf(exe, sizeof exe, "%s/tm3emu", tm3test_bindir());
+    snprintf(sock, socklen, "%s/%s", tm3test_tmpdir(), name);
+    char *const argv[] = {exe, "--socket", sock, NULL};
+    pid_t pid;
+    CHECK(posix_spawn(&pid, exe, NULL, NULL, argv, environ) == 0);
+    struct sockaddr_un a = {.sun_family = AF_UNIX};
+    CHECK(strlen(sock) < sizeof a.sun_path);
+    memcpy(a.sun_path, sock, strlen(sock) + 1);
+    for (int i = 0; i < 500; i++) { /* ready when a connection is accepted */
+        int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+        close(fd);
+        if (ok) return pid;
+        usleep(10000);
+    }
+    TM3_FAIL("board did not serve %s", sock);
+}
+
+int tm3test_board_stop(int pid)
+{
+    int st;
+    kill(pid, SIGTERM);
+    CHECK(waitpid(pid, &st, 0) == pid);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
 }

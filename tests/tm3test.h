@@ -64,6 +64,12 @@ double tm3test_unit(uint64_t *s);  /* uniform in [0, 1) */
 void tm3test_random_mesh(struct mesh *m, uint32_t n, uint64_t seed, double size_min, double size_span);
 /* An embedded board from tm3test_bindir(); fails the test if it cannot start. */
 struct tm3drv *tm3test_embedded(int timeout_ms);
+/* A standing board: tm3emu --socket <tmpdir>/NAME, started and served before it
+ * returns (sock gets the path); fails the test if it cannot start. */
+int tm3test_board_start(const char *name, char *sock, size_t socklen);
+/* SIGTERM a board tm3test_board_start started and reap it: its exit status, or
+ * 128 + signal. */
+int tm3test_board_stop(int pid);
 
 #define TM3_TEST(name) void test_##name(void)
 

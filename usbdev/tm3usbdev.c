@@ -49,6 +49,7 @@ struct urb {
     UMockdevIoctlData *urb;  /* the host's struct usbdevfs_urb (resolved) */
     UMockdevIoctlData *buf;  /* its buffer (resolved) */
     unsigned long addr;      /* host address of the struct, for DISCARDURB */
+    UMockdevIoctlClient *c;  /* the host that submitted it */
     int done;                /* completed: status and actual_length are set */
 };
 
@@ -107,6 +108,17 @@ static int win_new(struct window *w, size_t size)
     return 0;
 }
 
+/* Forget the URBs host c submitted. */
+static void drop_urbs(struct dev *v, UMockdevIoctlClient *c)
+{
+    for (int i = 0; i < v->nurbs;) {
+        if (v->urbs[i].c != c) { i++; continue; }
+        g_object_unref(v->urbs[i].urb);
+        g_object_unref(v->urbs[i].buf);
+        v->urbs[i] = v->urbs[--v->nurbs];
+    }
+}
+
 /* Forget the host's session: board connection, windows, sink, URBs. */
 static void session_end(struct dev *v)
 {
@@ -120,11 +132,7 @@ static void session_end(struct dev *v)
     if (v->sink_fd >= 0) close(v->sink_fd);
     if (v->pend_sink_fd >= 0) close(v->pend_sink_fd);
     v->sink_fd = v->pend_sink_fd = -1;
-    for (int i = 0; i < v->nurbs; i++) {
-        g_object_unref(v->urbs[i].urb);
-        g_object_unref(v->urbs[i].buf);
-    }
-    v->nurbs = 0;
+    drop_urbs(v, v->owner);
     v->seek_armed = 0;
     v->owner = NULL;
 }
@@ -404,7 +412,6 @@ static void complete(UMockdevIoctlClient *c, long res, int err) { umockdev_ioctl
 /* SUBMITURB: take the URB; OUT frames go to the board now, the rest when served. */
 static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg)
 {
-    if (c != v->owner) { complete(c, -1, EPERM); return; } /* the interface is not claimed by this host */
     if (v->nurbs >= MAX_URBS) { complete(c, -1, ENOMEM); return; }
     GError *e = NULL;
     UMockdevIoctlData *ud = umockdev_ioctl_data_resolve(arg, 0, sizeof(struct usbdevfs_urb), &e);
@@ -414,6 +421,11 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
     int is_bulk = u->type == USBDEVFS_URB_TYPE_BULK &&
                   (u->endpoint == TM3_USB_EP_FRAME_OUT || u->endpoint == TM3_USB_EP_FRAME_IN ||
                    u->endpoint == TM3_USB_EP_DATA_OUT || u->endpoint == TM3_USB_EP_DATA_IN);
+    if (is_bulk && c != v->owner) { /* bulk endpoints need the claimed interface */
+        g_object_unref(ud);
+        complete(c, -1, EPERM);
+        return;
+    }
     if ((!is_ctrl && !is_bulk) || u->buffer_length < 0 || (uint32_t)u->buffer_length > TM3_USB_SEEK_MAX_BYTES + 8) {
         g_object_unref(ud);
         complete(c, -1, EINVAL);
@@ -423,7 +435,7 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
                                                         (gsize)u->buffer_length, &e);
     if (!bd) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
     int i = v->nurbs++;
-    v->urbs[i] = (struct urb){.urb = ud, .buf = bd, .addr = ud->client_addr};
+    v->urbs[i] = (struct urb){.urb = ud, .buf = bd, .addr = ud->client_addr, .c = c};
     if (is_ctrl) {
         control_urb(v, i);
     } else if (u->endpoint == TM3_USB_EP_FRAME_OUT) {
@@ -447,11 +459,11 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
     complete(c, 0, 0);
 }
 
-/* Index of the first completed URB, or -1. */
-static int first_done(const struct dev *v)
+/* Index of the first completed URB of host c, or -1. */
+static int first_done(const struct dev *v, UMockdevIoctlClient *c)
 {
     for (int i = 0; i < v->nurbs; i++)
-        if (v->urbs[i].done) return i;
+        if (v->urbs[i].done && v->urbs[i].c == c) return i;
     return -1;
 }
 
@@ -459,10 +471,9 @@ static int first_done(const struct dev *v)
  * outstanding, wait up to REAP_WAIT_MS for the board first (REAPURB: until one). */
 static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, int block)
 {
-    if (c != v->owner) { complete(c, -1, EAGAIN); return; }
-    fill_frames(v);
-    int i = first_done(v);
-    while (i < 0) {
+    if (c == v->owner) fill_frames(v);
+    int i = first_done(v, c);
+    while (i < 0 && c == v->owner) {
         int waiting_in = 0;
         for (int k = 0; k < v->nurbs; k++)
             if (((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN) waiting_in = 1;
@@ -472,7 +483,7 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
             v->board = -1;
         }
         fill_frames(v);
-        i = first_done(v);
+        i = first_done(v, c);
         if (!block) break;
     }
     if (i < 0) { complete(c, -1, EAGAIN); return; }
@@ -493,7 +504,7 @@ static void discard(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *ar
     unsigned long addr = 0;
     if (arg->data_len >= (int)sizeof addr) memcpy(&addr, arg->data, sizeof addr);
     for (int i = 0; i < v->nurbs; i++)
-        if (v->urbs[i].addr == addr && !v->urbs[i].done) {
+        if (v->urbs[i].addr == addr && v->urbs[i].c == c && !v->urbs[i].done) {
             urb_finish(v, i, -ENOENT, 0);
             complete(c, 0, 0);
             return;
@@ -565,6 +576,7 @@ static void on_vanished(UMockdevIoctlBase *h, UMockdevIoctlClient *c, gpointer d
     struct dev *v = data;
     (void)h;
     if (v->owner == c) session_end(v);
+    drop_urbs(v, c);
 }
 
 /* The sysfs record of the device: descriptors as §10 gives them. */

@@ -1,0 +1,165 @@
+/*
+ * test_usb.c - the board over the USB binding (docs/protocol.md §10): a standing
+ * tm3emu presented as USB device 1d50:6140 by tm3-usbdev under umockdev, driven
+ * through libusb by tm3 and the driver.  A render over USB must be bit-exact with
+ * the socket render; an unplug in the middle of DMA must fail at once naming the
+ * board; a second host gets the busy error; no board gives "no TM3a board found"
+ * and exit 1.  Tests that need the driver inside the testbed run this binary again
+ * under tm3-usbdev with TM3_USB_INNER set (the inner half of the same test).
+ */
+#include "tm3test.h"
+
+#include <errno.h>
+#include <sys/wait.h>
+#include <time.h>
+
+#include "tm3drv.h"
+
+/* Run a shell command, its stdout and stderr into <tmpdir>/NAME; exit status
+ * (-1 if it did not exit). */
+static int sh(const char *name, const char *cmd)
+{
+    char full[4096];
+    snprintf(full, sizeof full, "%s > %s/%s 2>&1", cmd, tm3test_tmpdir(), name);
+    int st = system(full);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+/* The contents of <tmpdir>/NAME (static buffer, NUL-terminated). */
+static const char *slurp(const char *name)
+{
+    static char buf[16384];
+    char path[512];
+    snprintf(path, sizeof path, "%s/%s", tm3test_tmpdir(), name);
+    FILE *f = fopen(path, "rb");
+    size_t n = f ? fread(buf, 1, sizeof buf - 1, f) : 0;
+    if (f) fclose(f);
+    buf[n] = 0;
+    return buf;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+/* Run this test's inner half under tm3-usbdev on the board at sock (extra: bridge
+ * options); the inner half must pass. */
+static void run_inner(const char *test, const char *sock, const char *extra)
+{
+    char self[512], cmd[2048];
+    ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+    CHECK(n > 0);
+    self[n] = 0;
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s %s -- env TM3_USB_INNER=1 %s --bin %s -v %s",
+             tm3test_bindir(), sock, extra, self, tm3test_bindir(), test);
+    int rc = sh("inner.txt", cmd);
+    if (rc != 0) TM3_FAIL("inner half of %s under tm3-usbdev failed (exit %d):\n%s", test, rc, slurp("inner.txt"));
+}
+
+/* The same render over the socket and over USB: identical image bytes. */
+TM3_TEST(usb_render_bit_exact)
+{
+    char sock[300], cmd[2048];
+    int pid = tm3test_board_start("board.sock", sock, sizeof sock);
+    const char *b = tm3test_bindir(), *t = tm3test_tmpdir();
+    snprintf(cmd, sizeof cmd, "%s/tm3 --board %s render sphere -W 48 -H 40 -o %s/sock.png", b, sock, t);
+    CHECK(sh("sock.txt", cmd) == 0);
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3 --board usb render sphere -W 48 -H 40 -o %s/usb.png",
+             b, sock, b, t);
+    if (sh("usb.txt", cmd) != 0) TM3_FAIL("render over USB failed:\n%s", slurp("usb.txt"));
+    snprintf(cmd, sizeof cmd, "cmp %s/sock.png %s/usb.png", t, t);
+    if (sh("cmp.txt", cmd) != 0) TM3_FAIL("USB and socket images differ: %s", slurp("cmp.txt"));
+    /* and info names the board it reached */
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s --serial T3-42 -- %s/tm3 --board usb:1d50:6140:T3-42 info",
+             b, sock, b);
+    CHECK(sh("info.txt", cmd) == 0);
+    CHECK_STR_CONTAINS(slurp("info.txt"), "TM3a (ID 0x544d3361)");
+    CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+}
+
+/* No board on the bus, or none with that VID:PID or serial: one message, exit 1. */
+TM3_TEST(usb_no_board)
+{
+    char sock[300], cmd[2048];
+    const char *b = tm3test_bindir();
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --no-device -- %s/tm3 --board usb info", b, b);
+    CHECK_EQ_I64(sh("none.txt", cmd), 1);
+    CHECK_STR_CONTAINS(slurp("none.txt"), "tm3: no TM3a board found");
+    int pid = tm3test_board_start("board.sock", sock, sizeof sock);
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3 --board usb:1d50:6141 info", b, sock, b);
+    CHECK_EQ_I64(sh("pid.txt", cmd), 1);
+    CHECK_STR_CONTAINS(slurp("pid.txt"), "no TM3a board found (looked for USB 1d50:6141");
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3 --board usb:1d50:6140:NOPE info", b, sock, b);
+    CHECK_EQ_I64(sh("serial.txt", cmd), 1);
+    CHECK_STR_CONTAINS(slurp("serial.txt"), "no TM3a board found (looked for USB 1d50:6140 serial NOPE");
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3 --board usb:zz info", b, sock, b);
+    CHECK_EQ_I64(sh("spec.txt", cmd), 1);
+    CHECK_STR_CONTAINS(slurp("spec.txt"), "bad USB board 'usb:zz'");
+    CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+}
+
+/* While one host holds the USB board, a second host process gets the busy error;
+ * once the first lets go, the second gets in. */
+TM3_TEST(usb_second_host_busy)
+{
+    if (!getenv("TM3_USB_INNER")) {
+        char sock[300];
+        int pid = tm3test_board_start("board.sock", sock, sizeof sock);
+        run_inner("usb_second_host_busy", sock, "");
+        CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+        return;
+    }
+    char err[256], cmd[1024];
+    tm3drv *d = tm3drv_open("usb", 5000, err, sizeof err);
+    if (!d) TM3_FAIL("first host: %s", err);
+    uint32_t id = 0;
+    CHECK(tm3drv_read32(d, TM3_REG_ID, &id) == 0 && id == TM3_BOARD_ID);
+    snprintf(cmd, sizeof cmd, "%s/tm3 --board usb info", tm3test_bindir());
+    CHECK_EQ_I64(sh("second.txt", cmd), 1);
+    CHECK_STR_CONTAINS(slurp("second.txt"), "usb board 1d50:6140 serial TM3A-EMU-0001 is busy: another host holds it");
+    CHECK(tm3drv_read32(d, TM3_REG_ID, &id) == 0 && id == TM3_BOARD_ID); /* the first is undisturbed */
+    CHECK_EQ_I64(tm3drv_close(d), 0);
+    CHECK_EQ_I64(sh("third.txt", cmd), 0);
+}
+
+/* The device vanishes while a 2 MiB DMA write moves its window bytes: the write
+ * fails at once (no hang) with a message naming the board, and so does the next
+ * call; the board itself is fine afterwards. */
+TM3_TEST(usb_unplug_mid_dma)
+{
+    if (!getenv("TM3_USB_INNER")) {
+        char sock[300], cmd[1024];
+        int pid = tm3test_board_start("board.sock", sock, sizeof sock);
+        run_inner("usb_unplug_mid_dma", sock, "--unplug-after 600000");
+        CHECK_STR_CONTAINS(slurp("inner.txt"), "tm3-usbdev: unplugging the device after 524288 data bytes");
+        snprintf(cmd, sizeof cmd, "%s/tm3 --board %s info", tm3test_bindir(), sock);
+        CHECK_EQ_I64(sh("after.txt", cmd), 0);
+        CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+        return;
+    }
+    char err[256];
+    tm3drv *d = tm3drv_open("usb", 5000, err, sizeof err);
+    if (!d) TM3_FAIL("open: %s", err);
+    CHECK(tm3drv_set_window_size(d, 256 * 1024) == 0);
+    size_t n = 2u << 20;
+    uint8_t *buf = malloc(n);
+    CHECK(buf);
+    for (size_t i = 0; i < n; i++) buf[i] = (uint8_t)(i * 7 + 1);
+    double t0 = now_s();
+    int rc = tm3drv_dma_write(d, 1, 0, buf, n);
+    double dt = now_s() - t0;
+    fprintf(stderr, "dma_write after unplug: rc %d in %.3f s: %s\n", rc, dt, tm3drv_errmsg(d));
+    CHECK_EQ_I64(rc, TM3DRV_E_CLOSED);
+    CHECK_STR_CONTAINS(tm3drv_errmsg(d), "DMA to chip 1 SRAM 0x80000 (262144 bytes): usb board 1d50:6140 serial "
+                                         "TM3A-EMU-0001 disconnected during DMA window bytes to the device");
+    CHECK(dt < 3.0);
+    uint32_t id;
+    t0 = now_s();
+    CHECK_EQ_I64(tm3drv_read32(d, TM3_REG_ID, &id), TM3DRV_E_CLOSED);
+    CHECK(now_s() - t0 < 1.0);
+    tm3drv_close(d);
+    free(buf);
+}
