@@ -8,8 +8,10 @@
  *   - datapath: host time per emulated intersection test (bench_isect.c);
  *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c);
  *   - trace: wall-time cost of traffic tracing, raw and with the writers (bench_trace.c);
- *   - render: whole renders per scene, this build against an older one (bench_render.c).
- * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them)
+ *   - render: whole renders per scene, this build against an older one (bench_render.c);
+ *   - usb: one board over its socket and over USB, side by side (bench_usb.c).
+ * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them; --link-measure SPEC is
+ * the usb section's measuring child)
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -27,8 +29,10 @@ int bench_hier(FILE *out, const char *bindir);
 int bench_trace(FILE *out, const char *bindir);
 int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
 int bench_render_policies(FILE *out, const char *bindir);
+int bench_usb(FILE *out, const char *bindir, const char *self);
+int bench_link_measure(const char *spec);
 
-static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render"};
+static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render", "usb"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
 
 static double now_s(void)
@@ -108,9 +112,11 @@ int main(int argc, char **argv)
             datfile = argv[++i];
             continue;
         }
+        if (!strcmp(argv[i], "--link-measure") && i + 1 < argc) /* the usb section's measuring child */
+            return bench_link_measure(argv[i + 1]);
         if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
             printf("usage: %s [--bin DIR] [--before DIR] [--render-dat FILE] [SECTION...]\n"
-                   "sections: fabric hostlink datapath hier trace render (default: all)\n"
+                   "sections: fabric hostlink datapath hier trace render usb (default: all)\n"
                    "--before DIR: the render section also times DIR/tm3 (an older build) side by side\n"
                    "--render-dat FILE: the render section writes its real-time factors there\n",
                    argv[0]);
@@ -119,7 +125,7 @@ int main(int argc, char **argv)
         size_t k = 0;
         while (k < BENCH_NSECTIONS && strcmp(argv[i], bench_sections[k])) k++;
         if (k == BENCH_NSECTIONS) {
-            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace render)\n",
+            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace render usb)\n",
                     argv[i]);
             return 2;
         }
@@ -160,6 +166,13 @@ int main(int argc, char **argv)
     if (want[5]) {
         printf("\n");
         rc |= bench_render(stdout, bindir, before, datfile);
+    }
+    if (want[6]) {
+        char self[512];
+        ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+        self[n > 0 ? n : 0] = 0;
+        printf("\n");
+        rc |= bench_usb(stdout, bindir, self);
     }
     return rc ? 1 : 0;
 }
