@@ -295,6 +295,7 @@ static int tx_frame(tm3drv *d, const uint8_t *buf, size_t len, int pass_fd, int6
     if (rc == TM3DRV_E_TIMEOUT)
         return broken(d, fail(d, TM3DRV_E_TIMEOUT, "%s did not accept a request within %d ms", d->label,
                               d->timeout_ms));
+    if (rc == TM3DRV_E_CLOSED && !d->err[0]) fail(d, rc, "%s closed the connection", d->label);
     return rc ? broken(d, rc) : 0;
 }
 

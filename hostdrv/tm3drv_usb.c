@@ -62,6 +62,15 @@ static int usb_fail(struct usb_link *u, int lrc, const char *what, char *msg, si
     }
 }
 
+/* A stalled frame endpoint: the board ended the session (§10), as a socket
+ * board closes its connection; "" lets the caller word it like a close. */
+static int session_over(struct usb_link *u, char *msg, size_t msglen)
+{
+    (void)u;
+    snprintf(msg, msglen, "%s", "");
+    return TM3DRV_E_CLOSED;
+}
+
 /* One bulk transfer of exactly len bytes on ep; a short one is an error. */
 static int bulk_exact(struct usb_link *u, uint8_t ep, uint8_t *buf, size_t len, int64_t deadline,
                       const char *what, char *msg, size_t msglen)
@@ -72,6 +81,7 @@ static int bulk_exact(struct usb_link *u, uint8_t ep, uint8_t *buf, size_t len, 
     }
     int got = 0;
     int lrc = libusb_bulk_transfer(u->h, ep, buf, (int)len, &got, left_ms(deadline));
+    if (lrc == LIBUSB_ERROR_PIPE && ep == TM3_USB_EP_FRAME_OUT) return session_over(u, msg, msglen);
     if (lrc) return usb_fail(u, lrc, what, msg, msglen);
     if (got < 0 || (size_t)got != len) {
         snprintf(msg, msglen, "%s: short transfer in %s (%d of %zu bytes)", u->label, what, got, len);
@@ -99,6 +109,7 @@ static ssize_t usb_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, c
     int got = 0;
     int lrc = libusb_bulk_transfer(u->h, TM3_USB_EP_FRAME_IN, buf, (int)TM3_MSG_MAX_BYTES, &got, left_ms(deadline));
     if (lrc == LIBUSB_ERROR_TIMEOUT && got == 0) return TM3DRV_E_TIMEOUT;
+    if (lrc == LIBUSB_ERROR_PIPE) return session_over(u, msg, msglen);
     if (lrc) return usb_fail(u, lrc, "a reply frame", msg, msglen);
     /* One transfer is one whole frame: its length must be the header's size. */
     uint32_t size = got >= 4 ? tm3_get_le32(buf) : 0;
