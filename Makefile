@@ -33,9 +33,9 @@ PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
 # USB (docs/protocol.md §10): the driver's transport uses libusb; the bridge that
 # presents an emulated board as a USB device (build/tm3-usbdev) uses umockdev.
 LIBUSB_CFLAGS := $(shell pkg-config --cflags libusb-1.0 2>/dev/null)
-LIBUSB_LIBS := $(shell pkg-config --libs libusb-1.0 2>/dev/null || echo -lusb-1.0)
+LIBUSB_LIBS := $(shell pkg-config --libs libusb-1.0 2>/dev/null)
 UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
-UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null || echo -lumockdev -lgobject-2.0 -lglib-2.0)
+UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
 # loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
 HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(LIBUSB_LIBS) -ldl
@@ -75,6 +75,11 @@ $(IMAGE_MODULE): $(IMAGE_MODULE_OBJ)
 	$(CXX) $(LDFLAGS) -shared -o $@ $^ $(OIIO_LIBS)
 
 $(BUILD)/hostdrv/tm3drv_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/hostdrv/tm3drv_usb.o: | usb-deps
+$(BUILD)/usbdev/tm3usbdev.o: | usb-deps
+usb-deps:
+	@pkg-config --exists libusb-1.0 || { echo "build: libusb-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: libusb-1.0-0-dev)"; exit 1; }
+	@pkg-config --exists umockdev-1.0 || { echo "build: umockdev-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: umockdev libumockdev-dev)"; exit 1; }
 $(BUILD)/usbdev/tm3usbdev.o: CFLAGS += $(UMOCKDEV_CFLAGS) -Wmissing-prototypes
 $(BUILD)/tm3-usbdev: $(BUILD)/usbdev/tm3usbdev.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(UMOCKDEV_LIBS) $(LDLIBS)
@@ -125,6 +130,7 @@ bench: all $(BUILD)/before/build/tm3
 results: $(BUILD)/tm3
 	$(RESULTS)
 
+.PHONY: usb-deps
 clean:
 	rm -rf build build-san
 
