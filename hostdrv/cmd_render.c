@@ -57,7 +57,7 @@
 #define PROGRESS_BAR 30
 
 static const char help_text[] =
-    "usage: tm3 [--board SOCKET] [--timeout SEC] render SCENE [options]\n"
+    "usage: tm3 [--board SOCKET|usb[:VID:PID[:SERIAL]]] [--timeout SEC] render SCENE [options]\n"
     "\n"
     "Render SCENE on the board: upload it by DMA, program the four chips, trace the\n"
     "image tile by tile, read the framebuffer back and write it.  SCENE is a built-in\n"

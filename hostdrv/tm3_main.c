@@ -34,7 +34,7 @@
 #define SELFTEST_SEED 0x746d3373656c6674ull /* "tm3selft" */
 
 static const char usage_text[] =
-    "usage: tm3 [--board SOCKET] [--timeout SEC] COMMAND [ARGS]\n"
+    "usage: tm3 [--board SOCKET|usb[:VID:PID[:SERIAL]]] [--timeout SEC] COMMAND [ARGS]\n"
     "\n"
     "Drive a TM3a board over the host link protocol v1.  Without --board, tm3 starts\n"
     "an embedded board (tm3emu --fd 3: the tm3emu beside the tm3 binary, or the one\n"
@@ -43,6 +43,11 @@ static const char usage_text[] =
     "\n"
     "global options (before COMMAND):\n"
     "  --board SOCKET   use the board serving the UNIX socket SOCKET (tm3emu --socket)\n"
+    "  --board usb[:VID:PID[:SERIAL]]\n"
+    "                   use the USB-attached board (libusb; default 1d50:6140, VID and PID\n"
+    "                   in hex; SERIAL picks one of several; docs/protocol.md section 10).\n"
+    "                   No such board: \"no TM3a board found\", exit 1.  A socket named\n"
+    "                   usb in the current directory is ./usb\n"
     "  --timeout SEC    limit for every reply and every wait, in seconds (default 10)\n"
     "  -h, --help       show this help and exit\n"
     "\n"
@@ -475,7 +480,7 @@ int main(int argc, char **argv)
             fputs(usage_text, stdout);
             return 0;
         } else if (!strcmp(a, "--board")) {
-            if (i + 1 >= argc || !argv[i + 1][0]) return usage_error("--board needs a socket path");
+            if (i + 1 >= argc || !argv[i + 1][0]) return usage_error("--board needs a socket path or usb");
             o.board = argv[++i];
         } else if (!strcmp(a, "--timeout")) {
             if (i + 1 >= argc) return usage_error("--timeout needs a number of seconds");
