@@ -124,7 +124,7 @@ $(BUILD)/before/build/tm3:
 	else echo "bench: commit $(BENCH_BEFORE) is not in this clone: no 'before' column"; fi
 
 bench: all $(BUILD)/before/build/tm3
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/bench_render.dat
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/bench_render.dat --usb-md docs/results/bench_usb.md
 	$(RESULTS)
 
 results: $(BUILD)/tm3

@@ -22,7 +22,7 @@
 #include <time.h>
 #include <unistd.h>
 
-int bench_usb(FILE *out, const char *bindir, const char *self);
+int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile);
 int bench_link_measure(const char *spec);
 
 #define REG_READS 2000
@@ -161,7 +161,30 @@ static int measure(const char *cmd, double fig[NFIG])
     return n == (int)NFIG && WIFEXITED(st) && WEXITSTATUS(st) == 0 ? 0 : -1;
 }
 
-int bench_usb(FILE *out, const char *bindir, const char *self)
+/* The side-by-side table of socket figures fs and USB figures fu. */
+static void table(FILE *out, const double *fs, const double *fu)
+{
+    fprintf(out, "| figure | socket | USB | USB / socket |\n|---|---:|---:|---:|\n");
+    static const char *const rt[3] = {"register round trip p50 (us)", "register round trip p99 (us)",
+                                      "register round trip mean (us)"};
+    for (int k = 0; k < 3; k++) fprintf(out, "| %s | %.1f | %.1f | %.1fx |\n", rt[k], fs[k], fu[k], fu[k] / fs[k]);
+    for (unsigned s = 0; s < NSIZES; s++)
+        for (int dir = 0; dir < 2; dir++) {
+            unsigned k = 3 + 2 * s + (unsigned)dir;
+            fprintf(out, "| DMA %s %zu KiB, median (MB/s) | %.1f | %.1f | %.2fx |\n",
+                    dir ? "SRAM -> host" : "host -> SRAM", dma_sizes[s] >> 10, fs[k], fu[k], fu[k] / fs[k]);
+        }
+    for (unsigned s = 0; s < NSIZES; s++)
+        for (int dir = 0; dir < 2; dir++)
+            fprintf(out, "| window bytes alone %s %zu KiB, median (MB/s) | shared memory | %.1f | |\n",
+                    dir ? "device -> host" : "host -> device", dma_sizes[s] >> 10,
+                    fu[3 + 2 * NSIZES + 2 * s + (unsigned)dir]);
+    fprintf(out, "\n(%d SCRATCH reads; %d transfers per DMA row, each through tm3drv_dma_write/read with the window "
+            "the transfer's size; window bytes alone: WINDOW_SEEK and one bulk transfer on a second connection, "
+            "no DMA registers)\n", REG_READS, DMA_REPS);
+}
+
+int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile)
 {
     extern char **environ;
     char dir[] = "/tmp/tm3-bench-usb.XXXXXX";
@@ -194,24 +217,15 @@ int bench_usb(FILE *out, const char *bindir, const char *self)
         return 1;
     }
     fprintf(out, "## usb: one board over its socket and over USB (tm3-usbdev, umockdev + libusb)\n\n");
-    fprintf(out, "| figure | socket | USB | USB / socket |\n|---|---:|---:|---:|\n");
-    static const char *const rt[3] = {"register round trip p50 (us)", "register round trip p99 (us)",
-                                      "register round trip mean (us)"};
-    for (int k = 0; k < 3; k++) fprintf(out, "| %s | %.1f | %.1f | %.1fx |\n", rt[k], fs[k], fu[k], fu[k] / fs[k]);
-    for (unsigned s = 0; s < NSIZES; s++)
-        for (int dir2 = 0; dir2 < 2; dir2++) {
-            unsigned k = 3 + 2 * s + (unsigned)dir2;
-            fprintf(out, "| DMA %s %zu KiB, median (MB/s) | %.1f | %.1f | %.2fx |\n",
-                    dir2 ? "SRAM -> host" : "host -> SRAM", dma_sizes[s] >> 10, fs[k], fu[k], fu[k] / fs[k]);
-        }
-    for (unsigned s = 0; s < NSIZES; s++)
-        for (int dir2 = 0; dir2 < 2; dir2++)
-            fprintf(out, "| window bytes alone %s %zu KiB, median (MB/s) | shared memory | %.1f | |\n",
-                    dir2 ? "device -> host" : "host -> device", dma_sizes[s] >> 10,
-                    fu[3 + 2 * NSIZES + 2 * s + (unsigned)dir2]);
-    fprintf(out, "\n(%d SCRATCH reads; %d transfers per DMA row, each through tm3drv_dma_write/read with the window "
-            "the transfer's size;\n"
-            "window bytes alone: WINDOW_SEEK and one bulk transfer on a second connection, no DMA registers)\n",
-            REG_READS, DMA_REPS);
+    table(out, fs, fu);
+    FILE *md = mdfile ? fopen(mdfile, "w") : NULL;
+    if (mdfile && !md) {
+        fprintf(stderr, "tm3-bench: cannot write %s\n", mdfile);
+        return 1;
+    }
+    if (md) {
+        table(md, fs, fu);
+        fclose(md);
+    }
     return 0;
 }

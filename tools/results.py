@@ -959,6 +959,19 @@ plot DAT using 2:xtic(1) title 'barrier, 256x256', '' using 3 title 'channel clo
 """)
         w(charts.md("emulator_rtf", "real-time factor per scene, before and after",
                     ["make bench    # tm3-bench render --before build/before/build --render-dat docs/results/bench_render.dat"]))
+    usb_md = os.path.join(charts.outdir, "bench_usb.md")
+    if os.path.exists(usb_md):
+        with open(usb_md) as f:
+            usb_table = f.read()
+        w("### The host link over USB and over the socket\n")
+        w("`make bench` (its `usb` section, tests/bench_usb.c) reaches one standing board over its "
+          "UNIX socket and over the USB binding (docs/protocol.md §10: libusb in the host, "
+          "`tm3-usbdev` presenting the board as USB device 1d50:6140 under umockdev), side by side in "
+          "one run, each from a process of its own. On USB every frame is a bulk transfer that "
+          "umockdev carries between processes as several socket messages, and a DMA also moves the "
+          "window bytes (a WINDOW_SEEK control request and one bulk transfer); on the socket the "
+          "window is shared memory. Its last run, as it printed it:\n")
+        w(usb_table)
 
     # ---- 5. speed against accuracy ------------------------------------------------------
     ts = P["tradeoff"]
