@@ -44,7 +44,7 @@ EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
 DRV_LIB_CXX := $(wildcard hostdrv/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
-TEST_SRC := $(filter-out tests/conformance.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
+TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
 EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
 DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o)
@@ -87,8 +87,10 @@ $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
 $(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o
-	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
+$(BUILD)/tests/conf_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/tests/conf_usb.o: | usb-deps
+$(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o $(BUILD)/tests/conf_usb.o
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) -lpthread $(LDLIBS)
 $(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 $(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)

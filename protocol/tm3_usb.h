@@ -22,7 +22,8 @@
 #define TM3_USB_PROTOCOL 0x01u
 
 /* Endpoints (all bulk, wMaxPacketSize 512). */
-#define TM3_USB_EP_FRAME_OUT 0x01u /* request frames, one per transfer */
+#define TM3_USB_EP_FRAME_OUT 0x01u /* request frames, whole frames back to back in a transfer */
+#define TM3_USB_FRAMES_MAX_BYTES 65536u /* largest transfer on FRAME_OUT */
 #define TM3_USB_EP_FRAME_IN 0x81u  /* reply and event frames, one per transfer */
 #define TM3_USB_EP_DATA_OUT 0x02u  /* window bytes host -> device, after WINDOW_SEEK */
 #define TM3_USB_EP_DATA_IN 0x82u   /* window (or trace sink) bytes device -> host */

@@ -10,9 +10,11 @@
  * first case can check reset values; later cases change state and each opens its
  * own connection.  Every read has a timeout, every board reply is validated before
  * use, so a broken board yields FAIL lines, never a hang or a crash.
- * Usage: tm3-conformance --board SOCKET [-v] [--only NAME] [--list]
+ * Usage: tm3-conformance --board SOCKET|usb[:VID:PID] [-v] [--only NAME] [--list]
+ * (over USB the stream goes through tests/conf_usb.c)
  */
 #include "tm3_proto.h"
+#include "conf_usb.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -470,6 +472,14 @@ static size_t pl_2x32_64(uint8_t *p, uint32_t a, uint32_t b, uint64_t v)
 
 static int sock_connect(struct conn *c)
 {
+    if (conf_usb_is_usb(g_board)) { /* the USB binding (§10): a stream carried by conf_usb.c */
+        char err[256];
+        c->nev = 0;
+        c->next_id = 0;
+        c->fd = -1;
+        int rc = conf_usb_connect(g_board, &c->fd, err, sizeof err);
+        return rc ? failf("%s", err) : 0;
+    }
     struct sockaddr_un sa = {0};
     sa.sun_family = AF_UNIX;
     if (strlen(g_board) >= sizeof sa.sun_path) return failf("socket path too long");
@@ -2889,6 +2899,14 @@ static int case_board_busy(struct conn *c)
     struct conn b;
     struct frame f;
     TRY(wr(c, R_SCRATCH, 0xb05e));
+    if (conf_usb_is_usb(g_board)) { /* §10: the second host's claim fails (EBUSY) */
+        char err[256];
+        int fd = -1, r = conf_usb_connect(g_board, &fd, err, sizeof err);
+        if (r == 0) close(fd);
+        if (r != -2) return failf("a second USB host claimed the board (%s)", r ? err : "claim succeeded");
+        TRY(expect_reg(c, R_SCRATCH, 0xb05e, "(first host must be undisturbed)"));
+        return wr(c, R_SCRATCH, 0);
+    }
     TRY(sock_connect(&b));
     int r = read_frame(&b, &f, IO_TIMEOUT_MS);
     int rc = 0;
@@ -3337,6 +3355,22 @@ static const struct tcase cases[] = {
     {"trace_disconnect", case_trace_disconnect, 0},
 };
 
+/* Why a case does not apply over the USB binding (§10), or NULL: it tests what
+ * only the socket has (fds for windows and sinks, a board process to check a pid
+ * against, a sink the host holds when its session ends). */
+static const char *usb_not_applicable(const char *name)
+{
+    static const struct { const char *name, *why; } na[] = {
+        {"window_bad_fd", "windows carry no fd on USB: the device holds them"},
+        {"trace_sink", "TRACE START carries no fd on USB: the device holds the sink"},
+        {"trace_disconnect", "on USB the sink is in the device, whose session (and sink) ends with the host's"},
+        {"chip_fault", "no board process to check CHIP_PID against before killing it"},
+    };
+    for (size_t i = 0; i < sizeof na / sizeof na[0]; i++)
+        if (!strcmp(name, na[i].name)) return na[i].why;
+    return NULL;
+}
+
 /* Run one case on its own connection, then check the board still serves. */
 static int run_case(const struct tcase *t)
 {
@@ -3356,11 +3390,13 @@ static int run_case(const struct tcase *t)
 static void usage(FILE *f, const char *argv0)
 {
     fprintf(f,
-            "usage: %s --board SOCKET [-v] [--only NAME] [--list]\n"
+            "usage: %s --board SOCKET|usb[:VID:PID] [-v] [--only NAME] [--list]\n"
             "Protocol v1 conformance suite: connects to the TM3a board listening on the UNIX\n"
             "stream socket SOCKET (freshly started, no other client yet) and runs every case,\n"
             "printing \"ok   NAME\" or \"FAIL NAME: reason\" per case and \"N passed, N failed\".\n"
             "  --board SOCKET  the board's socket path (required)\n"
+            "  --board usb[:VID:PID]  the USB-attached board (docs/protocol.md section 10); the\n"
+            "                  cases that test what only the socket has are listed as n/a\n"
             "  -v              log every frame sent and received\n"
             "  --only NAME     run only the cases whose name contains NAME (repeatable)\n"
             "  --list          print the case names and exit\n"
@@ -3401,19 +3437,29 @@ int main(int argc, char **argv)
         return 1;
     }
     strcpy(sa.sun_path, g_board);
-    struct conn probe = {.fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0)};
-    if (probe.fd < 0 || connect(probe.fd, (struct sockaddr *)&sa, sizeof sa) < 0) {
+    struct conn probe = {.fd = -1};
+    if (conf_usb_is_usb(g_board)) {
+        if (sock_connect(&probe) < 0) {
+            fprintf(stderr, "%s: %s\n", argv[0], g_msg);
+            return 1;
+        }
+    } else if ((probe.fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0)) < 0 ||
+               connect(probe.fd, (struct sockaddr *)&sa, sizeof sa) < 0) {
         fprintf(stderr, "%s: cannot connect to %s: %s\n", argv[0], g_board, strerror(errno));
         return 1;
     }
     conn_close(&probe); /* waits until the board has seen us go, so the first case gets the board */
     build_regs();
-    int passed = 0, failed = 0;
+    int passed = 0, failed = 0, na = 0;
     for (size_t i = 0; i < n; i++) {
         int hit = !nonly;
         for (int k = 0; k < nonly; k++) hit |= strstr(cases[i].name, only[k]) != NULL;
         if (!hit) continue;
-        if (run_case(&cases[i]) == 0) {
+        const char *why = conf_usb_is_usb(g_board) ? usb_not_applicable(cases[i].name) : NULL;
+        if (why) {
+            na++;
+            printf("n/a  %s: %s\n", cases[i].name, why);
+        } else if (run_case(&cases[i]) == 0) {
             passed++;
             printf("ok   %s\n", cases[i].name);
         } else {
@@ -3421,6 +3467,7 @@ int main(int argc, char **argv)
             printf("FAIL %s: %s\n", cases[i].name, g_msg[0] ? g_msg : "failed");
         }
     }
-    printf("%d passed, %d failed\n", passed, failed);
+    if (na) printf("%d passed, %d failed, %d not applicable over USB\n", passed, failed, na);
+    else printf("%d passed, %d failed\n", passed, failed);
     return failed ? 1 : 0;
 }

@@ -40,6 +40,7 @@
 
 #define DEVNODE "/dev/bus/usb/001/002"
 #define REAP_WAIT_MS 2          /* a reap with an IN frame outstanding waits this long for the board */
+#define REAP_BLOCK_MS 100       /* the longest a blocking REAPURB waits */
 #define SEND_TIMEOUT_MS 10000   /* the board must take a frame within this */
 #define MAX_WINDOW_BYTES (256u << 20) /* largest window this device holds */
 #define MAX_URBS 64             /* URBs in flight per host */
@@ -72,6 +73,8 @@ struct dev {
     int nurbs;
     struct window win[TM3_NUM_WINDOWS], pend_win[TM3_NUM_WINDOWS];
     uint16_t pend_win_id[TM3_NUM_WINDOWS];
+    uint16_t unmap_id[TM3_NUM_WINDOWS];  /* WINDOW_UNMAP requests awaiting their reply */
+    int unmap_pending[TM3_NUM_WINDOWS];
     int sink_fd, pend_sink_fd;
     uint16_t pend_sink_id;
     uint64_t seek_off;        /* WINDOW_SEEK state: what the next data transfer moves */
@@ -128,6 +131,7 @@ static void session_end(struct dev *v)
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) {
         win_drop(&v->win[i]);
         win_drop(&v->pend_win[i]);
+        v->unmap_pending[i] = 0;
     }
     if (v->sink_fd >= 0) close(v->sink_fd);
     if (v->pend_sink_fd >= 0) close(v->pend_sink_fd);
@@ -217,6 +221,11 @@ static void reply_seen(struct dev *v, const uint8_t *f)
     tm3_hdr_decode(f, &h);
     if ((h.flags & TM3_MSGF_TYPE_MASK) != TM3_MSGF_REPLY) return;
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++)
+        if (h.command == TM3_CMD_WINDOW_UNMAP && v->unmap_pending[i] && v->unmap_id[i] == h.id) {
+            v->unmap_pending[i] = 0;
+            if (h.status == 0) win_drop(&v->win[i]);
+        }
+    for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++)
         if (h.command == TM3_CMD_WINDOW_MAP && v->pend_win[i].fd >= 0 && v->pend_win_id[i] == h.id) {
             if (h.status == 0) {
                 win_drop(&v->win[i]);
@@ -237,9 +246,10 @@ static void reply_seen(struct dev *v, const uint8_t *f)
     }
 }
 
-/* A request frame from the host: add the device's memfd where the socket binding
- * carries the host's (WINDOW_MAP, TRACE START), note WINDOW_UNMAP, and forward. */
-static int request_out(struct dev *v, const uint8_t *f, size_t len)
+/* A request frame from the host on its way to the board: the device's memfd to
+ * attach where the socket binding carries the host's (WINDOW_MAP, TRACE START),
+ * else -1; WINDOW_UNMAP noted. */
+static int request_fd(struct dev *v, const uint8_t *f, size_t len)
 {
     struct tm3_msg_hdr h;
     tm3_hdr_decode(f, &h);
@@ -256,7 +266,10 @@ static int request_out(struct dev *v, const uint8_t *f, size_t len)
         }
     } else if (h.command == TM3_CMD_WINDOW_UNMAP && len == TM3_MSG_HDR_BYTES + 8) {
         uint32_t idx = tm3_get_le32(f + 16);
-        if (idx < TM3_NUM_WINDOWS) win_drop(&v->win[idx]); /* the board forgets it too */
+        if (idx < TM3_NUM_WINDOWS) { /* forgotten when the board says it forgot it */
+            v->unmap_id[idx] = h.id;
+            v->unmap_pending[idx] = 1;
+        }
     } else if (h.command == TM3_CMD_TRACE && len >= TM3_MSG_HDR_BYTES + 4 &&
                tm3_get_le32(f + 16) == TM3_TRACE_OP_START) {
         if (v->pend_sink_fd >= 0) close(v->pend_sink_fd);
@@ -264,7 +277,7 @@ static int request_out(struct dev *v, const uint8_t *f, size_t len)
         v->pend_sink_id = h.id;
         fd = v->pend_sink_fd;
     }
-    return board_send(v, f, len, fd);
+    return fd;
 }
 
 /* Complete URB i with status (0 or -errno) and actual bytes. */
@@ -439,14 +452,33 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
     if (is_ctrl) {
         control_urb(v, i);
     } else if (u->endpoint == TM3_USB_EP_FRAME_OUT) {
-        size_t len = (size_t)u->buffer_length;
-        /* One transfer is one frame: its length must be the header's size. */
-        if (len < TM3_MSG_HDR_BYTES || len > TM3_MSG_MAX_BYTES || tm3_get_le32(bd->data) != len)
-            urb_finish(v, i, -EPIPE, 0);
-        else if (request_out(v, bd->data, len) != 0)
-            urb_finish(v, i, -EPIPE, 0); /* board gone: the frame pipe stalls */
-        else
-            urb_finish(v, i, 0, (int)len);
+        /* A transfer carries whole frames back to back.  One that ends inside a
+         * frame (or in a header whose size protocol v1 forbids) ends the stream
+         * there: the board gets the bytes and the end of its input, and answers
+         * as §1 says (E_TRUNCATED or E_FRAME, then it ends the session). */
+        /* The frames go to the board in one write, as the host wrote them, except
+         * that a frame carrying an fd goes with its own. */
+        size_t len = (size_t)u->buffer_length, off = 0, run = 0;
+        int rc = len > TM3_USB_FRAMES_MAX_BYTES || v->board < 0 ? -1 : 0;
+        while (!rc && off < len) {
+            size_t left = len - off, size = left >= TM3_MSG_HDR_BYTES ? tm3_get_le32(bd->data + off) : 0;
+            if (size < TM3_MSG_HDR_BYTES || size > TM3_MSG_MAX_BYTES || size > left) {
+                rc = board_send(v, bd->data + run, len - run, -1);
+                if (!rc) shutdown(v->board, SHUT_WR);
+                run = off = len;
+                break;
+            }
+            int fd = request_fd(v, bd->data + off, size);
+            if (fd >= 0) {
+                if (off > run) rc = board_send(v, bd->data + run, off - run, -1);
+                if (!rc) rc = board_send(v, bd->data + off, size, fd);
+                run = off + size;
+            }
+            off += size;
+        }
+        if (!rc && off > run) rc = board_send(v, bd->data + run, off - run, -1);
+        if (rc) urb_finish(v, i, -EPIPE, 0); /* board gone: the frame pipe stalls */
+        else urb_finish(v, i, 0, (int)len);
     } else if (u->endpoint == TM3_USB_EP_DATA_OUT || u->endpoint == TM3_USB_EP_DATA_IN) {
         if (data_urb(v, i, u->endpoint == TM3_USB_EP_DATA_IN) < 0) {
             unplug(v);
@@ -468,12 +500,14 @@ static int first_done(const struct dev *v, UMockdevIoctlClient *c)
 }
 
 /* REAPURB(NDELAY): hand back the first completed URB; with an IN frame URB
- * outstanding, wait up to REAP_WAIT_MS for the board first (REAPURB: until one). */
+ * outstanding, wait up to REAP_WAIT_MS for the board first.  The blocking REAPURB
+ * waits up to REAP_BLOCK_MS, then says EINTR (retry), so no host can hold the
+ * handler, which serves every host, for long. */
 static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, int block)
 {
     if (c == v->owner) fill_frames(v);
     int i = first_done(v, c);
-    while (i < 0 && c == v->owner) {
+    for (int waited = 0; i < 0 && c == v->owner; waited += REAP_WAIT_MS) {
         int waiting_in = 0;
         for (int k = 0; k < v->nurbs; k++)
             if (((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN) waiting_in = 1;
@@ -484,9 +518,9 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
         }
         fill_frames(v);
         i = first_done(v, c);
-        if (!block) break;
+        if (!block || waited >= REAP_BLOCK_MS) break;
     }
-    if (i < 0) { complete(c, -1, EAGAIN); return; }
+    if (i < 0) { complete(c, -1, block ? EINTR : EAGAIN); return; }
     GError *e = NULL;
     UMockdevIoctlData *p = umockdev_ioctl_data_resolve(arg, 0, sizeof(void *), &e);
     if (!p) { g_clear_error(&e); complete(c, -1, EFAULT); return; }

@@ -1,0 +1,434 @@
+/*
+ * conf_usb.c - tm3-conformance's USB host (docs/protocol.md §10), so the suite
+ * judges a USB-attached board with the same cases: conf_usb_connect claims the
+ * board and hands back one end of a socketpair; a thread carries the byte stream
+ * the cases write as one bulk OUT transfer per frame (a frame cut short by the
+ * end of the stream goes out short, which the binding makes the end of the
+ * session) and the device's frames back.  The cases' windows are memfds they
+ * fill and read: the thread keeps a mapping of each as the host's copy and moves
+ * its bytes as the binding says, to the device before a DMA starts (DMA_CTRL
+ * START) and back when DMA_STATUS or an interrupt says it ended.  The board
+ * decides every status; this file only carries bytes.
+ */
+#include "conf_usb.h"
+
+#include <errno.h>
+#include <libusb.h>
+#include <poll.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "tm3_proto.h"
+#include "tm3_usb.h"
+
+#define RXQ 64      /* device frames waiting to go to the cases */
+#define OUT_QUEUE 16 /* frame OUT transfers in flight at once */
+
+struct mirror { uint8_t *p; size_t size; };
+
+struct tun {
+    int s; /* our end of the socketpair */
+    libusb_context *ctx;
+    libusb_device_handle *h;
+    struct libusb_transfer *in;
+    uint8_t inbuf[TM3_MSG_MAX_BYTES];
+    uint8_t rxq[RXQ][TM3_MSG_MAX_BYTES];
+    int rxn, dev_over;             /* queued frames; the device ended the session */
+    uint8_t tx[TM3_USB_FRAMES_MAX_BYTES];
+    size_t txlen;
+    int fd_in;                     /* an fd that came with the stream, not yet used */
+    struct mirror win[TM3_NUM_WINDOWS], pend[TM3_NUM_WINDOWS];
+    uint16_t pend_id[TM3_NUM_WINDOWS];
+    uint32_t dma_win, dma_len;     /* the DMA descriptor as the board accepted it */
+    uint64_t dma_woff;
+    struct { uint16_t id; uint32_t off; uint64_t v; int used; } wq[64]; /* descriptor writes awaiting replies */
+    int running;                   /* a DMA was started and has not been seen to end */
+    int pull;                      /* that DMA is SRAM -> host: pull its bytes when it ends */
+    uint32_t pull_win, pull_len;
+    uint64_t pull_off;
+    uint16_t status_read_id;       /* id of the last REG_READ of DMA_STATUS */
+    int sink_fd;                   /* the cases' trace sink while a trace is on, else -1 */
+    int out_pending;               /* frame OUT transfers submitted, not yet completed */
+    uint16_t stop_id;              /* id of the last TRACE STOP */
+};
+
+int conf_usb_is_usb(const char *board) { return !strcmp(board, "usb") || !strncmp(board, "usb:", 4); }
+
+static void in_done(struct libusb_transfer *t)
+{
+    struct tun *u = t->user_data;
+    if (t->status != LIBUSB_TRANSFER_COMPLETED) {
+        u->dev_over = 1; /* stall (the board closed the session), disconnect, error */
+        return;
+    }
+    if (t->actual_length < (int)TM3_MSG_HDR_BYTES || tm3_get_le32(u->inbuf) != (uint32_t)t->actual_length ||
+        u->rxn == RXQ) {
+        u->dev_over = 1; /* not one frame: the stream is unusable */
+        return;
+    }
+    memcpy(u->rxq[u->rxn++], u->inbuf, (size_t)t->actual_length);
+    if (libusb_submit_transfer(t) != 0) u->dev_over = 1;
+}
+
+static void out_done(struct libusb_transfer *t)
+{
+    struct tun *u = t->user_data;
+    u->out_pending--;
+    if (t->status != LIBUSB_TRANSFER_COMPLETED || t->actual_length != t->length) u->dev_over = 1;
+}
+
+/* Wait until every queued frame has gone out (frames keep their order). */
+static void out_flush(struct tun *u)
+{
+    for (int k = 0; u->out_pending > 0 && k < 2000; k++) {
+        struct timeval tv = {0, 10000};
+        libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+    }
+    if (u->out_pending > 0) u->dev_over = 1;
+}
+
+/* Queue one transfer of the stream's bytes on the frame endpoint without waiting
+ * for it, so frames the cases wrote together reach the board together. */
+static void frame_out(struct tun *u, const uint8_t *f, size_t len)
+{
+    if (u->out_pending >= OUT_QUEUE) out_flush(u);
+    struct libusb_transfer *t = libusb_alloc_transfer(0);
+    uint8_t *b = malloc(len ? len : 1);
+    if (!t || !b) {
+        if (t) libusb_free_transfer(t);
+        free(b);
+        u->dev_over = 1;
+        return;
+    }
+    memcpy(b, f, len);
+    libusb_fill_bulk_transfer(t, u->h, TM3_USB_EP_FRAME_OUT, b, (int)len, out_done, u, 10000);
+    t->flags = LIBUSB_TRANSFER_FREE_BUFFER | LIBUSB_TRANSFER_FREE_TRANSFER;
+    if (libusb_submit_transfer(t) != 0) {
+        free(b);
+        t->flags = 0;
+        t->buffer = NULL;
+        libusb_free_transfer(t);
+        u->dev_over = 1;
+        return;
+    }
+    u->out_pending++;
+}
+
+/* Move [off, +len) of window win between the host's copy and the device. */
+static void move(struct tun *u, uint32_t win, uint64_t off, uint32_t len, int to_device)
+{
+    out_flush(u); /* the frames before this point have reached the board */
+    if (win >= TM3_NUM_WINDOWS || !u->win[win].p || !len || off > u->win[win].size || len > u->win[win].size - off)
+        return; /* the board refuses such a transfer itself */
+    uint8_t s[TM3_USB_SEEK_BYTES];
+    tm3_put_le64(s, off);
+    tm3_put_le32(s + 8, len);
+    tm3_put_le32(s + 12, to_device ? TM3_USB_SEEK_TO_WINDOW : TM3_USB_SEEK_FROM_WINDOW);
+    if (libusb_control_transfer(u->h, 0x41, TM3_USB_REQ_WINDOW_SEEK, (uint16_t)win, 0, s, sizeof s, 2000) !=
+        (int)sizeof s)
+        return;
+    int got;
+    libusb_bulk_transfer(u->h, to_device ? TM3_USB_EP_DATA_OUT : TM3_USB_EP_DATA_IN, u->win[win].p + off,
+                         (int)len, &got, 10000);
+}
+
+/* Copy the device's trace sink into the cases' sink file (after STOP). */
+static void sink_pull(struct tun *u)
+{
+    uint8_t b[8];
+    if (libusb_control_transfer(u->h, 0xc1, TM3_USB_REQ_SINK_SIZE, 0, 0, b, sizeof b, 2000) != (int)sizeof b) return;
+    uint64_t size = tm3_get_le64(b), done = 0;
+    const size_t chunk = 1u << 20;
+    uint8_t *buf = malloc(chunk);
+    if (!buf) return;
+    while (done < size) {
+        uint32_t n = (uint32_t)(size - done < chunk ? size - done : chunk);
+        uint8_t s[TM3_USB_SEEK_BYTES];
+        tm3_put_le64(s, done);
+        tm3_put_le32(s + 8, n);
+        tm3_put_le32(s + 12, TM3_USB_SEEK_FROM_SINK);
+        int got = 0;
+        if (libusb_control_transfer(u->h, 0x41, TM3_USB_REQ_WINDOW_SEEK, 0, 0, s, sizeof s, 2000) != (int)sizeof s ||
+            libusb_bulk_transfer(u->h, TM3_USB_EP_DATA_IN, buf, (int)n, &got, 10000) != 0 || got != (int)n ||
+            pwrite(u->sink_fd, buf, n, (off_t)done) != (ssize_t)n) {
+            free(buf);
+            return;
+        }
+        done += n;
+    }
+    free(buf);
+    if (ftruncate(u->sink_fd, (off_t)size) != 0) return;
+}
+
+/* 1 if frame f writes DMA_CTRL with START. */
+static int starts_dma(const uint8_t *f, size_t len)
+{
+    return len == TM3_MSG_HDR_BYTES + 16 && tm3_get_le16(f + 6) == TM3_CMD_REG_WRITE &&
+           tm3_get_le32(f + 16) == TM3_REG_DMA_CTRL && (tm3_get_le64(f + 24) & TM3_DMA_CTRL_START);
+}
+
+/* A request frame on its way out: window bookkeeping and bytes before DMA starts. */
+static void request_seen(struct tun *u, const uint8_t *f, size_t len)
+{
+    struct tm3_msg_hdr h;
+    tm3_hdr_decode(f, &h);
+    if (h.command == TM3_CMD_WINDOW_MAP && len == TM3_MSG_HDR_BYTES + 16) {
+        uint32_t idx = tm3_get_le32(f + 16);
+        uint64_t size = tm3_get_le64(f + 24);
+        struct stat st;
+        if (idx < TM3_NUM_WINDOWS && u->fd_in >= 0 && fstat(u->fd_in, &st) == 0 && S_ISREG(st.st_mode) &&
+            size > 0 && (uint64_t)st.st_size >= size) {
+            void *p = mmap(NULL, (size_t)size, PROT_READ | PROT_WRITE, MAP_SHARED, u->fd_in, 0);
+            if (p != MAP_FAILED) {
+                if (u->pend[idx].p) munmap(u->pend[idx].p, u->pend[idx].size);
+                u->pend[idx] = (struct mirror){p, (size_t)size};
+                u->pend_id[idx] = h.id;
+            }
+        }
+    }
+    if (h.command == TM3_CMD_TRACE && len == TM3_MSG_HDR_BYTES + 64) {
+        uint32_t op = tm3_get_le32(f + 16);
+        if (op == TM3_TRACE_OP_START && u->fd_in >= 0) {
+            if (u->sink_fd >= 0) close(u->sink_fd);
+            u->sink_fd = u->fd_in; /* the device holds the sink; its bytes come here at STOP */
+            u->fd_in = -1;
+        }
+        if (op == TM3_TRACE_OP_STOP) u->stop_id = h.id;
+    }
+    if (h.command == TM3_CMD_REG_READ && len == TM3_MSG_HDR_BYTES + 8 && tm3_get_le32(f + 16) == TM3_REG_DMA_STATUS)
+        u->status_read_id = h.id;
+    if (h.command != TM3_CMD_REG_WRITE || len != TM3_MSG_HDR_BYTES + 16) return;
+    uint32_t off = tm3_get_le32(f + 16);
+    uint64_t v = tm3_get_le64(f + 24);
+    if (off == TM3_REG_DMA_WINDOW || off == TM3_REG_DMA_LEN || off == TM3_REG_DMA_WIN_OFFSET) {
+        unsigned k = h.id % 64; /* the value counts once the board accepts the write */
+        u->wq[k].id = h.id;
+        u->wq[k].off = off;
+        u->wq[k].v = v;
+        u->wq[k].used = 1;
+    }
+    if (off == TM3_REG_DMA_CTRL && (v & TM3_DMA_CTRL_START) && !u->running) {
+        /* (a START while one runs is the board's to refuse; the window must not
+         * change under a running transfer) */
+        u->running = 1;
+        /* Both directions: the device's copy equals the host's before the board moves bytes. */
+        move(u, u->dma_win, u->dma_woff, u->dma_len, 1);
+        if (v & TM3_DMA_CTRL_TO_HOST) {
+            u->pull = 1;
+            u->pull_win = u->dma_win;
+            u->pull_off = u->dma_woff;
+            u->pull_len = u->dma_len;
+        }
+    }
+}
+
+/* A device frame on its way to the cases: windows installed, bytes pulled when a
+ * transfer to the host has ended. */
+static void reply_seen(struct tun *u, const uint8_t *f)
+{
+    struct tm3_msg_hdr h;
+    tm3_hdr_decode(f, &h);
+    uint16_t type = h.flags & TM3_MSGF_TYPE_MASK;
+    for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++)
+        if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_WINDOW_MAP && u->pend[i].p && u->pend_id[i] == h.id) {
+            if (h.status == 0) {
+                if (u->win[i].p) munmap(u->win[i].p, u->win[i].size);
+                u->win[i] = u->pend[i];
+            } else {
+                munmap(u->pend[i].p, u->pend[i].size);
+            }
+            u->pend[i] = (struct mirror){0};
+        }
+    if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_TRACE && h.id == u->stop_id && h.status == 0 &&
+        u->sink_fd >= 0) {
+        sink_pull(u);
+        close(u->sink_fd);
+        u->sink_fd = -1;
+    }
+    unsigned k = h.id % 64;
+    if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_REG_WRITE && u->wq[k].used && u->wq[k].id == h.id) {
+        u->wq[k].used = 0;
+        if (h.status == 0) {
+            if (u->wq[k].off == TM3_REG_DMA_WINDOW) u->dma_win = (uint32_t)u->wq[k].v;
+            if (u->wq[k].off == TM3_REG_DMA_LEN) u->dma_len = (uint32_t)u->wq[k].v;
+            if (u->wq[k].off == TM3_REG_DMA_WIN_OFFSET) u->dma_woff = u->wq[k].v;
+        }
+    }
+    int ended = 0;
+    if (type == TM3_MSGF_EVENT && h.command == TM3_CMD_IRQ && h.size >= 20 &&
+        (tm3_get_le32(f + 16) & (TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR)))
+        ended = 1;
+    if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_REG_READ && h.id == u->status_read_id && h.status == 0 &&
+        h.size == 24 && !(tm3_get_le64(f + 16) & TM3_DMA_STATUS_BUSY))
+        ended = 1;
+    if (ended && u->pull) move(u, u->pull_win, u->pull_off, u->pull_len, 0);
+    if (ended) u->running = u->pull = 0;
+}
+
+static void *tunnel(void *arg)
+{
+    struct tun *u = arg;
+    int eof = 0;
+    long long quiet_until = 0;
+    while (!u->dev_over || u->rxn) {
+        struct timeval tv = {0, 1000};
+        libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+        for (int i = 0; i < u->rxn; i++) {
+            reply_seen(u, u->rxq[i]);
+            size_t n = tm3_get_le32(u->rxq[i]);
+            if (send(u->s, u->rxq[i], n, MSG_NOSIGNAL) != (ssize_t)n) u->dev_over = 1;
+        }
+        u->rxn = 0;
+        if (eof) {
+            if (quiet_until == 0) {
+                struct timespec ts;
+                clock_gettime(CLOCK_MONOTONIC, &ts);
+                quiet_until = ts.tv_sec * 1000LL + ts.tv_nsec / 1000000 + 300;
+            }
+            struct timespec ts;
+            clock_gettime(CLOCK_MONOTONIC, &ts);
+            if (ts.tv_sec * 1000LL + ts.tv_nsec / 1000000 > quiet_until) break; /* last words delivered */
+            continue;
+        }
+        struct pollfd p = {u->s, POLLIN, 0};
+        if (poll(&p, 1, 0) <= 0) continue;
+        union { char b[CMSG_SPACE(sizeof(int))]; struct cmsghdr align; } ctl;
+        struct iovec iov = {u->tx + u->txlen, sizeof u->tx - u->txlen};
+        struct msghdr m = {.msg_iov = &iov, .msg_iovlen = 1, .msg_control = ctl.b, .msg_controllen = sizeof ctl.b};
+        ssize_t r = recvmsg(u->s, &m, MSG_CMSG_CLOEXEC);
+        if (r < 0 && errno == EINTR) continue;
+        for (struct cmsghdr *c = CMSG_FIRSTHDR(&m); r >= 0 && c; c = CMSG_NXTHDR(&m, c))
+            if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_RIGHTS) {
+                int fd;
+                memcpy(&fd, CMSG_DATA(c), sizeof fd);
+                if (u->fd_in >= 0) close(u->fd_in);
+                u->fd_in = fd;
+            }
+        if (r <= 0) eof = 1;
+        else u->txlen += (size_t)r;
+        /* Whole frames go out together, in one transfer (§10), except that the
+         * window bytes of a DMA go to the device before the frame that starts it. */
+        size_t batch = 0;
+        while (u->txlen - batch >= TM3_MSG_HDR_BYTES) {
+            uint8_t *f = u->tx + batch;
+            uint32_t size = tm3_get_le32(f);
+            if (size < TM3_MSG_HDR_BYTES || size > TM3_MSG_MAX_BYTES) break; /* framing lost: goes out as it is */
+            if (size > u->txlen - batch) break;
+            if (starts_dma(f, size) && !u->running && batch) {
+                frame_out(u, u->tx, batch);
+                u->txlen -= batch;
+                memmove(u->tx, u->tx + batch, u->txlen);
+                batch = 0;
+                f = u->tx;
+            }
+            request_seen(u, f, size);
+            if (u->fd_in >= 0) { close(u->fd_in); u->fd_in = -1; }
+            batch += size;
+        }
+        if (batch) {
+            frame_out(u, u->tx, batch);
+            u->txlen -= batch;
+            memmove(u->tx, u->tx + batch, u->txlen);
+        }
+        if (u->txlen >= TM3_MSG_HDR_BYTES) {
+            uint32_t size = tm3_get_le32(u->tx);
+            if (size < TM3_MSG_HDR_BYTES || size > TM3_MSG_MAX_BYTES) { /* the board judges these bytes */
+                frame_out(u, u->tx, u->txlen);
+                u->txlen = 0;
+            }
+        }
+        if (eof && u->txlen) { /* the stream ended inside a frame: it goes out short */
+            frame_out(u, u->tx, u->txlen);
+            u->txlen = 0;
+        }
+        out_flush(u);
+    }
+    out_flush(u);
+    if (u->in) {
+        libusb_cancel_transfer(u->in);
+        for (int k = 0; k < 100 && !u->dev_over; k++) {
+            struct timeval tv = {0, 10000};
+            libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+        }
+        struct timeval tv = {0, 10000};
+        libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+        libusb_free_transfer(u->in);
+    }
+    libusb_release_interface(u->h, 0);
+    libusb_close(u->h);
+    libusb_exit(u->ctx);
+    for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) {
+        if (u->win[i].p) munmap(u->win[i].p, u->win[i].size);
+        if (u->pend[i].p) munmap(u->pend[i].p, u->pend[i].size);
+    }
+    if (u->fd_in >= 0) close(u->fd_in);
+    if (u->sink_fd >= 0) close(u->sink_fd);
+    close(u->s); /* the cases see the end of the session */
+    free(u);
+    return NULL;
+}
+
+int conf_usb_connect(const char *board, int *fd, char *err, size_t errlen)
+{
+    unsigned vid = TM3_USB_VID, pid = TM3_USB_PID;
+    if (board[3] == ':' && sscanf(board + 4, "%x:%x", &vid, &pid) != 2) {
+        snprintf(err, errlen, "bad USB board '%s' (usb or usb:VID:PID)", board);
+        return -1;
+    }
+    struct tun *u = calloc(1, sizeof *u);
+    if (!u) { snprintf(err, errlen, "out of memory"); return -1; }
+    u->fd_in = -1;
+    u->sink_fd = -1;
+    if (libusb_init(&u->ctx) != 0) { free(u); snprintf(err, errlen, "no TM3a board found (libusb)"); return -1; }
+    u->h = libusb_open_device_with_vid_pid(u->ctx, (uint16_t)vid, (uint16_t)pid);
+    if (!u->h) {
+        libusb_exit(u->ctx);
+        free(u);
+        snprintf(err, errlen, "no TM3a board found (looked for USB %04x:%04x)", vid, pid);
+        return -1;
+    }
+    int rc = libusb_claim_interface(u->h, TM3_USB_INTERFACE);
+    if (rc) {
+        snprintf(err, errlen, rc == LIBUSB_ERROR_BUSY ? "usb board %04x:%04x is busy: another host holds it"
+                                                       : "usb board %04x:%04x: claim failed", vid, pid);
+        libusb_close(u->h);
+        libusb_exit(u->ctx);
+        free(u);
+        return rc == LIBUSB_ERROR_BUSY ? -2 : -1;
+    }
+    int sv[2];
+    u->in = libusb_alloc_transfer(0);
+    if (!u->in || socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
+        snprintf(err, errlen, "socketpair: %s", strerror(errno));
+        if (u->in) libusb_free_transfer(u->in);
+        libusb_release_interface(u->h, 0);
+        libusb_close(u->h);
+        libusb_exit(u->ctx);
+        free(u);
+        return -1;
+    }
+    u->s = sv[1];
+    libusb_fill_bulk_transfer(u->in, u->h, TM3_USB_EP_FRAME_IN, u->inbuf, sizeof u->inbuf, in_done, u, 0);
+    if (libusb_submit_transfer(u->in) != 0) u->dev_over = 1;
+    pthread_t t;
+    if (pthread_create(&t, NULL, tunnel, u) != 0) {
+        snprintf(err, errlen, "pthread_create failed");
+        close(sv[0]);
+        close(sv[1]);
+        libusb_free_transfer(u->in);
+        libusb_release_interface(u->h, 0);
+        libusb_close(u->h);
+        libusb_exit(u->ctx);
+        free(u);
+        return -1;
+    }
+    pthread_detach(t);
+    *fd = sv[0];
+    return 0;
+}
