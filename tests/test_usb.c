@@ -4,7 +4,8 @@
  * through libusb by tm3 and the driver.  A render over USB must be bit-exact with
  * the socket render; an unplug in the middle of DMA must fail at once naming the
  * board; a second host gets the busy error; no board gives "no TM3a board found"
- * and exit 1.  Tests that need the driver inside the testbed run this binary again
+ * and exit 1; the conformance suite passes over USB every case the binding has.
+ * Tests that need the driver inside the testbed run this binary again
  * under tm3-usbdev with TM3_USB_INNER set (the inner half of the same test).
  */
 #include "tm3test.h"
@@ -162,4 +163,44 @@ TM3_TEST(usb_unplug_mid_dma)
     CHECK(now_s() - t0 < 1.0);
     tm3drv_close(d);
     free(buf);
+}
+
+/* The conformance suite over USB: every case that applies to the USB binding
+ * passes, and those plus the n/a ones are exactly the cases that pass over the
+ * socket against the same kind of fresh board. */
+TM3_TEST(usb_conformance)
+{
+    char sock[300], cmd[2048];
+    const char *b = tm3test_bindir(), *t = tm3test_tmpdir();
+    int pid = tm3test_board_start("sock.sock", sock, sizeof sock);
+    snprintf(cmd, sizeof cmd, "%s/tm3-conformance --board %s > %s/sock-conf.txt 2>/dev/null", b, sock, t);
+    CHECK(system(cmd) == 0);
+    CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+    pid = tm3test_board_start("usb.sock", sock, sizeof sock);
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3-conformance --board usb > %s/usb-conf.txt 2>/dev/null",
+             b, sock, b, t);
+    int rc = system(cmd);
+    CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+    char path[512], line[512];
+    int sp = -1, sf = -1, up = -1, uf = -1, una = -1, na_lines = 0;
+    snprintf(path, sizeof path, "%s/sock-conf.txt", t);
+    FILE *f = fopen(path, "r");
+    CHECK(f);
+    while (fgets(line, sizeof line, f)) sscanf(line, "%d passed, %d failed", &sp, &sf);
+    fclose(f);
+    snprintf(path, sizeof path, "%s/usb-conf.txt", t);
+    f = fopen(path, "r");
+    CHECK(f);
+    while (fgets(line, sizeof line, f)) {
+        if (!strncmp(line, "FAIL", 4)) fprintf(stderr, "%s", line);
+        if (!strncmp(line, "n/a  ", 5)) na_lines++;
+        sscanf(line, "%d passed, %d failed, %d not applicable", &up, &uf, &una);
+    }
+    fclose(f);
+    if (rc != 0) TM3_FAIL("tm3-conformance over USB exited %d (%d passed, %d failed)", rc, up, uf);
+    CHECK(sp > 50 && sf == 0);
+    CHECK_EQ_I64(uf, 0);
+    CHECK_EQ_I64(una, 4);
+    CHECK_EQ_I64(na_lines, 4);
+    CHECK_EQ_I64(up + una, sp);
 }
