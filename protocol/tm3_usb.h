@@ -1,7 +1,8 @@
 /*
  * tm3_usb.h - the USB binding of host link protocol v1 (docs/protocol.md §10):
  * the numbers a USB-attached TM3a board and the host driver's USB transport
- * share.  The frames are those of tm3_proto.h, one frame per bulk transfer; the
+ * share.  The frames are those of tm3_proto.h in bulk transfers (whole frames back
+ * to back going out, one frame per transfer coming in); the
  * DMA window lives in the device and its bytes move in bulk transfers on a second
  * pair of endpoints, addressed by a vendor control request (WINDOW_SEEK).  The
  * bridge that presents an emulated board as this device is usbdev/tm3usbdev.c.

@@ -4,7 +4,8 @@
  * kernel gadget: an umockdev testbed holds the device's sysfs node and
  * descriptors, and an ioctl handler serves usbfs on its device node (capabilities,
  * claim and release, submit, reap and discard URBs).  Frames on the bulk frame
- * endpoints are forwarded to and from the board's socket; the DMA windows and the
+ * endpoints are forwarded to and from the board's socket (an OUT transfer's whole
+ * frames in one write; one that ends inside a frame ends the board's input); the DMA windows and the
  * trace sink are memfds the bridge maps on the board in the host's place, their
  * bytes moved by WINDOW_SEEK and the data endpoints.  The command after "--" runs
  * under the testbed (libumockdev-preload) and the bridge exits with its status.
