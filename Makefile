@@ -30,6 +30,12 @@ ASSIMP_LIBS := $(shell pkg-config --libs assimp 2>/dev/null)
 OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
 PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
+JANSSON_LIBS := $(shell pkg-config --libs jansson 2>/dev/null || echo -ljansson)
+# tm3-sweep, the sweep under MPI (hostdrv/mpi/), is built only where Open MPI is
+# installed (pkg-config ompi-c); nothing else needs MPI.
+MPI_CFLAGS := $(shell pkg-config --cflags ompi-c 2>/dev/null)
+MPI_LIBS := $(shell pkg-config --libs ompi-c 2>/dev/null)
+MPI_SWEEP := $(if $(MPI_LIBS),$(BUILD)/tm3-sweep)
 # USB (docs/protocol.md §10): the driver's transport uses libusb; the bridge that
 # presents an emulated board as a USB device (build/tm3-usbdev) uses umockdev.
 LIBUSB_CFLAGS := $(shell pkg-config --cflags libusb-1.0 2>/dev/null)
@@ -38,7 +44,7 @@ UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
 UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
 # loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
-HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(LIBUSB_LIBS) -ldl
+HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) $(LIBUSB_LIBS) -ldl
 
 EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
@@ -57,7 +63,7 @@ TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 $(EMU_LIB_OBJ) $(DRV_LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 $(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(MPI_SWEEP)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -87,6 +93,11 @@ $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
 $(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
+$(BUILD)/hostdrv/mpi/%.o: hostdrv/mpi/%.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) $(MPI_CFLAGS) -c $< -o $@
+$(BUILD)/tm3-sweep: $(BUILD)/hostdrv/mpi/tm3_sweep_mpi.o $(BUILD)/libtm3drv.a
+	$(CC) $(LDFLAGS) -o $@ $^ $(MPI_LIBS) $(JANSSON_LIBS) $(LDLIBS)
 $(BUILD)/tests/conf_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
 $(BUILD)/tests/conf_usb.o: | usb-deps
 $(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o $(BUILD)/tests/conf_usb.o
@@ -107,11 +118,28 @@ SOAK_N ?= 1000
 soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
-# `make results` measures the board against the paper and POV-Ray and writes
-# docs/results.md and docs/results/*.png (tools/results.py, 213 renders, about 3 min here). RESULTS_QUICK=1:
-# small sizes, under a minute, into $(BUILD)/results-quick/ (not docs/). `make bench` runs it
-# after tm3-bench. Without gnuplot it writes the tables and says the charts were skipped.
-RESULTS = python3 tools/results.py --tm3 $(BUILD)/tm3 $(if $(filter-out 0,$(RESULTS_QUICK)),--quick)
+# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (208 runs: 168
+# renders on the board and 40 POV-Ray runs) into $(BUILD)/results/runs.jsonl, then
+# tools/results.py reads those runs and writes results.md and results/*.png into
+# $(BUILD)/results/: no tracked file changes.  `make results-update` (or RESULTS_UPDATE=1)
+# writes docs/results.md and docs/results/* instead.  RESULTS_JOBS=N runs N at once
+# (default 1: the timing sections want a quiet machine); RESULTS_RESUME=1 keeps the runs
+# already in runs.jsonl (tm3 sweep --resume).  RESULTS_QUICK=1: docs/results/plan-quick.json,
+# small sizes, into $(BUILD)/results-quick/ (never docs/).  How long it takes: README.md.
+# `make bench` runs it after tm3-bench.  Without gnuplot it writes the tables and says the
+# charts were skipped.
+RESULTS_QUICK_ON = $(filter-out 0,$(RESULTS_QUICK))
+RESULTS_UPDATE_ON = $(and $(filter-out 0,$(RESULTS_UPDATE)),$(if $(RESULTS_QUICK_ON),,1))
+RESULTS_JOBS ?= 1
+RESULTS_PLAN = docs/results/plan$(if $(RESULTS_QUICK_ON),-quick).json
+RESULTS_DIR = $(BUILD)/results$(if $(RESULTS_QUICK_ON),-quick)
+RESULTS_OUT = $(if $(RESULTS_UPDATE_ON),docs,$(RESULTS_DIR))
+RESULTS_SWEEP = $(BUILD)/tm3 sweep $(RESULTS_PLAN) -o $(RESULTS_DIR)/runs.jsonl -j $(RESULTS_JOBS) \
+	$(if $(filter-out 0,$(RESULTS_RESUME)),--resume,--overwrite)
+# (a sweep with failed runs exits 1 and the document lists them; a usage or plan error, 2, stops)
+RESULTS = mkdir -p $(RESULTS_DIR) && { $(RESULTS_SWEEP) || test $$? -eq 1; } && \
+	python3 tools/results.py --tm3 $(BUILD)/tm3 --runs $(RESULTS_DIR)/runs.jsonl --plan $(RESULTS_PLAN) \
+	--sweep "$(RESULTS_SWEEP)" --out $(RESULTS_OUT) $(if $(RESULTS_QUICK_ON),--quick)
 
 # The render section of `make bench` times this build against BENCH_BEFORE, the last
 # commit whose chips met at a barrier every window (issue 12), exported from git and
@@ -126,11 +154,14 @@ $(BUILD)/before/build/tm3:
 	else echo "bench: commit $(BENCH_BEFORE) is not in this clone: no 'before' column"; fi
 
 bench: all $(BUILD)/before/build/tm3
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat docs/results/bench_render.dat --usb-md docs/results/bench_usb.md
+	mkdir -p $(RESULTS_OUT)/results
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat --usb-md $(RESULTS_OUT)/results/bench_usb.md
 	$(RESULTS)
 
 results: $(BUILD)/tm3
 	$(RESULTS)
+results-update:
+	$(MAKE) results RESULTS_UPDATE=1
 
 .PHONY: usb-deps
 clean:
@@ -167,5 +198,5 @@ $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 
 .PRECIOUS: $(BUILD)/tests/fuzz/%.o
-.PHONY: all test soak bench results clean fuzz fuzz-build fuzz-smoke
+.PHONY: all test soak bench results results-update clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

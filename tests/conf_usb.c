@@ -30,7 +30,7 @@
 #define RXQ 64      /* device frames waiting to go to the cases */
 #define OUT_QUEUE 16 /* frame OUT transfers in flight at once */
 
-struct mirror { uint8_t *p; size_t size; };
+struct mirror { uint8_t *p; size_t size; int fd; }; /* the cases' window, mapped here; its fd */
 
 struct tun {
     int s; /* our end of the socketpair */
@@ -124,8 +124,10 @@ static void frame_out(struct tun *u, const uint8_t *f, size_t len)
 static void move(struct tun *u, uint32_t win, uint64_t off, uint32_t len, int to_device)
 {
     out_flush(u); /* the frames before this point have reached the board */
-    if (win >= TM3_NUM_WINDOWS || !u->win[win].p || !len || off > u->win[win].size || len > u->win[win].size - off)
-        return; /* the board refuses such a transfer itself */
+    struct stat st;
+    if (win >= TM3_NUM_WINDOWS || !u->win[win].p || !len || off > u->win[win].size || len > u->win[win].size - off ||
+        fstat(u->win[win].fd, &st) != 0 || (uint64_t)st.st_size < off + len)
+        return; /* the board refuses such a transfer itself; a file cut short is not read past its end */
     uint8_t s[TM3_USB_SEEK_BYTES];
     tm3_put_le64(s, off);
     tm3_put_le32(s + 8, len);
@@ -186,8 +188,12 @@ static void request_seen(struct tun *u, const uint8_t *f, size_t len)
             size > 0 && (uint64_t)st.st_size >= size) {
             void *p = mmap(NULL, (size_t)size, PROT_READ | PROT_WRITE, MAP_SHARED, u->fd_in, 0);
             if (p != MAP_FAILED) {
-                if (u->pend[idx].p) munmap(u->pend[idx].p, u->pend[idx].size);
-                u->pend[idx] = (struct mirror){p, (size_t)size};
+                if (u->pend[idx].p) {
+                    munmap(u->pend[idx].p, u->pend[idx].size);
+                    close(u->pend[idx].fd);
+                }
+                u->pend[idx] = (struct mirror){p, (size_t)size, u->fd_in};
+                u->fd_in = -1; /* kept with the mapping */
                 u->pend_id[idx] = h.id;
             }
         }
@@ -238,12 +244,16 @@ static void reply_seen(struct tun *u, const uint8_t *f)
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++)
         if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_WINDOW_MAP && u->pend[i].p && u->pend_id[i] == h.id) {
             if (h.status == 0) {
-                if (u->win[i].p) munmap(u->win[i].p, u->win[i].size);
+                if (u->win[i].p) {
+                    munmap(u->win[i].p, u->win[i].size);
+                    close(u->win[i].fd);
+                }
                 u->win[i] = u->pend[i];
             } else {
                 munmap(u->pend[i].p, u->pend[i].size);
+                close(u->pend[i].fd);
             }
-            u->pend[i] = (struct mirror){0};
+            u->pend[i] = (struct mirror){.fd = -1};
         }
     if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_TRACE && h.id == u->stop_id && h.status == 0 &&
         u->sink_fd >= 0) {
@@ -364,8 +374,8 @@ static void *tunnel(void *arg)
     libusb_close(u->h);
     libusb_exit(u->ctx);
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) {
-        if (u->win[i].p) munmap(u->win[i].p, u->win[i].size);
-        if (u->pend[i].p) munmap(u->pend[i].p, u->pend[i].size);
+        if (u->win[i].p) { munmap(u->win[i].p, u->win[i].size); close(u->win[i].fd); }
+        if (u->pend[i].p) { munmap(u->pend[i].p, u->pend[i].size); close(u->pend[i].fd); }
     }
     if (u->fd_in >= 0) close(u->fd_in);
     if (u->sink_fd >= 0) close(u->sink_fd);

@@ -186,7 +186,8 @@ TM3_TEST(usb_conformance)
     snprintf(path, sizeof path, "%s/sock-conf.txt", t);
     FILE *f = fopen(path, "r");
     CHECK(f);
-    while (fgets(line, sizeof line, f)) sscanf(line, "%d passed, %d failed", &sp, &sf);
+    int ss = -1, us = -1;
+    while (fgets(line, sizeof line, f)) sscanf(line, "%d passed, %d failed, %d skipped", &sp, &sf, &ss);
     fclose(f);
     snprintf(path, sizeof path, "%s/usb-conf.txt", t);
     f = fopen(path, "r");
@@ -194,13 +195,14 @@ TM3_TEST(usb_conformance)
     while (fgets(line, sizeof line, f)) {
         if (!strncmp(line, "FAIL", 4)) fprintf(stderr, "%s", line);
         if (!strncmp(line, "n/a  ", 5)) na_lines++;
-        sscanf(line, "%d passed, %d failed, %d not applicable", &up, &uf, &una);
+        sscanf(line, "%d passed, %d failed, %d skipped, %d not applicable", &up, &uf, &us, &una);
     }
     fclose(f);
     if (rc != 0) TM3_FAIL("tm3-conformance over USB exited %d (%d passed, %d failed)", rc, up, uf);
     CHECK(sp > 50 && sf == 0);
     CHECK_EQ_I64(uf, 0);
-    CHECK_EQ_I64(una, 4);
-    CHECK_EQ_I64(na_lines, 4);
+    CHECK_EQ_I64(una, 6);
+    CHECK_EQ_I64(na_lines, 6);
+    CHECK_EQ_I64(us, ss);
     CHECK_EQ_I64(up + una, sp);
 }
