@@ -36,15 +36,21 @@ JANSSON_LIBS := $(shell pkg-config --libs jansson 2>/dev/null || echo -ljansson)
 MPI_CFLAGS := $(shell pkg-config --cflags ompi-c 2>/dev/null)
 MPI_LIBS := $(shell pkg-config --libs ompi-c 2>/dev/null)
 MPI_SWEEP := $(if $(MPI_LIBS),$(BUILD)/tm3-sweep)
+# USB (docs/protocol.md §10): the driver's transport uses libusb; the bridge that
+# presents an emulated board as a USB device (build/tm3-usbdev) uses umockdev.
+LIBUSB_CFLAGS := $(shell pkg-config --cflags libusb-1.0 2>/dev/null)
+LIBUSB_LIBS := $(shell pkg-config --libs libusb-1.0 2>/dev/null)
+UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
+UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
 # loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
-HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) -ldl
+HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) $(LIBUSB_LIBS) -ldl
 
 EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
 DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
 DRV_LIB_CXX := $(wildcard hostdrv/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
-TEST_SRC := $(filter-out tests/conformance.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
+TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
 EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
 DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o)
@@ -57,7 +63,7 @@ TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 $(EMU_LIB_OBJ) $(DRV_LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 $(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(MPI_SWEEP)
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(MPI_SWEEP)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -74,6 +80,15 @@ $(BUILD)/libtm3drv.a: $(DRV_LIB_OBJ)
 $(IMAGE_MODULE): $(IMAGE_MODULE_OBJ)
 	$(CXX) $(LDFLAGS) -shared -o $@ $^ $(OIIO_LIBS)
 
+$(BUILD)/hostdrv/tm3drv_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/hostdrv/tm3drv_usb.o: | usb-deps
+$(BUILD)/usbdev/tm3usbdev.o: | usb-deps
+usb-deps:
+	@pkg-config --exists libusb-1.0 || { echo "build: libusb-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: libusb-1.0-0-dev)"; exit 1; }
+	@pkg-config --exists umockdev-1.0 || { echo "build: umockdev-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: umockdev libumockdev-dev)"; exit 1; }
+$(BUILD)/usbdev/tm3usbdev.o: CFLAGS += $(UMOCKDEV_CFLAGS) -Wmissing-prototypes
+$(BUILD)/tm3-usbdev: $(BUILD)/usbdev/tm3usbdev.o
+	$(CC) $(LDFLAGS) -o $@ $^ $(UMOCKDEV_LIBS) $(LDLIBS)
 $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
 $(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
@@ -83,8 +98,10 @@ $(BUILD)/hostdrv/mpi/%.o: hostdrv/mpi/%.c
 	$(CC) $(CFLAGS) $(MPI_CFLAGS) -c $< -o $@
 $(BUILD)/tm3-sweep: $(BUILD)/hostdrv/mpi/tm3_sweep_mpi.o $(BUILD)/libtm3drv.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(MPI_LIBS) $(JANSSON_LIBS) $(LDLIBS)
-$(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o
-	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
+$(BUILD)/tests/conf_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/tests/conf_usb.o: | usb-deps
+$(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o $(BUILD)/tests/conf_usb.o
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) -lpthread $(LDLIBS)
 $(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 $(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
@@ -138,7 +155,7 @@ $(BUILD)/before/build/tm3:
 
 bench: all $(BUILD)/before/build/tm3
 	mkdir -p $(RESULTS_OUT)/results
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat --usb-md $(RESULTS_OUT)/results/bench_usb.md
 	$(RESULTS)
 
 results: $(BUILD)/tm3
@@ -146,6 +163,7 @@ results: $(BUILD)/tm3
 results-update:
 	$(MAKE) results RESULTS_UPDATE=1
 
+.PHONY: usb-deps
 clean:
 	rm -rf build build-san
 

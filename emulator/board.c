@@ -368,8 +368,8 @@ static void run_abort_and_settle(struct board *b)
 
 /* ---- DMA engine ------------------------------------------------------------------ */
 
-/* Set only around window copies (SIGBUS guard).  volatile: only the signal handler reads
- * it, so without it the compiler may drop the store before the copy (clang did). */
+/* Set only around window copies (SIGBUS guard).  volatile: the stores around the
+ * memcpy must stay (a compiler may otherwise drop the first as dead - clang does). */
 static sigjmp_buf *volatile dma_fault_jmp;
 
 static void dma_sigbus(int sig)

@@ -57,7 +57,7 @@
 #define PROGRESS_BAR 30
 
 static const char help_text[] =
-    "usage: tm3 [--board SOCKET] [--timeout SEC] render SCENE [options]\n"
+    "usage: tm3 [--board SOCKET|usb[:VID:PID[:SERIAL]]] [--timeout SEC] render SCENE [options]\n"
     "\n"
     "Render SCENE on the board: upload it by DMA, program the four chips, trace the\n"
     "image tile by tile, read the framebuffer back and write it.  SCENE is a built-in\n"
@@ -83,6 +83,9 @@ static const char help_text[] =
     "  --traversal paper|exact\n"
     "                       hierarchy rule: paper = a ray stops in the first leaf it\n"
     "                       hits in (default), exact = the true nearest hit\n"
+    "  --leaf-target N      hierarchy: triangles per leaf aimed at (default: the scene's\n"
+    "                       triangles / 512, at least 8); raise it when the boxes do\n"
+    "                       not fit the SRAM\n"
     "  --controllers N      hierarchy controllers sharing FPGA 0, 1..6 (default 2; 6\n"
     "                       with --profile enhanced)\n"
     "  --profile prototype|enhanced\n"
@@ -137,6 +140,9 @@ static const char help_text[] =
     "                       no cycle count and no pixel (docs/tracing.md)\n"
     "  --trace-filter SPEC  what to keep, e.g. chips=0+1,kinds=0x10+0x11,from=N,to=N,\n"
     "                       links=2>1+host, ring=N (the last N cycles), snap=BYTES\n"
+    "  --watertight         crack-free compile: every shared vertex decodes to one point\n"
+    "                       in all its triangles (docs/datapath.md §5); default: the\n"
+    "                       paper's per-triangle rounding, where cracks can open\n"
     "  --no-reference       skip the comparison with the double-precision reference\n"
     "  --progress           show the progress bar even when stderr is not a terminal\n"
     "                       (it is shown for renders over a second: pixels done, from\n"
@@ -175,6 +181,8 @@ struct render_args {
     int enhanced; /* --profile enhanced */
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
+    uint32_t leaf_target;        /* --leaf-target, triangles per leaf; 0: per scene */
+    int watertight;              /* --watertight: the crack-free compile */
 };
 
 /* Everything a render holds, so one cleanup frees it. */
@@ -182,6 +190,7 @@ struct render_job {
     struct render_args a;
     int builtin;
     struct mesh mesh;
+    struct mesh_report mrep;   /* what loading did to the mesh (warned about on stderr) */
     struct scene_camera scam;
     struct scene_image img;  /* brute force */
     struct hier_image hier;  /* hierarchy */
@@ -248,7 +257,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
                               .fidelity = TM3_FIDELITY_FAST, .requested = LEVEL_AUTO, .reference = 1,
                               .dir_bits = TM3_DIR_BITS, .div_bits = ISECT_DIV_CYCLES};
-    int set_traversal = 0, set_controllers = 0;
+    int set_traversal = 0, set_controllers = 0, set_leaf = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -323,6 +332,11 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                 return fail(EXIT_USAGE, "--quantum '%s': expected an integer in 0..%u (cycles; 0 = exact)", v ? v : "",
                             TM3_SYNC_QUANTUM_MAX);
             a->quantum_given = 1;
+        } else if (!strcmp(o, "--leaf-target")) {
+            if (!v || cli_parse_u32(v, 1, TM3_SCENE_MAX_TRIS, &a->leaf_target))
+                return fail(EXIT_USAGE, "--leaf-target '%s': expected an integer in 1..%u (triangles per leaf)",
+                            v ? v : "", TM3_SCENE_MAX_TRIS);
+            set_leaf = 1;
         } else if (!strcmp(o, "--tile-rows")) {
             if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
                 return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
@@ -332,6 +346,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!strcmp(o, "--no-reference")) a->reference = 0;
             else if (!strcmp(o, "--quiet") || !strcmp(o, "-q")) a->quiet = 1;
             else if (!strcmp(o, "--progress")) a->progress = 1;
+            else if (!strcmp(o, "--watertight")) a->watertight = 1;
             else if (o[0] == '-' && o[1]) return fail(EXIT_USAGE, "unknown option '%s'", o);
             else if (a->scene) return fail(EXIT_USAGE, "more than one scene given ('%s' and '%s')", a->scene, o);
             else a->scene = o;
@@ -359,9 +374,9 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     }
     a->fidelity = a->level == LEVEL_CYCLE ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
     if (a->enhanced && !set_controllers) a->controllers = ENHANCED_CONTROLLERS;
-    if (!a->hierarchy && (set_traversal || set_controllers))
+    if (!a->hierarchy && (set_traversal || set_controllers || set_leaf))
         return fail(EXIT_USAGE, "%s applies to the hierarchy unit; it means nothing with --hierarchy off",
-                    set_traversal ? "--traversal" : "--controllers");
+                    set_traversal ? "--traversal" : set_controllers ? "--controllers" : "--leaf-target");
     if (a->out && a->stats && !strcmp(a->out, a->stats))
         return fail(EXIT_USAGE, "-o and --stats name the same file '%s'", a->out);
     return 0;
@@ -393,8 +408,13 @@ static void json_num(FILE *f, double v)
 static int load_scene_arg(struct render_job *j)
 {
     char err[1024];
-    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) == 0) return 0;
-    return fail(EXIT_FAIL, "%s", err);
+    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) != 0)
+        return fail(EXIT_FAIL, "%s", err);
+    mesh_report(&j->mesh, &j->mrep);
+    char prefix[600];
+    snprintf(prefix, sizeof prefix, "tm3 render: %s", j->a.scene);
+    mesh_report_warn(&j->mrep, j->mesh.ntris, prefix, stderr);
+    return 0;
 }
 
 /* The view in scene units: --camera, the built-in scene's camera, or one that
@@ -434,7 +454,10 @@ static int compile_scene(struct render_job *j)
     if (j->a.hierarchy) {
         struct scene_opts so = scene_opts_default();
         so.fill = j->fill;
-        int rc = hier_build(&j->mesh, &so, NULL, &j->hier, err, sizeof err);
+        so.watertight = j->a.watertight;
+        struct hier_opts ho = hier_opts_default();
+        ho.leaf_target = j->a.leaf_target;
+        int rc = hier_build(&j->mesh, &so, &ho, &j->hier, err, sizeof err);
         if (rc != HIER_OK) return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
         j->have_hier = 1;
         j->geom = &j->hier.geometry;
@@ -442,12 +465,17 @@ static int compile_scene(struct render_job *j)
     } else {
         struct scene_opts so = scene_opts_default();
         so.fill = j->fill;
+        so.watertight = j->a.watertight;
         if (scene_compile(&j->mesh, &so, &j->img, err, sizeof err) != SCENE_OK)
             return fail(EXIT_FAIL, "'%s': %s", j->a.scene, err);
         j->have_img = 1;
         j->geom = &j->img;
         j->tri_order = NULL;
     }
+    if (j->geom->stats.unsnapped_triangles)
+        fprintf(stderr, "tm3 render: %s: warning: %u triangles no longer fit once snapped (--watertight) and keep "
+                        "the per-triangle rounding, so their edges may crack; move the eye closer to the scene\n",
+                j->a.scene, j->geom->stats.unsnapped_triangles);
     if (render_shade_table_build(&j->mesh, j->tri_order, j->geom->stats.triangles, RENDER_DEFAULT_RGB, &j->shade,
                                  err, sizeof err) != 0)
         return fail(EXIT_FAIL, "shading table: %s", err);
@@ -576,7 +604,16 @@ struct render_numbers {
     int have_ref;
     uint64_t depth_pixels;                  /* pixels where board and reference hit the same triangle */
     double depth_err_mean, depth_err_max;   /* relative eye-distance error over them */
+    /* The mismatch split (reftrace_split) against the reference through the pixel
+     * centres (sp) and against the reference traced along the board's own quantised
+     * eye rays (qsp); ray_format: pixels where those two references differ. */
+    struct reftrace_split sp, qsp;
+    uint64_t ray_format;
+    int paper_rule_shows;                   /* the paper traversal drops nearer hits on > 0.5 % */
 };
+
+/* Share of the pixels above which the summary names --traversal exact (issue 14). */
+#define PAPER_RULE_WARN_SHARE 0.005
 
 /* The board's distance from the eye to its hit at pixel (x, y) in scene units
  * (t is Q15.16 in units of the ray's |d|), or NAN for a miss. */
@@ -613,8 +650,58 @@ static void depth_error(const struct render_job *j, const double *ref_t, struct 
     nb->depth_err_max = k ? max : NAN;
 }
 
+/* Split the mismatch (docs/render.md, "Error figures"): against the pixel-centre
+ * reference (ids j->ref_ids, t ref_t in units of the ray's |d|) and against the
+ * reference traced along the board's own quantised eye rays.  Ties are other
+ * triangles at the same eye distance within the formats' resolution: twice the
+ * compile's largest vertex error plus 2 world units (eye point, t step), and for
+ * the pixel-centre rays 2^(1 - dir_bits) of the distance (the direction format). */
+static int split_mismatch(struct render_job *j, const struct reftrace *rt, const double *ref_t,
+                          struct render_numbers *nb)
+{
+    size_t n = (size_t)j->view.width * j->view.height;
+    uint32_t *bid = malloc(n * sizeof *bid), *qid = malloc(n * sizeof *qid);
+    double *bd = malloc(n * sizeof *bd), *rd = malloc(n * sizeof *rd), *qd = malloc(n * sizeof *qd);
+    if (!bid || !qid || !bd || !rd || !qd) {
+        free(bid), free(qid), free(bd), free(rd), free(qd);
+        return fail(EXIT_FAIL, "out of memory for the reference comparison");
+    }
+    const struct scene_world *w = &j->geom->world;
+    nb->ray_format = 0;
+    for (uint32_t y = 0; y < j->view.height; y++)
+        for (uint32_t x = 0; x < j->view.width; x++) {
+            size_t i = (size_t)y * j->view.width + x;
+            const struct tm3_hit *h = &j->mesh_hits[i];
+            bid[i] = h->hit ? h->tri_id : REFTRACE_MISS;
+            bd[i] = board_distance(j, x, y, h);
+            double o[3], d[3];
+            rd[i] = reftrace_view_ray(&j->view, x, y, o, d) == 0 ? ref_t[i] * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                                                                : INFINITY;
+            struct tm3_ray ray;
+            qid[i] = REFTRACE_MISS;
+            qd[i] = INFINITY;
+            if (tm3_camera_ray(&j->cam, x, y, &ray) == 0) {
+                double qo[3], qv[3], t;
+                for (int k = 0; k < 3; k++) {
+                    qo[k] = w->center[k] + ((double)ray.o[k] - SCENE_WORLD_CENTER) / w->scale;
+                    qv[k] = ray.d[k];
+                }
+                qid[i] = reftrace_ray(rt, qo, qv, &t, NULL, NULL);
+                qd[i] = t * sqrt(qv[0] * qv[0] + qv[1] * qv[1] + qv[2] * qv[2]);
+            }
+            nb->ray_format += qid[i] != j->ref_ids[i];
+        }
+    double tol = (2 * j->geom->stats.max_quant_error + 2) / w->scale;
+    reftrace_split(bid, bd, j->ref_ids, rd, n, tol, ldexp(1.0, 1 - (int)j->a.dir_bits), &nb->sp);
+    reftrace_split(bid, bd, qid, qd, n, tol, 0, &nb->qsp);
+    nb->paper_rule_shows = j->a.hierarchy && j->a.traversal == TM3_TRAVERSAL_PAPER &&
+                           (double)nb->qsp.reference_nearer > PAPER_RULE_WARN_SHARE * (double)n;
+    free(bid), free(qid), free(bd), free(rd), free(qd);
+    return 0;
+}
+
 /* The reference's id for every pixel, how many board pixels (in mesh ids) differ,
- * and the depth error where they agree. */
+ * the depth error where they agree, and the mismatch split. */
 static int compare_reference(struct render_job *j, struct render_numbers *nb)
 {
     size_t n = (size_t)j->view.width * j->view.height;
@@ -630,16 +717,18 @@ static int compare_reference(struct render_job *j, struct render_numbers *nb)
         return fail(EXIT_FAIL, "out of memory for the reference image");
     }
     int rc = reftrace_view_t(rt, &j->view, j->ref_ids, ref_t, err, sizeof err);
-    reftrace_free(rt);
     if (rc != REFTRACE_OK) {
+        reftrace_free(rt);
         free(ref_t);
         return fail(EXIT_FAIL, "reference: %s", err);
     }
     nb->mismatched = (uint64_t)llround(reftrace_mismatch(j->ref_ids, j->mesh_hits, n) * (double)n); /* exact: k/n*n */
     depth_error(j, ref_t, nb);
+    rc = split_mismatch(j, rt, ref_t, nb);
+    reftrace_free(rt);
     free(ref_t);
     nb->ref_seconds = now_s() - t0;
-    return 0;
+    return rc;
 }
 
 /* Write the image (with the EXR data channels); image_write leaves nothing on failure. */
@@ -725,6 +814,35 @@ static void write_stats_sync(FILE *f, const struct render_result *r)
     }
 }
 
+/* The mismatch split and the comparison along the board's own rays (split_mismatch);
+ * null without a reference. */
+static void write_stats_split(FILE *f, const struct render_numbers *nb, size_t n)
+{
+    static const char *const pre[2] = {"", "quantised_ray_"};
+    for (int q = 0; q < 2; q++) {
+        const struct reftrace_split *s = q ? &nb->qsp : &nb->sp;
+        if (q) {
+            fputs(",\"quantised_ray_mismatched_pixels\":", f);
+            if (nb->have_ref) fprintf(f, "%" PRIu64, s->mismatched);
+            else fputs("null", f);
+        }
+        const char *keys[5] = {"silhouette_board_only_pixels", "silhouette_reference_only_pixels", "tie_pixels",
+                               "real_error_pixels", "reference_nearer_pixels"};
+        uint64_t v[5] = {s->board_only, s->reference_only, s->tie, s->real, s->reference_nearer};
+        for (int k = 0; k < 5; k++) {
+            fprintf(f, ",\"%s%s\":", pre[q], keys[k]);
+            if (nb->have_ref) fprintf(f, "%" PRIu64, v[k]);
+            else fputs("null", f);
+        }
+        fprintf(f, ",\"%serror_vs_reference\":", pre[q]);
+        json_num(f, nb->have_ref && n ? (double)(s->board_only + s->reference_only + s->real) / (double)n : NAN);
+    }
+    fputs(",\"ray_format_pixels\":", f);
+    if (nb->have_ref) fprintf(f, "%" PRIu64, nb->ray_format);
+    else fputs("null", f);
+    fprintf(f, ",\"paper_rule_warning\":%s", nb->have_ref && nb->paper_rule_shows ? "true" : "false");
+}
+
 static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -794,7 +912,15 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fputs(",\"mismatched_pixels\":", f);
     if (nb->have_ref) fprintf(f, "%" PRIu64, nb->mismatched);
     else fputs("null", f);
+    write_stats_split(f, nb, n);
     fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
+    mesh_report_json(&j->mrep, f);
+    fprintf(f, ",\"degenerate_after_quantisation\":%" PRIu32, j->geom->stats.degenerate);
+    fprintf(f, ",\"watertight\":%s,\"split_vertices\":%" PRIu32 ",\"snapped_vertices\":%" PRIu32
+               ",\"unsnapped_triangles\":%" PRIu32 ",\"max_quant_error\":",
+            j->a.watertight ? "true" : "false", j->geom->stats.split_vertices, j->geom->stats.snapped_vertices,
+            j->geom->stats.unsnapped_triangles);
+    json_num(f, j->geom->stats.max_quant_error);
     fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
             nb->pids[2], nb->pids[3]);
     fprintf(f, ",\"hierarchy\":%s", j->a.hierarchy ? "true" : "false");
@@ -860,6 +986,23 @@ static const char *commas(uint64_t v, char buf[32])
     return buf;
 }
 
+/* What the mismatched pixels are (split_mismatch), for the summary. */
+static void print_split(const struct reftrace_split *s, uint64_t ray_format, const struct reftrace_split *q, size_t n)
+{
+    char b[6][32];
+    printf("  Of them %s are silhouette (%s hit only on the board, %s only in the reference), %s ties (another "
+           "triangle at the same depth: not an error) and %s real errors (another triangle at another depth; the "
+           "reference's nearer on %s).",
+           commas(s->board_only + s->reference_only, b[0]), commas(s->board_only, b[1]),
+           commas(s->reference_only, b[2]), commas(s->tie, b[3]), commas(s->real, b[4]),
+           commas(s->reference_nearer, b[5]));
+    printf("  Along the board's own quantised eye rays the reference differs on %s pixels (%.3f%%: %s silhouette, "
+           "%s ties, %s real errors); the ray format alone moves %s.",
+           commas(q->mismatched, b[0]), 100.0 * (double)q->mismatched / (double)n,
+           commas(q->board_only + q->reference_only, b[1]), commas(q->tie, b[2]), commas(q->real, b[3]),
+           commas(ray_format, b[4]));
+}
+
 static void print_summary(const struct render_job *j, const struct render_numbers *nb)
 {
     const struct render_result *r = &j->res;
@@ -880,6 +1023,7 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (!timed && j->a.enhanced) printf(", --profile enhanced (it only changes timing: the same image)");
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
+    if (j->a.watertight) printf(", crack-free compile (--watertight)");
     if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
     if (timed && r->have_quantum && r->quantum)
         printf(", temporal decoupling, quantum %u cycle%s: %s late message%s, cycles %s", r->quantum,
@@ -901,9 +1045,15 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (nb->have_ref)
         printf("%.3f%% of the pixels (%s) name a different triangle than the double-precision reference.",
                100.0 * (double)nb->mismatched / (double)n, commas(nb->mismatched, b2));
+    if (nb->have_ref && nb->mismatched) print_split(&nb->sp, nb->ray_format, &nb->qsp, n);
     if (nb->have_ref && nb->depth_pixels)
         printf("  Where they agree, the eye distance is off by %.2g on average (at most %.2g) of itself.",
                nb->depth_err_mean, nb->depth_err_max);
+    if (nb->have_ref && nb->paper_rule_shows)
+        printf("  On %.2f%% of the pixels (%s) the reference finds a nearer triangle than the board: the paper's "
+               "first-leaf rule (--traversal paper, the default) stops a ray in the first leaf it hits; "
+               "--traversal exact finds the nearest hit.",
+               100.0 * (double)nb->qsp.reference_nearer / (double)n, commas(nb->qsp.reference_nearer, b3));
     if (!nb->have_ref)
         printf("No reference comparison (--no-reference).");
     if (j->a.out) printf("  Wrote %s", j->a.out);

@@ -13,6 +13,7 @@
 #include "render.h"        /* tm3_cmd_render: the render command */
 #include "pov_export.h"    /* tm3_cmd_export_pov: the export-pov command */
 #include "scene_compile.h" /* tm3_cmd_compile: the compile command */
+#include "stability.h"     /* tm3_cmd_stability: the stability suite */
 #include "tm3drv.h"
 
 #include <errno.h>
@@ -35,7 +36,7 @@
 #define SELFTEST_SEED 0x746d3373656c6674ull /* "tm3selft" */
 
 static const char usage_text[] =
-    "usage: tm3 [--board SOCKET] [--timeout SEC] COMMAND [ARGS]\n"
+    "usage: tm3 [--board SOCKET|usb[:VID:PID[:SERIAL]]] [--timeout SEC] COMMAND [ARGS]\n"
     "\n"
     "Drive a TM3a board over the host link protocol v1.  Without --board, tm3 starts\n"
     "an embedded board (tm3emu --fd 3: the tm3emu beside the tm3 binary, or the one\n"
@@ -44,6 +45,11 @@ static const char usage_text[] =
     "\n"
     "global options (before COMMAND):\n"
     "  --board SOCKET   use the board serving the UNIX socket SOCKET (tm3emu --socket)\n"
+    "  --board usb[:VID:PID[:SERIAL]]\n"
+    "                   use the USB-attached board (libusb; default 1d50:6140, VID and PID\n"
+    "                   in hex; SERIAL picks one of several; docs/protocol.md section 10).\n"
+    "                   No such board: \"no TM3a board found\", exit 1.  A socket named\n"
+    "                   usb in the current directory is ./usb\n"
     "  --timeout SEC    limit for every reply and every wait, in seconds (default 10)\n"
     "  -h, --help       show this help and exit\n"
     "\n"
@@ -60,17 +66,22 @@ static const char usage_text[] =
     "                   bit-exact; prints the run's cycles and PASS or FAIL; exits 0\n"
     "                   on PASS, 1 on FAIL.  --repeat R does all that R times\n"
     "                   (default 1).  Progress goes to stderr after the first second.\n"
-    "  compile FILE [--json] [--fill F] [-o IMAGE]\n"
+    "  compile FILE [--json] [--fill F] [--watertight] [-o IMAGE]\n"
     "                   compiles a triangle mesh into the intersection unit's SRAM\n"
     "                   format and reports its cost; -o writes the SRAM image (see\n"
     "                   tm3 compile --help).  Needs no board: none is started and\n"
     "                   --board is ignored.\n"
+    "  stability [--json]\n"
+    "                   traces the stability suite (generated meshes for the classic\n"
+    "                   failure cases, every method on both compiles) and prints its\n"
+    "                   tables of holes, double hits and depth error.  Needs no board.\n"
     "  render SCENE [-W N] [-H N] [-o IMAGE] [--camera EYE:LOOK[:FOV[:UP]]]\n"
     "         [--stats FILE] [--hierarchy on|off] [--traversal paper|exact]\n"
     "         [--controllers 1..6] [--profile prototype|enhanced]\n"
     "         [--fidelity cycle|fast|untimed|auto] [--dir-bits N] [--div-bits N]\n"
     "         [--tile-rows N] [--link-latency N] [--quantum N] [--trace FILE]\n"
-    "         [--trace-filter SPEC] [--no-reference] [--progress] [--quiet]\n"
+    "         [--trace-filter SPEC] [--leaf-target N] [--watertight]\n"
+    "         [--no-reference] [--progress] [--quiet]\n"
     "                   renders a built-in scene (landscape-a, landscape-b, rainstorm,\n"
     "                   sphere, tm3-model) or an OBJ/PLY file on the board: uploads it\n"
     "                   by DMA, programs the four chips, traces the image (default\n"
@@ -482,7 +493,7 @@ int main(int argc, char **argv)
             fputs(usage_text, stdout);
             return 0;
         } else if (!strcmp(a, "--board")) {
-            if (i + 1 >= argc || !argv[i + 1][0]) return usage_error("--board needs a socket path");
+            if (i + 1 >= argc || !argv[i + 1][0]) return usage_error("--board needs a socket path or usb");
             o.board = argv[++i];
         } else if (!strcmp(a, "--timeout")) {
             if (i + 1 >= argc) return usage_error("--timeout needs a number of seconds");
@@ -510,6 +521,7 @@ int main(int argc, char **argv)
     if (!strcmp(cmd, "selftest")) return cmd_selftest(&o, cargc, cargv);
     if (!strcmp(cmd, "reset")) return cmd_reset(&o, cargc, cargv);
     if (!strcmp(cmd, "compile")) return tm3_cmd_compile(cargc, cargv);
+    if (!strcmp(cmd, "stability")) return tm3_cmd_stability(cargc, cargv);
     if (!strcmp(cmd, "trace")) { int tm3_cmd_trace(int, char **); /* hostdrv/trace.h */ return tm3_cmd_trace(cargc, cargv); }
     if (!strcmp(cmd, "render")) return tm3_cmd_render(o.board, o.timeout_given ? o.timeout_ms : 0, cargc, cargv);
     if (!strcmp(cmd, "export-pov")) return tm3_cmd_export_pov(o.timeout_given ? o.timeout_ms : 0, cargc, cargv);

@@ -18,6 +18,11 @@ TEST_ENTRY(board_socket_files, 30)
 TEST_ENTRY(board_conformance, 120)
 TEST_ENTRY(board_conformance_after_other_hosts, 120)
 TEST_ENTRY(board_timeouts, 60)
+TEST_ENTRY(usb_render_bit_exact, 60)
+TEST_ENTRY(usb_no_board, 30)
+TEST_ENTRY(usb_second_host_busy, 30)
+TEST_ENTRY(usb_unplug_mid_dma, 30)
+TEST_ENTRY(usb_conformance, 400)
 TEST_ENTRY(render_brute_force_bit_exact, 120)
 TEST_ENTRY(render_brute_force_cycle_model, 60)
 TEST_ENTRY(render_number_formats, 120)
@@ -78,6 +83,16 @@ TEST_ENTRY(image_exr_channels, 30)
 TEST_ENTRY(image_unknown_extension, 10)
 TEST_ENTRY(image_unwritable_path, 10)
 TEST_ENTRY(image_bad_dimensions, 10)
+
+/* stability where methods fail, issue 14 (tests/test_stability.c) */
+TEST_ENTRY(mesh_load_joins_only_equal, 10)
+TEST_ENTRY(mesh_load_reports_far_and_dropped, 10)
+TEST_ENTRY(mesh_load_warnings_in_tools, 30)
+TEST_ENTRY(mismatch_split_classes, 10)
+TEST_ENTRY(render_mismatch_split, 60)
+TEST_ENTRY(scene_compile_watertight, 10)
+TEST_ENTRY(scene_compile_watertight_unsnapped, 10)
+TEST_ENTRY(stability_suite, 120)
 
 /* built-in test scenes of the paper's Table 1 (tests/test_scenes.c) */
 /* SCENE-TESTS */
