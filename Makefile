@@ -118,7 +118,7 @@ SOAK_N ?= 1000
 soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
-# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (208 runs: 168
+# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (213 runs: 173
 # renders on the board and 40 POV-Ray runs) into $(BUILD)/results/runs.jsonl, then
 # tools/results.py reads those runs and writes results.md and results/*.png into
 # $(BUILD)/results/: no tracked file changes.  `make results-update` (or RESULTS_UPDATE=1)
