@@ -107,6 +107,17 @@ int cli_parse_camera(const char *s, struct cli_camera *c, const char **why)
     return 0;
 }
 
+int cli_load_scene_warned(const char *tool, const char *s, struct mesh *m, struct scene_camera *cam, int *builtin,
+                          struct mesh_report *rep, char *err, size_t errlen)
+{
+    if (cli_load_scene(s, m, cam, builtin, err, errlen) != 0) return -1;
+    mesh_report(m, rep);
+    char prefix[600];
+    snprintf(prefix, sizeof prefix, "%s: %s", tool, s);
+    mesh_report_warn(rep, m->ntris, prefix, stderr);
+    return 0;
+}
+
 int cli_load_scene(const char *s, struct mesh *m, struct scene_camera *cam, int *builtin, char *err,
                    size_t errlen)
 {

@@ -36,6 +36,10 @@ int cli_parse_camera(const char *s, struct cli_camera *c, const char **why);
  * `s` (*builtin = 0) into m; 0, or -1 with the message in err. */
 int cli_load_scene(const char *s, struct mesh *m, struct scene_camera *cam, int *builtin, char *err,
                    size_t errlen);
+/* cli_load_scene, then what loading did to the mesh into *rep and one warning line
+ * per problem on stderr, each starting "TOOL: SCENE" (mesh_report_warn). */
+int cli_load_scene_warned(const char *tool, const char *s, struct mesh *m, struct scene_camera *cam, int *builtin,
+                          struct mesh_report *rep, char *err, size_t errlen);
 /* The view of width x height: camera_arg (already checked by cli_parse_camera;
  * its UP defaults to +z for a built-in scene, +y for a file), else the built-in
  * camera scam (builtin != 0), else one that frames m's bounds from the front

@@ -220,7 +220,9 @@ int tm3_cmd_export_pov(int timeout_ms, int argc, char **argv)
     int builtin;
     memset(&m, 0, sizeof m);
     char lerr[1024];
-    if (cli_load_scene(a.scene, &m, &scam, &builtin, lerr, sizeof lerr)) return fail(EXIT_FAIL, "%s", lerr);
+    struct mesh_report mrep; /* what loading did to the mesh: warned about on stderr, as by tm3 render */
+    if (cli_load_scene_warned("tm3 export-pov", a.scene, &m, &scam, &builtin, &mrep, lerr, sizeof lerr))
+        return fail(EXIT_FAIL, "%s", lerr);
     struct render_view v;
     cli_make_view(a.camera, &m, &scam, builtin, a.width, a.height, &v);
 

@@ -408,12 +408,9 @@ static void json_num(FILE *f, double v)
 static int load_scene_arg(struct render_job *j)
 {
     char err[1024];
-    if (cli_load_scene(j->a.scene, &j->mesh, &j->scam, &j->builtin, err, sizeof err) != 0)
+    if (cli_load_scene_warned("tm3 render", j->a.scene, &j->mesh, &j->scam, &j->builtin, &j->mrep, err,
+                              sizeof err) != 0)
         return fail(EXIT_FAIL, "%s", err);
-    mesh_report(&j->mesh, &j->mrep);
-    char prefix[600];
-    snprintf(prefix, sizeof prefix, "tm3 render: %s", j->a.scene);
-    mesh_report_warn(&j->mrep, j->mesh.ntris, prefix, stderr);
     return 0;
 }
 

@@ -122,7 +122,7 @@ static int run_cmd(const char *cmd, char *out, size_t outlen)
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
 }
 
-/* tm3 compile and tm3 render say what loading did, on stderr and in the JSON. */
+/* tm3 compile, tm3 render and tm3 export-pov say what loading did, on stderr (and the first two in the JSON). */
 TM3_TEST(mesh_load_warnings_in_tools)
 {
     char path[512], json[512], cmd[2048], out[16384];
@@ -147,6 +147,11 @@ TM3_TEST(mesh_load_warnings_in_tools)
     CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "\"imprecise_vertices\":");
     CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":1");
+    /* tm3 export-pov warns the same way */
+    snprintf(cmd, sizeof cmd, "%s/tm3 export-pov %s -o %s/far.pov 2>&1", tm3test_bindir(), path, tm3test_tmpdir());
+    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_STR_CONTAINS(out, "tm3 export-pov: ");
+    CHECK_STR_CONTAINS(out, "warning: 1 of 2 triangles have zero area as loaded");
     /* a limit error names the option that changes it */
     snprintf(cmd, sizeof cmd, "%s/tm3 render %s --hierarchy off --leaf-target 9 2>&1", tm3test_bindir(), path);
     CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 2);
