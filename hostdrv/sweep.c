@@ -33,7 +33,7 @@ extern char **environ;
 #define MAX_JOBS 256u
 #define ERROR_TEXT_MAX 400
 
-volatile int sweep_stop;
+volatile sig_atomic_t sweep_stop;
 
 /* ---- small helpers ------------------------------------------------------------------ */
 

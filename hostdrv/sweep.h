@@ -8,6 +8,7 @@
 #ifndef TM3_SWEEP_H
 #define TM3_SWEEP_H
 
+#include <signal.h>
 #include <stddef.h>
 
 #define SWEEP_MAX_POINTS 100000u /* a plan that expands to more is refused */
@@ -93,7 +94,7 @@ size_t sweep_progress_end(struct sweep_progress *g, const char *out);
 int sweep_results_write(void *f, const char *line);
 
 /* Set by SIGINT/SIGTERM once sweep_signals_install() ran. */
-extern volatile int sweep_stop;
+extern volatile sig_atomic_t sweep_stop; /* the one flag a signal handler may set */
 void sweep_signals_install(void);
 
 #endif

@@ -57,26 +57,6 @@ static void sleep_ms(int ms)
     nanosleep(&ts, NULL);
 }
 
-/* Path of a built binary (four rotating buffers). */
-static const char *bin(const char *name)
-{
-    static char buf[4][512];
-    static int next;
-    char *b = buf[next++ & 3];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_bindir(), name);
-    return b;
-}
-
-/* A path in the test's scratch directory (four rotating buffers). */
-static const char *tmp_path(const char *name)
-{
-    static char buf[4][512];
-    static int next;
-    char *b = buf[next++ & 3];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_tmpdir(), name);
-    return b;
-}
-
 /* ---- /proc ----------------------------------------------------------------------------- */
 
 /* State, parent and command name of pid from /proc; 0, or -1 if it is gone. */
@@ -238,9 +218,9 @@ struct board {
 static void board_start_umask(struct board *b, const char *name, mode_t mask)
 {
     static int seq;
-    snprintf(b->sock, sizeof b->sock, "%s", tmp_path(name));
+    snprintf(b->sock, sizeof b->sock, "%s", tm3test_tmp_path(name));
     snprintf(b->log, sizeof b->log, "%s/board-%d.log", tm3test_tmpdir(), seq++);
-    const char *exe = bin("tm3emu");
+    const char *exe = tm3test_bin_path("tm3emu");
     fflush(NULL);
     b->pid = fork();
     CHECK(b->pid >= 0);
@@ -690,9 +670,9 @@ static int child_finish(struct child *c, double timeout_s, const char *what)
  * awaited until its progress line shows its one tile's run under way. */
 static void cli_render_running(struct child *c, const char *sock)
 {
-    char *argv[] = {(char *)bin("tm3"), "--board", (char *)sock, "render", "landscape-a", "-W", BIG_PX, "-H",
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", (char *)sock, "render", "landscape-a", "-W", BIG_PX, "-H",
                     BIG_PX, "--tile-rows", BIG_PX, "--fidelity", "fast", "--no-reference", "--progress", "--quiet", "-o",
-                    (char *)tmp_path("big.png"), NULL};
+                    (char *)tm3test_tmp_path("big.png"), NULL};
     child_start(c, argv);
     double deadline = now_s() + 30;
     while (!strstr(c->ebuf, "render [")) {
@@ -934,9 +914,9 @@ TM3_TEST(faults_chip_kill_mid_render)
         snprintf(want_msg, sizeof want_msg, "chip %u died (process %d killed by signal 9)", chip, (int)pids[chip]);
         CHECK_STR_CONTAINS(c.ebuf, want_msg);
         wait_gone(pids[chip], 2, "the killed chip");
-        CHECK(access(tmp_path("big.png"), F_OK) != 0); /* no output file from a failed render */
+        CHECK(access(tm3test_tmp_path("big.png"), F_OK) != 0); /* no output file from a failed render */
         if (chip == 0) { /* a tool on the board with a dead chip is refused, naming it */
-            char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "render", "sphere", "-W", "8", "-H", "8",
+            char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "render", "sphere", "-W", "8", "-H", "8",
                             "--no-reference", "--quiet", NULL};
             struct child c2;
             child_start(&c2, argv);
@@ -1040,7 +1020,7 @@ TM3_TEST(faults_chip_hung_resumed)
     chip_pids(d, pids);
     tm3drv_close(d);
     CHECK(kill(pids[0], SIGSTOP) == 0);
-    char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "--timeout", "1", "render", "landscape-a", "-W", "24",
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "--timeout", "1", "render", "landscape-a", "-W", "24",
                     "-H", "24", "--no-reference", "--quiet", NULL};
     struct child c;
     child_start(&c, argv);
@@ -1070,7 +1050,7 @@ TM3_TEST(faults_chip_hung_reset)
     tm3drv *d = host_open(f.b.sock); /* forget the errors the probes of the open run left */
     DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
     tm3drv_close(d);
-    char *argv[] = {(char *)bin("tm3"), "--board", f.b.sock, "reset", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "reset", NULL};
     struct child c;
     child_start(&c, argv);
     int rc = child_finish(&c, 20, "tm3 reset with chip 1 hung");
@@ -1656,7 +1636,7 @@ TM3_TEST(faults_security_descriptors)
 TM3_TEST(faults_soak_short)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    char *argv[] = {(char *)bin("tm3-soak"), "--bin", (char *)tm3test_bindir(), "-n", "50", "--configs", "10",
+    char *argv[] = {(char *)tm3test_bin_path("tm3-soak"), "--bin", (char *)tm3test_bindir(), "-n", "50", "--configs", "10",
                     "--max-size", "24", "--sample-every", "10", NULL};
     struct child c;
     child_start(&c, argv);

@@ -51,16 +51,6 @@ static void slurp(const char *path, char *buf, size_t len)
     fclose(f);
 }
 
-/* A path in the test's scratch directory (four rotating buffers). */
-static const char *tmp(const char *name)
-{
-    static char buf[4][512];
-    static int next;
-    char *b = buf[next++ & 3];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_tmpdir(), name);
-    return b;
-}
-
 /* Run build/tm3 with args (NULL-terminated) for at most timeout_s into r. */
 static void tm3(struct tool_run *r, double timeout_s, const char *const *args)
 {
@@ -152,7 +142,7 @@ static void render_ok(struct tool_run *r, char *js, size_t jslen, double timeout
 {
     tm3(r, timeout_s, args);
     if (r->code != 0) TM3_FAIL("tm3 render %s: exit %d, stderr: %s", args[1], r->code, r->err);
-    slurp(tmp("stats.json"), js, jslen);
+    slurp(tm3test_tmp_path("stats.json"), js, jslen);
     if (!js[0]) TM3_FAIL("tm3 render %s wrote no stats", args[1]);
 }
 
@@ -239,7 +229,7 @@ static void scenes_through_hierarchy(const char *traversal, double bound)
         uint32_t w, h;
         uint8_t *rgb;
         char err[512];
-        if (image_read_rgb(tmp("out.png"), &w, &h, &rgb, err, sizeof err) != IMAGE_OK) TM3_FAIL("%s", err);
+        if (image_read_rgb(tm3test_tmp_path("out.png"), &w, &h, &rgb, err, sizeof err) != IMAGE_OK) TM3_FAIL("%s", err);
         CHECK(w == 64 && h == 64);
         /* not a blank picture: the top-left corner is background, some pixel is not */
         int differs = 0;
@@ -284,8 +274,8 @@ TM3_TEST(render_cmd_brute_force)
         uint32_t w, h, w2, h2;
         uint8_t *a, *b;
         char err[512];
-        CHECK(image_read_rgb(tmp("fast.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
-        CHECK(image_read_rgb(tmp("cycle.png"), &w2, &h2, &b, err, sizeof err) == IMAGE_OK);
+        CHECK(image_read_rgb(tm3test_tmp_path("fast.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+        CHECK(image_read_rgb(tm3test_tmp_path("cycle.png"), &w2, &h2, &b, err, sizeof err) == IMAGE_OK);
         CHECK(w == w2 && h == h2 && memcmp(a, b, (size_t)w * h * 3) == 0);
         free(a);
         free(b);
@@ -309,13 +299,13 @@ TM3_TEST(render_cmd_exr_channels)
     uint8_t *p, *e;
     uint32_t *id;
     float *t, *u, *v;
-    CHECK(image_read_rgb(tmp("a.png"), &w, &h, &p, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_rgb(tmp("a.exr"), &w, &h, &e, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("a.png"), &w, &h, &p, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("a.exr"), &w, &h, &e, err, sizeof err) == IMAGE_OK);
     CHECK(w == 32 && h == 32 && memcmp(p, e, 32 * 32 * 3) == 0);
-    CHECK(image_read_channel_u32(tmp("a.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_channel(tmp("a.exr"), "t", &t, &w, &h, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_channel(tmp("a.exr"), "u", &u, &w, &h, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_channel(tmp("a.exr"), "v", &v, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel_u32(tm3test_tmp_path("a.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tm3test_tmp_path("a.exr"), "t", &t, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tm3test_tmp_path("a.exr"), "u", &u, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel(tm3test_tmp_path("a.exr"), "v", &v, &w, &h, err, sizeof err) == IMAGE_OK);
     uint32_t hits = 0;
     for (uint32_t i = 0; i < 32 * 32; i++) {
         if (id[i] == IMAGE_ID_MISS) {
@@ -347,7 +337,7 @@ TM3_TEST(render_cmd_mesh_file)
     struct mesh m;
     char err[512], js[8192];
     CHECK(scene_build("tm3-model", &m, NULL, err, sizeof err) == 0);
-    CHECK(scene_write_obj(&m, tmp("board.obj"), err, sizeof err) == 0);
+    CHECK(scene_write_obj(&m, tm3test_tmp_path("board.obj"), err, sizeof err) == 0);
     mesh_free(&m);
     struct tool_run r;
     const char *args[] = {"render", "board.obj", "-W", "48", "-H", "32", "-o", "f.exr", "--stats", "stats.json",
@@ -355,7 +345,7 @@ TM3_TEST(render_cmd_mesh_file)
     render_ok(&r, js, sizeof js, 30, args);
     check_stats(js, "board.obj", 1304, 48, 32, 1, "paper", MISMATCH_PAPER_MAX);
     uint32_t *id, w, h;
-    CHECK(image_read_channel_u32(tmp("f.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_channel_u32(tm3test_tmp_path("f.exr"), "id", &id, &w, &h, err, sizeof err) == IMAGE_OK);
     uint32_t hits = 0;
     for (uint32_t y = 0; y < h; y++)
         for (uint32_t x = 0; x < w; x++) {
@@ -401,18 +391,18 @@ static void only_files(const char *const *keep)
 /* Every error: the exit status, a one-line message naming the problem, no output. */
 TM3_TEST(render_cmd_errors)
 {
-    FILE *f = fopen(tmp("garbage.obj"), "w");
+    FILE *f = fopen(tm3test_tmp_path("garbage.obj"), "w");
     CHECK(f != NULL);
     fputs("this is not\x01\x02 a mesh {{{\n", f);
     fclose(f);
-    f = fopen(tmp("empty.obj"), "w");
+    f = fopen(tm3test_tmp_path("empty.obj"), "w");
     CHECK(f != NULL);
     fputs("# no faces\nv 0 0 0\nv 1 0 0\n", f);
     fclose(f);
-    f = fopen(tmp("afile"), "w");
+    f = fopen(tm3test_tmp_path("afile"), "w");
     CHECK(f != NULL);
     fclose(f);
-    CHECK(mkdir(tmp("adir"), 0700) == 0);
+    CHECK(mkdir(tm3test_tmp_path("adir"), 0700) == 0);
     static const struct { int code; const char *args[12]; const char *msg; } cases[] = {
         {2, {"render", NULL}, "no scene given"},
         {2, {"render", "sphere", "--bogus", NULL}, "unknown option '--bogus'"},
@@ -543,12 +533,12 @@ TM3_TEST(render_cmd_trace_changes_nothing)
     char err[512];
     uint32_t w, h;
     uint8_t *a, *b;
-    CHECK(image_read_rgb(tmp("plain.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_rgb(tmp("traced.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("plain.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("traced.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
     CHECK(memcmp(a, b, (size_t)w * h * 3) == 0);
     free(a);
     free(b);
-    const char *sum[] = {"trace", "summary", tmp("t.pcap"), NULL};
+    const char *sum[] = {"trace", "summary", tm3test_tmp_path("t.pcap"), NULL};
     tm3(&r, 30, sum);
     CHECK_EQ_I64(r.code, 0);
     CHECK(strstr(r.out, "1->0") != NULL && strstr(r.out, "2->1") != NULL); /* hierarchy -> isect, jig -> hierarchy */
@@ -584,8 +574,8 @@ TM3_TEST(render_cmd_profile_enhanced)
     char err[512];
     uint32_t w, h;
     uint8_t *a, *b;
-    CHECK(image_read_rgb(tmp("proto.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_rgb(tmp("enh.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("proto.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("enh.png"), &w, &h, &b, err, sizeof err) == IMAGE_OK);
     CHECK(memcmp(a, b, (size_t)w * h * 3) == 0);
     free(a);
     free(b);
@@ -700,7 +690,7 @@ TM3_TEST(render_cmd_link_latency)
     CHECK(h4 && h8 && !strncmp(h4, h8, 19)); /* "0123456789abcdef" with its quotes */
     /* the trace's header (tm3_trace_file_hdr) names the latency of every chip link */
     uint8_t hdr[128];
-    FILE *f = fopen(tmp("t.tm3trace"), "rb");
+    FILE *f = fopen(tm3test_tmp_path("t.tm3trace"), "rb");
     CHECK(f && fread(hdr, 1, sizeof hdr, f) == sizeof hdr);
     fclose(f);
     for (unsigned l = 0; l < 16; l++) CHECK_EQ_U64(hdr[64 + 2 * l] | hdr[65 + 2 * l] << 8, l % 5 ? 8 : 0);
@@ -735,7 +725,7 @@ TM3_TEST(render_cmd_link_latency)
                               "--stats", "stats.json", "--no-reference", "--quiet", "--link-latency", "8", NULL};
     tm3_board(&r, 60, on_board);
     if (r.code != 0) TM3_FAIL("tm3 --board render --link-latency 8: exit %d, stderr: %s", r.code, r.err);
-    slurp(tmp("stats.json"), js8, sizeof js8);
+    slurp(tm3test_tmp_path("stats.json"), js8, sizeof js8);
     CHECK_EQ_U64(json_number(js8, "link_latency"), 8);
     const char *info[] = {"--board", sock, "info", NULL};
     tm3_board(&r, 10, info);
@@ -745,7 +735,7 @@ TM3_TEST(render_cmd_link_latency)
                            "--stats", "stats.json", "--no-reference", "--quiet", NULL};
     tm3_board(&r, 60, as_is);
     if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
-    slurp(tmp("stats.json"), js8, sizeof js8);
+    slurp(tm3test_tmp_path("stats.json"), js8, sizeof js8);
     CHECK_EQ_U64(json_number(js8, "link_latency"), 6); /* without the option: the board's latency */
     kill(pid, SIGTERM);
     int status;
@@ -922,13 +912,13 @@ TM3_TEST(render_cmd_quantum)
                               "--stats", "stats.json", "--no-reference", "--quiet", "--quantum", "64", NULL};
     tm3_board(&r, 60, on_board);
     if (r.code != 0) TM3_FAIL("tm3 --board render --quantum 64: exit %d, stderr: %s", r.code, r.err);
-    slurp(tmp("stats.json"), js64, sizeof js64);
+    slurp(tm3test_tmp_path("stats.json"), js64, sizeof js64);
     CHECK_EQ_U64(json_number(js64, "quantum"), 64);
     const char *as_is[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "on",
                            "--stats", "stats.json", "--no-reference", "--quiet", NULL};
     tm3_board(&r, 60, as_is);
     if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
-    slurp(tmp("stats.json"), js0, sizeof js0);
+    slurp(tm3test_tmp_path("stats.json"), js0, sizeof js0);
     CHECK_EQ_U64(json_number(js0, "quantum"), 0); /* without the option: the board's, put back */
     CHECK_EQ_U64(json_number(js0, "late_messages"), 0);
     kill(pid, SIGTERM);
@@ -1078,7 +1068,7 @@ TM3_TEST(render_cmd_fidelity_auto)
     CHECK_STR_CONTAINS(r.out, " MHz");
     /* the PNGs, byte for byte */
     static char pa[1 << 16], pf[1 << 16];
-    FILE *fa = fopen(tmp("auto.png"), "rb"), *ff = fopen(tmp("fast.png"), "rb");
+    FILE *fa = fopen(tm3test_tmp_path("auto.png"), "rb"), *ff = fopen(tm3test_tmp_path("fast.png"), "rb");
     CHECK(fa && ff);
     size_t na = fread(pa, 1, sizeof pa, fa), nf = fread(pf, 1, sizeof pf, ff);
     fclose(fa);
@@ -1135,8 +1125,8 @@ TM3_TEST(render_cmd_fidelity_auto)
     uint32_t w, h, w2, h2;
     uint8_t *ia, *ie;
     char err[512];
-    CHECK(image_read_rgb(tmp("auto.png"), &w, &h, &ia, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_rgb(tmp("enh.png"), &w2, &h2, &ie, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("auto.png"), &w, &h, &ia, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path("enh.png"), &w2, &h2, &ie, err, sizeof err) == IMAGE_OK);
     CHECK(w == w2 && h == h2 && memcmp(ia, ie, (size_t)w * h * 3) == 0);
     free(ia);
     free(ie);
@@ -1159,7 +1149,7 @@ TM3_TEST(render_cmd_fidelity_auto)
                            "--no-reference", "--quiet", NULL};
     tm3_board(&r, 60, timed);
     if (r.code != 0) TM3_FAIL("tm3 --board render --stats: exit %d, stderr: %s", r.code, r.err);
-    slurp(tmp("stats.json"), js, sizeof js);
+    slurp(tm3test_tmp_path("stats.json"), js, sizeof js);
     json_string_is(js, "fidelity", "fast");
     if (strcmp(json_raw(js, "cycles", a, sizeof a), json_raw(jf, "cycles", b, sizeof b)))
         TM3_FAIL("\"cycles\" %s on a standing board left untimed, %s on the embedded one", a, b);

@@ -21,24 +21,6 @@
 
 /* ---- helpers ---------------------------------------------------------------- */
 
-static const char *path_in(const char *name)
-{
-    static char buf[8][512];
-    static int next;
-    char *b = buf[next++ & 7];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_tmpdir(), name);
-    return b;
-}
-
-static const char *bin(const char *name)
-{
-    static char buf[4][512];
-    static int next;
-    char *b = buf[next++ & 3];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_bindir(), name);
-    return b;
-}
-
 static void write_text(const char *path, const char *text)
 {
     FILE *f = fopen(path, "w");
@@ -53,11 +35,11 @@ static char errtext[65536];
  * its stderr in errtext. */
 static int run(double timeout_s, char *const argv[])
 {
-    const char *errp = path_in("run.stderr");
+    const char *errp = tm3test_tmp_path("run.stderr");
     pid_t pid = fork();
     CHECK(pid >= 0);
     if (pid == 0) {
-        int o = open(path_in("run.stdout"), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+        int o = open(tm3test_tmp_path("run.stdout"), O_WRONLY | O_CREAT | O_TRUNC, 0600);
         int e = open(errp, O_WRONLY | O_CREAT | O_TRUNC, 0600);
         if (o < 0 || e < 0) _exit(127);
         dup2(o, 1);
@@ -253,9 +235,9 @@ TM3_TEST(sweep_plan_checks)
  * plans, and every option plans pass through is one the command lists. */
 static void option_table_matches(const char *cmd)
 {
-    char *argv[] = {(char *)bin("tm3"), (char *)cmd, "--help", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), (char *)cmd, "--help", NULL};
     CHECK_EQ_I64(run(10, argv), 0);
-    FILE *f = fopen(path_in("run.stdout"), "r");
+    FILE *f = fopen(tm3test_tmp_path("run.stdout"), "r");
     CHECK(f != NULL);
     char line[512], listed[4096] = " ";
     int n = 0;
@@ -294,7 +276,7 @@ TM3_TEST(sweep_options_match_help)
 {
     option_table_matches("render");
     option_table_matches("export-pov");
-    char *help[] = {(char *)bin("tm3"), "sweep", "--help", NULL};
+    char *help[] = {(char *)tm3test_bin_path("tm3"), "sweep", "--help", NULL};
     CHECK_EQ_I64(run(10, help), 0);
     static const char *const usage_cases[][4] = {
         {"sweep", NULL}, {"sweep", "p.json", "-j", "0"}, {"sweep", "p.json", "--resume", "--overwrite"},
@@ -303,7 +285,7 @@ TM3_TEST(sweep_options_match_help)
     static const char *const msgs[] = {"no PLAN.json given", "-j '0'", "exclude each other", "unknown option '--bogus'",
                                        "--timeout '-1'"};
     for (size_t i = 0; i < sizeof msgs / sizeof msgs[0]; i++) {
-        char *argv[6] = {(char *)bin("tm3")};
+        char *argv[6] = {(char *)tm3test_bin_path("tm3")};
         int k = 1;
         for (int j = 0; j < 4 && usage_cases[i][j]; j++) argv[k++] = (char *)usage_cases[i][j];
         argv[k] = NULL;
@@ -311,8 +293,8 @@ TM3_TEST(sweep_options_match_help)
         CHECK_STR_CONTAINS(errtext, msgs[i]);
     }
     /* a plan error is exit 2 naming the file and the place */
-    write_text(path_in("bad.json"), "{\"tm3_sweep\":1,\"runs\":[{\"scene\":\"sphere\",\"dir-bit\":8}]}");
-    char *bad[] = {(char *)bin("tm3"), "sweep", (char *)path_in("bad.json"), "-o", (char *)path_in("bad.jsonl"), NULL};
+    write_text(tm3test_tmp_path("bad.json"), "{\"tm3_sweep\":1,\"runs\":[{\"scene\":\"sphere\",\"dir-bit\":8}]}");
+    char *bad[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)tm3test_tmp_path("bad.json"), "-o", (char *)tm3test_tmp_path("bad.jsonl"), NULL};
     CHECK_EQ_I64(run(10, bad), 2);
     CHECK_STR_CONTAINS(errtext, "bad.json: runs[0]: \"dir-bit\" is not an option of tm3 render");
 }
@@ -321,9 +303,9 @@ TM3_TEST(sweep_options_match_help)
 
 TM3_TEST(sweep_local_resume)
 {
-    const char *plan = path_in("small.json"), *out = path_in("small.jsonl");
+    const char *plan = tm3test_tmp_path("small.json"), *out = tm3test_tmp_path("small.jsonl");
     write_text(plan, small_plan);
-    char *argv[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "-j", "2", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "-j", "2", NULL};
     /* one point fails: recorded, the sweep goes on, exit 1 */
     CHECK_EQ_I64(run(120, argv), 1);
     CHECK_STR_CONTAINS(errtext, "sweep: [6/6]");
@@ -350,7 +332,7 @@ TM3_TEST(sweep_local_resume)
     CHECK(!json_equal(stat_of(d8, "image_hash"), stat_of(d16, "image_hash"))); /* the axis reached the render */
 
     /* without --resume an existing file is refused and left alone */
-    char *again[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, NULL};
+    char *again[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, NULL};
     CHECK_EQ_I64(run(30, again), 2);
     CHECK_STR_CONTAINS(errtext, "--resume continues it");
     json_decref(load_results(out, &lines));
@@ -360,7 +342,7 @@ TM3_TEST(sweep_local_resume)
      * only the failed point again (readers take a point's last line) */
     FILE *f = fopen(out, "a");
     CHECK(f && fputs("{\"point\":{\"scene\":\"sph", f) >= 0 && fclose(f) == 0);
-    char *resume[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--resume", NULL};
+    char *resume[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--resume", NULL};
     CHECK_EQ_I64(run(60, resume), 1);
     CHECK_STR_CONTAINS(errtext, "the last line is cut off");
     CHECK_STR_CONTAINS(errtext, "5 of 6 points already done");
@@ -374,7 +356,7 @@ TM3_TEST(sweep_local_resume)
     CHECK_STR_CONTAINS(errtext, "small.jsonl:8: not a JSON record");
 
     /* the same points again, one at a time: the same cycles and images */
-    char *fresh[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--overwrite", "--quiet", NULL};
+    char *fresh[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--overwrite", "--quiet", NULL};
     CHECK_EQ_I64(run(120, fresh), 1);
     CHECK(!strstr(errtext, "sweep: ["));
     json_t *b = load_results(out, &lines);
@@ -388,10 +370,10 @@ TM3_TEST(sweep_local_resume)
 TM3_TEST(sweep_timeout_kills_board)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    const char *plan = path_in("slow.json"), *out = path_in("slow.jsonl");
+    const char *plan = tm3test_tmp_path("slow.json"), *out = tm3test_tmp_path("slow.jsonl");
     write_text(plan, "{\"tm3_sweep\":1,\"runs\":[{\"scene\":\"landscape-a\",\"size\":512,\"fidelity\":\"cycle\"},"
                      "{\"scene\":\"sphere\",\"size\":16}]}");
-    char *argv[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--timeout", "1", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--timeout", "1", NULL};
     CHECK_EQ_I64(run(60, argv), 1);
     size_t lines;
     json_t *a = load_results(out, &lines);
@@ -410,16 +392,16 @@ TM3_TEST(sweep_timeout_kills_board)
 TM3_TEST(sweep_sigint_then_resume)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    const char *plan = path_in("int.json"), *out = path_in("int.jsonl");
+    const char *plan = tm3test_tmp_path("int.json"), *out = tm3test_tmp_path("int.jsonl");
     write_text(plan, "{\"tm3_sweep\":1,\"runs\":[{\"scene\":\"sphere\",\"size\":16},"
                      "{\"scene\":\"landscape-a\",\"size\":512,\"fidelity\":\"cycle\"}]}");
     pid_t pid = fork();
     CHECK(pid >= 0);
     if (pid == 0) {
-        int e = open(path_in("int.stderr"), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+        int e = open(tm3test_tmp_path("int.stderr"), O_WRONLY | O_CREAT | O_TRUNC, 0600);
         if (e < 0) _exit(127);
         dup2(e, 2);
-        execl(bin("tm3"), "tm3", "sweep", plan, "-o", out, (char *)NULL);
+        execl(tm3test_bin_path("tm3"), "tm3", "sweep", plan, "-o", out, (char *)NULL);
         _exit(127);
     }
     /* wait for the first record (the slow run is then under way), then interrupt */
@@ -437,7 +419,7 @@ TM3_TEST(sweep_sigint_then_resume)
     clock_gettime(CLOCK_MONOTONIC, &t);
     CHECK((double)(t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) / 1e9 < 5.0);
     CHECK(WIFEXITED(ws) && WEXITSTATUS(ws) == 1);
-    FILE *f = fopen(path_in("int.stderr"), "r");
+    FILE *f = fopen(tm3test_tmp_path("int.stderr"), "r");
     CHECK(f != NULL);
     size_t n = fread(errtext, 1, sizeof errtext - 1, f);
     errtext[n] = 0;
@@ -450,7 +432,7 @@ TM3_TEST(sweep_sigint_then_resume)
     json_decref(a);
     no_children_left(2.0, "a process of the interrupted run");
     /* --resume runs only the lost point (here with a timeout: it is slow) */
-    char *resume[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--resume", "--timeout", "0.5",
+    char *resume[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "--resume", "--timeout", "0.5",
                       NULL};
     CHECK_EQ_I64(run(60, resume), 1);
     CHECK_STR_CONTAINS(errtext, "1 of 2 points already done");
@@ -466,17 +448,17 @@ TM3_TEST(sweep_sigint_then_resume)
 TM3_TEST(sweep_mpi_equals_local)
 {
     struct stat st;
-    if (stat(bin("tm3-sweep"), &st))
+    if (stat(tm3test_bin_path("tm3-sweep"), &st))
         TM3_FAIL("%s is not built: Open MPI is missing (sh .ci/install-deps installs openmpi-bin, libopenmpi-dev)",
-                 bin("tm3-sweep"));
-    const char *plan = path_in("small.json"), *local = path_in("local.jsonl"), *mpi = path_in("mpi.jsonl");
+                 tm3test_bin_path("tm3-sweep"));
+    const char *plan = tm3test_tmp_path("small.json"), *local = tm3test_tmp_path("local.jsonl"), *mpi = tm3test_tmp_path("mpi.jsonl");
     write_text(plan, small_plan);
-    char *argv[] = {(char *)bin("tm3"), "sweep", (char *)plan, "-o", (char *)local, "-j", "2", "--quiet", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)local, "-j", "2", "--quiet", NULL};
     CHECK_EQ_I64(run(120, argv), 1);
     setenv("OMPI_ALLOW_RUN_AS_ROOT", "1", 1);
     setenv("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1", 1);
     setenv("OMPI_MCA_btl", "self,vader", 1); /* one machine: shared memory, no network probing */
-    char *mp[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)bin("tm3-sweep"), (char *)plan, "-o",
+    char *mp[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)tm3test_bin_path("tm3-sweep"), (char *)plan, "-o",
                   (char *)mpi, NULL};
     int rc = run(180, mp);
     if (rc != 1) TM3_FAIL("mpirun tm3-sweep: exit %d (want 1: one point fails), stderr %s", rc, errtext);
@@ -507,7 +489,7 @@ TM3_TEST(sweep_mpi_equals_local)
     CHECK(f != NULL);
     for (int i = 0; i < 3; i++) fputs(keep[i], f);
     CHECK(fclose(f) == 0);
-    char *mr[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)bin("tm3-sweep"), (char *)plan, "-o",
+    char *mr[] = {"mpirun", "--oversubscribe", "-n", "3", (char *)tm3test_bin_path("tm3-sweep"), (char *)plan, "-o",
                   (char *)mpi, "--resume", NULL};
     rc = run(180, mr);
     json_t *c = load_results(mpi, &lb);

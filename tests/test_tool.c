@@ -37,16 +37,6 @@ static void sleep_ms(int ms)
     nanosleep(&ts, NULL);
 }
 
-/* Path of a built binary. */
-static const char *bin(const char *name)
-{
-    static char buf[4][512];
-    static int next;
-    char *b = buf[next++ & 3];
-    snprintf(b, sizeof buf[0], "%s/%s", tm3test_bindir(), name);
-    return b;
-}
-
 /* A child with its stdout and stderr on pipes (-1 when closed). */
 struct child {
     pid_t pid;
@@ -178,7 +168,7 @@ struct emu {
 static void emu_start(struct emu *e)
 {
     snprintf(e->sock, sizeof e->sock, "%s/board.sock", tm3test_tmpdir());
-    char *argv[] = {(char *)bin("tm3emu"), "--socket", e->sock, NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3emu"), "--socket", e->sock, NULL};
     child_start(&e->c, argv);
     double deadline = now_s() + 5;
     for (;;) {
@@ -199,7 +189,7 @@ static void emu_start(struct emu *e)
 static void emu_chip_pids(struct emu *e, pid_t pids[TM3_NUM_CHIPS])
 {
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "--board", e->sock, "info", "--json", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e->sock, "info", "--json", NULL};
     double deadline = now_s() + 5;
     /* The board accepts the next host once it has noticed the last one left. */
     while (run(&c, 10, argv) != 0) {
@@ -264,7 +254,7 @@ TM3_TEST(tool_info_json_embedded)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "info", "--json", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "info", "--json", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 info --json exited %d: %s", rc, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "{\"protocol_version\":\"1.0\", \"board_id\":\"TM3a\", \"clock_hz\":50000000, ");
@@ -303,13 +293,13 @@ TM3_TEST(tool_info_chip_error_text)
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "role refused: linktest on chip 1: DEST must be another chip");
     tm3drv_close(d);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "      error text: linktest on chip 1: DEST must be another chip\n");
     CHECK_EQ_I64(count_str(c.obuf, "error text:"), 1);
     CHECK(!strstr(c.obuf, "said:"));
-    char *argj[] = {(char *)bin("tm3"), "--board", e.sock, "info", "--json", NULL};
+    char *argj[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", "--json", NULL};
     rc = run(&c, 10, argj);
     if (rc != 0) TM3_FAIL("tm3 --board info --json exited %d: %s", rc, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "\"error_text\":\"linktest on chip 1: DEST must be another chip\"}");
@@ -322,7 +312,7 @@ TM3_TEST(tool_info_board_socket)
     struct emu e;
     emu_start(&e);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "TM3a");
@@ -371,7 +361,7 @@ TM3_TEST(tool_chip_kill_info)
     /* The board reaps its chip when it notices; then info must report it. */
     pids_gone(&pids[2], 1, 2.0);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "info", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc;
     for (;;) {
         rc = run(&c, 2.0, argv);
@@ -398,13 +388,13 @@ TM3_TEST(tool_reset_dead_chip)
     CHECK(kill(pids[1], SIGKILL) == 0);
     pids_gone(&pids[1], 1, 2.0);
     struct child c;
-    char *selftest[] = {(char *)bin("tm3"), "--board", e.sock, "selftest", NULL};
+    char *selftest[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", NULL};
     double deadline = now_s() + 5;
     while (run(&c, 10, selftest) != 1 || !strstr(c.ebuf, "chip 1")) { /* until the board has seen the death */
         if (now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", child_code(&c), c.ebuf);
         sleep_ms(5);
     }
-    char *reset[] = {(char *)bin("tm3"), "--board", e.sock, "reset", NULL};
+    char *reset[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "reset", NULL};
     deadline = now_s() + 5;
     while (run(&c, 10, reset) != 0) {
         if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("tm3 reset failed: %s", c.ebuf);
@@ -421,7 +411,7 @@ TM3_TEST(tool_reset_dead_chip)
         if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("selftest after reset: %s", c.ebuf);
         sleep_ms(5);
     }
-    char *bad[] = {(char *)bin("tm3"), "--board", e.sock, "reset", "4", NULL};
+    char *bad[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "reset", "4", NULL};
     CHECK_EQ_I64(run(&c, 10, bad), 2);
     CHECK_STR_CONTAINS(c.ebuf, "not a chip");
     emu_stop(&e, SIGTERM);
@@ -436,7 +426,7 @@ TM3_TEST(tool_chip_kill_selftest)
     pid_t pids[TM3_NUM_CHIPS];
     emu_chip_pids(&e, pids);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "--board", e.sock, "selftest", "--words", "65536", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", "--words", "65536", NULL};
     child_start(&c, argv);
     /* The banner is printed once the tool holds the board, before any transfer. */
     child_await_output(&c, "selftest: 4 chips", 5.0);
@@ -454,7 +444,7 @@ TM3_TEST(tool_kill9_embedded)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "selftest", "--words", "65536", "--repeat", "1000000", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "selftest", "--words", "65536", "--repeat", "1000000", NULL};
     child_start(&c, argv);
     child_await_output(&c, "selftest: 4 chips", 5.0);
     pid_t desc[16];
@@ -584,13 +574,13 @@ TM3_TEST(tool_driver_chip_death)
 TM3_TEST(tool_selftest)
 {
     struct child c;
-    char *argv[] = {(char *)bin("tm3"), "selftest", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "selftest", NULL};
     int rc = run(&c, 20, argv);
     if (rc != 0) TM3_FAIL("tm3 selftest exited %d: %s %s", rc, c.obuf, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "selftest: PASS");
     CHECK_STR_CONTAINS(c.obuf, " cycles");
     CHECK_EQ_I64(count_str(c.obuf, " ok\n"), 4);
-    char *argv2[] = {(char *)bin("tm3"), "--timeout", "20", "selftest", "--words", "65536", NULL};
+    char *argv2[] = {(char *)tm3test_bin_path("tm3"), "--timeout", "20", "selftest", "--words", "65536", NULL};
     rc = run(&c, 30, argv2);
     if (rc != 0) TM3_FAIL("tm3 selftest --words 65536 exited %d: %s %s", rc, c.obuf, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "selftest: PASS");
@@ -612,7 +602,7 @@ TM3_TEST(tool_bad_usage)
     };
     struct child c;
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
-        char *argv[8] = {(char *)bin("tm3")};
+        char *argv[8] = {(char *)tm3test_bin_path("tm3")};
         int k = 1;
         for (int j = 0; j < 4 && cases[i].args[j]; j++) argv[k++] = (char *)cases[i].args[j];
         argv[k] = NULL;
@@ -620,27 +610,27 @@ TM3_TEST(tool_bad_usage)
         if (rc != 2) TM3_FAIL("case %zu (%s): exit %d, stderr %s", i, cases[i].msg, rc, c.ebuf);
         CHECK_STR_CONTAINS(c.ebuf, cases[i].msg);
     }
-    char *help[] = {(char *)bin("tm3"), "--help", NULL};
+    char *help[] = {(char *)tm3test_bin_path("tm3"), "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, help), 0);
     static const char *const words[] = {"--board SOCKET", "--timeout SEC", "info [--json]", "selftest [--words N]",
                                         "--repeat", "compile FILE [--json]", "help", "TM3EMU", "exit status"};
     for (size_t i = 0; i < sizeof words / sizeof words[0]; i++) CHECK_STR_CONTAINS(c.obuf, words[i]);
-    char *help2[] = {(char *)bin("tm3"), "help", NULL};
+    char *help2[] = {(char *)tm3test_bin_path("tm3"), "help", NULL};
     CHECK_EQ_I64(run(&c, 5, help2), 0);
     CHECK_STR_CONTAINS(c.obuf, "usage: tm3");
     /* Board errors are exit 1 with the reason. */
     char nosock[300];
     snprintf(nosock, sizeof nosock, "%s/none.sock", tm3test_tmpdir());
-    char *noboard[] = {(char *)bin("tm3"), "--board", nosock, "info", NULL};
+    char *noboard[] = {(char *)tm3test_bin_path("tm3"), "--board", nosock, "info", NULL};
     CHECK_EQ_I64(run(&c, 5, noboard), 1);
     CHECK_STR_CONTAINS(c.ebuf, "cannot connect to board");
     CHECK_STR_CONTAINS(c.ebuf, "none.sock");
     setenv("TM3EMU", "/nonexistent/tm3emu", 1);
-    char *info[] = {(char *)bin("tm3"), "info", NULL};
+    char *info[] = {(char *)tm3test_bin_path("tm3"), "info", NULL};
     CHECK_EQ_I64(run(&c, 5, info), 1);
     CHECK_STR_CONTAINS(c.ebuf, "/nonexistent/tm3emu");
     /* compile needs no board: it must not try to start one (nor use --board). */
-    char *comp[] = {(char *)bin("tm3"), "--board", nosock, "compile", "--help", NULL};
+    char *comp[] = {(char *)tm3test_bin_path("tm3"), "--board", nosock, "compile", "--help", NULL};
     run(&c, 5, comp);
     CHECK(!strstr(c.ebuf, "/nonexistent/tm3emu") && !strstr(c.ebuf, "cannot connect"));
     CHECK(!strstr(c.ebuf, "not built in"));
@@ -653,24 +643,24 @@ TM3_TEST(tool_cli_messages)
 {
     struct child c;
     /* compile without a FILE is a usage error: exit 2 and the usage. */
-    char *comp[] = {(char *)bin("tm3"), "compile", NULL};
+    char *comp[] = {(char *)tm3test_bin_path("tm3"), "compile", NULL};
     CHECK_EQ_I64(run(&c, 5, comp), 2);
     CHECK_STR_CONTAINS(c.ebuf, "no FILE given");
     CHECK_STR_CONTAINS(c.ebuf, "usage: tm3 compile FILE");
     /* trace summary of a missing file names the file once. */
     char missing[400];
     snprintf(missing, sizeof missing, "%s/missing.pcap", tm3test_tmpdir());
-    char *trace[] = {(char *)bin("tm3"), "trace", "summary", missing, NULL};
+    char *trace[] = {(char *)tm3test_bin_path("tm3"), "trace", "summary", missing, NULL};
     CHECK_EQ_I64(run(&c, 5, trace), 1);
     CHECK_STR_CONTAINS(c.ebuf, "missing.pcap");
     CHECK_EQ_I64(count_str(c.ebuf, "missing.pcap"), 1);
     /* The render synopsis of tm3 --help carries the options tm3 render --help has. */
-    char *help[] = {(char *)bin("tm3"), "--help", NULL};
+    char *help[] = {(char *)tm3test_bin_path("tm3"), "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, help), 0);
     static const char *const syn[] = {"[--dir-bits N]", "[--div-bits N]", "[--link-latency N]", "[--quantum N]",
                                       "[--fidelity cycle|fast|untimed|auto]", "[--leaf-target N]", "[--watertight]"};
     for (size_t i = 0; i < sizeof syn / sizeof syn[0]; i++) CHECK_STR_CONTAINS(c.obuf, syn[i]);
-    char *rhelp[] = {(char *)bin("tm3"), "render", "--help", NULL};
+    char *rhelp[] = {(char *)tm3test_bin_path("tm3"), "render", "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, rhelp), 0);
     static const char *const opt[] = {"--dir-bits N", "--div-bits N", "--link-latency N", "--quantum N",
                                       "--fidelity cycle|fast|untimed|auto", "--leaf-target N", "--watertight"};
@@ -686,8 +676,8 @@ TM3_TEST(tool_cli_messages)
         for (int cmd = 0; cmd < 2; cmd++) {
             char pov[400];
             snprintf(pov, sizeof pov, "%s/cam.pov", tm3test_tmpdir());
-            char *r[] = {(char *)bin("tm3"), "render", "sphere", "--camera", (char *)cams[i].cam, NULL};
-            char *x[] = {(char *)bin("tm3"), "export-pov", "sphere", "-o", pov, "--camera", (char *)cams[i].cam, NULL};
+            char *r[] = {(char *)tm3test_bin_path("tm3"), "render", "sphere", "--camera", (char *)cams[i].cam, NULL};
+            char *x[] = {(char *)tm3test_bin_path("tm3"), "export-pov", "sphere", "-o", pov, "--camera", (char *)cams[i].cam, NULL};
             int rc = run(&c, 5, cmd ? x : r);
             if (rc != 2) TM3_FAIL("%s --camera %s: exit %d, stderr %s", cmd ? "export-pov" : "render", cams[i].cam, rc,
                                   c.ebuf);
@@ -697,7 +687,7 @@ TM3_TEST(tool_cli_messages)
     /* export-pov states both fields of view; the POV-Ray angle is the horizontal one. */
     char pov[400];
     snprintf(pov, sizeof pov, "%s/fov.pov", tm3test_tmpdir());
-    char *exp[] = {(char *)bin("tm3"), "export-pov", "sphere", "-o", pov, "-W", "64", "-H", "32", "--camera",
+    char *exp[] = {(char *)tm3test_bin_path("tm3"), "export-pov", "sphere", "-o", pov, "-W", "64", "-H", "32", "--camera",
                    "0,-5,0:0,0,0:45", NULL};
     int rc = run(&c, 10, exp);
     if (rc != 0) TM3_FAIL("export-pov exited %d: %s", rc, c.ebuf);
@@ -710,7 +700,7 @@ TM3_TEST(tool_cli_messages)
 TM3_TEST(tool_emu_bad_fd)
 {
     struct child c;
-    char *closed[] = {(char *)bin("tm3emu"), "--fd", "99", NULL};
+    char *closed[] = {(char *)tm3test_bin_path("tm3emu"), "--fd", "99", NULL};
     CHECK_EQ_I64(run(&c, 5, closed), 2);
     CHECK_STR_CONTAINS(c.ebuf, "--fd 99");
     CHECK_STR_CONTAINS(c.ebuf, "not an open file descriptor");
@@ -718,11 +708,11 @@ TM3_TEST(tool_emu_bad_fd)
      * when it is not a socket here). */
     struct stat st;
     if (fstat(0, &st) == 0 && !S_ISSOCK(st.st_mode)) {
-        char *notsock[] = {(char *)bin("tm3emu"), "--fd", "0", NULL};
+        char *notsock[] = {(char *)tm3test_bin_path("tm3emu"), "--fd", "0", NULL};
         CHECK_EQ_I64(run(&c, 5, notsock), 2);
         CHECK_STR_CONTAINS(c.ebuf, "--fd 0: not a socket");
     }
-    char *help[] = {(char *)bin("tm3emu"), "--help", NULL};
+    char *help[] = {(char *)tm3test_bin_path("tm3emu"), "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, help), 0);
     CHECK_STR_CONTAINS(c.obuf, "Exit status:");
 }
@@ -731,7 +721,7 @@ TM3_TEST(tool_emu_bad_fd)
 TM3_TEST(tool_conformance_no_board)
 {
     struct child c;
-    char *argv[] = {(char *)bin("tm3-conformance"), "--board", "/nonexistent", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3-conformance"), "--board", "/nonexistent", NULL};
     CHECK_EQ_I64(run(&c, 10, argv), 1);
     CHECK_STR_CONTAINS(c.ebuf, "cannot connect to /nonexistent: No such file or directory");
     CHECK_EQ_I64(count_str(c.ebuf, "cannot connect"), 1);

@@ -76,3 +76,25 @@ int tm3test_board_stop(int pid)
     CHECK(waitpid(pid, &st, 0) == pid);
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
 }
+
+/* dir/name in one of eight rotating buffers. */
+static const char *rotating_path(char (*buf)[512], int *next, const char *dir, const char *name)
+{
+    char *b = buf[(*next)++ & 7];
+    snprintf(b, 512, "%s/%s", dir, name);
+    return b;
+}
+
+const char *tm3test_bin_path(const char *name)
+{
+    static char buf[8][512];
+    static int next;
+    return rotating_path(buf, &next, tm3test_bindir(), name);
+}
+
+const char *tm3test_tmp_path(const char *name)
+{
+    static char buf[8][512];
+    static int next;
+    return rotating_path(buf, &next, tm3test_tmpdir(), name);
+}

@@ -18,6 +18,10 @@
 const char *tm3test_bindir(void);
 /* A fresh scratch directory for this test (removed by the runner afterwards). */
 const char *tm3test_tmpdir(void);
+/* bindir/name and tmpdir/name (eight rotating buffers each, so a call's result
+ * lives through the next seven calls). */
+const char *tm3test_bin_path(const char *name);
+const char *tm3test_tmp_path(const char *name);
 
 #define TM3_FAIL(...)                                                              \
     do {                                                                           \
