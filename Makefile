@@ -5,7 +5,7 @@ CC ?= cc
 BUILD ?= build
 SANITIZE ?=
 OPT ?= -O2
-CFLAGS_BASE = -std=c11 -D_GNU_SOURCE -Wall -Wextra -Werror -g $(OPT) -Iprotocol -Iemulator -Ihostdrv -MMD -MP
+CFLAGS_BASE = -std=c11 -D_GNU_SOURCE -Wall -Wextra -Werror -g $(OPT) -MMD -MP
 ifneq ($(SANITIZE),)
 CFLAGS_BASE += -fsanitize=$(SANITIZE) -fno-omit-frame-pointer -fno-sanitize-recover=all
 LDFLAGS += -fsanitize=$(SANITIZE)
@@ -18,7 +18,7 @@ LDLIBS += -lm
 ifeq ($(origin CXX),default)
 CXX := $(if $(findstring clang,$(CC)),clang++,g++)
 endif
-CXXFLAGS_BASE = -std=c++17 -Wall -Wextra -Werror -g $(OPT) -Iprotocol -Iemulator -Ihostdrv -MMD -MP
+CXXFLAGS_BASE = -std=c++17 -Wall -Wextra -Werror -g $(OPT) -MMD -MP
 ifneq ($(SANITIZE),)
 CXXFLAGS_BASE += -fsanitize=$(SANITIZE) -fno-omit-frame-pointer -fno-sanitize-recover=all
 endif
@@ -31,7 +31,7 @@ OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
 PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
 JANSSON_LIBS := $(shell pkg-config --libs jansson 2>/dev/null || echo -ljansson)
-# tm3-sweep, the sweep under MPI (hostdrv/mpi/), is built only where Open MPI is
+# tm3-sweep, the sweep under MPI (hostdrv/sweep/tm3_sweep_mpi.c), is built only where Open MPI is
 # installed (pkg-config ompi-c); nothing else needs MPI.
 MPI_CFLAGS := $(shell pkg-config --cflags ompi-c 2>/dev/null)
 MPI_LIBS := $(shell pkg-config --libs ompi-c 2>/dev/null)
@@ -43,74 +43,148 @@ LIBUSB_LIBS := $(shell pkg-config --libs libusb-1.0 2>/dev/null)
 UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
 UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
-# loaded on first use (hostdrv/image_module.h), so only image work pays its start-up.
+# loaded on first use (hostdrv/io/image_module.h), so only image work pays its start-up.
 HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) $(LIBUSB_LIBS) -ldl
 
-EMU_LIB_SRC := $(filter-out emulator/tm3emu_main.c,$(wildcard emulator/*.c))
-DRV_LIB_SRC := $(filter-out hostdrv/tm3_main.c,$(wildcard hostdrv/*.c)) $(wildcard scenes/*.c)
-DRV_LIB_CXX := $(wildcard hostdrv/*.cpp)
+# ---- layers (docs/architecture.md "Layers"; README.md "Layout") ---------------------
+# Each folder is one layer, built into its own library, and compiled with the include
+# paths of just the layers it may use: a file that reaches past them fails to build.
+#   protocol/          the wire contract (headers only)          uses nothing
+#   protocol/model/    the bit-exact model both sides share      protocol
+#   emulator/sim/      simulation kernel: time, links, chip runtime, SRAM   protocol
+#   emulator/roles/    the chip roles (jig, isect, hier, shader)  sim model protocol
+#   emulator/board/    the board: host link, registers, DMA, runs     roles sim protocol
+#   emulator/usbdev/   the board presented as a USB device        protocol
+#   scenes/            the mesh type and the built-in scenes      protocol
+#   hostdrv/driver/    the host driver (socket and USB transports)    protocol
+#   hostdrv/trace/     trace capture and its file formats          driver protocol
+#   hostdrv/io/        mesh loading, images, output paths          scenes
+#   hostdrv/render/    scene compiler, hierarchy builder, render library
+#                                                 driver model scenes protocol
+#   hostdrv/ref/       software references, POV-Ray, stability   render io driver model scenes protocol
+#   hostdrv/sweep/     design-space sweeps (tm3 sweep, tm3-sweep)  nothing
+#   hostdrv/cli/       the tm3 commands: thin clients of the above     all host layers
+LAYERS := model sim roles board usbdev scenes driver trace io render ref sweep cli
+DIR_model := protocol/model
+DIR_sim := emulator/sim
+DIR_roles := emulator/roles
+DIR_board := emulator/board
+DIR_usbdev := emulator/usbdev
+DIR_scenes := scenes
+DIR_driver := hostdrv/driver
+DIR_trace := hostdrv/trace
+DIR_io := hostdrv/io
+DIR_render := hostdrv/render
+DIR_ref := hostdrv/ref
+DIR_sweep := hostdrv/sweep
+DIR_cli := hostdrv/cli
+USES_model :=
+USES_sim :=
+USES_roles := sim model
+USES_board := roles sim
+USES_usbdev :=
+USES_scenes :=
+USES_driver :=
+USES_trace := driver
+USES_io := scenes
+USES_render := driver model scenes
+USES_ref := render io driver model scenes
+USES_sweep :=
+USES_cli := ref render trace io driver model scenes sweep
+# -I for a layer: itself, the layers it uses, and protocol/ (every layer but sweep and io)
+layer_inc = -I$(DIR_$(1)) $(foreach u,$(USES_$(1)),-I$(DIR_$(u))) $(if $(filter sweep io,$(1)),,-Iprotocol)
+$(foreach l,$(LAYERS),$(eval $(BUILD)/$(DIR_$(l))/%.o: LAYER_INC = $(call layer_inc,$(l))))
+# programs: tm3emu uses the board's layers; tests, benches and fuzz harnesses use all
+$(BUILD)/emulator/tm3emu_main.o: LAYER_INC = $(call layer_inc,board) -I$(DIR_board)
+ALL_INC := -Iprotocol $(foreach l,$(LAYERS),-I$(DIR_$(l)))
+LAYER_INC ?= $(ALL_INC)
+$(BUILD)/tests/%.o: LAYER_INC = $(ALL_INC)
+
+# one library per layer; programs (a main) stay out of them
+PROGRAM_SRC := emulator/tm3emu_main.c hostdrv/cli/tm3_main.c hostdrv/sweep/tm3_sweep_mpi.c
+$(foreach l,$(LAYERS),$(eval SRC_$(l) := $(filter-out $(PROGRAM_SRC),$(wildcard $(DIR_$(l))/*.c))))
+$(foreach l,$(LAYERS),$(eval LIB_$(l) := $(BUILD)/libtm3$(l).a))
+# link order: a library before the ones it uses
+EMU_LIBS := $(LIB_board) $(LIB_roles) $(LIB_sim) $(LIB_model)
+HOST_LAYER_LIBS := $(LIB_cli) $(LIB_ref) $(LIB_render) $(LIB_trace) $(LIB_io) $(LIB_driver) $(LIB_scenes) $(LIB_sweep) $(LIB_model)
+DRV_LIB_CXX := $(wildcard hostdrv/io/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
 TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
-EMU_LIB_OBJ := $(EMU_LIB_SRC:%.c=$(BUILD)/%.o)
-DRV_LIB_OBJ := $(DRV_LIB_SRC:%.c=$(BUILD)/%.o)
+LIB_OBJ := $(foreach l,$(filter-out usbdev,$(LAYERS)),$(SRC_$(l):%.c=$(BUILD)/%.o))
 IMAGE_MODULE := $(BUILD)/libtm3image.so
 IMAGE_MODULE_OBJ := $(DRV_LIB_CXX:%.cpp=$(BUILD)/%.o)
 TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 # Every external function has a prototype in a header; for the tests that means a
 # TM3_TEST missing from tests/test_list.h (which the runner would never run) fails
 # the build.
-$(EMU_LIB_OBJ) $(DRV_LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
+$(LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 $(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(BUILD)/libtm3drv.a $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(MPI_SWEEP)
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(foreach l,$(filter-out usbdev,$(LAYERS)),$(LIB_$(l))) $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(BUILD)/example-render $(MPI_SWEEP)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) $(ASSIMP_CFLAGS) -c $< -o $@
+	$(CC) $(CFLAGS) $(LAYER_INC) $(ASSIMP_CFLAGS) -c $< -o $@
 
 $(BUILD)/%.o: %.cpp
 	@mkdir -p $(dir $@)
-	$(CXX) $(CXXFLAGS) $(OIIO_CFLAGS) -c $< -o $@
+	$(CXX) $(CXXFLAGS) $(LAYER_INC) $(OIIO_CFLAGS) -c $< -o $@
 
-$(BUILD)/libtm3emu.a: $(EMU_LIB_OBJ)
-	rm -f $@ && ar rcs $@ $^
-$(BUILD)/libtm3drv.a: $(DRV_LIB_OBJ)
-	rm -f $@ && ar rcs $@ $^
+define layer_lib
+$$(LIB_$(1)): $$(SRC_$(1):%.c=$$(BUILD)/%.o)
+	rm -f $$@ && ar rcs $$@ $$^
+endef
+$(foreach l,$(filter-out usbdev,$(LAYERS)),$(eval $(call layer_lib,$(l))))
 $(IMAGE_MODULE): $(IMAGE_MODULE_OBJ)
 	$(CXX) $(LDFLAGS) -shared -o $@ $^ $(OIIO_LIBS)
 
-$(BUILD)/hostdrv/tm3drv_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
-$(BUILD)/hostdrv/tm3drv_usb.o: | usb-deps
-$(BUILD)/usbdev/tm3usbdev.o: | usb-deps
+$(BUILD)/hostdrv/driver/tm3drv_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/hostdrv/driver/tm3drv_usb.o: | usb-deps
+$(BUILD)/emulator/usbdev/tm3usbdev.o: | usb-deps
 usb-deps:
 	@pkg-config --exists libusb-1.0 || { echo "build: libusb-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: libusb-1.0-0-dev)"; exit 1; }
 	@pkg-config --exists umockdev-1.0 || { echo "build: umockdev-1.0 not found by pkg-config: run sh .ci/install-deps (Debian: umockdev libumockdev-dev)"; exit 1; }
-$(BUILD)/usbdev/tm3usbdev.o: CFLAGS += $(UMOCKDEV_CFLAGS) -Wmissing-prototypes
-$(BUILD)/tm3-usbdev: $(BUILD)/usbdev/tm3usbdev.o
+$(BUILD)/emulator/usbdev/tm3usbdev.o: CFLAGS += $(UMOCKDEV_CFLAGS) -Wmissing-prototypes
+$(BUILD)/tm3-usbdev: $(BUILD)/emulator/usbdev/tm3usbdev.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(UMOCKDEV_LIBS) $(LDLIBS)
-$(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(BUILD)/libtm3emu.a
+$(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(EMU_LIBS)
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
-$(BUILD)/tm3: $(BUILD)/hostdrv/tm3_main.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
+$(BUILD)/tm3: $(BUILD)/hostdrv/cli/tm3_main.o $(HOST_LAYER_LIBS) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/hostdrv/mpi/%.o: hostdrv/mpi/%.c
-	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) $(MPI_CFLAGS) -c $< -o $@
-$(BUILD)/tm3-sweep: $(BUILD)/hostdrv/mpi/tm3_sweep_mpi.o $(BUILD)/libtm3drv.a
+$(BUILD)/hostdrv/sweep/tm3_sweep_mpi.o: CFLAGS += $(MPI_CFLAGS)
+$(BUILD)/tm3-sweep: $(BUILD)/hostdrv/sweep/tm3_sweep_mpi.o $(LIB_sweep)
 	$(CC) $(LDFLAGS) -o $@ $^ $(MPI_LIBS) $(JANSSON_LIBS) $(LDLIBS)
 $(BUILD)/tests/conf_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
 $(BUILD)/tests/conf_usb.o: | usb-deps
 $(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o $(BUILD)/tests/conf_usb.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) -lpthread $(LDLIBS)
-$(BUILD)/tm3-tests: $(TEST_OBJ) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
+# docs/examples/render_library.c: a program that renders through the libraries alone
+# (no CLI), compiled with just the include paths of the layers it uses
+$(BUILD)/docs/examples/%.o: LAYER_INC = -Iprotocol $(call layer_inc,render)
+$(BUILD)/example-render: $(BUILD)/docs/examples/render_library.o $(LIB_render) $(LIB_driver) $(LIB_scenes) $(LIB_model)
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) $(LDLIBS)
+$(BUILD)/tm3-tests: $(TEST_OBJ) $(HOST_LAYER_LIBS) $(EMU_LIBS) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
+$(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(HOST_LAYER_LIBS) $(EMU_LIBS) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
-$(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a | $(IMAGE_MODULE)
+$(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(HOST_LAYER_LIBS) $(EMU_LIBS) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
-test: all
+test: all check-layers
 	$(BUILD)/tm3-tests --bin $(BUILD)
+
+# `make check-layers`: the include paths really keep each layer to the layers it may
+# use: for every layer, one header of every layer it may not use must fail to be found.
+RPAREN := )
+HEADER_OF = $(firstword $(wildcard $(DIR_$(1))/*.h))
+check-layers:
+	@fails=0; n=0; for pair in $(foreach l,$(LAYERS),$(foreach o,$(filter-out $(l) $(USES_$(l)),$(LAYERS)),$(if $(call HEADER_OF,$(o)),$(l):$(o):$(notdir $(call HEADER_OF,$(o)))))); do \
+	    l=$${pair%%:*}; rest=$${pair#*:}; o=$${rest%%:*}; h=$${rest#*:}; n=$$((n+1)); \
+	    case $$l in $(foreach l,$(LAYERS),$(l)$(RPAREN) inc="$(call layer_inc,$(l))";;) esac; \
+	    if printf '#include "%s"\n' "$$h" | $(CC) -fsyntax-only -x c $$inc - 2>/dev/null; then \
+	        echo "check-layers: layer $$l can include $$h of layer $$o, which it may not use"; fails=$$((fails+1)); fi; \
+	done; test $$fails -eq 0 && echo "check-layers: $$n forbidden includes refused"
 
 # `make soak` renders SOAK_N times (default 1000) back to back on one board, checking
 # every image and the memory and descriptors of every process (docs/reliability.md).
@@ -194,9 +268,9 @@ fuzz-smoke: fuzz-build
 # (used by the sub-make above, where BUILD is build-fuzz and CFLAGS carry the sanitizers;
 # --as-needed keeps libraries no target calls out of the fuzzed process; OpenImageIO is
 # never linked, it is the image module)
-$(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(BUILD)/libtm3drv.a $(BUILD)/libtm3emu.a
+$(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(HOST_LAYER_LIBS) $(EMU_LIBS)
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 
 .PRECIOUS: $(BUILD)/tests/fuzz/%.o
-.PHONY: all test soak bench results results-update clean fuzz fuzz-build fuzz-smoke
+.PHONY: all test check-layers soak bench results results-update clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

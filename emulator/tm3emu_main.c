@@ -15,6 +15,7 @@
 
 #include "board.h"
 #include "chip.h"
+#include "roles.h"
 
 static void usage(FILE *f)
 {
@@ -80,7 +81,7 @@ int main(int argc, char **argv)
         if (!strcmp(a, "--chip") && more) {
             long idx = parse_num(a, argv[++i], 0, TM3_NUM_CHIPS - 1);
             signal(SIGINT, SIG_IGN); /* Ctrl-C stops the board, which stops its chips */
-            return chip_main((unsigned)idx, 3, 4, 5);
+            return chip_main((unsigned)idx, 3, 4, 5, chip_role_find);
         } else if (!strcmp(a, "--socket") && more) {
             opt.socket_path = argv[++i];
         } else if (!strcmp(a, "--fd") && more) {

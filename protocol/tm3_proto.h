@@ -473,60 +473,148 @@ static inline uint64_t tm3_get_le64(const uint8_t *p)
     return (uint64_t)tm3_get_le32(p) | (uint64_t)tm3_get_le32(p + 4) << 32;
 }
 
-/* Encode / decode a header at p (16 bytes). */
-static inline void tm3_hdr_encode(uint8_t *p, const struct tm3_msg_hdr *h)
-{
-    tm3_put_le32(p, h->size); tm3_put_le16(p + 4, h->id); tm3_put_le16(p + 6, h->command);
-    tm3_put_le16(p + 8, h->flags); tm3_put_le16(p + 10, h->reserved); tm3_put_le32(p + 12, h->status);
-}
-static inline void tm3_hdr_decode(const uint8_t *p, struct tm3_msg_hdr *h)
-{
-    h->size = tm3_get_le32(p); h->id = tm3_get_le16(p + 4); h->command = tm3_get_le16(p + 6);
-    h->flags = tm3_get_le16(p + 8); h->reserved = tm3_get_le16(p + 10); h->status = tm3_get_le32(p + 12);
-}
+/* ---- the payload codec (both sides) ----------------------------------------
+ * Every structure that crosses the wire or lands in a trace sink has one field table
+ * below: each field's name and byte offset in the little-endian wire form.  From the
+ * table TM3_CODEC makes tm3_NAME_encode(p, &s) and tm3_NAME_decode(p, &s), which
+ * move each field by itself (never a copy of the C struct, whose layout and byte
+ * order are the host compiler's), and asserts at compile time that each offset is
+ * the struct's own, so the table, the struct and docs/protocol.md "Payload layouts"
+ * cannot drift apart.  The board (emulator/board) and the driver (hostdrv/driver)
+ * both code through these; the conformance suite reads and writes the message
+ * payloads at the spec's offsets by itself, so that it checks the bytes, not the table.
+ * A table entry is X(kind, field, offset): kind U8, U16, U32, I32, U64, or
+ * B (bytes: a char or uint8_t array, copied whole) or A16 (a uint16_t array). */
+#define TM3_CODEC_FIELD_ENC(kind, f, off) TM3_ENC_##kind(p + (off), s->f);
+#define TM3_CODEC_FIELD_DEC(kind, f, off) TM3_DEC_##kind(p + (off), s->f);
+#define TM3_CODEC_FIELD_OFF(kind, f, off) _Static_assert(offsetof(TM3_CODEC_T, f) == (off), #f " offset");
+#define TM3_ENC_U8(q, v) (*(q) = (uint8_t)(v))
+#define TM3_DEC_U8(q, v) ((v) = *(q))
+#define TM3_ENC_U16(q, v) tm3_put_le16((q), (v))
+#define TM3_DEC_U16(q, v) ((v) = tm3_get_le16(q))
+#define TM3_ENC_U32(q, v) tm3_put_le32((q), (v))
+#define TM3_DEC_U32(q, v) ((v) = tm3_get_le32(q))
+#define TM3_ENC_I32(q, v) tm3_put_le32((q), (uint32_t)(v))
+#define TM3_DEC_I32(q, v) ((v) = (int32_t)tm3_get_le32(q))
+#define TM3_ENC_U64(q, v) tm3_put_le64((q), (v))
+#define TM3_DEC_U64(q, v) ((v) = tm3_get_le64(q))
+#define TM3_ENC_B(q, v) memcpy((q), (v), sizeof(v))
+#define TM3_DEC_B(q, v) memcpy((v), (q), sizeof(v))
+#define TM3_ENC_A16(q, v) for (size_t k_ = 0; k_ < sizeof(v) / 2; k_++) tm3_put_le16((q) + 2 * k_, (v)[k_])
+#define TM3_DEC_A16(q, v) for (size_t k_ = 0; k_ < sizeof(v) / 2; k_++) (v)[k_] = tm3_get_le16((q) + 2 * k_)
+/* tm3_NAME_encode(p, s): s into its wire bytes at p; tm3_NAME_decode(p, s): back. */
+#define TM3_CODEC(name, FIELDS)                                                                \
+    static inline void tm3_##name##_encode(uint8_t *p, const struct tm3_##name *s)             \
+    {                                                                                          \
+        FIELDS(TM3_CODEC_FIELD_ENC)                                                            \
+    }                                                                                          \
+    static inline void tm3_##name##_decode(const uint8_t *p, struct tm3_##name *s)             \
+    {                                                                                          \
+        FIELDS(TM3_CODEC_FIELD_DEC)                                                            \
+    }
 
-/* Encode / decode a trace record at p (TM3_TRACE_REC_BYTES). */
-static inline void tm3_trace_rec_encode(uint8_t *p, const struct tm3_trace_rec *r)
-{
-    tm3_put_le64(p, r->cycle); tm3_put_le64(p + 8, r->arrive); tm3_put_le64(p + 16, r->offered);
-    tm3_put_le64(p + 24, r->seq); tm3_put_le16(p + 32, r->link); tm3_put_le16(p + 34, r->kind);
-    p[36] = r->src; p[37] = r->dst; tm3_put_le16(p + 38, r->caplen); tm3_put_le32(p + 40, r->bits);
-    tm3_put_le32(p + 44, r->aux);
-}
-static inline void tm3_trace_rec_decode(const uint8_t *p, struct tm3_trace_rec *r)
-{
-    r->cycle = tm3_get_le64(p); r->arrive = tm3_get_le64(p + 8); r->offered = tm3_get_le64(p + 16);
-    r->seq = tm3_get_le64(p + 24); r->link = tm3_get_le16(p + 32); r->kind = tm3_get_le16(p + 34);
-    r->src = p[36]; r->dst = p[37]; r->caplen = tm3_get_le16(p + 38); r->bits = tm3_get_le32(p + 40);
-    r->aux = tm3_get_le32(p + 44);
-}
+#define TM3_MSG_HDR_FIELDS(X) \
+    X(U32, size, 0) X(U16, id, 4) X(U16, command, 6) X(U16, flags, 8) X(U16, reserved, 10) X(U32, status, 12)
+#define TM3_VERSION_FIELDS(X) \
+    X(U16, major, 0) X(U16, minor, 2) X(U32, max_msg_bytes, 4) X(U32, features, 8) X(U32, reserved, 12)
+#define TM3_REG_READ_FIELDS(X) X(U32, offset, 0) X(U32, width, 4)
+#define TM3_REG_VALUE_FIELDS(X) X(U64, value, 0)
+#define TM3_REG_WRITE_FIELDS(X) X(U32, offset, 0) X(U32, width, 4) X(U64, value, 8)
+#define TM3_WINDOW_MAP_FIELDS(X) X(U32, index, 0) X(U32, prot, 4) X(U64, size, 8)
+#define TM3_WINDOW_UNMAP_FIELDS(X) X(U32, index, 0) X(U32, reserved, 4)
+#define TM3_IRQ_EVENT_FIELDS(X) X(U32, irq_status, 0) X(U32, reserved, 4) X(U64, cycle, 8)
+#define TM3_CHIP_INFO_REQ_FIELDS(X) X(U32, chip, 0) X(U32, reserved, 4)
+#define TM3_CHIP_INFO_FIELDS(X)                                                                  \
+    X(U32, chip, 0) X(U32, role, 4) X(U32, state, 8) X(U32, error, 12) X(U32, pid, 16)        \
+    X(U32, sram_bytes, 20) X(I32, exit_status, 24) X(U32, reserved, 28)
+#define TM3_CHIP_ERROR_FIELDS(X) \
+    X(U32, chip, 0) X(U32, error, 4) X(U32, length, 8) X(U32, reserved, 12) X(B, text, 16)
+#define TM3_TRACE_REQ_FIELDS(X)                                                                  \
+    X(U32, op, 0) X(U32, link_mask, 4) X(U32, chip_mask, 8) X(U32, snap_bytes, 12)              \
+    X(U64, cycle_from, 16) X(U64, cycle_to, 24) X(U64, ring_cycles, 32) X(U32, nkinds, 40)     \
+    X(U32, reserved, 44) X(A16, kinds, 48)
+#define TM3_TRACE_STATUS_FIELDS(X)                                                               \
+    X(U32, state, 0) X(U32, flags, 4) X(U64, records, 8) X(U64, dropped, 16) X(U64, bytes, 24) \
+    X(U64, start_cycle, 32) X(U64, end_cycle, 40)
+#define TM3_TRACE_FILE_HDR_FIELDS(X)                                                             \
+    X(B, magic, 0) X(U32, format, 8) X(U32, hdr_bytes, 12) X(U32, clock_hz, 16) X(U32, flags, 20) \
+    X(U64, start_cycle, 24) X(U64, end_cycle, 32) X(U64, records, 40) X(U64, dropped, 48)      \
+    X(U64, ring_cycles, 56) X(A16, latency, 64) X(A16, width, 96)
+#define TM3_TRACE_REC_FIELDS(X)                                                                  \
+    X(U64, cycle, 0) X(U64, arrive, 8) X(U64, offered, 16) X(U64, seq, 24) X(U16, link, 32)    \
+    X(U16, kind, 34) X(U8, src, 36) X(U8, dst, 37) X(U16, caplen, 38) X(U32, bits, 40) X(U32, aux, 44)
+
+/* The offsets of every table, checked against the structs. */
+#define TM3_CODEC_CHECK(name, FIELDS) FIELDS(TM3_CODEC_FIELD_OFF)
+#define TM3_CODEC_T struct tm3_msg_hdr
+TM3_CODEC_CHECK(msg_hdr, TM3_MSG_HDR_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_version
+TM3_CODEC_CHECK(version, TM3_VERSION_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_reg_read
+TM3_CODEC_CHECK(reg_read, TM3_REG_READ_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_reg_value
+TM3_CODEC_CHECK(reg_value, TM3_REG_VALUE_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_reg_write
+TM3_CODEC_CHECK(reg_write, TM3_REG_WRITE_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_window_map
+TM3_CODEC_CHECK(window_map, TM3_WINDOW_MAP_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_window_unmap
+TM3_CODEC_CHECK(window_unmap, TM3_WINDOW_UNMAP_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_irq_event
+TM3_CODEC_CHECK(irq_event, TM3_IRQ_EVENT_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_chip_info_req
+TM3_CODEC_CHECK(chip_info_req, TM3_CHIP_INFO_REQ_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_chip_info
+TM3_CODEC_CHECK(chip_info, TM3_CHIP_INFO_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_chip_error
+TM3_CODEC_CHECK(chip_error, TM3_CHIP_ERROR_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_trace_req
+TM3_CODEC_CHECK(trace_req, TM3_TRACE_REQ_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_trace_status
+TM3_CODEC_CHECK(trace_status, TM3_TRACE_STATUS_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_trace_file_hdr
+TM3_CODEC_CHECK(trace_file_hdr, TM3_TRACE_FILE_HDR_FIELDS)
+#undef TM3_CODEC_T
+#define TM3_CODEC_T struct tm3_trace_rec
+TM3_CODEC_CHECK(trace_rec, TM3_TRACE_REC_FIELDS)
+#undef TM3_CODEC_T
+
+TM3_CODEC(msg_hdr, TM3_MSG_HDR_FIELDS)
+TM3_CODEC(version, TM3_VERSION_FIELDS)
+TM3_CODEC(reg_read, TM3_REG_READ_FIELDS)
+TM3_CODEC(reg_value, TM3_REG_VALUE_FIELDS)
+TM3_CODEC(reg_write, TM3_REG_WRITE_FIELDS)
+TM3_CODEC(window_map, TM3_WINDOW_MAP_FIELDS)
+TM3_CODEC(window_unmap, TM3_WINDOW_UNMAP_FIELDS)
+TM3_CODEC(irq_event, TM3_IRQ_EVENT_FIELDS)
+TM3_CODEC(chip_info_req, TM3_CHIP_INFO_REQ_FIELDS)
+TM3_CODEC(chip_info, TM3_CHIP_INFO_FIELDS)
+TM3_CODEC(chip_error, TM3_CHIP_ERROR_FIELDS)
+TM3_CODEC(trace_req, TM3_TRACE_REQ_FIELDS)
+TM3_CODEC(trace_status, TM3_TRACE_STATUS_FIELDS)
+TM3_CODEC(trace_file_hdr, TM3_TRACE_FILE_HDR_FIELDS)
+TM3_CODEC(trace_rec, TM3_TRACE_REC_FIELDS)
+
+/* Encode / decode a header at p (16 bytes): the names the code has always used. */
+static inline void tm3_hdr_encode(uint8_t *p, const struct tm3_msg_hdr *h) { tm3_msg_hdr_encode(p, h); }
+static inline void tm3_hdr_decode(const uint8_t *p, struct tm3_msg_hdr *h) { tm3_msg_hdr_decode(p, h); }
 /* Bytes a record with caplen data bytes takes in a sink. */
 static inline uint32_t tm3_trace_rec_size(uint32_t caplen)
 {
     return TM3_TRACE_REC_BYTES + ((caplen + 7u) & ~7u);
-}
-/* Encode / decode the sink header at p (128 bytes). */
-static inline void tm3_trace_hdr_encode(uint8_t *p, const struct tm3_trace_file_hdr *h)
-{
-    memcpy(p, h->magic, 8); tm3_put_le32(p + 8, h->format); tm3_put_le32(p + 12, h->hdr_bytes);
-    tm3_put_le32(p + 16, h->clock_hz); tm3_put_le32(p + 20, h->flags); tm3_put_le64(p + 24, h->start_cycle);
-    tm3_put_le64(p + 32, h->end_cycle); tm3_put_le64(p + 40, h->records); tm3_put_le64(p + 48, h->dropped);
-    tm3_put_le64(p + 56, h->ring_cycles);
-    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
-        tm3_put_le16(p + 64 + 2 * i, h->latency[i]);
-        tm3_put_le16(p + 96 + 2 * i, h->width[i]);
-    }
-}
-static inline void tm3_trace_hdr_decode(const uint8_t *p, struct tm3_trace_file_hdr *h)
-{
-    memcpy(h->magic, p, 8); h->format = tm3_get_le32(p + 8); h->hdr_bytes = tm3_get_le32(p + 12);
-    h->clock_hz = tm3_get_le32(p + 16); h->flags = tm3_get_le32(p + 20); h->start_cycle = tm3_get_le64(p + 24);
-    h->end_cycle = tm3_get_le64(p + 32); h->records = tm3_get_le64(p + 40); h->dropped = tm3_get_le64(p + 48);
-    h->ring_cycles = tm3_get_le64(p + 56);
-    for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
-        h->latency[i] = tm3_get_le16(p + 64 + 2 * i);
-        h->width[i] = tm3_get_le16(p + 96 + 2 * i);
-    }
 }
 
 #endif /* TM3_PROTO_H */

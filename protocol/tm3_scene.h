@@ -2,8 +2,8 @@
  * tm3_scene.h - the SRAM formats of the ray-triangle intersection unit (FPGA 0,
  * paper §4.1-4.2): the packed triangle record a host scene compiler writes into
  * a chip's SRAM, the scene header in front of the records, the fixed-point ray
- * record and the per-ray result record.  Host (hostdrv/scene_compile.c) and chip
- * (emulator/isect.c) both include this header; docs/datapath.md is its prose.
+ * record and the per-ray result record.  Host (hostdrv/render/scene_compile.c) and chip
+ * (protocol/model/isect.c) both include this header; docs/datapath.md is its prose.
  *
  * SRAM word: 64 bits, little-endian.  The paper (§4.2) reads one triangle in 3
  * cycles, one SRAM word per cycle, so a word must hold at least a third of the

@@ -5,7 +5,7 @@
  * to back going out, one frame per transfer coming in); the
  * DMA window lives in the device and its bytes move in bulk transfers on a second
  * pair of endpoints, addressed by a vendor control request (WINDOW_SEEK).  The
- * bridge that presents an emulated board as this device is usbdev/tm3usbdev.c.
+ * bridge that presents an emulated board as this device is emulator/usbdev/tm3usbdev.c.
  */
 #ifndef TM3_USB_H
 #define TM3_USB_H

@@ -14,7 +14,7 @@
 #include <string.h>
 #include <time.h>
 
-#include "../scenes/scenes.h"
+#include "scenes.h"
 #include "hier_build.h"
 #include "reftrace.h"
 #include "render.h"

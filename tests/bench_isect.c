@@ -88,7 +88,7 @@ int bench_isect(FILE *out)
     uint64_t seed = 0x15ec7;
     bench_inputs(&seed, t, r, BENCH_PAIRS);
 
-    fprintf(out, "datapath (emulator/isect.c), %u fixed-seed tests per row, thread CPU time:\n", BENCH_TESTS);
+    fprintf(out, "datapath (protocol/model/isect.c), %u fixed-seed tests per row, thread CPU time:\n", BENCH_TESTS);
     fprintf(out, "  %-34s %10s %14s %10s %9s\n", "evaluation", "ns/test", "tests/s", "x slower", "hits");
 
     /* 1. one-call reference */

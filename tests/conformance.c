@@ -3092,7 +3092,7 @@ static int sink_parse(int fd, struct sink_view *v)
     if (len < 128) return failf("sink is %zu bytes, shorter than its 128-byte header", len);
     uint8_t *p = mmap(NULL, len, PROT_READ, MAP_SHARED, fd, 0);
     if (p == MAP_FAILED) return failf("mmap sink: %s", strerror(errno));
-    tm3_trace_hdr_decode(p, &v->h);
+    tm3_trace_file_hdr_decode(p, &v->h);
     int rc = 0;
     if (memcmp(v->h.magic, "TM3TRACE", 8) || v->h.format != 1 || v->h.hdr_bytes != 128)
         rc = failf("sink header: magic/format/hdr_bytes wrong (format %u, hdr_bytes %u)", v->h.format,

@@ -31,7 +31,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "../scenes/scenes.h"
+#include "scenes.h"
 #include "hier_build.h"
 #include "render.h"
 #include "render_hier.h"

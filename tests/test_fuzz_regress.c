@@ -10,7 +10,7 @@
 #include <math.h>
 
 #include "hostlink.h"
-#include "mesh.h"
+#include "mesh_load.h"
 #include "tm3drv.h"
 
 #define DRV_OK(d, expr)                                                              \

@@ -14,7 +14,7 @@
 #include "hier_build.h"
 #include "render.h"
 #include "render_hier.h"
-#include "../scenes/scenes.h"
+#include "scenes.h"
 
 struct hier_run {
     struct tm3_hit *hits;

@@ -1,6 +1,6 @@
 /*
  * test_hier_build.c - tests of the bounding-hierarchy builder and the software
- * traversal reference (hostdrv/hier_build.c).  Every built image is checked
+ * traversal reference (hostdrv/render/hier_build.c).  Every built image is checked
  * structurally from its bytes alone (headers and nodes decode, levels <= 3,
  * fan-out <= 8, consecutive children, every triangle in exactly one leaf, the
  * records are the compiler's records permuted) and every box is checked for

@@ -1,5 +1,5 @@
 /*
- * test_image.c - tests of the image writer (hostdrv/image.h): a generated gradient
+ * test_image.c - tests of the image writer (hostdrv/io/image.h): a generated gradient
  * written as PNG, TIFF and EXR reads back exactly (EXR colour within half
  * precision, and its id/t/u/v data channels bit for bit); refused writes (unknown
  * extension, unwritable path, bad dimensions) name the problem and leave no file.

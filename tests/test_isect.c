@@ -1,5 +1,5 @@
 /*
- * test_isect.c - tests of the FPGA 0 datapath arithmetic (emulator/isect.c),
+ * test_isect.c - tests of the FPGA 0 datapath arithmetic (protocol/model/isect.c),
  * the SRAM formats (protocol/tm3_scene.h), the mesh loader and the scene
  * compiler (hostdrv/).  Random tests use fixed-seed splitmix64 streams.
  * Three independent evaluations are compared: the cycle-stepped pipeline
@@ -8,6 +8,7 @@
  * code with isect.c.  The fast path (isect_fast_*) must equal the reference in
  * every field.  The double-precision reference gives the disagreement rate.
  */
+#include "cli.h"
 #include "tm3test.h"
 
 #include <fcntl.h>
@@ -15,7 +16,7 @@
 #include <unistd.h>
 
 #include "isect.h"
-#include "mesh.h"
+#include "mesh_load.h"
 #include "scene_compile.h"
 
 /* ---- fixed-seed random inputs ------------------------------------------------ */

@@ -1,6 +1,6 @@
 /*
- * test_pov.c - tests of the POV-Ray export and comparison (hostdrv/pov_export.h,
- * hostdrv/pov_compare.h, `tm3 export-pov`): the exported camera's rays are the
+ * test_pov.c - tests of the POV-Ray export and comparison (hostdrv/ref/pov_export.h,
+ * hostdrv/ref/pov_compare.h, `tm3 export-pov`): the exported camera's rays are the
  * reference tracer's rays; exported scenes parse and render in POV-Ray 3.7 (which
  * .ci/install-deps installs); the silhouette of every built-in scene agrees with
  * reftrace_view's hit mask on all but edge pixels; an asymmetric one-triangle scene
@@ -19,7 +19,7 @@
 #include <sys/wait.h>
 #include <time.h>
 
-#include "../scenes/scenes.h"
+#include "scenes.h"
 #include "image.h"
 #include "mesh.h"
 #include "pov_compare.h"

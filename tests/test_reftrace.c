@@ -1,6 +1,6 @@
 /*
  * test_reftrace.c - tests of the double-precision reference tracer
- * (hostdrv/reftrace.h): the hierarchy returns exactly what brute force over all
+ * (hostdrv/ref/reftrace.h): the hierarchy returns exactly what brute force over all
  * triangles with isect_ref_double returns (id, t, u, v, bit for bit, lowest id on
  * equal t) on random meshes and on paper scenes, for random rays and rays aimed
  * at vertices, edges and shared edges; its eye rays are render_reference_double's;
@@ -12,7 +12,7 @@
 #include "mesh.h"
 #include "reftrace.h"
 #include "render.h"
-#include "../scenes/scenes.h"
+#include "scenes.h"
 #include "tm3test.h"
 
 /* splitmix64: the test's only randomness, seeded per test. */

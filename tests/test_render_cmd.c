@@ -22,7 +22,7 @@
 
 #include "image.h"
 #include "tm3drv.h"
-#include "../scenes/scenes.h"
+#include "scenes.h"
 
 /* Bounds on mismatch_vs_reference at 64x64 (docs/render.md). */
 #define MISMATCH_EXACT_MAX 0.02 /* nearest-hit rules: fixed-point quantisation only */

@@ -10,8 +10,8 @@
 
 #include <math.h>
 
-#include "../scenes/scenes.h"
-#include "mesh.h"
+#include "scenes.h"
+#include "mesh_load.h"
 #include "scene_compile.h"
 
 /* Table 1 of the paper, in the order of the table. */

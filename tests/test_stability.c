@@ -15,7 +15,7 @@
 #include <string.h>
 #include <sys/wait.h>
 
-#include "mesh.h"
+#include "mesh_load.h"
 #include "reftrace.h"
 #include "scene_compile.h"
 #include "stability.h"
@@ -341,7 +341,7 @@ TM3_TEST(scene_compile_watertight_unsnapped)
     mesh_free(&m);
 }
 
-/* The stability suite (hostdrv/stability.c): the goals of issue 14 hold, and the
+/* The stability suite (hostdrv/ref/stability.c): the goals of issue 14 hold, and the
  * suite sees what it is there to see. */
 TM3_TEST(stability_suite)
 {

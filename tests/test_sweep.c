@@ -1,6 +1,6 @@
 /*
  * test_sweep.c - tests of design-space sweeps (issue 18): the plan reader's checks
- * and messages (hostdrv/sweep.c, no board), that every option `tm3 render --help` and
+ * and messages (hostdrv/sweep/sweep.c, no board), that every option `tm3 render --help` and
  * `tm3 export-pov --help` list is known to plans, `tm3 sweep` end to end on small
  * 32x32 plans (records, a failing point, images, --resume after a cut-off line,
  * refusal to overwrite, a timeout that takes the board with it, determinism), and

@@ -788,3 +788,32 @@ TM3_TEST(tool_driver_fake_board)
     fake_case(1, 2000, "board speaks 2.3, this driver speaks 1.0", 1.0);
     fake_case(2, 2000, "8 payload bytes, expected 16", 1.0);
 }
+
+/* docs/examples/render_library.c, built as build/example-render: a program outside
+ * the CLI renders through the libraries alone, bit-exact with the host reference
+ * (it says how many pixels differ and exits 1 if any do), and writes its PGM. */
+TM3_TEST(example_render_library)
+{
+    const char *out = tm3test_tmp_path("example.pgm");
+    struct child c;
+    char *argv[] = {(char *)tm3test_bin_path("example-render"), "sphere", "32", (char *)out, NULL};
+    int code = run(&c, 60, argv);
+    if (code != 0) TM3_FAIL("example-render exited %d; stdout: %s stderr: %s", code, c.obuf, c.ebuf);
+    CHECK_STR_CONTAINS(c.obuf, "sphere 32x32: ");
+    CHECK_STR_CONTAINS(c.obuf, ", 0 differ from the host reference");
+    FILE *f = fopen(out, "rb");
+    CHECK(f != NULL);
+    char magic[3] = {0};
+    unsigned w = 0, h = 0, maxv = 0;
+    CHECK(fscanf(f, "%2s %u %u %u", magic, &w, &h, &maxv) == 4);
+    fgetc(f);
+    unsigned lit = 0;
+    for (int i = 0, ch; i < 32 * 32 && (ch = fgetc(f)) != EOF; i++) lit += ch != 0;
+    fclose(f);
+    CHECK(!strcmp(magic, "P5") && w == 32 && h == 32 && maxv == 255);
+    CHECK(lit > 0 && lit < 32 * 32);
+    /* a bad size is a usage error */
+    char *bad[] = {(char *)tm3test_bin_path("example-render"), "sphere", "0", NULL};
+    CHECK(run(&c, 10, bad) == 2);
+    CHECK_STR_CONTAINS(c.ebuf, "usage:");
+}

@@ -1255,7 +1255,7 @@ def write_stability(w, runs, table, res, has_profile, tm3):
           f"{e['quantised_ray_silhouette_reference_only_pixels']:,} | {d['cycles']:,} → {e['cycles']:,} |")
     w("")
     st = stability_tables(tm3)
-    w("**The stability suite** (`tm3 stability`, hostdrv/stability.c; `make test` checks its "
+    w("**The stability suite** (`tm3 stability`, hostdrv/ref/stability.c; `make test` checks its "
       "goals in `stability_suite`): generated meshes for each failure case, traced by brute "
       "force along rays in the board's format (integer origins, 16-bit directions, the same "
       "for every method) with the paper's fixed-point Moller-Trumbore (the chip's arithmetic, "

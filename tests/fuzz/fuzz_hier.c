@@ -1,5 +1,5 @@
 /*
- * fuzz_hier.c - libFuzzer target: the bounding-hierarchy builder (hostdrv/hier_build.c,
+ * fuzz_hier.c - libFuzzer target: the bounding-hierarchy builder (hostdrv/render/hier_build.c,
  * used as it is) and its traversal reference.  Input: 4 bytes of hierarchy options
  * (max_children = b0 % 10, leaf_target = b1, levels = b2 % 6 with 4 meaning
  * HIER_LEVELS_AUTO and 5 an invalid 4, strategy = b3 & 1), then a mesh as

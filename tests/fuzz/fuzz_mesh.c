@@ -1,5 +1,5 @@
 /*
- * fuzz_mesh.c - libFuzzer target: the mesh loader (hostdrv/mesh.c) on OBJ and PLY
+ * fuzz_mesh.c - libFuzzer target: the mesh loader (scenes/mesh.c + hostdrv/io/mesh_load.c) on OBJ and PLY
  * bytes through assimp's memory import (mesh_load_memory).  Input: one byte
  * choosing the format hint (even: "obj", odd: "ply"), then the file.  A mesh that
  * loads must keep mesh.h's promises: at least one triangle, every index in range,
@@ -16,7 +16,7 @@
 #include <stdint.h>
 
 #include "harness_board.h" /* fuzz_fail */
-#include "mesh.h"
+#include "mesh_load.h"
 #include "scene_compile.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);

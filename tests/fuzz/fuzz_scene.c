@@ -1,5 +1,5 @@
 /*
- * fuzz_scene.c - libFuzzer target: the scene compiler (hostdrv/scene_compile.c) on
+ * fuzz_scene.c - libFuzzer target: the scene compiler (hostdrv/render/scene_compile.c) on
  * float meshes decoded from the input (harness_mesh.h: options, fill, vertices,
  * triangles), and the ray conversion of the world mapping it returns: the bytes
  * after the mesh are eye rays, 6 doubles each, converted with scene_ray_to_fixed.

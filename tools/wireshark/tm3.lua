@@ -11,7 +11,7 @@
 --
 -- Fields: tm3.cycle tm3.arrive tm3.offered tm3.stall tm3.seq tm3.link tm3.kind
 -- tm3.src tm3.dst tm3.caplen tm3.bits tm3.beats, host frames tm3.host.*, and the
--- payload fields of the render messages of emulator/chipmsg.h (tm3.msg.*).
+-- payload fields of the render messages of emulator/roles/chipmsg.h (tm3.msg.*).
 
 local tm3 = Proto("tm3", "tm3rt inter-chip and host-link trace")
 
@@ -62,7 +62,7 @@ f.m_x = ProtoField.uint16("tm3.msg.x", "x", base.DEC)
 f.m_y = ProtoField.uint16("tm3.msg.y", "y", base.DEC)
 f.m_words = ProtoField.uint32("tm3.msg.words", "Words", base.DEC)
 
--- Payload fields of a chip message (word 0 and 1 layouts of emulator/chipmsg.h).
+-- Payload fields of a chip message (word 0 and 1 layouts of emulator/roles/chipmsg.h).
 local function chip_payload(kind, data, bits, t)
     local n = data:len()
     if kind == 0x01 then

@@ -1,0 +1,52 @@
+/*
+ * cli_scene.h - what the `tm3` commands that take a scene share (render,
+ * export-pov): the SCENE argument (a built-in scene or a mesh file), the --camera
+ * syntax EYE:LOOK[:FOV[:UP]], the automatic camera that frames a file's bounds,
+ * integer options and JSON string output.  One definition, so the POV-Ray export
+ * sees exactly the view the board renders.
+ */
+#ifndef CLI_SCENE_H
+#define CLI_SCENE_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include "scenes.h"
+#include "mesh_load.h"
+#include "render.h"
+
+#define CLI_AUTO_FOV_DEG 45.0 /* vertical fov of a file's automatic camera and --camera's default */
+
+/* A parsed --camera argument. */
+struct cli_camera {
+    double eye[3], look[3], up[3], fov;
+    int have_fov, have_up;
+};
+
+/* A decimal integer in [lo, hi] (no sign); 0, or -1. */
+int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out);
+/* -W/--width or -H/--height N (1 .. TM3_IMAGE_MAX_DIM) with its value v (NULL when
+ * missing): 0 when o is neither, 1 parsed into *width or *height, -1 with the
+ * usage message in why. */
+int cli_size_option(const char *o, const char *v, uint32_t *width, uint32_t *height, char *why, size_t whylen);
+/* EYE:LOOK[:FOV[:UP]], vectors as x,y,z; 0, or -1 with the reason in *why. */
+int cli_parse_camera(const char *s, struct cli_camera *c, const char **why);
+/* The built-in scene `s` (with its camera into *cam, *builtin = 1) or the mesh file
+ * `s` (*builtin = 0) into m; 0, or -1 with the message in err. */
+int cli_load_scene(const char *s, struct mesh *m, struct scene_camera *cam, int *builtin, char *err,
+                   size_t errlen);
+/* cli_load_scene, then what loading did to the mesh into *rep and one warning line
+ * per problem on stderr, each starting "TOOL: SCENE" (mesh_report_warn). */
+int cli_load_scene_warned(const char *tool, const char *s, struct mesh *m, struct scene_camera *cam, int *builtin,
+                          struct mesh_report *rep, char *err, size_t errlen);
+/* The view of width x height: camera_arg (already checked by cli_parse_camera;
+ * its UP defaults to +z for a built-in scene, +y for a file), else the built-in
+ * camera scam (builtin != 0), else one that frames m's bounds from the front
+ * right, above (+y up). */
+void cli_make_view(const char *camera_arg, const struct mesh *m, const struct scene_camera *scam, int builtin,
+                   uint32_t width, uint32_t height, struct render_view *v);
+/* s as a JSON string literal. */
+void cli_json_str(FILE *f, const char *s);
+
+#endif
