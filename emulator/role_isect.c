@@ -33,6 +33,13 @@
  * bits is n steps long, so every result leaves 31 - n cycles earlier; t, u, v
  * keep n bits (the record fields' low bits are 0).
  *
+ * Method (METHOD, docs/datapath.md §9): 0 the paper's Moller-Trumbore datapath,
+ * 1 the watertight test (isect_wt.h) on the same records: its hit decision takes
+ * 9 stages instead of 7, so every triangle request's result leaves 2 cycles later
+ * (isect_method_latency); the throughput is the same, one test per cycle.  Fast
+ * fidelity only (there is no cycle-stepped model of it); box requests keep the
+ * paper's quad test.
+ *
  * Bounding objects (BOX_REQ, paper §2.2): the same datapath tests the six quads of
  * each box; the wrapper logic around it reports per box and ray whether any quad
  * was hit and the entry distance - the smallest t among the hit quads the ray
@@ -48,6 +55,7 @@
 #include "chip.h"
 #include "chipmsg.h"
 #include "isect.h"
+#include "isect_wt.h"
 #include "tm3_hier.h"
 #include "tm3_render.h"
 
@@ -73,6 +81,7 @@ struct isect_done {
 
 struct isect_state {
     uint32_t fidelity;
+    uint32_t method;                      /* TM3_METHOD_PAPER or TM3_METHOD_WATERTIGHT */
     uint32_t stats_addr;                  /* counter block, 0: none */
     struct isect_widths widths;
     uint32_t tri_count, rec_count;        /* triangle records, all records */
@@ -109,18 +118,25 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
     else if (s->read_cycles != 1 && s->read_cycles != ISECT_TRI_READ_CYCLES) why = "READ_CYCLES must be 1 or 3";
     else if (s->fidelity == TM3_FIDELITY_CYCLE && (s->pipes != 1 || s->read_cycles != ISECT_TRI_READ_CYCLES))
         why = "the cycle-stepped model is the prototype's (1 pipe, 3 cycles per read); use FIDELITY 1 (fast)";
+    else if (p[TM3_ISECT_METHOD] > TM3_METHOD_WATERTIGHT)
+        why = "METHOD must be 0 (paper) or 1 (watertight)";
+    else if (p[TM3_ISECT_METHOD] == TM3_METHOD_WATERTIGHT && s->fidelity == TM3_FIDELITY_CYCLE)
+        why = "the watertight method has no cycle-stepped model; use FIDELITY 1 (fast)";
     if (why) {
         snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s", c->index, why);
         return TM3_E_ROLE;
     }
+    s->method = p[TM3_ISECT_METHOD];
     s->widths = isect_widths_divider(div_bits);
     return 0;
 }
 
-/* Cycles from a request's start to its result: reads, then the pipeline drain. */
-static uint64_t isect_request_cycles(const struct isect_state *s, uint32_t n)
+/* Cycles from a request's start to its result: reads, then the pipeline drain
+ * (box requests run the paper's quad test whatever the method). */
+static uint64_t isect_request_cycles(const struct isect_state *s, uint32_t n, int box)
 {
-    return n ? (uint64_t)s->read_cycles * ((uint64_t)n + 1) + isect_latency(&s->widths) - 1 : 0;
+    unsigned lat = box ? isect_latency(&s->widths) : isect_method_latency(s->method, &s->widths);
+    return n ? (uint64_t)s->read_cycles * ((uint64_t)n + 1) + lat - 1 : 0;
 }
 
 /* The pipe whose memory controller is free first (lower index on a tie). */
@@ -159,6 +175,39 @@ static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
     return 0;
 }
 
+/* The watertight method over the request's records (isect_wt_test, bit-exact
+ * with isect_wt_ref): each ray prepared once per request; -1 for a record that
+ * does not unpack. */
+static int isect_compute_wt(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
+                            const struct isect_ray rays[ISECT_RAYS_PER_TRI],
+                            struct isect_nearest near[ISECT_RAYS_PER_TRI])
+{
+    struct isect_wt f;
+    struct isect_wt_ray wr[ISECT_RAYS_PER_TRI];
+    isect_wt_init(&f, &s->widths);
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+        isect_nearest_reset(&near[i]);
+        isect_wt_ray_prepare(&f, &rays[i], &wr[i]);
+    }
+    for (uint32_t id = q->first; id < q->first + q->count; id++) {
+        struct tm3_tri_rec rec;
+        struct tm3_tri t;
+        struct isect_tri tri;
+        struct isect_wt_tri wt;
+        tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
+        if (tm3_tri_unpack(&rec, &t) != 0) return -1;
+        isect_tri_from_scene(&t, id, &tri);
+        isect_wt_tri_prepare(&f, &tri, &wt);
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+            struct isect_result r;
+            isect_wt_test(&f, &wt, &wr[i], &r);
+            isect_nearest_update(&near[i], &r);
+            isect_stats_add(&s->stats, &r);
+        }
+    }
+    return 0;
+}
+
 /* Test the request's records against its rays; the nearest per ray and the cycles. */
 static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
                          struct chipmsg_isect_res *res, uint64_t *cycles)
@@ -171,6 +220,9 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
         if (isect_group_run(&s->widths, c->sram.base, c->sram.bytes, q->first, q->count, rays, near, &s->stats,
                             cycles) != 0)
             return -1;
+    } else if (s->method == TM3_METHOD_WATERTIGHT) {
+        if (isect_compute_wt(c, s, q, rays, near) != 0) return -1;
+        *cycles = isect_request_cycles(s, q->count, 0);
     } else {
         /* the fast path, bit-exact with isect_fixed_ref: each record prepared once
          * for its 3 rays, each ray once per request */
@@ -197,7 +249,7 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
                 isect_stats_add(&s->stats, &r[i]);
             }
         }
-        *cycles = isect_request_cycles(s, q->count);
+        *cycles = isect_request_cycles(s, q->count, 0);
     }
     res->tag = q->tag;
     res->nrays = q->nrays;
@@ -276,7 +328,7 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
             return TM3_E_ROLE;
         }
         struct isect_done *d = &s->done[(s->d_head + s->d_len) % ISECT_QUEUE];
-        uint64_t cycles = isect_request_cycles(s, q->count);
+        uint64_t cycles = isect_request_cycles(s, q->count, box);
         int bad = box ? isect_compute_boxes(c, s, q, &d->box) : isect_compute(c, s, q, &d->res, &cycles);
         if (bad) {
             snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a %s record",
@@ -391,7 +443,8 @@ static uint64_t isect_next_send(struct chip_ctx *c, void *state, unsigned dst)
     uint64_t free = s->mc_free[isect_free_pipe(s)];
     for (unsigned i = 0; i < s->q_len; i++) {
         const struct isect_job *j = &s->queue[(s->q_head + i) % ISECT_QUEUE];
-        uint64_t at = (j->arrive > free ? j->arrive : free) + isect_request_cycles(s, j->req.count);
+        uint64_t at = (j->arrive > free ? j->arrive : free) +
+                      isect_request_cycles(s, j->req.count, j->kind == CHIPMSG_BOX_REQ);
         if (j->from == dst && at < t) t = at;
     }
     return t;
@@ -401,7 +454,7 @@ static uint64_t isect_next_send(struct chip_ctx *c, void *state, unsigned dst)
 static uint32_t isect_reaction(struct chip_ctx *c, void *state, unsigned src, unsigned dst)
 {
     (void)c, (void)state;
-    return src == dst ? (uint32_t)isect_request_cycles(state, 0) : LINK_NO_PATH;
+    return src == dst ? (uint32_t)isect_request_cycles(state, 0, 0) : LINK_NO_PATH;
 }
 
 static int isect_end(struct chip_ctx *c, void *state)

@@ -113,6 +113,14 @@ static const char help_text[] =
     "  --div-bits N         divider format of FPGA 0: quotient bits, one per cycle,\n"
     "                       16..31 (default 31, the paper's); t becomes Q15.(N-15),\n"
     "                       u and v Q1.(N-1), and every result comes 31-N cycles sooner\n"
+    "  --method paper|watertight\n"
+    "                       intersection method of FPGA 0: paper = the paper's\n"
+    "                       Moller-Trumbore datapath (default), watertight = Woop,\n"
+    "                       Benthin and Wald's watertight test on the same records and\n"
+    "                       number formats (no ray passes between two triangles that\n"
+    "                       share an edge; with --watertight no holes in closed\n"
+    "                       meshes); 2 more pipeline stages, same throughput; not with\n"
+    "                       --fidelity cycle (docs/datapath.md §9)\n"
     "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
     "                       what the jig's SRAM holds)\n"
     "  --link-latency N     inter-chip link latency in cycles for this render, 1..1024\n"
@@ -175,6 +183,7 @@ struct render_args {
     enum fidelity_level requested, level; /* --fidelity as given (auto by default), and what runs */
     const char *level_why;                /* why auto chose level; NULL when it was named */
     uint32_t dir_bits, div_bits; /* number formats (docs/datapath.md §8) */
+    uint32_t method;             /* --method: TM3_METHOD_PAPER or TM3_METHOD_WATERTIGHT (§9) */
     uint32_t link_latency;       /* --link-latency, cycles; 0: the board's as it is */
     uint32_t quantum;            /* --quantum, cycles; 0: exact channel clocks */
     int quantum_given;           /* --quantum was given (else the board's as it is) */
@@ -323,6 +332,9 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!v || cli_parse_u32(v, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES, &a->div_bits))
                 return fail(EXIT_USAGE, "--div-bits '%s': expected an integer in %u..%u", v ? v : "",
                             ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
+        } else if (!strcmp(o, "--method")) {
+            if (isect_method_parse(v, &a->method))
+                return fail(EXIT_USAGE, "--method '%s': expected paper or watertight", v ? v : "");
         } else if (!strcmp(o, "--link-latency")) {
             if (!v || cli_parse_u32(v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, &a->link_latency))
                 return fail(EXIT_USAGE, "--link-latency '%s': expected an integer in %u..%u (cycles)", v ? v : "",
@@ -357,6 +369,9 @@ static int parse_args(int argc, char **argv, struct render_args *a)
     if (a->trace_filter && !a->trace) return fail(EXIT_USAGE, "--trace-filter needs --trace FILE");
     if (a->enhanced && a->requested == LEVEL_CYCLE)
         return fail(EXIT_USAGE, "--fidelity cycle models the prototype's datapath; --profile enhanced runs fast");
+    if (a->method == TM3_METHOD_WATERTIGHT && a->requested == LEVEL_CYCLE)
+        return fail(EXIT_USAGE, "--method watertight has no cycle-stepped model; use --fidelity fast (the same "
+                    "cycles by formula)");
     if (a->requested == LEVEL_UNTIMED && a->quantum_given)
         return fail(EXIT_USAGE, "--quantum applies to timed runs; --fidelity untimed models no time (use --fidelity "
                     "fast with --quantum)");
@@ -532,6 +547,7 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     struct render_opts o = render_opts_default();
     o.fidelity = j->a.fidelity;
     o.isect_div_bits = j->a.div_bits;
+    o.isect_method = j->a.method;
     if (j->a.enhanced) {
         o.isect_pipes = ENHANCED_PIPES;
         o.isect_read_cycles = ENHANCED_READ_CYCLES;
@@ -932,6 +948,8 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fprintf(f, ",\"fidelity\":\"%s\",\"fidelity_requested\":\"%s\",\"tiles\":%" PRIu32, level_names[j->a.level],
             level_names[j->a.requested], r->tiles);
     fprintf(f, ",\"dir_bits\":%" PRIu32 ",\"div_bits\":%" PRIu32, j->a.dir_bits, j->a.div_bits);
+    fprintf(f, ",\"method\":\"%s\",\"isect_latency\":%u", isect_method_name(j->a.method),
+            isect_method_latency(j->a.method, &(struct isect_widths){.quot_bits = j->a.div_bits}));
     fputs(",\"link_latency\":", f); /* as read back from the board; null if it has no LINK_LATENCY */
     if (r->link_latency) fprintf(f, "%" PRIu32, r->link_latency);
     else fputs("null", f);
@@ -1020,6 +1038,7 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (!timed && j->a.enhanced) printf(", --profile enhanced (it only changes timing: the same image)");
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
+    if (j->a.method != TM3_METHOD_PAPER) printf(", %s intersection method", isect_method_name(j->a.method));
     if (j->a.watertight) printf(", crack-free compile (--watertight)");
     if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
     if (timed && r->have_quantum && r->quantum)

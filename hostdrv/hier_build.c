@@ -30,6 +30,7 @@
 #include <time.h>
 
 #include "isect.h"
+#include "isect_wt.h"
 
 struct hier_opts hier_opts_default(void)
 {
@@ -700,6 +701,13 @@ int hier_trace_ref(const struct hier_image *h, const struct tm3_ray rays_in[3], 
 int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths *wp, const struct tm3_ray rays_in[3],
                           unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts)
 {
+    return hier_trace_ref_method(h, wp, TM3_METHOD_PAPER, rays_in, nrays, exact, out, counts);
+}
+
+int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths *wp, uint32_t method,
+                          const struct tm3_ray rays_in[3], unsigned nrays, int exact, struct tm3_hit out[3],
+                          struct hier_trace_counts *counts)
+{
     struct hier_trace_counts cnt = {0};
     struct isect_fast fast; /* the fast path, bit-exact with isect_fixed_ref */
     struct isect_fast_ray rays[RAYS];
@@ -747,7 +755,13 @@ int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths 
                 for (unsigned r = 0; r < RAYS; r++) {
                     if (!(cur.mask >> r & 1)) continue;
                     struct isect_result res;
-                    isect_fast_test(&fast, &ft, &rays[r], &res);
+                    if (method == TM3_METHOD_WATERTIGHT) {
+                        struct isect_ray ir;
+                        isect_ray_from_scene(&rays_in[r], &ir);
+                        isect_wt_ref(wp, &it, &ir, &res);
+                    } else {
+                        isect_fast_test(&fast, &ft, &rays[r], &res);
+                    }
                     isect_nearest_update(&near[r], &res);
                 }
             }

@@ -132,5 +132,11 @@ int hier_trace_ref(const struct hier_image *h, const struct tm3_ray rays[3], uns
 /* The same with the datapath widths w (isect_widths_divider for a narrower divider). */
 int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths *w, const struct tm3_ray rays[3],
                           unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts);
+/* The same with an intersection method for the leaves' triangles: TM3_METHOD_PAPER
+ * as above, TM3_METHOD_WATERTIGHT by the checked reference isect_wt_ref (boxes
+ * keep the paper's quad test, as on the chip). */
+int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths *w, uint32_t method,
+                          const struct tm3_ray rays[3], unsigned nrays, int exact, struct tm3_hit out[3],
+                          struct hier_trace_counts *counts);
 
 #endif /* HIER_BUILD_H */

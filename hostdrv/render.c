@@ -230,11 +230,41 @@ int render_camera(const struct scene_world *world, const struct render_view *v, 
 void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, const struct isect_widths *wp,
                             uint32_t x, uint32_t y, struct tm3_hit *out)
 {
+    render_reference_pixel_method(img, cam, wp, TM3_METHOD_PAPER, x, y, out);
+}
+
+/* The watertight method's nearest hit of one ray over every triangle record, by
+ * the checked one-call reference isect_wt_ref (not the chip's fast path). */
+static void reference_ray_wt(const struct scene_image *img, const struct isect_widths *w, const struct tm3_ray *ray,
+                             struct isect_nearest *near)
+{
+    struct isect_ray r;
+    isect_ray_from_scene(ray, &r);
+    for (uint32_t k = 0; k < img->stats.triangles; k++) {
+        struct tm3_tri_rec rec;
+        struct tm3_tri t;
+        tm3_words_load(img->sram + tm3_tri_addr(k), rec.w, TM3_TRI_WORDS);
+        if (tm3_tri_unpack(&rec, &t) == 0) {
+            struct isect_tri tri;
+            struct isect_result res;
+            isect_tri_from_scene(&t, k, &tri);
+            isect_wt_ref(w, &tri, &r, &res);
+            isect_nearest_update(near, &res);
+        }
+    }
+}
+
+void render_reference_pixel_method(const struct scene_image *img, const struct tm3_camera *cam,
+                                   const struct isect_widths *wp, uint32_t method, uint32_t x, uint32_t y,
+                                   struct tm3_hit *out)
+{
     struct isect_widths w = wp ? *wp : isect_widths_default();
     struct tm3_ray ray;
     struct isect_nearest near;
     isect_nearest_reset(&near);
-    if (tm3_camera_ray(cam, x, y, &ray) == 0) {
+    if (method == TM3_METHOD_WATERTIGHT) {
+        if (tm3_camera_ray(cam, x, y, &ray) == 0) reference_ray_wt(img, &w, &ray, &near);
+    } else if (tm3_camera_ray(cam, x, y, &ray) == 0) {
         struct isect_ray r;
         struct isect_fast f;
         struct isect_fast_ray fr;
@@ -428,6 +458,14 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
                  ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
         goto fail;
     }
+    if (!isect_method_name(opts->isect_method) ||
+        (opts->isect_method == TM3_METHOD_WATERTIGHT && opts->fidelity == TM3_FIDELITY_CYCLE)) {
+        snprintf(err, errlen, isect_method_name(opts->isect_method)
+                                  ? "the watertight method has no cycle-stepped model (use the fast fidelity)"
+                                  : "intersection method %u is neither 0 (paper) nor 1 (watertight)",
+                 opts->isect_method);
+        goto fail;
+    }
     if (opts->target_chip >= TM3_NUM_CHIPS || opts->target_chip == RENDER_CHIP_JIG ||
         (shade && opts->target_chip == RENDER_CHIP_SHADER)) {
         snprintf(err, errlen, "target chip %u is not a unit the jig can send rays to", opts->target_chip);
@@ -498,6 +536,7 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
     ip[TM3_ISECT_PIPES] = opts->isect_pipes;
     ip[TM3_ISECT_READ_CYCLES] = opts->isect_read_cycles;
     ip[TM3_ISECT_DIV_BITS] = opts->isect_div_bits;
+    ip[TM3_ISECT_METHOD] = opts->isect_method;
     if (tm3drv_program(d, RENDER_CHIP_ISECT, TM3_ROLE_ISECT, ip) != 0) goto drv_fail;
     if (opts->setup_target && opts->setup_target(opts->target_ctx, d, err, errlen) != 0) goto fail;
     /* Tiles: whole rows, as many as the jig's SRAM holds (or tile_rows). */

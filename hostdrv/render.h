@@ -23,6 +23,7 @@
 #include <stdint.h>
 
 #include "isect.h"
+#include "isect_wt.h"
 #include "scene_compile.h"
 #include "tm3_render.h"
 #include "tm3drv.h"
@@ -81,6 +82,9 @@ struct render_opts {
     uint32_t isect_pipes, isect_read_cycles;
     /* Divider quotient bits of the isect unit, 16..31 (0: 31; TM3_ISECT_DIV_BITS). */
     uint32_t isect_div_bits;
+    /* Intersection method of the isect unit: TM3_METHOD_PAPER (0, the default) or
+     * TM3_METHOD_WATERTIGHT (fast fidelity only; TM3_ISECT_METHOD, docs/datapath.md §9). */
+    uint32_t isect_method;
     /* Inter-chip link latency for the render in cycles, TM3_LINK_LATENCY_MIN..MAX
      * (register LINK_LATENCY, boards with TM3_FEAT_LINK_LATENCY); 0: the board's
      * as it is.  render_run writes it before the first tile and leaves it so:
@@ -161,6 +165,12 @@ int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera
  * render_opts.isect_div_bits). */
 void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, const struct isect_widths *w,
                             uint32_t x, uint32_t y, struct tm3_hit *out);
+/* The same for an intersection method (render_opts.isect_method): the paper's
+ * as render_reference_pixel, the watertight one by its checked one-call reference
+ * isect_wt_ref. */
+void render_reference_pixel_method(const struct scene_image *img, const struct tm3_camera *cam,
+                                   const struct isect_widths *w, uint32_t method, uint32_t x, uint32_t y,
+                                   struct tm3_hit *out);
 /* Independent double-precision reference for one pixel: the float camera's ray
  * through the pixel centre against the original float mesh (brute force).
  * Returns the nearest triangle id, or UINT32_MAX for a miss; *t gets the distance. */

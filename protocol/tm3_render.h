@@ -64,6 +64,13 @@
  * still reported as Q15.16 / Q1.30 with the missing low bits 0; the latency is
  * 7 + n cycles. */
 #define TM3_ISECT_DIV_BITS 4
+/* Intersection method (docs/datapath.md §9): 0 the paper's Moller-Trumbore, 1 the
+ * watertight test of Woop, Benthin and Wald (fast fidelity only; bounding-object
+ * quads keep the paper's test).  Same record format, same number formats; the
+ * watertight hit decision takes 9 stages, so its latency is 9 + DIV_BITS cycles. */
+#define TM3_ISECT_METHOD 5
+#define TM3_METHOD_PAPER 0u
+#define TM3_METHOD_WATERTIGHT 1u
 #define TM3_FIDELITY_CYCLE 0u
 #define TM3_FIDELITY_FAST 1u
 
