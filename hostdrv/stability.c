@@ -11,6 +11,8 @@
  * whose shared edges are computed from the same operands (so neighbours agree on
  * their sign), a long double recomputation of an edge function that comes out 0.
  * Two-sided, edges inclusive, t > 0, as the paper's datapath.
+ * The fixed-point watertight method is the chip's (isect_wt_test, `--method
+ * watertight`), on the same prepared records and rays as the paper's.
  */
 #include "stability.h"
 
@@ -19,6 +21,7 @@
 #include <string.h>
 
 #include "isect.h"
+#include "isect_wt.h"
 #include "mesh.h"
 #include "scene_compile.h"
 
@@ -461,17 +464,22 @@ struct traced {
     uint32_t ties;
 };
 
-static void trace_fixed(const struct isect_fast *f, const struct isect_fast_tri *ft, uint32_t n,
-                        const struct tm3_ray *ray, struct traced *out)
+/* The fixed-point methods as the chip runs them: the paper's (wt NULL) or the
+ * watertight one (wt: its prepared records). */
+static void trace_fixed(const struct isect_fast *f, const struct isect_fast_tri *ft, const struct isect_wt *wf,
+                        const struct isect_wt_tri *wt, uint32_t n, const struct tm3_ray *ray, struct traced *out)
 {
     struct isect_ray r;
     struct isect_fast_ray fr;
+    struct isect_wt_ray wr;
     isect_ray_from_scene(ray, &r);
     isect_fast_ray_prepare(f, &r, &fr);
+    isect_wt_ray_prepare(wf, &r, &wr);
     uint32_t best = UINT32_MAX, ties = 0;
     for (uint32_t k = 0; k < n; k++) {
         struct isect_result res;
-        isect_fast_test(f, &ft[k], &fr, &res);
+        if (wt) isect_wt_test(wf, &wt[k], &wr, &res);
+        else isect_fast_test(f, &ft[k], &fr, &res);
         if (!res.hit) continue;
         if (res.t < best) { best = res.t; ties = 1; }
         else if (res.t == best) ties++;
@@ -513,11 +521,12 @@ static void trace_double(int watertight, const double (*v)[3][3], uint32_t n, co
 struct compiled {
     struct scene_image img;
     struct isect_fast_tri *ft;
+    struct isect_wt_tri *wt;
     double (*v)[3][3];
 };
 
-static int compile_for(const struct gen *g, double fill, int watertight, struct isect_fast *f, struct compiled *cp,
-                       char *err, size_t errlen)
+static int compile_for(const struct gen *g, double fill, int watertight, struct isect_fast *f,
+                       const struct isect_wt *wf, struct compiled *cp, char *err, size_t errlen)
 {
     memset(cp, 0, sizeof *cp);
     struct scene_opts so = scene_opts_default();
@@ -527,7 +536,8 @@ static int compile_for(const struct gen *g, double fill, int watertight, struct 
     uint32_t n = cp->img.stats.triangles;
     cp->ft = malloc((size_t)n * sizeof *cp->ft);
     cp->v = malloc((size_t)n * sizeof *cp->v);
-    if (!cp->ft || !cp->v) {
+    cp->wt = malloc((size_t)n * sizeof *cp->wt);
+    if (!cp->ft || !cp->v || !cp->wt) {
         snprintf(err, errlen, "out of memory");
         return -1;
     }
@@ -540,6 +550,7 @@ static int compile_for(const struct gen *g, double fill, int watertight, struct 
         tm3_tri_unpack(&rec, &t);
         isect_tri_from_scene(&t, k, &it);
         isect_fast_tri_prepare(f, &it, &cp->ft[k]);
+        isect_wt_tri_prepare(wf, &it, &cp->wt[k]);
         isect_tri_dequantise(&w, &it, cp->v[k]);
     }
     return 0;
@@ -549,6 +560,7 @@ static void compiled_free(struct compiled *cp)
 {
     scene_image_free(&cp->img);
     free(cp->ft);
+    free(cp->wt);
     free(cp->v);
 }
 
@@ -625,9 +637,11 @@ static int run_case(int c, struct stab_case *out, char *err, size_t errlen)
     double fill = scene_fill_to_include(&g.m, (const double(*)[3])g.ro, g.nr, 1.0);
     struct isect_widths w = isect_widths_default();
     struct isect_fast f;
+    struct isect_wt wf;
     isect_fast_init(&f, &w);
+    isect_wt_init(&wf, &w);
     for (int k = 0; k < STAB_COMPILES; k++) {
-        if (compile_for(&g, fill, k == STAB_CRACK_FREE, &f, &cp[k], err, errlen) != 0) goto done;
+        if (compile_for(&g, fill, k == STAB_CRACK_FREE, &f, &wf, &cp[k], err, errlen) != 0) goto done;
         out->split_vertices[k] = cp[k].img.stats.split_vertices;
         out->max_quant_error[k] = cp[k].img.stats.max_quant_error;
     }
@@ -669,7 +683,8 @@ static int run_case(int c, struct stab_case *out, char *err, size_t errlen)
         for (int k = 0; k < STAB_COMPILES; k++)
             for (int m = 0; m < STAB_METHODS; m++) {
                 struct traced r;
-                if (m == STAB_FIXED_MT) trace_fixed(&f, cp[k].ft, g.nt, &ray, &r);
+                if (m == STAB_FIXED_MT || m == STAB_FIXED_WT)
+                    trace_fixed(&f, cp[k].ft, &wf, m == STAB_FIXED_WT ? cp[k].wt : NULL, g.nt, &ray, &r);
                 else trace_double(m == STAB_DOUBLE_WT, (const double(*)[3][3])cp[k].v, g.nt, o, d, &r);
                 struct stab_cell *cell = &out->cell[k][m];
                 if (!r.hit) {
@@ -710,7 +725,8 @@ int stab_run(struct stab_case *out, size_t max, size_t *n, char *err, size_t err
 
 const char *stab_method_name(int m)
 {
-    static const char *const names[STAB_METHODS] = {"paper MT, fixed point", "MT, double", "watertight, double"};
+    static const char *const names[STAB_METHODS] = {"paper MT, fixed point", "watertight, fixed point", "MT, double",
+                                                    "watertight, double"};
     return m >= 0 && m < STAB_METHODS ? names[m] : "?";
 }
 
@@ -743,15 +759,18 @@ void stab_markdown(FILE *f, const struct stab_case *c, size_t n)
     for (int k = 0; k < STAB_COMPILES; k++)
         fprintf(f, " depth error max (mean): paper MT, fixed, %s | double hits: paper MT, fixed, %s |",
                 stab_compile_name(k), stab_compile_name(k));
-    fprintf(f, " double hits: watertight, double, crack-free |\n|---|---:|");
+    fprintf(f, " depth error max (mean): watertight, fixed, crack-free | double hits: watertight, fixed, crack-free |"
+               " double hits: watertight, double, crack-free |\n|---|---:|");
     for (int k = 0; k < STAB_COMPILES; k++) fprintf(f, "---:|---:|");
-    fprintf(f, "---:|\n");
+    fprintf(f, "---:|---:|---:|\n");
     for (size_t i = 0; i < n; i++) {
         fprintf(f, "| `%s` | %.0f → %.0f |", c[i].name, c[i].max_quant_error[0], c[i].max_quant_error[1]);
         for (int k = 0; k < STAB_COMPILES; k++)
             fprintf(f, " %.2g (%.2g) | %u |", c[i].cell[k][STAB_FIXED_MT].depth_err_max,
                     c[i].cell[k][STAB_FIXED_MT].depth_err_mean, c[i].cell[k][STAB_FIXED_MT].double_hits);
-        fprintf(f, " %u |\n", c[i].cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].double_hits);
+        const struct stab_cell *wt = &c[i].cell[STAB_CRACK_FREE][STAB_FIXED_WT];
+        fprintf(f, " %.2g (%.2g) | %u | %u |\n", wt->depth_err_max, wt->depth_err_mean, wt->double_hits,
+                c[i].cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].double_hits);
     }
 }
 
@@ -792,7 +811,7 @@ int tm3_cmd_stability(int argc, char **argv)
             for (int k = 0; k < STAB_COMPILES; k++)
                 for (int m = 0; m < STAB_METHODS; m++) {
                     const struct stab_cell *s = &c[i].cell[k][m];
-                    static const char *const mk[STAB_METHODS] = {"fixed_mt", "double_mt", "double_wt"};
+                    static const char *const mk[STAB_METHODS] = {"fixed_mt", "fixed_wt", "double_mt", "double_wt"};
                     printf(",\"%s_%s\":{\"holes\":%u,\"hits\":%u,\"double_hits\":%u,\"depth_error_max\":%.9g,"
                            "\"depth_error_mean\":%.9g}",
                            mk[m], k ? "crack_free" : "as_today", s->holes, s->hits, s->double_hits, s->depth_err_max,

@@ -6,8 +6,10 @@
  * outside, grazing and near-parallel rays, meshes far from the origin, tiny and
  * huge extents), each traced by brute force with every method on both compiles:
  * the paper's fixed-point Moller-Trumbore (the chip's arithmetic, isect_fast_test,
- * bit-exact with isect_fixed_ref), Moller-Trumbore in double and the watertight
- * test of Woop, Benthin and Wald (2013) in double, on the vertices as the board
+ * bit-exact with isect_fixed_ref), the watertight test of Woop, Benthin and Wald
+ * (2013) in fixed point (the chip's `--method watertight`, isect_wt_test, bit-exact
+ * with isect_wt_ref), Moller-Trumbore in double and the watertight test in
+ * double, on the vertices as the board
  * decodes them from the compile as today and from the crack-free compile
  * (scene_opts.watertight).  Rays are the board's: integer origins, 16-bit
  * directions, the same for every method.  `tm3 stability` prints the tables
@@ -20,7 +22,7 @@
 #include <stdint.h>
 #include <stdio.h>
 
-enum stab_method { STAB_FIXED_MT, STAB_DOUBLE_MT, STAB_DOUBLE_WT, STAB_METHODS };
+enum stab_method { STAB_FIXED_MT, STAB_FIXED_WT, STAB_DOUBLE_MT, STAB_DOUBLE_WT, STAB_METHODS };
 enum stab_compile { STAB_AS_TODAY, STAB_CRACK_FREE, STAB_COMPILES };
 
 /* One method on one compile of one case. */

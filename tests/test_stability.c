@@ -362,16 +362,20 @@ TM3_TEST(stability_suite)
         CHECK_EQ_U64(s->split_vertices[STAB_CRACK_FREE], 0);
         if (s->continuous) {
             /* the goal: 0 holes with the crack-free compile, fixed point and watertight */
-            if (s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].holes || s->cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].holes)
-                TM3_FAIL("%s: %u holes (paper MT, fixed point) and %u (watertight, double) crack-free", s->name,
-                         s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].holes, s->cell[STAB_CRACK_FREE][STAB_DOUBLE_WT].holes);
+            const struct stab_cell *cf = s->cell[STAB_CRACK_FREE];
+            if (cf[STAB_FIXED_MT].holes || cf[STAB_FIXED_WT].holes || cf[STAB_DOUBLE_WT].holes)
+                TM3_FAIL("%s: %u holes (paper MT, fixed point), %u (watertight, fixed point) and %u (watertight, "
+                         "double) crack-free", s->name, cf[STAB_FIXED_MT].holes, cf[STAB_FIXED_WT].holes,
+                         cf[STAB_DOUBLE_WT].holes);
             /* and the depth stays within the formats' resolution */
-            CHECK(s->cell[STAB_CRACK_FREE][STAB_FIXED_MT].depth_err_max < 1e-3);
+            CHECK(cf[STAB_FIXED_MT].depth_err_max < 1e-3);
+            CHECK(cf[STAB_FIXED_WT].depth_err_max < 1e-3);
         }
         if (!strcmp(s->name, "jittered-x4096") || !strcmp(s->name, "fan-slivers")) {
             /* the compile as today cracks there: the suite can fail */
             CHECK(s->split_vertices[STAB_AS_TODAY] > 0);
             CHECK(s->cell[STAB_AS_TODAY][STAB_FIXED_MT].holes > 0);
+            CHECK(s->cell[STAB_AS_TODAY][STAB_FIXED_WT].holes > 0); /* no method closes a crack in the data */
             cracked++;
         }
         if (!strcmp(s->name, "near-parallel")) {
@@ -390,6 +394,7 @@ TM3_TEST(stability_suite)
     fclose(f);
     CHECK_STR_CONTAINS(md, "| `jittered-x4096` |");
     CHECK_STR_CONTAINS(md, "holes: watertight, double, crack-free");
+    CHECK_STR_CONTAINS(md, "holes: watertight, fixed point, crack-free");
     free(md);
     free(c);
 }
