@@ -708,6 +708,7 @@ int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths 
                           const struct tm3_ray rays_in[3], unsigned nrays, int exact, struct tm3_hit out[3],
                           struct hier_trace_counts *counts)
 {
+    if (!isect_method_name(method)) return -1;
     struct hier_trace_counts cnt = {0};
     struct isect_fast fast; /* the fast path, bit-exact with isect_fixed_ref */
     struct isect_fast_ray rays[RAYS];

@@ -134,7 +134,7 @@ int hier_trace_ref_widths(const struct hier_image *h, const struct isect_widths 
                           unsigned nrays, int exact, struct tm3_hit out[3], struct hier_trace_counts *counts);
 /* The same with an intersection method for the leaves' triangles: TM3_METHOD_PAPER
  * as above, TM3_METHOD_WATERTIGHT by the checked reference isect_wt_ref (boxes
- * keep the paper's quad test, as on the chip). */
+ * keep the paper's quad test, as on the chip); -1 for any other method. */
 int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths *w, uint32_t method,
                           const struct tm3_ray rays[3], unsigned nrays, int exact, struct tm3_hit out[3],
                           struct hier_trace_counts *counts);

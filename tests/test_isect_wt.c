@@ -279,6 +279,10 @@ static void scene_wt_matches_reference(const char *name, uint32_t size)
                 CHECK(tm3_camera_ray(&cam, (uint32_t)((k + nr) % size), (uint32_t)((k + nr) / size), &rays[nr]) == 0);
             struct tm3_hit ref[3];
             CHECK(hier_trace_ref_method(&h, &w, TM3_METHOD_WATERTIGHT, rays, nr, exact, ref, NULL) == 0);
+            if (k == 0) { /* an unknown method is refused */
+                struct tm3_hit bogus[3];
+                CHECK(hier_trace_ref_method(&h, &w, 2, rays, nr, exact, bogus, NULL) == -1);
+            }
             for (unsigned r = 0; r < nr; r++) {
                 const struct tm3_hit *b = &res[1].hits[k + r];
                 if (memcmp(b, &ref[r], sizeof ref[r]))
