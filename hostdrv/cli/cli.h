@@ -28,7 +28,7 @@ int tm3_cmd_export_pov(int timeout_ms, int argc, char **argv);
 int tm3_cmd_trace(int argc, char **argv);
 /* `tm3 sweep PLAN.json ...`. */
 int tm3_cmd_sweep(int argc, char **argv);
-/* `tm3 stability [--json]` (for now in hostdrv/ref/stability.c, declared there too). */
+/* `tm3 stability [--json]`. */
 int tm3_cmd_stability(int argc, char **argv);
 
 #endif /* TM3_CLI_H */

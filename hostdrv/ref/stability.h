@@ -53,7 +53,5 @@ int stab_run(struct stab_case *out, size_t max, size_t *n, char *err, size_t err
 void stab_markdown(FILE *f, const struct stab_case *c, size_t n);
 const char *stab_method_name(int method);
 const char *stab_compile_name(int compile);
-/* `tm3 stability [--json]` (argv[0] "stability"): the exit status. */
-int tm3_cmd_stability(int argc, char **argv);
 
 #endif /* STABILITY_H */
