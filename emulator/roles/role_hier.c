@@ -106,8 +106,7 @@ struct hier_state {
 
 static int hier_fail(struct chip_ctx *c, const char *why, uint32_t node)
 {
-    snprintf(c->errmsg, sizeof c->errmsg, "hierarchy on chip %u: %s (node %u)", c->index, why, node);
-    return TM3_E_ROLE;
+    return chip_refuse(c, "hierarchy", "%s (node %u)", why, node);
 }
 
 static int hier_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM_PARAMS])
@@ -123,10 +122,7 @@ static int hier_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NU
     else if (s->isect_chip >= TM3_NUM_CHIPS || s->isect_chip == c->index) why = "ISECT must be another chip";
     else if ((s->stats_addr & 7) || !sram_range_ok(&c->sram, s->stats_addr, TM3_HS_COUNT * 8))
         why = "STATS must be 8-aligned and inside SRAM";
-    if (why) {
-        snprintf(c->errmsg, sizeof c->errmsg, "hierarchy on chip %u: %s", c->index, why);
-        return TM3_E_ROLE;
-    }
+    if (why) return chip_refuse(c, "hierarchy", "%s", why);
     return 0;
 }
 

@@ -122,10 +122,7 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
         why = "METHOD must be 0 (paper) or 1 (watertight)";
     else if (p[TM3_ISECT_METHOD] == TM3_METHOD_WATERTIGHT && s->fidelity == TM3_FIDELITY_CYCLE)
         why = "the watertight method has no cycle-stepped model; use FIDELITY 1 (fast)";
-    if (why) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s", c->index, why);
-        return TM3_E_ROLE;
-    }
+    if (why) return chip_refuse(c, "isect", "%s", why);
     s->method = p[TM3_ISECT_METHOD];
     s->widths = isect_widths_divider(div_bits);
     return 0;

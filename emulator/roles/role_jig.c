@@ -46,8 +46,7 @@ struct jig_state {
 
 static int jig_fail(struct chip_ctx *c, const char *why)
 {
-    snprintf(c->errmsg, sizeof c->errmsg, "jig on chip %u: %s", c->index, why);
-    return TM3_E_ROLE;
+    return chip_refuse(c, "jig", "%s", why);
 }
 
 static int jig_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM_PARAMS])

@@ -34,10 +34,7 @@ static int linktest_program(struct chip_ctx *c, void *state, const uint32_t p[TM
     else if (s->burst < 1 || s->burst > 16) why = "BURST must be 1..16";
     else if (!sram_range_ok(&c->sram, s->src, (uint64_t)s->words * 8)) why = "SRC + 8*WORDS is past the end of SRAM";
     else if (!sram_range_ok(&c->sram, s->dst, (uint64_t)s->expect * 8)) why = "DST + 8*EXPECT is past the end of SRAM";
-    if (why) {
-        snprintf(c->errmsg, sizeof c->errmsg, "linktest on chip %u: %s", c->index, why);
-        return TM3_E_ROLE;
-    }
+    if (why) return chip_refuse(c, "linktest", "%s", why);
     return 0;
 }
 

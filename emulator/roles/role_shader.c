@@ -51,8 +51,7 @@ struct shader_state {
 
 static int shader_fail(struct chip_ctx *c, const char *why)
 {
-    snprintf(c->errmsg, sizeof c->errmsg, "shader on chip %u: %s", c->index, why);
-    return TM3_E_ROLE;
+    return chip_refuse(c, "shader", "%s", why);
 }
 
 /* Do [a, a + alen) and [b, b + blen) overlap? */

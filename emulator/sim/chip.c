@@ -7,6 +7,7 @@
 #include "trace_emu.h"
 
 #include <errno.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -14,6 +15,18 @@
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
+
+int chip_refuse(struct chip_ctx *c, const char *role, const char *fmt, ...)
+{
+    int n = snprintf(c->errmsg, sizeof c->errmsg, "%s on chip %u: ", role, c->index);
+    if (n >= 0 && (size_t)n < sizeof c->errmsg) {
+        va_list ap;
+        va_start(ap, fmt);
+        vsnprintf(c->errmsg + n, sizeof c->errmsg - (size_t)n, fmt, ap);
+        va_end(ap);
+    }
+    return TM3_E_ROLE;
+}
 
 int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
               const void *payload, uint32_t bits, uint64_t *arrive)

@@ -69,6 +69,10 @@ struct chip_role_ops {
  * role table itself lives above this runtime (emulator/roles/roles.h). */
 typedef const struct chip_role_ops *(*chip_role_lookup_fn)(uint32_t role);
 
+/* A role's refusal or error: "ROLE on chip N: message" into c->errmsg; returns
+ * TM3_E_ROLE (the code a role returns for it). */
+int chip_refuse(struct chip_ctx *c, const char *role, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+
 /* Send `bits` of payload to chip `dst`, offered at cycle `now` (inside the current
  * step's span).  A full link waits for the receiver.  Returns 0, or TM3_E_INTERNAL
  * if the message breaks the link's promised clock or the link can never drain (a

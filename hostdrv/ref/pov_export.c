@@ -10,6 +10,7 @@
  * colours, %.17g for the double camera.  docs/povray.md.
  */
 #include "pov_export.h"
+#include "vec3.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -41,21 +42,6 @@ const char *pov_status_name(int status)
     return "unknown status";
 }
 
-static void cross3(const double a[3], const double b[3], double o[3])
-{
-    o[0] = a[1] * b[2] - a[2] * b[1];
-    o[1] = a[2] * b[0] - a[0] * b[2];
-    o[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static int unit3(double v[3])
-{
-    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    if (!(n > 0) || !isfinite(n)) return -1;
-    for (int i = 0; i < 3; i++) v[i] /= n;
-    return 0;
-}
-
 int pov_camera_from_view(const struct render_view *v, struct pov_camera *c, char *err, size_t errlen)
 {
     if (!v || !c) {
@@ -79,16 +65,16 @@ int pov_camera_from_view(const struct render_view *v, struct pov_camera *c, char
     /* The basis exactly as render.c's camera_basis / reftrace's cam_basis build it. */
     double f[3], r[3], dn[3];
     for (int i = 0; i < 3; i++) f[i] = v->look_at[i] - v->eye[i];
-    if (unit3(f)) {
+    if (vec3_normalize(f)) {
         snprintf(err, errlen, "the eye and the look-at point are the same");
         return POV_E_ARG;
     }
-    cross3(f, v->up, r);
-    if (unit3(r)) {
+    vec3_cross(f, v->up, r);
+    if (vec3_normalize(r)) {
         snprintf(err, errlen, "the up vector is zero or parallel to the view direction");
         return POV_E_ARG;
     }
-    cross3(f, r, dn);
+    vec3_cross(f, r, dn);
     double ty = tan(v->vfov_deg * M_PI / 360.0), tx = ty * v->width / v->height;
     /* Ours: d = f + px r + py dn, px = 2 tx ((x + .5) / w - .5), py = 2 ty ((y + .5) / h - .5).
      * POV-Ray's: d = D + x0 R + y0 U, x0 = (x + .5) / w - .5, y0 = .5 - (y + .5) / h.
@@ -208,7 +194,7 @@ int pov_export_stream(FILE *f, const struct mesh *m, const struct render_view *v
     double light[3];
     if (o->have_light) {
         memcpy(light, o->light_dir, sizeof light);
-        if (!isfinite(light[0]) || !isfinite(light[1]) || !isfinite(light[2]) || unit3(light)) {
+        if (!isfinite(light[0]) || !isfinite(light[1]) || !isfinite(light[2]) || vec3_normalize(light)) {
             snprintf(err, errlen, "the light direction is zero or not finite");
             return POV_E_ARG;
         }

@@ -9,6 +9,7 @@
  * padding is enough: docs/reference.md.
  */
 #include "reftrace.h"
+#include "vec3.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -455,21 +456,6 @@ uint32_t reftrace_ray(const struct reftrace *r, const double o[3], const double 
  * These two functions repeat render.c's camera_basis and its pixel ray operation
  * for operation, so the rays are bit-identical (test reftrace_view_ray_matches). */
 
-static void cross3(const double a[3], const double b[3], double o[3])
-{
-    o[0] = a[1] * b[2] - a[2] * b[1];
-    o[1] = a[2] * b[0] - a[0] * b[2];
-    o[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static int normalize3(double v[3])
-{
-    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    if (!(n > 0) || !isfinite(n)) return -1;
-    for (int i = 0; i < 3; i++) v[i] /= n;
-    return 0;
-}
-
 struct rt_cam {
     double f[3], r[3], dn[3], tx, ty;
 };
@@ -478,10 +464,10 @@ struct rt_cam {
 static int cam_basis(const struct render_view *v, struct rt_cam *c)
 {
     for (int i = 0; i < 3; i++) c->f[i] = v->look_at[i] - v->eye[i];
-    if (normalize3(c->f)) return -1;
-    cross3(c->f, v->up, c->r);
-    if (normalize3(c->r)) return -2;
-    cross3(c->f, c->r, c->dn);
+    if (vec3_normalize(c->f)) return -1;
+    vec3_cross(c->f, v->up, c->r);
+    if (vec3_normalize(c->r)) return -2;
+    vec3_cross(c->f, c->r, c->dn);
     c->ty = tan(v->vfov_deg * M_PI / 360.0);
     c->tx = c->ty * v->width / v->height;
     return 0;

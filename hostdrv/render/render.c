@@ -4,6 +4,7 @@
  * references the results are checked against.
  */
 #include "render.h"
+#include "vec3.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -54,30 +55,15 @@ void render_result_free(struct render_result *r)
     r->rgb = NULL;
 }
 
-static void cross(const double a[3], const double b[3], double o[3])
-{
-    o[0] = a[1] * b[2] - a[2] * b[1];
-    o[1] = a[2] * b[0] - a[0] * b[2];
-    o[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static int normalize(double v[3])
-{
-    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    if (!(n > 0) || !isfinite(n)) return -1;
-    for (int i = 0; i < 3; i++) v[i] /= n;
-    return 0;
-}
-
 /* Camera basis: forward f, right r, down dn, and the half extents tx, ty. */
 static int camera_basis(const struct render_view *v, double f[3], double r[3], double dn[3], double *tx,
                         double *ty)
 {
     for (int i = 0; i < 3; i++) f[i] = v->look_at[i] - v->eye[i];
-    if (normalize(f)) return -1;
-    cross(f, v->up, r);
-    if (normalize(r)) return -2;
-    cross(f, r, dn); /* right-handed: f x r points down the image */
+    if (vec3_normalize(f)) return -1;
+    vec3_cross(f, v->up, r);
+    if (vec3_normalize(r)) return -2;
+    vec3_cross(f, r, dn); /* right-handed: f x r points down the image */
     *ty = tan(v->vfov_deg * M_PI / 360.0);
     *tx = *ty * v->width / v->height;
     return 0;
@@ -137,9 +123,9 @@ int render_shade_table_build(const struct mesh *m, const uint32_t *tri_order, ui
             e1[i] = p[1][i] - p[0][i];
             e2[i] = p[2][i] - p[0][i];
         }
-        cross(e1, e2, n);
+        vec3_cross(e1, e2, n);
         struct tm3_shade_rec rec = {{0, 0, 0}, {0, 0, 0}};
-        if (normalize(n) == 0) /* a degenerate triangle keeps n = 0: ambient only */
+        if (vec3_normalize(n) == 0) /* a degenerate triangle keeps n = 0: ambient only */
             for (int i = 0; i < 3; i++) rec.n[i] = (int16_t)lround(n[i] * TM3_SHADE_NORMAL_ONE);
         for (int i = 0; i < 3; i++) {
             if (!m->colors) {
@@ -163,7 +149,7 @@ void render_shade_table_free(struct render_shade_table *t)
 int render_light_pack(const double dir[3], uint32_t *packed)
 {
     double v[3] = {dir[0], dir[1], dir[2]};
-    if (normalize(v)) return -1;
+    if (vec3_normalize(v)) return -1;
     int32_t l[3];
     for (int i = 0; i < 3; i++) l[i] = (int32_t)lround(v[i] * TM3_SHADE_LIGHT_ONE);
     *packed = tm3_shade_light_pack(l);
@@ -179,7 +165,7 @@ void render_default_light(const struct render_view *v, double dir[3])
     }
     /* Towards the viewer, up and to the left: -f - 0.6 r - 0.8 dn. */
     for (int i = 0; i < 3; i++) dir[i] = -f[i] - 0.6 * r[i] - 0.8 * dn[i];
-    normalize(dir);
+    vec3_normalize(dir);
 }
 
 void render_shade_reference(const struct render_shade_table *t, const struct tm3_hit *h, uint32_t light,
