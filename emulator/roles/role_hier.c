@@ -43,6 +43,7 @@
 #include <string.h>
 
 #include "chip.h"
+#include "roles.h"
 #include "chipmsg.h"
 #include "tm3_hier.h"
 
@@ -505,15 +506,5 @@ static void hier_release(void *state)
     s->wave = NULL;
 }
 
-const struct chip_role_ops role_hier_ops = {
-    .role = TM3_ROLE_HIERARCHY,
-    .state_bytes = sizeof(struct hier_state),
-    .program = hier_program,
-    .run_begin = hier_begin,
-    .run_window = hier_window,
-    .next_event = hier_next,
-    .next_send = hier_next_send,
-    .reaction = hier_reaction,
-    .run_end = hier_end,
-    .release = hier_release,
-};
+const struct chip_role_ops role_hier_ops = {CHIP_ROLE_OPS_FIELDS(hier, TM3_ROLE_HIERARCHY, struct hier_state),
+                                            .release = hier_release};

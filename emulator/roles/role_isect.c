@@ -53,6 +53,7 @@
 #include <string.h>
 
 #include "chip.h"
+#include "roles.h"
 #include "chipmsg.h"
 #include "isect.h"
 #include "isect_wt.h"
@@ -100,14 +101,11 @@ static int isect_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_N
     struct isect_state *s = state;
     s->fidelity = p[TM3_ISECT_FIDELITY];
     if (s->fidelity != TM3_FIDELITY_CYCLE && s->fidelity != TM3_FIDELITY_FAST) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: FIDELITY must be 0 (cycle) or 1 (fast), not %u",
-                 c->index, s->fidelity);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "isect", "FIDELITY must be 0 (cycle) or 1 (fast), not %u", s->fidelity);
     }
     s->stats_addr = p[TM3_ISECT_STATS];
     if ((s->stats_addr & 7) || !sram_range_ok(&c->sram, s->stats_addr, TM3_IS_COUNT * 8)) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: STATS must be 8-aligned and inside SRAM", c->index);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "isect", "STATS must be 8-aligned and inside SRAM");
     }
     s->pipes = p[TM3_ISECT_PIPES] ? p[TM3_ISECT_PIPES] : 1;
     s->read_cycles = p[TM3_ISECT_READ_CYCLES] ? p[TM3_ISECT_READ_CYCLES] : ISECT_TRI_READ_CYCLES;
@@ -153,16 +151,13 @@ static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
     struct tm3_scene_hdr h;
     tm3_words_load(c->sram.base, w, 3);
     if (tm3_scene_hdr_unpack(w, &h) != 0) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: no valid scene header at SRAM address 0", c->index);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "isect", "no valid scene header at SRAM address 0");
     }
     s->tri_count = h.tri_count;
     s->rec_count = h.tri_count + h.quad_count;
     uint64_t recs_end = (uint64_t)h.tri_base + (uint64_t)s->rec_count * TM3_TRI_BYTES;
     if (s->stats_addr && s->stats_addr < recs_end) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: the counter block at 0x%x overlaps the scene",
-                 c->index, s->stats_addr);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "isect", "the counter block at 0x%x overlaps the scene", s->stats_addr);
     }
     memset(s->counters, 0, sizeof s->counters);
     s->counters[TM3_IS_FIRST_CYCLE] = TM3_NEVER;
@@ -318,19 +313,16 @@ static int isect_start_jobs(struct chip_ctx *c, struct isect_state *s, uint64_t 
         uint32_t limit = box ? s->rec_count : s->tri_count;
         if ((uint64_t)q->first + q->count > limit ||
             (box && (q->count == 0 || q->count % TM3_HIER_BOX_QUADS || q->count / TM3_HIER_BOX_QUADS > CHIPMSG_BOX_MAX))) {
-            snprintf(c->errmsg, sizeof c->errmsg,
-                     "isect on chip %u: %s request for records %u..%llu, the scene has %u%s", c->index,
-                     box ? "box" : "triangle", q->first, (unsigned long long)q->first + q->count - 1, limit,
-                     box ? " (and boxes come as 6 quads each, at most 8 boxes)" : "");
-            return TM3_E_ROLE;
+            return chip_refuse(c, "isect", "%s request for records %u..%llu, the scene has %u%s",
+                               box ? "box" : "triangle", q->first, (unsigned long long)q->first + q->count - 1, limit,
+                               box ? " (and boxes come as 6 quads each, at most 8 boxes)" : "");
         }
         struct isect_done *d = &s->done[(s->d_head + s->d_len) % ISECT_QUEUE];
         uint64_t cycles = isect_request_cycles(s, q->count, box);
         int bad = box ? isect_compute_boxes(c, s, q, &d->box) : isect_compute(c, s, q, &d->res, &cycles);
         if (bad) {
-            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: a record in %u..%u is not a %s record",
-                     c->index, q->first, q->first + q->count - 1, box ? "quad" : "triangle");
-            return TM3_E_ROLE;
+            return chip_refuse(c, "isect", "a record in %u..%u is not a %s record", q->first, q->first + q->count - 1,
+                               box ? "quad" : "triangle");
         }
         d->kind = box ? CHIPMSG_BOX_RES : CHIPMSG_ISECT_RES;
         if (untimed) cycles = 0;
@@ -390,15 +382,13 @@ static int isect_window(struct chip_ctx *c, void *state, uint64_t start, uint64_
     while (chip_recv(c, end, &m)) {
         int known = m.kind == CHIPMSG_ISECT_REQ || m.kind == CHIPMSG_BOX_REQ;
         if (!known || s->q_len == ISECT_QUEUE) {
-            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %s from chip %u at cycle %llu", c->index,
-                     !known ? "unexpected message" : "request queue overflow", m.src,
-                     (unsigned long long)m.arrive_cycle);
-            return TM3_E_ROLE;
+            return chip_refuse(c, "isect", "%s from chip %u at cycle %llu",
+                               !known ? "unexpected message" : "request queue overflow", m.src,
+                               (unsigned long long)m.arrive_cycle);
         }
         struct isect_job *j = &s->queue[(s->q_head + s->q_len) % ISECT_QUEUE];
         if (chipmsg_isect_req_unpack(m.payload, m.bits, &j->req) != 0) {
-            snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: malformed request from chip %u", c->index, m.src);
-            return TM3_E_ROLE;
+            return chip_refuse(c, "isect", "malformed request from chip %u", m.src);
         }
         j->arrive = m.arrive_cycle;
         j->from = m.src;
@@ -466,21 +456,10 @@ static int isect_end(struct chip_ctx *c, void *state)
     }
     if (s->stats_addr) tm3_words_store(c->sram.base + s->stats_addr, s->counters, TM3_IS_COUNT);
     if (s->stats.overflowed) {
-        snprintf(c->errmsg, sizeof c->errmsg, "isect on chip %u: %llu of %llu tests overflowed a register",
-                 c->index, (unsigned long long)s->stats.overflowed, (unsigned long long)s->stats.tests);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "isect", "%llu of %llu tests overflowed a register",
+                           (unsigned long long)s->stats.overflowed, (unsigned long long)s->stats.tests);
     }
     return 0;
 }
 
-const struct chip_role_ops role_isect_ops = {
-    .role = TM3_ROLE_ISECT,
-    .state_bytes = sizeof(struct isect_state),
-    .program = isect_program,
-    .run_begin = isect_begin,
-    .run_window = isect_window,
-    .next_event = isect_next,
-    .next_send = isect_next_send,
-    .reaction = isect_reaction,
-    .run_end = isect_end,
-};
+const struct chip_role_ops role_isect_ops = {CHIP_ROLE_OPS_FIELDS(isect, TM3_ROLE_ISECT, struct isect_state)};

@@ -24,6 +24,7 @@
 #include <string.h>
 
 #include "chip.h"
+#include "roles.h"
 #include "chipmsg.h"
 #include "tm3_render.h"
 
@@ -74,10 +75,9 @@ static int jig_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM
     if (s->credits > JIG_MAX_CREDITS) return jig_fail(c, "CREDITS must be 1..8");
     uint64_t bytes = (uint64_t)s->tw * s->th * TM3_HIT_BYTES;
     if (!sram_range_ok(&c->sram, s->results_addr, bytes)) {
-        snprintf(c->errmsg, sizeof c->errmsg,
-                 "jig on chip %u: a %ux%u tile needs %llu bytes of results at 0x%x, past the end of the 2 MiB SRAM",
-                 c->index, s->tw, s->th, (unsigned long long)bytes, s->results_addr);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "jig",
+                           "a %ux%u tile needs %llu bytes of results at 0x%x, past the end of the 2 MiB SRAM", s->tw,
+                           s->th, (unsigned long long)bytes, s->results_addr);
     }
     uint64_t cam_end = (uint64_t)s->camera_addr + TM3_JIG_STATUS_OFFSET + TM3_JIG_STATUS_WORDS * 8;
     if (s->results_addr < cam_end && s->camera_addr < s->results_addr + bytes)
@@ -240,21 +240,10 @@ static int jig_end(struct chip_ctx *c, void *state)
     uint64_t w[TM3_JIG_STATUS_WORDS] = {s->first_send, s->last_result, s->groups, s->rays_done};
     tm3_words_store(c->sram.base + s->camera_addr + TM3_JIG_STATUS_OFFSET, w, TM3_JIG_STATUS_WORDS);
     if (s->rays_done != s->rays_total) {
-        snprintf(c->errmsg, sizeof c->errmsg, "jig on chip %u: %llu of %llu rays came back", c->index,
-                 (unsigned long long)s->rays_done, (unsigned long long)s->rays_total);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "jig", "%llu of %llu rays came back", (unsigned long long)s->rays_done,
+                           (unsigned long long)s->rays_total);
     }
     return 0;
 }
 
-const struct chip_role_ops role_jig_ops = {
-    .role = TM3_ROLE_JIG,
-    .state_bytes = sizeof(struct jig_state),
-    .program = jig_program,
-    .run_begin = jig_begin,
-    .run_window = jig_window,
-    .next_event = jig_next,
-    .next_send = jig_next_send,
-    .reaction = jig_reaction,
-    .run_end = jig_end,
-};
+const struct chip_role_ops role_jig_ops = {CHIP_ROLE_OPS_FIELDS(jig, TM3_ROLE_JIG, struct jig_state)};

@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "chip.h"
+#include "roles.h"
 
 #define LINKTEST_KIND_DATA 1u
 
@@ -55,9 +56,7 @@ static int linktest_window(struct chip_ctx *c, void *state, uint64_t start, uint
     while (chip_recv(c, end, &m)) {
         uint32_t n = m.bits / 64;
         if (m.kind != LINKTEST_KIND_DATA || n == 0 || n > s->expect - s->received) {
-            snprintf(c->errmsg, sizeof c->errmsg, "linktest on chip %u: %u unexpected words from chip %u",
-                     c->index, n, m.src);
-            return TM3_E_ROLE;
+            return chip_refuse(c, "linktest", "%u unexpected words from chip %u", n, m.src);
         }
         uint64_t mask = (uint64_t)(m.src + 1) * 0x0101010101010101ull;
         for (uint32_t i = 0; i < n; i++) {
@@ -106,21 +105,10 @@ static int linktest_end(struct chip_ctx *c, void *state)
 {
     struct linktest *s = state;
     if (s->received != s->expect) {
-        snprintf(c->errmsg, sizeof c->errmsg, "linktest on chip %u: received %u of %u words",
-                 c->index, s->received, s->expect);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "linktest", "received %u of %u words", s->received, s->expect);
     }
     return 0;
 }
 
 const struct chip_role_ops role_linktest_ops = {
-    .role = TM3_ROLE_LINKTEST,
-    .state_bytes = sizeof(struct linktest),
-    .program = linktest_program,
-    .run_begin = linktest_begin,
-    .run_window = linktest_window,
-    .next_event = linktest_next,
-    .next_send = linktest_next_send,
-    .reaction = linktest_reaction,
-    .run_end = linktest_end,
-};
+    CHIP_ROLE_OPS_FIELDS(linktest, TM3_ROLE_LINKTEST, struct linktest)};

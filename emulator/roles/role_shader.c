@@ -28,6 +28,7 @@
 #include <string.h>
 
 #include "chip.h"
+#include "roles.h"
 #include "chipmsg.h"
 #include "tm3_render.h"
 
@@ -81,10 +82,9 @@ static int shader_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_
         return shader_fail(c, "the tile (TILE_XY + TILE_WH) reaches past pixel 16383");
     uint64_t fb_bytes = (uint64_t)s->tw * s->th * TM3_SHADE_PIXEL_BYTES;
     if (!sram_range_ok(&c->sram, s->fb_addr, fb_bytes)) {
-        snprintf(c->errmsg, sizeof c->errmsg,
-                 "shader on chip %u: a %ux%u tile needs %llu framebuffer bytes at 0x%x, past the end of the 2 MiB SRAM",
-                 c->index, s->tw, s->th, (unsigned long long)fb_bytes, s->fb_addr);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "shader",
+                           "a %ux%u tile needs %llu framebuffer bytes at 0x%x, past the end of the 2 MiB SRAM", s->tw,
+                           s->th, (unsigned long long)fb_bytes, s->fb_addr);
     }
     if (tm3_shade_light_unpack(p[TM3_SHADER_LIGHT], s->light) != 0)
         return shader_fail(c, "LIGHT must hold three signed 10-bit components -511..511 (bits 30..31 zero)");
@@ -128,15 +128,11 @@ static int shader_pixel(struct chip_ctx *c, struct shader_state *s, uint64_t k, 
     uint8_t rgb[3];
     if (h->hit) {
         if (h->tri_id >= s->count) {
-            snprintf(c->errmsg, sizeof c->errmsg, "shader on chip %u: triangle %u has no record (the table holds %u)",
-                     c->index, h->tri_id, s->count);
-            return TM3_E_ROLE;
+            return chip_refuse(c, "shader", "triangle %u has no record (the table holds %u)", h->tri_id, s->count);
         }
         struct tm3_shade_rec r;
         if (tm3_shade_rec_unpack(tm3_get_le64(c->sram.base + s->table_addr + 8 + 8 * (uint64_t)h->tri_id), &r)) {
-            snprintf(c->errmsg, sizeof c->errmsg, "shader on chip %u: record %u has reserved bits set", c->index,
-                     h->tri_id);
-            return TM3_E_ROLE;
+            return chip_refuse(c, "shader", "record %u has reserved bits set", h->tri_id);
         }
         tm3_shade_pixel(&r, s->light, s->ambient, s->background, rgb);
         s->hits++;
@@ -154,14 +150,10 @@ static int shader_receive(struct chip_ctx *c, struct shader_state *s, const stru
 {
     struct chipmsg_shade g;
     if (m->kind != CHIPMSG_SHADE || chipmsg_shade_unpack(m->payload, m->bits, &g) != 0) {
-        snprintf(c->errmsg, sizeof c->errmsg, "shader on chip %u: unexpected or malformed message from chip %u",
-                 c->index, m->src);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "shader", "unexpected or malformed message from chip %u", m->src);
     }
     if (g.x < s->x0 || g.x >= s->x0 + s->tw || g.y < s->y0 || g.y >= s->y0 + s->th) {
-        snprintf(c->errmsg, sizeof c->errmsg, "shader on chip %u: pixel (%u,%u) lies outside the tile", c->index, g.x,
-                 g.y);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "shader", "pixel (%u,%u) lies outside the tile", g.x, g.y);
     }
     uint64_t k0 = (uint64_t)(g.y - s->y0) * s->tw + (g.x - s->x0);
     if (k0 + g.nrays > (uint64_t)s->tw * s->th) return shader_fail(c, "a group runs past the end of the tile");
@@ -170,10 +162,8 @@ static int shader_receive(struct chip_ctx *c, struct shader_state *s, const stru
      * SHADER_FIFO_GROUPS ago still waiting means this one finds it full. */
     uint64_t *slot = &s->fifo_start[s->groups % SHADER_FIFO_GROUPS];
     if (!chip_untimed(c) && issue > m->arrive_cycle && s->groups >= SHADER_FIFO_GROUPS && *slot > m->arrive_cycle) {
-        snprintf(c->errmsg, sizeof c->errmsg,
-                 "shader on chip %u: input FIFO overflow at cycle %llu (%u groups waiting)", c->index,
-                 (unsigned long long)m->arrive_cycle, SHADER_FIFO_GROUPS);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "shader", "input FIFO overflow at cycle %llu (%u groups waiting)",
+                           (unsigned long long)m->arrive_cycle, SHADER_FIFO_GROUPS);
     }
     *slot = issue;
     s->groups++;
@@ -229,10 +219,8 @@ static int shader_end(struct chip_ctx *c, void *state)
     }
     uint64_t want = (uint64_t)s->tw * s->th;
     if (s->pixels != want) {
-        snprintf(c->errmsg, sizeof c->errmsg,
-                 "shader on chip %u: %llu of %llu tile pixels shaded (does the jig forward to this chip?)", c->index,
-                 (unsigned long long)s->pixels, (unsigned long long)want);
-        return TM3_E_ROLE;
+        return chip_refuse(c, "shader", "%llu of %llu tile pixels shaded (does the jig forward to this chip?)",
+                           (unsigned long long)s->pixels, (unsigned long long)want);
     }
     if (s->index_sum != want * (want - 1) / 2)
         return shader_fail(c, "some tile pixels were shaded twice and others never");
@@ -252,14 +240,4 @@ static uint32_t shader_reaction(struct chip_ctx *c, void *state, unsigned src, u
     return LINK_NO_PATH;
 }
 
-const struct chip_role_ops role_shader_ops = {
-    .role = TM3_ROLE_SHADER,
-    .state_bytes = sizeof(struct shader_state),
-    .program = shader_program,
-    .run_begin = shader_begin,
-    .run_window = shader_window,
-    .next_event = shader_next,
-    .next_send = shader_next_send,
-    .reaction = shader_reaction,
-    .run_end = shader_end,
-};
+const struct chip_role_ops role_shader_ops = {CHIP_ROLE_OPS_FIELDS(shader, TM3_ROLE_SHADER, struct shader_state)};

@@ -6,8 +6,6 @@
 
 #include <stddef.h>
 
-extern const struct chip_role_ops role_linktest_ops, role_isect_ops, role_jig_ops, role_hier_ops, role_shader_ops;
-
 static const struct chip_role_ops *const role_table[] = {
     &role_linktest_ops,
     &role_isect_ops,
