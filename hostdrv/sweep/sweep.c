@@ -173,7 +173,7 @@ static const struct optdef render_opts[] = {
     {"quantum", OPT_VALUE},     {"trace", OPT_VALUE},       {"trace-filter", OPT_VALUE}, {"no-reference", OPT_FLAG},
     {"leaf-target", OPT_VALUE}, {"watertight", OPT_FLAG},   {"method", OPT_VALUE},
 };
-static const char *const render_reserved[] = {"stats", "quiet", "progress", "help"};
+static const char *const render_reserved[] = {"stats", "quiet", "progress", "help", "list-profiles"};
 static const struct optdef pov_opts[] = {
     {"width", OPT_VALUE}, {"height", OPT_VALUE}, {"camera", OPT_VALUE}, {"quality", OPT_VALUE},
     {"silhouette", OPT_FLAG}, {"flat", OPT_FLAG},
