@@ -33,6 +33,7 @@
 /* Vendor requests on interface 0 (bmRequestType 0x41 OUT / 0xc1 IN). */
 #define TM3_USB_REQ_WINDOW_SEEK 0x01u /* OUT, 16-byte tm3_usb_seek: the next data transfer */
 #define TM3_USB_REQ_SINK_SIZE 0x02u   /* IN, 8 bytes: le64 bytes in the device's trace sink */
+#define TM3_USB_REQ_WINDOW_TRUNCATE 0x03u /* OUT, 8 bytes: le64 size; the window's memory from there on goes */
 
 /* WINDOW_SEEK data stage: le64 offset, le32 length, le32 target.  The next transfer
  * on DATA_OUT (target WINDOW, host to window) or DATA_IN (WINDOW or SINK) moves

@@ -7,8 +7,12 @@
  * session) and the device's frames back.  The cases' windows are memfds they
  * fill and read: the thread keeps a mapping of each as the host's copy and moves
  * its bytes as the binding says, to the device before a DMA starts (DMA_CTRL
- * START) and back when DMA_STATUS or an interrupt says it ended.  The board
- * decides every status; this file only carries bytes.
+ * START) and back when DMA_STATUS or an interrupt says it ended; a window file
+ * the cases cut short is cut short in the device too (WINDOW_TRUNCATE).  The
+ * cases' own USB requests (the binding's cases: WINDOW_SEEK, data transfers,
+ * SINK_SIZE) go through the same thread, posted to it one at a time, so one
+ * thread alone drives libusb.  The board decides every status; this file only
+ * carries bytes.
  */
 #include "conf_usb.h"
 
@@ -30,9 +34,20 @@
 #define RXQ 64      /* device frames waiting to go to the cases */
 #define OUT_QUEUE 16 /* frame OUT transfers in flight at once */
 
-struct mirror { uint8_t *p; size_t size; int fd; }; /* the cases' window, mapped here; its fd */
+struct mirror { uint8_t *p; size_t size; int fd; uint64_t cut; }; /* the cases' window, mapped here; its fd;
+                                                                      the size the device's was cut to */
 
-struct tun {
+/* A request a case posted for the tunnel thread (conf_usb_control, _bulk, _sink_fetch). */
+struct post {
+    int op;                 /* 1 control, 2 bulk, 3 sink fetch */
+    uint8_t rt, req, ep;
+    uint16_t val, idx;
+    uint8_t *buf;
+    int len, fd;
+    int rc, got, done;
+};
+
+struct conf_usb {
     int s; /* our end of the socketpair */
     libusb_context *ctx;
     libusb_device_handle *h;
@@ -56,13 +71,30 @@ struct tun {
     int sink_fd;                   /* the cases' trace sink while a trace is on, else -1 */
     int out_pending;               /* frame OUT transfers submitted, not yet completed */
     uint16_t stop_id;              /* id of the last TRACE STOP */
+    pthread_mutex_t lock;          /* guards post, refs, gone */
+    pthread_cond_t cv;
+    struct post *post;             /* a case's request waiting for the thread */
+    int refs;                      /* the thread and the cases' handle */
+    int gone;                      /* the thread has let the device go */
 };
+
+/* Drop one reference; the last frees u. */
+static void unref(struct conf_usb *u)
+{
+    pthread_mutex_lock(&u->lock);
+    int last = --u->refs == 0;
+    pthread_mutex_unlock(&u->lock);
+    if (!last) return;
+    pthread_mutex_destroy(&u->lock);
+    pthread_cond_destroy(&u->cv);
+    free(u);
+}
 
 int conf_usb_is_usb(const char *board) { return !strcmp(board, "usb") || !strncmp(board, "usb:", 4); }
 
 static void in_done(struct libusb_transfer *t)
 {
-    struct tun *u = t->user_data;
+    struct conf_usb *u = t->user_data;
     if (t->status != LIBUSB_TRANSFER_COMPLETED) {
         u->dev_over = 1; /* stall (the board closed the session), disconnect, error */
         return;
@@ -78,13 +110,13 @@ static void in_done(struct libusb_transfer *t)
 
 static void out_done(struct libusb_transfer *t)
 {
-    struct tun *u = t->user_data;
+    struct conf_usb *u = t->user_data;
     u->out_pending--;
     if (t->status != LIBUSB_TRANSFER_COMPLETED || t->actual_length != t->length) u->dev_over = 1;
 }
 
 /* Wait until every queued frame has gone out (frames keep their order). */
-static void out_flush(struct tun *u)
+static void out_flush(struct conf_usb *u)
 {
     for (int k = 0; u->out_pending > 0 && k < 2000; k++) {
         struct timeval tv = {0, 10000};
@@ -95,7 +127,7 @@ static void out_flush(struct tun *u)
 
 /* Queue one transfer of the stream's bytes on the frame endpoint without waiting
  * for it, so frames the cases wrote together reach the board together. */
-static void frame_out(struct tun *u, const uint8_t *f, size_t len)
+static void frame_out(struct conf_usb *u, const uint8_t *f, size_t len)
 {
     if (u->out_pending >= OUT_QUEUE) out_flush(u);
     struct libusb_transfer *t = libusb_alloc_transfer(0);
@@ -121,13 +153,25 @@ static void frame_out(struct tun *u, const uint8_t *f, size_t len)
 }
 
 /* Move [off, +len) of window win between the host's copy and the device. */
-static void move(struct tun *u, uint32_t win, uint64_t off, uint32_t len, int to_device)
+static void move(struct conf_usb *u, uint32_t win, uint64_t off, uint32_t len, int to_device)
 {
     out_flush(u); /* the frames before this point have reached the board */
     struct stat st;
     if (win >= TM3_NUM_WINDOWS || !u->win[win].p || !len || off > u->win[win].size || len > u->win[win].size - off ||
-        fstat(u->win[win].fd, &st) != 0 || (uint64_t)st.st_size < off + len)
-        return; /* the board refuses such a transfer itself; a file cut short is not read past its end */
+        fstat(u->win[win].fd, &st) != 0)
+        return; /* the board refuses such a transfer itself */
+    struct mirror *m = &u->win[win];
+    if ((uint64_t)st.st_size < m->cut) {
+        /* The cases cut their window file short: so is the device's window (§10
+         * WINDOW_TRUNCATE), and the board's transfer meets the end as on the socket. */
+        uint8_t b[8];
+        tm3_put_le64(b, (uint64_t)st.st_size);
+        if (libusb_control_transfer(u->h, 0x41, TM3_USB_REQ_WINDOW_TRUNCATE, (uint16_t)win, 0, b, sizeof b, 2000) ==
+            (int)sizeof b)
+            m->cut = (uint64_t)st.st_size;
+    }
+    if (off >= m->cut) return;
+    if (len > m->cut - off) len = (uint32_t)(m->cut - off); /* a file cut short is not read past its end */
     uint8_t s[TM3_USB_SEEK_BYTES];
     tm3_put_le64(s, off);
     tm3_put_le32(s + 8, len);
@@ -140,15 +184,16 @@ static void move(struct tun *u, uint32_t win, uint64_t off, uint32_t len, int to
                          (int)len, &got, 10000);
 }
 
-/* Copy the device's trace sink into the cases' sink file (after STOP). */
-static void sink_pull(struct tun *u)
+/* Copy the device's trace sink into file fd (after STOP).  0 or -1. */
+static int sink_pull(struct conf_usb *u, int fd)
 {
     uint8_t b[8];
-    if (libusb_control_transfer(u->h, 0xc1, TM3_USB_REQ_SINK_SIZE, 0, 0, b, sizeof b, 2000) != (int)sizeof b) return;
+    if (libusb_control_transfer(u->h, 0xc1, TM3_USB_REQ_SINK_SIZE, 0, 0, b, sizeof b, 2000) != (int)sizeof b)
+        return -1;
     uint64_t size = tm3_get_le64(b), done = 0;
     const size_t chunk = 1u << 20;
     uint8_t *buf = malloc(chunk);
-    if (!buf) return;
+    if (!buf) return -1;
     while (done < size) {
         uint32_t n = (uint32_t)(size - done < chunk ? size - done : chunk);
         uint8_t s[TM3_USB_SEEK_BYTES];
@@ -158,14 +203,110 @@ static void sink_pull(struct tun *u)
         int got = 0;
         if (libusb_control_transfer(u->h, 0x41, TM3_USB_REQ_WINDOW_SEEK, 0, 0, s, sizeof s, 2000) != (int)sizeof s ||
             libusb_bulk_transfer(u->h, TM3_USB_EP_DATA_IN, buf, (int)n, &got, 10000) != 0 || got != (int)n ||
-            pwrite(u->sink_fd, buf, n, (off_t)done) != (ssize_t)n) {
+            pwrite(fd, buf, n, (off_t)done) != (ssize_t)n) {
             free(buf);
-            return;
+            return -1;
         }
         done += n;
     }
     free(buf);
-    if (ftruncate(u->sink_fd, (off_t)size) != 0) return;
+    return ftruncate(fd, (off_t)size) == 0 ? 0 : -1;
+}
+
+/* Serve the request a case posted, if any (on the tunnel thread). */
+static void serve_post(struct conf_usb *u)
+{
+    pthread_mutex_lock(&u->lock);
+    struct post *p = u->post;
+    pthread_mutex_unlock(&u->lock);
+    if (!p) return;
+    out_flush(u); /* the frames the case wrote before have reached the board */
+    if (p->op == 1) {
+        p->rc = libusb_control_transfer(u->h, p->rt, p->req, p->val, p->idx, p->buf, (uint16_t)p->len, 2000);
+    } else if (p->op == 2) {
+        p->rc = libusb_bulk_transfer(u->h, p->ep, p->buf, p->len, &p->got, 2000);
+        if (p->rc == LIBUSB_ERROR_PIPE) libusb_clear_halt(u->h, p->ep); /* as a host does after a stall */
+    } else {
+        p->rc = sink_pull(u, p->fd);
+    }
+    pthread_mutex_lock(&u->lock);
+    p->done = 1;
+    u->post = NULL;
+    pthread_cond_broadcast(&u->cv);
+    pthread_mutex_unlock(&u->lock);
+}
+
+/* Post p to the tunnel thread and wait for it; LIBUSB_ERROR_NO_DEVICE once the
+ * thread has let the device go. */
+static int post_wait(struct conf_usb *u, struct post *p)
+{
+    pthread_mutex_lock(&u->lock);
+    while (u->post && !u->gone) pthread_cond_wait(&u->cv, &u->lock);
+    if (u->gone) {
+        pthread_mutex_unlock(&u->lock);
+        return LIBUSB_ERROR_NO_DEVICE;
+    }
+    u->post = p;
+    while (!p->done && !u->gone) pthread_cond_wait(&u->cv, &u->lock);
+    int rc = p->done ? p->rc : LIBUSB_ERROR_NO_DEVICE;
+    pthread_mutex_unlock(&u->lock);
+    return rc;
+}
+
+int conf_usb_control(struct conf_usb *u, uint8_t rt, uint8_t req, uint16_t val, uint16_t idx, uint8_t *data,
+                     uint16_t len)
+{
+    struct post p = {.op = 1, .rt = rt, .req = req, .val = val, .idx = idx, .buf = data, .len = len};
+    return post_wait(u, &p);
+}
+
+int conf_usb_bulk(struct conf_usb *u, uint8_t ep, uint8_t *buf, int len, int *got)
+{
+    struct post p = {.op = 2, .ep = ep, .buf = buf, .len = len};
+    int rc = post_wait(u, &p);
+    *got = p.got;
+    return rc;
+}
+
+int conf_usb_sink_fetch(struct conf_usb *u, int fd)
+{
+    struct post p = {.op = 3, .fd = fd};
+    return post_wait(u, &p);
+}
+
+const char *conf_usb_errname(int rc)
+{
+    return rc >= 0 ? "taken" : rc == CONF_USB_NO_BOARD ? "no board" : libusb_error_name(rc);
+}
+
+int conf_usb_unclaimed_control(const char *board, uint8_t rt, uint8_t req, const uint8_t *out, uint16_t len,
+                               char *err, size_t errlen)
+{
+    unsigned vid = TM3_USB_VID, pid = TM3_USB_PID;
+    if (board[3] == ':' && sscanf(board + 4, "%x:%x", &vid, &pid) != 2) {
+        snprintf(err, errlen, "bad USB board '%s' (usb or usb:VID:PID)", board);
+        return CONF_USB_NO_BOARD;
+    }
+    uint8_t data[64] = {0};
+    if (len > sizeof data) len = sizeof data;
+    if (out) memcpy(data, out, len);
+    libusb_context *ctx;
+    if (libusb_init(&ctx) != 0) {
+        snprintf(err, errlen, "libusb_init failed");
+        return CONF_USB_NO_BOARD;
+    }
+    libusb_device_handle *h = libusb_open_device_with_vid_pid(ctx, (uint16_t)vid, (uint16_t)pid);
+    int rc = CONF_USB_NO_BOARD;
+    if (!h) snprintf(err, errlen, "a second host found no TM3a board (USB %04x:%04x)", vid, pid);
+    else rc = libusb_control_transfer(h, rt, req, 0, TM3_USB_INTERFACE, data, len, 2000);
+    if (h) libusb_close(h);
+    libusb_exit(ctx);
+    return rc;
+}
+
+void conf_usb_release(struct conf_usb *u)
+{
+    if (u) unref(u);
 }
 
 /* 1 if frame f writes DMA_CTRL with START. */
@@ -176,7 +317,7 @@ static int starts_dma(const uint8_t *f, size_t len)
 }
 
 /* A request frame on its way out: window bookkeeping and bytes before DMA starts. */
-static void request_seen(struct tun *u, const uint8_t *f, size_t len)
+static void request_seen(struct conf_usb *u, const uint8_t *f, size_t len)
 {
     struct tm3_msg_hdr h;
     tm3_hdr_decode(f, &h);
@@ -192,7 +333,7 @@ static void request_seen(struct tun *u, const uint8_t *f, size_t len)
                     munmap(u->pend[idx].p, u->pend[idx].size);
                     close(u->pend[idx].fd);
                 }
-                u->pend[idx] = (struct mirror){p, (size_t)size, u->fd_in};
+                u->pend[idx] = (struct mirror){p, (size_t)size, u->fd_in, size};
                 u->fd_in = -1; /* kept with the mapping */
                 u->pend_id[idx] = h.id;
             }
@@ -236,7 +377,7 @@ static void request_seen(struct tun *u, const uint8_t *f, size_t len)
 
 /* A device frame on its way to the cases: windows installed, bytes pulled when a
  * transfer to the host has ended. */
-static void reply_seen(struct tun *u, const uint8_t *f)
+static void reply_seen(struct conf_usb *u, const uint8_t *f)
 {
     struct tm3_msg_hdr h;
     tm3_hdr_decode(f, &h);
@@ -257,7 +398,7 @@ static void reply_seen(struct tun *u, const uint8_t *f)
         }
     if (type == TM3_MSGF_REPLY && h.command == TM3_CMD_TRACE && h.id == u->stop_id && h.status == 0 &&
         u->sink_fd >= 0) {
-        sink_pull(u);
+        sink_pull(u, u->sink_fd);
         close(u->sink_fd);
         u->sink_fd = -1;
     }
@@ -283,12 +424,13 @@ static void reply_seen(struct tun *u, const uint8_t *f)
 
 static void *tunnel(void *arg)
 {
-    struct tun *u = arg;
+    struct conf_usb *u = arg;
     int eof = 0;
     long long quiet_until = 0;
     while (!u->dev_over || u->rxn) {
         struct timeval tv = {0, 1000};
         libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+        serve_post(u);
         for (int i = 0; i < u->rxn; i++) {
             reply_seen(u, u->rxq[i]);
             size_t n = tm3_get_le32(u->rxq[i]);
@@ -370,6 +512,11 @@ static void *tunnel(void *arg)
         libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
         libusb_free_transfer(u->in);
     }
+    serve_post(u); /* a request posted while the session ended */
+    pthread_mutex_lock(&u->lock);
+    u->gone = 1; /* later requests fail as the device's would */
+    pthread_cond_broadcast(&u->cv);
+    pthread_mutex_unlock(&u->lock);
     libusb_release_interface(u->h, 0);
     libusb_close(u->h);
     libusb_exit(u->ctx);
@@ -380,21 +527,24 @@ static void *tunnel(void *arg)
     if (u->fd_in >= 0) close(u->fd_in);
     if (u->sink_fd >= 0) close(u->sink_fd);
     close(u->s); /* the cases see the end of the session */
-    free(u);
+    unref(u);
     return NULL;
 }
 
-int conf_usb_connect(const char *board, int *fd, char *err, size_t errlen)
+int conf_usb_connect(const char *board, int *fd, struct conf_usb **handle, char *err, size_t errlen)
 {
     unsigned vid = TM3_USB_VID, pid = TM3_USB_PID;
     if (board[3] == ':' && sscanf(board + 4, "%x:%x", &vid, &pid) != 2) {
         snprintf(err, errlen, "bad USB board '%s' (usb or usb:VID:PID)", board);
         return -1;
     }
-    struct tun *u = calloc(1, sizeof *u);
+    struct conf_usb *u = calloc(1, sizeof *u);
     if (!u) { snprintf(err, errlen, "out of memory"); return -1; }
     u->fd_in = -1;
     u->sink_fd = -1;
+    pthread_mutex_init(&u->lock, NULL);
+    pthread_cond_init(&u->cv, NULL);
+    u->refs = handle ? 2 : 1;
     if (libusb_init(&u->ctx) != 0) { free(u); snprintf(err, errlen, "no TM3a board found (libusb)"); return -1; }
     u->h = libusb_open_device_with_vid_pid(u->ctx, (uint16_t)vid, (uint16_t)pid);
     if (!u->h) {
@@ -440,5 +590,6 @@ int conf_usb_connect(const char *board, int *fd, char *err, size_t errlen)
     }
     pthread_detach(t);
     *fd = sv[0];
+    if (handle) *handle = u;
     return 0;
 }

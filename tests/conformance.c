@@ -13,10 +13,12 @@
  * cases change state and each opens its own connection.  Every read has a timeout, every board reply is validated before
  * use, so a broken board yields FAIL lines, never a hang or a crash.
  * Usage: tm3-conformance --board SOCKET|usb[:VID:PID] [-v] [--only NAME] [--list]
- *                        [--idle-timeout S] [--frame-timeout S]
- * (over USB the stream goes through tests/conf_usb.c)
+ *                        [--idle-timeout S] [--frame-timeout S] [--board-pid PID]
+ * (over USB the stream goes through tests/conf_usb.c, and the cases that test fds
+ * run the USB binding's counterparts, usbcase_*)
  */
 #include "tm3_proto.h"
+#include "tm3_usb.h"
 #include "conf_usb.h"
 
 #include <errno.h>
@@ -46,6 +48,7 @@ static const char *g_board;
 static int g_verbose;
 static int g_fresh = 1;               /* the board had no other host before the suite (main) */
 static int g_idle_ms, g_frame_ms;     /* the board's timeouts, when the user names them */
+static pid_t g_board_pid;             /* --board-pid: the board's process, where no socket peer names it (USB) */
 static uint32_t g_features;           /* the features of the board's last VERSION reply */
 static char g_msg[2048]; /* why the current case failed */
 
@@ -276,6 +279,7 @@ static void print_registers(void)
 struct event { uint32_t irq_status; uint64_t cycle; };
 struct conn {
     int fd;
+    struct conf_usb *usb; /* over USB: the session, for the binding's own requests (§10) */
     uint16_t next_id;
     struct event ev[MAX_EVENTS];
     int nev;
@@ -506,12 +510,14 @@ static size_t pl_2x32_64(uint8_t *p, uint32_t a, uint32_t b, uint64_t v)
 
 static int sock_connect(struct conn *c)
 {
+    c->usb = NULL;
     if (conf_usb_is_usb(g_board)) { /* the USB binding (§10): a stream carried by conf_usb.c */
         char err[256];
         c->nev = 0;
         c->next_id = 0;
         c->fd = -1;
-        int rc = conf_usb_connect(g_board, &c->fd, err, sizeof err);
+        c->usb = NULL;
+        int rc = conf_usb_connect(g_board, &c->fd, &c->usb, err, sizeof err);
         return rc ? failf("%s", err) : 0;
     }
     struct sockaddr_un sa = {0};
@@ -519,6 +525,7 @@ static int sock_connect(struct conn *c)
     if (strlen(g_board) >= sizeof sa.sun_path) return failf("socket path too long");
     strcpy(sa.sun_path, g_board);
     c->fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    c->usb = NULL;
     c->nev = 0;
     c->next_id = 0;
     if (c->fd < 0) return failf("socket: %s", strerror(errno));
@@ -535,6 +542,8 @@ static void conn_abort(struct conn *c)
 {
     if (c->fd >= 0) close(c->fd);
     c->fd = -1;
+    if (c->usb) conf_usb_release(c->usb);
+    c->usb = NULL;
 }
 
 /* Orderly end: shut down our side and wait until the board closes its side, so
@@ -2864,7 +2873,8 @@ static int belongs_to_board(struct conn *c, pid_t pid)
 {
     struct ucred cr;
     socklen_t len = sizeof cr;
-    if (getsockopt(c->fd, SOL_SOCKET, SO_PEERCRED, &cr, &len) < 0 || cr.pid <= 0) return 0;
+    if (g_board_pid > 0) cr.pid = g_board_pid; /* named by --board-pid (over USB no peer is the board) */
+    else if (getsockopt(c->fd, SOL_SOCKET, SO_PEERCRED, &cr, &len) < 0 || cr.pid <= 0) return 0;
     for (int depth = 0; depth < 16 && pid > 1; depth++) {
         char path[64];
         snprintf(path, sizeof path, "/proc/%d/stat", (int)pid);
@@ -2905,6 +2915,10 @@ static int case_chip_fault(struct conn *c)
     TRY(reset_all_chips(c));
     TRY(clear_errors(c));
     TRY(clear_irqs(c));
+    if (conf_usb_is_usb(g_board) && !g_board_pid) {
+        snprintf(g_msg, sizeof g_msg, "over USB the board's process is named by --board-pid PID");
+        return 1; /* skipped: no socket peer to check CHIP_PID against */
+    }
     TRY(wr(c, R_IRQ_ENABLE, TM3_IRQ_CHIP_FAULT));
     TRY(rd(c, creg(2, C_PID), &pid));
     if (pid == 0 || !belongs_to_board(c, (pid_t)pid))
@@ -2953,7 +2967,7 @@ static int case_board_busy(struct conn *c)
     TRY(wr(c, R_SCRATCH, 0xb05e));
     if (conf_usb_is_usb(g_board)) { /* §10: the second host's claim fails (EBUSY) */
         char err[256];
-        int fd = -1, r = conf_usb_connect(g_board, &fd, err, sizeof err);
+        int fd = -1, r = conf_usb_connect(g_board, &fd, NULL, err, sizeof err);
         if (r == 0) close(fd);
         if (r != -2) return failf("a second USB host claimed the board (%s)", r ? err : "claim succeeded");
         TRY(expect_reg(c, R_SCRATCH, 0xb05e, "(first host must be undisturbed)"));
@@ -3185,6 +3199,43 @@ static int case_trace_fields(struct conn *c)
     return clear_errors(c);
 }
 
+/* TRACE START (sink fd, -1 over USB) at CYCLE cyc, a second START (fd2) refused,
+ * STATUS, STOP, STATUS: the states of §9; *st the STOP reply. */
+static int trace_start_stop(struct conn *c, const struct treq *start, int fd, int fd2, uint64_t cyc,
+                            struct tm3_trace_status *st)
+{
+    struct treq status = {.op = TM3_TRACE_OP_STATUS}, stop = {.op = TM3_TRACE_OP_STOP};
+    struct tm3_trace_status st2;
+    TRY(trace_x(c, "TRACE START", start, fd, TM3_OK, st));
+    if (st->state != 1 || st->start_cycle != cyc)
+        return failf("TRACE START reply: state %u start_cycle %" PRIu64 ", expected 1 and CYCLE %" PRIu64, st->state,
+                     st->start_cycle, cyc);
+    TRY(trace_x(c, "a second TRACE START", start, fd2, TM3_E_TRACE, NULL));
+    TRY(trace_x(c, "TRACE STATUS", &status, -1, TM3_OK, &st2));
+    if (st2.state != 1) return failf("TRACE STATUS while on: state %u", st2.state);
+    TRY(trace_x(c, "TRACE STOP", &stop, -1, TM3_OK, st));
+    if (st->state != 0) return failf("TRACE STOP reply: state %u, expected 0", st->state);
+    TRY(trace_x(c, "TRACE STATUS after STOP", &status, -1, TM3_OK, &st2));
+    if (st2.state != 0) return failf("TRACE STATUS after STOP: state %u", st2.state);
+    return 0;
+}
+
+/* The sink of trace_start_stop: the 6 host frames from the START reply to the STOP
+ * request (START reply, second START and its refusal, STATUS and its reply, STOP),
+ * COMPLETE, started at cyc. */
+static int check_six_frames(const struct sink_view *v, const struct tm3_trace_status *st, uint64_t cyc)
+{
+    if (v->n != 6 || v->n_host != 6 || v->first_link_seen != 17)
+        return failf("sink holds %" PRIu64 " records (%" PRIu64 " host frames, first on link %" PRIu64
+                     "), expected the 6 host frames from the START reply to the STOP request", v->n, v->n_host,
+                     v->first_link_seen);
+    if (!(v->h.flags & TM3_TRACE_F_COMPLETE) || v->h.records != 6 || st->records != 6 || v->h.start_cycle != cyc)
+        return failf("sink header flags 0x%x records %" PRIu64 " start %" PRIu64 ", STOP reply records %" PRIu64
+                     ": expected COMPLETE, 6, %" PRIu64 ", 6", v->h.flags, v->h.records, v->h.start_cycle,
+                     st->records, cyc);
+    return 0;
+}
+
 /* Sinks: none, a pipe, a character device, a read-only file: E_TRACE; a memfd works,
  * a second START is E_TRACE; the sink records exactly the frames in between. */
 static int case_trace_sink(struct conn *c)
@@ -3193,8 +3244,7 @@ static int case_trace_sink(struct conn *c)
     TRY(trace_feature(c, &yes));
     if (!yes) return 0;
     struct treq start = {.op = TM3_TRACE_OP_START, .links = TM3_TRACE_HOST_BIT};
-    struct treq status = {.op = TM3_TRACE_OP_STATUS}, stop = {.op = TM3_TRACE_OP_STOP};
-    struct tm3_trace_status st, st2;
+    struct tm3_trace_status st;
     int pfd[2] = {-1, -1}, rc = 0;
     struct win w, w2;
     TRY(win_new(&w, 4096));
@@ -3213,27 +3263,10 @@ static int case_trace_sink(struct conn *c)
     if (!rc) rc = trace_x(c, "TRACE START snap 200 with no sink (fields first)", &bad, -1, TM3_E_INVAL, NULL);
     uint64_t cyc = 0;
     if (!rc) rc = rd(c, R_CYCLE, &cyc);
-    if (!rc) rc = trace_x(c, "TRACE START with a memfd", &start, w.fd, TM3_OK, &st);
-    if (!rc && (st.state != 1 || st.start_cycle != cyc))
-        rc = failf("TRACE START reply: state %u start_cycle %" PRIu64 ", expected 1 and CYCLE %" PRIu64, st.state,
-                   st.start_cycle, cyc);
-    if (!rc) rc = trace_x(c, "a second TRACE START", &start, w2.fd, TM3_E_TRACE, NULL);
-    if (!rc) rc = trace_x(c, "TRACE STATUS", &status, -1, TM3_OK, &st);
-    if (!rc && st.state != 1) rc = failf("TRACE STATUS while on: state %u", st.state);
-    if (!rc) rc = trace_x(c, "TRACE STOP", &stop, -1, TM3_OK, &st);
-    if (!rc && st.state != 0) rc = failf("TRACE STOP reply: state %u, expected 0", st.state);
-    if (!rc) rc = trace_x(c, "TRACE STATUS after STOP", &status, -1, TM3_OK, &st2);
-    if (!rc && st2.state != 0) rc = failf("TRACE STATUS after STOP: state %u", st2.state);
+    if (!rc) rc = trace_start_stop(c, &start, w.fd, w2.fd, cyc, &st);
     struct sink_view v;
     if (!rc) rc = sink_parse(w.fd, &v);
-    /* START reply, second START and its refusal, STATUS and its reply, the STOP request. */
-    if (!rc && (v.n != 6 || v.n_host != 6 || v.first_link_seen != 17))
-        rc = failf("sink holds %" PRIu64 " records (%" PRIu64 " host frames, first on link %" PRIu64
-                   "), expected the 6 host frames from the START reply to the STOP request", v.n, v.n_host,
-                   v.first_link_seen);
-    if (!rc && (!(v.h.flags & TM3_TRACE_F_COMPLETE) || v.h.records != 6 || st.records != 6 || v.h.start_cycle != cyc))
-        rc = failf("sink header flags 0x%x records %" PRIu64 " start %" PRIu64 ", STOP reply records %" PRIu64
-                   ": expected COMPLETE, 6, %" PRIu64 ", 6", v.h.flags, v.h.records, v.h.start_cycle, st.records, cyc);
+    if (!rc) rc = check_six_frames(&v, &st, cyc);
     struct stat sb;
     if (!rc && (fstat(w.fd, &sb) < 0 || (uint64_t)sb.st_size != st.bytes))
         rc = failf("sink is %lld bytes, STOP reply says %" PRIu64, (long long)sb.st_size, st.bytes);
@@ -3335,6 +3368,10 @@ static int case_trace_disconnect(struct conn *c)
     if (!rc) rc = open_board(c);
     if (!rc) rc = trace_x(c, "TRACE STATUS after the tracing host left", &status, -1, TM3_OK, &st);
     if (!rc && st.state != 0) rc = failf("the next host finds a trace on (state %u)", st.state);
+    /* Over USB the sink is in the device, which keeps it past the session (§10):
+     * the next host reads what the board completed when the tracing host left. */
+    if (!rc && c->usb && conf_usb_sink_fetch(c->usb, w.fd) != 0)
+        rc = failf("the next host could not read the device's sink (SINK_SIZE, WINDOW_SEEK target 2)");
     struct sink_view v;
     if (!rc) rc = sink_parse(w.fd, &v);
     if (!rc && !(v.h.flags & TM3_TRACE_F_COMPLETE)) rc = failf("the sink was not completed when its host left");
@@ -3388,7 +3425,7 @@ static int case_board_busy_version_first(struct conn *c)
     uint16_t id;
     if (conf_usb_is_usb(g_board)) { /* §10: the second host's claim fails (EBUSY) before any frame */
         char err[256];
-        int fd = -1, r = conf_usb_connect(g_board, &fd, err, sizeof err);
+        int fd = -1, r = conf_usb_connect(g_board, &fd, NULL, err, sizeof err);
         if (r == 0) close(fd);
         if (r != -2) return failf("a second USB host claimed the board (%s)", r ? err : "claim succeeded");
         return expect_reg(c, R_ID, 0x544d3361, "(the first host keeps the board)");
@@ -3587,11 +3624,188 @@ static int board_settle(struct conn *c)
     return clear_errors(c);
 }
 
+/* ---- the USB binding's counterparts of the fd cases (§10) --------------------------- */
+
+/* WINDOW_SEEK in this USB session: 1 taken, 0 stalled (else a failure). */
+static int usb_seek(struct conn *c, const char *what, uint16_t win, uint64_t off, uint32_t len, uint32_t target,
+                    int want_taken)
+{
+    uint8_t s[TM3_USB_SEEK_BYTES];
+    tm3_put_le64(s, off);
+    tm3_put_le32(s + 8, len);
+    tm3_put_le32(s + 12, target);
+    int r = conf_usb_control(c->usb, 0x41, TM3_USB_REQ_WINDOW_SEEK, win, 0, s, sizeof s);
+    if (r != (int)sizeof s && r != CONF_USB_STALL)
+        return failf("WINDOW_SEEK (%s): %s, expected it taken or stalled", what, conf_usb_errname(r));
+    if ((r == (int)sizeof s) != want_taken)
+        return failf("WINDOW_SEEK (%s) was %s, expected it %s", what, want_taken ? "stalled" : "taken",
+                     want_taken ? "taken" : "stalled (§10)");
+    return 0;
+}
+
+/* One data transfer of len bytes on ep in this session; taken or stalled as wanted. */
+static int usb_data(struct conn *c, const char *what, uint8_t ep, uint8_t *buf, int len, int want_taken)
+{
+    int got = 0, r = conf_usb_bulk(c->usb, ep, buf, len, &got);
+    if (r != 0 && r != CONF_USB_STALL)
+        return failf("data transfer on 0x%02x (%s): %s", ep, what, conf_usb_errname(r));
+    if ((r == 0) != want_taken)
+        return failf("data transfer of %d bytes on 0x%02x (%s) was %s, expected it %s", len, ep, what,
+                     want_taken ? "stalled" : "taken", want_taken ? "taken" : "stalled (§10)");
+    if (r == 0 && got != len) return failf("data transfer on 0x%02x (%s) moved %d of %d bytes", ep, what, got, len);
+    return 0;
+}
+
+/* A second host, without the claim, is refused the vendor request (rt, req) with
+ * data out (len bytes), which the claiming host would have been answered. */
+static int usb_other_host_refused(const char *what, uint8_t rt, uint8_t req, const uint8_t *out, uint16_t len)
+{
+    char err[256];
+    int r = conf_usb_unclaimed_control(g_board, rt, req, out, len, err, sizeof err);
+    if (r == CONF_USB_NO_BOARD) return failf("%s: %s", what, err);
+    if (r >= 0) return failf("%s: a host without the claim was answered (%d bytes)", what, r);
+    return 0;
+}
+
+/* USB counterpart of window_bad_fd (a window the board cannot use is refused):
+ * a WINDOW_MAP the device cannot hold is E_WINDOW and leaves no window; WINDOW_SEEK
+ * stalls with no window there, a range outside it, length 0, an unknown target or
+ * index; the whole of a mapped window seeks and moves; an unmapped one stalls; a
+ * host without the claim is refused. */
+static int usbcase_window_bad(struct conn *c)
+{
+    struct win w;
+    uint8_t buf[4096];
+    memset(buf, 0x3c, sizeof buf);
+    TRY(win_new(&w, 4096));
+    int rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, (256ull << 20) + 4096, -1, TM3_E_WINDOW); /* above the device's RAM */
+    if (!rc) rc = map_x(c, 0, TM3_WIN_READ, 1ull << 32, -1, TM3_E_WINDOW);
+    if (!rc) rc = usb_seek(c, "index 0 after the refused maps", 0, 0, 16, TM3_USB_SEEK_TO_WINDOW, 0);
+    if (!rc) rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, 4096, w.fd, TM3_OK);
+    if (!rc) rc = usb_seek(c, "the whole 4096-byte window", 0, 0, 4096, TM3_USB_SEEK_TO_WINDOW, 1);
+    if (!rc) rc = usb_data(c, "the whole window", TM3_USB_EP_DATA_OUT, buf, 4096, 1);
+    if (!rc) rc = usb_seek(c, "one byte past the end", 0, 4095, 2, TM3_USB_SEEK_FROM_WINDOW, 0);
+    if (!rc) rc = usb_seek(c, "offset past the end", 0, 4097, 1, TM3_USB_SEEK_FROM_WINDOW, 0);
+    if (!rc) rc = usb_seek(c, "offset 2^64-1", 0, UINT64_MAX, 16, TM3_USB_SEEK_FROM_WINDOW, 0);
+    if (!rc) rc = usb_seek(c, "length 0", 0, 0, 0, TM3_USB_SEEK_FROM_WINDOW, 0);
+    if (!rc) rc = usb_seek(c, "target 3", 0, 0, 16, 3, 0);
+    if (!rc) rc = usb_seek(c, "index 1, not mapped", 1, 0, 16, TM3_USB_SEEK_FROM_WINDOW, 0);
+    if (!rc) rc = usb_seek(c, "index 8", 8, 0, 16, TM3_USB_SEEK_FROM_WINDOW, 0);
+    uint8_t sk[TM3_USB_SEEK_BYTES];
+    tm3_put_le64(sk, 0);
+    tm3_put_le32(sk + 8, 16);
+    tm3_put_le32(sk + 12, TM3_USB_SEEK_FROM_WINDOW);
+    if (!rc) rc = usb_seek(c, "16 bytes from the window (the claiming host)", 0, 0, 16, TM3_USB_SEEK_FROM_WINDOW, 1);
+    if (!rc) rc = usb_data(c, "the 16 bytes", TM3_USB_EP_DATA_IN, buf, 16, 1);
+    if (!rc) rc = usb_other_host_refused("the same WINDOW_SEEK from a second host", 0x41, TM3_USB_REQ_WINDOW_SEEK, sk,
+                                         sizeof sk);
+    if (!rc) rc = unmap_x(c, 0, 0, TM3_OK);
+    if (!rc) rc = usb_seek(c, "an unmapped window", 0, 0, 16, TM3_USB_SEEK_FROM_WINDOW, 0);
+    win_free(&w);
+    return rc;
+}
+
+/* USB counterpart of window_fd_placement (what describes a window belongs to the
+ * frame it came with and to no other): window bytes belong to the one data
+ * transfer their WINDOW_SEEK describes.  With no seek a data transfer stalls; one
+ * in the other direction or of another length stalls and uses the seek up; a seek
+ * is used by one transfer, not kept for the next; the bytes a seek moved in come
+ * back at the same place. */
+static int usbcase_window_seek_order(struct conn *c)
+{
+    struct win w;
+    uint8_t pat[256], got[256];
+    fill_pattern(pat, sizeof pat, 4242);
+    TRY(win_new(&w, 4096));
+    /* Steps in order: a seek (ep 0) of len at off to target, or a data transfer on
+     * ep of len bytes; taken or stalled. */
+    static const struct { const char *what; uint8_t ep; uint32_t off, len, target; int taken; } step[] = {
+        {"no WINDOW_SEEK before it", TM3_USB_EP_DATA_OUT, 0, 16, 0, 0},
+        {"no WINDOW_SEEK before it", TM3_USB_EP_DATA_IN, 0, 16, 0, 0},
+        {"64 bytes to the window", 0, 0, 64, TM3_USB_SEEK_TO_WINDOW, 1},
+        {"IN after a seek to the window", TM3_USB_EP_DATA_IN, 0, 64, 0, 0},
+        {"OUT after that seek was used up", TM3_USB_EP_DATA_OUT, 0, 64, 0, 0},
+        {"64 bytes to the window", 0, 0, 64, TM3_USB_SEEK_TO_WINDOW, 1},
+        {"32 bytes after a 64-byte seek", TM3_USB_EP_DATA_OUT, 0, 32, 0, 0},
+        {"OUT after that seek was used up", TM3_USB_EP_DATA_OUT, 0, 64, 0, 0},
+        {"256 bytes to window offset 100", 0, 100, 256, TM3_USB_SEEK_TO_WINDOW, 1},
+        {"the 256 bytes", TM3_USB_EP_DATA_OUT, 0, 256, 0, 1},
+        {"a second transfer on one seek", TM3_USB_EP_DATA_OUT, 0, 256, 0, 0},
+        {"256 bytes from window offset 100", 0, 100, 256, TM3_USB_SEEK_FROM_WINDOW, 1},
+        {"the 256 bytes back", TM3_USB_EP_DATA_IN, 0, 256, 0, 1},
+    };
+    int rc = map_x(c, 2, TM3_WIN_READ | TM3_WIN_WRITE, 4096, w.fd, TM3_OK);
+    for (size_t k = 0; !rc && k < sizeof step / sizeof step[0]; k++)
+        rc = step[k].ep ? usb_data(c, step[k].what, step[k].ep, step[k].ep & 0x80 ? got : pat, (int)step[k].len,
+                                   step[k].taken)
+                        : usb_seek(c, step[k].what, 2, step[k].off, step[k].len, step[k].target, step[k].taken);
+    if (!rc) rc = same_bytes(got, pat, sizeof pat, "window bytes read back by WINDOW_SEEK");
+    if (!rc) rc = unmap_x(c, 2, 0, TM3_OK);
+    win_free(&w);
+    return rc;
+}
+
+/* USB counterpart of trace_sink (START needs a sink the board can write; the sink
+ * holds the host frames START .. STOP): over USB the device holds the sink, so
+ * START needs none of the host's; the field checks and the one-trace rule hold;
+ * after STOP, SINK_SIZE is the STOP reply's byte count and the sink read by
+ * WINDOW_SEEK target 2 holds the 6 host frames, COMPLETE; a seek past its end
+ * stalls; a host without the claim is refused SINK_SIZE. */
+static int usbcase_trace_sink(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct treq start = {.op = TM3_TRACE_OP_START, .links = TM3_TRACE_HOST_BIT};
+    struct treq bad = start;
+    bad.snap = 200;
+    struct tm3_trace_status st;
+    struct win w;
+    TRY(win_new(&w, 16));
+    uint64_t cyc = 0;
+    int rc = trace_x(c, "TRACE START snap 200 (fields first)", &bad, -1, TM3_E_INVAL, NULL);
+    if (!rc) rc = rd(c, R_CYCLE, &cyc);
+    if (!rc) rc = trace_start_stop(c, &start, -1, -1, cyc, &st); /* the device's sink */
+    uint8_t sz[8] = {0};
+    int r = rc ? 0 : conf_usb_control(c->usb, 0xc1, TM3_USB_REQ_SINK_SIZE, 0, 0, sz, sizeof sz);
+    if (!rc && r != 8) rc = failf("SINK_SIZE after STOP: %s", conf_usb_errname(r));
+    if (!rc && tm3_get_le64(sz) != st.bytes)
+        rc = failf("SINK_SIZE says %" PRIu64 " bytes, the STOP reply %" PRIu64, tm3_get_le64(sz), st.bytes);
+    if (!rc) rc = usb_seek(c, "one byte past the sink's end", 0, st.bytes, 1, TM3_USB_SEEK_FROM_SINK, 0);
+    if (!rc && conf_usb_sink_fetch(c->usb, w.fd) != 0) rc = failf("reading the sink (WINDOW_SEEK target 2) failed");
+    struct sink_view v;
+    if (!rc) rc = sink_parse(w.fd, &v);
+    if (!rc) rc = check_six_frames(&v, &st, cyc);
+    if (!rc) rc = usb_other_host_refused("SINK_SIZE from a second host", 0xc1, TM3_USB_REQ_SINK_SIZE, NULL, 8);
+    win_free(&w);
+    if (!rc) rc = clear_errors(c);
+    return rc;
+}
+
 struct tcase {
     const char *name;
     int (*fn)(struct conn *);
     int raw; /* 1: the case gets an un-negotiated connection */
 };
+
+/* Over USB, the cases that test what only the socket has (fds for windows and
+ * sinks) run the binding's counterpart that tests the same guarantee (§10). */
+static const struct usb_counterpart {
+    const char *name, *usb_name;
+    int (*fn)(struct conn *);
+} usb_counterparts[] = {
+    {"window_bad_fd", "usb_window_bad", usbcase_window_bad},
+    {"trace_sink", "usb_trace_sink", usbcase_trace_sink},
+    {"window_fd_placement", "usb_window_seek_order", usbcase_window_seek_order},
+};
+
+/* The USB counterpart of case name, or NULL (the case itself runs over USB). */
+static const struct usb_counterpart *usb_counterpart(const char *name)
+{
+    for (size_t i = 0; i < sizeof usb_counterparts / sizeof usb_counterparts[0]; i++)
+        if (!strcmp(name, usb_counterparts[i].name)) return &usb_counterparts[i];
+    return NULL;
+}
 
 static const struct tcase cases[] = {
     {"reset_values", case_reset_values, 0}, /* must stay first: fresh board */
@@ -3666,24 +3880,6 @@ static const struct tcase cases[] = {
     {"timeout_partial_frame", case_timeout_partial_frame, 0},
 };
 
-/* Why a case does not apply over the USB binding (§10), or NULL: it tests what
- * only the socket has (fds for windows and sinks, a board process to check a pid
- * against, a sink the host holds when its session ends). */
-static const char *usb_not_applicable(const char *name)
-{
-    static const struct { const char *name, *why; } na[] = {
-        {"window_bad_fd", "windows carry no fd on USB: the device holds them"},
-        {"trace_sink", "TRACE START carries no fd on USB: the device holds the sink"},
-        {"trace_disconnect", "on USB the sink is in the device, whose session (and sink) ends with the host's"},
-        {"chip_fault", "no board process to check CHIP_PID against before killing it"},
-        {"window_fd_placement", "windows carry no fd on USB: the device holds them"},
-        {"dma_window_shrunk", "on USB the window is the device's memory: the host's copy cannot shrink under it"},
-    };
-    for (size_t i = 0; i < sizeof na / sizeof na[0]; i++)
-        if (!strcmp(name, na[i].name)) return na[i].why;
-    return NULL;
-}
-
 /* Run one case on its own connection, then check the board still serves.
  * 0 passed, 1 skipped (the case needs an option), -1 failed. */
 static int run_case(const struct tcase *t)
@@ -3691,7 +3887,8 @@ static int run_case(const struct tcase *t)
     struct conn c = {.fd = -1};
     g_msg[0] = 0;
     int rc = t->raw ? open_raw(&c) : open_board(&c);
-    if (rc == 0) rc = t->fn(&c);
+    const struct usb_counterpart *u = c.usb ? usb_counterpart(t->name) : NULL;
+    if (rc == 0) rc = u ? u->fn(&c) : t->fn(&c);
     if (rc == 1) {
         conn_close(&c);
         return 1;
@@ -3709,7 +3906,7 @@ static void usage(FILE *f, const char *argv0)
 {
     fprintf(f,
             "usage: %s --board SOCKET|usb[:VID:PID] [-v] [--only NAME] [--list] [--idle-timeout S]\n"
-            "       [--frame-timeout S]\n"
+            "       [--frame-timeout S] [--board-pid PID]\n"
             "Protocol v1 conformance suite: connects to the TM3a board listening on the UNIX\n"
             "stream socket SOCKET and runs every case, printing \"ok   NAME\", \"skip NAME: why\"\n"
             "or \"FAIL NAME: reason\" per case and \"N passed, N failed, N skipped\".\n"
@@ -3719,7 +3916,12 @@ static void usage(FILE *f, const char *argv0)
             "RUN_CYCLES, DMA_STATUS and DMA_DONE_BYTES; a freshly started board gets every check.\n"
             "  --board SOCKET      the board's socket path (required)\n"
             "  --board usb[:VID:PID]  the USB-attached board (docs/protocol.md section 10); the\n"
-            "                  cases that test what only the socket has are listed as n/a\n"
+            "                  cases that test fds run the binding's counterparts (window_bad_fd as\n"
+            "                  usb_window_bad, window_fd_placement as usb_window_seek_order,\n"
+            "                  trace_sink as usb_trace_sink)\n"
+            "  --board-pid PID the board's process (tm3emu), whose chip processes case chip_fault\n"
+            "                  may kill; over USB, where no socket peer names it, chip_fault is\n"
+            "                  skipped without it\n"
             "  -v                  log every frame sent and received\n"
             "  --only NAME         run only the cases whose name contains NAME (repeatable)\n"
             "  --list              print the case names and exit\n"
@@ -3730,7 +3932,8 @@ static void usage(FILE *f, const char *argv0)
             "  --frame-timeout S   the board drops a host whose frame stays unfinished for S\n"
             "                      seconds: run case timeout_partial_frame (skipped without)\n"
             "Case chip_fault sends SIGKILL to chip 2's process (CHIP_PID, only if it descends\n"
-            "from the board process) to test chip faults; RESET then respawns it.\n"
+            "from the board process: the socket peer, or --board-pid) to test chip faults;\n"
+            "RESET then respawns it.\n"
             "If SOCKET cannot be connected to, says so once and runs no case (exit 1).\n"
             "Exit status: 0 if every case passed, 1 if any failed or the board could not\n"
             "be reached, 2 on usage errors.\n",
@@ -3746,6 +3949,16 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "-v")) g_verbose = 1;
         else if (!strcmp(argv[i], "--only") && i + 1 < argc && nonly < 32) only[nonly++] = argv[++i];
         else if (!strcmp(argv[i], "--list")) list = 1;
+        else if (!strcmp(argv[i], "--board-pid") && i + 1 < argc) {
+            char *end;
+            long v = strtol(argv[i + 1], &end, 10);
+            if (end == argv[i + 1] || *end || v <= 1 || v > 0x3fffffff) {
+                fprintf(stderr, "%s: --board-pid wants the board's process id, not '%s'\n", argv[0], argv[i + 1]);
+                return 2;
+            }
+            g_board_pid = (pid_t)v;
+            i++;
+        }
         else if (!strcmp(argv[i], "--list-registers")) list = 2;
         else if ((!strcmp(argv[i], "--idle-timeout") || !strcmp(argv[i], "--frame-timeout")) && i + 1 < argc) {
             char *end;
@@ -3814,29 +4027,28 @@ int main(int argc, char **argv)
         printf("0 passed, 1 failed\n");
         return 1;
     }
-    int passed = 0, failed = 0, skipped = 0, na = 0;
+    int passed = 0, failed = 0, skipped = 0;
     for (size_t i = 0; i < n; i++) {
         int hit = !nonly;
         for (int k = 0; k < nonly; k++) hit |= strstr(cases[i].name, only[k]) != NULL;
         if (!hit) continue;
-        const char *why = conf_usb_is_usb(g_board) ? usb_not_applicable(cases[i].name) : NULL;
-        int rc = why ? 2 : run_case(&cases[i]);
-        if (rc == 2) {
-            na++;
-            printf("n/a  %s: %s\n", cases[i].name, why);
-        } else if (rc == 0) {
+        const struct usb_counterpart *u = conf_usb_is_usb(g_board) ? usb_counterpart(cases[i].name) : NULL;
+        char as[80] = "";
+        if (u) snprintf(as, sizeof as, " (over USB as %s)", u->usb_name);
+        int rc = run_case(&cases[i]);
+        if (rc == 0) {
             passed++;
-            printf("ok   %s\n", cases[i].name);
+            printf("ok   %s%s\n", cases[i].name, as);
         } else if (rc == 1) {
             skipped++;
-            printf("skip %s: the board's timeout was not given (%s)\n", cases[i].name,
-                   strstr(cases[i].name, "idle") ? "--idle-timeout S" : "--frame-timeout S");
+            if (g_msg[0]) printf("skip %s: %s\n", cases[i].name, g_msg);
+            else printf("skip %s: the board's timeout was not given (%s)\n", cases[i].name,
+                        strstr(cases[i].name, "idle") ? "--idle-timeout S" : "--frame-timeout S");
         } else {
             failed++;
-            printf("FAIL %s: %s\n", cases[i].name, g_msg[0] ? g_msg : "failed");
+            printf("FAIL %s%s: %s\n", cases[i].name, as, g_msg[0] ? g_msg : "failed");
         }
     }
-    if (na) printf("%d passed, %d failed, %d skipped, %d not applicable over USB\n", passed, failed, skipped, na);
-    else printf("%d passed, %d failed, %d skipped\n", passed, failed, skipped);
+    printf("%d passed, %d failed, %d skipped\n", passed, failed, skipped);
     return failed ? 1 : 0;
 }

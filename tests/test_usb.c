@@ -4,7 +4,8 @@
  * through libusb by tm3 and the driver.  A render over USB must be bit-exact with
  * the socket render; an unplug in the middle of DMA must fail at once naming the
  * board; a second host gets the busy error; no board gives "no TM3a board found"
- * and exit 1; the conformance suite passes over USB every case the binding has.
+ * and exit 1; the conformance suite passes over USB as many cases as over the
+ * socket (the fd cases as the binding's counterparts).
  * Tests that need the driver inside the testbed run this binary again
  * under tm3-usbdev with TM3_USB_INNER set (the inner half of the same test).
  */
@@ -165,9 +166,9 @@ TM3_TEST(usb_unplug_mid_dma)
     free(buf);
 }
 
-/* The conformance suite over USB: every case that applies to the USB binding
- * passes, and those plus the n/a ones are exactly the cases that pass over the
- * socket against the same kind of fresh board. */
+/* The conformance suite over USB: the same number of cases pass as over the
+ * socket against the same kind of fresh board, none is left out, and the three
+ * that test fds run as the binding's counterparts (docs/protocol.md §10). */
 TM3_TEST(usb_conformance)
 {
     char sock[300], cmd[2048];
@@ -177,12 +178,13 @@ TM3_TEST(usb_conformance)
     CHECK(system(cmd) == 0);
     CHECK_EQ_I64(tm3test_board_stop(pid), 0);
     pid = tm3test_board_start("usb.sock", sock, sizeof sock);
-    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3-conformance --board usb > %s/usb-conf.txt 2>/dev/null",
-             b, sock, b, t);
+    snprintf(cmd, sizeof cmd,
+             "%s/tm3-usbdev --socket %s -- %s/tm3-conformance --board usb --board-pid %d > %s/usb-conf.txt 2>/dev/null",
+             b, sock, b, pid, t);
     int rc = system(cmd);
     CHECK_EQ_I64(tm3test_board_stop(pid), 0);
     char path[512], line[512];
-    int sp = -1, sf = -1, up = -1, uf = -1, una = -1, na_lines = 0;
+    int sp = -1, sf = -1, up = -1, uf = -1, ok_lines = 0, as_lines = 0, other_lines = 0;
     snprintf(path, sizeof path, "%s/sock-conf.txt", t);
     FILE *f = fopen(path, "r");
     CHECK(f);
@@ -194,15 +196,20 @@ TM3_TEST(usb_conformance)
     CHECK(f);
     while (fgets(line, sizeof line, f)) {
         if (!strncmp(line, "FAIL", 4)) fprintf(stderr, "%s", line);
-        if (!strncmp(line, "n/a  ", 5)) na_lines++;
-        sscanf(line, "%d passed, %d failed, %d skipped, %d not applicable", &up, &uf, &us, &una);
+        if (!strncmp(line, "ok   ", 5)) ok_lines++;
+        if (!strncmp(line, "ok   ", 5) && strstr(line, " (over USB as usb_")) as_lines++;
+        if (strncmp(line, "ok   ", 5) && strncmp(line, "skip ", 5) && strncmp(line, "FAIL", 4) && strncmp(line, "note", 4) &&
+            !strstr(line, " passed, "))
+            other_lines++; /* no n/a or any other verdict */
+        sscanf(line, "%d passed, %d failed, %d skipped", &up, &uf, &us);
     }
     fclose(f);
     if (rc != 0) TM3_FAIL("tm3-conformance over USB exited %d (%d passed, %d failed)", rc, up, uf);
     CHECK(sp > 50 && sf == 0);
     CHECK_EQ_I64(uf, 0);
-    CHECK_EQ_I64(una, 6);
-    CHECK_EQ_I64(na_lines, 6);
+    CHECK_EQ_I64(up, sp);
+    CHECK_EQ_I64(ok_lines, up);
+    CHECK_EQ_I64(as_lines, 3); /* window_bad_fd, window_fd_placement, trace_sink */
+    CHECK_EQ_I64(other_lines, 0);
     CHECK_EQ_I64(us, ss);
-    CHECK_EQ_I64(up + una, sp);
 }

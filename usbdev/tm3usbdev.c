@@ -55,8 +55,9 @@ struct urb {
     int done;                /* completed: status and actual_length are set */
 };
 
-/* The window table: the memfds the device mapped on the board per index. */
-struct window { int fd; uint8_t *p; size_t size; };
+/* The window table: the memfds the device mapped on the board per index; avail
+ * is how much of it still exists (below size after WINDOW_TRUNCATE). */
+struct window { int fd; uint8_t *p; size_t size, avail; };
 
 /* The device and its one host connection (state of one bridge process). */
 struct dev {
@@ -91,7 +92,7 @@ static void win_drop(struct window *w)
     if (w->fd >= 0) close(w->fd);
     w->p = NULL;
     w->fd = -1;
-    w->size = 0;
+    w->size = w->avail = 0;
 }
 
 /* A memfd window of size bytes mapped here; 0 or -1. */
@@ -108,7 +109,7 @@ static int win_new(struct window *w, size_t size)
         win_drop(w);
         return -1;
     }
-    w->size = size;
+    w->size = w->avail = size;
     return 0;
 }
 
@@ -123,7 +124,9 @@ static void drop_urbs(struct dev *v, UMockdevIoctlClient *c)
     }
 }
 
-/* Forget the host's session: board connection, windows, sink, URBs. */
+/* Forget the host's session: board connection, windows, URBs.  The trace sink
+ * stays until a TRACE START replaces it (§10): the board completes it when the
+ * session ends, and the next host may read it. */
 static void session_end(struct dev *v)
 {
     if (v->board >= 0) close(v->board); /* the board unmaps its windows on disconnect */
@@ -134,9 +137,8 @@ static void session_end(struct dev *v)
         win_drop(&v->pend_win[i]);
         v->unmap_pending[i] = 0;
     }
-    if (v->sink_fd >= 0) close(v->sink_fd);
     if (v->pend_sink_fd >= 0) close(v->pend_sink_fd);
-    v->sink_fd = v->pend_sink_fd = -1;
+    v->pend_sink_fd = -1;
     drop_urbs(v, v->owner);
     v->seek_armed = 0;
     v->owner = NULL;
@@ -330,7 +332,7 @@ static void control_urb(struct dev *v, int i)
             struct stat st;
             if (v->sink_fd >= 0 && fstat(v->sink_fd, &st) == 0) limit = (size_t)st.st_size;
         } else if (target <= TM3_USB_SEEK_FROM_WINDOW && val < TM3_NUM_WINDOWS) {
-            limit = v->win[val].size;
+            limit = v->win[val].avail;
         } else {
             limit = 0;
         }
@@ -345,6 +347,19 @@ static void control_urb(struct dev *v, int i)
         v->seek_index = val;
         v->seek_armed = 1;
         urb_finish(v, i, 0, TM3_USB_SEEK_BYTES);
+        return;
+    }
+    if (rt == 0x41 && req == TM3_USB_REQ_WINDOW_TRUNCATE && wlen == 8) {
+        /* The window's memory from size on goes away, as a host file cut short
+         * does on the socket: the board's DMA into it ends in E_WINDOW (§5). */
+        uint64_t size = tm3_get_le64(data);
+        struct window *w = val < TM3_NUM_WINDOWS ? &v->win[val] : NULL;
+        if (!w || !w->p || size > w->avail || ftruncate(w->fd, (off_t)size) != 0) {
+            urb_finish(v, i, -EPIPE, 0); /* no such window, or it would grow: stall */
+            return;
+        }
+        w->avail = (size_t)size;
+        urb_finish(v, i, 0, 8);
         return;
     }
     if (rt == 0xc1 && req == TM3_USB_REQ_SINK_SIZE && wlen == 8) {
@@ -381,7 +396,7 @@ static int data_urb(struct dev *v, int i, int in)
         return 0;
     }
     struct window *w = &v->win[v->seek_index];
-    if (!w->p || v->seek_off + v->seek_len > w->size) { /* unmapped since the seek */
+    if (!w->p || v->seek_off + v->seek_len > w->avail) { /* unmapped or cut short since the seek */
         urb_finish(v, i, -EPIPE, 0);
         return 0;
     }
@@ -448,6 +463,14 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
     UMockdevIoctlData *bd = umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb, buffer),
                                                         (gsize)u->buffer_length, &e);
     if (!bd) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
+    if (is_ctrl && c != v->owner && u->buffer_length >= 8 && (bd->data[0] & 0x60) == 0x40) {
+        /* The vendor requests, like the bulk endpoints, belong to the claim of
+         * interface 0, their recipient: EBUSY as usbfs says it, a stall unclaimed. */
+        g_object_unref(bd);
+        g_object_unref(ud);
+        complete(c, -1, v->owner ? EBUSY : EPIPE);
+        return;
+    }
     int i = v->nurbs++;
     v->urbs[i] = (struct urb){.urb = ud, .buf = bd, .addr = ud->client_addr, .c = c};
     if (is_ctrl) {
@@ -732,6 +755,7 @@ int main(int argc, char **argv)
     g_child_watch_add(pid, on_child_exit, &v);
     g_main_loop_run(v.loop);
     session_end(&v);
+    if (v.sink_fd >= 0) close(v.sink_fd);
     g_main_loop_unref(v.loop);
     g_object_unref(handler);
     g_object_unref(v.tb);
