@@ -319,32 +319,67 @@ static const char *cmd_name(uint16_t cmd)
     return cmd < sizeof names / sizeof names[0] ? names[cmd] : "?";
 }
 
-/* One request / reply exchange.  The reply payload must be exactly resp_len bytes
- * when the status is OK (and empty otherwise, except VERSION).  Returns 0 with
- * *status set, or a negative host-side error. */
-static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pass_fd,
-                uint8_t *resp, size_t resp_len, uint32_t *status)
+/* Encode request cmd with its payload into frame (TM3_MSG_HDR_BYTES + req_len
+ * bytes); returns the request's id. */
+static uint16_t frame_request(tm3drv *d, uint8_t *frame, uint16_t cmd, const void *req, size_t req_len)
 {
-    if (d->broken || !d->tp) {
-        if (!d->err[0]) fail(d, TM3DRV_E_CLOSED, "connection to the board is closed");
-        return TM3DRV_E_CLOSED;
-    }
-    uint8_t frame[TM3_MSG_MAX_BYTES];
     struct tm3_msg_hdr h = {.size = (uint32_t)(TM3_MSG_HDR_BYTES + req_len), .id = d->next_id,
                             .command = cmd, .flags = TM3_MSGF_REQUEST};
     d->next_id = (uint16_t)(d->next_id + 1);
     if (d->next_id == 0) d->next_id = 1;
     tm3_hdr_encode(frame, &h);
     memcpy(frame + TM3_MSG_HDR_BYTES, req, req_len);
-    int64_t deadline = now_ms() + d->timeout_ms;
-    int rc = tx_frame(d, frame, h.size, pass_fd, deadline);
+    return h.id;
+}
+
+/* TM3DRV_E_CLOSED (saying so unless a message is there) once the connection is
+ * unusable, else 0. */
+static int closed(tm3drv *d)
+{
+    if (!d->broken && d->tp) return 0;
+    if (!d->err[0]) fail(d, TM3DRV_E_CLOSED, "connection to the board is closed");
+    return TM3DRV_E_CLOSED;
+}
+
+/* Send frames (len bytes, one or more whole requests) in one transport send.  0;
+ * or TM3DRV_E_CLOSED with *deadline shortened so the board's last word can still
+ * be read; or another error. */
+static int send_requests(tm3drv *d, const uint8_t *frames, size_t len, int pass_fd, int64_t *deadline)
+{
+    *deadline = now_ms() + d->timeout_ms;
+    int rc = tx_frame(d, frames, len, pass_fd, *deadline);
     if (rc == TM3DRV_E_CLOSED) {
         /* The board may have left a last word (BOARD_BUSY) before closing: read it. */
         d->broken = 0;
-        deadline = now_ms() + 200;
-    } else if (rc) {
-        return rc;
+        *deadline = now_ms() + 200;
     }
+    return rc;
+}
+
+static int await_reply(tm3drv *d, uint16_t id, uint16_t cmd, int rc, int64_t deadline, uint8_t *resp,
+                       size_t resp_len, uint32_t *status);
+
+/* One request / reply exchange.  The reply payload must be exactly resp_len bytes
+ * when the status is OK (and empty otherwise, except VERSION).  Returns 0 with
+ * *status set, or a negative host-side error. */
+static int xact(tm3drv *d, uint16_t cmd, const void *req, size_t req_len, int pass_fd,
+                uint8_t *resp, size_t resp_len, uint32_t *status)
+{
+    uint8_t frame[TM3_MSG_MAX_BYTES];
+    int64_t deadline;
+    if (closed(d)) return TM3DRV_E_CLOSED;
+    uint16_t id = frame_request(d, frame, cmd, req, req_len);
+    int rc = send_requests(d, frame, TM3_MSG_HDR_BYTES + req_len, pass_fd, &deadline);
+    if (rc && rc != TM3DRV_E_CLOSED) return rc;
+    return await_reply(d, id, cmd, rc, deadline, resp, resp_len, status);
+}
+
+/* The reply to request (id, cmd), whose send returned rc (0 or TM3DRV_E_CLOSED),
+ * by deadline; events met on the way are taken.  As xact. */
+static int await_reply(tm3drv *d, uint16_t id, uint16_t cmd, int rc, int64_t deadline, uint8_t *resp,
+                       size_t resp_len, uint32_t *status)
+{
+    struct tm3_msg_hdr h = {.id = id};
     for (;;) {
         struct tm3_msg_hdr r;
         uint8_t p[TM3_MSG_MAX_BYTES];
@@ -444,6 +479,42 @@ static int reg_write(tm3drv *d, uint32_t off, uint32_t width, uint64_t value)
         return fail(d, -(int)st, "write %s = 0x%" PRIx64 ": %s", regname(off, nb, sizeof nb), value,
                     tm3_status_name(st));
     return 0;
+}
+
+/* Write n (at most 8) registers, each of its table width, in one go: the REG_WRITE
+ * frames leave together (one socket write, one OUT transfer over USB, §10), then
+ * the replies are checked in order and the first refusal is reported as
+ * reg_write reports it.  Only for writes that do not depend on each other. */
+static int reg_write_batch(tm3drv *d, size_t n, const uint32_t *off, const uint64_t *val)
+{
+    enum { REQ = 16, FRAME = TM3_MSG_HDR_BYTES + REQ, MAXN = 8 };
+    uint8_t frames[MAXN * FRAME];
+    uint16_t ids[MAXN];
+    char nb[32];
+    if (n == 0 || n > MAXN) return fail(d, TM3DRV_E_USAGE, "a batch of %zu register writes (1 .. %d)", n, MAXN);
+    if (closed(d)) return TM3DRV_E_CLOSED;
+    for (size_t k = 0; k < n; k++) {
+        int w = tm3drv_reg_width(off[k]);
+        if (!w) return fail(d, TM3DRV_E_USAGE, "write %s: no such register", regname(off[k], nb, sizeof nb));
+        uint8_t req[REQ];
+        tm3_put_le32(req, off[k]);
+        tm3_put_le32(req + 4, (uint32_t)w);
+        tm3_put_le64(req + 8, val[k]);
+        ids[k] = frame_request(d, frames + k * FRAME, TM3_CMD_REG_WRITE, req, REQ);
+    }
+    int64_t deadline;
+    int rc = send_requests(d, frames, n * FRAME, -1, &deadline), first = 0;
+    if (rc && rc != TM3DRV_E_CLOSED) return rc;
+    for (size_t k = 0; k < n; k++) {
+        uint8_t resp[1];
+        uint32_t st;
+        int r = await_reply(d, ids[k], TM3_CMD_REG_WRITE, rc, deadline, resp, 0, &st);
+        if (r) return r;
+        if (st && !first)
+            first = fail(d, -(int)st, "write %s = 0x%" PRIx64 ": %s", regname(off[k], nb, sizeof nb), val[k],
+                         tm3_status_name(st));
+    }
+    return first;
 }
 
 int tm3drv_read32(tm3drv *d, uint32_t off, uint32_t *value)
@@ -817,12 +888,14 @@ static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offs
     if ((rc = irq_enable_all(d))) return rc;
     if (d->irq_pending & TM3_IRQ_CHIP_FAULT && (rc = chip_fault(d))) return rc;
     if (!to_host && (rc = window_move(d, win_offset, len, 1))) return fail_ctx(d, rc, "%s", what);
-    if (!rc) rc = tm3drv_irq_ack(d, TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR);
-    if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_CHIP, chip);
-    if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_WINDOW, TM3DRV_WINDOW_INDEX);
-    if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_SRAM_ADDR, sram_addr);
-    if (!rc) rc = tm3drv_write32(d, TM3_REG_DMA_LEN, (uint32_t)len);
-    if (!rc) rc = tm3drv_write64(d, TM3_REG_DMA_WIN_OFFSET, win_offset);
+    /* The old interrupt's acknowledgement and the descriptor go out together (one
+     * round trip, not six); START only after every one of them was accepted. */
+    const uint32_t desc_off[] = {TM3_REG_IRQ_STATUS, TM3_REG_DMA_CHIP, TM3_REG_DMA_WINDOW, TM3_REG_DMA_SRAM_ADDR,
+                                 TM3_REG_DMA_LEN, TM3_REG_DMA_WIN_OFFSET};
+    const uint64_t desc_val[] = {TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR, chip, TM3DRV_WINDOW_INDEX, sram_addr, len,
+                                 win_offset};
+    rc = reg_write_batch(d, sizeof desc_off / sizeof desc_off[0], desc_off, desc_val);
+    if (!rc) d->irq_pending &= ~(uint32_t)(TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR);
     if (!rc)
         rc = tm3drv_write32(d, TM3_REG_DMA_CTRL,
                             TM3_DMA_CTRL_START | TM3_DMA_CTRL_IRQ | (to_host ? TM3_DMA_CTRL_TO_HOST : 0));

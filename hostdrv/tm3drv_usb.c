@@ -2,7 +2,9 @@
  * tm3drv_usb.c - the driver's USB transport (docs/protocol.md §10) through libusb:
  * finds a TM3a board by VID:PID (and serial), claims its vendor interface, sends
  * each request frame as one bulk OUT transfer and takes each reply or event as one
- * bulk IN transfer; the DMA window and the trace sink live in the device, their
+ * bulk IN transfer, one of which it keeps posted (so the device can answer a request
+ * while the host still reaps its OUT transfer); the DMA window and the trace sink
+ * live in the device, their
  * bytes moved by a WINDOW_SEEK control request and one bulk transfer.  Every
  * transfer length and frame size is checked before use; a vanished device is
  * reported by name ("usb board 1d50:6140 serial X disconnected").
@@ -28,6 +30,11 @@ struct usb_link {
     libusb_device_handle *h;
     int claimed;     /* interface 0 is ours */
     char label[96];  /* "usb board VID:PID serial S" */
+    struct libusb_transfer *in; /* the frame IN transfer kept posted */
+    int in_posted;   /* submitted, its callback not yet run */
+    int in_done;     /* its callback ran: in_status, in->actual_length, inbuf hold the result */
+    int in_status;   /* enum libusb_transfer_status */
+    uint8_t inbuf[TM3_MSG_MAX_BYTES];
 };
 
 static int64_t now_ms(void)
@@ -90,13 +97,48 @@ static int bulk_exact(struct usb_link *u, uint8_t ep, uint8_t *buf, size_t len, 
     return 0;
 }
 
+static void LIBUSB_CALL in_callback(struct libusb_transfer *t)
+{
+    struct usb_link *u = t->user_data;
+    u->in_posted = 0;
+    u->in_done = 1;
+    u->in_status = t->status;
+}
+
+/* Keep the frame IN transfer posted (no timeout: a reply or event may come at any
+ * time; the caller's deadline bounds the wait).  0 or a libusb error. */
+static int in_post(struct usb_link *u)
+{
+    if (u->in_posted || u->in_done) return 0;
+    if (!u->in && !(u->in = libusb_alloc_transfer(0))) return LIBUSB_ERROR_NO_MEM;
+    libusb_fill_bulk_transfer(u->in, u->h, TM3_USB_EP_FRAME_IN, u->inbuf, (int)sizeof u->inbuf, in_callback, u, 0);
+    int lrc = libusb_submit_transfer(u->in);
+    if (lrc == 0) u->in_posted = 1;
+    return lrc;
+}
+
 static int usb_send(void *ctx, const uint8_t *frame, size_t len, int pass_fd, int64_t deadline, char *msg,
                     size_t msglen)
 {
     struct usb_link *u = ctx;
     (void)pass_fd; /* USB carries no descriptors: windows and sinks live in the device */
+    int lrc = in_post(u); /* posted before the request, the reply can come with the OUT's completion */
+    if (lrc == LIBUSB_ERROR_NO_DEVICE) return usb_fail(u, lrc, "a request frame", msg, msglen);
     return bulk_exact(u, TM3_USB_EP_FRAME_OUT, (uint8_t *)(uintptr_t)frame, len, deadline, "a request frame",
                       msg, msglen);
+}
+
+/* libusb's transfer status as the error code usb_fail knows. */
+static int status_error(int st)
+{
+    switch (st) {
+    case LIBUSB_TRANSFER_TIMED_OUT: return LIBUSB_ERROR_TIMEOUT;
+    case LIBUSB_TRANSFER_STALL: return LIBUSB_ERROR_PIPE;
+    case LIBUSB_TRANSFER_NO_DEVICE: return LIBUSB_ERROR_NO_DEVICE;
+    case LIBUSB_TRANSFER_OVERFLOW: return LIBUSB_ERROR_OVERFLOW;
+    case LIBUSB_TRANSFER_CANCELLED: return LIBUSB_ERROR_INTERRUPTED;
+    default: return LIBUSB_ERROR_IO;
+    }
 }
 
 static ssize_t usb_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, char *msg, size_t msglen)
@@ -106,11 +148,24 @@ static ssize_t usb_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, c
         snprintf(msg, msglen, "%s: receive buffer of %zu bytes is below a frame", u->label, cap);
         return TM3DRV_E_USAGE;
     }
+    int lrc = in_post(u);
+    while (!lrc && !u->in_done) {
+        int64_t left = deadline - now_ms();
+        if (left <= 0) return TM3DRV_E_TIMEOUT; /* the transfer stays posted; close cancels it */
+        struct timeval tv = {(time_t)(left / 1000), (suseconds_t)(left % 1000) * 1000};
+        lrc = libusb_handle_events_timeout_completed(u->ctx, &tv, &u->in_done);
+    }
     int got = 0;
-    int lrc = libusb_bulk_transfer(u->h, TM3_USB_EP_FRAME_IN, buf, (int)TM3_MSG_MAX_BYTES, &got, left_ms(deadline));
-    if (lrc == LIBUSB_ERROR_TIMEOUT && got == 0) return TM3DRV_E_TIMEOUT;
+    if (!lrc) {
+        u->in_done = 0;
+        got = u->in->actual_length;
+        lrc = u->in_status == LIBUSB_TRANSFER_COMPLETED ? 0 : status_error(u->in_status);
+        if (!lrc && got > 0 && got <= (int)TM3_MSG_MAX_BYTES) memcpy(buf, u->inbuf, (size_t)got);
+    }
     if (lrc == LIBUSB_ERROR_PIPE) return session_over(u, msg, msglen);
     if (lrc) return usb_fail(u, lrc, "a reply frame", msg, msglen);
+    /* The next frame's transfer goes up now, before the next request. */
+    if (got >= 4 && tm3_get_le32(buf) == (uint32_t)got) in_post(u);
     /* One transfer is one whole frame: its length must be the header's size. */
     uint32_t size = got >= 4 ? tm3_get_le32(buf) : 0;
     if (got < (int)TM3_MSG_HDR_BYTES || size != (uint32_t)got) {
@@ -206,6 +261,13 @@ static int usb_sink_pull(void *ctx, int sink_fd, int64_t deadline, char *msg, si
 static void usb_close(void *ctx)
 {
     struct usb_link *u = ctx;
+    if (u->in && u->in_posted && libusb_cancel_transfer(u->in) == 0) {
+        for (int k = 0; k < 100 && u->in_posted; k++) { /* its callback must run before it is freed */
+            struct timeval tv = {0, 10000};
+            libusb_handle_events_timeout_completed(u->ctx, &tv, NULL);
+        }
+    }
+    if (u->in && !u->in_posted) libusb_free_transfer(u->in);
     if (u->h) {
         if (u->claimed) libusb_release_interface(u->h, TM3_USB_INTERFACE);
         libusb_close(u->h);

@@ -28,6 +28,7 @@
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -42,6 +43,7 @@
 #define DEVNODE "/dev/bus/usb/001/002"
 #define REAP_WAIT_MS 2          /* a reap with an IN frame outstanding waits this long for the board */
 #define REAP_BLOCK_MS 100       /* the longest a blocking REAPURB waits */
+#define REPLY_WAIT_US 1000      /* how long a request transfer waits for the board's reply (reply_wait) */
 #define SEND_TIMEOUT_MS 10000   /* the board must take a frame within this */
 #define MAX_WINDOW_BYTES (256u << 20) /* largest window this device holds */
 #define MAX_URBS 64             /* URBs in flight per host */
@@ -49,7 +51,8 @@
 /* One URB the host submitted and the device has not given back yet. */
 struct urb {
     UMockdevIoctlData *urb;  /* the host's struct usbdevfs_urb (resolved) */
-    UMockdevIoctlData *buf;  /* its buffer (resolved) */
+    UMockdevIoctlData *buf;  /* its buffer (resolved; for a frame IN URB only when filled, and only
+                              * the frame's bytes, not all 4096) */
     unsigned long addr;      /* host address of the struct, for DISCARDURB */
     UMockdevIoctlClient *c;  /* the host that submitted it */
     int done;                /* completed: status and actual_length are set */
@@ -119,7 +122,7 @@ static void drop_urbs(struct dev *v, UMockdevIoctlClient *c)
     for (int i = 0; i < v->nurbs;) {
         if (v->urbs[i].c != c) { i++; continue; }
         g_object_unref(v->urbs[i].urb);
-        g_object_unref(v->urbs[i].buf);
+        if (v->urbs[i].buf) g_object_unref(v->urbs[i].buf);
         v->urbs[i] = v->urbs[--v->nurbs];
     }
 }
@@ -419,12 +422,43 @@ static void fill_frames(struct dev *v)
             return;
         }
         if ((size_t)u->buffer_length < n) { urb_finish(v, i, -EOVERFLOW, 0); return; }
+        GError *e = NULL;
+        v->urbs[i].buf = umockdev_ioctl_data_resolve(v->urbs[i].urb, G_STRUCT_OFFSET(struct usbdevfs_urb, buffer),
+                                                     n, &e);
+        if (!v->urbs[i].buf) { g_clear_error(&e); urb_finish(v, i, -EFAULT, 0); continue; }
         memcpy(v->urbs[i].buf->data, v->rx, n);
         reply_seen(v, v->rx);
         v->rx_len -= n;
         memmove(v->rx, v->rx + n, v->rx_len);
         urb_finish(v, i, 0, (int)n);
     }
+}
+
+/* After request frames went to the board, with a frame IN URB already posted (a
+ * host that keeps one posted, §10): wait up to REPLY_WAIT_US for the board's
+ * answer and fill the URB, so the host reaps both transfers together instead of
+ * coming back for the reply. */
+static void reply_wait(struct dev *v)
+{
+    int posted = 0;
+    for (int k = 0; k < v->nurbs && !posted; k++)
+        posted = !v->urbs[k].done && v->urbs[k].c == v->owner &&
+                 ((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN;
+    if (!posted) return;
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (;;) {
+        if (rx_frame_len(v) != 0) break; /* a whole frame (or broken framing): fill */
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        long us = (t.tv_sec - t0.tv_sec) * 1000000L + (t.tv_nsec - t0.tv_nsec) / 1000;
+        if (us >= REPLY_WAIT_US) break;
+        if (board_pull(v, 1) < 0) {
+            close(v->board);
+            v->board = -1;
+            break;
+        }
+    }
+    fill_frames(v);
 }
 
 /* The device vanishes (--unplug-after): every later ioctl fails with ENODEV. */
@@ -460,9 +494,11 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
         complete(c, -1, EINVAL);
         return;
     }
-    UMockdevIoctlData *bd = umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb, buffer),
-                                                        (gsize)u->buffer_length, &e);
-    if (!bd) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
+    int frame_in = is_bulk && u->endpoint == TM3_USB_EP_FRAME_IN; /* its buffer: resolved when filled */
+    UMockdevIoctlData *bd = frame_in ? NULL : umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb,
+                                                                                           buffer),
+                                                                          (gsize)u->buffer_length, &e);
+    if (!bd && !frame_in) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
     if (is_ctrl && c != v->owner && u->buffer_length >= 8 && (bd->data[0] & 0x60) == 0x40) {
         /* The vendor requests, like the bulk endpoints, belong to the claim of
          * interface 0, their recipient: EBUSY as usbfs says it, a stall unclaimed. */
@@ -503,6 +539,7 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
         if (!rc && off > run) rc = board_send(v, bd->data + run, off - run, -1);
         if (rc) urb_finish(v, i, -EPIPE, 0); /* board gone: the frame pipe stalls */
         else urb_finish(v, i, 0, (int)len);
+        if (!rc) reply_wait(v);
     } else if (u->endpoint == TM3_USB_EP_DATA_OUT || u->endpoint == TM3_USB_EP_DATA_IN) {
         if (data_urb(v, i, u->endpoint == TM3_USB_EP_DATA_IN) < 0) {
             unplug(v);
@@ -551,7 +588,7 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
     umockdev_ioctl_data_set_ptr(p, 0, v->urbs[i].urb);
     g_object_unref(p);
     g_object_unref(v->urbs[i].urb);
-    g_object_unref(v->urbs[i].buf);
+    if (v->urbs[i].buf) g_object_unref(v->urbs[i].buf);
     v->urbs[i] = v->urbs[--v->nurbs];
     complete(c, 0, 0);
 }
@@ -728,6 +765,12 @@ int main(int argc, char **argv)
     if (!no_device && !v.sock_path) return usage("--socket PATH names the board");
     if (strlen(v.serial) > 60 || !*v.serial) return usage("--serial must be 1 .. 60 characters");
     signal(SIGPIPE, SIG_IGN);
+    /* umockdev's preload yields with usleep(0) around every emulated ioctl (and
+     * its handler sleeps too); with Linux's default 50 us timer slack each of
+     * those sleeps about 50 us, some 11 per register round trip.  A 1 ns slack,
+     * inherited by the command, makes them yields (docs/results/bench_usb.md). */
+    if (prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL) != 0)
+        fprintf(stderr, "tm3-usbdev: cannot lower the timer slack (%s): USB round trips stay slow\n", strerror(errno));
 
     v.tb = umockdev_testbed_new();
     UMockdevIoctlBase *handler = umockdev_ioctl_base_new();
