@@ -29,7 +29,7 @@ int bench_hier(FILE *out, const char *bindir);
 int bench_trace(FILE *out, const char *bindir);
 int bench_render(FILE *out, const char *bindir, const char *before, const char *datfile);
 int bench_render_policies(FILE *out, const char *bindir);
-int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile);
+int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile, const char *before);
 int bench_link_measure(const char *spec);
 
 static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render", "usb"};
@@ -97,7 +97,7 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
 
 int main(int argc, char **argv)
 {
-    const char *bindir = "build", *before = NULL, *datfile = NULL, *usbmd = NULL;
+    const char *bindir = "build", *before = NULL, *datfile = NULL, *usbmd = NULL, *usb_before = NULL;
     int want[BENCH_NSECTIONS] = {0}, any = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--bin") && i + 1 < argc) {
@@ -116,14 +116,21 @@ int main(int argc, char **argv)
             usbmd = argv[++i];
             continue;
         }
+        if (!strcmp(argv[i], "--usb-before") && i + 1 < argc) {
+            usb_before = argv[++i];
+            continue;
+        }
         if (!strcmp(argv[i], "--link-measure") && i + 1 < argc) /* the usb section's measuring child */
             return bench_link_measure(argv[i + 1]);
         if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
-            printf("usage: %s [--bin DIR] [--before DIR] [--render-dat FILE] [--usb-md FILE] [SECTION...]\n"
+            printf("usage: %s [--bin DIR] [--before DIR] [--render-dat FILE] [--usb-md FILE] [--usb-before DIR]\n"
+                   "       [SECTION...]\n"
                    "sections: fabric hostlink datapath hier trace render usb (default: all)\n"
                    "--before DIR: the render section also times DIR/tm3 (an older build) side by side\n"
                    "--render-dat FILE: the render section writes its real-time factors there\n"
-                   "--usb-md FILE: the usb section writes its table there (docs/results.md includes it)\n",
+                   "--usb-md FILE: the usb section writes its table there (docs/results.md includes it)\n"
+                   "--usb-before DIR: the usb section also measures the USB link of DIR's tm3-usbdev and\n"
+                   "                  tm3-bench (an older build) against the same board, side by side\n",
                    argv[0]);
             return 0;
         }
@@ -177,7 +184,7 @@ int main(int argc, char **argv)
         ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
         self[n > 0 ? n : 0] = 0;
         printf("\n");
-        rc |= bench_usb(stdout, bindir, self, usbmd);
+        rc |= bench_usb(stdout, bindir, self, usbmd, usb_before);
     }
     return rc ? 1 : 0;
 }

@@ -5,8 +5,12 @@
  * throughput host -> SRAM and SRAM -> host at 32 KiB, 256 KiB and 1 MiB transfers
  * (the window sized to the transfer).  Each link is measured by this binary run
  * again as `tm3-bench --link-measure SPEC` (under tm3-usbdev for USB), so both
- * run the same code in a process of their own.  Medians over the repetitions;
- * MB/s means 10^6 bytes per second.
+ * run the same code in a process of their own.  With --usb-before DIR the USB link
+ * of an older build (DIR's tm3-usbdev and tm3-bench) is measured too, against the
+ * same board.  The links are measured LINK_RUNS times, taking turns, and every
+ * figure is the median of its runs (each run's figures are medians of its own
+ * repetitions): wall-clock time, since a round trip's latency is what is
+ * measured, on a noisy shared machine.  MB/s means 10^6 bytes per second.
  */
 #include "tm3drv.h"
 #include "tm3drv_transport.h"
@@ -22,11 +26,12 @@
 #include <time.h>
 #include <unistd.h>
 
-int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile);
+int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile, const char *before);
 int bench_link_measure(const char *spec);
 
 #define REG_READS 2000
 #define DMA_REPS 24
+#define LINK_RUNS 3 /* runs of each link, taking turns */
 static const size_t dma_sizes[] = {32u << 10, 256u << 10, 1u << 20};
 #define NSIZES (sizeof dma_sizes / sizeof dma_sizes[0])
 #define NFIG (3 + 4 * NSIZES) /* rt p50, p99, mean; DMA write/read MB/s per size; raw window bytes out/in */
@@ -161,30 +166,63 @@ static int measure(const char *cmd, double fig[NFIG])
     return n == (int)NFIG && WIFEXITED(st) && WEXITSTATUS(st) == 0 ? 0 : -1;
 }
 
-/* The side-by-side table of socket figures fs and USB figures fu. */
-static void table(FILE *out, const double *fs, const double *fu)
+/* One figure's cells after the socket's: USB, and the older build's USB (fb) when
+ * measured; ratio: USB / socket (1) or nothing (0). */
+static void cells(FILE *out, const double *fs, const double *fu, const double *fb, unsigned k, int ratio)
 {
-    fprintf(out, "| figure | socket | USB | USB / socket |\n|---|---:|---:|---:|\n");
+    fprintf(out, " %.1f |", fu[k]);
+    if (fb) fprintf(out, " %.1f |", fb[k]);
+    if (ratio) fprintf(out, " %.2fx |", fu[k] / fs[k]);
+    else fprintf(out, " |");
+    if (fb) fprintf(out, " %.2fx |", fu[k] / fb[k]);
+    fprintf(out, "\n");
+}
+
+/* The side-by-side table of socket figures fs, USB figures fu and, if measured,
+ * the older build's USB figures fb (label: its directory). */
+static void table(FILE *out, const double *fs, const double *fu, const double *fb, const char *label)
+{
+    if (fb)
+        fprintf(out, "| figure | socket | USB | USB before (%s) | USB / socket | USB / before |\n"
+                "|---|---:|---:|---:|---:|---:|\n", label);
+    else
+        fprintf(out, "| figure | socket | USB | USB / socket |\n|---|---:|---:|---:|\n");
     static const char *const rt[3] = {"register round trip p50 (us)", "register round trip p99 (us)",
                                       "register round trip mean (us)"};
-    for (int k = 0; k < 3; k++) fprintf(out, "| %s | %.1f | %.1f | %.1fx |\n", rt[k], fs[k], fu[k], fu[k] / fs[k]);
+    for (unsigned k = 0; k < 3; k++) {
+        fprintf(out, "| %s | %.1f |", rt[k], fs[k]);
+        cells(out, fs, fu, fb, k, 1);
+    }
     for (unsigned s = 0; s < NSIZES; s++)
         for (int dir = 0; dir < 2; dir++) {
             unsigned k = 3 + 2 * s + (unsigned)dir;
-            fprintf(out, "| DMA %s %zu KiB, median (MB/s) | %.1f | %.1f | %.2fx |\n",
-                    dir ? "SRAM -> host" : "host -> SRAM", dma_sizes[s] >> 10, fs[k], fu[k], fu[k] / fs[k]);
+            fprintf(out, "| DMA %s %zu KiB, median (MB/s) | %.1f |", dir ? "SRAM -> host" : "host -> SRAM",
+                    dma_sizes[s] >> 10, fs[k]);
+            cells(out, fs, fu, fb, k, 1);
         }
     for (unsigned s = 0; s < NSIZES; s++)
-        for (int dir = 0; dir < 2; dir++)
-            fprintf(out, "| window bytes alone %s %zu KiB, median (MB/s) | shared memory | %.1f | |\n",
-                    dir ? "device -> host" : "host -> device", dma_sizes[s] >> 10,
-                    fu[3 + 2 * NSIZES + 2 * s + (unsigned)dir]);
+        for (int dir = 0; dir < 2; dir++) {
+            fprintf(out, "| window bytes alone %s %zu KiB, median (MB/s) | shared memory |",
+                    dir ? "device -> host" : "host -> device", dma_sizes[s] >> 10);
+            cells(out, fs, fu, fb, 3 + 2 * NSIZES + 2 * s + (unsigned)dir, 0);
+        }
     fprintf(out, "\n(%d SCRATCH reads; %d transfers per DMA row, each through tm3drv_dma_write/read with the window "
             "the transfer's size; window bytes alone: WINDOW_SEEK and one bulk transfer on a second connection, "
-            "no DMA registers)\n", REG_READS, DMA_REPS);
+            "no DMA registers; every figure the median of %d runs per link, the links taking turns; wall-clock "
+            "time)\n", REG_READS, DMA_REPS, LINK_RUNS);
 }
 
-int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile)
+/* fig[k] = the median over runs r of runs[r][k]. */
+static void median_runs(double runs[LINK_RUNS][NFIG], double *fig)
+{
+    for (unsigned k = 0; k < NFIG; k++) {
+        double v[LINK_RUNS];
+        for (int r = 0; r < LINK_RUNS; r++) v[r] = runs[r][k];
+        fig[k] = median(v, LINK_RUNS);
+    }
+}
+
+int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile, const char *before)
 {
     extern char **environ;
     char dir[] = "/tmp/tm3-bench-usb.XXXXXX";
@@ -204,11 +242,25 @@ int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfil
         if (ok) break;
         usleep(10000);
     }
-    double fs[NFIG], fu[NFIG];
-    snprintf(cmd, sizeof cmd, "%s --link-measure %s", self, sock);
-    int rc = measure(cmd, fs);
-    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s --link-measure usb", bindir, sock, self);
-    if (!rc) rc = measure(cmd, fu);
+    static double rs[LINK_RUNS][NFIG], ru[LINK_RUNS][NFIG], rb[LINK_RUNS][NFIG];
+    double fs[NFIG], fu[NFIG], fb[NFIG];
+    int rc = 0;
+    for (int r = 0; !rc && r < LINK_RUNS; r++) {
+        snprintf(cmd, sizeof cmd, "%s --link-measure %s", self, sock);
+        rc = measure(cmd, rs[r]);
+        snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s --link-measure usb", bindir, sock, self);
+        if (!rc) rc = measure(cmd, ru[r]);
+        if (before)
+            snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3-bench --link-measure usb", before, sock,
+                     before);
+        if (!rc && before && measure(cmd, rb[r]) != 0) {
+            fprintf(stderr, "tm3-bench: the USB link of %s could not be measured\n", before);
+            rc = -1;
+        }
+    }
+    median_runs(rs, fs);
+    median_runs(ru, fu);
+    if (before) median_runs(rb, fb);
     kill(pid, SIGTERM);
     waitpid(pid, NULL, 0);
     rmdir(dir);
@@ -217,14 +269,14 @@ int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfil
         return 1;
     }
     fprintf(out, "## usb: one board over its socket and over USB (tm3-usbdev, umockdev + libusb)\n\n");
-    table(out, fs, fu);
+    table(out, fs, fu, before ? fb : NULL, before);
     FILE *md = mdfile ? fopen(mdfile, "w") : NULL;
     if (mdfile && !md) {
         fprintf(stderr, "tm3-bench: cannot write %s\n", mdfile);
         return 1;
     }
     if (md) {
-        table(md, fs, fu);
+        table(md, fs, fu, before ? fb : NULL, before);
         fclose(md);
     }
     return 0;

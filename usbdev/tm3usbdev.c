@@ -86,6 +86,7 @@ struct dev {
     uint32_t seek_len, seek_target, seek_index;
     int seek_armed;
     int status;               /* exit status of the command */
+    int reap_empty;           /* the owner's last reap found nothing done: it is waiting, not draining */
     GMainLoop *loop;
 };
 
@@ -561,14 +562,16 @@ static int first_done(const struct dev *v, UMockdevIoctlClient *c)
 }
 
 /* REAPURB(NDELAY): hand back the first completed URB; with an IN frame URB
- * outstanding, wait up to REAP_WAIT_MS for the board first.  The blocking REAPURB
+ * outstanding and the host's last reap empty too (it is waiting for a frame, not
+ * collecting what just completed), wait up to REAP_WAIT_MS for the board first.  The blocking REAPURB
  * waits up to REAP_BLOCK_MS, then says EINTR (retry), so no host can hold the
  * handler, which serves every host, for long. */
 static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, int block)
 {
     if (c == v->owner) fill_frames(v);
     int i = first_done(v, c);
-    for (int waited = 0; i < 0 && c == v->owner; waited += REAP_WAIT_MS) {
+    int wait = block || v->reap_empty;
+    for (int waited = 0; i < 0 && c == v->owner && wait; waited += REAP_WAIT_MS) {
         int waiting_in = 0;
         for (int k = 0; k < v->nurbs; k++)
             if (((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN) waiting_in = 1;
@@ -581,6 +584,7 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
         i = first_done(v, c);
         if (!block || waited >= REAP_BLOCK_MS) break;
     }
+    if (c == v->owner) v->reap_empty = i < 0;
     if (i < 0) { complete(c, -1, block ? EINTR : EAGAIN); return; }
     GError *e = NULL;
     UMockdevIoctlData *p = umockdev_ioctl_data_resolve(arg, 0, sizeof(void *), &e);
