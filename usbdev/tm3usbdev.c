@@ -769,10 +769,10 @@ int main(int argc, char **argv)
     if (!no_device && !v.sock_path) return usage("--socket PATH names the board");
     if (strlen(v.serial) > 60 || !*v.serial) return usage("--serial must be 1 .. 60 characters");
     signal(SIGPIPE, SIG_IGN);
-    /* umockdev's preload yields with usleep(0) around every emulated ioctl (and
-     * its handler sleeps too); with Linux's default 50 us timer slack each of
-     * those sleeps about 50 us, some 11 per register round trip.  A 1 ns slack,
-     * inherited by the command, makes them yields (docs/results/bench_usb.md). */
+    /* umockdev's preload calls usleep(0) in every emulated ioctl; with Linux's
+     * default 50 us timer slack each sleeps about 50 us, 5 or 6 per register round
+     * trip (strace).  A 1 ns slack, inherited by the command, makes them yields
+     * (docs/protocol.md §10 "Round trips", docs/results/bench_usb.md). */
     if (prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL) != 0)
         fprintf(stderr, "tm3-usbdev: cannot lower the timer slack (%s): USB round trips stay slow\n", strerror(errno));
 
