@@ -481,38 +481,54 @@ static int reg_write(tm3drv *d, uint32_t off, uint32_t width, uint64_t value)
     return 0;
 }
 
-/* Write n (at most 8) registers, each of its table width, in one go: the REG_WRITE
- * frames leave together (one socket write, one OUT transfer over USB, §10), then
- * the replies are checked in order and the first refusal is reported as
- * reg_write reports it.  Only for writes that do not depend on each other. */
-static int reg_write_batch(tm3drv *d, size_t n, const uint32_t *off, const uint64_t *val)
+/* One register access of a batch: a write of val, or (out not NULL) a read into *out. */
+struct reg_op { uint32_t off; uint64_t val; uint64_t *out; };
+
+/* n (at most 8) register accesses, each of its table width, in one go: the
+ * REG_WRITE / REG_READ frames leave together (one socket write, one OUT transfer
+ * over USB, §10), then the replies are checked in order; the first refusal is
+ * reported as reg_write / reg_read report it.  Only for accesses that do not
+ * depend on each other's outcome. */
+static int reg_batch(tm3drv *d, size_t n, const struct reg_op *op)
 {
-    enum { REQ = 16, FRAME = TM3_MSG_HDR_BYTES + REQ, MAXN = 8 };
+    enum { MAXN = 8, FRAME = TM3_MSG_HDR_BYTES + 16 };
     uint8_t frames[MAXN * FRAME];
     uint16_t ids[MAXN];
+    size_t len = 0;
     char nb[32];
-    if (n == 0 || n > MAXN) return fail(d, TM3DRV_E_USAGE, "a batch of %zu register writes (1 .. %d)", n, MAXN);
+    if (n == 0 || n > MAXN) return fail(d, TM3DRV_E_USAGE, "a batch of %zu register accesses (1 .. %d)", n, MAXN);
     if (closed(d)) return TM3DRV_E_CLOSED;
     for (size_t k = 0; k < n; k++) {
-        int w = tm3drv_reg_width(off[k]);
-        if (!w) return fail(d, TM3DRV_E_USAGE, "write %s: no such register", regname(off[k], nb, sizeof nb));
-        uint8_t req[REQ];
-        tm3_put_le32(req, off[k]);
+        int w = tm3drv_reg_width(op[k].off);
+        if (!w) return fail(d, TM3DRV_E_USAGE, "access %s: no such register", regname(op[k].off, nb, sizeof nb));
+        uint8_t req[16];
+        tm3_put_le32(req, op[k].off);
         tm3_put_le32(req + 4, (uint32_t)w);
-        tm3_put_le64(req + 8, val[k]);
-        ids[k] = frame_request(d, frames + k * FRAME, TM3_CMD_REG_WRITE, req, REQ);
+        tm3_put_le64(req + 8, op[k].val);
+        size_t rl = op[k].out ? 8 : 16;
+        ids[k] = frame_request(d, frames + len, op[k].out ? TM3_CMD_REG_READ : TM3_CMD_REG_WRITE, req, rl);
+        len += TM3_MSG_HDR_BYTES + rl;
     }
     int64_t deadline;
-    int rc = send_requests(d, frames, n * FRAME, -1, &deadline), first = 0;
+    int rc = send_requests(d, frames, len, -1, &deadline), first = 0;
     if (rc && rc != TM3DRV_E_CLOSED) return rc;
     for (size_t k = 0; k < n; k++) {
-        uint8_t resp[1];
+        uint8_t resp[8];
         uint32_t st;
-        int r = await_reply(d, ids[k], TM3_CMD_REG_WRITE, rc, deadline, resp, 0, &st);
+        int r = await_reply(d, ids[k], op[k].out ? TM3_CMD_REG_READ : TM3_CMD_REG_WRITE, rc, deadline, resp,
+                            op[k].out ? 8 : 0, &st);
         if (r) return r;
-        if (st && !first)
-            first = fail(d, -(int)st, "write %s = 0x%" PRIx64 ": %s", regname(off[k], nb, sizeof nb), val[k],
+        if (st && !first && op[k].out)
+            first = fail(d, -(int)st, "read %s: %s", regname(op[k].off, nb, sizeof nb), tm3_status_name(st));
+        else if (st && !first)
+            first = fail(d, -(int)st, "write %s = 0x%" PRIx64 ": %s", regname(op[k].off, nb, sizeof nb), op[k].val,
                          tm3_status_name(st));
+        if (!st && op[k].out) {
+            *op[k].out = tm3_get_le64(resp);
+            if (tm3drv_reg_width(op[k].off) == 4 && *op[k].out >> 32)
+                return broken(d, fail(d, TM3DRV_E_PROTO, "read %s: board returned 0x%" PRIx64 " for a 4-byte "
+                                      "register", regname(op[k].off, nb, sizeof nb), *op[k].out));
+        }
     }
     return first;
 }
@@ -890,11 +906,12 @@ static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offs
     if (!to_host && (rc = window_move(d, win_offset, len, 1))) return fail_ctx(d, rc, "%s", what);
     /* The old interrupt's acknowledgement and the descriptor go out together (one
      * round trip, not six); START only after every one of them was accepted. */
-    const uint32_t desc_off[] = {TM3_REG_IRQ_STATUS, TM3_REG_DMA_CHIP, TM3_REG_DMA_WINDOW, TM3_REG_DMA_SRAM_ADDR,
-                                 TM3_REG_DMA_LEN, TM3_REG_DMA_WIN_OFFSET};
-    const uint64_t desc_val[] = {TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR, chip, TM3DRV_WINDOW_INDEX, sram_addr, len,
-                                 win_offset};
-    rc = reg_write_batch(d, sizeof desc_off / sizeof desc_off[0], desc_off, desc_val);
+    const struct reg_op desc[] = {
+        {TM3_REG_IRQ_STATUS, TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR, NULL}, {TM3_REG_DMA_CHIP, chip, NULL},
+        {TM3_REG_DMA_WINDOW, TM3DRV_WINDOW_INDEX, NULL}, {TM3_REG_DMA_SRAM_ADDR, sram_addr, NULL},
+        {TM3_REG_DMA_LEN, len, NULL}, {TM3_REG_DMA_WIN_OFFSET, win_offset, NULL},
+    };
+    rc = reg_batch(d, sizeof desc / sizeof desc[0], desc);
     if (!rc) d->irq_pending &= ~(uint32_t)(TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR);
     if (!rc)
         rc = tm3drv_write32(d, TM3_REG_DMA_CTRL,
@@ -910,9 +927,11 @@ static int dma_one(tm3drv *d, uint32_t chip, uint32_t sram_addr, size_t win_offs
         return fail_ctx(d, rc, "%s: no completion within %d ms", what, d->timeout_ms);
     }
     if (rc) return fail_ctx(d, rc, "%s", what);
-    uint32_t ds;
-    if ((rc = tm3drv_read32(d, TM3_REG_DMA_STATUS, &ds))) return fail_ctx(d, rc, "%s", what);
-    if ((rc = tm3drv_irq_ack(d, got))) return fail_ctx(d, rc, "%s", what);
+    uint64_t ds64 = 0; /* DMA_STATUS and the interrupt's acknowledgement: one round trip */
+    const struct reg_op fin[] = {{TM3_REG_DMA_STATUS, 0, &ds64}, {TM3_REG_IRQ_STATUS, got & TM3_IRQ_ALL, NULL}};
+    if ((rc = reg_batch(d, 2, fin))) return fail_ctx(d, rc, "%s", what);
+    d->irq_pending &= ~(got & TM3_IRQ_ALL);
+    uint32_t ds = (uint32_t)ds64;
     if (ds & TM3_DMA_STATUS_ERROR) {
         uint32_t code = (ds >> TM3_DMA_STATUS_CODE_SHIFT) & 0xff;
         if (code == TM3_E_CHIP_DEAD) return chip_refusal(d, -(int)code, chip, what);
