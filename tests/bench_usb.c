@@ -31,7 +31,7 @@ int bench_link_measure(const char *spec);
 
 #define REG_READS 2000
 #define DMA_REPS 24
-#define LINK_RUNS 3 /* runs of each link, taking turns */
+#define LINK_RUNS 5 /* runs of each link, taking turns */
 static const size_t dma_sizes[] = {32u << 10, 256u << 10, 1u << 20};
 #define NSIZES (sizeof dma_sizes / sizeof dma_sizes[0])
 #define NFIG (3 + 4 * NSIZES) /* rt p50, p99, mean; DMA write/read MB/s per size; raw window bytes out/in */
@@ -180,7 +180,8 @@ static void cells(FILE *out, const double *fs, const double *fu, const double *f
 
 /* The side-by-side table of socket figures fs, USB figures fu and, if measured,
  * the older build's USB figures fb (label: its directory). */
-static void table(FILE *out, const double *fs, const double *fu, const double *fb, const char *label)
+static void table(FILE *out, const double *fs, const double *fu, const double *fb, const char *label,
+                  const double load[2])
 {
     if (fb)
         fprintf(out, "| figure | socket | USB | USB before (%s) | USB / socket | USB / before |\n"
@@ -209,7 +210,17 @@ static void table(FILE *out, const double *fs, const double *fu, const double *f
     fprintf(out, "\n(%d SCRATCH reads; %d transfers per DMA row, each through tm3drv_dma_write/read with the window "
             "the transfer's size; window bytes alone: WINDOW_SEEK and one bulk transfer on a second connection, "
             "no DMA registers; every figure the median of %d runs per link, the links taking turns; wall-clock "
-            "time)\n", REG_READS, DMA_REPS, LINK_RUNS);
+            "time; 1-minute load average %.1f before, %.1f after)\n", REG_READS, DMA_REPS, LINK_RUNS, load[0], load[1]);
+}
+
+/* The 1-minute load average (/proc/loadavg), or -1. */
+static double loadavg(void)
+{
+    FILE *f = fopen("/proc/loadavg", "r");
+    double l = -1;
+    if (f && fscanf(f, "%lf", &l) != 1) l = -1;
+    if (f) fclose(f);
+    return l;
 }
 
 /* fig[k] = the median over runs r of runs[r][k]. */
@@ -245,6 +256,7 @@ int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfil
     static double rs[LINK_RUNS][NFIG], ru[LINK_RUNS][NFIG], rb[LINK_RUNS][NFIG];
     double fs[NFIG], fu[NFIG], fb[NFIG];
     int rc = 0;
+    double load[2] = {loadavg(), 0};
     for (int r = 0; !rc && r < LINK_RUNS; r++) {
         snprintf(cmd, sizeof cmd, "%s --link-measure %s", self, sock);
         rc = measure(cmd, rs[r]);
@@ -258,6 +270,7 @@ int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfil
             rc = -1;
         }
     }
+    load[1] = loadavg();
     median_runs(rs, fs);
     median_runs(ru, fu);
     if (before) median_runs(rb, fb);
@@ -269,14 +282,14 @@ int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfil
         return 1;
     }
     fprintf(out, "## usb: one board over its socket and over USB (tm3-usbdev, umockdev + libusb)\n\n");
-    table(out, fs, fu, before ? fb : NULL, before);
+    table(out, fs, fu, before ? fb : NULL, before, load);
     FILE *md = mdfile ? fopen(mdfile, "w") : NULL;
     if (mdfile && !md) {
         fprintf(stderr, "tm3-bench: cannot write %s\n", mdfile);
         return 1;
     }
     if (md) {
-        table(md, fs, fu, before ? fb : NULL, before);
+        table(md, fs, fu, before ? fb : NULL, before, load);
         fclose(md);
     }
     return 0;
