@@ -203,6 +203,7 @@ static int board_send(struct dev *v, const uint8_t *buf, size_t len, int fd)
 static int board_pull(struct dev *v, int ms)
 {
     if (v->board < 0) return -1;
+    if (v->rx_len == sizeof v->rx) return 0; /* full: the host must take frames first (a 0-byte recv is no close) */
     struct pollfd p = {.fd = v->board, .events = POLLIN};
     if (poll(&p, 1, ms) <= 0) return 0;
     ssize_t n = recv(v->board, v->rx + v->rx_len, sizeof v->rx - v->rx_len, MSG_DONTWAIT);
@@ -410,9 +411,15 @@ static int data_urb(struct dev *v, int i, int in)
     return 0;
 }
 
-/* Fill IN frame URBs (in submission order) with whole frames from the board. */
+/* Fill IN frame URBs (in submission order) with whole frames from the board,
+ * taking first what the board has sent without waiting (so a frame already in the
+ * socket does not cost the host an empty reap). */
 static void fill_frames(struct dev *v)
 {
+    if (v->board >= 0 && board_pull(v, 0) < 0) {
+        close(v->board);
+        v->board = -1;
+    }
     for (int i = 0; i < v->nurbs; i++) {
         struct usbdevfs_urb *u = (struct usbdevfs_urb *)v->urbs[i].urb->data;
         if (v->urbs[i].done || u->endpoint != TM3_USB_EP_FRAME_IN) continue;
