@@ -1,5 +1,5 @@
 /*
- * test_tool.c - tests of the host driver library (hostdrv/tm3drv.*) and the `tm3`
+ * test_tool.c - tests of the host driver library (hostdrv/driver/tm3drv.*) and the `tm3`
  * tool, end to end against real boards: embedded ones (tm3 without --board, or
  * tm3drv_open_embedded) and background `tm3emu --socket` ones.  They cover process
  * lifetime (no board or chip outlives its owner, on clean exit, signals, kill -9

@@ -28,6 +28,7 @@
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -42,6 +43,7 @@
 #define DEVNODE "/dev/bus/usb/001/002"
 #define REAP_WAIT_MS 2          /* a reap with an IN frame outstanding waits this long for the board */
 #define REAP_BLOCK_MS 100       /* the longest a blocking REAPURB waits */
+#define REPLY_WAIT_US 1000      /* how long a request transfer waits for the board's reply (reply_wait) */
 #define SEND_TIMEOUT_MS 10000   /* the board must take a frame within this */
 #define MAX_WINDOW_BYTES (256u << 20) /* largest window this device holds */
 #define MAX_URBS 64             /* URBs in flight per host */
@@ -49,14 +51,16 @@
 /* One URB the host submitted and the device has not given back yet. */
 struct urb {
     UMockdevIoctlData *urb;  /* the host's struct usbdevfs_urb (resolved) */
-    UMockdevIoctlData *buf;  /* its buffer (resolved) */
+    UMockdevIoctlData *buf;  /* its buffer (resolved; for a frame IN URB only when filled, and only
+                              * the frame's bytes, not all 4096) */
     unsigned long addr;      /* host address of the struct, for DISCARDURB */
     UMockdevIoctlClient *c;  /* the host that submitted it */
     int done;                /* completed: status and actual_length are set */
 };
 
-/* The window table: the memfds the device mapped on the board per index. */
-struct window { int fd; uint8_t *p; size_t size; };
+/* The window table: the memfds the device mapped on the board per index; avail
+ * is how much of it still exists (below size after WINDOW_TRUNCATE). */
+struct window { int fd; uint8_t *p; size_t size, avail; };
 
 /* The device and its one host connection (state of one bridge process). */
 struct dev {
@@ -82,6 +86,7 @@ struct dev {
     uint32_t seek_len, seek_target, seek_index;
     int seek_armed;
     int status;               /* exit status of the command */
+    int reap_empty;           /* the owner's last reap found nothing done: it is waiting, not draining */
     GMainLoop *loop;
 };
 
@@ -91,7 +96,7 @@ static void win_drop(struct window *w)
     if (w->fd >= 0) close(w->fd);
     w->p = NULL;
     w->fd = -1;
-    w->size = 0;
+    w->size = w->avail = 0;
 }
 
 /* A memfd window of size bytes mapped here; 0 or -1. */
@@ -108,7 +113,7 @@ static int win_new(struct window *w, size_t size)
         win_drop(w);
         return -1;
     }
-    w->size = size;
+    w->size = w->avail = size;
     return 0;
 }
 
@@ -118,12 +123,14 @@ static void drop_urbs(struct dev *v, UMockdevIoctlClient *c)
     for (int i = 0; i < v->nurbs;) {
         if (v->urbs[i].c != c) { i++; continue; }
         g_object_unref(v->urbs[i].urb);
-        g_object_unref(v->urbs[i].buf);
+        if (v->urbs[i].buf) g_object_unref(v->urbs[i].buf);
         v->urbs[i] = v->urbs[--v->nurbs];
     }
 }
 
-/* Forget the host's session: board connection, windows, sink, URBs. */
+/* Forget the host's session: board connection, windows, URBs.  The trace sink
+ * stays until a TRACE START replaces it (§10): the board completes it when the
+ * session ends, and the next host may read it. */
 static void session_end(struct dev *v)
 {
     if (v->board >= 0) close(v->board); /* the board unmaps its windows on disconnect */
@@ -134,9 +141,8 @@ static void session_end(struct dev *v)
         win_drop(&v->pend_win[i]);
         v->unmap_pending[i] = 0;
     }
-    if (v->sink_fd >= 0) close(v->sink_fd);
     if (v->pend_sink_fd >= 0) close(v->pend_sink_fd);
-    v->sink_fd = v->pend_sink_fd = -1;
+    v->pend_sink_fd = -1;
     drop_urbs(v, v->owner);
     v->seek_armed = 0;
     v->owner = NULL;
@@ -197,6 +203,7 @@ static int board_send(struct dev *v, const uint8_t *buf, size_t len, int fd)
 static int board_pull(struct dev *v, int ms)
 {
     if (v->board < 0) return -1;
+    if (v->rx_len == sizeof v->rx) return 0; /* full: the host must take frames first (a 0-byte recv is no close) */
     struct pollfd p = {.fd = v->board, .events = POLLIN};
     if (poll(&p, 1, ms) <= 0) return 0;
     ssize_t n = recv(v->board, v->rx + v->rx_len, sizeof v->rx - v->rx_len, MSG_DONTWAIT);
@@ -330,7 +337,7 @@ static void control_urb(struct dev *v, int i)
             struct stat st;
             if (v->sink_fd >= 0 && fstat(v->sink_fd, &st) == 0) limit = (size_t)st.st_size;
         } else if (target <= TM3_USB_SEEK_FROM_WINDOW && val < TM3_NUM_WINDOWS) {
-            limit = v->win[val].size;
+            limit = v->win[val].avail;
         } else {
             limit = 0;
         }
@@ -345,6 +352,19 @@ static void control_urb(struct dev *v, int i)
         v->seek_index = val;
         v->seek_armed = 1;
         urb_finish(v, i, 0, TM3_USB_SEEK_BYTES);
+        return;
+    }
+    if (rt == 0x41 && req == TM3_USB_REQ_WINDOW_TRUNCATE && wlen == 8) {
+        /* The window's memory from size on goes away, as a host file cut short
+         * does on the socket: the board's DMA into it ends in E_WINDOW (§5). */
+        uint64_t size = tm3_get_le64(data);
+        struct window *w = val < TM3_NUM_WINDOWS ? &v->win[val] : NULL;
+        if (!w || !w->p || size > w->avail || ftruncate(w->fd, (off_t)size) != 0) {
+            urb_finish(v, i, -EPIPE, 0); /* no such window, or it would grow: stall */
+            return;
+        }
+        w->avail = (size_t)size;
+        urb_finish(v, i, 0, 8);
         return;
     }
     if (rt == 0xc1 && req == TM3_USB_REQ_SINK_SIZE && wlen == 8) {
@@ -381,7 +401,7 @@ static int data_urb(struct dev *v, int i, int in)
         return 0;
     }
     struct window *w = &v->win[v->seek_index];
-    if (!w->p || v->seek_off + v->seek_len > w->size) { /* unmapped since the seek */
+    if (!w->p || v->seek_off + v->seek_len > w->avail) { /* unmapped or cut short since the seek */
         urb_finish(v, i, -EPIPE, 0);
         return 0;
     }
@@ -391,9 +411,15 @@ static int data_urb(struct dev *v, int i, int in)
     return 0;
 }
 
-/* Fill IN frame URBs (in submission order) with whole frames from the board. */
+/* Fill IN frame URBs (in submission order) with whole frames from the board,
+ * taking first what the board has sent without waiting (so a frame already in the
+ * socket does not cost the host an empty reap). */
 static void fill_frames(struct dev *v)
 {
+    if (v->board >= 0 && board_pull(v, 0) < 0) {
+        close(v->board);
+        v->board = -1;
+    }
     for (int i = 0; i < v->nurbs; i++) {
         struct usbdevfs_urb *u = (struct usbdevfs_urb *)v->urbs[i].urb->data;
         if (v->urbs[i].done || u->endpoint != TM3_USB_EP_FRAME_IN) continue;
@@ -404,12 +430,43 @@ static void fill_frames(struct dev *v)
             return;
         }
         if ((size_t)u->buffer_length < n) { urb_finish(v, i, -EOVERFLOW, 0); return; }
+        GError *e = NULL;
+        v->urbs[i].buf = umockdev_ioctl_data_resolve(v->urbs[i].urb, G_STRUCT_OFFSET(struct usbdevfs_urb, buffer),
+                                                     n, &e);
+        if (!v->urbs[i].buf) { g_clear_error(&e); urb_finish(v, i, -EFAULT, 0); continue; }
         memcpy(v->urbs[i].buf->data, v->rx, n);
         reply_seen(v, v->rx);
         v->rx_len -= n;
         memmove(v->rx, v->rx + n, v->rx_len);
         urb_finish(v, i, 0, (int)n);
     }
+}
+
+/* After request frames went to the board, with a frame IN URB already posted (a
+ * host that keeps one posted, §10): wait up to REPLY_WAIT_US for the board's
+ * answer and fill the URB, so the host reaps both transfers together instead of
+ * coming back for the reply. */
+static void reply_wait(struct dev *v)
+{
+    int posted = 0;
+    for (int k = 0; k < v->nurbs && !posted; k++)
+        posted = !v->urbs[k].done && v->urbs[k].c == v->owner &&
+                 ((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN;
+    if (!posted) return;
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (;;) {
+        if (rx_frame_len(v) != 0) break; /* a whole frame (or broken framing): fill */
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        long us = (t.tv_sec - t0.tv_sec) * 1000000L + (t.tv_nsec - t0.tv_nsec) / 1000;
+        if (us >= REPLY_WAIT_US) break;
+        if (board_pull(v, 1) < 0) {
+            close(v->board);
+            v->board = -1;
+            break;
+        }
+    }
+    fill_frames(v);
 }
 
 /* The device vanishes (--unplug-after): every later ioctl fails with ENODEV. */
@@ -445,9 +502,19 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
         complete(c, -1, EINVAL);
         return;
     }
-    UMockdevIoctlData *bd = umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb, buffer),
-                                                        (gsize)u->buffer_length, &e);
-    if (!bd) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
+    int frame_in = is_bulk && u->endpoint == TM3_USB_EP_FRAME_IN; /* its buffer: resolved when filled */
+    UMockdevIoctlData *bd = frame_in ? NULL : umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb,
+                                                                                           buffer),
+                                                                          (gsize)u->buffer_length, &e);
+    if (!bd && !frame_in) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
+    if (is_ctrl && c != v->owner && u->buffer_length >= 8 && (bd->data[0] & 0x60) == 0x40) {
+        /* The vendor requests, like the bulk endpoints, belong to the claim of
+         * interface 0, their recipient: EBUSY as usbfs says it, a stall unclaimed. */
+        g_object_unref(bd);
+        g_object_unref(ud);
+        complete(c, -1, v->owner ? EBUSY : EPIPE);
+        return;
+    }
     int i = v->nurbs++;
     v->urbs[i] = (struct urb){.urb = ud, .buf = bd, .addr = ud->client_addr, .c = c};
     if (is_ctrl) {
@@ -480,6 +547,7 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
         if (!rc && off > run) rc = board_send(v, bd->data + run, off - run, -1);
         if (rc) urb_finish(v, i, -EPIPE, 0); /* board gone: the frame pipe stalls */
         else urb_finish(v, i, 0, (int)len);
+        if (!rc) reply_wait(v);
     } else if (u->endpoint == TM3_USB_EP_DATA_OUT || u->endpoint == TM3_USB_EP_DATA_IN) {
         if (data_urb(v, i, u->endpoint == TM3_USB_EP_DATA_IN) < 0) {
             unplug(v);
@@ -501,14 +569,16 @@ static int first_done(const struct dev *v, UMockdevIoctlClient *c)
 }
 
 /* REAPURB(NDELAY): hand back the first completed URB; with an IN frame URB
- * outstanding, wait up to REAP_WAIT_MS for the board first.  The blocking REAPURB
+ * outstanding and the host's last reap empty too (it is waiting for a frame, not
+ * collecting what just completed), wait up to REAP_WAIT_MS for the board first.  The blocking REAPURB
  * waits up to REAP_BLOCK_MS, then says EINTR (retry), so no host can hold the
  * handler, which serves every host, for long. */
 static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, int block)
 {
     if (c == v->owner) fill_frames(v);
     int i = first_done(v, c);
-    for (int waited = 0; i < 0 && c == v->owner; waited += REAP_WAIT_MS) {
+    int wait = block || v->reap_empty;
+    for (int waited = 0; i < 0 && c == v->owner && wait; waited += REAP_WAIT_MS) {
         int waiting_in = 0;
         for (int k = 0; k < v->nurbs; k++)
             if (((struct usbdevfs_urb *)v->urbs[k].urb->data)->endpoint == TM3_USB_EP_FRAME_IN) waiting_in = 1;
@@ -521,6 +591,7 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
         i = first_done(v, c);
         if (!block || waited >= REAP_BLOCK_MS) break;
     }
+    if (c == v->owner) v->reap_empty = i < 0;
     if (i < 0) { complete(c, -1, block ? EINTR : EAGAIN); return; }
     GError *e = NULL;
     UMockdevIoctlData *p = umockdev_ioctl_data_resolve(arg, 0, sizeof(void *), &e);
@@ -528,7 +599,7 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
     umockdev_ioctl_data_set_ptr(p, 0, v->urbs[i].urb);
     g_object_unref(p);
     g_object_unref(v->urbs[i].urb);
-    g_object_unref(v->urbs[i].buf);
+    if (v->urbs[i].buf) g_object_unref(v->urbs[i].buf);
     v->urbs[i] = v->urbs[--v->nurbs];
     complete(c, 0, 0);
 }
@@ -705,6 +776,12 @@ int main(int argc, char **argv)
     if (!no_device && !v.sock_path) return usage("--socket PATH names the board");
     if (strlen(v.serial) > 60 || !*v.serial) return usage("--serial must be 1 .. 60 characters");
     signal(SIGPIPE, SIG_IGN);
+    /* umockdev's preload calls usleep(0) in every emulated ioctl; with Linux's
+     * default 50 us timer slack each sleeps about 50 us, 5 or 6 per register round
+     * trip (strace).  A 1 ns slack, inherited by the command, makes them yields
+     * (docs/protocol.md §10 "Round trips", docs/results/bench_usb.md). */
+    if (prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL) != 0)
+        fprintf(stderr, "tm3-usbdev: cannot lower the timer slack (%s): USB round trips stay slow\n", strerror(errno));
 
     v.tb = umockdev_testbed_new();
     UMockdevIoctlBase *handler = umockdev_ioctl_base_new();
@@ -732,6 +809,7 @@ int main(int argc, char **argv)
     g_child_watch_add(pid, on_child_exit, &v);
     g_main_loop_run(v.loop);
     session_end(&v);
+    if (v.sink_fd >= 0) close(v.sink_fd);
     g_main_loop_unref(v.loop);
     g_object_unref(handler);
     g_object_unref(v.tb);
