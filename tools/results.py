@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
 """tools/results.py: measures tm3rt against the paper and POV-Ray and writes
-results.md with its charts in results/ (issue 6): docs/results.md when asked
-(`make results-update`), else build/results/.
+results.md, with results/tables.md (the long per-run tables), results/figures.json
+(the commands behind every figure), results/runs.json and the charts beside it
+(issues 6 and 16): docs/ when asked (`make results-update`), else build/results/.
 
 It starts no runs: it reads the JSON lines `tm3 sweep` wrote for the plan
 docs/results/plan.json (`tm3 render` on the emulated board with its --stats JSON,
 `tm3 export-pov --render --json` for POV-Ray 3.7), looking each run up by its
-point. Then it writes the tables, one gnuplot script and data file per chart
-(results/NAME.gp, NAME.dat), runs gnuplot on them, and puts the exact commands that
-made each figure in the document. It uses only the Python standard library.
-Without gnuplot it says so and leaves the charts out. `make results` runs the sweep
-and then this; `make bench` does both after tm3-bench.
+point. It computes the tables and findings, writes one gnuplot script and data file
+per chart (results/NAME.gp, NAME.dat) and runs gnuplot on them. The words are not
+here: every sentence, heading and table head of the two documents is a block of
+tools/results_template.md, filled in with string.Template. It uses only the Python
+standard library. Without gnuplot it says so and leaves the charts out. `make
+results` runs the sweep and then this; `make bench` does both after tm3-bench.
 
     build/tm3 sweep docs/results/plan.json -o build/results/runs.jsonl
     python3 tools/results.py --runs build/results/runs.jsonl --out build/results
@@ -24,6 +26,7 @@ import os
 import platform
 import shutil
 import statistics
+import string
 import struct
 import subprocess
 import sys
@@ -282,14 +285,79 @@ class Runs:
         return self.lookup(section, point)
 
 
+# ---- the words: tools/results_template.md ---------------------------------------------
+
+TEMPLATE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results_template.md")
+
+
+class Prose:
+    """The template's blocks ("%% name" to the next "%% " line, "%#" lines are comments),
+    each a string.Template; prose(name, key=value...) fills one in."""
+
+    def __init__(self, path):
+        self.path = path
+        self.blocks = {}
+        self.used = set()
+        try:
+            f = open(path, encoding="utf-8")
+        except OSError as e:
+            sys.exit(f"results.py: template {path}: {e.strerror}")
+        name, lines = None, []
+        with f:
+            for lineno, line in enumerate(f, 1):
+                line = line.rstrip("\n")
+                if line.startswith("%#"):
+                    continue
+                if line.startswith("%% "):
+                    if name is not None:
+                        self.blocks[name] = "\n".join(lines).rstrip("\n")
+                    name, lines = line[3:].strip(), []
+                    if not name or name in self.blocks:
+                        sys.exit(f"results.py: {path}:{lineno}: block name "
+                                 f"'{name}' is empty or used twice")
+                elif name is None:
+                    if line.strip():
+                        sys.exit(f"results.py: {path}:{lineno}: text before the first '%% name' line")
+                else:
+                    lines.append(line)
+        if name is not None:
+            self.blocks[name] = "\n".join(lines).rstrip("\n")
+
+    def __call__(self, block, /, **values):
+        if block not in self.blocks:
+            sys.exit(f"results.py: {self.path} has no block '%% {block}'")
+        self.used.add(block)
+        try:
+            return string.Template(self.blocks[block]).substitute(values)
+        except KeyError as e:
+            sys.exit(f"results.py: {self.path}, block '{block}': placeholder ${e.args[0]} "
+                     "is not one results.py fills in there")
+        except ValueError as e:
+            sys.exit(f"results.py: {self.path}, block '{block}': {e} (write $$ for a dollar sign)")
+
+    def unused(self):
+        return sorted(set(self.blocks) - self.used)
+
+
+def scene_list(items, f):
+    """'`sc` f(v), ...' for (scene, value) pairs."""
+    return ", ".join(f"`{sc}` {f.format(v)}" for sc, v in items)
+
+
 # ---- gnuplot -------------------------------------------------------------------------
 
 class Charts:
-    def __init__(self, outdir, relout):
+    """Writes each chart's data and gnuplot script, runs gnuplot, and keeps what made
+    each figure (its script, data and run commands) for figures.json."""
+
+    def __init__(self, outdir, relout, prose, plan_figures):
         self.outdir = outdir           # docs/results as the filesystem sees it
         self.relout = relout           # docs/results as the commands in the doc name it
+        self.prose = prose
+        self.plan_figures = plan_figures   # chart name -> the plan's sweeps that feed it
         self.gnuplot = shutil.which("gnuplot")
         self.made = {}                 # name -> gnuplot command, or None if skipped
+        self.figures = {}              # name -> what figures.json says of it
         self.errors = []
 
     def chart(self, name, data_text, script):
@@ -319,21 +387,41 @@ class Charts:
             return
         self.made[name] = cmd
 
-    def md(self, name, alt, sources):
-        """The figure and the exact commands that made it, for the document."""
-        cmd = self.made.get(name)
-        srcs = "\n".join(c for c in sources if c)
-        how = (f"<details><summary>commands that made this figure</summary>\n\n```\n"
-               f"gnuplot {self.relout}/{name}.gp    # from the repository root\n"
-               f"# its data, {self.relout}/{name}.dat, comes from (tools/results.py):\n"
-               f"{srcs}\n```\n</details>\n")
-        if cmd is None:
-            why = ("gnuplot is not installed (`apt-get install gnuplot-nox`, or "
-                   "`sh .ci/install-deps`)" if not self.gnuplot else "gnuplot failed")
-            return (f"*(Chart `{name}.png` not drawn: {why}. Its data is in "
-                    f"`{self.relout}/{name}.dat` and its script in `{self.relout}/{name}.gp`.)*\n\n"
-                    + how)
-        return f"![{alt}](results/{name}.png)\n\nChart: `{cmd}`.\n\n" + how
+    def md(self, name, alt, sources, made_by=None):
+        """The figure for the page, naming the plan sweeps behind it (or made_by, a block
+        saying what else made it); its commands go to figures.json."""
+        sweeps = [] if made_by else self.plan_figures.get(name, [])
+        self.figures[name] = dict(
+            gnuplot=f"gnuplot {self.relout}/{name}.gp", script=f"{self.relout}/{name}.gp",
+            data=f"{self.relout}/{name}.dat", png=f"{self.relout}/{name}.png",
+            drawn=self.made.get(name) is not None, plan_sweeps=sweeps,
+            commands=[c for c in sources if c])
+        T = self.prose
+        names = (T(made_by) if made_by else
+                 "plan " + ", ".join(f"`{s}`" for s in sweeps) if sweeps else "see figures.json")
+        if self.made.get(name) is None:
+            why = T("chart.why.failed" if self.gnuplot else "chart.why.nognuplot")
+            return T("chart.missing", name=name, why=why, rel=self.relout, sweeps=names) + "\n"
+        return T("chart", name=name, alt=alt, rel=self.relout, sweeps=names) + "\n"
+
+
+def plan_figures(path):
+    """Chart name -> names of the plan's sweeps whose 'figures' list it."""
+    try:
+        with open(path) as f:
+            plan = json.load(f)
+    except (OSError, ValueError) as e:
+        sys.exit(f"results.py: plan {path}: {e}")
+    out = {}
+    sweeps = plan.get("sweeps") if isinstance(plan, dict) else None
+    if not isinstance(sweeps, list):
+        sys.exit(f"results.py: plan {path}: no 'sweeps' list")
+    for s in sweeps:
+        if not isinstance(s, dict):
+            sys.exit(f"results.py: plan {path}: a sweep is not an object")
+        for fig in s.get("figures") or []:
+            out.setdefault(fig, []).append(str(s.get("name", "?")))
+    return out
 
 
 # ---- the measurements ----------------------------------------------------------------
@@ -396,7 +484,8 @@ def main():
     os.makedirs(outdir, exist_ok=True)
     P = QUICK if args.quick else FULL
     runs = Runs(args.runs)
-    charts = Charts(outdir, outdir)
+    prose = Prose(TEMPLATE)
+    charts = Charts(outdir, outdir, prose, plan_figures(args.plan))
     has_profile = has_option(tm3, "render", "--profile")
     povray = os.environ.get("TM3_POVRAY") or shutil.which("povray")
     if not charts.gnuplot:
@@ -560,13 +649,16 @@ def main():
 
     total = time.monotonic() - t_start
 
-    # ---- charts and the document ----------------------------------------------------
+    # ---- charts and the documents -----------------------------------------------------
     write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
               fmts, has_formats, levels, has_levels)
     for cmd in runs.unused():  # after the document: its sections look runs up too
         log(f"results.py: warning: a run in {args.runs} feeds no figure: {cmd}")
-    log(f"results.py: wrote {os.path.join(args.out, 'results.md')} and "
+    if prose.unused():   # blocks for conditions that did not arise this time
+        log(f"results.py: {len(prose.unused())} blocks of {prose.path} not needed this time: "
+            + ", ".join(prose.unused()))
+    log(f"results.py: wrote {os.path.join(args.out, 'results.md')}, tables.md, figures.json and "
         f"{len([v for v in charts.made.values() if v])} charts in {outdir} "
         f"({runs.distinct()[0]} runs)")
     if runs.failures:
@@ -605,103 +697,185 @@ def machine_info(tm3, povray):
                 python=platform.python_version(), kernel=platform.release())
 
 
+# ---- the documents: results.md and results/tables.md ------------------------------------
+
+class Doc:
+    """The page and its companion of per-run tables, written from the template's blocks:
+    para() a paragraph, head() a table's head (rows follow with row()), and the same
+    with t_ for tables.md; findings() collects the page's summary lines."""
+
+    def __init__(self, prose, charts):
+        self.T = prose
+        self.charts = charts
+        self.page, self.tab, self.found = [], [], []
+
+    def para(self, block, /, **v):
+        self.page.append(self.T(block, **v) + "\n")
+
+    def head(self, block, /, **v):
+        self.page.append(self.T(block, **v))
+
+    def row(self, line):
+        self.page.append(line)
+
+    def text(self, s):
+        self.page.append(s)
+
+    def t_head(self, block, /, **v):
+        self.tab.append(self.T(block, **v))
+
+    def t_row(self, line):
+        self.tab.append(line)
+
+    def finding(self, block, /, **v):
+        self.found.append(self.T(block, **v))
+
+    def chart(self, name, alt, sources, made_by=None):
+        self.page.append(self.charts.md(name, alt, sources, made_by))
+
+
+def pov_row(sc, t, d):
+    """One scene's row of a POV-Ray timing table."""
+    if not t:
+        return f"| `{sc}` | failed | | | | | | | | {PAPER[sc][3]}× |"
+    pt = t["parse_cpu_s"] + t["trace_cpu_s"]
+    return (f"| `{sc}` | {t['parse_cpu_s']:.3f} | {t['trace_cpu_s']:.3f} | {pt:.3f} "
+            f"({t['pt_min']:.3f} … {t['pt_max']:.3f}) | {t['cpu_med']:.3f} | "
+            f"{t['wall_med']:.2f} | {fmt_ms(hw_s(d))} ms | "
+            f"{fmt(ratio(pt, hw_s(d)), 2)}× | {fmt(ratio(t['trace_cpu_s'], hw_s(d)), 2)}× | "
+            f"{PAPER[sc][3]}× |")
+
+
 def write_doc(args, P, runs, charts, fit, fit_runs, res, big, table, enh, pov_t, pov_s,
               cmp_bp, trade, configs, trade_skipped, has_profile, povray, total,
               fmts, has_formats, levels, has_levels):
-    out = []
-    w = out.append
+    doc = Doc(charts.prose, charts)
+    T = doc.T
     info = machine_info(args.tm3, povray)
-    tm3 = args.tm3
     rel = charts.relout
 
-    w("# Results: the emulated board against the paper and POV-Ray\n")
-    w("*Generated by `tools/results.py` from the runs of `tm3 sweep` over the plan "
-      f"`{args.plan}` (`make results-update`, or `make bench RESULTS_UPDATE=1`); "
-      "do not edit by hand: rerun it.*\n")
+    doc.para("title", plan=args.plan, rel=rel)
     if args.quick:
-        w("> **QUICK MODE** (`RESULTS_QUICK=1`): small sizes for development. The "
-          f"\"paper resolution\" is fixed at {res}×{res} and the large size is {big}×{big}; "
-          "these numbers are not the results.\n")
-    w(f"Machine: {info['cores']} × {info['cpu']}, Linux {info['kernel']}; {info['pov']}; "
-      f"{info['gnuplot']}; tree `{info['git']}`. "
-      + f"Its {runs.distinct()[0]} runs (the plan `{args.plan}`) were made by `{args.sweep}`"
-      + (f": **{(max(runs.ends) - min(runs.starts)) / 60:.1f} min** from the first run's start to "
-         f"the last one's end; the runs' own wall times add up to {runs.distinct()[1] / 60:.1f} min, "
-         f"their CPU time (each command with its board and chips) to {runs.distinct()[2] / 60:.1f} min. "
-         if runs.starts else ". ")
-      + (f"The machine's 1-minute load average when the runs started: {min(runs.loads):.1f}–"
-         f"{max(runs.loads):.1f} (median {statistics.median(runs.loads):.1f}). " if runs.loads else "")
-      + "**The machine is "
-      "shared and noisy**: other sessions build and test on the same two cores, so every "
-      "wall-clock figure (emulator speed, POV-Ray's own elapsed seconds) can be off by tens "
-      "of per cent between runs. Emulated cycles, image errors and CPU-seconds are not "
-      "affected: cycles and images are deterministic (same inputs, same bits and counts).\n")
-    w("Board runs use the prototype settings unless a section says otherwise: "
-      + ("`--profile prototype` (1 pipe, 3-cycle record reads, 50 MHz), " if has_profile else
-         "the board's only profile (1 pipe, 3-cycle record reads, 50 MHz; this `tm3 render` "
-         "has no `--profile` option yet), ")
-      + "the bounding hierarchy with the paper's traversal rule and 2 controllers, FPGA 0 "
-      "in fast fidelity (the same bits and cycles as the cycle-stepped model; "
-      "tests/test_render_cmd.c checks that), 8 tiles. Hardware time is the jig's cycle "
-      "counter ÷ the clock: `hw_seconds` of `tm3 render --stats` (docs/render.md).\n")
+        doc.para("quick", res=res, big=big)
+    machine_at = len(doc.page)    # filled in at the end, once every run has been looked up
+    doc.para("settings", profile=T("settings.profile" if has_profile else "settings.noprofile"))
+    findings_at = len(doc.page)
 
-    # ---- 1. Table 1 -------------------------------------------------------------------
-    w("## 1. Table 1 reproduced\n")
-    w("### Which resolution did the paper use?\n")
-    w("The paper gives times, not image sizes. Its eye rays are generated per pixel and the "
-      "hierarchy is traced per ray group, so cycles grow about linearly with pixels. We "
-      f"render `landscape-a` at {', '.join(f'{s}²' for s in P['fit'])}, fit "
-      "`cycles = a + b · pixels` by least squares, and solve for the pixel count at which "
-      "the time at 50 MHz is the paper's 0.29 s.\n")
-    w("| size | pixels | cycles | cycles per pixel | hw time at 50 MHz | fit residual |")
-    w("|---:|---:|---:|---:|---:|---:|")
+    t1_cmds = write_table1(doc, args, P, fit, fit_runs, res, big, table)
+    write_povray(doc, P, povray, pov_t, table, res, big, t1_cmds)
+    write_accuracy(doc, pov_s, cmp_bp, table, res, big)
+    write_speed(doc, table, trade, res, big, P, t1_cmds)
+    write_trade(doc, trade, configs, trade_skipped, has_profile, has_formats, P["tradeoff"])
+    if has_formats:
+        write_formats(doc, fmts, P["formats"])
+    if has_levels:
+        write_levels(doc, levels, P["formats"], fmts if has_formats else {})
+    write_enhanced(doc, enh, table, res, pov_t)
+    write_stability(doc, runs, table, res, has_profile, args.tm3)
+
+    # ---- how it was made, failures --------------------------------------------------
+    timing_md = os.path.join(charts.outdir, "sweep_timing.md")
+    doc.para("made", sweep=args.sweep, plan=args.plan, tm3=args.tm3, runs=args.runs,
+             quick=" --quick" if args.quick else "", rel=rel,
+             timing=T("made.timing") if os.path.exists(timing_md) else "")
+    if runs.failures or charts.errors:
+        doc.head("failures")
+        for cmd, msg in runs.failures:
+            doc.row(f"- `{cmd}`: {msg}")
+        for name, msg in charts.errors:
+            doc.row(f"- gnuplot on `{name}`: {msg}")
+        doc.row("")
+    if doc.found:
+        doc.page[findings_at:findings_at] = [T("findings")] + doc.found + [""]
+    n_used, wall_sum, cpu_sum = runs.distinct()
+    timing = (T("machine.timing", span=f"{(max(runs.ends) - min(runs.starts)) / 60:.1f}",
+                wall=f"{wall_sum / 60:.1f}", cpu=f"{cpu_sum / 60:.1f}")
+              if runs.starts else T("machine.notiming"))
+    load = (T("machine.load", lo=f"{min(runs.loads):.1f}", hi=f"{max(runs.loads):.1f}",
+              med=f"{statistics.median(runs.loads):.1f}") if runs.loads else "")
+    doc.page.insert(machine_at, T("machine", cores=info["cores"], cpu=info["cpu"], kernel=info["kernel"],
+                                  pov=info["pov"], gnuplot=info["gnuplot"], git=info["git"],
+                                  nruns=n_used, sweep=args.sweep, timing=timing, load=load) + "\n")
+
+    os.makedirs(args.out, exist_ok=True)
+    write_text(os.path.join(args.out, "results.md"), "\n".join(doc.page))
+    write_text(os.path.join(charts.outdir, "tables.md"),
+               "\n".join([T("tables", runs=args.runs, plan=args.plan) + "\n"] + doc.tab))
+    dump = dict(quick=args.quick, resolution=res, big=big, fit=fit, machine=info,
+                total_seconds=total, sweep=args.sweep, plan=args.plan,
+                table={str(k): v for k, v in table.items()},
+                enhanced=enh, pov_timing={str(k): v for k, v in pov_t.items()},
+                pov_silhouette={str(k): v for k, v in pov_s.items()},
+                board_vs_pov={str(k): v for k, v in cmp_bp.items()},
+                tradeoff={f"{k[0]} {k[1]}": v for k, v in trade.items()},
+                formats={f"{k[0]} {k[1]}": v for k, v in fmts.items()},
+                levels={f"{k[0]} {k[1]}": v for k, v in levels.items()},
+                failures=runs.failures)
+    write_text(os.path.join(charts.outdir, "runs.json"), json.dumps(dump, indent=1, sort_keys=True))
+    sections = {}
+    for section, cmd in runs.commands:
+        sections.setdefault(section, [])
+        if cmd not in sections[section]:
+            sections[section].append(cmd)
+    figs = dict(about="The commands behind every figure of results.md: per chart its gnuplot "
+                "command, data file, the plan's sweeps that feed it and every run command "
+                "its data came from; per section of the page the run commands it used. "
+                "Written by tools/results.py.",
+                sweep=args.sweep, plan=args.plan,
+                results=f"python3 tools/results.py --tm3 {args.tm3} --runs {args.runs}"
+                + (" --quick" if args.quick else ""),
+                figures=charts.figures, sections=sections)
+    write_text(os.path.join(charts.outdir, "figures.json"),
+               json.dumps(figs, indent=1, sort_keys=True) + "\n")
+
+
+def write_text(path, text):
+    """Writes a file whole or not at all (a temporary file, then a rename)."""
+    with open(path + ".tmp", "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)
+
+
+# ---- 1. Table 1 --------------------------------------------------------------------------
+
+def write_table1(doc, args, P, fit, fit_runs, res, big, table):
+    """Section 1: the resolution fit, Table 1 at two sizes, the cycles, the pattern;
+    returns the commands of the Table 1 runs (other charts use them too)."""
+    T, charts = doc.T, doc.charts
+    doc.para("s1", sizes=", ".join(f"{s}²" for s in P["fit"]))
+    doc.t_head("tables.fitruns")
     for s, d in fit_runs.items():
         if not d:
-            w(f"| {s}² | {s * s:,} | failed | | | |")
+            doc.t_row(f"| {s}² | {s * s:,} | failed | | | |")
             continue
         r = d["cycles"] - (fit["a"] + fit["b"] * s * s) if fit else None
-        w(f"| {s}² | {s * s:,} | {d['cycles']:,} | {d['cycles'] / (s * s):.1f} | "
-          f"{fmt_ms(hw_s(d))} ms | {fmt_pct(ratio(r, d['cycles']), 2)} |")
-    w("")
+        doc.t_row(f"| {s}² | {s * s:,} | {d['cycles']:,} | {d['cycles'] / (s * s):.1f} | "
+                  f"{fmt_ms(hw_s(d))} ms | {fmt_pct(ratio(r, d['cycles']), 2)} |")
+    doc.t_row("")
+    sizes = [(256, 256), (320, 240), (320, 320), (400, 300), (512, 384), (512, 512), (640, 480)]
     if fit:
         maxres = max(abs(d["cycles"] - (fit["a"] + fit["b"] * s * s)) / d["cycles"]
                      for s, d in fit_runs.items() if d)
-        w(f"Fit: `cycles = {fit['a']:,.0f} + {fit['b']:.2f} · pixels`. The paper's 0.29 s is "
-          f"{0.29 * PROTO_HZ:,.0f} cycles, reached at **{fit['pixels']:,.0f} pixels = "
-          f"{fit['side_exact']:.1f}² → {fit['side']}×{fit['side']}**. The straight line fits the "
-          f"measured sizes within {100 * maxres:.2f} %. Its positive intercept takes up the "
-          "slow fall of cycles per pixel with size (at a higher resolution the three rays of "
-          "a group are closer together and share more of their traversal) and the per-tile "
-          "fill and drain. What the fit predicts for landscape-a at common sizes:\n")
-        w("| size | pixels | predicted landscape-a time |")
-        w("|---|---:|---:|")
-        for (ww, hh) in [(256, 256), (320, 240), (320, 320), (400, 300), (512, 384),
-                         (512, 512), (640, 480)]:
-            t = (fit["a"] + fit["b"] * ww * hh) / PROTO_HZ
-            w(f"| {ww}×{hh} | {ww * hh:,} | {1000 * t:.0f} ms |")
-        w("")
-        pred = lambda ww, hh: (fit["a"] + fit["b"] * ww * hh) / PROTO_HZ
-        common = min([(256, 256), (320, 240), (320, 320), (400, 300), (512, 384), (512, 512),
-                      (640, 480)], key=lambda s: abs(pred(*s) - 0.29))
-        w(f"So we take **{res}×{res}** as the paper's resolution"
-          + (" (quick mode overrides it with a small size)" if args.quick else "")
-          + f". Of the usual sizes of 2003, {common[0]}×{common[1]} comes closest "
-          f"({1000 * pred(*common):.0f} ms); the paper does not say which it used, and the "
-          "fit only says that about "
-          f"{fit['pixels'] / 1000:.0f}k pixels make our landscape-a take 0.29 s. "
-          "This rests on our reconstruction of the scenes "
-          "(docs/scenes.md) and of the hierarchy, so it is an estimate of the size, not a "
-          "fact about the paper. The check is whether the *other* scenes then land where "
-          "the paper's did.\n")
+        doc.para("s1.fit", a=f"{fit['a']:,.0f}", b=f"{fit['b']:.2f}",
+                 target=f"{0.29 * PROTO_HZ:,.0f}", pixels=f"{fit['pixels']:,.0f}",
+                 side_exact=f"{fit['side_exact']:.1f}", side=fit["side"],
+                 maxres=f"{100 * maxres:.2f}")
+
+        def pred(ww, hh):
+            return (fit["a"] + fit["b"] * ww * hh) / PROTO_HZ
+        doc.t_head("tables.fit")
+        for (ww, hh) in sizes:
+            doc.t_row(f"| {ww}×{hh} | {ww * hh:,} | {1000 * pred(ww, hh):.0f} ms |")
+        doc.t_row("")
+        common = min(sizes, key=lambda s: abs(pred(*s) - 0.29))
+        doc.para("s1.choice", res=res, quick=T("s1.choice.quick") if args.quick else "",
+                 common=f"{common[0]}×{common[1]}", common_ms=f"{1000 * pred(*common):.0f}")
         if fit.get("plan_differs"):
-            w(f"**Note: the fit now gives {fit['side']}×{fit['side']}, but the plan's runs are at "
-              f"{res}×{res}: the plan (`{args.plan}`) and `FULL['plan_res']` in tools/results.py "
-              "should be changed to the fit's size and the results made again.**\n")
-    fig_fit = "fit_resolution"
-    if fit:
+            doc.para("s1.plan_differs", side=fit["side"], res=res, plan=args.plan)
+        doc.finding("finding.fit", side=fit["side"])
         dat = "# pixels cycles hw_ms\n" + "".join(
             f"{s * s} {d['cycles']} {1000 * hw_s(d):.4f}\n" for s, d in fit_runs.items() if d)
-        charts.chart(fig_fit, dat, f"""set title 'landscape-a: hardware time at 50 MHz against image size (prototype, paper rule, 2 controllers)'
+        charts.chart("fit_resolution", dat, f"""set title 'landscape-a: hardware time at 50 MHz against image size (prototype, paper rule, 2 controllers)'
 set xlabel 'pixels (square images)'
 set ylabel 'emulated hardware time (ms)'
 set key left top
@@ -714,135 +888,165 @@ plot (a + b*x)/50e3 title 'fit: cycles = a + b * pixels' lw 2, \\
      290 title 'paper: 0.29 s' dt 3 lw 2, \\
      DAT using 1:3 with points pt 7 ps 1.5 title 'measured'
 """)
-        w(charts.md(fig_fit, "landscape-a hardware time against pixels, with the fit",
-                    [d["cmd"] for d in fit_runs.values() if d]))
+        doc.chart("fit_resolution", "landscape-a hardware time against pixels, with the fit",
+                  [d["cmd"] for d in fit_runs.values() if d])
 
-    w(f"### Hardware time per scene at {res}×{res} and {big}×{big}\n")
-    w(f"| scene | triangles | paper prototype | ours {res}² | ours ÷ paper | ours {big}² | "
-      f"cycles {res}² | datapath busy | mismatch vs ref {res}² |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    doc.head("s1.table1", res=res, big=big)
     for sc in SCENES:
         d, e = table[res].get(sc), table[big].get(sc)
         pp = PAPER[sc][2]
-        w(f"| `{sc}` | {PAPER[sc][0]:,} | {pp * 1000:.0f} ms | {fmt_ms(hw_s(d))} ms | "
-          f"{fmt(ratio(hw_s(d), pp), 2)} | {fmt_ms(hw_s(e))} ms | "
-          f"{fmt_int(d and d['cycles'])} | {fmt_pct(d and d.get('datapath_utilization'), 1)} | "
-          f"{fmt_pct(d and d.get('mismatch_vs_reference'))} |")
-    w("")
-    w(f"**Where the cycles go** ({res}², from the same runs). FPGA 0 reads one 184-bit record "
-      "per 3 cycles and tests it against the group's 3 rays, so cycles = 3 · records ÷ "
-      "datapath busy. A record is a triangle or one of the 6 quads of a bounding box "
-      "(docs/hierarchy.md); the box share is 6 · `node_tests` ÷ (`triangle_tests` + "
-      "6 · `node_tests`), both counted per ray slot. A request is one node's child boxes or "
-      "one leaf's triangles for a ray group (`isect_requests`).\n")
-    w("| scene | hit pixels | cycles per pixel | records per pixel | of them box quads | "
-      "records per request | triangle tests per ray | box tests per ray | datapath busy |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        doc.row(f"| `{sc}` | {PAPER[sc][0]:,} | {pp * 1000:.0f} ms | {fmt_ms(hw_s(d))} ms | "
+                f"{fmt(ratio(hw_s(d), pp), 2)} | {fmt_ms(hw_s(e))} ms | "
+                f"{fmt_int(d and d['cycles'])} | {fmt_pct(d and d.get('datapath_utilization'), 1)} | "
+                f"{fmt_pct(d and d.get('mismatch_vs_reference'))} |")
+    doc.row("")
+    doc.t_head("tables.cycles", res=res)
     for sc in SCENES:
         d = table[res].get(sc)
         if not d:
             continue
         px = d["pixels"]
         tt, nt = d.get("triangle_tests") or 0, d.get("node_tests") or 0
-        w(f"| `{sc}` | {fmt_pct(d['hit_pixels'] / px, 1)} | {d['cycles'] / px:.1f} | "
-          f"{fmt(ratio(d.get('isect_records'), px), 1)} | {fmt_pct(ratio(6 * nt, tt + 6 * nt), 1)} | "
-          f"{fmt(ratio(d.get('isect_records'), d.get('isect_requests')), 1)} | {tt / px:.1f} | {nt / px:.1f} | {fmt_pct(d.get('datapath_utilization'), 1)} |")
-    w("")
-    w("### The pattern across scenes (normalised to landscape-a)\n")
+        doc.t_row(f"| `{sc}` | {fmt_pct(d['hit_pixels'] / px, 1)} | {d['cycles'] / px:.1f} | "
+                f"{fmt(ratio(d.get('isect_records'), px), 1)} | {fmt_pct(ratio(6 * nt, tt + 6 * nt), 1)} | "
+                f"{fmt(ratio(d.get('isect_records'), d.get('isect_requests')), 1)} | {tt / px:.1f} | "
+                f"{nt / px:.1f} | {fmt_pct(d.get('datapath_utilization'), 1)} |")
+    doc.t_row("")
+    doc.head("s1.pattern", res=res, big=big)
     base_p = PAPER["landscape-a"][2]
     base_r = hw_s(table[res].get("landscape-a"))
     base_b = hw_s(table[big].get("landscape-a"))
-    w(f"| scene | paper | ours {res}² | ours {big}² | ours {res}² ÷ paper |")
-    w("|---|---:|---:|---:|---:|")
     pat = {}
     for sc in SCENES:
         p = PAPER[sc][2] / base_p
         r = ratio(hw_s(table[res].get(sc)), base_r)
         b = ratio(hw_s(table[big].get(sc)), base_b)
         pat[sc] = (p, r, b)
-        w(f"| `{sc}` | {p:.2f} | {fmt(r, 2)} | {fmt(b, 2)} | {fmt(ratio(r, p), 2)} |")
-    w("")
-    w(pattern_text(pat, table, res, big))
+        doc.row(f"| `{sc}` | {p:.2f} | {fmt(r, 2)} | {fmt(b, 2)} | {fmt(ratio(r, p), 2)} |")
+    doc.row("")
+    doc.text(pattern_text(doc, pat, table, res, big))
     dat = "# scene paper ours_res ours_big\n" + "".join(
         f"{sc} {pat[sc][0]:.4f} {pat[sc][1] if pat[sc][1] is not None else 'NaN'} "
         f"{pat[sc][2] if pat[sc][2] is not None else 'NaN'}\n" for sc in SCENES)
-    charts.chart("pattern", dat, f"""set title 'Hardware time per scene, normalised to landscape-a (prototype, 50 MHz)'
-set ylabel 'time / landscape-a time'
-{HISTOGRAM}set key left top
-set yrange [0:*]
-plot DAT using 2:xtic(1) title 'paper Table 1', \\
-     '' using 3 title 'ours {res}x{res}', \\
-     '' using 4 title 'ours {big}x{big}'
-""")
+    charts.chart("pattern", dat, bar_chart(
+        "Hardware time per scene, normalised to landscape-a (prototype, 50 MHz)",
+        "time / landscape-a time", ["paper Table 1", f"ours {res}x{res}", f"ours {big}x{big}"]))
     t1_cmds = [d["cmd"] for size in (res, big) for d in table[size].values() if d]
-    w(charts.md("pattern", "hardware time per scene normalised to landscape-a, paper and ours",
-                t1_cmds))
+    doc.chart("pattern", "hardware time per scene normalised to landscape-a, paper and ours", t1_cmds)
     dat = "# scene paper_ms ours_res_ms ours_big_ms\n" + "".join(
         f"{sc} {PAPER[sc][2] * 1000:.1f} {fmt_ms(hw_s(table[res].get(sc)), 3).replace('—', 'NaN')} "
         f"{fmt_ms(hw_s(table[big].get(sc)), 3).replace('—', 'NaN')}\n" for sc in SCENES)
-    charts.chart("table1", dat, f"""set title 'Table 1: prototype hardware time at 50 MHz, paper and emulated'
-set ylabel 'hardware time (ms)'
-{HISTOGRAM}set key left top
-set yrange [0:*]
-plot DAT using 2:xtic(1) title 'paper (resolution not stated)', \\
-     '' using 3 title 'ours {res}x{res}', \\
-     '' using 4 title 'ours {big}x{big}'
-""")
-    w(charts.md("table1", "Table 1: paper and emulated hardware times", t1_cmds))
-    w(f"The {res}² and {big}² board runs also write the board's PNG, used in section 3.\n")
+    charts.chart("table1", dat, bar_chart(
+        "Table 1: prototype hardware time at 50 MHz, paper and emulated", "hardware time (ms)",
+        ["paper (resolution not stated)", f"ours {res}x{res}", f"ours {big}x{big}"]))
+    doc.chart("table1", "Table 1: paper and emulated hardware times", t1_cmds)
+    doc.para("s1.png", res=res, big=big)
+    return t1_cmds
 
-    # ---- 2. POV-Ray -------------------------------------------------------------------
-    w("## 2. POV-Ray 3.7 on the same scenes and cameras\n")
+
+def pattern_text(doc, pat, table, res, big):
+    """The findings under the pattern table; also the page's Table 1 finding."""
+    T = doc.T
+    ok = [sc for sc in SCENES if pat[sc][1] is not None]
+    if len(ok) < len(SCENES):
+        return T("s1.pattern.incomplete") + "\n"
+    lines = []
+    far = [(sc, pat[sc][1] / pat[sc][0]) for sc in SCENES if sc != "landscape-a"]
+    close = [f"`{sc}` ({q:.2f})" for sc, q in far if 0.8 <= q <= 1.25]
+    off = [f"`{sc}` ({q:.2f})" for sc, q in far if not 0.8 <= q <= 1.25]
+    if close:
+        lines.append(T("s1.pattern.close", list=", ".join(close)))
+    if off:
+        lines.append(T("s1.pattern.off", list=", ".join(off)))
+    d = {sc: table[res].get(sc) for sc in SCENES}
+    if all(d.values()):
+        share = {sc: 6 * (x.get("node_tests") or 0) / ((x.get("triangle_tests") or 0)
+                                                     + 6 * (x.get("node_tests") or 0))
+                 for sc, x in d.items()}
+        rpp = {sc: x["isect_records"] / x["pixels"] for sc, x in d.items()
+               if x.get("isect_records")}
+        small = ("sphere", "tm3-model")
+        lo_s, hi_s = (round(100 * min(share[s] for s in small)),
+                      round(100 * max(share[s] for s in small)))
+        rpr = {sc: x["isect_records"] / x["isect_requests"] for sc, x in d.items()
+               if x.get("isect_records") and x.get("isect_requests")}
+        if len(rpp) == len(SCENES) and len(rpr) == len(SCENES):
+            lines.append(T("s1.pattern.small",
+                           share=f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %",
+                           share_la=f"{100 * share['landscape-a']:.0f}",
+                           rpp=scene_list([(s, rpp[s]) for s in small], "{:.0f}"),
+                           rpp_la=f"{rpp['landscape-a']:.0f}",
+                           rpr=", ".join(f"{rpr[s]:.0f}" for s in small),
+                           rpr_la=f"{rpr['landscape-a']:.0f}",
+                           hit_sphere=f"{100 * d['sphere']['hit_pixels'] / d['sphere']['pixels']:.0f}",
+                           hit_tm3=f"{100 * d['tm3-model']['hit_pixels'] / d['tm3-model']['pixels']:.0f}"))
+            t1 = {sc: ratio(hw_s(d[sc]), PAPER[sc][2]) for sc in SCENES}
+            doc.finding("finding.table1", res=res, ratios=scene_list(t1.items(), "{:.2f}"),
+                        close_pct=f"{100 * max(abs(t1[sc] - 1) for sc in SCENES if sc not in small):.0f}",
+                        box=f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %")
+    drift = max(abs(pat[sc][2] / pat[sc][1] - 1) for sc in SCENES if pat[sc][2])
+    lines.append(T("s1.pattern.drift", drift=f"{100 * drift:.0f}", res=res, big=big))
+    return " ".join(lines) + "\n"
+
+
+# ---- 2. POV-Ray --------------------------------------------------------------------------
+
+def write_povray(doc, P, povray, pov_t, table, res, big, t1_cmds):
+    """Section 2: POV-Ray 3.7's times against the emulated prototype's."""
+    T, charts = doc.T, doc.charts
     if not povray:
-        w("*Skipped: povray is not installed (`sh .ci/install-deps`).*\n")
-    else:
-        w("`tm3 export-pov SCENE -W N -H N -o S.pov --render S.png --json` writes the scene as "
-          "one `mesh2` with the board's camera (docs/povray.md) and runs "
-          "`povray +Q0 -A +WT1 -D -V +FN File_Gamma=1.0`: lowest quality (the paper's "
-          "\"lowest quality setting\", \"no textures\"), no antialiasing, one thread. "
-          "POV-Ray is timed by its own figures: **parse + trace CPU-seconds** (parse "
-          "includes building the mesh's own bounding tree; bounding was 0.000 s), and the "
-          "process CPU time (which adds start-up and writing the PNG). Wall time is not used: "
-          "it carries about 0.65 s of idle waiting per run here (docs/povray.md). "
-          f"Each figure is the median of {P['pov_reps']} runs (by parse + trace CPU).\n")
-        for size in (res, big):
-            w(f"**{size}×{size}**\n")
-            w("| scene | parse CPU s | trace CPU s | parse + trace (min … max) | process CPU s | "
-              "wall s | board (emulated) | speedup today | trace only | paper 2003 speedup |")
-            w("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-            for sc in SCENES:
-                t = pov_t[size].get(sc)
-                d = table[size].get(sc)
-                if not t:
-                    w(f"| `{sc}` | failed | | | | | | | | {PAPER[sc][3]}× |")
-                    continue
-                pt = t["parse_cpu_s"] + t["trace_cpu_s"]
-                sp = ratio(pt, hw_s(d))
-                w(f"| `{sc}` | {t['parse_cpu_s']:.3f} | {t['trace_cpu_s']:.3f} | {pt:.3f} "
-                  f"({t['pt_min']:.3f} … {t['pt_max']:.3f}) | {t['cpu_med']:.3f} | "
-                  f"{t['wall_med']:.2f} | {fmt_ms(hw_s(d))} ms | "
-                  f"{fmt(sp, 2)}× | {fmt(ratio(t['trace_cpu_s'], hw_s(d)), 2)}× | "
-                  f"{PAPER[sc][3]}× |")
-            w("")
-        w("*Speedup* is POV-Ray's time ÷ the emulated prototype's time, as the paper's "
-          "\"Performance Increase\" column is (POV-Ray 3.1 on a 2 GHz Pentium 4 ÷ the "
-          "prototype at 50 MHz). Today's is POV-Ray 3.7's parse + trace CPU-seconds on one "
-          "core of this machine ÷ our board's time at the same resolution; *trace only* leaves "
-          "out parsing (and so the building of POV-Ray's mesh tree, which our host does "
-          "before the board's clock starts). POV-Ray reports its times in milliseconds, so "
-          "the small scenes' figures carry ±1 ms.\n")
-        w(pov_text(pov_t, table, res, big))
-        dat = "# scene paper today_res today_big paper_pov31_s pov37_res_s\n"
+        doc.head("s2", reps=P["pov_reps"], big=big)
+        doc.para("s2.skipped")
+        return
+    doc.para("s2", reps=P["pov_reps"], big=big)
+    doc.head("s2.table", size=res)
+    for sc in SCENES:
+        t, d = pov_t[res].get(sc), table[res].get(sc)
+        if not t:
+            doc.row(f"| `{sc}` | failed | | | | {PAPER[sc][3]}× |")
+            continue
+        pt = t["parse_cpu_s"] + t["trace_cpu_s"]
+        doc.row(f"| `{sc}` | {pt:.3f} ({t['pt_min']:.3f} … {t['pt_max']:.3f}) | {fmt_ms(hw_s(d))} ms | "
+                f"{fmt(ratio(pt, hw_s(d)), 2)}× | {fmt(ratio(t['trace_cpu_s'], hw_s(d)), 2)}× | "
+                f"{PAPER[sc][3]}× |")
+    doc.row("")
+    for size in (res, big):
+        doc.t_head("tables.pov", size=size)
         for sc in SCENES:
-            vals = []
-            for size in (res, big):
-                t, d = pov_t[size].get(sc), table[size].get(sc)
-                v = ratio(t and t["parse_cpu_s"] + t["trace_cpu_s"], hw_s(d))
-                vals.append("NaN" if v is None else f"{v:.5f}")
-            t = pov_t[res].get(sc)
-            dat += (f"{sc} {PAPER[sc][3]} {vals[0]} {vals[1]} {PAPER[sc][1]} "
-                    f"{(t['parse_cpu_s'] + t['trace_cpu_s']) if t else 'NaN'}\n")
-        charts.chart("speedup", dat, f"""set title 'Hardware (prototype, 50 MHz) against POV-Ray: speedup = software time / hardware time'
+            doc.t_row(pov_row(sc, pov_t[size].get(sc), table[size].get(sc)))
+        doc.t_row("")
+    t = pov_t[res]
+    if len(t) == len(SCENES):
+        parts = []
+        la, rs = t.get("landscape-a"), t.get("rainstorm")
+        pt = {sc: t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"] for sc in SCENES}
+        parts.append(T("s2.la", pt=f"{pt['landscape-a']:.3f}", res=res,
+                       pct=f"{pt['landscape-a'] / 6.93 * 100:.1f}", parse=f"{la['parse_cpu_s']:.3f}"))
+        parts.append(T("s2.la_rs", then=f"{6.93 / 0.29:.0f}",
+                       today=f"{pt['landscape-a'] / pt['rainstorm']:.1f}"))
+        sp = {sc: ratio(pt[sc], hw_s(table[res].get(sc))) for sc in SCENES}
+        faster = [sc for sc in SCENES if sp[sc] is not None and sp[sc] > 1]
+        if faster:
+            parts.append(T("s2.faster", list=", ".join(f"`{s}`" for s in faster)))
+            verdict = T("finding.pov.loses", faster=", ".join(f"`{s}`" for s in faster))
+        else:
+            parts.append(T("s2.beaten"))
+            verdict = T("finding.pov.beats", speedups=", ".join(
+                fmt(sp[sc], 2) + "×" for sc in SCENES))
+        doc.text(" ".join(parts) + "\n")
+        if rs:
+            doc.finding("finding.pov", pov_la=f"{pt['landscape-a']:.3f}", res=res, pov_verdict=verdict)
+    dat = "# scene paper today_res today_big paper_pov31_s pov37_res_s\n"
+    for sc in SCENES:
+        vals = []
+        for size in (res, big):
+            t, d = pov_t[size].get(sc), table[size].get(sc)
+            v = ratio(t and t["parse_cpu_s"] + t["trace_cpu_s"], hw_s(d))
+            vals.append("NaN" if v is None else f"{v:.5f}")
+        t = pov_t[res].get(sc)
+        dat += (f"{sc} {PAPER[sc][3]} {vals[0]} {vals[1]} {PAPER[sc][1]} "
+                f"{(t['parse_cpu_s'] + t['trace_cpu_s']) if t else 'NaN'}\n")
+    charts.chart("speedup", dat, f"""set title 'Hardware (prototype, 50 MHz) against POV-Ray: speedup = software time / hardware time'
 set ylabel 'speedup (log scale)'
 set logscale y
 {HISTOGRAM}set key right top
@@ -852,31 +1056,19 @@ plot DAT using 2:xtic(1) title 'paper: POV-Ray 3.1, 2 GHz P4', \\
      '' using 3 title 'today: POV-Ray 3.7 (parse+trace CPU), {res}x{res}', \\
      '' using 4 title 'today: POV-Ray 3.7 (parse+trace CPU), {big}x{big}'
 """)
-        w(charts.md("speedup", "speedup of the hardware over POV-Ray, 2003 and today",
-                    [c for size in (res, big) for t in pov_t[size].values() for c in t["cmds"]]
-                    + t1_cmds))
+    doc.chart("speedup", "speedup of the hardware over POV-Ray, 2003 and today",
+              [c for size in (res, big) for t in pov_t[size].values() for c in t["cmds"]] + t1_cmds)
 
-    # ---- 3. accuracy ------------------------------------------------------------------
-    w("## 3. Accuracy against POV-Ray and the double-precision reference\n")
-    w("Three pairs, pixel by pixel, on the images of sections 1 and 2 (same scenes, cameras "
-      "and sizes; board runs with the paper's traversal rule):\n\n"
-      "- **POV-Ray ↔ reference (hit/miss)**: `tm3 export-pov --silhouette --render --json` "
-      "renders every triangle white on black and compares POV-Ray's mask with our "
-      "double-precision reference tracer (`reftrace_view`, docs/reference.md): its "
-      "`disagree` count.\n"
-      "- **board ↔ POV-Ray (hit/miss)**: this script reads the board's PNG (`tm3 render -o`; "
-      "a pixel is a miss iff it has the background colour #1e2430) and POV-Ray's "
-      "silhouette PNG (a hit iff a channel ≥ 128) and counts pixels that differ. The "
-      "board mask is checked against the `hit_pixels` count of the board's stats (column "
-      "\"mask check\").\n"
-      "- **board ↔ reference (triangle id)**: `mismatch_vs_reference` of the board's stats: "
-      "pixels whose triangle (or miss) differs from the reference's. This is stricter than "
-      "hit/miss: a neighbouring triangle counts.\n")
+
+# ---- 3. accuracy -------------------------------------------------------------------------
+
+def write_accuracy(doc, pov_s, cmp_bp, table, res, big):
+    """Section 3: hit/miss and triangle-id agreement of the board, POV-Ray and the reference."""
+    T = doc.T
+    doc.para("s3", big=big)
     for size in (res, big):
-        w(f"**{size}×{size}** ({size * size:,} pixels)\n")
-        w("| scene | POV-Ray ↔ ref, hit/miss | board ↔ POV-Ray, hit/miss (board-only / "
-          "POV-only) | mask check | board ↔ ref, triangle id |")
-        w("|---|---:|---:|---|---:|")
+        head, row = (doc.head, doc.row) if size == res else (doc.t_head, doc.t_row)
+        head("s3.table" if size == res else "tables.accuracy", size=size, pixels=f"{size * size:,}")
         for sc in SCENES:
             s, c, d = pov_s[size].get(sc), cmp_bp[size].get(sc), table[size].get(sc)
             a = "—" if not s else f"{s['disagree']:,} ({fmt_pct(s['disagreement'], 3)})"
@@ -890,48 +1082,66 @@ plot DAT using 2:xtic(1) title 'paper: POV-Ray 3.1, 2 GHz P4', \\
                 b, chk = "—", "—"
             m = "—" if not d else (f"{d['mismatched_pixels']:,} "
                                    f"({fmt_pct(d['mismatch_vs_reference'], 3)})")
-            w(f"| `{sc}` | {a} | {b} | {chk} | {m} |")
-        w("")
-    w(accuracy_text(pov_s, cmp_bp, table, res, big))
+            row(f"| `{sc}` | {a} | {b} | {chk} | {m} |")
+        row("")
+    parts, pov_ref, board_pov = [], [], []
+    for size in (res, big):
+        s = [pov_s[size].get(sc) for sc in SCENES]
+        c = [cmp_bp[size].get(sc) for sc in SCENES]
+        d = [table[size].get(sc) for sc in SCENES]
+        if all(s):
+            pov_ref.append(f"{sum(x['disagree'] for x in s):,} of {5 * size * size:,} at {size}²")
+        if all(c):
+            n = sum(x["board_only"] + x["pov_only"] for x in c)
+            board_pov.append(f"{n:,} ({100 * n / (5 * size * size):.3f} %) at {size}²")
+        if size == res and all(s) and all(c) and all(d):
+            doc.finding("finding.accuracy", pov_ref=sum(x["disagree"] for x in s),
+                        pixels=f"{5 * size * size:,}", res=res,
+                        board_pov=f"{100 * n / (5 * size * size):.3f}",
+                        mismatch=span([x["mismatch_vs_reference"] * 100 for x in d], "{:.2f}") + " %")
+    if pov_ref and board_pov:
+        parts.append(T("s3.sums", pov_ref=" and ".join(pov_ref), board_pov=" and ".join(board_pov)))
+    parts.append(T("s3.why"))
+    doc.text(" ".join(parts) + "\n")
 
-    # ---- 4. emulator speed ------------------------------------------------------------
-    w("## 4. Emulator speed\n")
-    w("From the runs of section 1 (fast fidelity, embedded board, 4 chip processes plus the "
-      "host on 2 cores). *Board wall* is `wall_seconds` (upload, runs, read-back); *command* "
-      "is the whole `tm3 render` process (scene build, compile, reference, image); *CPU* is "
-      "the user + system time of that command and all its processes (board and chips), "
-      "which the load of other sessions disturbs less than wall time; *context switches* are "
-      "those of all its processes. Emulated cycles per host second = cycles ÷ board wall; "
-      "real-time factor = that ÷ 50 MHz (1 would be as fast as the real prototype). "
-      "*Steps per request*: synchronisation steps of all chips (`sync_steps`) per request "
-      "to the intersection unit.\n")
-    w("| scene | size | cycles | board wall s | command s | CPU s | cycles per host s | "
-      "cycles per CPU-s | real-time factor | context switches | steps per request |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+
+# ---- 4. emulator speed -------------------------------------------------------------------
+
+def write_speed(doc, table, trade, res, big, P, t1_cmds):
+    """Section 4: emulated cycles per host second, the bench's before/after and USB tables."""
+    T, charts = doc.T, doc.charts
+    doc.head("s4", res=res, big=big, ts=P["tradeoff"])
     speed = {}
+    for size in (res, big):
+        for sc in SCENES:
+            d = table[size].get(sc)
+            if d:
+                speed[(sc, size)] = d["cycles"] / d["wall_seconds"]
+    for sc in SCENES:
+        d = table[res].get(sc)
+        cpu = d and d.get("cpu_all")
+        cr, cb = speed.get((sc, res)), speed.get((sc, big))
+        c, f = trade.get((sc, "paper-cycle")), trade.get((sc, "paper-fast"))
+        doc.row(f"| `{sc}` | {fmt(cr and cr / PROTO_HZ, 3)} | {fmt(cb and cb / PROTO_HZ, 3)} | "
+                f"{fmt(ratio(d and d['cycles'], cpu) and ratio(d['cycles'], cpu) / 1e6, 2)} | "
+                f"{fmt(f and f['cycles'] / f['wall_seconds'] / 1e6, 2)} | "
+                f"{fmt(c and c['cycles'] / c['wall_seconds'] / 1e6, 2)} |")
+    doc.row("")
+    doc.t_head("tables.speed")
     for size in (res, big):
         for sc in SCENES:
             d = table[size].get(sc)
             if not d:
                 continue
-            cps = d["cycles"] / d["wall_seconds"]
-            speed[(sc, size)] = cps
-            cpu = d.get("cpu_all")
-            spr = d.get("sync_steps_per_request")
-            csw = d.get("csw_all")
-            w(f"| `{sc}` | {size}² | {d['cycles']:,} | {d['wall_seconds']:.2f} | "
-              f"{d['elapsed']:.2f} | {fmt(cpu, 2)} | {cps / 1e6:.2f} M | "
-              f"{fmt(ratio(d['cycles'], cpu) and ratio(d['cycles'], cpu) / 1e6, 2)} M | "
-              f"{cps / PROTO_HZ:.3f} | {fmt_int(csw) if csw is not None else '–'} | "
-              f"{fmt(spr, 2) if spr is not None else '–'} |")
-    w("")
-    cyc = [(k, trade.get((k[0], 'paper-cycle')), trade.get((k[0], 'paper-fast')))
-           for k in [(sc, ts) for sc in SCENES for ts in [P['tradeoff']]]]
-    w(f"Cycle-stepped against fast fidelity (section 5's runs, {P['tradeoff']}²): "
-      + "; ".join(f"`{k[0]}` {c['cycles'] / c['wall_seconds'] / 1e6:.2f} M vs "
-                  f"{f['cycles'] / f['wall_seconds'] / 1e6:.2f} M cycles/s"
-                  for k, c, f in cyc if c and f) + ". "
-      + speed_text(table, trade, res, big, P) + "\n")
+            cps = speed[(sc, size)]
+            cpu, spr, csw = d.get("cpu_all"), d.get("sync_steps_per_request"), d.get("csw_all")
+            doc.t_row(f"| `{sc}` | {size}² | {d['cycles']:,} | {d['wall_seconds']:.2f} | "
+                      f"{d['elapsed']:.2f} | {fmt(cpu, 2)} | {cps / 1e6:.2f} M | "
+                      f"{fmt(ratio(d['cycles'], cpu) and ratio(d['cycles'], cpu) / 1e6, 2)} M | "
+                      f"{cps / PROTO_HZ:.3f} | {fmt_int(csw) if csw is not None else '–'} | "
+                      f"{fmt(spr, 2) if spr is not None else '–'} |")
+    doc.t_row("")
+    doc.text(speed_text(doc, table, res, big) + "\n")
     dat = "# scene cps_res cps_big (million emulated cycles per host second)\n" + "".join(
         f"{sc} {speed.get((sc, res), float('nan')) / 1e6:.4f} "
         f"{speed.get((sc, big), float('nan')) / 1e6:.4f}\n" for sc in SCENES)
@@ -947,7 +1157,7 @@ set y2tics
 set ytics nomirror
 plot DAT using 2:xtic(1) title '{res}x{res}', '' using 3 title '{big}x{big}'
 """)
-    w(charts.md("emulator_speed", "emulated cycles per host second per scene", t1_cmds))
+    doc.chart("emulator_speed", "emulated cycles per host second per scene", t1_cmds)
     bench_md = os.path.join(charts.outdir, "bench_render.md")
     bench_dat = os.path.join(charts.outdir, "bench_render.dat")
     if os.path.exists(bench_md) and os.path.exists(bench_dat):
@@ -955,79 +1165,82 @@ plot DAT using 2:xtic(1) title '{res}x{res}', '' using 3 title '{big}x{big}'
             bench_table = f.read()
         with open(bench_dat) as f:
             rtf_dat = f.read()
-        w("### Before and after: the window barrier against per-link channel clocks\n")
-        w("`make bench` (its `render` section, tests/bench_render.c) renders each scene at 256² "
-          "and 512² with this build and with the last build whose chips met at a barrier every "
-          "window (commit 171beb8, exported and built by `make bench`), back to back, fast "
-          "fidelity, no reference. Same cycles and image in both (the bench checks the "
-          "cycles; `answers_unchanged` in `make test` checks 38 configurations bit for bit). "
-          "Its last run, as it printed it:\n")
-        w(bench_table)
-        charts.chart("emulator_rtf", rtf_dat, f"""set title 'Real-time factor per scene: emulated seconds per wall second (1 = as fast as the prototype)'
+        doc.para("s4.bench")
+        doc.t_head("tables.bench")
+        doc.t_row(bench_table)
+        charts.chart("emulator_rtf", rtf_dat, """set title 'Real-time factor per scene: emulated seconds per wall second (1 = as fast as the prototype)'
 set ylabel 'real-time factor (log scale)'
-{HISTOGRAM}set key left top
+""" + HISTOGRAM + """set key left top
 set logscale y
 set yrange [0.005:2]
 plot DAT using 2:xtic(1) title 'barrier, 256x256', '' using 3 title 'channel clocks, 256x256', '' using 4 title 'barrier, 512x512', '' using 5 title 'channel clocks, 512x512'
 """)
-        w(charts.md("emulator_rtf", "real-time factor per scene, before and after",
-                    ["make bench    # tm3-bench render --before build/before/build --render-dat docs/results/bench_render.dat"]))
+        doc.chart("emulator_rtf", "real-time factor per scene, before and after",
+                  ["make bench    # tm3-bench render --before build/before/build --render-dat docs/results/bench_render.dat"],
+                  made_by="chart.bench")
     usb_md = os.path.join(charts.outdir, "bench_usb.md")
     if os.path.exists(usb_md):
         with open(usb_md) as f:
-            usb_table = f.read()
-        w("### The host link over USB and over the socket\n")
-        w("`make bench` (its `usb` section, tests/bench_usb.c) reaches one standing board over its "
-          "UNIX socket and over the USB binding (docs/protocol.md §10: libusb in the host, "
-          "`tm3-usbdev` presenting the board as USB device 1d50:6140 under umockdev), side by side in "
-          "one run, each from a process of its own. On USB every frame is a bulk transfer that "
-          "umockdev carries between processes as several socket messages, and a DMA also moves the "
-          "window bytes (a WINDOW_SEEK control request and one bulk transfer); on the socket the "
-          "window is shared memory. Its last run, as it printed it:\n")
-        w(usb_table)
+            doc.para("s4.usb")
+            doc.t_head("tables.usb")
+            doc.t_row(f.read())
 
-    # ---- 5. speed against accuracy ------------------------------------------------------
-    ts = P["tradeoff"]
-    w("## 5. Speed against accuracy\n")
-    w(f"Every option of `tm3 render` that trades speed for accuracy, as one point per scene "
-      f"and setting, at **{ts}×{ts}** (small, because brute force over 51,200 triangles costs "
-      f"about pixels × triangles cycles: {ts * ts * 51200 / 1e6:.0f} M for a landscape here). "
-      "Error is `mismatch_vs_reference` (triangle id per pixel against the double reference). "
-      "Speed is shown twice: the emulator's board wall time (what the option costs us) and "
-      "the emulated hardware time (what it would cost the hardware).\n\n"
-      "- **traversal** `paper` (a ray stops in the first leaf it hits) against `exact` "
-      "(nearest hit): hardware time against image error.\n"
-      "- **fidelity** `cycle` (cycle-stepped pipeline) against `fast` (timed by formula): "
-      "the same bits and cycles, so only wall time moves — a check, not a trade.\n"
-      "- **hierarchy** `off` (brute force): the exact nearest hit over every triangle; its "
-      "error is the fixed-point error alone.\n"
-      + ("- **profile** `enhanced`: the same arithmetic and rule, less hardware time.\n"
-         if has_profile else "")
-      + ("- **number formats**: `--dir-bits 8` (eye-ray directions with 8 significant bits "
-         "instead of 16) and `--div-bits 16` (a 16-step divider: t as Q15.1 instead of "
-         "Q15.16, u and v Q1.15) as two points here; section 5b sweeps both. The 28-bit "
-         "world and 16-bit vertex offsets stay fixed: they are the SRAM record format.\n"
-         if has_formats else
-         "- **Number formats**: this `tm3 render` has no `--dir-bits`/`--div-bits`, so there "
-         "is no point for them.\n"))
+
+def speed_text(doc, table, res, big):
+    """The findings of section 4, from the section-1 runs' counters; also the page's finding."""
+    T = doc.T
+    d = [table[s].get(sc) for s in (res, big) for sc in SCENES]
+    d = [x for x in d if x]
+    if not d:
+        return ""
+    rtf = [x["cycles"] / x["wall_seconds"] / PROTO_HZ for x in d]
+    doc.finding("finding.speed", rtf_lo=f"{min(rtf):.2f}", rtf_hi=f"{max(rtf):.2f}",
+                rtf_med=f"{statistics.median(rtf):.2f}")
+    txt = T("s4.speed", lo=f"{min(rtf):.2f}", hi=f"{max(rtf):.2f}", med=f"{statistics.median(rtf):.2f}")
+    spr = [x["sync_steps_per_request"] for x in d if x.get("sync_steps_per_request")]
+    if spr:
+        txt += T("s4.speed.spr", lo=f"{min(spr):.1f}", hi=f"{max(spr):.1f}")
+    st = [x for x in d if x.get("sync_steps") and x.get("wall_seconds")]
+    if st:
+        us = [x["wall_seconds"] / x["sync_steps"] * 1e6 for x in st]
+        txt += T("s4.speed.step", lo=f"{min(us):.1f}", hi=f"{max(us):.1f}")
+    cw = [x for x in d if x.get("chip_work_seconds") and x.get("wall_seconds")]
+    if cw:
+        frac, est = [], []
+        for x in cw:
+            work = sum(v for v in x["chip_work_seconds"] if v is not None)
+            frac.append(work / x["wall_seconds"])
+            if x.get("sync_steps"):
+                est.append(x["wall_seconds"] / (work + x["sync_steps"] * 1e-6))
+        txt += T("s4.speed.work", lo=f"{min(frac) * 100:.0f}", hi=f"{max(frac) * 100:.0f}")
+        if est:
+            txt += T("s4.speed.est", lo=f"{min(est):.1f}", hi=f"{max(est):.1f}")
+    return txt + T("s4.speed.end")
+
+
+# ---- 5. speed against accuracy -----------------------------------------------------------
+
+def write_trade(doc, trade, configs, trade_skipped, has_profile, has_formats, ts):
+    """Section 5: one point per scene and setting, error against wall and hardware time."""
+    T, charts = doc.T, doc.charts
+    rel = charts.relout
+    extra = (T("s5.profile") if has_profile else "") + \
+        (T("s5.formats") if has_formats else T("s5.noformats"))
+    doc.para("s5", ts=ts, brute_m=f"{ts * ts * 51200 / 1e6:.0f}", extra=extra)
     if trade_skipped:
-        w("Not run (too slow for this budget): " + "; ".join(
-            f"`{sc}` {label} (≈ {est / 1e6:.0f} M cycles)" for sc, label, est in trade_skipped)
-          + ".\n")
-    w("| scene | setting | cycles | hw time | board wall s | mismatch vs ref |")
-    w("|---|---|---:|---:|---:|---:|")
+        doc.para("s5.skipped", list="; ".join(
+            T("s5.skipped.one", scene=sc, label=label, mcycles=f"{est / 1e6:.0f}")
+            for sc, label, est in trade_skipped))
+    doc.t_head("tables.trade", ts=ts)
     for sc in SCENES:
         for key, label, _ in configs:
             d = trade.get((sc, key))
-            if not d:
-                continue
-            w(f"| `{sc}` | {label} | {d['cycles']:,} | {fmt_ms(hw_s(d), 2)} ms | "
-              f"{d['wall_seconds']:.2f} | {fmt_pct(d['mismatch_vs_reference'])} |")
-    w("")
-    w(trade_text(trade, ts))
+            if d:
+                doc.t_row(f"| `{sc}` | {label} | {d['cycles']:,} | {fmt_ms(hw_s(d), 2)} ms | "
+                          f"{d['wall_seconds']:.2f} | {fmt_pct(d['mismatch_vs_reference'])} |")
+    doc.t_row("")
+    doc.text(trade_text(doc, trade))
     # one series per setting; the point label is the scene
-    abbrev = {"landscape-a": "LA", "landscape-b": "LB", "rainstorm": "RS", "sphere": "SP",
-              "tm3-model": "TM"}
     dat = "# blocks per setting: scene wall_s hw_ms mismatch_pct\n"
     series = []
     for key, label, _ in configs:
@@ -1035,7 +1248,7 @@ plot DAT using 2:xtic(1) title 'barrier, 256x256', '' using 3 title 'channel clo
         if not rows:
             continue
         dat += f"# {label}\n" + "".join(
-            f"{abbrev[sc]} {d['wall_seconds']:.4f} {1000 * hw_s(d):.5f} "
+            f"{ABBREV[sc]} {d['wall_seconds']:.4f} {1000 * hw_s(d):.5f} "
             f"{100 * d['mismatch_vs_reference']:.4f}\n" for sc, d in rows) + "\n\n"
         series.append(label)
     # one point type and colour per setting (gnuplot's default colours repeat after 8)
@@ -1068,352 +1281,88 @@ set xlabel 'emulated hardware time (ms, log; cycle fidelity = fast, not repeated
 plot {', '.join(plots_h + labels_h)}
 unset multiplot
 """)
-    w(charts.md("speed_accuracy", "speed against accuracy",
-                [d["cmd"] for d in trade.values() if d]))
-
-    # ---- 5b. number formats -------------------------------------------------------------
-    if has_formats:
-        write_formats(w, charts, fmts, P["formats"])
-
-    # ---- 5c. fidelity levels ------------------------------------------------------------
-    if has_levels:
-        write_levels(w, charts, levels, P["formats"], fmts if has_formats else {})
-
-    # ---- 6. enhanced --------------------------------------------------------------------
-    w("## 6. The enhanced system (paper §6–7, Table 2)\n")
-    if not has_profile:
-        w("**Skipped: this build's `tm3 render` has no `--profile` option** (the enhanced "
-          "board profile: 2 pipes, 1-cycle record reads, 6 controllers, 100 MHz, "
-          "docs/architecture.md \"Board profiles\"). Rerun `make results` once it exists; "
-          "this section then fills in by itself.\n")
-        w("The paper's projection for reference (Table 2; each is Table 1 ÷ 12, the factor "
-          "of §7: twice the clock × six datapaths):\n")
-        w("| scene | paper prototype | paper Table 2 | ratio |")
-        w("|---|---:|---:|---:|")
-        for sc in SCENES:
-            w(f"| `{sc}` | {PAPER[sc][2] * 1000:.0f} ms | {PAPER[sc][4] * 1000:.0f} ms | "
-              f"{PAPER[sc][2] / PAPER[sc][4]:.1f} |")
-        w("")
-    else:
-        w(f"`tm3 render SCENE -W {res} -H {res} --profile enhanced --traversal paper`: two "
-          "pipes (memory banks) with 1-cycle record reads (three datapaths each), six "
-          "controllers, 100 MHz (`clock_hz` of the stats), at the resolution of section 1. "
-          "The paper's Table 2 is its Table 1 ÷ 12 for every scene, the factor of §7 "
-          "(2 × clock, 6 datapaths): a projection that assumes the six datapaths stay as "
-          "busy as the prototype's one, i.e. 600 M tests/s. *Tests per s* counts what the "
-          "datapaths test: `triangle_tests` + 6 · `node_tests` (a box is 6 quads, each a "
-          "ray test), per emulated second; the prototype's peak is 50 M.\n")
-        w(f"| scene | paper Table 2 | ours enhanced | ours ÷ paper | our prototype ÷ 12 | "
-          "speedup over our prototype (time) | cycles ratio | tests per s | datapath busy |")
-        w("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-        for sc in SCENES:
-            d, p = enh.get(sc), table[res].get(sc)
-            if not d:
-                w(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | failed | | | | | | |")
-                continue
-            tests = datapath_tests(d)
-            w(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | {fmt_ms(hw_s(d), 2)} ms | "
-              f"{fmt(ratio(hw_s(d), PAPER[sc][4]), 2)} | {fmt_ms(hw_s(p) and hw_s(p) / 12, 2)} ms | "
-              f"{fmt(ratio(hw_s(p), hw_s(d)), 2)}× | "
-              f"{fmt(ratio(p and p['cycles'], d['cycles']), 2)}× | "
-              f"{tests / hw_s(d) / 1e6:.0f} M | {fmt_pct(d.get('datapath_utilization'), 1)} |")
-        w("")
-        w(enh_text(enh, table, res, pov_t))
-        dat = "# scene paper_ms ours_enh_ms ours_proto_div12_ms\n" + "".join(
-            f"{sc} {PAPER[sc][4] * 1000:.1f} "
-            f"{fmt_ms(hw_s(enh.get(sc)), 4).replace('—', 'NaN')} "
-            f"{fmt_ms(hw_s(table[res].get(sc)) and hw_s(table[res].get(sc)) / 12, 4).replace('—', 'NaN')}\n"
-            for sc in SCENES)
-        charts.chart("enhanced", dat, f"""set title 'Enhanced system: paper Table 2 against the emulated enhanced profile ({res}x{res})'
-set ylabel 'hardware time (ms)'
-{HISTOGRAM}set key left top
-set yrange [0:*]
-plot DAT using 2:xtic(1) title 'paper Table 2 (projected)', \\
-     '' using 3 title 'ours: --profile enhanced', \\
-     '' using 4 title 'ours: prototype / 12 (perfect scaling)'
-""")
-        w(charts.md("enhanced", "enhanced system times",
-                    [d["cmd"] for d in enh.values() if d]
-                    + [d["cmd"] for d in table[res].values() if d]))
-
-    # ---- 7. stability (issue 14) ----------------------------------------------------------
-    write_stability(w, runs, table, res, has_profile, tm3)
-
-    # ---- commands -----------------------------------------------------------------------
-    w("## How this was made\n")
-    w(f"`make results` (`make results-update` for docs/), from the repository root: "
-      f"`{args.sweep}` ran every point of the plan `{args.plan}` (which also names the "
-      "figures each sweep feeds), then "
-      f"`python3 tools/results.py --tm3 {tm3} --runs {args.runs}{' --quick' if args.quick else ''}` "
-      "read the runs' JSON lines and wrote this. These are the commands it used (grouped by "
-      "section, in order within each); "
-      f"each run's `--stats` JSON is in its line of `{args.runs}`, its images and .pov files in "
-      f"the sweep's files directory, and every number above with its command is in "
-      f"`{rel}/runs.json`. Each chart is `gnuplot {rel}/NAME.gp` over `{rel}/NAME.dat`.\n")
-    timing = os.path.join(charts.outdir, "sweep_timing.md")
-    if os.path.exists(timing):
-        with open(timing) as f:
-            w(f.read())
-        w(f"*(`{rel}/sweep_timing.md`, written by `tools/sweep_timing.py` from the JSON lines of "
-          "those sweeps; docs/sweep.md.)*\n")
-    w("<details><summary>all commands</summary>\n\n```")
-    sections = []
-    for section, _ in runs.commands:
-        if section not in sections:
-            sections.append(section)
-    for section in sections:
-        w(f"# {section}")
-        for sec, cmd in runs.commands:
-            if sec == section:
-                w(cmd)
-    w("```\n</details>\n")
-    if runs.failures or charts.errors:
-        w("### Failures in this run\n")
-        for cmd, msg in runs.failures:
-            w(f"- `{cmd}`: {msg}")
-        for name, msg in charts.errors:
-            w(f"- gnuplot on `{name}`: {msg}")
-        w("")
-
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, "results.md")
-    with open(path + ".tmp", "w") as f:
-        f.write("\n".join(out))
-    os.replace(path + ".tmp", path)
-    dump = dict(quick=args.quick, resolution=res, big=big, fit=fit, machine=info,
-                total_seconds=total, sweep=args.sweep, plan=args.plan,
-                table={str(k): v for k, v in table.items()},
-                enhanced=enh, pov_timing={str(k): v for k, v in pov_t.items()},
-                pov_silhouette={str(k): v for k, v in pov_s.items()},
-                board_vs_pov={str(k): v for k, v in cmp_bp.items()},
-                tradeoff={f"{k[0]} {k[1]}": v for k, v in trade.items()},
-                formats={f"{k[0]} {k[1]}": v for k, v in fmts.items()},
-                failures=runs.failures)
-    with open(os.path.join(charts.outdir, "runs.json"), "w") as f:
-        json.dump(dump, f, indent=1, sort_keys=True)
+    doc.chart("speed_accuracy", "speed against accuracy", [d["cmd"] for d in trade.values() if d])
 
 
-# ---- 7. stability where methods fail (issue 14) ------------------------------------------
-
-def stability_tables(tm3):
-    """`tm3 stability`'s markdown tables (about a second: generated meshes traced on
-    the host, no board, so not a point of the plan), or None if it failed."""
-    try:
-        p = subprocess.run([tm3, "stability"], capture_output=True, text=True, timeout=600)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        log(f"    tm3 stability: {e}")
-        return None
-    if p.returncode != 0:
-        log(f"    tm3 stability: exit {p.returncode}: {p.stderr.strip()[:300]}")
-        return None
-    return {"md": p.stdout}
-
-
-def write_stability(w, runs, table, res, has_profile, tm3):
-    """Section 7: the mismatch split of the default renders (their stats), what the
-    crack-free compile costs on the five scenes, and the `tm3 stability` tables."""
-    sec = "7. stability"
-    opts = (["--profile", "prototype"] if has_profile else []) + ["--traversal", "paper", "--controllers", "2"]
-    w("## 7. Stability where methods fail\n")
-    w(f"**What the mismatch is** ({res}×{res}, the renders of section 1; `tm3 render --stats`, "
-      "docs/render.md \"Error figures\"): silhouette = hit on the board only (the reference's "
-      "holes) + in the reference only (the board's); ties = another triangle at the same depth "
-      "within the formats' resolution (not an error); real = another triangle at another depth "
-      "(in brackets: the reference's hit nearer). \"Along the board's rays\" is the same split "
-      "against the double reference traced along the board's own quantised eye rays, so what "
-      "remains there is arithmetic, vertex quantisation and the traversal rule; \"ray format\" "
-      "counts the pixels the eye-ray format alone changes.\n")
-    w("| scene | mismatched | silhouette | ties | real (ref. nearer) | error without ties | "
-      "along the board's rays: mismatched (real) | ray format | paper-rule warning |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+def trade_text(doc, trade):
+    """The findings of section 5; also the page's finding."""
+    T = doc.T
+    rows = []
     for sc in SCENES:
-        d = table[res].get(sc)
-        if not d or d.get("tie_pixels") is None:
-            w(f"| `{sc}` | — | — | — | — | — | — | — | — |")
-            continue
-        w(f"| `{sc}` | {d['mismatched_pixels']:,} | {d['silhouette_board_only_pixels']:,} + "
-          f"{d['silhouette_reference_only_pixels']:,} | {d['tie_pixels']:,} | {d['real_error_pixels']:,} "
-          f"({d['reference_nearer_pixels']:,}) | {fmt_pct(d['error_vs_reference'], 3)} | "
-          f"{d['quantised_ray_mismatched_pixels']:,} ({d['quantised_ray_real_error_pixels']:,}) | "
-          f"{d['ray_format_pixels']:,} | {'yes' if d['paper_rule_warning'] else 'no'} |")
-    w("")
-    wt = {sc: runs.render(sec, sc, res, opts + ["--watertight"]) for sc in SCENES}
-    w(f"**The crack-free compile** (`--watertight`, docs/datapath.md §5) against the default, "
-      f"{res}×{res}, same settings:\n")
-    w("| scene | split vertices | snapped | no longer fit | max vertex error (world units) | "
-      "mean depth error | the board's holes along its rays (reference-only silhouette) | cycles |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for sc in SCENES:
-        d, e = table[res].get(sc), wt.get(sc)
-        if not d or not e or e.get("split_vertices") is None:
-            w(f"| `{sc}` | — | — | — | — | — | — | — |")
-            continue
-        w(f"| `{sc}` | {d['split_vertices']:,} → {e['split_vertices']:,} | {e['snapped_vertices']:,} | "
-          f"{e['unsnapped_triangles']:,} | {d['max_quant_error']:,.0f} → {e['max_quant_error']:,.0f} | "
-          f"{d['depth_error_mean']:.3g} → {e['depth_error_mean']:.3g} | "
-          f"{d['quantised_ray_silhouette_reference_only_pixels']:,} → "
-          f"{e['quantised_ray_silhouette_reference_only_pixels']:,} | {d['cycles']:,} → {e['cycles']:,} |")
-    w("")
-    st = stability_tables(tm3)
-    w("**The stability suite** (`tm3 stability`, hostdrv/stability.c; `make test` checks its "
-      "goals in `stability_suite`): generated meshes for each failure case, traced by brute "
-      "force along rays in the board's format (integer origins, 16-bit directions, the same "
-      "for every method) with the paper's fixed-point Moller-Trumbore (the chip's arithmetic, "
-      "bit-exact), Moller-Trumbore in double and the watertight test of Woop, Benthin and Wald "
-      "(2013) in double, on the triangles as the board decodes them from the compile as today "
-      "and from the crack-free one. A hole is a ray that must hit (its target lies inside a "
-      "continuous surface, or it starts inside a closed one; for the grazing cases: the "
-      "board's ray crosses the plane inside the grid) and hits nothing; a double hit is a "
-      "hitting ray whose nearest depth two or more triangles share (inclusive edges: not an "
-      "error); the depth error is against Moller-Trumbore in double on the float mesh's own "
-      "vertices, whose holes are the column \"float mesh\". The watertight method in fixed "
-      "point (deliverable 2 of issue 14) is not built yet.\n")
-    w(st["md"] if st else "(tm3 stability failed: see the failures below)\n")
+        p, e = trade.get((sc, "paper-fast")), trade.get((sc, "exact-fast"))
+        b = trade.get((sc, "brute-fast"))
+        if p and e:
+            rows.append(f"| `{sc}` | {fmt_pct(p['mismatch_vs_reference'])} | "
+                        f"{fmt_pct(e['mismatch_vs_reference'])} | {e['cycles'] / p['cycles']:.2f}× | "
+                        + (f"{fmt_pct(b['mismatch_vs_reference'])} | {b['cycles'] / p['cycles']:.0f}× | "
+                           f"{b['wall_seconds'] / p['wall_seconds']:.1f}× |" if b else "not run | | |"))
+    if rows:
+        doc.head("s5.rules")
+        for r in rows:
+            doc.row(r)
+        doc.row("")
+    txt = ""
+    same = [sc for sc in SCENES if trade.get((sc, "exact-fast")) and trade.get((sc, "brute-fast"))]
+    if same:
+        eq = [sc for sc in same if trade[(sc, "exact-fast")]["mismatched_pixels"]
+              == trade[(sc, "brute-fast")]["mismatched_pixels"]]
+        if len(eq) == len(same):
+            txt += T("s5.exact_is_brute")
+        else:
+            txt += T("s5.exact_not_brute", list=", ".join(f"`{sc}`" for sc in same if sc not in eq))
+    fid = [(sc, k) for sc in SCENES for k in ("paper", "exact", "brute")
+           if trade.get((sc, k + "-fast")) and trade.get((sc, k + "-cycle"))]
+    r = []
+    if fid:
+        same_bits = all(trade[(sc, k + "-fast")]["cycles"] == trade[(sc, k + "-cycle")]["cycles"]
+                        and trade[(sc, k + "-fast")]["mismatched_pixels"]
+                        == trade[(sc, k + "-cycle")]["mismatched_pixels"] for sc, k in fid)
+        r = [trade[(sc, k + "-cycle")]["wall_seconds"] / trade[(sc, k + "-fast")]["wall_seconds"]
+             for sc, k in fid]
+        txt += T("s5.fidelity", verdict=T("s5.fidelity.same" if same_bits else "s5.fidelity.differ"),
+                 lo=f"{min(r):.1f}", hi=f"{max(r):.1f}", med=f"{statistics.median(r):.1f}")
+    gain = [(sc, trade[(sc, "paper-fast")]["mismatch_vs_reference"]
+             - trade[(sc, "exact-fast")]["mismatch_vs_reference"],
+             trade[(sc, "exact-fast")]["cycles"] / trade[(sc, "paper-fast")]["cycles"])
+            for sc in SCENES if trade.get((sc, "paper-fast")) and trade.get((sc, "exact-fast"))]
+    if gain:
+        best = max(gain, key=lambda g: g[1])
+        worst = max(g[2] for g in gain)
+        txt += T("s5.gain", saves=f"{100 * (1 - 1 / worst):.0f}", cost=f"{100 * best[1]:.2f}",
+                 scene=best[0])
+        if r:
+            doc.finding("finding.trade", exact_cost=f"{100 * (worst - 1):.0f} %",
+                        exact_gain=f"{100 * best[1]:.2f}", cyc_lo=f"{min(r):.1f}", cyc_hi=f"{max(r):.1f}")
+    d8 = [(trade[(sc, "dir-8")], trade[(sc, "paper-fast")]) for sc in SCENES
+          if trade.get((sc, "dir-8")) and trade.get((sc, "paper-fast"))]
+    d16 = [(trade[(sc, "div-16")], trade[(sc, "paper-fast")]) for sc in SCENES
+           if trade.get((sc, "div-16")) and trade.get((sc, "paper-fast"))]
+    if d8:
+        cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for d, p in d8]
+        txt += T("s5.dir8", lo=f"{min(cost):.1f}", hi=f"{max(cost):.1f}")
+        if d16:
+            change = [100 * (d["cycles"] / p["cycles"] - 1) for d, p in d16]
+            cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for d, p in d16]
+            txt += T("s5.div16", c_lo=f"{min(change):+.1f}", c_hi=f"{max(change):+.1f}",
+                     e_lo=f"{min(cost):+.2f}", e_hi=f"{max(cost):+.2f}")
+        txt += "."
+    return txt + "\n"
+
+
+ABBREV = {"landscape-a": "LA", "landscape-b": "LB", "rainstorm": "RS", "sphere": "SP",
+          "tm3-model": "TM"}
 
 
 # ---- 5b. number formats ------------------------------------------------------------------
 
-def write_levels(w, charts, lv, fs, fmts):
-    """Section 5c: wall time against timing error per fidelity level and quantum."""
-    w("### 5c. Fidelity levels: what each costs and what it gets wrong\n")
-    w(f"Per scene at **{fs}×{fs}** (paper rule, two controllers, prototype board): the "
-      "cycle-exact run (channel clocks, `--fidelity fast`), temporal decoupling with windows of "
-      "N cycles (`--quantum N`; N = 4, the link latency, is exact), and the untimed run "
-      "(`--fidelity untimed`: the same pixels and triangle/node counters, no cycles). *Timing "
-      "error* = |cycles − exact cycles| ÷ exact cycles; *late* = messages handled after their "
-      "arrival; *wall* = the board's `wall_seconds`.\n")
-    w("| scene | level | wall s | speed vs exact | cycles | timing error | late messages | same image |")
-    w("|---|---|---:|---:|---:|---:|---:|---|")
-    dat = "# scene level wall_seconds timing_error_percent (5c; untimed: no cycles, error column -1)\n"
-    keys = ["exact"] + [f"q{q}" for q in QUANTA] + ["untimed"]
-    for sc in SCENES:
-        ex = lv.get((sc, "exact"))
-        if not ex:
-            continue
-        for k in keys:
-            d = lv.get((sc, k))
-            if not d:
-                continue
-            name = {"exact": "exact (channel clocks)", "untimed": "untimed"}.get(k, f"quantum {k[1:]}")
-            same = "yes" if d.get("image_hash") == ex.get("image_hash") else "**no**"
-            if d.get("cycles") is None:
-                err_txt, cyc, e = "no cycles", "–", -1.0
-            else:
-                e = abs(d["cycles"] - ex["cycles"]) / ex["cycles"] * 100
-                err_txt, cyc = f"{e:.2f} %", f"{d['cycles']:,}"
-            late = d.get("late_messages")
-            w(f"| `{sc}` | {name} | {d['wall_seconds']:.3f} | {ex['wall_seconds'] / d['wall_seconds']:.2f}× | "
-              f"{cyc} | {err_txt} | {fmt_int(late) if late is not None else '–'} | {same} |")
-            dat += f"{sc} {k} {d['wall_seconds']:.5f} {e:.4f}\n"
-    w("")
-    # findings, from the table
-    best = []
-    for sc in SCENES:
-        ex = lv.get((sc, "exact"))
-        qs = [(lv.get((sc, f"q{q}")), q) for q in QUANTA]
-        ok = [(d["wall_seconds"], q) for d, q in qs if d and d.get("cycles") is not None and ex
-              and abs(d["cycles"] - ex["cycles"]) / ex["cycles"] <= 0.02]
-        un = lv.get((sc, "untimed"))
-        if ex and un:
-            best.append((sc, ex["wall_seconds"] / un["wall_seconds"],
-                         min(ok)[1] if ok else None,
-                         ex["wall_seconds"] / min(ok)[0] if ok else None))
-    if best:
-        fastest = []
-        for sc in SCENES:
-            ex = lv.get((sc, "exact"))
-            qs = [(lv.get((sc, f"q{q}")), q) for q in QUANTA[1:]]
-            qs = [(ex["wall_seconds"] / d["wall_seconds"], abs(d["cycles"] - ex["cycles"]) / ex["cycles"], q)
-                  for d, q in qs if d and ex and d.get("cycles") is not None]
-            if qs:
-                fastest.append((sc, max(qs)))
-        w("Untimed runs are " + ", ".join(f"`{sc}` {u:.1f}×" for sc, u, _, _ in best)
-          + " faster than the exact ones (at this size the board's fixed costs - scene upload, "
-          "eight tiles - are much of an untimed run). Temporal decoupling within 2 % of the exact "
-          "cycles: " + ", ".join(f"`{sc}` quantum {q} at {x:.2f}× the exact run's speed" if q else
-                                 f"`{sc}` none" for sc, _, q, x in best)
-          + (" (a quantum of 4 is the link latency: exact, and a barrier every 4 cycles). The "
-             "fastest quantum per scene: " + ", ".join(
-                 f"`{sc}` {sp:.2f}× at quantum {q}, cycles off by {e * 100:.0f} %" for sc, (sp, e, q) in fastest)
-             + ". " if fastest else ". ")
-          + "The hierarchy unit and the intersection unit wait for each other on every request, so "
-          "a window of N cycles delays each round trip by up to N cycles and the run's cycles grow "
-          "with N; the channel clocks already synchronise once per message, so no window buys "
-          "more than a small factor of speed, and none that does keeps the timing. The levels that "
-          "pay are the exact one (for timing) and the untimed one (for images and counters).\n")
-    scen = [sc for sc in SCENES if lv.get((sc, "exact"))]
-    plots = []
-    for i, sc in enumerate(scen):
-        plots.append(f"DAT using ($4 >= 0 && strcol(1) eq '{sc}' ? $3 : 1/0):($4 >= 0 ? ($4 > 0.01 ? $4 : 0.01) : 1/0) "
-                     f"with linespoints lc {i + 1} pt 7 title '{sc}: exact and quanta'")
-        plots.append(f"DAT using ($4 < 0 && strcol(1) eq '{sc}' ? $3 : 1/0):(0.01) with points lc {i + 1} pt 5 ps 1.6 "
-                     f"title '{sc}: untimed (no cycles)'")
-    charts.chart("fidelity_levels", dat, f"""set title 'Wall time against timing error per fidelity level ({fs}x{fs}; exact and untimed plotted at 0.01 %)'
-set xlabel 'board wall seconds (log scale)'
-set ylabel 'timing error vs the cycle-exact run, % (log scale)'
-set logscale x
-set logscale y
-set grid
-set key outside right
-plot {', '.join(plots)}
-""")
-    w(charts.md("fidelity_levels", "wall time against timing error per fidelity level",
-                [d["cmd"] for d in lv.values() if d]))
-    # image error against wall time: the levels (one image) and the number formats (5b, same size)
-    dat2 = "# scene kind label wall_seconds image_error_percent (mismatch_vs_reference; 5c)\n"
-    for sc in SCENES:
-        for k in ["exact", "untimed"] + [f"q{q}" for q in (64, 1024)]:
-            d = lv.get((sc, k))
-            if d and d.get("mismatch_vs_reference") is not None:
-                dat2 += f"{sc} level {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
-        for k in [f"dir{b}" for b in DIR_BITS] + [f"div{b}" for b in DIV_BITS]:
-            d = fmts.get((sc, k))
-            if d and d.get("mismatch_vs_reference") is not None:
-                dat2 += f"{sc} format {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
-    plots2 = []
-    for i, sc in enumerate(scen):
-        plots2.append(f"DAT using (strcol(1) eq '{sc}' && strcol(2) eq 'level' ? $4 : 1/0):5 with points lc {i + 1} "
-                      f"pt 7 ps 1.3 title '{sc}: fidelity levels (one image)'")
-        plots2.append(f"DAT using (strcol(1) eq '{sc}' && strcol(2) eq 'format' ? $4 : 1/0):5 with points lc {i + 1} "
-                      f"pt 4 title '{sc}: number formats (5b)'")
-    charts.chart("levels_image_error", dat2, f"""set title 'Wall time against image error ({fs}x{fs}): fidelity levels keep the image, number formats change it'
-set xlabel 'board wall seconds (log scale)'
-set ylabel 'pixels naming another triangle than the double reference, %'
-set logscale x
-set grid
-set key outside right
-plot {', '.join(plots2)}
-""")
-    w(charts.md("levels_image_error", "wall time against image error: levels and number formats",
-                [d["cmd"] for d in list(lv.values()) + list(fmts.values()) if d]))
-    w("Every fidelity level gives the same image (`same image` above), so its image error is "
-      "that of the exact run; the number formats of 5b change the image, and the second chart "
-      "puts both on one axis of wall time.\n")
-
-
-def write_formats(w, charts, fmts, fs):
-    """Tables, chart and findings of the number-format sweeps."""
+def write_formats(doc, fmts, fs):
+    """Section 5b: the direction table on the page, the divider's in tables.md, a chart."""
+    T, charts = doc.T, doc.charts
     rel = charts.relout
-    w(f"### 5b. Number formats\n")
-    w(f"Each format swept alone at **{fs}×{fs}**, everything else at the defaults (paper rule, "
-      "two controllers, fast fidelity, prototype board). Two formats of the datapath can be "
-      "changed per render (docs/datapath.md §8):\n\n"
-      "- `--dir-bits N`: the eye-ray generator keeps N significant bits of each direction "
-      "component (the 16-bit field's low 16 − N bits cleared). It changes which triangle a "
-      "pixel sees, so its cost is `mismatch_vs_reference`. In hardware it would shrink the "
-      "multipliers that take D (P = D × e2, v = Q · D); in cycles it costs nothing, since the "
-      "pipeline's timing does not depend on operand widths here.\n"
-      "- `--div-bits N`: the divider makes N quotient bits, one per cycle, so every result "
-      "leaves 31 − N cycles sooner; t becomes Q15.(N−15), u and v Q1.(N−1). Triangle ids "
-      "hardly move (the nearest-hit comparison only loses ties it could split before), so "
-      "its cost shows in the distances: `depth_error_mean` is the mean relative error of the "
-      "eye distance against the double reference, over the pixels where both see the same "
-      "triangle.\n")
-    head = "| scene | " + " | ".join(f"{b} bits" for b in DIR_BITS) + " | 16 bits (default) |"
-    w("**Ray directions**: pixels differing from the double reference (cycles relative to "
-      "16-bit directions in brackets; with the hierarchy, other rays visit other boxes).\n")
-    w(head)
-    w("|---|" + "---:|" * (len(DIR_BITS) + 1))
+    doc.para("s5b", fs=fs)
+    doc.t_head("tables.directions", fs=fs)
+    doc.t_row("| scene | " + " | ".join(f"{b} bits" for b in DIR_BITS) + " | 16 bits (default) |")
+    doc.t_row("|---|" + "---:|" * (len(DIR_BITS) + 1))
     for sc in SCENES:
         b0 = fmts.get((sc, "base"))
         if not b0:
@@ -1423,13 +1372,9 @@ def write_formats(w, charts, fmts, fs):
             d = fmts.get((sc, f"dir{b}"))
             cells.append(f"{fmt_pct(d['mismatch_vs_reference'])} ({d['cycles'] / b0['cycles']:.2f})"
                          if d else "—")
-        w(f"| `{sc}` | " + " | ".join(cells) + f" | {fmt_pct(b0['mismatch_vs_reference'])} |")
-    w("")
-    w("**Divider**: mean relative depth error, pixels differing from the reference, and "
-      "hardware time relative to the 31-bit divider — with two controllers (the default) and, "
-      "for 16 bits, with one.\n")
-    w("| scene | divider | depth error (mean) | depth error (max) | mismatch | cycles | rel. time, 2 ctrl | rel. time, 1 ctrl |")
-    w("|---|---:|---:|---:|---:|---:|---:|---:|")
+        doc.t_row(f"| `{sc}` | " + " | ".join(cells) + f" | {fmt_pct(b0['mismatch_vs_reference'])} |")
+    doc.t_row("")
+    doc.t_head("tables.divider", fs=fs)
     for sc in SCENES:
         b0 = fmts.get((sc, "base"))
         c31 = fmts.get((sc, "c1div31"))
@@ -1441,13 +1386,11 @@ def write_formats(w, charts, fmts, fs):
                 continue
             c1 = fmts.get((sc, f"c1div{b}")) if b in (16, 31) else None
             one = f"{c1['cycles'] / c31['cycles']:.3f}" if c1 and c31 else ""
-            w(f"| `{sc}` | {b} | {d['depth_error_mean']:.2e} | {d['depth_error_max']:.2e} | "
-              f"{fmt_pct(d['mismatch_vs_reference'])} | {d['cycles']:,} | "
-              f"{d['cycles'] / b0['cycles']:.3f} | {one} |")
-    w("")
-    w(formats_text(fmts))
-    abbrev = {"landscape-a": "LA", "landscape-b": "LB", "rainstorm": "RS", "sphere": "SP",
-              "tm3-model": "TM"}
+            doc.t_row(f"| `{sc}` | {b} | {d['depth_error_mean']:.2e} | {d['depth_error_max']:.2e} | "
+                      f"{fmt_pct(d['mismatch_vs_reference'])} | {d['cycles']:,} | "
+                      f"{d['cycles'] / b0['cycles']:.3f} | {one} |")
+    doc.t_row("")
+    formats_summary(doc, fmts)
     dat = "# per scene two blocks: dir bits mismatch_pct cycles_rel; div bits depth_err_mean cycles_rel cycles_rel_1ctrl\n"
     names = []
     for sc in SCENES:
@@ -1473,9 +1416,9 @@ def write_formats(w, charts, fmts, fs):
                    for i, sc in enumerate(names))
     p2 = ", ".join(f"DAT index {2 * i + 1} using 1:2 with linespoints lw 2 pt {i + 4} title '{sc}'"
                    for i, sc in enumerate(names))
-    p3 = ", ".join(f"DAT index {2 * i + 1} using 1:3 with linespoints lw 2 pt {i + 4} lc {i + 1} title '{abbrev[sc]}, 2 controllers'"
+    p3 = ", ".join(f"DAT index {2 * i + 1} using 1:3 with linespoints lw 2 pt {i + 4} lc {i + 1} title '{ABBREV[sc]}, 2 controllers'"
                    for i, sc in enumerate(names))
-    p3 += ", " + ", ".join(f"DAT index {2 * i + 1} using 1:4 with points ps 2 pt {i + 4} lc {i + 1} title '{abbrev[sc]}, 1 controller'"
+    p3 += ", " + ", ".join(f"DAT index {2 * i + 1} using 1:4 with points ps 2 pt {i + 4} lc {i + 1} title '{ABBREV[sc]}, 1 controller'"
                            for i, sc in enumerate(names))
     charts.chart("number_formats", dat, f"""set terminal pngcairo size 1350,480 font 'DejaVu Sans,10' noenhanced
 set output '{rel}/number_formats.png'
@@ -1497,8 +1440,8 @@ set key bottom right font ',8'
 plot {p3}
 unset multiplot
 """)
-    w(charts.md("number_formats", "number formats: accuracy and hardware time",
-                [d["cmd"] for d in fmts.values() if d]))
+    doc.chart("number_formats", "number formats: accuracy and hardware time",
+              [d["cmd"] for d in fmts.values() if d])
 
 
 def saved(new, old):
@@ -1507,8 +1450,9 @@ def saved(new, old):
     return "none" if abs(x) < 0.05 else f"{x:.1f} %"
 
 
-def formats_text(fmts):
-    parts = []
+def formats_summary(doc, fmts):
+    """The findings of section 5b: one row per scene."""
+    rows = []
     for sc in SCENES:
         b0 = fmts.get((sc, "base"))
         if not b0:
@@ -1520,317 +1464,275 @@ def formats_text(fmts):
                 break
             ok.append(b)
         d16, c1a, c1b = fmts.get((sc, "div16")), fmts.get((sc, "c1div16")), fmts.get((sc, "c1div31"))
-        x = f"`{sc}`: "
-        x += (f"{min(ok)}-bit directions keep the error within twice the default's (+0.1 point)"
-              if ok else "every narrower direction format at least doubles the error")
+        div = "— | — | — | —"
         if d16:
-            x += (f"; a 16-bit divider saves {saved(d16['cycles'], b0['cycles'])} of the "
-                  f"hardware time with two controllers")
-            if c1a and c1b:
-                x += f" and {saved(c1a['cycles'], c1b['cycles'])} with one"
-            x += (f", for {d16['depth_error_mean'] / b0['depth_error_mean']:.1f}× the depth error "
-                  f"({d16['depth_error_mean']:.1e}) and "
-                  f"{d16['mismatched_pixels'] - b0['mismatched_pixels']:+d} differing pixels")
-        parts.append(x)
-    return ("; ".join(parts) + ". ") if parts else ""
+            div = (f"{saved(d16['cycles'], b0['cycles'])} | "
+                   f"{saved(c1a['cycles'], c1b['cycles']) if c1a and c1b else '—'} | "
+                   f"{d16['depth_error_mean'] / b0['depth_error_mean']:.1f}× ({d16['depth_error_mean']:.1e}) | "
+                   f"{d16['mismatched_pixels'] - b0['mismatched_pixels']:+d}")
+        rows.append(f"| `{sc}` | {min(ok) if ok else 'none'} | {div} |")
+    if rows:
+        doc.head("s5b.summary")
+        for r in rows:
+            doc.row(r)
+        doc.row("")
 
 
-# ---- observations (worded from the numbers) ----------------------------------------------
-
-def pattern_text(pat, table, res, big):
-    ok = [sc for sc in SCENES if pat[sc][1] is not None]
-    if len(ok) < len(SCENES):
-        return "*Some runs failed; the pattern is incomplete.*\n"
-    lines = []
-    order_p = sorted(SCENES, key=lambda s: pat[s][0])
-    order_r = sorted(SCENES, key=lambda s: pat[s][1])
-    lines.append(f"Order from fastest to slowest: paper {' < '.join(order_p)}; ours "
-                 f"{' < '.join(order_r)}.")
-    far = [(sc, pat[sc][1] / pat[sc][0]) for sc in SCENES if sc != "landscape-a"]
-    close = [f"`{sc}` ({q:.2f})" for sc, q in far if 0.8 <= q <= 1.25]
-    off = [f"`{sc}` ({q:.2f})" for sc, q in far if not 0.8 <= q <= 1.25]
-    if close:
-        lines.append(f"Within 25 % of the paper's ratio: {', '.join(close)}.")
-    if off:
-        lines.append(f"Further off (ours ÷ paper): {', '.join(off)}.")
-    d = {sc: table[res].get(sc) for sc in SCENES}
-    if all(d.values()):
-        share = {sc: 6 * (x.get("node_tests") or 0) / ((x.get("triangle_tests") or 0)
-                                                     + 6 * (x.get("node_tests") or 0))
-                 for sc, x in d.items()}
-        rpp = {sc: x["isect_records"] / x["pixels"] for sc, x in d.items()
-               if x.get("isect_records")}
-        small = [sc for sc in ("sphere", "tm3-model")]
-        lo_s, hi_s = (round(100 * min(share[s] for s in small)),
-                      round(100 * max(share[s] for s in small)))
-        rpr = {sc: x["isect_records"] / x["isect_requests"] for sc, x in d.items()
-               if x.get("isect_records") and x.get("isect_requests")}
-        if len(rpp) == len(SCENES) and len(rpr) == len(SCENES):
-            lines.append(
-                "Our small scenes cost more, relative to landscape-a, than the paper's did. The "
-                "table above says where: in `sphere` and `tm3-model` "
-                + (f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %")
-                + " of the records FPGA 0 reads are box quads, against "
-                f"{100 * share['landscape-a']:.0f} % for landscape-a; their three-level "
-                "trees over leaves of about 8 triangles cost "
-                + ", ".join(f"`{s}` {rpp[s]:.0f}" for s in small)
-                + f" records per pixel against landscape-a's {rpp['landscape-a']:.0f}. "
-                "Their datapath is also idle more often (lower \"busy\"): a request brings "
-                + ", ".join(f"{rpr[s]:.0f}" for s in small)
-                + f" records against landscape-a's {rpr['landscape-a']:.0f}, which leaves the "
-                "pipeline's fill and the controllers' turn-arounds exposed: the "
-                "\"hardware overhead required for each ray\" of the paper's §5.2. The paper's hierarchy for these scenes (its shape, leaf sizes and "
-                "box tests) is not given, and neither is how much of the frame they fill; "
-                f"ours hit {100 * d['sphere']['hit_pixels'] / d['sphere']['pixels']:.0f} % "
-                f"(sphere) and "
-                f"{100 * d['tm3-model']['hit_pixels'] / d['tm3-model']['pixels']:.0f} % "
-                "(tm3-model) of the pixels.")
-    drift = max(abs(pat[sc][2] / pat[sc][1] - 1) for sc in SCENES if pat[sc][2])
-    lines.append(f"The pattern hardly depends on the size (at most {100 * drift:.0f} % change "
-                 f"from {res}² to {big}²), so it cannot pin the resolution down; it tests our "
-                 "scenes and hierarchy against the paper's instead. Where a scene is off, the "
-                 "cause is in how our reconstruction of it is built and bounded "
-                 "(docs/scenes.md, docs/hierarchy.md): the paper gives triangle counts and "
-                 "pictures, not the meshes or their hierarchy.")
-    return " ".join(lines) + "\n"
+def bar_chart(title, ylabel, series):
+    """A clustered bar chart's gnuplot script: one bar per series (columns 2, 3, ...)."""
+    plots = [f"DAT using 2:xtic(1) title '{series[0]}'"] + [
+        f"'' using {i + 3} title '{t}'" for i, t in enumerate(series[1:])]
+    return (f"set title '{title}'\nset ylabel '{ylabel}'\n{HISTOGRAM}set key left top\n"
+            "set yrange [0:*]\nplot " + ", \\\n     ".join(plots) + "\n")
 
 
-def pov_text(pov_t, table, res, big):
-    t = pov_t[res]
-    if len(t) < len(SCENES):
-        return ""
-    parts = []
-    la = t.get("landscape-a")
-    if la:
-        parts.append(f"POV-Ray 3.1 took 6.93 s on landscape-a in 2003; POV-Ray 3.7 here takes "
-                     f"{la['parse_cpu_s'] + la['trace_cpu_s']:.3f} CPU-s at {res}² "
-                     f"({(la['parse_cpu_s'] + la['trace_cpu_s']) / 6.93 * 100:.1f} % of it), "
-                     f"of which {la['parse_cpu_s']:.3f} s is parsing and building the mesh tree.")
-    rs = t.get("rainstorm")
-    if la and rs:
-        today = (la["parse_cpu_s"] + la["trace_cpu_s"]) / (rs["parse_cpu_s"] + rs["trace_cpu_s"])
-        parts.append(f"In 2003 POV-Ray 3.1 took {6.93 / 0.29:.0f}× as long on landscape-a as on "
-                     f"the rainstorm; POV-Ray 3.7 takes {today:.1f}× as long. Whatever made "
-                     "the 2003 landscapes slow (perhaps how 3.1 stored and bounded 51,200 "
-                     "triangles: the paper does not say how they were written) is gone, and "
-                     "with it most of the paper's 23× and 17.5×.")
-    sp = {sc: ratio(t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"], hw_s(table[res].get(sc)))
-          for sc in SCENES}
-    faster = [sc for sc in SCENES if sp[sc] is not None and sp[sc] > 1]
-    if faster:
-        parts.append("The emulated 2003 prototype is still faster than today's software on "
-                     + ", ".join(f"`{s}`" for s in faster) + ".")
-    else:
-        parts.append("Today's software, on one core, beats the 2003 prototype on every scene. "
-                     "The paper credits its lead to memory bandwidth against a 2003 desktop; "
-                     "a CPU of today, with the scene in its caches, no longer loses that race.")
-    return " ".join(parts) + "\n"
+def scatter_chart(title, ylabel, logy, scenes, templates):
+    """A gnuplot script of points against board wall seconds (log x): each plot template
+    once per scene, {sc} the scene's name, {lc} its colour."""
+    plots = [t.format(sc=sc, lc=i + 1) for i, sc in enumerate(scenes) for t in templates]
+    return (f"set title '{title}'\nset xlabel 'board wall seconds (log scale)'\n"
+            f"set ylabel '{ylabel}'\nset logscale x\n" + ("set logscale y\n" if logy else "")
+            + "set grid\nset key outside right\nplot " + ", ".join(plots) + "\n")
 
 
-def accuracy_text(pov_s, cmp_bp, table, res, big):
-    parts = []
-    for size in (res, big):
-        s = [pov_s[size].get(sc) for sc in SCENES]
-        if all(s):
-            n = sum(x["disagree"] for x in s)
-            parts.append(f"At {size}² POV-Ray and the reference disagree on {n} of "
-                         f"{5 * size * size:,} pixels over the five scenes.")
-        c = [cmp_bp[size].get(sc) for sc in SCENES]
-        if all(c):
-            n = sum(x["board_only"] + x["pov_only"] for x in c)
-            parts.append(f"The board and POV-Ray disagree on hit/miss for {n} pixels "
-                         f"({100 * n / (5 * size * size):.3f} %).")
-    parts.append("Since POV-Ray and our double reference agree on what is hit, the "
-                 "board ↔ POV-Ray differences are the board's own fixed-point effects on "
-                 "silhouettes (its 16-bit ray directions and quantised vertices, "
-                 "docs/render.md \"Mismatch against the reference\"); the triangle-id "
-                 "mismatch is larger because it also counts the neighbouring triangle at "
-                 "interior edges, and under the paper's traversal rule a farther triangle "
-                 "(tm3-model).")
-    return " ".join(parts) + "\n"
+# ---- 5c. fidelity levels -----------------------------------------------------------------
 
-
-def speed_text(table, trade, res, big, P):
-    d = [table[s].get(sc) for s in (res, big) for sc in SCENES]
-    d = [x for x in d if x]
-    if not d:
-        return ""
-    rtf = [x["cycles"] / x["wall_seconds"] / PROTO_HZ for x in d]
-    txt = (f"Across the section-1 runs the emulator runs the board at {min(rtf):.2f}–{max(rtf):.2f} "
-           "of the real prototype's speed (median "
-           f"{statistics.median(rtf):.2f}). The chips synchronise per message, not per window "
-           "of link latency (docs/architecture.md, \"Time and determinism\"): a chip takes a "
-           "step when a message or its own event is due and its inputs' clocks let it, so the "
-           "cost follows the messages between the chips rather than the emulated cycles")
-    spr = [x["sync_steps_per_request"] for x in d if x.get("sync_steps_per_request")]
-    if spr:
-        txt += (f" — {min(spr):.1f}–{max(spr):.1f} steps of all four chips per request to the "
-                "intersection unit")
-    st = [x for x in d if x.get("sync_steps") and x.get("wall_seconds")]
-    if st:
-        us = [x["wall_seconds"] / x["sync_steps"] * 1e6 for x in st]
-        txt += f"; a step costs {min(us):.1f}–{max(us):.1f} µs of board wall time here"
-    cw = [x for x in d if x.get("chip_work_seconds") and x.get("wall_seconds")]
-    if cw:
-        frac = []
-        for x in cw:
-            work = [v for v in x["chip_work_seconds"] if v is not None]
-            frac.append(sum(work) / x["wall_seconds"])
-        txt += (f", and the chips' own work (role code, summed over the four chips) is "
-                f"{min(frac) * 100:.0f}–{max(frac) * 100:.0f} % of the wall time: the rest is waiting "
-                "for a peer to be scheduled on one of the 2 cores")
-        est = []
-        for x in cw:
-            work = [v for v in x["chip_work_seconds"] if v is not None]
-            if x.get("sync_steps"):
-                est.append(x["wall_seconds"] / (sum(work) + x["sync_steps"] * 1e-6))
-        if est:
-            txt += (". With a core per chip that waiting would go: what would remain is the chips' own "
-                    "work (at most their sum, since the hierarchy unit and the intersection unit "
-                    "mostly wait for each other) plus about a microsecond of lock and closure per "
-                    f"step, {min(est):.1f}–{max(est):.1f}× today's speed by these counters (an estimate, "
-                    "not a measurement)")
-    txt += (". Before this scheme the four chips met at a barrier every 4-cycle window while "
-            "busy (338,049 windows for `landscape-a` at 256²) and the emulator ran 60–110 times "
-            "slower than the prototype; the `make bench` table below measures both builds side "
-            "by side.")
-    return txt
-
-
-def trade_text(trade, ts):
-    parts = []
+def write_levels(doc, lv, fs, fmts):
+    """Section 5c: wall time against timing error per fidelity level and quantum."""
+    T, charts = doc.T, doc.charts
+    doc.head("s5c", fs=fs)
+    doc.t_head("tables.levels", fs=fs)
+    differ = []
+    dat = "# scene level wall_seconds timing_error_percent (5c; untimed: no cycles, error column -1)\n"
+    keys = ["exact"] + [f"q{q}" for q in QUANTA] + ["untimed"]
     for sc in SCENES:
-        p, e = trade.get((sc, "paper-fast")), trade.get((sc, "exact-fast"))
-        b = trade.get((sc, "brute-fast"))
-        if p and e:
-            x = (f"`{sc}`: exact rule {fmt_pct(e['mismatch_vs_reference'])} against paper "
-                 f"{fmt_pct(p['mismatch_vs_reference'])}, for {e['cycles'] / p['cycles']:.2f}× "
-                 "the hardware time")
-            if b:
-                x += (f"; brute force {fmt_pct(b['mismatch_vs_reference'])} for "
-                      f"{b['cycles'] / p['cycles']:.0f}× the hardware time and "
-                      f"{b['wall_seconds'] / p['wall_seconds']:.1f}× the wall time")
-            parts.append(x)
-    txt = ("; ".join(parts) + ". ") if parts else ""
-    same = [sc for sc in SCENES if trade.get((sc, "exact-fast")) and trade.get((sc, "brute-fast"))]
-    if same:
-        eq = [sc for sc in same if trade[(sc, "exact-fast")]["mismatched_pixels"]
-              == trade[(sc, "brute-fast")]["mismatched_pixels"]]
-        if len(eq) == len(same):
-            txt += ("Where both ran, the exact rule has exactly the error of brute force: it "
-                    "finds the same nearest triangle, so the hierarchy costs no accuracy and "
-                    "brute force only costs time. ")
-        else:
-            txt += ("The exact rule and brute force differ in error on "
-                    + ", ".join(f"`{sc}`" for sc in same if sc not in eq) + ". ")
-    fid = [(sc, k) for sc in SCENES for k in ("paper", "exact", "brute")
-           if trade.get((sc, k + "-fast")) and trade.get((sc, k + "-cycle"))]
-    if fid:
-        same_bits = all(trade[(sc, k + "-fast")]["cycles"] == trade[(sc, k + "-cycle")]["cycles"]
-                        and trade[(sc, k + "-fast")]["mismatched_pixels"]
-                        == trade[(sc, k + "-cycle")]["mismatched_pixels"] for sc, k in fid)
-        r = [trade[(sc, k + "-cycle")]["wall_seconds"] / trade[(sc, k + "-fast")]["wall_seconds"]
-             for sc, k in fid]
-        txt += (("Cycle-stepped and fast fidelity gave the same cycles and the same error in "
-                 "every pair" if same_bits else
-                 "**Cycle-stepped and fast fidelity differ in cycles or error in some pair**")
-                + f"; the cycle-stepped model took {min(r):.1f}–{max(r):.1f}× the wall time of "
-                "the fast one (median "
-                f"{statistics.median(r):.1f}×; below about a second a run is dominated by "
-                "start-up and the machine's noise). ")
-    gain = [(sc, trade[(sc, "paper-fast")]["mismatch_vs_reference"]
-             - trade[(sc, "exact-fast")]["mismatch_vs_reference"],
-             trade[(sc, "exact-fast")]["cycles"] / trade[(sc, "paper-fast")]["cycles"])
-            for sc in SCENES if trade.get((sc, "paper-fast")) and trade.get((sc, "exact-fast"))]
-    if gain:
-        best = max(gain, key=lambda g: g[1])
-        txt += (f"Of the rule options, the traversal rule is the trade: the paper's first-leaf rule "
-                f"saves {100 * (1 - 1 / max(g[2] for g in gain)):.0f} % of the hardware time at most "
-                f"and costs up to {100 * best[1]:.2f} points of error (`{best[0]}`). ")
-    d8 = [(sc, trade[(sc, "dir-8")], trade[(sc, "paper-fast")]) for sc in SCENES
-          if trade.get((sc, "dir-8")) and trade.get((sc, "paper-fast"))]
-    d16 = [(sc, trade[(sc, "div-16")], trade[(sc, "paper-fast")]) for sc in SCENES
-           if trade.get((sc, "div-16")) and trade.get((sc, "paper-fast"))]
-    if d8:
-        cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for _, d, p in d8]
-        txt += (f"Of the number formats, 8-bit ray directions cost {min(cost):.1f}–{max(cost):.1f} "
-                "points of error and buy no time here (they would buy multiplier area)")
-        if d16:
-            change = [100 * (d["cycles"] / p["cycles"] - 1) for _, d, p in d16]
-            cost = [100 * (d["mismatch_vs_reference"] - p["mismatch_vs_reference"]) for _, d, p in d16]
-            txt += (f"; a 16-bit divider changes the hardware time by {min(change):+.1f} to "
-                    f"{max(change):+.1f} % and the error by {min(cost):+.2f} to {max(cost):+.2f} points "
-                    "(its real cost is depth precision, section 5b)")
-        txt += "."
-    return txt + "\n"
+        ex = lv.get((sc, "exact"))
+        if not ex:
+            continue
+        for k in keys:
+            d = lv.get((sc, k))
+            if not d:
+                continue
+            name = {"exact": "exact (channel clocks)", "untimed": "untimed"}.get(k, f"quantum {k[1:]}")
+            same = "yes" if d.get("image_hash") == ex.get("image_hash") else "**no**"
+            if same != "yes":
+                differ.append(f"`{sc}` {name}")
+            if d.get("cycles") is None:
+                err_txt, cyc, e = "no cycles", "–", -1.0
+            else:
+                e = abs(d["cycles"] - ex["cycles"]) / ex["cycles"] * 100
+                err_txt, cyc = f"{e:.2f} %", f"{d['cycles']:,}"
+            late = d.get("late_messages")
+            doc.t_row(f"| `{sc}` | {name} | {d['wall_seconds']:.3f} | "
+                      f"{ex['wall_seconds'] / d['wall_seconds']:.2f}× | {cyc} | {err_txt} | "
+                      f"{fmt_int(late) if late is not None else '–'} | {same} |")
+            dat += f"{sc} {k} {d['wall_seconds']:.5f} {e:.4f}\n"
+    doc.t_row("")
+    best, fastest = [], []
+    for sc in SCENES:
+        ex, un = lv.get((sc, "exact")), lv.get((sc, "untimed"))
+        if not ex:
+            continue
+        qs = [(lv.get((sc, f"q{q}")), q) for q in QUANTA]
+        ok = [(d["wall_seconds"], q) for d, q in qs if d and d.get("cycles") is not None
+              and abs(d["cycles"] - ex["cycles"]) / ex["cycles"] <= 0.02]
+        if un:
+            best.append((sc, ex["wall_seconds"] / un["wall_seconds"],
+                         min(ok)[1] if ok else None, ex["wall_seconds"] / min(ok)[0] if ok else None))
+        qs = [(ex["wall_seconds"] / d["wall_seconds"], abs(d["cycles"] - ex["cycles"]) / ex["cycles"], q)
+              for d, q in qs[1:] if d and d.get("cycles") is not None]
+        if qs:
+            fastest.append((sc, max(qs)))
+    fastest = dict(fastest)
+    for sc, u, q, x in best:
+        f = fastest.get(sc)
+        doc.row(f"| `{sc}` | {u:.1f}× | " + (f"{q} ({x:.2f}×)" if q else "none") + " | "
+                + (f"{f[0]:.2f}× at {f[2]} ({f[1] * 100:,.0f} %)" if f else "—") + " |")
+    doc.row("")
+    if best:
+        doc.para("s5c.findings")
+    if differ:
+        doc.para("s5c.notsame", list=", ".join(differ))
+    else:
+        doc.para("s5c.same")
+    scen = [sc for sc in SCENES if lv.get((sc, "exact"))]
+    charts.chart("fidelity_levels", dat, scatter_chart(
+        f"Wall time against timing error per fidelity level ({fs}x{fs}; exact and untimed plotted at 0.01 %)",
+        "timing error vs the cycle-exact run, % (log scale)", True, scen,
+        ["DAT using ($4 >= 0 && strcol(1) eq '{sc}' ? $3 : 1/0):($4 >= 0 ? ($4 > 0.01 ? $4 : 0.01) : 1/0) "
+         "with linespoints lc {lc} pt 7 title '{sc}: exact and quanta'",
+         "DAT using ($4 < 0 && strcol(1) eq '{sc}' ? $3 : 1/0):(0.01) with points lc {lc} pt 5 ps 1.6 "
+         "title '{sc}: untimed (no cycles)'"]))
+    doc.chart("fidelity_levels", "wall time against timing error per fidelity level",
+              [d["cmd"] for d in lv.values() if d])
+    # image error against wall time: the levels (one image) and the number formats (5b, same size)
+    dat2 = "# scene kind label wall_seconds image_error_percent (mismatch_vs_reference; 5c)\n"
+    for sc in SCENES:
+        for k in ["exact", "untimed"] + [f"q{q}" for q in (64, 1024)]:
+            d = lv.get((sc, k))
+            if d and d.get("mismatch_vs_reference") is not None:
+                dat2 += f"{sc} level {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
+        for k in [f"dir{b}" for b in DIR_BITS] + [f"div{b}" for b in DIV_BITS]:
+            d = fmts.get((sc, k))
+            if d and d.get("mismatch_vs_reference") is not None:
+                dat2 += f"{sc} format {k} {d['wall_seconds']:.5f} {d['mismatch_vs_reference'] * 100:.4f}\n"
+    charts.chart("levels_image_error", dat2, scatter_chart(
+        f"Wall time against image error ({fs}x{fs}): fidelity levels keep the image, number formats change it",
+        "pixels naming another triangle than the double reference, %", False, scen,
+        [f"DAT using (strcol(1) eq '{{sc}}' && strcol(2) eq '{kind}' ? $4 : 1/0):5 with points lc {{lc}} "
+         f"pt {pt} title '{{sc}}: {label}'"
+         for kind, pt, label in (("level", "7 ps 1.3", "fidelity levels (one image)"),
+                                 ("format", "4", "number formats (5b)"))]))
+    doc.chart("levels_image_error", "wall time against image error: levels and number formats",
+              [d["cmd"] for d in list(lv.values()) + list(fmts.values()) if d])
 
 
-def enh_text(enh, table, res, pov_t):
+# ---- 6. enhanced -------------------------------------------------------------------------
+
+def write_enhanced(doc, enh, table, res, pov_t):
+    """Section 6: the enhanced profile against the paper's Table 2."""
+    charts = doc.charts
+    if not enh:
+        doc.head("s6.skipped")
+        for sc in SCENES:
+            doc.row(f"| `{sc}` | {PAPER[sc][2] * 1000:.0f} ms | {PAPER[sc][4] * 1000:.0f} ms | "
+                    f"{PAPER[sc][2] / PAPER[sc][4]:.1f} |")
+        doc.row("")
+        return
+    doc.head("s6", res=res)
+    for sc in SCENES:
+        d, p = enh.get(sc), table[res].get(sc)
+        if not d:
+            doc.row(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | failed | | | | | | |")
+            continue
+        tests = datapath_tests(d)
+        doc.row(f"| `{sc}` | {PAPER[sc][4] * 1000:.0f} ms | {fmt_ms(hw_s(d), 2)} ms | "
+                f"{fmt(ratio(hw_s(d), PAPER[sc][4]), 2)} | {fmt_ms(hw_s(p) and hw_s(p) / 12, 2)} ms | "
+                f"{fmt(ratio(hw_s(p), hw_s(d)), 2)}× | "
+                f"{fmt(ratio(p and p['cycles'], d['cycles']), 2)}× | "
+                f"{tests / hw_s(d) / 1e6:.0f} M | {fmt_pct(d.get('datapath_utilization'), 1)} |")
+    doc.row("")
+    doc.text(enh_text(doc, enh, table, res, pov_t))
+    dat = "# scene paper_ms ours_enh_ms ours_proto_div12_ms\n" + "".join(
+        f"{sc} {PAPER[sc][4] * 1000:.1f} "
+        f"{fmt_ms(hw_s(enh.get(sc)), 4).replace('—', 'NaN')} "
+        f"{fmt_ms(hw_s(table[res].get(sc)) and hw_s(table[res].get(sc)) / 12, 4).replace('—', 'NaN')}\n"
+        for sc in SCENES)
+    charts.chart("enhanced", dat, bar_chart(
+        f"Enhanced system: paper Table 2 against the emulated enhanced profile ({res}x{res})",
+        "hardware time (ms)", ["paper Table 2 (projected)", "ours: --profile enhanced",
+                               "ours: prototype / 12 (perfect scaling)"]))
+    doc.chart("enhanced", "enhanced system times",
+              [d["cmd"] for d in enh.values() if d] + [d["cmd"] for d in table[res].values() if d])
+
+
+def enh_text(doc, enh, table, res, pov_t):
+    """The findings of section 6; also the page's finding."""
+    T = doc.T
     rows = [(sc, enh.get(sc), table[res].get(sc)) for sc in SCENES]
     rows = [(sc, e, p) for sc, e, p in rows if e and p]
     if not rows:
-        return "*The enhanced runs failed; see the failures at the end.*\n"
+        return T("s6.failed") + "\n"
     crs = {sc: p["cycles"] / e["cycles"] for sc, e, p in rows}
     rate = {sc: datapath_tests(e) / hw_s(e) for sc, e, _ in rows}
-    lo, hi = min(crs, key=crs.get), max(crs, key=crs.get)
-    txt = (f"Our enhanced profile needs {crs[lo]:.2f}× (`{lo}`) to {crs[hi]:.2f}× (`{hi}`) "
-           "fewer cycles than our prototype on the same images; the paper's factor 12 is 6× "
-           "fewer cycles and then 2× the clock. Its test rate is "
-           f"{min(rate.values()) / 1e6:.0f}–{max(rate.values()) / 1e6:.0f} M tests/s against "
-           "the paper's 600 M (6 datapaths × 100 MHz, every datapath busy every cycle). ")
     proto_rate = {sc: datapath_tests(p) / hw_s(p) for sc, _, p in rows}
-    txt += ("Our prototype runs at "
-            f"{min(proto_rate.values()) / 1e6:.0f}–{max(proto_rate.values()) / 1e6:.0f} M "
-            "tests/s of its 50 M peak. ")
+    lo, hi = min(crs, key=crs.get), max(crs, key=crs.get)
+    txt = T("s6.rate", lo=f"{crs[lo]:.2f}", lo_sc=lo, hi=f"{crs[hi]:.2f}", hi_sc=hi,
+            r_lo=f"{min(rate.values()) / 1e6:.0f}", r_hi=f"{max(rate.values()) / 1e6:.0f}",
+            p_lo=f"{min(proto_rate.values()) / 1e6:.0f}", p_hi=f"{max(proto_rate.values()) / 1e6:.0f}")
+    doc.finding("finding.enhanced", lo=f"{crs[lo]:.2f}", hi=f"{crs[hi]:.2f}",
+                rate_lo=f"{min(rate.values()) / 1e6:.0f}", rate_hi=f"{max(rate.values()) / 1e6:.0f}")
     short = [sc for sc in crs if crs[sc] < 5.7]
     if not short:
-        txt += ("So the emulated enhanced system reaches the paper's assumption of six times "
-                "the prototype's tests per cycle on every scene (within 5 %). ")
+        txt += T("s6.all6")
     else:
-        txt += ("Short of 6× (below 5.7): " + ", ".join(f"`{sc}`" for sc in short) + ". ")
-        busy = {sc: (p.get("datapath_utilization"), e.get("datapath_utilization"))
-                for sc, e, p in rows}
+        txt += T("s6.short", list=", ".join(f"`{sc}`" for sc in short))
+        busy = {sc: (p.get("datapath_utilization"), e.get("datapath_utilization")) for sc, e, p in rows}
         rpr = {sc: ratio(p.get("isect_records"), p.get("isect_requests")) for sc, _, p in rows}
         if all(busy[sc][0] and busy[sc][1] and rpr[sc] for sc in short):
-            txt += ("There the datapaths are busy less of the time than in the prototype ("
-                    + ", ".join(f"`{sc}` {100 * busy[sc][0]:.0f} % → {100 * busy[sc][1]:.0f} %"
-                                for sc in short)
-                    + "). Their requests are short ("
-                    + ", ".join(f"{rpr[sc]:.0f}" for sc in short)
-                    + " records; section 1): with one record per cycle a request streams in "
-                    "a third of the prototype's time, while what each request costs around it "
-                    "(the controllers' queue and depth-sort work, the link latency the profile "
-                    "keeps from the four-chip board, the pipeline's fill) stays the same "
-                    "number of cycles, so it is hidden less. ")
+            txt += T("s6.short.busy",
+                     busy=", ".join(f"`{sc}` {100 * busy[sc][0]:.0f} % → {100 * busy[sc][1]:.0f} %"
+                                    for sc in short),
+                     rpr=", ".join(f"{rpr[sc]:.0f}" for sc in short))
             rest = [sc for sc in crs if sc not in short]
             if rest:
-                txt += ("The other scenes' longer requests ("
-                        + ", ".join(f"`{sc}` {rpr[sc]:.0f}" for sc in rest)
-                        + " records) keep the datapaths fed: "
-                        + span([crs[sc] for sc in rest], "{:.2f}") + "× fewer cycles. ")
+                txt += T("s6.short.rest", rpr=scene_list([(sc, rpr[sc]) for sc in rest], "{:.0f}"),
+                         span=span([crs[sc] for sc in rest], "{:.2f}"))
         else:
-            txt += ("There the six datapaths are not all fed: every request's fixed cost "
-                    "(controllers, link latency, pipeline fill) is hidden less once records "
-                    "stream three times faster. ")
-        txt += "The paper projected from peak throughput and did not model this. "
+            txt += T("s6.short.unfed")
+        txt += T("s6.short.end")
     t1 = {sc: ratio(hw_s(p), PAPER[sc][2]) for sc, _, p in rows}
     t2 = {sc: ratio(hw_s(e), PAPER[sc][4]) for sc, e, _ in rows}
-    txt += ("Against the paper's Table 2 itself, ours ÷ paper is "
-            + ", ".join(f"`{sc}` {t2[sc]:.2f}" for sc in t2)
-            + "; in Table 1 it was " + ", ".join(f"{t1[sc]:.2f}" for sc in t1)
-            + ": the difference from Table 2 is mostly the Table 1 difference carried over "
-            "(our reconstruction of the scenes and hierarchy), and for the scenes short of "
-            "6× the lost scaling on top. ")
-    txt += ("Not modelled by our profile either way: on-die links of a single chip, DDR "
-            "refresh and bank conflicts (docs/architecture.md \"Board profiles\").")
+    txt += T("s6.paper", t2=scene_list(t2.items(), "{:.2f}"), t1=", ".join(f"{v:.2f}" for v in t1.values()))
     t = pov_t.get(res, {})
-    sp = [(sc, ratio(t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"], hw_s(e)))
-          for sc, e, _ in rows if t.get(sc)]
+    sp = [(sc, ratio(t[sc]["parse_cpu_s"] + t[sc]["trace_cpu_s"], hw_s(e))) for sc, e, _ in rows if t.get(sc)]
     if sp:
-        txt += (" Against today's POV-Ray (section 2, parse + trace CPU) the enhanced "
-                "profile's speedup would be " + ", ".join(f"`{sc}` {v:.1f}×" for sc, v in sp)
-                + " (paper Table 2: 288×, 213×, 4×, 34×, 18× against POV-Ray 3.1).")
+        txt += T("s6.pov", list=scene_list(sp, "{:.1f}×"))
     return txt + "\n"
+
+
+# ---- 7. stability where methods fail (issue 14) ------------------------------------------
+
+def stability_tables(tm3):
+    """`tm3 stability`'s markdown tables (about a second: generated meshes traced on
+    the host, no board, so not a point of the plan), or None if it failed."""
+    try:
+        p = subprocess.run([tm3, "stability"], capture_output=True, text=True, timeout=600)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        log(f"    tm3 stability: {e}")
+        return None
+    if p.returncode != 0:
+        log(f"    tm3 stability: exit {p.returncode}: {p.stderr.strip()[:300]}")
+        return None
+    return {"md": p.stdout}
+
+
+def write_stability(doc, runs, table, res, has_profile, tm3):
+    """Section 7: the mismatch split of the default renders (their stats), what the
+    crack-free compile costs on the five scenes, and the `tm3 stability` tables as-is."""
+    sec = "7. stability"
+    opts = (["--profile", "prototype"] if has_profile else []) + ["--traversal", "paper", "--controllers", "2"]
+    doc.head("s7", res=res)
+    for sc in SCENES:
+        d = table[res].get(sc)
+        if not d or d.get("tie_pixels") is None:
+            doc.row(f"| `{sc}` | — | — | — | — | — | — | — | — |")
+            continue
+        doc.row(f"| `{sc}` | {d['mismatched_pixels']:,} | {d['silhouette_board_only_pixels']:,} + "
+                f"{d['silhouette_reference_only_pixels']:,} | {d['tie_pixels']:,} | {d['real_error_pixels']:,} "
+                f"({d['reference_nearer_pixels']:,}) | {fmt_pct(d['error_vs_reference'], 3)} | "
+                f"{d['quantised_ray_mismatched_pixels']:,} ({d['quantised_ray_real_error_pixels']:,}) | "
+                f"{d['ray_format_pixels']:,} | {'yes' if d['paper_rule_warning'] else 'no'} |")
+    doc.row("")
+    wt = {sc: runs.render(sec, sc, res, opts + ["--watertight"]) for sc in SCENES}
+    doc.t_head("tables.watertight", res=res)
+    both = []
+    for sc in SCENES:
+        d, e = table[res].get(sc), wt.get(sc)
+        if not d or not e or e.get("split_vertices") is None:
+            doc.t_row(f"| `{sc}` | — | — | — | — | — | — | — |")
+            continue
+        both.append((d, e))
+        doc.t_row(f"| `{sc}` | {d['split_vertices']:,} → {e['split_vertices']:,} | {e['snapped_vertices']:,} | "
+                f"{e['unsnapped_triangles']:,} | {d['max_quant_error']:,.0f} → {e['max_quant_error']:,.0f} | "
+                f"{d['depth_error_mean']:.3g} → {e['depth_error_mean']:.3g} | "
+                f"{d['quantised_ray_silhouette_reference_only_pixels']:,} → "
+                f"{e['quantised_ray_silhouette_reference_only_pixels']:,} | {d['cycles']:,} → {e['cycles']:,} |")
+    doc.t_row("")
+    if both:
+        def total(k, i):
+            return f"{sum(x[i][k] for x in both):,}"
+        holes = "quantised_ray_silhouette_reference_only_pixels"
+        doc.para("s7.watertight", res=res, split=total("split_vertices", 0),
+                 split_wt=total("split_vertices", 1), snapped=total("snapped_vertices", 1),
+                 unfit=total("unsnapped_triangles", 1), holes=total(holes, 0), holes_wt=total(holes, 1),
+                 maxq=f"{max(d['max_quant_error'] for d, _ in both):,.0f}",
+                 maxq_wt=f"{max(e['max_quant_error'] for _, e in both):,.0f}",
+                 cycles=" to ".join(f"{f(100 * (e['cycles'] / d['cycles'] - 1) for d, e in both):+.1f}"
+                                  for f in (min, max)) + " %")
+    st = stability_tables(tm3)
+    doc.para("s7.suite")
+    doc.text(st["md"] if st else doc.T("s7.suite.failed") + "\n")
 
 
 if __name__ == "__main__":
