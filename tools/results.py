@@ -187,6 +187,7 @@ class Runs:
     def __init__(self, path):
         self.path = path
         self.records = {}           # point key -> the point's last record
+        self.sweep_of = {}          # command -> name of the plan's sweep that ran it
         self.commands = []          # (section, command string)
         self.failures = []
         self.used = set()
@@ -205,6 +206,8 @@ class Runs:
                 except (ValueError, KeyError, TypeError, AttributeError) as e:
                     sys.exit(f"results.py: {path}:{lineno}: not a tm3 sweep record ({e})")
                 self.records[key] = r   # a point's last line wins (--resume reruns failures)
+                if isinstance(r.get("sweep"), str):
+                    self.sweep_of[r["command"]] = r["sweep"]
         self.loads = [r["load1"] for r in self.records.values() if isinstance(r.get("load1"), (int, float))]
         for r in self.records.values():
             if isinstance(r.get("started"), (int, float)) and isinstance(r.get("wall_s"), (int, float)):
@@ -350,11 +353,11 @@ class Charts:
     """Writes each chart's data and gnuplot script, runs gnuplot, and keeps what made
     each figure (its script, data and run commands) for figures.json."""
 
-    def __init__(self, outdir, relout, prose, plan_figures):
+    def __init__(self, outdir, relout, prose, sweep_of):
         self.outdir = outdir           # docs/results as the filesystem sees it
         self.relout = relout           # docs/results as the commands in the doc name it
         self.prose = prose
-        self.plan_figures = plan_figures   # chart name -> the plan's sweeps that feed it
+        self.sweep_of = sweep_of       # run command -> the plan's sweep that made it
         self.gnuplot = shutil.which("gnuplot")
         self.made = {}                 # name -> gnuplot command, or None if skipped
         self.figures = {}              # name -> what figures.json says of it
@@ -390,7 +393,8 @@ class Charts:
     def md(self, name, alt, sources, made_by=None):
         """The figure for the page, naming the plan sweeps behind it (or made_by, a block
         saying what else made it); its commands go to figures.json."""
-        sweeps = [] if made_by else self.plan_figures.get(name, [])
+        sweeps = [] if made_by else list(dict.fromkeys(
+            self.sweep_of[c] for c in sources if self.sweep_of.get(c)))
         self.figures[name] = dict(
             gnuplot=f"gnuplot {self.relout}/{name}.gp", script=f"{self.relout}/{name}.gp",
             data=f"{self.relout}/{name}.dat", png=f"{self.relout}/{name}.png",
@@ -403,25 +407,6 @@ class Charts:
             why = T("chart.why.failed" if self.gnuplot else "chart.why.nognuplot")
             return T("chart.missing", name=name, why=why, rel=self.relout, sweeps=names) + "\n"
         return T("chart", name=name, alt=alt, rel=self.relout, sweeps=names) + "\n"
-
-
-def plan_figures(path):
-    """Chart name -> names of the plan's sweeps whose 'figures' list it."""
-    try:
-        with open(path) as f:
-            plan = json.load(f)
-    except (OSError, ValueError) as e:
-        sys.exit(f"results.py: plan {path}: {e}")
-    out = {}
-    sweeps = plan.get("sweeps") if isinstance(plan, dict) else None
-    if not isinstance(sweeps, list):
-        sys.exit(f"results.py: plan {path}: no 'sweeps' list")
-    for s in sweeps:
-        if not isinstance(s, dict):
-            sys.exit(f"results.py: plan {path}: a sweep is not an object")
-        for fig in s.get("figures") or []:
-            out.setdefault(fig, []).append(str(s.get("name", "?")))
-    return out
 
 
 # ---- the measurements ----------------------------------------------------------------
@@ -485,7 +470,7 @@ def main():
     P = QUICK if args.quick else FULL
     runs = Runs(args.runs)
     prose = Prose(TEMPLATE)
-    charts = Charts(outdir, outdir, prose, plan_figures(args.plan))
+    charts = Charts(outdir, outdir, prose, runs.sweep_of)
     has_profile = has_option(tm3, "render", "--profile")
     povray = os.environ.get("TM3_POVRAY") or shutil.which("povray")
     if not charts.gnuplot:
