@@ -449,6 +449,8 @@ def main():
     ap.add_argument("--out", help="directory for results.md and results/ (default: results next "
                     "to tm3, with --quick results-quick; docs only when asked, as make "
                     "results-update does)")
+    ap.add_argument("--template", default=TEMPLATE, help="the words of the documents (default "
+                    "tools/results_template.md beside this script)")
     ap.add_argument("--quick", action="store_true", help="small sizes, for development (RESULTS_QUICK=1)")
     args = ap.parse_args()
     if os.environ.get("RESULTS_QUICK") not in (None, "", "0"):
@@ -469,7 +471,7 @@ def main():
     os.makedirs(outdir, exist_ok=True)
     P = QUICK if args.quick else FULL
     runs = Runs(args.runs)
-    prose = Prose(TEMPLATE)
+    prose = Prose(args.template)
     charts = Charts(outdir, outdir, prose, runs.sweep_of)
     has_profile = has_option(tm3, "render", "--profile")
     povray = os.environ.get("TM3_POVRAY") or shutil.which("povray")
@@ -979,11 +981,10 @@ def pattern_text(doc, pat, table, res, big):
 def write_povray(doc, P, povray, pov_t, table, res, big, t1_cmds):
     """Section 2: POV-Ray 3.7's times against the emulated prototype's."""
     T, charts = doc.T, doc.charts
+    doc.para("s2", reps=P["pov_reps"], big=big)
     if not povray:
-        doc.head("s2", reps=P["pov_reps"], big=big)
         doc.para("s2.skipped")
         return
-    doc.para("s2", reps=P["pov_reps"], big=big)
     doc.head("s2.table", size=res)
     for sc in SCENES:
         t, d = pov_t[res].get(sc), table[res].get(sc)
