@@ -957,7 +957,8 @@ def pattern_text(doc, pat, table, res, big):
                       round(100 * max(share[s] for s in small)))
         rpr = {sc: x["isect_records"] / x["isect_requests"] for sc, x in d.items()
                if x.get("isect_records") and x.get("isect_requests")}
-        if len(rpp) == len(SCENES) and len(rpr) == len(SCENES):
+        costly = all(pat[s][1] / pat[s][0] > 1.25 for s in small)   # the sentence's claim
+        if len(rpp) == len(SCENES) and len(rpr) == len(SCENES) and costly:
             lines.append(T("s1.pattern.small",
                            share=f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %",
                            share_la=f"{100 * share['landscape-a']:.0f}",
@@ -970,6 +971,7 @@ def pattern_text(doc, pat, table, res, big):
             t1 = {sc: ratio(hw_s(d[sc]), PAPER[sc][2]) for sc in SCENES}
             doc.finding("finding.table1", res=res, ratios=scene_list(t1.items(), "{:.2f}"),
                         close_pct=f"{100 * max(abs(t1[sc] - 1) for sc in SCENES if sc not in small):.0f}",
+                        small=span([t1[sc] for sc in small], "{:.2f}"),
                         box=f"{lo_s} %" if lo_s == hi_s else f"{lo_s}–{hi_s} %")
     drift = max(abs(pat[sc][2] / pat[sc][1] - 1) for sc in SCENES if pat[sc][2])
     lines.append(T("s1.pattern.drift", drift=f"{100 * drift:.0f}", res=res, big=big))
@@ -1514,7 +1516,7 @@ def write_levels(doc, lv, fs, fmts):
                       f"{fmt_int(late) if late is not None else '–'} | {same} |")
             dat += f"{sc} {k} {d['wall_seconds']:.5f} {e:.4f}\n"
     doc.t_row("")
-    best, fastest = [], []
+    best, fastest, all_q = [], [], []   # all_q: (speed vs exact, timing error, quantum)
     for sc in SCENES:
         ex, un = lv.get((sc, "exact")), lv.get((sc, "untimed"))
         if not ex:
@@ -1529,6 +1531,7 @@ def write_levels(doc, lv, fs, fmts):
               for d, q in qs[1:] if d and d.get("cycles") is not None]
         if qs:
             fastest.append((sc, max(qs)))
+            all_q += qs
     fastest = dict(fastest)
     for sc, u, q, x in best:
         f = fastest.get(sc)
@@ -1536,7 +1539,14 @@ def write_levels(doc, lv, fs, fmts):
                 + (f"{f[0]:.2f}× at {f[2]} ({f[1] * 100:,.0f} %)" if f else "—") + " |")
     doc.row("")
     if best:
-        doc.para("s5c.findings")
+        faster = [f"`{sc}` (quantum {q}, {x:.2f}×)" for sc, _, q, x in best if q and x > 1.1]
+        if faster:
+            verdict = T("s5c.verdict.some", list=", ".join(faster))
+        else:
+            quick = [(sp, e) for sp, e, _ in all_q if sp > 1.1]
+            verdict = T("s5c.verdict.none", best=f"{max(sp for sp, _, _ in all_q):.2f}",
+                        err=f"{100 * min(e for _, e in quick):,.0f}" if quick else "—")
+        doc.para("s5c.findings", verdict=verdict)
     if differ:
         doc.para("s5c.notsame", list=", ".join(differ))
     else:
