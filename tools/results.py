@@ -1645,7 +1645,7 @@ def enh_text(doc, enh, table, res, pov_t):
         txt += T("s6.short", list=", ".join(f"`{sc}`" for sc in short))
         busy = {sc: (p.get("datapath_utilization"), e.get("datapath_utilization")) for sc, e, p in rows}
         rpr = {sc: ratio(p.get("isect_records"), p.get("isect_requests")) for sc, _, p in rows}
-        if all(busy[sc][0] and busy[sc][1] and rpr[sc] for sc in short):
+        if all(busy[sc][0] and busy[sc][1] and rpr[sc] and busy[sc][0] > busy[sc][1] for sc in short):
             txt += T("s6.short.busy",
                      busy=", ".join(f"`{sc}` {100 * busy[sc][0]:.0f} % → {100 * busy[sc][1]:.0f} %"
                                     for sc in short),
