@@ -899,7 +899,8 @@ plot (a + b*x)/50e3 title 'fit: cycles = a + b * pixels' lw 2, \\
                 f"{fmt(ratio(d.get('isect_records'), d.get('isect_requests')), 1)} | {tt / px:.1f} | "
                 f"{nt / px:.1f} | {fmt_pct(d.get('datapath_utilization'), 1)} |")
     doc.t_row("")
-    doc.head("s1.pattern", res=res, big=big)
+    doc.para("s1.pattern")
+    doc.t_head("tables.pattern", res=res, big=big)
     base_p = PAPER["landscape-a"][2]
     base_r = hw_s(table[res].get("landscape-a"))
     base_b = hw_s(table[big].get("landscape-a"))
@@ -909,8 +910,8 @@ plot (a + b*x)/50e3 title 'fit: cycles = a + b * pixels' lw 2, \\
         r = ratio(hw_s(table[res].get(sc)), base_r)
         b = ratio(hw_s(table[big].get(sc)), base_b)
         pat[sc] = (p, r, b)
-        doc.row(f"| `{sc}` | {p:.2f} | {fmt(r, 2)} | {fmt(b, 2)} | {fmt(ratio(r, p), 2)} |")
-    doc.row("")
+        doc.t_row(f"| `{sc}` | {p:.2f} | {fmt(r, 2)} | {fmt(b, 2)} | {fmt(ratio(r, p), 2)} |")
+    doc.t_row("")
     doc.text(pattern_text(doc, pat, table, res, big))
     dat = "# scene paper ours_res ours_big\n" + "".join(
         f"{sc} {pat[sc][0]:.4f} {pat[sc][1] if pat[sc][1] is not None else 'NaN'} "
