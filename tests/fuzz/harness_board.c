@@ -35,7 +35,7 @@
 
 #define FAKE_PID_BASE 4000 /* CHIP_PID of the stand-in chips: 4000 + index + 4 * restarts */
 
-/* Fixed defect (docs/reliability.md, "Defects found", 2): the CHIP_ERROR register
+/* Fixed defect (docs/changelog.md, issue 8, defect 2): the CHIP_ERROR register
  * macro used to shadow the chip state TM3_CHIP_ERROR, so an errored chip read
  * CHIP_STATE 12.  No state is tolerated any more: this is past the last state. */
 #define KNOWN_BAD_ERROR_STATE TM3_CHIP_STATE_COUNT
