@@ -194,8 +194,10 @@ soak: all
 
 # `make results` runs the plan docs/results/plan.json with `tm3 sweep` (213 runs: 173
 # renders on the board and 40 POV-Ray runs) into $(BUILD)/results/runs.jsonl, then
-# tools/results.py reads those runs and writes results.md and results/*.png into
-# $(BUILD)/results/: no tracked file changes.  `make results-update` (or RESULTS_UPDATE=1)
+# tools/results.py reads those runs and, with the words of tools/results_template.md,
+# writes results.md, results/tables.md (the long tables), results/figures.json (the
+# commands behind each chart) and results/*.png into $(BUILD)/results/: no tracked
+# file changes.  `make results-update` (or RESULTS_UPDATE=1)
 # writes docs/results.md and docs/results/* instead.  RESULTS_JOBS=N runs N at once
 # (default 1: the timing sections want a quiet machine); RESULTS_RESUME=1 keeps the runs
 # already in runs.jsonl (tm3 sweep --resume).  RESULTS_QUICK=1: docs/results/plan-quick.json,

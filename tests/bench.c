@@ -128,7 +128,7 @@ int main(int argc, char **argv)
                    "sections: fabric hostlink datapath hier trace render usb (default: all)\n"
                    "--before DIR: the render section also times DIR/tm3 (an older build) side by side\n"
                    "--render-dat FILE: the render section writes its real-time factors there\n"
-                   "--usb-md FILE: the usb section writes its table there (docs/results.md includes it)\n"
+                   "--usb-md FILE: the usb section writes its table there (docs/results/tables.md includes it)\n"
                    "--usb-before DIR: the usb section also measures the USB link of DIR's tm3-usbdev and\n"
                    "                  tm3-bench (an older build) against the same board, side by side\n",
                    argv[0]);

@@ -111,7 +111,7 @@ static void bench_render_row(FILE *out, const char *build, const char *scene, un
 }
 
 /* The table again, as markdown, beside the data file (FILE.dat -> FILE.md), for
- * docs/results.md §4 (tools/results.py puts it there). */
+ * docs/results/tables.md (tools/results.py puts it there; the page §4 links it). */
 static void bench_render_md(const char *datfile, int have_before, struct render_run now[][BENCH_NSIZES],
                             struct render_run old[][BENCH_NSIZES])
 {

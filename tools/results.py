@@ -46,8 +46,7 @@ PAPER = {
 }
 PAPER_NAME = {"landscape-a": "Landscape A", "landscape-b": "Landscape B",
               "rainstorm": "Rain Storm", "sphere": "Shaded Sphere", "tm3-model": "TM3 Model"}
-PROTO_HZ = 50e6            # the prototype's clock (paper §3)
-ENH_HZ = 100e6             # the enhanced system's clock (paper §6)
+PROTO_HZ = None            # the prototype's clock (paper §3): from `tm3 render --list-profiles`
 PAPER_ENH_TESTS = 600e6    # paper §7: tests per second of the enhanced system
 BACKGROUND = (0x1E, 0x24, 0x30)   # RENDER_DEFAULT_BACKGROUND: a board pixel of this colour is a miss
 
@@ -438,6 +437,20 @@ def hw_s(d):
     return d["cycles"] / d["clock_hz"]
 
 
+def profile_clock_hz(tm3, name):
+    """The clock of board profile `name` as the render library defines it (one
+    definition: hostdrv/render/render.c, printed by `tm3 render --list-profiles`)."""
+    try:
+        p = subprocess.run([tm3, "render", "--list-profiles"], capture_output=True, text=True, timeout=30)
+        for line in p.stdout.splitlines():
+            prof = json.loads(line)
+            if prof.get("profile") == name:
+                return float(prof["clock_hz"])
+    except (OSError, subprocess.SubprocessError, ValueError, KeyError) as e:
+        sys.exit(f"results.py: {tm3} render --list-profiles: {e}")
+    sys.exit(f"results.py: {tm3} render --list-profiles names no profile '{name}'")
+
+
 def main():
     ap = argparse.ArgumentParser(description="Benchmarks against the paper and POV-Ray (issue 6).")
     ap.add_argument("--tm3", default="build/tm3", help="the tm3 tool whose options are asked "
@@ -467,6 +480,8 @@ def main():
     tm3 = args.tm3
     if not os.access(tm3, os.X_OK):
         sys.exit(f"results.py: '{tm3}' is not an executable tm3 tool (build it with make)")
+    global PROTO_HZ
+    PROTO_HZ = profile_clock_hz(tm3, "prototype")
     outdir = os.path.join(args.out, "results")
     os.makedirs(outdir, exist_ok=True)
     P = QUICK if args.quick else FULL
