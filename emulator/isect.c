@@ -476,6 +476,9 @@ void isect_fast_init(struct isect_fast *f, const struct isect_widths *w)
     f->sat_quot = (1u << w->quot_bits) - 1;
     f->t_mul = (double)(1ull << f->t_frac) * (1.0 - 0x1p-48); /* exact */
     f->uv_mul = (double)(1ull << f->uv_frac) * (1.0 - 0x1p-48);
+    /* every field a packed record can hold (protocol/tm3_scene.h) is inside the
+     * input widths: isect_fast_tri_unpack needs no range check */
+    f->records_fit = W >= TM3_WORLD_BITS && o >= TM3_OFFSET_BITS;
 }
 
 /* -lim <= x < lim, in unsigned arithmetic (one compare, no overflow for any x). */
@@ -505,6 +508,42 @@ void isect_fast_tri_prepare(const struct isect_fast *f, const struct isect_tri *
     p->n[0] = t->e1[1] * t->e2[2] - t->e1[2] * t->e2[1];
     p->n[1] = t->e1[2] * t->e2[0] - t->e1[0] * t->e2[2];
     p->n[2] = t->e1[0] * t->e2[1] - t->e1[1] * t->e2[0];
+}
+
+int isect_fast_tri_unpack(const struct isect_fast *f, const struct tm3_tri_rec *rec, uint32_t id,
+                          struct isect_fast_tri *p)
+{
+    /* The fields of tm3_tri_unpack, straight into the prepared record. */
+    uint64_t w0 = rec->w[0], w1 = rec->w[1], w2 = rec->w[2];
+    if ((w0 >> 59) | (w1 >> 60)) return -1; /* reserved bits: not a triangle record */
+    const uint64_t m28 = (1ull << 28) - 1;
+    p->v0[0] = (int64_t)(w0 & m28);
+    p->v0[1] = (int64_t)((w0 >> 28) & m28);
+    p->v0[2] = (int64_t)(w1 & m28);
+    p->e1[0] = tm3_s16(w1 >> 28);
+    p->e1[1] = tm3_s16(w1 >> 44);
+    p->e1[2] = tm3_s16(w2);
+    p->e2[0] = tm3_s16(w2 >> 16);
+    p->e2[1] = tm3_s16(w2 >> 32);
+    p->e2[2] = tm3_s16(w2 >> 48);
+    p->scale = (unsigned)(w0 >> 56) & 3u;
+    p->quad = (uint8_t)((w0 >> 58) & 1u);
+    p->id = id;
+    if (!f->records_fit) { /* f's input widths may refuse a record field: range-check it */
+        struct isect_tri t = {.scale = p->scale, .quad = p->quad, .id = id};
+        memcpy(t.v0, p->v0, sizeof t.v0);
+        memcpy(t.e1, p->e1, sizeof t.e1);
+        memcpy(t.e2, p->e2, sizeof t.e2);
+        isect_fast_tri_prepare(f, &t, p);
+        return 0;
+    }
+    p->tri_mask = p->quad ? 0 : -1;
+    p->slow = 0;
+    p->shift = p->scale * f->step;
+    p->n[0] = p->e1[1] * p->e2[2] - p->e1[2] * p->e2[1];
+    p->n[1] = p->e1[2] * p->e2[0] - p->e1[0] * p->e2[2];
+    p->n[2] = p->e1[0] * p->e2[1] - p->e1[1] * p->e2[0];
+    return 0;
 }
 
 void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *r, struct isect_fast_ray *p)
@@ -550,6 +589,68 @@ static uint32_t fast_quot(uint64_t num, uint64_t den, unsigned frac, double est)
     return (uint32_t)(q + (r >= den));
 }
 
+/* The four numerators of a fast-path test, sign-normalised and (u, v) shifted
+ * (fast_hit_rule then decides the hit).  In the covered range every value is the exact
+ * integer the reference registers hold (isect_fast_init), so the identities hold
+ * exactly. */
+struct fast_nums {
+    int64_t det, tn, un, vn;
+};
+
+static inline __attribute__((always_inline)) struct fast_nums fast_numerators(const struct isect_fast_tri *t,
+                                                                              const struct isect_fast_ray *r)
+{
+    const int64_t *d = r->d;
+    int64_t T0 = r->o[0] - t->v0[0], T1 = r->o[1] - t->v0[1], T2 = r->o[2] - t->v0[2];
+    int64_t C0 = d[1] * T2 - d[2] * T1, C1 = d[2] * T0 - d[0] * T2, C2 = d[0] * T1 - d[1] * T0; /* D x T */
+    int64_t det = -(d[0] * t->n[0] + d[1] * t->n[1] + d[2] * t->n[2]); /* (D x e2) . e1 */
+    int64_t tn = T0 * t->n[0] + T1 * t->n[1] + T2 * t->n[2];            /* (T x e1) . e2 */
+    int64_t un = -(C0 * t->e2[0] + C1 * t->e2[1] + C2 * t->e2[2]);      /* (D x e2) . T */
+    int64_t vn = C0 * t->e1[0] + C1 * t->e1[1] + C2 * t->e1[2];         /* (T x e1) . D */
+    int64_t m = asr_lt64(det, 63); /* all ones when det < 0: negate all four */
+    struct fast_nums x;
+    x.det = (det ^ m) - m;
+    x.tn = (tn ^ m) - m;
+    x.un = asr_lt64((un ^ m) - m, t->shift);
+    x.vn = asr_lt64((vn ^ m) - m, t->shift);
+    return x;
+}
+
+/* The hit rule as one sign test: each term is >= 0 iff one of the rule's
+ * comparisons holds (isect_step_hit), a quad's mask clears the u + v <= det one.
+ * No term overflows: |u|, |v| <= 3 2^60 and det <= 3 2^58 (the bounds of
+ * isect_fast_init with u, det at most 64, 62 bits). */
+static inline int64_t fast_hit_rule(const struct isect_fast_tri *t, const struct fast_nums *x)
+{
+    return (x->det - 1) | x->un | x->vn | (x->det - x->un) | (x->det - x->vn) | ((x->det - x->un - x->vn) & t->tri_mask) |
+           (x->tn - 1);
+}
+
+/* Whether a hit's t quotient does not fit: the t divider saturates (isect_div_init). */
+static inline int fast_t_saturates(const struct isect_fast *f, const struct fast_nums *x)
+{
+    return ((uint64_t)x->tn >> f->t_sat) >= (uint64_t)x->det;
+}
+
+/* The three quotients of a hit, aligned to the record formats (as isect_result t, u, v).
+ * One reciprocal for all three, scaled by c = 2^frac (1 - 2^-48): the estimate
+ * carries at most five roundings (den, 1/den, the scaling, num, the product;
+ * relative error < 2^-50.6) of Q (1 - 2^-48), so it lies in (Q - 1, Q) for any
+ * Q < 2^31, as fast_quot needs.  u and v never saturate: that needs u >> 1 >= det
+ * (isect_widths_check pins uv_frac_bits to quot_bits - 1), and a hit has u, v <= det. */
+static inline __attribute__((always_inline)) void fast_quotients(const struct isect_fast *f,
+                                                                 const struct fast_nums *x, int sat,
+                                                                 uint32_t *t, uint32_t *u, uint32_t *v)
+{
+    uint64_t ud = (uint64_t)x->det;
+    double inv = 1.0 / (double)x->det;
+    uint32_t qt = sat ? f->sat_quot : fast_quot((uint64_t)x->tn, ud, f->t_frac, (double)x->tn * (inv * f->t_mul));
+    double iuv = inv * f->uv_mul;
+    *t = qt << f->align;
+    *u = fast_quot((uint64_t)x->un, ud, f->uv_frac, (double)x->un * iuv) << f->align;
+    *v = fast_quot((uint64_t)x->vn, ud, f->uv_frac, (double)x->vn * iuv) << f->align;
+}
+
 /* One test (isect_fast_test), inlined into the one- and three-ray entry points. */
 static inline __attribute__((always_inline)) void fast_test_one(const struct isect_fast *f,
                                                                 const struct isect_fast_tri *t,
@@ -560,54 +661,20 @@ static inline __attribute__((always_inline)) void fast_test_one(const struct ise
         fast_fallback(f, t, r, out);
         return;
     }
-    /* In the covered range every value below is the exact integer the reference
-     * registers hold (isect_fast_init), so the identities hold exactly. */
-    const int64_t *d = r->d;
-    int64_t T0 = r->o[0] - t->v0[0], T1 = r->o[1] - t->v0[1], T2 = r->o[2] - t->v0[2];
-    int64_t C0 = d[1] * T2 - d[2] * T1, C1 = d[2] * T0 - d[0] * T2, C2 = d[0] * T1 - d[1] * T0; /* D x T */
-    int64_t det = -(d[0] * t->n[0] + d[1] * t->n[1] + d[2] * t->n[2]); /* (D x e2) . e1 */
-    int64_t tn = T0 * t->n[0] + T1 * t->n[1] + T2 * t->n[2];            /* (T x e1) . e2 */
-    int64_t un = -(C0 * t->e2[0] + C1 * t->e2[1] + C2 * t->e2[2]);      /* (D x e2) . T */
-    int64_t vn = C0 * t->e1[0] + C1 * t->e1[1] + C2 * t->e1[2];         /* (T x e1) . D */
-    int64_t m = asr_lt64(det, 63); /* all ones when det < 0: negate all four */
-    det = (det ^ m) - m;
-    tn = (tn ^ m) - m;
-    un = asr_lt64((un ^ m) - m, t->shift);
-    vn = asr_lt64((vn ^ m) - m, t->shift);
+    struct fast_nums x = fast_numerators(t, r);
     memset(out, 0, sizeof *out);
     out->tri_id = t->id;
     out->ray_id = r->id;
-    out->det_zero = det == 0;
-    out->det = det;
-    out->un = un;
-    out->vn = vn;
-    out->tn = tn;
-    /* The hit rule as one sign test: each term is >= 0 iff one of the rule's
-     * comparisons holds (isect_step_hit), a quad's mask clears the u + v <= det
-     * one.  No term overflows: |u|, |v| <= 3 2^60 and det <= 3 2^58 (the bounds
-     * of isect_fast_init with u, det at most 64, 62 bits). */
-    int64_t all = (det - 1) | un | vn | (det - un) | (det - vn) | ((det - un - vn) & t->tri_mask) | (tn - 1);
-    if (all < 0) return;
-    uint64_t ud = (uint64_t)det;
+    out->det_zero = x.det == 0;
+    out->det = x.det;
+    out->un = x.un;
+    out->vn = x.vn;
+    out->tn = x.tn;
+    if (fast_hit_rule(t, &x) < 0) return;
     out->hit = 1;
-    /* The dividers.  One reciprocal for all three, scaled by c = 2^frac (1 - 2^-48):
-     * the estimate carries at most five roundings (den, 1/den, the scaling, num,
-     * the product; relative error < 2^-50.6) of Q (1 - 2^-48), so it lies in
-     * (Q - 1, Q) for any Q < 2^31, as fast_quot needs. */
-    double inv = 1.0 / (double)det;
-    uint32_t qt;
-    if ((uint64_t)tn >> f->t_sat >= ud) { /* the t quotient does not fit: saturate, flag (isect_div_init) */
-        qt = f->sat_quot;
-        out->ovf = ISECT_OV(ISECT_R_QUOT);
-    } else {
-        qt = fast_quot((uint64_t)tn, ud, f->t_frac, (double)tn * (inv * f->t_mul));
-    }
-    /* u and v never saturate: that needs u >> 1 >= det (isect_widths_check pins
-     * uv_frac_bits to quot_bits - 1), and a hit has u, v <= det. */
-    double iuv = inv * f->uv_mul;
-    out->t = qt << f->align;
-    out->u = fast_quot((uint64_t)un, ud, f->uv_frac, (double)un * iuv) << f->align;
-    out->v = fast_quot((uint64_t)vn, ud, f->uv_frac, (double)vn * iuv) << f->align;
+    int sat = fast_t_saturates(f, &x);
+    if (sat) out->ovf = ISECT_OV(ISECT_R_QUOT);
+    fast_quotients(f, &x, sat, &out->t, &out->u, &out->v);
 }
 
 void isect_fast_test(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
@@ -624,6 +691,63 @@ void isect_fast_test3(const struct isect_fast *f, const struct isect_fast_tri *t
     fast_test_one(f, t, &r[0], &out[0]);
     fast_test_one(f, t, &r[1], &out[1]);
     fast_test_one(f, t, &r[2], &out[2]);
+}
+
+/* A slow record or ray in the nearest form: the reference's result, kept and counted. */
+static __attribute__((noinline)) void fast_nearest_fallback(const struct isect_fast *f, const struct isect_fast_tri *t,
+                                                            const struct isect_fast_ray *r, struct isect_nearest *n,
+                                                            struct isect_stats *st)
+{
+    struct isect_result res;
+    fast_fallback(f, t, r, &res);
+    isect_nearest_update(n, &res);
+    isect_stats_add(st, &res);
+}
+
+/* One test in the nearest form (isect_fast_nearest3): what isect_nearest_update and
+ * isect_stats_add would make of fast_test_one's result. */
+static inline __attribute__((always_inline)) void fast_nearest_one(const struct isect_fast *f,
+                                                                   const struct isect_fast_tri *t,
+                                                                   const struct isect_fast_ray *r,
+                                                                   struct isect_nearest *n, struct isect_stats *st)
+{
+    if (__builtin_expect(t->slow | r->slow, 0)) {
+        fast_nearest_fallback(f, t, r, n, st);
+        return;
+    }
+    struct fast_nums x = fast_numerators(t, r);
+    st->tests++;
+    st->det_zero += x.det == 0;
+    if (fast_hit_rule(t, &x) < 0) return;
+    st->hits++;
+    int sat = fast_t_saturates(f, &x);
+    if (sat) { /* the only flag a fast-path test can raise */
+        st->overflowed++;
+        st->overflow[ISECT_R_QUOT]++;
+    }
+    if (n->valid) {
+        /* Replaced only by a strictly smaller t (isect_nearest_update).  With c the
+         * kept quotient and X the dividend tn 2^frac, floor(X / det) < c iff
+         * X < c det (det > 0), exact in 128 bits (X < 2^79, c det < 2^93), so a
+         * farther hit needs no division.  A saturated t (X >= det 2^quot_bits > c det)
+         * is never nearer, as its all-ones quotient is not. */
+        unsigned __int128 X = (unsigned __int128)(uint64_t)x.tn << f->t_frac;
+        uint64_t c = ((uint64_t)n->t + (1u << f->align) - 1) >> f->align; /* qt << align < n->t iff qt < c */
+        unsigned __int128 cd = (unsigned __int128)c * (uint64_t)x.det;
+        if (X >= cd) return;
+    }
+    n->valid = 1;
+    n->tri_id = t->id;
+    fast_quotients(f, &x, sat, &n->t, &n->u, &n->v);
+}
+
+void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri *t,
+                         const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_nearest near[ISECT_RAYS_PER_TRI],
+                         struct isect_stats *st)
+{
+    fast_nearest_one(f, t, &r[0], &near[0], st);
+    fast_nearest_one(f, t, &r[1], &near[1], st);
+    fast_nearest_one(f, t, &r[2], &near[2], st);
 }
 
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r)

@@ -220,6 +220,7 @@ struct isect_fast {
     unsigned align;            /* ISECT_DIV_CYCLES - quot_bits */
     uint32_t sat_quot;         /* a saturated quotient, quot_bits ones */
     double t_mul, uv_mul;      /* 2^t_frac, 2^uv_frac, times 1 - 2^-48 (isect_fast_test) */
+    uint8_t records_fit;       /* 1: covered, and every packed record's fields are in range */
 };
 
 /* A triangle or quad record, decoded and widened once per request. */
@@ -244,6 +245,12 @@ struct isect_fast_ray {
 void isect_fast_init(struct isect_fast *f, const struct isect_widths *w);
 /* Range-check a record against f's input widths and compute its invariants. */
 void isect_fast_tri_prepare(const struct isect_fast *f, const struct isect_tri *t, struct isect_fast_tri *p);
+/* A packed SRAM record (protocol/tm3_scene.h) decoded straight into the prepared
+ * form: *p is exactly what tm3_tri_unpack, isect_tri_from_scene(.., id, ..) and
+ * isect_fast_tri_prepare give.  Returns 0, or -1 (as tm3_tri_unpack) when reserved
+ * bits are set: not a triangle record. */
+int isect_fast_tri_unpack(const struct isect_fast *f, const struct tm3_tri_rec *rec, uint32_t id,
+                          struct isect_fast_tri *p);
 /* Range-check a ray against f's input widths. */
 void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *r, struct isect_fast_ray *p);
 /* One test; *out is exactly what isect_fixed_ref(&f->w, tri, ray, out) gives. */
@@ -278,6 +285,15 @@ void isect_nearest_reset(struct isect_nearest *n);
 /* Offer one result; returns 1 when it replaced the kept hit. */
 int isect_nearest_update(struct isect_nearest *n, const struct isect_result *r);
 void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
+
+/* The same three tests as the intersection unit keeps them: near[i] and *st end
+ * exactly as isect_fast_test3 followed by isect_nearest_update(&near[i], &out[i])
+ * and isect_stats_add(st, &out[i]) for i = 0, 1, 2 would leave them, but a hit
+ * that cannot replace near[i] (not strictly nearer) is ruled out by one multiply
+ * and compare instead of the three divisions. */
+void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri *t,
+                         const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_nearest near[ISECT_RAYS_PER_TRI],
+                         struct isect_stats *st);
 
 /* ---- cycle-stepped pipeline model ----------------------------------------------
  * 7 hit stages and quot_bits (31) divider stages; a test entering in the clock

@@ -15,9 +15,11 @@
  *
  * Fidelity (PARAM0): cycle-stepped runs isect_group_run, the 38-stage pipeline
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
- * (isect_fast_test3, bit-exact with the one-call reference isect_fixed_ref; records
- * prepared once per request for its three rays) and takes the cycle count from the formula.  Both give the
- * same bits and cycles (tested).
+ * (isect_fast_nearest3: isect_fast_test3, bit-exact with the one-call reference
+ * isect_fixed_ref, fused with the nearest units and the counters; each record
+ * decoded straight into its prepared form, isect_fast_tri_unpack, once per request
+ * for its three rays) and takes the cycle count from the formula.
+ * Both give the same bits and cycles (tested).
  *
  * Profiles (PIPES, READ_CYCLES; paper §6): the enhanced system has two memory banks,
  * each feeding its own set of three datapaths one record per cycle.  A request
@@ -183,19 +185,10 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
         }
         for (uint32_t k = 0; k < q->count; k++) {
             struct tm3_tri_rec rec;
-            struct tm3_tri t;
-            struct isect_tri tri;
             struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(q->first + k), rec.w, TM3_TRI_WORDS);
-            if (tm3_tri_unpack(&rec, &t) != 0) return -1;
-            isect_tri_from_scene(&t, q->first + k, &tri);
-            isect_fast_tri_prepare(&f, &tri, &ft);
-            struct isect_result r[ISECT_RAYS_PER_TRI];
-            isect_fast_test3(&f, &ft, fr, r);
-            for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
-                isect_nearest_update(&near[i], &r[i]);
-                isect_stats_add(&s->stats, &r[i]);
-            }
+            if (isect_fast_tri_unpack(&f, &rec, q->first + k, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
+            isect_fast_nearest3(&f, &ft, fr, near, &s->stats); /* = isect_fast_test3, nearest update, stats */
         }
         *cycles = isect_request_cycles(s, q->count);
     }

@@ -72,6 +72,129 @@ static void bench_row(FILE *out, const char *name, uint64_t tests, double secs, 
             100.0 * (double)hits / (double)tests);
 }
 
+/* ---- the intersection unit's loop, before and after isect_fast_nearest3 ---------- */
+
+#define BENCH_REQ_RECORDS 48u /* records per request in the request rows */
+#define BENCH_REPEATS 5u      /* repeats of each before/after row, interleaved */
+
+struct bench_unit {
+    const struct isect_fast *f;
+    const struct isect_fast_tri *ft;
+    const struct isect_fast_ray *fr;
+    const uint8_t *sram;   /* records 0 .. nrec-1 packed as the chip reads them */
+    uint32_t nrec;
+};
+
+/* The unit's bookkeeping for one record as role_isect did it before
+ * isect_fast_nearest3 (form 0: isect_fast_test3, then a nearest update and a
+ * counter update per ray) or does now (form 1). */
+static void bench_unit_record(const struct bench_unit *u, int form, const struct isect_fast_tri *t,
+                              const struct isect_fast_ray *r, struct isect_nearest near[3], struct isect_stats *st)
+{
+    if (form) {
+        isect_fast_nearest3(u->f, t, r, near, st);
+        return;
+    }
+    struct isect_result res[ISECT_RAYS_PER_TRI];
+    isect_fast_test3(u->f, t, r, res);
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+        isect_nearest_update(&near[i], &res[i]);
+        isect_stats_add(st, &res[i]);
+    }
+}
+
+/* One pass of a before/after row; returns its thread CPU seconds, *tests and
+ * *found (rays with a nearest hit).  kind 0: the chip pattern (record k against
+ * rays k .. k+2, prepared, the three nearest units reset every 48 records);
+ * kind 1: requests (rays g .. g+2 against the 48 prepared records around record
+ * g); kind 2: the same requests with each record loaded from the SRAM image and
+ * decoded once per request, as role_isect does (form 0: tm3_tri_unpack,
+ * isect_tri_from_scene, isect_fast_tri_prepare; form 1: isect_fast_tri_unpack). */
+static double bench_unit_pass(const struct bench_unit *u, int kind, int form, uint64_t *tests, uint64_t *found,
+                              struct isect_stats *st)
+{
+    uint32_t nreq = BENCH_TESTS / (ISECT_RAYS_PER_TRI * BENCH_REQ_RECORDS);
+    uint32_t span = (kind == 0 ? BENCH_PAIRS : u->nrec) - BENCH_REQ_RECORDS - ISECT_RAYS_PER_TRI;
+    *tests = 0;
+    *found = 0;
+    double t0 = bench_now();
+    for (uint32_t q = 0; q < nreq; q++) {
+        struct isect_nearest near[ISECT_RAYS_PER_TRI];
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_nearest_reset(&near[i]);
+        uint32_t base = (q * BENCH_REQ_RECORDS) % span; /* first record */
+        uint32_t g = base + BENCH_REQ_RECORDS / 2;      /* the request's rays, aimed at records g .. g+2 */
+        for (uint32_t k = base; k < base + BENCH_REQ_RECORDS; k++) {
+            if (kind == 0) {
+                bench_unit_record(u, form, &u->ft[k], &u->fr[k], near, st);
+            } else if (kind == 1) {
+                bench_unit_record(u, form, &u->ft[k], &u->fr[g], near, st);
+            } else {
+                struct tm3_tri_rec rec;
+                struct isect_fast_tri ft;
+                tm3_words_load(u->sram + tm3_tri_addr(k), rec.w, TM3_TRI_WORDS);
+                if (form) { /* the record decoded straight into the prepared form */
+                    if (isect_fast_tri_unpack(u->f, &rec, k, &ft) != 0) return -1.0;
+                } else {
+                    struct tm3_tri tt;
+                    struct isect_tri it;
+                    if (tm3_tri_unpack(&rec, &tt) != 0) return -1.0;
+                    isect_tri_from_scene(&tt, k, &it);
+                    isect_fast_tri_prepare(u->f, &it, &ft);
+                }
+                bench_unit_record(u, form, &ft, &u->fr[g], near, st);
+            }
+        }
+        *tests += (uint64_t)ISECT_RAYS_PER_TRI * BENCH_REQ_RECORDS;
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) *found += near[i].valid;
+    }
+    return bench_now() - t0;
+}
+
+static int bench_cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* The three before/after rows: BENCH_REPEATS passes of each form, interleaved
+ * (before, after, before, ...), median ns per test; the two forms must leave the
+ * same nearest hits and counters.  Returns 0, or 1 when they do not. */
+static int bench_unit_rows(FILE *out, const struct bench_unit *u)
+{
+    static const char *const kinds[] = {"chip pattern (k, rays k..k+2)", "requests, prepared records",
+                                        "requests, records from SRAM"};
+    fprintf(out, "  the unit's loop per test, %u passes each interleaved, median [min..max] ns, thread CPU time:\n",
+            BENCH_REPEATS);
+    fprintf(out, "  %-31s %22s %22s %7s %6s %6s\n", "case", "test3+nearest+stats", "isect_fast_nearest3", "after/",
+            "hits", "found");
+    for (int kind = 0; kind < 3; kind++) {
+        double ns[2][BENCH_REPEATS];
+        uint64_t tests = 0, found[2] = {0, 0};
+        struct isect_stats st[2];
+        for (unsigned rep = 0; rep < BENCH_REPEATS; rep++) {
+            for (int form = 0; form < 2; form++) {
+                memset(&st[form], 0, sizeof st[form]);
+                double secs = bench_unit_pass(u, kind, form, &tests, &found[form], &st[form]);
+                if (secs < 0) {
+                    fprintf(out, "bench_isect: a record did not unpack\n");
+                    return 1;
+                }
+                ns[form][rep] = secs * 1e9 / (double)tests;
+            }
+            if (found[0] != found[1] || memcmp(&st[0], &st[1], sizeof st[0]) != 0) {
+                fprintf(out, "bench_isect: isect_fast_nearest3 disagrees with isect_fast_test3 (%s)\n", kinds[kind]);
+                return 1;
+            }
+        }
+        for (int form = 0; form < 2; form++) qsort(ns[form], BENCH_REPEATS, sizeof ns[form][0], bench_cmp_double);
+        double m0 = ns[0][BENCH_REPEATS / 2], m1 = ns[1][BENCH_REPEATS / 2];
+        fprintf(out, "  %-31s %6.1f [%5.1f..%5.1f] %6.1f [%5.1f..%5.1f] %6.2fx %5.1f%% %5.1f%%\n", kinds[kind], m0,
+                ns[0][0], ns[0][BENCH_REPEATS - 1], m1, ns[1][0], ns[1][BENCH_REPEATS - 1], m1 / m0,
+                100.0 * (double)st[0].hits / (double)tests, 100.0 * (double)found[0] / (double)(tests / BENCH_REQ_RECORDS));
+    }
+    return 0;
+}
+
 int bench_isect(FILE *out)
 {
     struct isect_widths w = isect_widths_default();
@@ -166,7 +289,6 @@ int bench_isect(FILE *out)
                   BENCH_TESTS / ISECT_RAYS_PER_TRI * ISECT_RAYS_PER_TRI, form ? g3_secs : g1_secs, hits);
     }
     fprintf(out, "  a record's three rays in one call (the chip's form): %.2fx the three calls\n", g1_secs / g3_secs);
-    free(ft); free(fr);
 
     /* 2. cycle-stepped pipeline, one test entering per clock */
     hits = 0;
@@ -210,6 +332,15 @@ int bench_isect(FILE *out)
     }
     double secs = bench_now() - t0;
     bench_row(out, "isect_group_run (unit, cycles)", st.tests, secs, st.hits);
+
+    /* 3b. the unit's loop as role_isect runs it, before and after the fused form */
+    struct bench_unit unit = {.f = &fast, .ft = ft, .fr = fr, .sram = sram, .nrec = ntri};
+    int unit_rc = bench_unit_rows(out, &unit);
+    free(ft); free(fr);
+    if (unit_rc) {
+        free(t); free(r); free(p); free(sram);
+        return 1;
+    }
 
     /* 4. double reference */
     hits = 0;

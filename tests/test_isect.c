@@ -1158,6 +1158,159 @@ TM3_TEST(isect_fast_matches_ref)
     CHECK(sr.det_zero > 1000);
 }
 
+/* A record for the nearest-form test: the group's first record tri0 again (a tie),
+ * shifted by a whole multiple of one ray's direction (a hit at t + k on that ray),
+ * nudged by a unit or two (t within a quotient step or so of tri0's), or a fresh
+ * one from gen_fast_tri (mostly misses, some out of range). */
+static void gen_near_tri(uint64_t *s, const struct isect_widths *w, const struct isect_tri *tri0,
+                         const struct isect_ray rays[ISECT_RAYS_PER_TRI], struct isect_tri *t, uint32_t id)
+{
+    int kind = (int)rnd(s, 0, 5), tkind;
+    if (kind == 0) {
+        gen_fast_tri(s, w, t, id, &tkind);
+        return;
+    }
+    *t = *tri0;
+    t->id = id;
+    const int64_t *d = rays[rnd(s, 0, ISECT_RAYS_PER_TRI - 1)].d;
+    int64_t k = kind == 1 ? 0 : kind <= 3 ? rnd(s, -3, 3) : 0;
+    for (int i = 0; i < 3; i++) {
+        int64_t nudge = kind >= 4 ? rnd(s, -2, 2) : 0;
+        t->v0[i] = tri0->v0[i] + k * d[i] + nudge;
+    }
+}
+
+TM3_TEST(isect_fast_nearest_matches_ref)
+{
+    /* isect_fast_nearest3 leaves the three nearest units and the statistics exactly
+     * as isect_fixed_ref + isect_nearest_update + isect_stats_add do, compared after
+     * every record, on >= 10^6 fixed-seed tests over every width set of
+     * fast_width_set: groups of 3 rays aimed at a first record, then records that tie
+     * with it, lie a whole t behind or before it, sit within a quotient step of it, or
+     * are random (misses, saturated t, det = 0 and out-of-range inputs included). */
+    const uint32_t groups = 30000, per_group = 12;
+    struct isect_fast f[FAST_WIDTH_SETS];
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
+        struct isect_widths w = fast_width_set(k);
+        isect_fast_init(&f[k], &w);
+    }
+    uint64_t seed = 31, n = 0, ties = 0, farther = 0, nearer = 0, first = 0, sat_kept = 0, fast_tests = 0;
+    uint64_t per_set[FAST_WIDTH_SETS] = {0};
+    struct isect_stats sf = {0}, sr = {0};
+    for (uint32_t g = 0; g < groups; g++) {
+        unsigned ws = (unsigned)rnd(&seed, 0, FAST_WIDTH_SETS - 1);
+        const struct isect_widths *w = &f[ws].w;
+        struct isect_tri tri0;
+        int tkind, rkind;
+        gen_fast_tri(&seed, w, &tri0, g * per_group, &tkind);
+        struct isect_ray rays[ISECT_RAYS_PER_TRI];
+        struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+        struct isect_nearest nf[ISECT_RAYS_PER_TRI], nr[ISECT_RAYS_PER_TRI];
+        for (int j = 0; j < ISECT_RAYS_PER_TRI; j++) {
+            gen_fast_ray(&seed, w, &tri0, tkind == FAST_TRI_OUT_OF_RANGE, &rays[j], (uint32_t)(3 * g + j), &rkind);
+            isect_fast_ray_prepare(&f[ws], &rays[j], &fr[j]);
+            isect_nearest_reset(&nf[j]);
+            isect_nearest_reset(&nr[j]);
+        }
+        for (uint32_t k = 0; k < per_group; k++) {
+            struct isect_tri tri;
+            struct isect_fast_tri ft;
+            if (k == 0) tri = tri0;
+            else gen_near_tri(&seed, w, &tri0, rays, &tri, g * per_group + k);
+            isect_fast_tri_prepare(&f[ws], &tri, &ft);
+            for (int j = 0; j < ISECT_RAYS_PER_TRI; j++, n++) {
+                struct isect_result b;
+                isect_fixed_ref(w, &tri, &rays[j], &b);
+                if (b.hit) {
+                    if (!nr[j].valid) first++;
+                    else if (b.t == nr[j].t) ties++;
+                    else if (b.t > nr[j].t) farther++;
+                    else nearer++;
+                    sat_kept += nr[j].valid && (b.ovf & ISECT_OV(ISECT_R_QUOT));
+                }
+                fast_tests += !ft.slow && !fr[j].slow;
+                isect_nearest_update(&nr[j], &b);
+                isect_stats_add(&sr, &b);
+            }
+            per_set[ws] += ISECT_RAYS_PER_TRI;
+            isect_fast_nearest3(&f[ws], &ft, fr, nf, &sf);
+            for (int j = 0; j < ISECT_RAYS_PER_TRI; j++)
+                if (memcmp(&nf[j], &nr[j], sizeof nf[j]) != 0)
+                    TM3_FAIL("nearest3 vs ref: group %u record %u ray %d: valid %u/%u tri %u/%u t %u/%u u %u/%u v %u/%u",
+                             g, k, j, nf[j].valid, nr[j].valid, nf[j].tri_id, nr[j].tri_id, nf[j].t, nr[j].t, nf[j].u,
+                             nr[j].u, nf[j].v, nr[j].v);
+            if (memcmp(&sf, &sr, sizeof sf) != 0) TM3_FAIL("nearest3 vs ref: statistics differ at group %u record %u", g, k);
+        }
+    }
+    printf("nearest3 vs ref: %" PRIu64 " tests (%" PRIu64 " on the fast path), hits %" PRIu64 ": first %" PRIu64
+           ", nearer %" PRIu64 ", equal t %" PRIu64 ", farther %" PRIu64 ", saturated with one kept %" PRIu64
+           "; det==0 %" PRIu64 ", flagged %" PRIu64 "\n",
+           n, fast_tests, sr.hits, first, nearer, ties, farther, sat_kept, sr.det_zero, sr.overflowed);
+    CHECK(n >= 1000000);
+    CHECK(fast_tests > n / 2);
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) CHECK(per_set[k] > n / FAST_WIDTH_SETS / 2);
+    CHECK(first > 10000);
+    CHECK(nearer > 10000);
+    CHECK(ties > 10000);
+    CHECK(farther > 10000);
+    CHECK(sat_kept > 1000);
+    CHECK(sr.det_zero > 1000);
+}
+
+TM3_TEST(isect_fast_tri_unpack_matches)
+{
+    /* isect_fast_tri_unpack gives, field for field, what tm3_tri_unpack +
+     * isect_tri_from_scene + isect_fast_tri_prepare give, for random and extreme
+     * records under every width set of fast_width_set (records that fit the input
+     * widths and ones that do not), and refuses exactly the records tm3_tri_unpack
+     * refuses (reserved bits set). */
+    struct isect_fast f[FAST_WIDTH_SETS];
+    unsigned fit_sets = 0;
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
+        struct isect_widths w = fast_width_set(k);
+        isect_fast_init(&f[k], &w);
+        fit_sets += f[k].records_fit;
+    }
+    CHECK(fit_sets >= 2 && fit_sets < FAST_WIDTH_SETS);
+    uint64_t seed = 77, refused = 0, slow = 0, fast = 0;
+    const uint64_t ext[] = {0, ~0ull, 0x5555555555555555ull, 0xaaaaaaaaaaaaaaaaull, 1ull << 63, (1ull << 59) - 1,
+                            (1ull << 60) - 1, 0x8000800080008000ull};
+    for (uint32_t i = 0; i < 400000; i++) {
+        struct tm3_tri_rec rec;
+        for (unsigned j = 0; j < TM3_TRI_WORDS; j++) rec.w[j] = rnd(&seed, 0, 3) ? sm64(&seed) : ext[rnd(&seed, 0, 7)];
+        if (rnd(&seed, 0, 1)) { /* most records are valid: clear the reserved bits */
+            rec.w[0] &= (1ull << 59) - 1;
+            rec.w[1] &= (1ull << 60) - 1;
+        }
+        unsigned ws = (unsigned)rnd(&seed, 0, FAST_WIDTH_SETS - 1);
+        struct tm3_tri t;
+        int rc = tm3_tri_unpack(&rec, &t);
+        struct isect_fast_tri a, b;
+        memset(&a, 0, sizeof a);
+        memset(&b, 0, sizeof b);
+        int rc2 = isect_fast_tri_unpack(&f[ws], &rec, i, &b);
+        CHECK_EQ_U64(rc2, rc);
+        if (rc != 0) {
+            refused++;
+            continue;
+        }
+        struct isect_tri it;
+        isect_tri_from_scene(&t, i, &it);
+        isect_fast_tri_prepare(&f[ws], &it, &a);
+        if (memcmp(a.v0, b.v0, sizeof a.v0) || memcmp(a.e1, b.e1, sizeof a.e1) || memcmp(a.e2, b.e2, sizeof a.e2) ||
+            memcmp(a.n, b.n, sizeof a.n) || a.tri_mask != b.tri_mask || a.scale != b.scale || a.shift != b.shift ||
+            a.id != b.id || a.quad != b.quad || a.slow != b.slow)
+            TM3_FAIL("record %u (width set %u): isect_fast_tri_unpack differs from unpack + prepare", i, ws);
+        slow += a.slow;
+        fast += !a.slow;
+    }
+    printf("fast unpack: %" PRIu64 " records as unpack + prepare (%" PRIu64 " fast, %" PRIu64 " slow), %" PRIu64
+           " refused as by tm3_tri_unpack\n", fast + slow, fast, slow, refused);
+    CHECK(refused > 100000);
+    CHECK(fast > 100000);
+    CHECK(slow > 10000);
+}
+
 TM3_TEST(isect_fast_coverage)
 {
     /* Which width sets and inputs take the fast path, and hand-made cases at its
