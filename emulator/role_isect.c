@@ -221,21 +221,23 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
             uint32_t id = q->first + b * TM3_HIER_BOX_QUADS + k;
             struct tm3_tri_rec rec;
             struct tm3_tri t;
-            struct isect_tri tri;
             struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
-            if (tm3_tri_unpack(&rec, &t) != 0 || !t.quad) return -1;
-            isect_tri_from_scene(&t, id, &tri);
-            isect_fast_tri_prepare(&f, &tri, &ft);
+            if (isect_fast_tri_unpack(&f, &rec, id, &ft) != 0 || !ft.quad) return -1; /* = tm3_tri_unpack + prepare */
             struct isect_result res3[ISECT_RAYS_PER_TRI];
             isect_fast_test3(&f, &ft, fr, res3);
+            int unpacked = 0; /* the quad's fields, for the entry rule, once one ray hits it */
             for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
-                const struct isect_result out = res3[r];
-                isect_stats_add(&s->stats, &out);
-                if (out.hit) {
+                const struct isect_result *out = &res3[r];
+                isect_stats_add(&s->stats, out);
+                if (out->hit) {
                     hits[r]++;
+                    if (!unpacked) { /* cannot fail: isect_fast_tri_unpack took the record */
+                        (void)tm3_tri_unpack(&rec, &t);
+                        unpacked = 1;
+                    }
                     const struct tm3_ray *sr = &q->ray[r < q->nrays ? r : 0];
-                    if (isect_quad_entered(&t, sr) && out.t < tmin[r]) tmin[r] = out.t;
+                    if (isect_quad_entered(&t, sr) && out->t < tmin[r]) tmin[r] = out->t;
                 }
             }
         }
