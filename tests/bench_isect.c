@@ -5,7 +5,11 @@
  * per-record and per-ray preparation), the cycle-stepped pipeline, the whole
  * unit (memory controller + pipeline + nearest units over an SRAM image) and the
  * double reference, on fixed-seed inputs.  The board at 50 MHz does one test per cycle (§4.2.1), so
- * "x slower" compares against 50 M tests/s.  Called by tests/bench.c.
+ * "x slower" compares against 50 M tests/s.  The unit's-loop rows time the fast
+ * fidelity's inner loop before and after isect_fast_nearest3 and
+ * isect_fast_tri_unpack, side by side in one run (interleaved passes, median):
+ * that loop, records decoded from SRAM once per request, is what
+ * docs/datapath.md §6 holds to 15 ns per test.  Called by tests/bench.c.
  */
 #include <math.h>
 #include <stdio.h>
