@@ -499,6 +499,9 @@ void isect_fast_tri_prepare(const struct isect_fast *f, const struct isect_tri *
     p->quad = t->quad ? 1 : 0;
     p->tri_mask = t->quad ? 0 : -1;
     p->slow = (uint8_t)!(ok & f->covered);
+    int in16 = 1;
+    for (int i = 0; i < 3; i++) in16 &= in_signed(t->e1[i], 1u << 15) & in_signed(t->e2[i], 1u << 15);
+    p->in16 = (uint8_t)in16;
     if (p->slow) { /* raw values may be anything: compute nothing from them */
         memset(p->n, 0, sizeof p->n);
         p->shift = 0;
@@ -539,6 +542,7 @@ int isect_fast_tri_unpack(const struct isect_fast *f, const struct tm3_tri_rec *
     }
     p->tri_mask = p->quad ? 0 : -1;
     p->slow = 0;
+    p->in16 = 1; /* 16-bit record fields */
     p->shift = p->scale * f->step;
     p->n[0] = p->e1[1] * p->e2[2] - p->e1[2] * p->e2[1];
     p->n[1] = p->e1[2] * p->e2[0] - p->e1[0] * p->e2[2];
@@ -557,6 +561,7 @@ void isect_fast_ray_prepare(const struct isect_fast *f, const struct isect_ray *
     }
     p->id = r->id;
     p->slow = (uint8_t)!ok;
+    p->in16 = (uint8_t)(in_signed(r->d[0], 1u << 15) & in_signed(r->d[1], 1u << 15) & in_signed(r->d[2], 1u << 15));
 }
 
 /* asr for a shift below 64, without asr's branches (compiles to one sar). */
@@ -704,6 +709,23 @@ static __attribute__((noinline)) void fast_nearest_fallback(const struct isect_f
     isect_stats_add(st, &res);
 }
 
+/* Count a fast-path test in *st as isect_stats_add counts its result: 1 and
+ * *sat (its t saturates: the only flag a fast-path test can raise) on a hit. */
+static inline __attribute__((always_inline)) int fast_count(const struct isect_fast *f, const struct isect_fast_tri *t,
+                                                            const struct fast_nums *x, struct isect_stats *st, int *sat)
+{
+    st->tests++;
+    st->det_zero += x->det == 0;
+    if (fast_hit_rule(t, x) < 0) return 0;
+    st->hits++;
+    *sat = fast_t_saturates(f, x);
+    if (*sat) {
+        st->overflowed++;
+        st->overflow[ISECT_R_QUOT]++;
+    }
+    return 1;
+}
+
 /* One test in the nearest form (isect_fast_nearest3): what isect_nearest_update and
  * isect_stats_add would make of fast_test_one's result. */
 static inline __attribute__((always_inline)) void fast_nearest_one(const struct isect_fast *f,
@@ -716,15 +738,8 @@ static inline __attribute__((always_inline)) void fast_nearest_one(const struct 
         return;
     }
     struct fast_nums x = fast_numerators(t, r);
-    st->tests++;
-    st->det_zero += x.det == 0;
-    if (fast_hit_rule(t, &x) < 0) return;
-    st->hits++;
-    int sat = fast_t_saturates(f, &x);
-    if (sat) { /* the only flag a fast-path test can raise */
-        st->overflowed++;
-        st->overflow[ISECT_R_QUOT]++;
-    }
+    int sat;
+    if (!fast_count(f, t, &x, st, &sat)) return;
     if (n->valid) {
         /* Replaced only by a strictly smaller t (isect_nearest_update).  With c the
          * kept quotient and X the dividend tn 2^frac, floor(X / det) < c iff
@@ -748,6 +763,69 @@ void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri
     fast_nearest_one(f, t, &r[0], &near[0], st);
     fast_nearest_one(f, t, &r[1], &near[1], st);
     fast_nearest_one(f, t, &r[2], &near[2], st);
+}
+
+/* The entry rule of isect_quad_entered on 16-bit inputs: D . (e1 x e2) < 0. */
+static int fast_box_entered(const struct isect_fast_tri *q, const struct isect_fast_ray *r)
+{
+    int64_t n0 = q->e1[1] * q->e2[2] - q->e1[2] * q->e2[1], n1 = q->e1[2] * q->e2[0] - q->e1[0] * q->e2[2],
+            n2 = q->e1[0] * q->e2[1] - q->e1[1] * q->e2[0];
+    return r->d[0] * n0 + r->d[1] * n1 + r->d[2] * n2 < 0; /* |.| < 3 * 2^46 */
+}
+
+/* A slow quad or ray in the box form: the reference's result, counted and kept. */
+static __attribute__((noinline)) void fast_box_fallback(const struct isect_fast *f, const struct isect_fast_tri *q,
+                                                        const struct isect_fast_ray *r, unsigned *hits,
+                                                        uint32_t *tmin, struct isect_stats *st)
+{
+    struct isect_result res;
+    fast_fallback(f, q, r, &res);
+    isect_stats_add(st, &res);
+    if (!res.hit) return;
+    (*hits)++;
+    if (fast_box_entered(q, r) && res.t < *tmin) *tmin = res.t;
+}
+
+/* One test in the box form (isect_fast_box3). */
+static inline __attribute__((always_inline)) void fast_box_one(const struct isect_fast *f,
+                                                               const struct isect_fast_tri *q,
+                                                               const struct isect_fast_ray *r, unsigned *hits,
+                                                               uint32_t *tmin, struct isect_stats *st)
+{
+    if (__builtin_expect(q->slow | r->slow, 0)) {
+        fast_box_fallback(f, q, r, hits, tmin, st);
+        return;
+    }
+    struct fast_nums x = fast_numerators(q, r);
+    int sat;
+    if (!fast_count(f, q, &x, st, &sat)) return;
+    (*hits)++;
+    /* entered: the ray runs against the outward normal, det > 0 before the sign
+     * stage (-D . N > 0, N = e1 x e2 of the fast record) */
+    if (r->d[0] * q->n[0] + r->d[1] * q->n[1] + r->d[2] * q->n[2] >= 0) return;
+    if (sat) { /* the quotient is all ones, not floor(X / det) */
+        uint32_t ts = f->sat_quot << f->align;
+        if (ts < *tmin) *tmin = ts;
+        return;
+    }
+    /* t = qt 2^align < tmin iff qt < c = ceil(tmin / 2^align) iff X < c det, with
+     * X = tn 2^frac (isect_fast_nearest3; c det < 2^33 2^62 here) */
+    uint64_t c = ((uint64_t)*tmin + (1u << f->align) - 1) >> f->align;
+    if (((unsigned __int128)(uint64_t)x.tn << f->t_frac) >= (unsigned __int128)c * (uint64_t)x.det) return;
+    uint32_t t, u, v;
+    fast_quotients(f, &x, 0, &t, &u, &v);
+    *tmin = t;
+}
+
+int isect_fast_box3(const struct isect_fast *f, const struct isect_fast_tri *q,
+                    const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], unsigned hits[ISECT_RAYS_PER_TRI],
+                    uint32_t tmin[ISECT_RAYS_PER_TRI], struct isect_stats *st)
+{
+    if (!(q->quad & q->in16 & r[0].in16 & r[1].in16 & r[2].in16)) return -1;
+    fast_box_one(f, q, &r[0], &hits[0], &tmin[0], st);
+    fast_box_one(f, q, &r[1], &hits[1], &tmin[1], st);
+    fast_box_one(f, q, &r[2], &hits[2], &tmin[2], st);
+    return 0;
 }
 
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r)

@@ -233,12 +233,14 @@ struct isect_fast_tri {
     uint32_t id;
     uint8_t quad;                /* 0 / 1 */
     uint8_t slow;                /* 1: not covered, run isect_fixed_ref */
+    uint8_t in16;                /* 1: e1, e2 fit 16 bits (isect_fast_box3's entry rule) */
 };
 
 struct isect_fast_ray {
     int64_t o[3], d[3];
     uint32_t id;
     uint8_t slow;                /* 1: not covered, run isect_fixed_ref */
+    uint8_t in16;                /* 1: d fits 16 bits (isect_fast_box3's entry rule) */
 };
 
 /* Whether w is covered (any w is accepted: one not covered makes every record slow). */
@@ -294,6 +296,18 @@ void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
 void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri *t,
                          const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_nearest near[ISECT_RAYS_PER_TRI],
                          struct isect_stats *st);
+
+/* A bounding-object quad against the group's three rays as the box logic of the
+ * intersection unit keeps them (emulator/role_isect.c): for each ray i, *st counts
+ * the test as isect_stats_add does, a hit adds 1 to hits[i], and a hit the ray
+ * enters the quad by (isect_quad_entered: D . (e1 x e2) < 0) lowers tmin[i] to its
+ * t when that is smaller - exactly what isect_fast_test3 and those updates give,
+ * but a hit that cannot lower tmin[i] needs no division.  Returns 0, or -1 (and
+ * changes nothing) when q is not a quad or an offset or direction does not fit
+ * 16 bits (the packed record and scene ray formats the entry rule is defined on). */
+int isect_fast_box3(const struct isect_fast *f, const struct isect_fast_tri *q,
+                    const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], unsigned hits[ISECT_RAYS_PER_TRI],
+                    uint32_t tmin[ISECT_RAYS_PER_TRI], struct isect_stats *st);
 
 /* ---- cycle-stepped pipeline model ----------------------------------------------
  * 7 hit stages and quot_bits (31) divider stages; a test entering in the clock

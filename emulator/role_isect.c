@@ -40,9 +40,9 @@
  * was hit and the entry distance - the smallest t among the hit quads the ray
  * enters through (isect_quad_entered: the sign of det before normalisation), or 0
  * when it enters through none (it starts inside).  Box tests take the same
- * cycles as triangle tests; their arithmetic always runs as one call per test
- * (isect_fast_test, bit-exact with the pipeline) since the pipeline model keeps
- * only the nearest hit.
+ * cycles as triangle tests; their arithmetic always runs on the fast path
+ * (isect_fast_box3: isect_fast_test3, bit-exact with the pipeline, fused with
+ * that per-box logic) since the pipeline model keeps only the nearest hit.
  */
 #include <stdio.h>
 #include <string.h>
@@ -220,26 +220,12 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
         for (uint32_t k = 0; k < TM3_HIER_BOX_QUADS; k++) {
             uint32_t id = q->first + b * TM3_HIER_BOX_QUADS + k;
             struct tm3_tri_rec rec;
-            struct tm3_tri t;
             struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
-            if (isect_fast_tri_unpack(&f, &rec, id, &ft) != 0 || !ft.quad) return -1; /* = tm3_tri_unpack + prepare */
-            struct isect_result res3[ISECT_RAYS_PER_TRI];
-            isect_fast_test3(&f, &ft, fr, res3);
-            int unpacked = 0; /* the quad's fields, for the entry rule, once one ray hits it */
-            for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
-                const struct isect_result *out = &res3[r];
-                isect_stats_add(&s->stats, out);
-                if (out->hit) {
-                    hits[r]++;
-                    if (!unpacked) { /* cannot fail: isect_fast_tri_unpack took the record */
-                        (void)tm3_tri_unpack(&rec, &t);
-                        unpacked = 1;
-                    }
-                    const struct tm3_ray *sr = &q->ray[r < q->nrays ? r : 0];
-                    if (isect_quad_entered(&t, sr) && out->t < tmin[r]) tmin[r] = out->t;
-                }
-            }
+            if (isect_fast_tri_unpack(&f, &rec, id, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
+            /* = isect_fast_test3, then per ray the stats, the hit count and the
+             * smallest t of the hit quads it enters by (isect_quad_entered); -1: not a quad */
+            if (isect_fast_box3(&f, &ft, fr, hits, tmin, &s->stats) != 0) return -1;
         }
         for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
             res->hit[b][r] = hits[r] > 0;

@@ -18,6 +18,7 @@
 #include <time.h>
 
 #include "isect.h"
+#include "tm3_hier.h"
 
 #define BENCH_PAIRS 65536u  /* distinct inputs, cycled */
 #define BENCH_TESTS 4000000u
@@ -85,9 +86,50 @@ struct bench_unit {
     const struct isect_fast *f;
     const struct isect_fast_tri *ft;
     const struct isect_fast_ray *fr;
+    const struct isect_ray *r; /* the rays fr was prepared from */
     const uint8_t *sram;   /* records 0 .. nrec-1 packed as the chip reads them */
+    const uint8_t *qsram;  /* the same records as quads (bounding-object faces) */
     uint32_t nrec;
 };
+
+/* One bounding object of 6 quads from u->qsram (records first ..) against rays
+ * g .. g+2 as role_isect's box logic did before isect_fast_box3 (form 0:
+ * tm3_tri_unpack, isect_tri_from_scene, isect_fast_tri_prepare, isect_fast_test3,
+ * isect_stats_add and isect_quad_entered) or does now (form 1).  Returns 0, or -1
+ * when a record is refused. */
+static int bench_unit_box(const struct bench_unit *u, int form, uint32_t first, uint32_t g, unsigned hits[3],
+                          uint32_t tmin[3], struct isect_stats *st)
+{
+    for (uint32_t k = first; k < first + TM3_HIER_BOX_QUADS; k++) {
+        struct tm3_tri_rec rec;
+        struct isect_fast_tri ft;
+        tm3_words_load(u->qsram + tm3_tri_addr(k), rec.w, TM3_TRI_WORDS);
+        if (form) {
+            if (isect_fast_tri_unpack(u->f, &rec, k, &ft) != 0 || isect_fast_box3(u->f, &ft, &u->fr[g], hits, tmin, st))
+                return -1;
+            continue;
+        }
+        struct tm3_tri tt;
+        struct isect_tri it;
+        if (tm3_tri_unpack(&rec, &tt) != 0 || !tt.quad) return -1;
+        isect_tri_from_scene(&tt, k, &it);
+        isect_fast_tri_prepare(u->f, &it, &ft);
+        struct isect_result res[ISECT_RAYS_PER_TRI];
+        isect_fast_test3(u->f, &ft, &u->fr[g], res);
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+            isect_stats_add(st, &res[i]);
+            if (!res[i].hit) continue;
+            hits[i]++;
+            struct tm3_ray sr = {.id = u->r[g + i].id};
+            for (int j = 0; j < 3; j++) {
+                sr.o[j] = (uint32_t)u->r[g + i].o[j];
+                sr.d[j] = (int16_t)u->r[g + i].d[j];
+            }
+            if (isect_quad_entered(&tt, &sr) && res[i].t < tmin[i]) tmin[i] = res[i].t;
+        }
+    }
+    return 0;
+}
 
 /* The unit's bookkeeping for one record as role_isect did it before
  * isect_fast_nearest3 (form 0: isect_fast_test3, then a nearest update and a
@@ -113,20 +155,37 @@ static void bench_unit_record(const struct bench_unit *u, int form, const struct
  * kind 1: requests (rays g .. g+2 against the 48 prepared records around record
  * g); kind 2: the same requests with each record loaded from the SRAM image and
  * decoded once per request, as role_isect does (form 0: tm3_tri_unpack,
- * isect_tri_from_scene, isect_fast_tri_prepare; form 1: isect_fast_tri_unpack). */
+ * isect_tri_from_scene, isect_fast_tri_prepare; form 1: isect_fast_tri_unpack);
+ * kind 3: the same requests' records as 8 bounding objects of 6 quads
+ * (bench_unit_box; *found counts box-ray pairs hit).  *check sums what the
+ * nearest units or the box logic kept, to compare the forms. */
 static double bench_unit_pass(const struct bench_unit *u, int kind, int form, uint64_t *tests, uint64_t *found,
-                              struct isect_stats *st)
+                              uint64_t *check, struct isect_stats *st)
 {
     uint32_t nreq = BENCH_TESTS / (ISECT_RAYS_PER_TRI * BENCH_REQ_RECORDS);
     uint32_t span = (kind == 0 ? BENCH_PAIRS : u->nrec) - BENCH_REQ_RECORDS - ISECT_RAYS_PER_TRI;
     *tests = 0;
     *found = 0;
+    *check = 0;
     double t0 = bench_now();
     for (uint32_t q = 0; q < nreq; q++) {
         struct isect_nearest near[ISECT_RAYS_PER_TRI];
         for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_nearest_reset(&near[i]);
         uint32_t base = (q * BENCH_REQ_RECORDS) % span; /* first record */
         uint32_t g = base + BENCH_REQ_RECORDS / 2;      /* the request's rays, aimed at records g .. g+2 */
+        *tests += (uint64_t)ISECT_RAYS_PER_TRI * BENCH_REQ_RECORDS;
+        if (kind == 3) { /* 8 bounding objects of 6 quads */
+            for (uint32_t b = base; b < base + BENCH_REQ_RECORDS; b += TM3_HIER_BOX_QUADS) {
+                unsigned hits[ISECT_RAYS_PER_TRI] = {0};
+                uint32_t tmin[ISECT_RAYS_PER_TRI] = {UINT32_MAX, UINT32_MAX, UINT32_MAX};
+                if (bench_unit_box(u, form, b, g, hits, tmin, st) != 0) return -1.0;
+                for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+                    *found += hits[i] > 0;
+                    *check = *check * 31 + hits[i] * 7 + tmin[i];
+                }
+            }
+            continue;
+        }
         for (uint32_t k = base; k < base + BENCH_REQ_RECORDS; k++) {
             if (kind == 0) {
                 bench_unit_record(u, form, &u->ft[k], &u->fr[k], near, st);
@@ -148,8 +207,10 @@ static double bench_unit_pass(const struct bench_unit *u, int kind, int form, ui
                 bench_unit_record(u, form, &ft, &u->fr[g], near, st);
             }
         }
-        *tests += (uint64_t)ISECT_RAYS_PER_TRI * BENCH_REQ_RECORDS;
-        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) *found += near[i].valid;
+        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
+            *found += near[i].valid;
+            *check = *check * 31 + near[i].tri_id + ((uint64_t)near[i].t << 1) + ((uint64_t)near[i].u << 2) + near[i].v;
+        }
     }
     return bench_now() - t0;
 }
@@ -166,27 +227,27 @@ static int bench_cmp_double(const void *a, const void *b)
 static int bench_unit_rows(FILE *out, const struct bench_unit *u)
 {
     static const char *const kinds[] = {"chip pattern (k, rays k..k+2)", "requests, prepared records",
-                                        "requests, records from SRAM"};
+                                        "requests, records from SRAM", "boxes (6 quads), from SRAM"};
     fprintf(out, "  the unit's loop per test, %u passes each interleaved, median [min..max] ns, thread CPU time:\n",
             BENCH_REPEATS);
-    fprintf(out, "  %-31s %22s %22s %7s %6s %6s\n", "case", "test3+nearest+stats", "isect_fast_nearest3", "after/",
-            "hits", "found");
-    for (int kind = 0; kind < 3; kind++) {
+    fprintf(out, "  %-31s %22s %22s %7s %6s %6s\n", "case", "before (test3 + ...)", "after (nearest3, box3)",
+            "after/", "hits", "found");
+    for (int kind = 0; kind < 4; kind++) {
         double ns[2][BENCH_REPEATS];
-        uint64_t tests = 0, found[2] = {0, 0};
+        uint64_t tests = 0, found[2] = {0, 0}, check[2] = {0, 0};
         struct isect_stats st[2];
         for (unsigned rep = 0; rep < BENCH_REPEATS; rep++) {
             for (int form = 0; form < 2; form++) {
                 memset(&st[form], 0, sizeof st[form]);
-                double secs = bench_unit_pass(u, kind, form, &tests, &found[form], &st[form]);
+                double secs = bench_unit_pass(u, kind, form, &tests, &found[form], &check[form], &st[form]);
                 if (secs < 0) {
                     fprintf(out, "bench_isect: a record did not unpack\n");
                     return 1;
                 }
                 ns[form][rep] = secs * 1e9 / (double)tests;
             }
-            if (found[0] != found[1] || memcmp(&st[0], &st[1], sizeof st[0]) != 0) {
-                fprintf(out, "bench_isect: isect_fast_nearest3 disagrees with isect_fast_test3 (%s)\n", kinds[kind]);
+            if (found[0] != found[1] || check[0] != check[1] || memcmp(&st[0], &st[1], sizeof st[0]) != 0) {
+                fprintf(out, "bench_isect: the two forms disagree (%s)\n", kinds[kind]);
                 return 1;
             }
         }
@@ -194,7 +255,9 @@ static int bench_unit_rows(FILE *out, const struct bench_unit *u)
         double m0 = ns[0][BENCH_REPEATS / 2], m1 = ns[1][BENCH_REPEATS / 2];
         fprintf(out, "  %-31s %6.1f [%5.1f..%5.1f] %6.1f [%5.1f..%5.1f] %6.2fx %5.1f%% %5.1f%%\n", kinds[kind], m0,
                 ns[0][0], ns[0][BENCH_REPEATS - 1], m1, ns[1][0], ns[1][BENCH_REPEATS - 1], m1 / m0,
-                100.0 * (double)st[0].hits / (double)tests, 100.0 * (double)found[0] / (double)(tests / BENCH_REQ_RECORDS));
+                100.0 * (double)st[0].hits / (double)tests,
+                100.0 * (double)found[0] /
+                    (double)(tests / (kind == 3 ? TM3_HIER_BOX_QUADS : BENCH_REQ_RECORDS)));
     }
     return 0;
 }
@@ -338,8 +401,22 @@ int bench_isect(FILE *out)
     bench_row(out, "isect_group_run (unit, cycles)", st.tests, secs, st.hits);
 
     /* 3b. the unit's loop as role_isect runs it, before and after the fused form */
-    struct bench_unit unit = {.f = &fast, .ft = ft, .fr = fr, .sram = sram, .nrec = ntri};
-    int unit_rc = bench_unit_rows(out, &unit);
+    uint8_t *qsram = malloc(sram_len);
+    int unit_rc = 1;
+    if (qsram) {
+        memcpy(qsram, sram, sram_len);
+        for (uint32_t i = 0; i < ntri; i++) { /* the quad bit of word 0 */
+            uint64_t w0;
+            tm3_words_load(qsram + tm3_tri_addr(i), &w0, 1);
+            w0 |= 1ull << 58;
+            tm3_words_store(qsram + tm3_tri_addr(i), &w0, 1);
+        }
+        struct bench_unit unit = {.f = &fast, .ft = ft, .fr = fr, .r = r, .sram = sram, .qsram = qsram, .nrec = ntri};
+        unit_rc = bench_unit_rows(out, &unit);
+    } else {
+        fprintf(out, "bench_isect: out of memory\n");
+    }
+    free(qsram);
     free(ft); free(fr);
     if (unit_rc) {
         free(t); free(r); free(p); free(sram);

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "isect.h"
+#include "tm3_hier.h"
 #include "mesh.h"
 #include "scene_compile.h"
 
@@ -1158,6 +1159,31 @@ TM3_TEST(isect_fast_matches_ref)
     CHECK(sr.det_zero > 1000);
 }
 
+/* The fast-path state of every width set of fast_width_set. */
+static void fast_sets_init(struct isect_fast f[FAST_WIDTH_SETS])
+{
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
+        struct isect_widths w = fast_width_set(k);
+        isect_fast_init(&f[k], &w);
+    }
+}
+
+/* A group for the fused-form tests: a random width set (returned), a first record
+ * tri0 with id, and three rays aimed at it (ids 3g ..), prepared. */
+static unsigned gen_fast_group(uint64_t *s, const struct isect_fast f[FAST_WIDTH_SETS], uint32_t g, uint32_t id,
+                               struct isect_tri *tri0, struct isect_ray rays[ISECT_RAYS_PER_TRI],
+                               struct isect_fast_ray fr[ISECT_RAYS_PER_TRI])
+{
+    unsigned ws = (unsigned)rnd(s, 0, FAST_WIDTH_SETS - 1);
+    int tkind, rkind;
+    gen_fast_tri(s, &f[ws].w, tri0, id, &tkind);
+    for (int j = 0; j < ISECT_RAYS_PER_TRI; j++) {
+        gen_fast_ray(s, &f[ws].w, tri0, tkind == FAST_TRI_OUT_OF_RANGE, &rays[j], (uint32_t)(3 * g + j), &rkind);
+        isect_fast_ray_prepare(&f[ws], &rays[j], &fr[j]);
+    }
+    return ws;
+}
+
 /* A record for the nearest-form test: the group's first record tri0 again (a tie),
  * shifted by a whole multiple of one ray's direction (a hit at t + k on that ray),
  * nudged by a unit or two (t within a quotient step or so of tri0's), or a fresh
@@ -1190,25 +1216,18 @@ TM3_TEST(isect_fast_nearest_matches_ref)
      * are random (misses, saturated t, det = 0 and out-of-range inputs included). */
     const uint32_t groups = 30000, per_group = 12;
     struct isect_fast f[FAST_WIDTH_SETS];
-    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
-        struct isect_widths w = fast_width_set(k);
-        isect_fast_init(&f[k], &w);
-    }
+    fast_sets_init(f);
     uint64_t seed = 31, n = 0, ties = 0, farther = 0, nearer = 0, first = 0, sat_kept = 0, fast_tests = 0;
     uint64_t per_set[FAST_WIDTH_SETS] = {0};
     struct isect_stats sf = {0}, sr = {0};
     for (uint32_t g = 0; g < groups; g++) {
-        unsigned ws = (unsigned)rnd(&seed, 0, FAST_WIDTH_SETS - 1);
-        const struct isect_widths *w = &f[ws].w;
         struct isect_tri tri0;
-        int tkind, rkind;
-        gen_fast_tri(&seed, w, &tri0, g * per_group, &tkind);
         struct isect_ray rays[ISECT_RAYS_PER_TRI];
         struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+        unsigned ws = gen_fast_group(&seed, f, g, g * per_group, &tri0, rays, fr);
+        const struct isect_widths *w = &f[ws].w;
         struct isect_nearest nf[ISECT_RAYS_PER_TRI], nr[ISECT_RAYS_PER_TRI];
         for (int j = 0; j < ISECT_RAYS_PER_TRI; j++) {
-            gen_fast_ray(&seed, w, &tri0, tkind == FAST_TRI_OUT_OF_RANGE, &rays[j], (uint32_t)(3 * g + j), &rkind);
-            isect_fast_ray_prepare(&f[ws], &rays[j], &fr[j]);
             isect_nearest_reset(&nf[j]);
             isect_nearest_reset(&nr[j]);
         }
@@ -1257,6 +1276,97 @@ TM3_TEST(isect_fast_nearest_matches_ref)
     CHECK(sr.det_zero > 1000);
 }
 
+/* 1 if x fits a 16-bit signed field. */
+static int fits16(int64_t x) { return x >= INT16_MIN && x <= INT16_MAX; }
+
+TM3_TEST(isect_fast_box3_matches_ref)
+{
+    /* isect_fast_box3 leaves the counters, the per-ray hit counts and the smallest
+     * entered t exactly as isect_fixed_ref + isect_stats_add + isect_quad_entered do
+     * (the box logic of role_isect before isect_fast_box3), compared after every
+     * quad, on >= 10^6 fixed-seed tests over every width set of fast_width_set:
+     * boxes of 6 quads from gen_near_tri around a first quad (ties, whole t
+     * before or behind, within a quotient step, random ones), and refuses, changing
+     * nothing, a record that is not a quad or an offset or direction beyond 16 bits. */
+    const uint32_t groups = 68000;
+    struct isect_fast f[FAST_WIDTH_SETS];
+    fast_sets_init(f);
+    uint64_t seed = 53, n = 0, fast_tests = 0, lowered = 0, kept = 0, exits = 0, refused = 0, sat_lowered = 0;
+    struct isect_stats sf = {0}, sr = {0};
+    for (uint32_t g = 0; g < groups; g++) {
+        struct isect_tri q0;
+        struct isect_ray rays[ISECT_RAYS_PER_TRI];
+        struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+        unsigned ws = gen_fast_group(&seed, f, g, g * TM3_HIER_BOX_QUADS, &q0, rays, fr);
+        const struct isect_widths *w = &f[ws].w;
+        q0.quad = 1;
+        unsigned hf[ISECT_RAYS_PER_TRI] = {0}, hr[ISECT_RAYS_PER_TRI] = {0};
+        uint32_t tf[ISECT_RAYS_PER_TRI] = {UINT32_MAX, UINT32_MAX, UINT32_MAX};
+        uint32_t tr[ISECT_RAYS_PER_TRI] = {UINT32_MAX, UINT32_MAX, UINT32_MAX};
+        for (uint32_t k = 0; k < TM3_HIER_BOX_QUADS; k++) {
+            struct isect_tri q;
+            struct isect_fast_tri fq;
+            if (k == 0) q = q0;
+            else gen_near_tri(&seed, w, &q0, rays, &q, g * TM3_HIER_BOX_QUADS + k);
+            if (rnd(&seed, 0, 49)) q.quad = 1; /* 1 in 50 a triangle record: refused */
+            isect_fast_tri_prepare(&f[ws], &q, &fq);
+            int in16 = q.quad;
+            for (int i = 0; i < 3; i++) {
+                in16 &= fits16(q.e1[i]) & fits16(q.e2[i]);
+                for (int j = 0; j < ISECT_RAYS_PER_TRI; j++) in16 &= fits16(rays[j].d[i]);
+            }
+            struct isect_stats before = sf;
+            int rc = isect_fast_box3(&f[ws], &fq, fr, hf, tf, &sf);
+            CHECK_EQ_U64(rc, in16 ? 0 : (uint64_t)-1);
+            if (rc != 0) {
+                refused++;
+                CHECK(memcmp(&before, &sf, sizeof sf) == 0);
+                continue;
+            }
+            struct tm3_tri tt = {.quad = 1};
+            for (int i = 0; i < 3; i++) {
+                tt.e1[i] = (int16_t)q.e1[i];
+                tt.e2[i] = (int16_t)q.e2[i];
+            }
+            for (int j = 0; j < ISECT_RAYS_PER_TRI; j++, n++) {
+                struct isect_result b;
+                isect_fixed_ref(w, &q, &rays[j], &b);
+                isect_stats_add(&sr, &b);
+                fast_tests += !fq.slow && !fr[j].slow;
+                if (!b.hit) continue;
+                hr[j]++;
+                struct tm3_ray tr16 = {.id = rays[j].id};
+                for (int i = 0; i < 3; i++) tr16.d[i] = (int16_t)rays[j].d[i];
+                if (!isect_quad_entered(&tt, &tr16)) {
+                    exits++;
+                } else if (b.t < tr[j]) {
+                    tr[j] = b.t;
+                    lowered++;
+                    sat_lowered += (b.ovf & ISECT_OV(ISECT_R_QUOT)) != 0;
+                } else {
+                    kept++;
+                }
+            }
+            if (memcmp(hf, hr, sizeof hf) != 0 || memcmp(tf, tr, sizeof tf) != 0)
+                TM3_FAIL("box3 vs ref: group %u quad %u: hits %u %u %u / %u %u %u, tmin %u %u %u / %u %u %u", g, k,
+                         hf[0], hf[1], hf[2], hr[0], hr[1], hr[2], tf[0], tf[1], tf[2], tr[0], tr[1], tr[2]);
+            if (memcmp(&sf, &sr, sizeof sf) != 0) TM3_FAIL("box3 vs ref: statistics differ at group %u quad %u", g, k);
+        }
+    }
+    printf("box3 vs ref: %" PRIu64 " tests (%" PRIu64 " on the fast path), hits %" PRIu64 ": lowered tmin %" PRIu64
+           " (saturated %" PRIu64 "), entered but not nearer %" PRIu64 ", exit faces %" PRIu64 "; %" PRIu64
+           " records refused; det==0 %" PRIu64 "\n",
+           n, fast_tests, sr.hits, lowered, sat_lowered, kept, exits, refused, sr.det_zero);
+    CHECK(n >= 1000000);
+    CHECK(fast_tests > n / 2);
+    CHECK(lowered > 10000);
+    CHECK(kept > 10000);
+    CHECK(exits > 10000);
+    CHECK(sat_lowered > 100);
+    CHECK(refused > 1000);
+    CHECK(sr.det_zero > 1000);
+}
+
 TM3_TEST(isect_fast_tri_unpack_matches)
 {
     /* isect_fast_tri_unpack gives, field for field, what tm3_tri_unpack +
@@ -1266,11 +1376,8 @@ TM3_TEST(isect_fast_tri_unpack_matches)
      * refuses (reserved bits set). */
     struct isect_fast f[FAST_WIDTH_SETS];
     unsigned fit_sets = 0;
-    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) {
-        struct isect_widths w = fast_width_set(k);
-        isect_fast_init(&f[k], &w);
-        fit_sets += f[k].records_fit;
-    }
+    fast_sets_init(f);
+    for (unsigned k = 0; k < FAST_WIDTH_SETS; k++) fit_sets += f[k].records_fit;
     CHECK(fit_sets >= 2 && fit_sets < FAST_WIDTH_SETS);
     uint64_t seed = 77, refused = 0, slow = 0, fast = 0;
     const uint64_t ext[] = {0, ~0ull, 0x5555555555555555ull, 0xaaaaaaaaaaaaaaaaull, 1ull << 63, (1ull << 59) - 1,
@@ -1299,7 +1406,7 @@ TM3_TEST(isect_fast_tri_unpack_matches)
         isect_fast_tri_prepare(&f[ws], &it, &a);
         if (memcmp(a.v0, b.v0, sizeof a.v0) || memcmp(a.e1, b.e1, sizeof a.e1) || memcmp(a.e2, b.e2, sizeof a.e2) ||
             memcmp(a.n, b.n, sizeof a.n) || a.tri_mask != b.tri_mask || a.scale != b.scale || a.shift != b.shift ||
-            a.id != b.id || a.quad != b.quad || a.slow != b.slow)
+            a.id != b.id || a.quad != b.quad || a.slow != b.slow || a.in16 != b.in16)
             TM3_FAIL("record %u (width set %u): isect_fast_tri_unpack differs from unpack + prepare", i, ws);
         slow += a.slow;
         fast += !a.slow;
