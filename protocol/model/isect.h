@@ -298,7 +298,7 @@ void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri
                          struct isect_stats *st);
 
 /* A bounding-object quad against the group's three rays as the box logic of the
- * intersection unit keeps them (emulator/role_isect.c): for each ray i, *st counts
+ * intersection unit keeps them (emulator/roles/role_isect.c): for each ray i, *st counts
  * the test as isect_stats_add does, a hit adds 1 to hits[i], and a hit the ray
  * enters the quad by (isect_quad_entered: D . (e1 x e2) < 0) lowers tmin[i] to its
  * t when that is smaller - exactly what isect_fast_test3 and those updates give,
