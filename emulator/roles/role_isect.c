@@ -15,9 +15,11 @@
  *
  * Fidelity (PARAM0): cycle-stepped runs isect_group_run, the 38-stage pipeline
  * clocked cycle by cycle; fast runs the same arithmetic as one call per test
- * (isect_fast_test3, bit-exact with the one-call reference isect_fixed_ref; records
- * prepared once per request for its three rays) and takes the cycle count from the formula.  Both give the
- * same bits and cycles (tested).
+ * (isect_fast_nearest3: isect_fast_test3, bit-exact with the one-call reference
+ * isect_fixed_ref, fused with the nearest units and the counters; each record
+ * decoded straight into its prepared form, isect_fast_tri_unpack, once per request
+ * for its three rays) and takes the cycle count from the formula.
+ * Both give the same bits and cycles (tested).
  *
  * Profiles (PIPES, READ_CYCLES; paper §6): the enhanced system has two memory banks,
  * each feeding its own set of three datapaths one record per cycle.  A request
@@ -45,9 +47,9 @@
  * was hit and the entry distance - the smallest t among the hit quads the ray
  * enters through (isect_quad_entered: the sign of det before normalisation), or 0
  * when it enters through none (it starts inside).  Box tests take the same
- * cycles as triangle tests; their arithmetic always runs as one call per test
- * (isect_fast_test, bit-exact with the pipeline) since the pipeline model keeps
- * only the nearest hit.
+ * cycles as triangle tests; their arithmetic always runs on the fast path
+ * (isect_fast_box3: isect_fast_test3, bit-exact with the pipeline, fused with
+ * that per-box logic) since the pipeline model keeps only the nearest hit.
  */
 #include <stdio.h>
 #include <string.h>
@@ -227,19 +229,10 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
         }
         for (uint32_t k = 0; k < q->count; k++) {
             struct tm3_tri_rec rec;
-            struct tm3_tri t;
-            struct isect_tri tri;
             struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(q->first + k), rec.w, TM3_TRI_WORDS);
-            if (tm3_tri_unpack(&rec, &t) != 0) return -1;
-            isect_tri_from_scene(&t, q->first + k, &tri);
-            isect_fast_tri_prepare(&f, &tri, &ft);
-            struct isect_result r[ISECT_RAYS_PER_TRI];
-            isect_fast_test3(&f, &ft, fr, r);
-            for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
-                isect_nearest_update(&near[i], &r[i]);
-                isect_stats_add(&s->stats, &r[i]);
-            }
+            if (isect_fast_tri_unpack(&f, &rec, q->first + k, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
+            isect_fast_nearest3(&f, &ft, fr, near, &s->stats); /* = isect_fast_test3, nearest update, stats */
         }
         *cycles = isect_request_cycles(s, q->count, 0);
     }
@@ -271,24 +264,12 @@ static int isect_compute_boxes(struct chip_ctx *c, struct isect_state *s, const 
         for (uint32_t k = 0; k < TM3_HIER_BOX_QUADS; k++) {
             uint32_t id = q->first + b * TM3_HIER_BOX_QUADS + k;
             struct tm3_tri_rec rec;
-            struct tm3_tri t;
-            struct isect_tri tri;
             struct isect_fast_tri ft;
             tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
-            if (tm3_tri_unpack(&rec, &t) != 0 || !t.quad) return -1;
-            isect_tri_from_scene(&t, id, &tri);
-            isect_fast_tri_prepare(&f, &tri, &ft);
-            struct isect_result res3[ISECT_RAYS_PER_TRI];
-            isect_fast_test3(&f, &ft, fr, res3);
-            for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
-                const struct isect_result out = res3[r];
-                isect_stats_add(&s->stats, &out);
-                if (out.hit) {
-                    hits[r]++;
-                    const struct tm3_ray *sr = &q->ray[r < q->nrays ? r : 0];
-                    if (isect_quad_entered(&t, sr) && out.t < tmin[r]) tmin[r] = out.t;
-                }
-            }
+            if (isect_fast_tri_unpack(&f, &rec, id, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
+            /* = isect_fast_test3, then per ray the stats, the hit count and the
+             * smallest t of the hit quads it enters by (isect_quad_entered); -1: not a quad */
+            if (isect_fast_box3(&f, &ft, fr, hits, tmin, &s->stats) != 0) return -1;
         }
         for (unsigned r = 0; r < ISECT_RAYS_PER_TRI; r++) {
             res->hit[b][r] = hits[r] > 0;
