@@ -375,8 +375,9 @@ static void cfg_check_host(const struct scene_data *sc, const struct cfg *c, con
 
 /* ---- samples ------------------------------------------------------------------------- */
 
-/* RSS and descriptors of every process now; fails if a chip died or was restarted. */
-static void sample_take(struct sample *sm, uint64_t renders, tm3drv *d, pid_t chips[TM3_NUM_CHIPS])
+/* RSS and descriptors of every process now; fails if a chip died or was restarted.
+ * board_fd_floor is the board's count in the first sample (-1 while taking it). */
+static void sample_take(struct sample *sm, uint64_t renders, tm3drv *d, pid_t chips[TM3_NUM_CHIPS], int board_fd_floor)
 {
     pid_t pids[NPROC];
     pids[0] = board_pid;
@@ -394,6 +395,16 @@ static void sample_take(struct sample *sm, uint64_t renders, tm3drv *d, pid_t ch
     for (int p = 0; p < NPROC; p++) {
         sm->rss_kib[p] = proc_rss_kib(pids[p]);
         sm->fds[p] = proc_fds(pids[p]);
+        /* The board may still hold the connection it just ended or refused (a busy
+         * frame while it had not yet read the last host's close): it drops such a
+         * socket within BOARD_LINGER_MS (1 s).  Above the first sample's count, look
+         * again for up to 1.5 s: a descriptor still open then is a leak. */
+        for (int k = 0; p == 0 && board_fd_floor >= 0 && sm->fds[p] > board_fd_floor && k < 30; k++) {
+            struct timespec ts = {0, 50 * 1000000L};
+            nanosleep(&ts, NULL);
+            int again = proc_fds(pids[p]);
+            if (again >= 0 && again < sm->fds[p]) sm->fds[p] = again;
+        }
         if (sm->rss_kib[p] < 0 || sm->fds[p] < 0) die("cannot read /proc of %s (process %d)", proc_names[p], (int)pids[p]);
     }
     if (verbose) {
@@ -495,7 +506,7 @@ int main(int argc, char **argv)
             d = host_open();
         }
         if (sample_now) {
-            sample_take(&samples[nsamples], i, d, chips);
+            sample_take(&samples[nsamples], i, d, chips, nsamples ? samples[0].fds[0] : -1);
             if (baseline < 0 && i >= k) baseline = nsamples;
             nsamples++;
         }

@@ -746,6 +746,7 @@ int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths 
             if ((uint64_t)nd.first_tri + nd.ntris > hdr.tri_count) { rc = -1; break; }
             cnt.leaf_tests++;
             cnt.tri_tests += nd.ntris;
+            struct isect_stats st = {0}; /* the nearest form counts; this reference keeps its own counts */
             for (uint32_t i = nd.first_tri; i < nd.first_tri + nd.ntris; i++) {
                 struct tm3_tri t;
                 if (get_record(h, i, &t) != 0 || t.quad) { rc = -1; break; }
@@ -760,10 +761,10 @@ int hier_trace_ref_method(const struct hier_image *h, const struct isect_widths 
                         struct isect_ray ir;
                         isect_ray_from_scene(&rays_in[r], &ir);
                         isect_wt_ref(wp, &it, &ir, &res);
+                        isect_nearest_update(&near[r], &res);
                     } else {
-                        isect_fast_test(&fast, &ft, &rays[r], &res);
+                        isect_fast_nearest(&fast, &ft, &rays[r], &near[r], &st); /* the chip's nearest form */
                     }
-                    isect_nearest_update(&near[r], &res);
                 }
             }
             if (rc) break;

@@ -275,18 +275,13 @@ void render_reference_pixel_method(const struct scene_image *img, const struct t
         isect_fast_init(&f, &w); /* bit-exact with isect_fixed_ref */
         isect_fast_ray_prepare(&f, &r, &fr);
         uint32_t n = img->stats.triangles;
-        for (uint32_t k = 0; k < n; k++) {
+        struct isect_stats st = {0};
+        for (uint32_t k = 0; k < n; k++) { /* as the chip: a record decoded once, no division for a farther hit */
             struct tm3_tri_rec rec;
-            struct tm3_tri t;
-            struct isect_tri tri;
             struct isect_fast_tri ft;
             tm3_words_load(img->sram + tm3_tri_addr(k), rec.w, TM3_TRI_WORDS);
-            if (tm3_tri_unpack(&rec, &t) != 0) continue;
-            isect_tri_from_scene(&t, k, &tri);
-            isect_fast_tri_prepare(&f, &tri, &ft);
-            struct isect_result res;
-            isect_fast_test(&f, &ft, &fr, &res);
-            isect_nearest_update(&near, &res);
+            if (isect_fast_tri_unpack(&f, &rec, k, &ft) != 0) continue;
+            isect_fast_nearest(&f, &ft, &fr, &near, &st);
         }
     }
     isect_nearest_to_hit(&near, out);

@@ -756,6 +756,12 @@ static inline __attribute__((always_inline)) void fast_nearest_one(const struct 
     fast_quotients(f, &x, sat, &n->t, &n->u, &n->v);
 }
 
+void isect_fast_nearest(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
+                        struct isect_nearest *n, struct isect_stats *st)
+{
+    fast_nearest_one(f, t, r, n, st);
+}
+
 void isect_fast_nearest3(const struct isect_fast *f, const struct isect_fast_tri *t,
                          const struct isect_fast_ray r[ISECT_RAYS_PER_TRI], struct isect_nearest near[ISECT_RAYS_PER_TRI],
                          struct isect_stats *st)

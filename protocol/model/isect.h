@@ -288,6 +288,11 @@ void isect_nearest_reset(struct isect_nearest *n);
 int isect_nearest_update(struct isect_nearest *n, const struct isect_result *r);
 void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
 
+/* One test in the nearest form: *n and *st become what isect_fast_test followed by
+ * isect_nearest_update(n, ..) and isect_stats_add(st, ..) would leave, with no
+ * division for a hit that cannot replace *n (the host references' loop). */
+void isect_fast_nearest(const struct isect_fast *f, const struct isect_fast_tri *t, const struct isect_fast_ray *r,
+                        struct isect_nearest *n, struct isect_stats *st);
 /* The same three tests as the intersection unit keeps them: near[i] and *st end
  * exactly as isect_fast_test3 followed by isect_nearest_update(&near[i], &out[i])
  * and isect_stats_add(st, &out[i]) for i = 0, 1, 2 would leave them, but a hit
