@@ -48,34 +48,17 @@ int pov_camera_from_view(const struct render_view *v, struct pov_camera *c, char
         snprintf(err, errlen, "pov camera: NULL %s", !v ? "view" : "camera");
         return POV_E_ARG;
     }
-    if (v->width < 1 || v->width > TM3_IMAGE_MAX_DIM || v->height < 1 || v->height > TM3_IMAGE_MAX_DIM) {
-        snprintf(err, errlen, "image size %ux%u is out of range (1..%u each)", v->width, v->height,
-                 TM3_IMAGE_MAX_DIM);
+    if (render_view_check(v, err, errlen) != 0) return POV_E_ARG;
+    /* The basis exactly as the board's camera record and the references take it. */
+    struct render_basis bs;
+    int b = render_view_basis(v, &bs);
+    if (b) {
+        snprintf(err, errlen, b == -1 ? "the eye and the look-at point are the same"
+                                      : "the up vector is zero or parallel to the view direction");
         return POV_E_ARG;
     }
-    if (!(v->vfov_deg > 0 && v->vfov_deg < 180)) {
-        snprintf(err, errlen, "field of view %g degrees is out of range (0..180)", v->vfov_deg);
-        return POV_E_ARG;
-    }
-    for (int i = 0; i < 3; i++)
-        if (!isfinite(v->eye[i]) || !isfinite(v->look_at[i]) || !isfinite(v->up[i])) {
-            snprintf(err, errlen, "the camera has a coordinate that is not a finite number");
-            return POV_E_ARG;
-        }
-    /* The basis exactly as render.c's camera_basis / reftrace's cam_basis build it. */
-    double f[3], r[3], dn[3];
-    for (int i = 0; i < 3; i++) f[i] = v->look_at[i] - v->eye[i];
-    if (vec3_normalize(f)) {
-        snprintf(err, errlen, "the eye and the look-at point are the same");
-        return POV_E_ARG;
-    }
-    vec3_cross(f, v->up, r);
-    if (vec3_normalize(r)) {
-        snprintf(err, errlen, "the up vector is zero or parallel to the view direction");
-        return POV_E_ARG;
-    }
-    vec3_cross(f, r, dn);
-    double ty = tan(v->vfov_deg * M_PI / 360.0), tx = ty * v->width / v->height;
+    const double *f = bs.f, *r = bs.r, *dn = bs.dn;
+    double ty = bs.ty, tx = bs.tx;
     /* Ours: d = f + px r + py dn, px = 2 tx ((x + .5) / w - .5), py = 2 ty ((y + .5) / h - .5).
      * POV-Ray's: d = D + x0 R + y0 U, x0 = (x + .5) / w - .5, y0 = .5 - (y + .5) / h.
      * So D = f, R = 2 tx r, U = -2 ty dn. */

@@ -453,38 +453,15 @@ uint32_t reftrace_ray(const struct reftrace *r, const double o[3], const double 
 }
 
 /* ---- eye rays ------------------------------------------------------------------
- * These two functions repeat render.c's camera_basis and its pixel ray operation
- * for operation, so the rays are bit-identical (test reftrace_view_ray_matches). */
-
-struct rt_cam {
-    double f[3], r[3], dn[3], tx, ty;
-};
-
-/* Camera basis: forward f, right r, down dn, half extents tx, ty (render.c's camera_basis). */
-static int cam_basis(const struct render_view *v, struct rt_cam *c)
-{
-    for (int i = 0; i < 3; i++) c->f[i] = v->look_at[i] - v->eye[i];
-    if (vec3_normalize(c->f)) return -1;
-    vec3_cross(c->f, v->up, c->r);
-    if (vec3_normalize(c->r)) return -2;
-    vec3_cross(c->f, c->r, c->dn);
-    c->ty = tan(v->vfov_deg * M_PI / 360.0);
-    c->tx = c->ty * v->width / v->height;
-    return 0;
-}
-
-/* Direction through the centre of pixel (x, y) (render_reference_double's d). */
-static void cam_dir(const struct render_view *v, const struct rt_cam *c, uint32_t x, uint32_t y, double d[3])
-{
-    double px = (2.0 * (x + 0.5) / v->width - 1.0) * c->tx, py = (2.0 * (y + 0.5) / v->height - 1.0) * c->ty;
-    for (int i = 0; i < 3; i++) d[i] = c->f[i] + px * c->r[i] + py * c->dn[i];
-}
+ * The render library's camera basis and pixel directions (render_view_basis,
+ * render_view_dir), so the rays are the double reference's (test
+ * reftrace_view_ray_matches). */
 
 int reftrace_view_ray(const struct render_view *view, uint32_t x, uint32_t y, double o[3], double d[3])
 {
-    struct rt_cam c;
-    if (cam_basis(view, &c)) return -1;
-    cam_dir(view, &c, x, y, d);
+    struct render_basis c;
+    if (render_view_basis(view, &c)) return -1;
+    render_view_dir(view, &c, x, y, d);
     for (int i = 0; i < 3; i++) o[i] = view->eye[i];
     return 0;
 }
@@ -496,23 +473,13 @@ int reftrace_view_t(const struct reftrace *r, const struct render_view *view, ui
         snprintf(err, errlen, "reftrace_view: NULL %s", !r ? "tracer" : !view ? "view" : "id buffer");
         return REFTRACE_E_ARG;
     }
-    if (view->width < 1 || view->width > TM3_IMAGE_MAX_DIM || view->height < 1 ||
-        view->height > TM3_IMAGE_MAX_DIM) {
-        snprintf(err, errlen, "reftrace_view: image size %ux%u is out of range (1..%u each)", view->width,
-                 view->height, TM3_IMAGE_MAX_DIM);
+    char why[160];
+    if (render_view_check(view, why, sizeof why) != 0) {
+        snprintf(err, errlen, "reftrace_view: %s", why);
         return REFTRACE_E_ARG;
     }
-    if (!(view->vfov_deg > 0 && view->vfov_deg < 180)) {
-        snprintf(err, errlen, "reftrace_view: field of view %g degrees is out of range (0..180)", view->vfov_deg);
-        return REFTRACE_E_ARG;
-    }
-    for (int i = 0; i < 3; i++)
-        if (!isfinite(view->eye[i]) || !isfinite(view->look_at[i]) || !isfinite(view->up[i])) {
-            snprintf(err, errlen, "reftrace_view: the camera has a non-finite coordinate");
-            return REFTRACE_E_ARG;
-        }
-    struct rt_cam c;
-    int b = cam_basis(view, &c);
+    struct render_basis c;
+    int b = render_view_basis(view, &c);
     if (b) {
         snprintf(err, errlen, b == -1 ? "reftrace_view: the camera looks at its own eye point"
                                       : "reftrace_view: the camera's up vector is parallel to its view direction");
@@ -521,7 +488,7 @@ int reftrace_view_t(const struct reftrace *r, const struct render_view *view, ui
     for (uint32_t y = 0; y < view->height; y++)
         for (uint32_t x = 0; x < view->width; x++) {
             double d[3], t;
-            cam_dir(view, &c, x, y, d);
+            render_view_dir(view, &c, x, y, d);
             size_t i = (size_t)y * view->width + x;
             ids[i] = reftrace_ray(r, view->eye, d, &t, NULL, NULL);
             if (t_out) t_out[i] = t;

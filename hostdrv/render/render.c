@@ -55,27 +55,49 @@ void render_result_free(struct render_result *r)
     r->rgb = NULL;
 }
 
-/* Camera basis: forward f, right r, down dn, and the half extents tx, ty. */
-static int camera_basis(const struct render_view *v, double f[3], double r[3], double dn[3], double *tx,
-                        double *ty)
+int render_view_basis(const struct render_view *v, struct render_basis *b)
 {
-    for (int i = 0; i < 3; i++) f[i] = v->look_at[i] - v->eye[i];
-    if (vec3_normalize(f)) return -1;
-    vec3_cross(f, v->up, r);
-    if (vec3_normalize(r)) return -2;
-    vec3_cross(f, r, dn); /* right-handed: f x r points down the image */
-    *ty = tan(v->vfov_deg * M_PI / 360.0);
-    *tx = *ty * v->width / v->height;
+    for (int i = 0; i < 3; i++) b->f[i] = v->look_at[i] - v->eye[i];
+    if (vec3_normalize(b->f)) return -1;
+    vec3_cross(b->f, v->up, b->r);
+    if (vec3_normalize(b->r)) return -2;
+    vec3_cross(b->f, b->r, b->dn); /* right-handed: f x r points down the image */
+    b->ty = tan(v->vfov_deg * M_PI / 360.0);
+    b->tx = b->ty * v->width / v->height;
+    return 0;
+}
+
+void render_view_dir(const struct render_view *v, const struct render_basis *b, uint32_t x, uint32_t y, double d[3])
+{
+    double px = (2.0 * (x + 0.5) / v->width - 1.0) * b->tx, py = (2.0 * (y + 0.5) / v->height - 1.0) * b->ty;
+    for (int i = 0; i < 3; i++) d[i] = b->f[i] + px * b->r[i] + py * b->dn[i];
+}
+
+int render_view_check(const struct render_view *v, char *err, size_t errlen)
+{
+    if (v->width < 1 || v->width > TM3_IMAGE_MAX_DIM || v->height < 1 || v->height > TM3_IMAGE_MAX_DIM) {
+        snprintf(err, errlen, "image size %ux%u is out of range (1..%u each)", v->width, v->height, TM3_IMAGE_MAX_DIM);
+        return -1;
+    }
+    if (!(v->vfov_deg > 0 && v->vfov_deg < 180)) {
+        snprintf(err, errlen, "field of view %g degrees is out of range (0..180)", v->vfov_deg);
+        return -1;
+    }
+    for (int i = 0; i < 3; i++)
+        if (!isfinite(v->eye[i]) || !isfinite(v->look_at[i]) || !isfinite(v->up[i])) {
+            snprintf(err, errlen, "the camera has a coordinate that is not a finite number");
+            return -1;
+        }
     return 0;
 }
 
 uint32_t render_reference_double(const struct mesh *m, const struct render_view *v, uint32_t x, uint32_t y,
                                  double *t_out)
 {
-    double f[3], r[3], dn[3], tx, ty, d[3];
-    if (camera_basis(v, f, r, dn, &tx, &ty)) return UINT32_MAX;
-    double px = (2.0 * (x + 0.5) / v->width - 1.0) * tx, py = (2.0 * (y + 0.5) / v->height - 1.0) * ty;
-    for (int i = 0; i < 3; i++) d[i] = f[i] + px * r[i] + py * dn[i];
+    struct render_basis b;
+    double d[3];
+    if (render_view_basis(v, &b)) return UINT32_MAX;
+    render_view_dir(v, &b, x, y, d);
     uint32_t best = UINT32_MAX;
     double best_t = INFINITY;
     for (uint32_t k = 0; k < m->ntris; k++) {
@@ -158,13 +180,13 @@ int render_light_pack(const double dir[3], uint32_t *packed)
 
 void render_default_light(const struct render_view *v, double dir[3])
 {
-    double f[3], r[3], dn[3], tx, ty;
-    if (camera_basis(v, f, r, dn, &tx, &ty)) {
+    struct render_basis b;
+    if (render_view_basis(v, &b)) {
         dir[0] = 0.3, dir[1] = -0.5, dir[2] = 0.8;
         return;
     }
     /* Towards the viewer, up and to the left: -f - 0.6 r - 0.8 dn. */
-    for (int i = 0; i < 3; i++) dir[i] = -f[i] - 0.6 * r[i] - 0.8 * dn[i];
+    for (int i = 0; i < 3; i++) dir[i] = -b.f[i] - 0.6 * b.r[i] - 0.8 * b.dn[i];
     vec3_normalize(dir);
 }
 
@@ -185,26 +207,15 @@ void render_shade_reference(const struct render_shade_table *t, const struct tm3
 int render_camera(const struct scene_world *world, const struct render_view *v, struct tm3_camera *cam,
                   char *err, size_t errlen)
 {
-    if (v->width < 1 || v->width > TM3_IMAGE_MAX_DIM || v->height < 1 || v->height > TM3_IMAGE_MAX_DIM) {
-        snprintf(err, errlen, "image size %ux%u is out of range (1..%u each)", v->width, v->height, TM3_IMAGE_MAX_DIM);
-        return -1;
-    }
-    if (!(v->vfov_deg > 0 && v->vfov_deg < 180)) {
-        snprintf(err, errlen, "field of view %g degrees is out of range (0..180)", v->vfov_deg);
-        return -1;
-    }
-    for (int i = 0; i < 3; i++)
-        if (!isfinite(v->eye[i]) || !isfinite(v->look_at[i]) || !isfinite(v->up[i])) {
-            snprintf(err, errlen, "the camera has a coordinate that is not a finite number");
-            return -1;
-        }
-    double f[3], r[3], dn[3], tx, ty;
-    int b = camera_basis(v, f, r, dn, &tx, &ty);
+    if (render_view_check(v, err, errlen) != 0) return -1;
+    struct render_basis bs;
+    int b = render_view_basis(v, &bs);
     if (b) {
         snprintf(err, errlen, b == -1 ? "the camera looks at its own eye point"
                                       : "the camera's up vector is parallel to its view direction");
         return -1;
     }
+    const double *f = bs.f, *r = bs.r, *dn = bs.dn, tx = bs.tx, ty = bs.ty;
     memset(cam, 0, sizeof *cam);
     if (scene_point_to_fixed(world, v->eye, cam->eye) != 0) {
         snprintf(err, errlen, "the eye point lies outside the board's 28-bit world; move it closer to the scene");

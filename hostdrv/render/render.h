@@ -169,6 +169,22 @@ struct render_result {
     struct tm3drv_run_stats chip_runs[TM3_NUM_CHIPS];
 };
 
+/* A view's float camera basis: forward f, right r, down dn (unit vectors,
+ * right-handed: f x r points down the image) and the half extents tx, ty of the
+ * image plane at distance 1.  The one definition the board's camera record, the
+ * double references and the POV-Ray export are all built from. */
+struct render_basis {
+    double f[3], r[3], dn[3], tx, ty;
+};
+/* The view's size, field of view and coordinates are in range: 0, or -1 with the
+ * reason in err ("image size ...", "field of view ...", "the camera has ..."). */
+int render_view_check(const struct render_view *v, char *err, size_t errlen);
+/* The basis of a checked view: 0, -1 (the eye is the look-at point) or -2 (up is
+ * parallel to the view direction). */
+int render_view_basis(const struct render_view *v, struct render_basis *b);
+/* The (unnormalised) direction through the centre of pixel (x, y). */
+void render_view_dir(const struct render_view *v, const struct render_basis *b, uint32_t x, uint32_t y, double d[3]);
+
 /* The fixed-point camera record for `view` in the world of a compiled scene.
  * Fails (message in err) if the eye lies outside the 28-bit world. */
 int render_camera(const struct scene_world *world, const struct render_view *view, struct tm3_camera *cam,
