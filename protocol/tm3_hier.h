@@ -154,4 +154,21 @@ enum tm3_isect_stat {
     TM3_IS_COUNT
 };
 
+/* The depth sorter's order (paper §4.3): insert x into a[0 .. n) kept ascending by
+ * (key, node), and count it.  One definition for the hierarchy unit's sorter
+ * (emulator/roles/role_hier.c) and the host's software traversal that must visit
+ * children in the same order (hostdrv/render/hier_build.c); a and x are structs
+ * with uint32_t key and node members. */
+#define TM3_HIER_SORTED_INSERT(a, n, x)                                                             \
+    do {                                                                                            \
+        unsigned i_ = (n);                                                                          \
+        while (i_ > 0 &&                                                                            \
+               ((a)[i_ - 1].key > (x).key || ((a)[i_ - 1].key == (x).key && (a)[i_ - 1].node > (x).node))) { \
+            (a)[i_] = (a)[i_ - 1];                                                                  \
+            i_--;                                                                                   \
+        }                                                                                           \
+        (a)[i_] = (x);                                                                              \
+        (n)++;                                                                                      \
+    } while (0)
+
 #endif /* TM3_HIER_H */

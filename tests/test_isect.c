@@ -1203,7 +1203,8 @@ static void gen_near_tri(uint64_t *s, const struct isect_widths *w, const struct
     int64_t k = kind == 1 ? 0 : kind <= 3 ? rnd(s, -3, 3) : 0;
     for (int i = 0; i < 3; i++) {
         int64_t nudge = kind >= 4 ? rnd(s, -2, 2) : 0;
-        t->v0[i] = tri0->v0[i] + k * d[i] + nudge;
+        /* in two's complement, wrapping: a ray far out of range gives a vertex far out too */
+        t->v0[i] = (int64_t)((uint64_t)tri0->v0[i] + (uint64_t)k * (uint64_t)d[i] + (uint64_t)nudge);
     }
 }
 

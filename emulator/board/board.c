@@ -90,7 +90,7 @@ static void trace_end(struct board *b)
     b->trace = NULL;
 }
 
-/* Carry out a board_request that passed the frame checks; returns the reply status
+/* Carry out a request that passed the frame checks; returns the reply status
  * (payload in *out, *outlen). */
 uint32_t board_request(struct board *b, const struct hostlink_req *q, uint8_t *out, size_t *outlen)
 {
@@ -109,28 +109,10 @@ uint32_t board_request(struct board *b, const struct hostlink_req *q, uint8_t *o
         h->negotiated = 1;
         return TM3_OK;
     }
-    case TM3_CMD_REG_READ: {
-        struct tm3_reg_read r = q->u.reg_read;
-        uint32_t chip;
-        int k = tm3_reg_find(r.offset, &chip);
-        if (k < 0) return TM3_E_REG_OFFSET;
-        if (r.width != tm3_reg_info((unsigned)k)->width) return TM3_E_REG_WIDTH;
-        struct tm3_reg_value v = {board_reg_value(b, (unsigned)k, chip)};
-        tm3_reg_value_encode(out, &v);
-        *outlen = sizeof v;
-        return TM3_OK;
-    }
-    case TM3_CMD_REG_WRITE: {
-        struct tm3_reg_write w = q->u.reg_write;
-        uint32_t chip;
-        int k = tm3_reg_find(w.offset, &chip);
-        if (k < 0) return TM3_E_REG_OFFSET;
-        const struct tm3_reg_info *info = tm3_reg_info((unsigned)k);
-        if (w.width != info->width) return TM3_E_REG_WIDTH;
-        if (info->access == TM3_ACC_RO) return TM3_E_REG_ACCESS;
-        if (info->width == 4 && (w.value >> 32)) return TM3_E_INVAL;
-        return board_reg_write(b, (unsigned)k, chip, w.value);
-    }
+    case TM3_CMD_REG_READ:
+        return board_reg_read_command(b, &q->u.reg_read, out, outlen);
+    case TM3_CMD_REG_WRITE:
+        return board_reg_write_command(b, &q->u.reg_write);
     case TM3_CMD_WINDOW_MAP: {
         return board_window_map(b, &q->u.window_map, h);
     }

@@ -49,5 +49,9 @@ void board_window_unmap(struct board *b, unsigned i);
 const char *board_reg_impl_gap(void);
 uint64_t board_reg_value(const struct board *b, unsigned k, unsigned chip);
 uint32_t board_reg_write(struct board *b, unsigned k, unsigned chip, uint64_t v);
+/* REG_READ and REG_WRITE (docs/protocol.md §3): offset, width and access checks,
+ * then the register's value into out (8 bytes) or its write rule. */
+uint32_t board_reg_read_command(struct board *b, const struct tm3_reg_read *r, uint8_t *out, size_t *outlen);
+uint32_t board_reg_write_command(struct board *b, const struct tm3_reg_write *w);
 
 #endif /* TM3_BOARD_IMPL_H */

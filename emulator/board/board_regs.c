@@ -337,3 +337,37 @@ uint32_t board_reg_write(struct board *b, unsigned k, unsigned chip, uint64_t v)
     return TM3_OK;
 }
 
+/* The register row at offset (and its chip) for an access of `width` bytes: TM3_OK,
+ * TM3_E_REG_OFFSET (no register there) or TM3_E_REG_WIDTH (not its width). */
+static uint32_t reg_lookup(uint32_t offset, uint32_t width, unsigned *k, uint32_t *chip)
+{
+    int row = tm3_reg_find(offset, chip);
+    if (row < 0) return TM3_E_REG_OFFSET;
+    if (width != tm3_reg_info((unsigned)row)->width) return TM3_E_REG_WIDTH;
+    *k = (unsigned)row;
+    return TM3_OK;
+}
+
+uint32_t board_reg_read_command(struct board *b, const struct tm3_reg_read *r, uint8_t *out, size_t *outlen)
+{
+    uint32_t chip;
+    unsigned k;
+    uint32_t rc = reg_lookup(r->offset, r->width, &k, &chip);
+    if (rc != TM3_OK) return rc;
+    struct tm3_reg_value v = {board_reg_value(b, k, chip)};
+    tm3_reg_value_encode(out, &v);
+    *outlen = sizeof v;
+    return TM3_OK;
+}
+
+uint32_t board_reg_write_command(struct board *b, const struct tm3_reg_write *w)
+{
+    uint32_t chip;
+    unsigned k;
+    uint32_t rc = reg_lookup(w->offset, w->width, &k, &chip);
+    if (rc != TM3_OK) return rc;
+    const struct tm3_reg_info *info = tm3_reg_info(k);
+    if (info->access == TM3_ACC_RO) return TM3_E_REG_ACCESS;
+    if (info->width == 4 && (w->value >> 32)) return TM3_E_INVAL;
+    return board_reg_write(b, k, chip, w->value);
+}

@@ -206,7 +206,7 @@ uint32_t board_chip_request(struct board *b, unsigned i, struct ctl_msg *m, stru
         }
         if (got != (ssize_t)sizeof *reply) return TM3_E_INTERNAL;
         if (reply->seq == m->seq && reply->type == CTL_REPLY) return reply->status;
-        /* the late answer to a board_request that timed out (the chip was hung): not ours */
+        /* the late answer to a request that timed out (the chip was hung): not ours */
         fprintf(stderr, "tm3emu: chip %u: dropped a late control message (type %u, seq %u; waiting for seq %u)\n",
                 i, reply->type, reply->seq, m->seq);
     }

@@ -261,13 +261,7 @@ static int next_node(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl 
 static int sorter_insert(struct chip_ctx *c, struct hier_queue *q, const struct hier_entry *e)
 {
     if (q->n == TM3_HIER_MAX_CHILDREN) return hier_fail(c, "list handler queue overflow", e->node);
-    unsigned i = q->n;
-    while (i > 0 && (q->e[i - 1].key > e->key || (q->e[i - 1].key == e->key && q->e[i - 1].node > e->node))) {
-        q->e[i] = q->e[i - 1];
-        i--;
-    }
-    q->e[i] = *e;
-    q->n++;
+    TM3_HIER_SORTED_INSERT(q->e, q->n, *e);
     return 0;
 }
 
@@ -369,6 +363,12 @@ static int ctrl_send(struct chip_ctx *c, struct hier_state *s, struct hier_ctrl 
     return 0;
 }
 
+/* Controller `tag` exists and waits for the answer to a request of `kind`. */
+static int ctrl_waits_for(const struct hier_state *s, uint32_t tag, uint16_t kind)
+{
+    return tag < s->nrun && s->ctrl[tag].state == CTRL_WAIT && s->ctrl[tag].pend_kind == kind;
+}
+
 /* One message: a new group from the jig, or a result for a controller. */
 static int hier_receive(struct chip_ctx *c, struct hier_state *s, const struct link_msg *m)
 {
@@ -388,15 +388,13 @@ static int hier_receive(struct chip_ctx *c, struct hier_state *s, const struct l
     s->counters[TM3_HS_LAST_CYCLE] = a;
     if (m->kind == CHIPMSG_BOX_RES) {
         struct chipmsg_box_res b;
-        if (chipmsg_box_res_unpack(m->payload, m->bits, &b) != 0 || b.tag >= s->nrun ||
-            s->ctrl[b.tag].state != CTRL_WAIT || s->ctrl[b.tag].pend_kind != CHIPMSG_BOX_REQ)
+        if (chipmsg_box_res_unpack(m->payload, m->bits, &b) != 0 || !ctrl_waits_for(s, b.tag, CHIPMSG_BOX_REQ))
             return hier_fail(c, "unexpected box result", 0);
         return on_boxes(c, s, &s->ctrl[b.tag], &b, a);
     }
     if (m->kind == CHIPMSG_ISECT_RES) {
         struct chipmsg_isect_res r;
-        if (chipmsg_isect_res_unpack(m->payload, m->bits, &r) != 0 || r.tag >= s->nrun ||
-            s->ctrl[r.tag].state != CTRL_WAIT || s->ctrl[r.tag].pend_kind != CHIPMSG_ISECT_REQ)
+        if (chipmsg_isect_res_unpack(m->payload, m->bits, &r) != 0 || !ctrl_waits_for(s, r.tag, CHIPMSG_ISECT_REQ))
             return hier_fail(c, "unexpected triangle result", 0);
         return on_triangles(c, s, &s->ctrl[r.tag], &r, a);
     }
@@ -422,27 +420,30 @@ static int next_ready(const struct hier_state *s, uint64_t *t)
     return best;
 }
 
+/* The cycle of the next controller's send, TM3_NEVER if none is ready. */
+static uint64_t hier_send_time(struct chip_ctx *c, void *state)
+{
+    (void)c;
+    uint64_t t;
+    return next_ready(state, &t) >= 0 ? t : TM3_NEVER;
+}
+
+/* The send of the controller next_ready names (hier_send_time said when). */
+static int hier_send_ready(struct chip_ctx *c, void *state, uint64_t t)
+{
+    (void)t;
+    struct hier_state *s = state;
+    uint64_t tc;
+    return ctrl_send(c, s, &s->ctrl[next_ready(s, &tc)]);
+}
+
+static int hier_take(struct chip_ctx *c, void *state, const struct link_msg *m) { return hier_receive(c, state, m); }
+
 /* Arrivals and sends in time order; an arrival first on a tie. */
 static int hier_window(struct chip_ctx *c, void *state, uint64_t start, uint64_t end)
 {
     (void)start;
-    struct hier_state *s = state;
-    for (;;) {
-        uint64_t ta = chip_peek(c, end), tc;
-        int k = next_ready(s, &tc);
-        int rc;
-        if (k >= 0 && tc < end && tc < ta) {
-            rc = ctrl_send(c, s, &s->ctrl[k]);
-        } else if (ta < end) {
-            struct link_msg m;
-            chip_recv(c, end, &m);
-            rc = hier_receive(c, s, &m);
-        } else {
-            break;
-        }
-        if (rc) return rc;
-    }
-    return 0;
+    return chip_window_merge(c, state, end, hier_send_time, hier_send_ready, hier_take);
 }
 
 static uint64_t hier_next(struct chip_ctx *c, void *state)

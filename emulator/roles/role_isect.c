@@ -169,32 +169,43 @@ static int isect_begin(struct chip_ctx *c, void *state, uint64_t start)
     return 0;
 }
 
-/* The watertight method over the request's records (isect_wt_test, bit-exact
- * with isect_wt_ref): each ray prepared once per request; -1 for a record that
- * does not unpack. */
-static int isect_compute_wt(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
-                            const struct isect_ray rays[ISECT_RAYS_PER_TRI],
-                            struct isect_nearest near[ISECT_RAYS_PER_TRI])
+/* The request's records against its rays on the fast paths, each ray prepared once
+ * per request: the paper's method (isect_fast_nearest3, bit-exact with
+ * isect_fixed_ref: a record decoded once for its 3 rays) or the watertight one
+ * (isect_wt_test, bit-exact with isect_wt_ref).  -1 for a record that does not unpack. */
+static int isect_compute_records(struct chip_ctx *c, struct isect_state *s, const struct chipmsg_isect_req *q,
+                                 const struct isect_ray rays[ISECT_RAYS_PER_TRI],
+                                 struct isect_nearest near[ISECT_RAYS_PER_TRI])
 {
-    struct isect_wt f;
+    int wt = s->method == TM3_METHOD_WATERTIGHT;
+    struct isect_fast f;
+    struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
+    struct isect_wt wf;
     struct isect_wt_ray wr[ISECT_RAYS_PER_TRI];
-    isect_wt_init(&f, &s->widths);
+    if (wt) isect_wt_init(&wf, &s->widths);
+    else isect_fast_init(&f, &s->widths);
     for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
-        isect_nearest_reset(&near[i]);
-        isect_wt_ray_prepare(&f, &rays[i], &wr[i]);
+        if (wt) isect_wt_ray_prepare(&wf, &rays[i], &wr[i]);
+        else isect_fast_ray_prepare(&f, &rays[i], &fr[i]);
     }
     for (uint32_t id = q->first; id < q->first + q->count; id++) {
         struct tm3_tri_rec rec;
+        tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
+        if (!wt) {
+            struct isect_fast_tri ft;
+            if (isect_fast_tri_unpack(&f, &rec, id, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
+            isect_fast_nearest3(&f, &ft, fr, near, &s->stats); /* = isect_fast_test3, nearest update, stats */
+            continue;
+        }
         struct tm3_tri t;
         struct isect_tri tri;
-        struct isect_wt_tri wt;
-        tm3_words_load(c->sram.base + tm3_tri_addr(id), rec.w, TM3_TRI_WORDS);
+        struct isect_wt_tri wtt;
         if (tm3_tri_unpack(&rec, &t) != 0) return -1;
         isect_tri_from_scene(&t, id, &tri);
-        isect_wt_tri_prepare(&f, &tri, &wt);
+        isect_wt_tri_prepare(&wf, &tri, &wtt);
         for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
             struct isect_result r;
-            isect_wt_test(&f, &wt, &wr[i], &r);
+            isect_wt_test(&wf, &wtt, &wr[i], &r);
             isect_nearest_update(&near[i], &r);
             isect_stats_add(&s->stats, &r);
         }
@@ -210,30 +221,13 @@ static int isect_compute(struct chip_ctx *c, struct isect_state *s, const struct
     for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++)
         isect_ray_from_scene(&q->ray[i < q->nrays ? i : 0], &rays[i]); /* idle slots repeat ray 0 */
     struct isect_nearest near[ISECT_RAYS_PER_TRI];
+    for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) isect_nearest_reset(&near[i]);
     if (s->fidelity == TM3_FIDELITY_CYCLE) {
         if (isect_group_run(&s->widths, c->sram.base, c->sram.bytes, q->first, q->count, rays, near, &s->stats,
                             cycles) != 0)
             return -1;
-    } else if (s->method == TM3_METHOD_WATERTIGHT) {
-        if (isect_compute_wt(c, s, q, rays, near) != 0) return -1;
-        *cycles = isect_request_cycles(s, q->count, 0);
     } else {
-        /* the fast path, bit-exact with isect_fixed_ref: each record prepared once
-         * for its 3 rays, each ray once per request */
-        struct isect_fast f;
-        struct isect_fast_ray fr[ISECT_RAYS_PER_TRI];
-        isect_fast_init(&f, &s->widths);
-        for (unsigned i = 0; i < ISECT_RAYS_PER_TRI; i++) {
-            isect_nearest_reset(&near[i]);
-            isect_fast_ray_prepare(&f, &rays[i], &fr[i]);
-        }
-        for (uint32_t k = 0; k < q->count; k++) {
-            struct tm3_tri_rec rec;
-            struct isect_fast_tri ft;
-            tm3_words_load(c->sram.base + tm3_tri_addr(q->first + k), rec.w, TM3_TRI_WORDS);
-            if (isect_fast_tri_unpack(&f, &rec, q->first + k, &ft) != 0) return -1; /* = tm3_tri_unpack + prepare */
-            isect_fast_nearest3(&f, &ft, fr, near, &s->stats); /* = isect_fast_test3, nearest update, stats */
-        }
+        if (isect_compute_records(c, s, q, rays, near) != 0) return -1;
         *cycles = isect_request_cycles(s, q->count, 0);
     }
     res->tag = q->tag;

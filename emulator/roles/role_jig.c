@@ -190,26 +190,16 @@ static int jig_send(struct chip_ctx *c, struct jig_state *s, uint64_t t)
     return 0;
 }
 
+/* chip_window_merge's hooks over jig_send_time, jig_send and jig_receive. */
+static uint64_t jig_next_send_at(struct chip_ctx *c, void *state) { return jig_send_time(c, state); }
+static int jig_send_at(struct chip_ctx *c, void *state, uint64_t t) { return jig_send(c, state, t); }
+static int jig_take(struct chip_ctx *c, void *state, const struct link_msg *m) { return jig_receive(c, state, m); }
+
 /* Sends and arrivals in time order (an arrival first on a tie, so its credit counts). */
 static int jig_window(struct chip_ctx *c, void *state, uint64_t start, uint64_t end)
 {
     (void)start;
-    struct jig_state *s = state;
-    for (;;) {
-        uint64_t ta = chip_peek(c, end), ts = jig_send_time(c, s);
-        int rc;
-        if (ts < end && ts < ta) {
-            rc = jig_send(c, s, ts);
-        } else if (ta < end) {
-            struct link_msg m;
-            chip_recv(c, end, &m);
-            rc = jig_receive(c, s, &m);
-        } else {
-            break;
-        }
-        if (rc) return rc;
-    }
-    return 0;
+    return chip_window_merge(c, state, end, jig_next_send_at, jig_send_at, jig_take);
 }
 
 static uint64_t jig_next(struct chip_ctx *c, void *state)

@@ -16,6 +16,27 @@
 #include <time.h>
 #include <unistd.h>
 
+int chip_window_merge(struct chip_ctx *c, void *state, uint64_t end, uint64_t (*send_time)(struct chip_ctx *, void *),
+                      int (*send)(struct chip_ctx *, void *, uint64_t),
+                      int (*receive)(struct chip_ctx *, void *, const struct link_msg *))
+{
+    for (;;) {
+        uint64_t ta = chip_peek(c, end), ts = send_time(c, state);
+        int rc;
+        if (ts < end && ts < ta) {
+            rc = send(c, state, ts);
+        } else if (ta < end) {
+            struct link_msg m;
+            chip_recv(c, end, &m);
+            rc = receive(c, state, &m);
+        } else {
+            break;
+        }
+        if (rc) return rc;
+    }
+    return 0;
+}
+
 int chip_refuse(struct chip_ctx *c, const char *role, const char *fmt, ...)
 {
     int n = snprintf(c->errmsg, sizeof c->errmsg, "%s on chip %u: ", role, c->index);

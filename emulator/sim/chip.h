@@ -69,6 +69,14 @@ struct chip_role_ops {
  * role table itself lives above this runtime (emulator/roles/roles.h). */
 typedef const struct chip_role_ops *(*chip_role_lookup_fn)(uint32_t role);
 
+/* A role's window [.., end) as the merge in time order of its own sends and its
+ * arrivals (an arrival first on a tie): send_time gives the cycle of the role's
+ * next send (TM3_NEVER: none), send makes that send, receive takes one arrival.
+ * Returns 0, or the first error of send or receive. */
+int chip_window_merge(struct chip_ctx *c, void *state, uint64_t end, uint64_t (*send_time)(struct chip_ctx *, void *),
+                      int (*send)(struct chip_ctx *, void *, uint64_t),
+                      int (*receive)(struct chip_ctx *, void *, const struct link_msg *));
+
 /* A role's refusal or error: "ROLE on chip N: message" into c->errmsg; returns
  * TM3_E_ROLE (the code a role returns for it). */
 int chip_refuse(struct chip_ctx *c, const char *role, const char *fmt, ...) __attribute__((format(printf, 3, 4)));

@@ -38,6 +38,7 @@
 #include <unistd.h>
 
 #include "tm3_proto.h"
+#include "tm3_socket.h"
 #include "tm3_usb.h"
 
 #define DEVNODE "/dev/bus/usb/001/002"
@@ -170,22 +171,7 @@ static int board_send(struct dev *v, const uint8_t *buf, size_t len, int fd)
 {
     size_t done = 0;
     while (done < len) {
-        ssize_t n;
-        if (fd >= 0 && done == 0) {
-            union { char b[CMSG_SPACE(sizeof(int))]; struct cmsghdr align; } ctl;
-            struct iovec iov = {.iov_base = (void *)buf, .iov_len = len};
-            struct msghdr mh = {.msg_iov = &iov, .msg_iovlen = 1, .msg_control = ctl.b,
-                                .msg_controllen = sizeof ctl.b};
-            memset(ctl.b, 0, sizeof ctl.b);
-            struct cmsghdr *c = CMSG_FIRSTHDR(&mh);
-            c->cmsg_level = SOL_SOCKET;
-            c->cmsg_type = SCM_RIGHTS;
-            c->cmsg_len = CMSG_LEN(sizeof(int));
-            memcpy(CMSG_DATA(c), &fd, sizeof(int));
-            n = sendmsg(v->board, &mh, MSG_NOSIGNAL);
-        } else {
-            n = send(v->board, buf + done, len - done, MSG_NOSIGNAL);
-        }
+        ssize_t n = tm3_socket_send(v->board, buf, len, done, fd);
         if (n > 0) { done += (size_t)n; continue; }
         if (n < 0 && errno == EINTR) continue;
         if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {

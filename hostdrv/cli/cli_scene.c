@@ -20,8 +20,24 @@ int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out)
     return 0;
 }
 
-int cli_size_option(const char *o, const char *v, uint32_t *width, uint32_t *height, char *why, size_t whylen)
+int cli_common_option(const char *o, const char *v, uint32_t *width, uint32_t *height, const char **camera, char *why,
+                      size_t whylen)
 {
+    if (!strcmp(o, "-h") || !strcmp(o, "--help")) return CLI_OPT_HELP;
+    if (!strcmp(o, "--camera")) {
+        struct cli_camera c;
+        const char *bad;
+        if (!v) {
+            snprintf(why, whylen, "--camera needs EYE:LOOK[:FOV[:UP]]");
+            return -1;
+        }
+        if (cli_parse_camera(v, &c, &bad)) {
+            snprintf(why, whylen, "--camera '%s': %s", v, bad);
+            return -1;
+        }
+        *camera = v;
+        return 1;
+    }
     if (strcmp(o, "-W") && strcmp(o, "--width") && strcmp(o, "-H") && strcmp(o, "--height")) return 0;
     int w = o[1] == 'W' || o[2] == 'w';
     if (!v) {

@@ -26,10 +26,13 @@ struct cli_camera {
 
 /* A decimal integer in [lo, hi] (no sign); 0, or -1. */
 int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out);
-/* -W/--width or -H/--height N (1 .. TM3_IMAGE_MAX_DIM) with its value v (NULL when
- * missing): 0 when o is neither, 1 parsed into *width or *height, -1 with the
- * usage message in why. */
-int cli_size_option(const char *o, const char *v, uint32_t *width, uint32_t *height, char *why, size_t whylen);
+/* The options every command that takes a scene has: -h/--help (CLI_OPT_HELP),
+ * -W/--width or -H/--height N (1 .. TM3_IMAGE_MAX_DIM) and --camera SPEC (checked by
+ * cli_parse_camera) with its value v (NULL when missing): 0 when o is none of them,
+ * 1 parsed into *width, *height or *camera, -1 with the usage message in why. */
+#define CLI_OPT_HELP 2
+int cli_common_option(const char *o, const char *v, uint32_t *width, uint32_t *height, const char **camera, char *why,
+                      size_t whylen);
 /* EYE:LOOK[:FOV[:UP]], vectors as x,y,z; 0, or -1 with the reason in *why. */
 int cli_parse_camera(const char *s, struct cli_camera *c, const char **why);
 /* The built-in scene `s` (with its camera into *cam, *builtin = 1) or the mesh file

@@ -86,9 +86,8 @@ static int parse_args(int argc, char **argv, struct export_args *a)
         const char *o = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         int takes = 1, sized;
         char size_why[160];
-        if (!strcmp(o, "-h") || !strcmp(o, "--help")) {
-            return -1;
-        } else if ((sized = cli_size_option(o, v, &a->width, &a->height, size_why, sizeof size_why)) != 0) {
+        if ((sized = cli_common_option(o, v, &a->width, &a->height, &a->camera, size_why, sizeof size_why)) != 0) {
+            if (sized == CLI_OPT_HELP) return -1;
             if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "-o") || !strcmp(o, "--render")) {
             if (!v || !*v) return fail(EXIT_USAGE, "%s needs a file name", o);
@@ -103,12 +102,6 @@ static int parse_args(int argc, char **argv, struct export_args *a)
         } else if (!strcmp(o, "--quality")) {
             if (!v || cli_parse_u32(v, 0, 11, &a->quality))
                 return fail(EXIT_USAGE, "--quality '%s': expected an integer in 0..11", v ? v : "");
-        } else if (!strcmp(o, "--camera")) {
-            if (!v) return fail(EXIT_USAGE, "--camera needs EYE:LOOK[:FOV[:UP]]");
-            struct cli_camera c;
-            const char *why;
-            if (cli_parse_camera(v, &c, &why)) return fail(EXIT_USAGE, "--camera '%s': %s", v, why);
-            a->camera = v;
         } else {
             takes = 0;
             if (!strcmp(o, "--silhouette")) a->silhouette = 1;

@@ -245,6 +245,15 @@ static int image_ext_ok(const char *path)
     return 0;
 }
 
+/* Option o's value v as an integer in lo..hi into *out: 0, or 1 after the usage
+ * message "O 'V': expected an integer in LO..HI" + note. */
+static int int_option(const char *o, const char *v, uint32_t lo, uint32_t hi, const char *note, uint32_t *out)
+{
+    if (v && cli_parse_u32(v, lo, hi, out) == 0) return 0;
+    fail(EXIT_USAGE, "%s '%s': expected an integer in %u..%u%s", o, v ? v : "", lo, hi, note);
+    return 1;
+}
+
 /* Parse argv (argv[0] "render"); 0, EXIT_USAGE after a message, or -1 for --help. */
 static int parse_args(int argc, char **argv, struct render_args *a)
 {
@@ -260,12 +269,11 @@ static int parse_args(int argc, char **argv, struct render_args *a)
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
         int takes = 1, sized;
         char size_why[160];
-        if (!strcmp(o, "-h") || !strcmp(o, "--help")) {
-            return -1;
+        if ((sized = cli_common_option(o, v, &a->width, &a->height, &a->camera, size_why, sizeof size_why)) != 0) {
+            if (sized == CLI_OPT_HELP) return -1;
+            if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "--list-profiles")) {
             return -2;
-        } else if ((sized = cli_size_option(o, v, &a->width, &a->height, size_why, sizeof size_why)) != 0) {
-            if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "-o") || !strcmp(o, "--stats")) {
             if (!v || !*v) return fail(EXIT_USAGE, "%s needs a file name", o);
             if (o[1] == 'o') {
@@ -275,12 +283,6 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             } else {
                 a->stats = v;
             }
-        } else if (!strcmp(o, "--camera")) {
-            if (!v) return fail(EXIT_USAGE, "--camera needs EYE:LOOK[:FOV[:UP]]");
-            struct cli_camera c;
-            const char *why;
-            if (cli_parse_camera(v, &c, &why)) return fail(EXIT_USAGE, "--camera '%s': %s", v, why);
-            a->camera = v;
         } else if (!strcmp(o, "--hierarchy")) {
             if (!v || (strcmp(v, "on") && strcmp(v, "off")))
                 return fail(EXIT_USAGE, "--hierarchy '%s': expected on or off", v ? v : "");
@@ -314,34 +316,23 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!known)
                 return fail(EXIT_USAGE, "--fidelity '%s': expected cycle, fast, untimed or auto", v ? v : "");
         } else if (!strcmp(o, "--dir-bits")) {
-            if (!v || cli_parse_u32(v, TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS, &a->dir_bits))
-                return fail(EXIT_USAGE, "--dir-bits '%s': expected an integer in %u..%u", v ? v : "",
-                            TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS);
+            if (int_option(o, v, TM3_CAMERA_DIR_BITS_MIN, TM3_DIR_BITS, "", &a->dir_bits)) return EXIT_USAGE;
         } else if (!strcmp(o, "--div-bits")) {
-            if (!v || cli_parse_u32(v, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES, &a->div_bits))
-                return fail(EXIT_USAGE, "--div-bits '%s': expected an integer in %u..%u", v ? v : "",
-                            ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES);
+            if (int_option(o, v, ISECT_DIV_CYCLES_MIN, ISECT_DIV_CYCLES, "", &a->div_bits)) return EXIT_USAGE;
         } else if (!strcmp(o, "--method")) {
             if (isect_method_parse(v, &a->method))
                 return fail(EXIT_USAGE, "--method '%s': expected paper or watertight", v ? v : "");
         } else if (!strcmp(o, "--link-latency")) {
-            if (!v || cli_parse_u32(v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, &a->link_latency))
-                return fail(EXIT_USAGE, "--link-latency '%s': expected an integer in %u..%u (cycles)", v ? v : "",
-                            TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX);
+            if (int_option(o, v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, " (cycles)", &a->link_latency))
+                return EXIT_USAGE;
         } else if (!strcmp(o, "--quantum")) {
-            if (!v || cli_parse_u32(v, 0, TM3_SYNC_QUANTUM_MAX, &a->quantum))
-                return fail(EXIT_USAGE, "--quantum '%s': expected an integer in 0..%u (cycles; 0 = exact)", v ? v : "",
-                            TM3_SYNC_QUANTUM_MAX);
+            if (int_option(o, v, 0, TM3_SYNC_QUANTUM_MAX, " (cycles; 0 = exact)", &a->quantum)) return EXIT_USAGE;
             a->quantum_given = 1;
         } else if (!strcmp(o, "--leaf-target")) {
-            if (!v || cli_parse_u32(v, 1, TM3_SCENE_MAX_TRIS, &a->leaf_target))
-                return fail(EXIT_USAGE, "--leaf-target '%s': expected an integer in 1..%u (triangles per leaf)",
-                            v ? v : "", TM3_SCENE_MAX_TRIS);
+            if (int_option(o, v, 1, TM3_SCENE_MAX_TRIS, " (triangles per leaf)", &a->leaf_target)) return EXIT_USAGE;
             set_leaf = 1;
         } else if (!strcmp(o, "--tile-rows")) {
-            if (!v || cli_parse_u32(v, 1, TM3_IMAGE_MAX_DIM, &a->tile_rows))
-                return fail(EXIT_USAGE, "--tile-rows '%s': expected an integer in 1..%u", v ? v : "",
-                            TM3_IMAGE_MAX_DIM);
+            if (int_option(o, v, 1, TM3_IMAGE_MAX_DIM, "", &a->tile_rows)) return EXIT_USAGE;
         } else {
             takes = 0;
             if (!strcmp(o, "--no-reference")) a->reference = 0;
@@ -531,7 +522,8 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
     if (tm3drv_num_chips(j->d) < TM3_NUM_CHIPS)
         return fail(EXIT_FAIL, "the board has %u chips; a render needs %u", tm3drv_num_chips(j->d), TM3_NUM_CHIPS);
     if (tm3drv_read32(j->d, TM3_REG_CLOCK_HZ, clock_hz) != 0) return fail(EXIT_FAIL, "%s", tm3drv_errmsg(j->d));
-    if (j->a.profile->clock_hz) *clock_hz = j->a.profile->clock_hz; /* the board counts cycles; the profile says how long one is */
+    /* the board counts cycles; the profile says how long one is */
+    if (j->a.profile->clock_hz) *clock_hz = j->a.profile->clock_hz;
 
     struct render_opts o = render_opts_default();
     o.fidelity = j->a.fidelity;

@@ -8,6 +8,7 @@
  * TM3DRV_E_PROTO and the connection is not used again.
  */
 #include "tm3drv.h"
+#include "tm3_socket.h"
 #include "tm3drv_transport.h"
 
 #include <errno.h>
@@ -159,22 +160,7 @@ static int sock_send(void *ctx, const uint8_t *buf, size_t len, int pass_fd, int
     int fd = *(int *)ctx;
     size_t done = 0;
     while (done < len) {
-        ssize_t n;
-        if (pass_fd >= 0 && done == 0) {
-            union { char buf[CMSG_SPACE(sizeof(int))]; struct cmsghdr align; } ctl;
-            struct iovec iov = {.iov_base = (void *)buf, .iov_len = len};
-            struct msghdr mh = {.msg_iov = &iov, .msg_iovlen = 1,
-                                .msg_control = ctl.buf, .msg_controllen = sizeof ctl.buf};
-            memset(ctl.buf, 0, sizeof ctl.buf);
-            struct cmsghdr *c = CMSG_FIRSTHDR(&mh);
-            c->cmsg_level = SOL_SOCKET;
-            c->cmsg_type = SCM_RIGHTS;
-            c->cmsg_len = CMSG_LEN(sizeof(int));
-            memcpy(CMSG_DATA(c), &pass_fd, sizeof(int));
-            n = sendmsg(fd, &mh, MSG_NOSIGNAL);
-        } else {
-            n = send(fd, buf + done, len - done, MSG_NOSIGNAL);
-        }
+        ssize_t n = tm3_socket_send(fd, buf, len, done, pass_fd);
         if (n > 0) { done += (size_t)n; continue; }
         if (n < 0 && errno == EINTR) continue;
         if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {

@@ -387,36 +387,36 @@ static int oiio_read_rgb(const char *path, uint32_t *w, uint32_t *h, uint8_t **r
                    [&] { return read_rgb_impl(path, w, h, rgb, err, errlen); });
 }
 
-static int oiio_read_channel(const char *path, const char *channel, float **data,
-                                  uint32_t *w, uint32_t *h, char *err, size_t errlen)
+/* image_read_channel / image_read_channel_u32: a channel as float or uint32. */
+static int read_channel_checked(const char *name, const char *path, const char *channel, void **data, bool as_u32,
+                                uint32_t *w, uint32_t *h, char *err, size_t errlen)
 {
     if (!path || !channel || !data || !w || !h) {
-        set_err(err, errlen, "image_read_channel: NULL argument");
+        set_err(err, errlen, "%s: NULL argument", name);
         return IMAGE_E_USAGE;
     }
     *data = nullptr;
-    return guarded("image_read_channel", path, err, errlen, [&] {
-        void *p = nullptr;
-        int rc = read_channel_impl(path, channel, &p, false, w, h, err, errlen);
-        *data = (float *)p;
-        return rc;
-    });
+    return guarded(name, path, err, errlen,
+                   [&] { return read_channel_impl(path, channel, data, as_u32, w, h, err, errlen); });
+}
+
+static int oiio_read_channel(const char *path, const char *channel, float **data,
+                                  uint32_t *w, uint32_t *h, char *err, size_t errlen)
+{
+    void *p = nullptr;
+    int rc = read_channel_checked("image_read_channel", path, channel, data ? &p : nullptr, false, w, h, err, errlen);
+    if (data) *data = (float *)p;
+    return rc;
 }
 
 static int oiio_read_channel_u32(const char *path, const char *channel, uint32_t **data,
                                       uint32_t *w, uint32_t *h, char *err, size_t errlen)
 {
-    if (!path || !channel || !data || !w || !h) {
-        set_err(err, errlen, "image_read_channel_u32: NULL argument");
-        return IMAGE_E_USAGE;
-    }
-    *data = nullptr;
-    return guarded("image_read_channel_u32", path, err, errlen, [&] {
-        void *p = nullptr;
-        int rc = read_channel_impl(path, channel, &p, true, w, h, err, errlen);
-        *data = (uint32_t *)p;
-        return rc;
-    });
+    void *p = nullptr;
+    int rc = read_channel_checked("image_read_channel_u32", path, channel, data ? &p : nullptr, true, w, h, err,
+                                  errlen);
+    if (data) *data = (uint32_t *)p;
+    return rc;
 }
 
 extern "C" const struct image_module_ops *tm3_image_module(void)

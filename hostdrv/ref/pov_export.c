@@ -48,15 +48,9 @@ int pov_camera_from_view(const struct render_view *v, struct pov_camera *c, char
         snprintf(err, errlen, "pov camera: NULL %s", !v ? "view" : "camera");
         return POV_E_ARG;
     }
-    if (render_view_check(v, err, errlen) != 0) return POV_E_ARG;
     /* The basis exactly as the board's camera record and the references take it. */
     struct render_basis bs;
-    int b = render_view_basis(v, &bs);
-    if (b) {
-        snprintf(err, errlen, b == -1 ? "the eye and the look-at point are the same"
-                                      : "the up vector is zero or parallel to the view direction");
-        return POV_E_ARG;
-    }
+    if (render_view_prepare(v, &bs, err, errlen) != 0) return POV_E_ARG;
     const double *f = bs.f, *r = bs.r, *dn = bs.dn;
     double ty = bs.ty, tx = bs.tx;
     /* Ours: d = f + px r + py dn, px = 2 tx ((x + .5) / w - .5), py = 2 ty ((y + .5) / h - .5).

@@ -474,15 +474,9 @@ int reftrace_view_t(const struct reftrace *r, const struct render_view *view, ui
         return REFTRACE_E_ARG;
     }
     char why[160];
-    if (render_view_check(view, why, sizeof why) != 0) {
-        snprintf(err, errlen, "reftrace_view: %s", why);
-        return REFTRACE_E_ARG;
-    }
     struct render_basis c;
-    int b = render_view_basis(view, &c);
-    if (b) {
-        snprintf(err, errlen, b == -1 ? "reftrace_view: the camera looks at its own eye point"
-                                      : "reftrace_view: the camera's up vector is parallel to its view direction");
+    if (render_view_prepare(view, &c, why, sizeof why) != 0) {
+        snprintf(err, errlen, "reftrace_view: %s", why);
         return REFTRACE_E_ARG;
     }
     for (uint32_t y = 0; y < view->height; y++)

@@ -96,30 +96,27 @@ static int cmp_tri(const struct builder *b, uint32_t x, uint32_t y)
     return x < y ? -1 : (x > y);
 }
 
-/* In-place heap sort of perm[0..n) by cmp_tri (deterministic, no qsort context). */
+/* Heap sift-down of p[r] within p[0 .. n), largest (by cmp_tri) on top. */
+static void sift_down(const struct builder *b, uint32_t *p, uint32_t r, uint32_t n)
+{
+    for (;;) {
+        uint32_t c = 2 * r + 1;
+        if (c >= n) break;
+        if (c + 1 < n && cmp_tri(b, p[c], p[c + 1]) < 0) c++;
+        if (cmp_tri(b, p[r], p[c]) >= 0) break;
+        uint32_t t = p[r]; p[r] = p[c]; p[c] = t;
+        r = c;
+    }
+}
+
+/* In-place heap sort of p[0..n) by cmp_tri (deterministic, no qsort context). */
 static void sort_range(const struct builder *b, uint32_t *p, uint32_t n)
 {
     if (n < 2) return;
-    for (uint32_t start = n / 2; start-- > 0;) {
-        for (uint32_t r = start;;) {
-            uint32_t c = 2 * r + 1;
-            if (c >= n) break;
-            if (c + 1 < n && cmp_tri(b, p[c], p[c + 1]) < 0) c++;
-            if (cmp_tri(b, p[r], p[c]) >= 0) break;
-            uint32_t t = p[r]; p[r] = p[c]; p[c] = t;
-            r = c;
-        }
-    }
+    for (uint32_t start = n / 2; start-- > 0;) sift_down(b, p, start, n);
     for (uint32_t end = n - 1; end > 0; end--) {
         uint32_t t = p[0]; p[0] = p[end]; p[end] = t;
-        for (uint32_t r = 0;;) {
-            uint32_t c = 2 * r + 1;
-            if (c >= end) break;
-            if (c + 1 < end && cmp_tri(b, p[c], p[c + 1]) < 0) c++;
-            if (cmp_tri(b, p[r], p[c]) >= 0) break;
-            uint32_t u = p[r]; p[r] = p[c]; p[c] = u;
-            r = c;
-        }
+        sift_down(b, p, 0, end);
     }
 }
 
@@ -637,13 +634,7 @@ struct queue {
 /* Insert sorted by (key, node id), ascending; the head is e[0]. */
 static void queue_insert(struct queue *q, const struct qentry *x)
 {
-    unsigned i = q->n;
-    while (i > 0 && (q->e[i - 1].key > x->key || (q->e[i - 1].key == x->key && q->e[i - 1].node > x->node))) {
-        q->e[i] = q->e[i - 1];
-        i--;
-    }
-    q->e[i] = *x;
-    q->n++;
+    TM3_HIER_SORTED_INSERT(q->e, q->n, *x);
 }
 
 /* Node j's box against one ray (scene form and prepared datapath form, the fast

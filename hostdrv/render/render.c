@@ -91,6 +91,16 @@ int render_view_check(const struct render_view *v, char *err, size_t errlen)
     return 0;
 }
 
+int render_view_prepare(const struct render_view *v, struct render_basis *b, char *err, size_t errlen)
+{
+    if (render_view_check(v, err, errlen) != 0) return -1;
+    int rc = render_view_basis(v, b);
+    if (rc == -1)
+        snprintf(err, errlen, "the camera looks at its own eye point (the eye and the look-at point are the same)");
+    if (rc == -2) snprintf(err, errlen, "the camera's up vector is parallel to its view direction");
+    return rc ? -1 : 0;
+}
+
 uint32_t render_reference_double(const struct mesh *m, const struct render_view *v, uint32_t x, uint32_t y,
                                  double *t_out)
 {
@@ -207,14 +217,8 @@ void render_shade_reference(const struct render_shade_table *t, const struct tm3
 int render_camera(const struct scene_world *world, const struct render_view *v, struct tm3_camera *cam,
                   char *err, size_t errlen)
 {
-    if (render_view_check(v, err, errlen) != 0) return -1;
     struct render_basis bs;
-    int b = render_view_basis(v, &bs);
-    if (b) {
-        snprintf(err, errlen, b == -1 ? "the camera looks at its own eye point"
-                                      : "the camera's up vector is parallel to its view direction");
-        return -1;
-    }
+    if (render_view_prepare(v, &bs, err, errlen) != 0) return -1;
     const double *f = bs.f, *r = bs.r, *dn = bs.dn, tx = bs.tx, ty = bs.ty;
     memset(cam, 0, sizeof *cam);
     if (scene_point_to_fixed(world, v->eye, cam->eye) != 0) {

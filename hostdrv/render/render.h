@@ -182,6 +182,9 @@ int render_view_check(const struct render_view *v, char *err, size_t errlen);
 /* The basis of a checked view: 0, -1 (the eye is the look-at point) or -2 (up is
  * parallel to the view direction). */
 int render_view_basis(const struct render_view *v, struct render_basis *b);
+/* render_view_check, then render_view_basis with its failure in words ("the camera
+ * looks at its own eye point (...)", "... up vector is parallel to its view direction"). */
+int render_view_prepare(const struct render_view *v, struct render_basis *b, char *err, size_t errlen);
 /* The (unnormalised) direction through the centre of pixel (x, y). */
 void render_view_dir(const struct render_view *v, const struct render_basis *b, uint32_t x, uint32_t y, double d[3]);
 
