@@ -104,9 +104,11 @@ $(BUILD)/tests/%.o: LAYER_INC = $(ALL_INC)
 PROGRAM_SRC := emulator/tm3emu_main.c hostdrv/cli/tm3_main.c hostdrv/sweep/tm3_sweep_mpi.c
 $(foreach l,$(LAYERS),$(eval SRC_$(l) := $(filter-out $(PROGRAM_SRC),$(wildcard $(DIR_$(l))/*.c))))
 $(foreach l,$(LAYERS),$(eval LIB_$(l) := $(BUILD)/libtm3$(l).a))
-# link order: a library before the ones it uses
+# link order: a library before the ones it uses.  The model comes last in every
+# list (both sides use it); make's $^ keeps only a prerequisite's first place, so
+# HOST_LAYER_LIBS leaves it out and each program names it after everything else.
 EMU_LIBS := $(LIB_board) $(LIB_roles) $(LIB_sim) $(LIB_model)
-HOST_LAYER_LIBS := $(LIB_cli) $(LIB_ref) $(LIB_render) $(LIB_trace) $(LIB_io) $(LIB_driver) $(LIB_scenes) $(LIB_sweep) $(LIB_model)
+HOST_LAYER_LIBS := $(LIB_cli) $(LIB_ref) $(LIB_render) $(LIB_trace) $(LIB_io) $(LIB_driver) $(LIB_scenes) $(LIB_sweep)
 DRV_LIB_CXX := $(wildcard hostdrv/io/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
 TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
@@ -150,7 +152,7 @@ $(BUILD)/tm3-usbdev: $(BUILD)/emulator/usbdev/tm3usbdev.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(UMOCKDEV_LIBS) $(LDLIBS)
 $(BUILD)/tm3emu: $(BUILD)/emulator/tm3emu_main.o $(EMU_LIBS)
 	$(CC) $(LDFLAGS) -o $@ $^ $(LDLIBS)
-$(BUILD)/tm3: $(BUILD)/hostdrv/cli/tm3_main.o $(HOST_LAYER_LIBS) | $(IMAGE_MODULE)
+$(BUILD)/tm3: $(BUILD)/hostdrv/cli/tm3_main.o $(HOST_LAYER_LIBS) $(LIB_model) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 $(BUILD)/hostdrv/sweep/tm3_sweep_mpi.o: CFLAGS += $(MPI_CFLAGS)
 $(BUILD)/tm3-sweep: $(BUILD)/hostdrv/sweep/tm3_sweep_mpi.o $(LIB_sweep)

@@ -15,6 +15,7 @@
 
 #include "board.h"
 #include "chip.h"
+#include "roles.h"
 
 /* Descriptors a frame can carry (fuzz_fd): what a host could pass in SCM_RIGHTS. */
 enum fuzz_fd_kind {
