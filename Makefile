@@ -95,10 +95,9 @@ USES_cli := ref render trace io driver model scenes sweep
 layer_inc = -I$(DIR_$(1)) $(foreach u,$(USES_$(1)),-I$(DIR_$(u))) $(if $(filter sweep io,$(1)),,-Iprotocol)
 $(foreach l,$(LAYERS),$(eval $(BUILD)/$(DIR_$(l))/%.o: LAYER_INC = $(call layer_inc,$(l))))
 # programs: tm3emu uses the board's layers; tests, benches and fuzz harnesses use all
-$(BUILD)/emulator/tm3emu_main.o: LAYER_INC = $(call layer_inc,board) -I$(DIR_board)
+$(BUILD)/emulator/tm3emu_main.o: LAYER_INC = $(call layer_inc,board)
 ALL_INC := -Iprotocol $(foreach l,$(LAYERS),-I$(DIR_$(l)))
 LAYER_INC ?= $(ALL_INC)
-$(BUILD)/tests/%.o: LAYER_INC = $(ALL_INC)
 
 # one library per layer; programs (a main) stay out of them
 PROGRAM_SRC := emulator/tm3emu_main.c hostdrv/cli/tm3_main.c hostdrv/sweep/tm3_sweep_mpi.c

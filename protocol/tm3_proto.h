@@ -487,7 +487,7 @@ static inline uint64_t tm3_get_le64(const uint8_t *p)
  * B (bytes: a char or uint8_t array, copied whole) or A16 (a uint16_t array). */
 #define TM3_CODEC_FIELD_ENC(kind, f, off) TM3_ENC_##kind(p + (off), s->f);
 #define TM3_CODEC_FIELD_DEC(kind, f, off) TM3_DEC_##kind(p + (off), s->f);
-#define TM3_CODEC_FIELD_OFF(kind, f, off) _Static_assert(offsetof(TM3_CODEC_T, f) == (off), #f " offset");
+#define TM3_CODEC_FIELD_OFF(kind, f, off) _Static_assert(offsetof(tm3_codec_t_, f) == (off), #f " offset");
 #define TM3_ENC_U8(q, v) (*(q) = (uint8_t)(v))
 #define TM3_DEC_U8(q, v) ((v) = *(q))
 #define TM3_ENC_U16(q, v) tm3_put_le16((q), (v))
@@ -506,6 +506,8 @@ static inline uint64_t tm3_get_le64(const uint8_t *p)
 #define TM3_CODEC(name, FIELDS)                                                                \
     static inline void tm3_##name##_encode(uint8_t *p, const struct tm3_##name *s)             \
     {                                                                                          \
+        typedef struct tm3_##name tm3_codec_t_; /* each offset checked against the struct */   \
+        FIELDS(TM3_CODEC_FIELD_OFF)                                                            \
         FIELDS(TM3_CODEC_FIELD_ENC)                                                            \
     }                                                                                          \
     static inline void tm3_##name##_decode(const uint8_t *p, struct tm3_##name *s)             \
@@ -543,54 +545,6 @@ static inline uint64_t tm3_get_le64(const uint8_t *p)
 #define TM3_TRACE_REC_FIELDS(X)                                                                  \
     X(U64, cycle, 0) X(U64, arrive, 8) X(U64, offered, 16) X(U64, seq, 24) X(U16, link, 32)    \
     X(U16, kind, 34) X(U8, src, 36) X(U8, dst, 37) X(U16, caplen, 38) X(U32, bits, 40) X(U32, aux, 44)
-
-/* The offsets of every table, checked against the structs. */
-#define TM3_CODEC_CHECK(name, FIELDS) FIELDS(TM3_CODEC_FIELD_OFF)
-#define TM3_CODEC_T struct tm3_msg_hdr
-TM3_CODEC_CHECK(msg_hdr, TM3_MSG_HDR_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_version
-TM3_CODEC_CHECK(version, TM3_VERSION_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_reg_read
-TM3_CODEC_CHECK(reg_read, TM3_REG_READ_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_reg_value
-TM3_CODEC_CHECK(reg_value, TM3_REG_VALUE_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_reg_write
-TM3_CODEC_CHECK(reg_write, TM3_REG_WRITE_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_window_map
-TM3_CODEC_CHECK(window_map, TM3_WINDOW_MAP_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_window_unmap
-TM3_CODEC_CHECK(window_unmap, TM3_WINDOW_UNMAP_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_irq_event
-TM3_CODEC_CHECK(irq_event, TM3_IRQ_EVENT_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_chip_info_req
-TM3_CODEC_CHECK(chip_info_req, TM3_CHIP_INFO_REQ_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_chip_info
-TM3_CODEC_CHECK(chip_info, TM3_CHIP_INFO_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_chip_error
-TM3_CODEC_CHECK(chip_error, TM3_CHIP_ERROR_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_trace_req
-TM3_CODEC_CHECK(trace_req, TM3_TRACE_REQ_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_trace_status
-TM3_CODEC_CHECK(trace_status, TM3_TRACE_STATUS_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_trace_file_hdr
-TM3_CODEC_CHECK(trace_file_hdr, TM3_TRACE_FILE_HDR_FIELDS)
-#undef TM3_CODEC_T
-#define TM3_CODEC_T struct tm3_trace_rec
-TM3_CODEC_CHECK(trace_rec, TM3_TRACE_REC_FIELDS)
-#undef TM3_CODEC_T
 
 TM3_CODEC(msg_hdr, TM3_MSG_HDR_FIELDS)
 TM3_CODEC(version, TM3_VERSION_FIELDS)

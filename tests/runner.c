@@ -55,13 +55,6 @@ static size_t captured_stderr(int fd, char *buf, size_t len)
     return at + (size_t)n;
 }
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
 static int rm_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)
 {
     (void)st; (void)flag; (void)ftw;
@@ -71,13 +64,13 @@ static int rm_entry(const char *path, const struct stat *st, int flag, struct FT
 /* Reap re-parented descendants; returns how many were still alive after grace_s. */
 static int reap_leftovers(double grace_s, char *names, size_t names_len)
 {
-    double deadline = now_s() + grace_s;
+    double deadline = tm3test_now_s() + grace_s;
     for (;;) {
         int status;
         pid_t p = waitpid(-1, &status, WNOHANG);
         if (p > 0) continue;
         if (p < 0 && errno == ECHILD) return 0;
-        if (now_s() > deadline) break;
+        if (tm3test_now_s() > deadline) break;
         usleep(10000);
     }
     /* Something is still alive: name it, kill it, reap it. */
@@ -137,7 +130,7 @@ int main(int argc, char **argv)
             errfd = mkstemp(errpath);
             if (errfd >= 0) unlink(errpath);
         }
-        double t0 = now_s();
+        double t0 = tm3test_now_s();
         pid_t pid = fork();
         if (pid < 0) { perror("fork"); return 2; }
         if (pid == 0) {
@@ -156,7 +149,7 @@ int main(int argc, char **argv)
         for (;;) {
             pid_t w = waitpid(pid, &status, WNOHANG);
             if (w == pid) break;
-            if (now_s() - t0 > tests[t].timeout_s) {
+            if (tm3test_now_s() - t0 > tests[t].timeout_s) {
                 timed_out = 1;
                 kill(-pid, SIGKILL);
                 waitpid(pid, &status, 0);
@@ -164,7 +157,7 @@ int main(int argc, char **argv)
             }
             usleep(2000);
         }
-        double dt = now_s() - t0;
+        double dt = tm3test_now_s() - t0;
         char leftovers[1024];
         int alive = reap_leftovers(2.0, leftovers, sizeof leftovers);
         nftw(tmpdir_value, rm_entry, 16, FTW_DEPTH | FTW_PHYS);

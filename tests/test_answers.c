@@ -19,9 +19,7 @@
 /* tests/answers.txt beside the build directory (the repository root). */
 static FILE *open_answers(void)
 {
-    char dir[PATH_MAX], path[PATH_MAX + 32];
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(path, sizeof path, "%s/../tests/answers.txt", dir);
+    const char *path = tm3test_repo_path("tests/answers.txt");
     FILE *f = fopen(path, "r");
     if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
     return f;

@@ -149,9 +149,7 @@ TM3_TEST(codec_round_trip_little_endian)
 /* The text of docs/protocol.md, read whole. */
 static char *read_protocol_doc(void)
 {
-    char dir[PATH_MAX], path[PATH_MAX + 32];
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(path, sizeof path, "%s/../docs/protocol.md", dir);
+    const char *path = tm3test_repo_path("docs/protocol.md");
     FILE *f = fopen(path, "r");
     if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
     char *buf = malloc(1 << 20);

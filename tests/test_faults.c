@@ -44,19 +44,6 @@
 
 /* ---- time, paths ------------------------------------------------------------------ */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
-    nanosleep(&ts, NULL);
-}
-
 /* ---- /proc ----------------------------------------------------------------------------- */
 
 /* State, parent and command name of pid from /proc; 0, or -1 if it is gone. */
@@ -87,10 +74,10 @@ static int alive(pid_t pid)
 /* Wait at most timeout_s for pid to be gone (a zombie counts as gone). */
 static void wait_gone(pid_t pid, double timeout_s, const char *what)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     while (alive(pid)) {
-        if (now_s() > deadline) TM3_FAIL("%s (process %d) still alive %.1f s later", what, (int)pid, timeout_s);
-        sleep_ms(2);
+        if (tm3test_now_s() > deadline) TM3_FAIL("%s (process %d) still alive %.1f s later", what, (int)pid, timeout_s);
+        tm3test_sleep_ms(2);
     }
     waitpid(pid, NULL, WNOHANG); /* reap it if it was orphaned to us */
 }
@@ -189,11 +176,11 @@ static int proc_fd_count(pid_t pid)
  * descriptors just after sending its reply. */
 static void await_fd_count(pid_t pid, int want, const char *when)
 {
-    double deadline = now_s() + 2;
+    double deadline = tm3test_now_s() + 2;
     int n;
     while ((n = proc_fd_count(pid)) != want) {
-        if (now_s() > deadline) TM3_FAIL("board holds %d descriptors %s, expected %d", n, when, want);
-        sleep_ms(2);
+        if (tm3test_now_s() > deadline) TM3_FAIL("board holds %d descriptors %s, expected %d", n, when, want);
+        tm3test_sleep_ms(2);
     }
 }
 
@@ -234,7 +221,7 @@ static void board_start_umask(struct board *b, const char *name, mode_t mask)
     struct sockaddr_un a = {.sun_family = AF_UNIX};
     CHECK(strlen(b->sock) < sizeof a.sun_path);
     memcpy(a.sun_path, b->sock, strlen(b->sock) + 1);
-    double deadline = now_s() + 10;
+    double deadline = tm3test_now_s() + 10;
     for (;;) {
         /* Serving once a connection is accepted; the probe's close frees the board again. */
         int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
@@ -243,8 +230,8 @@ static void board_start_umask(struct board *b, const char *name, mode_t mask)
         if (ok) return;
         int st;
         if (waitpid(b->pid, &st, WNOHANG) == b->pid) TM3_FAIL("tm3emu --socket %s exited early", b->sock);
-        if (now_s() > deadline) TM3_FAIL("tm3emu did not serve %s within 10 s", b->sock);
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) TM3_FAIL("tm3emu did not serve %s within 10 s", b->sock);
+        tm3test_sleep_ms(5);
     }
 }
 
@@ -253,15 +240,15 @@ static void board_start(struct board *b, const char *name) { board_start_umask(b
 /* Wait for the board process to end (at most timeout_s); its wait status. */
 static int board_reap(struct board *b, double timeout_s)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     int st = 0;
     while (waitpid(b->pid, &st, WNOHANG) != b->pid) {
-        if (now_s() > deadline) {
+        if (tm3test_now_s() > deadline) {
             kill(b->pid, SIGKILL);
             waitpid(b->pid, &st, 0);
             TM3_FAIL("board %d did not exit within %.1f s", (int)b->pid, timeout_s);
         }
-        sleep_ms(2);
+        tm3test_sleep_ms(2);
     }
     return st;
 }
@@ -275,7 +262,7 @@ static void board_stop(struct board *b, double timeout_s)
     if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) TM3_FAIL("board exited with status 0x%x after SIGTERM", st);
     struct stat s;
     if (lstat(b->sock, &s) == 0) TM3_FAIL("socket %s left behind by a clean stop", b->sock);
-    double deadline = now_s() + 2;
+    double deadline = tm3test_now_s() + 2;
     for (;;) { /* chips are reaped by the board before it exits; this only guards that */
         pid_t d[128];
         int n = descendants(getpid(), d, 128), left = 0;
@@ -284,8 +271,8 @@ static void board_stop(struct board *b, double timeout_s)
             left += proc_stat(d[i], NULL, NULL, comm) == 0 && !strcmp(comm, "tm3emu");
         }
         if (!left) break;
-        if (now_s() > deadline) check_processes(0);
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) check_processes(0);
+        tm3test_sleep_ms(5);
     }
     check_no_shm();
     b->pid = 0;
@@ -294,11 +281,11 @@ static void board_stop(struct board *b, double timeout_s)
 /* Connect to the board, retrying while it is busy or not yet listening (8 s). */
 static tm3drv *host_open_err(const char *sock, int timeout_ms, char *err, size_t errlen)
 {
-    double deadline = now_s() + 8;
+    double deadline = tm3test_now_s() + 8;
     for (;;) {
         tm3drv *d = tm3drv_open(sock, timeout_ms, err, errlen);
-        if (d || now_s() > deadline) return d;
-        sleep_ms(5);
+        if (d || tm3test_now_s() > deadline) return d;
+        tm3test_sleep_ms(5);
     }
 }
 
@@ -564,9 +551,9 @@ static int host_pump(struct host *h, int ms)
 /* Wait until the host says a run is under way. */
 static void host_await_running(struct host *h, double timeout_s)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     while (!memchr(h->msg, 'R', h->len)) {
-        if (!host_pump(h, 10) || now_s() > deadline || strchr(h->msg, 'E') || strchr(h->msg, 'O'))
+        if (!host_pump(h, 10) || tm3test_now_s() > deadline || strchr(h->msg, 'E') || strchr(h->msg, 'O'))
             TM3_FAIL("host never reported a running render (said \"%s\")", h->msg);
     }
 }
@@ -575,11 +562,11 @@ static void host_await_running(struct host *h, double timeout_s)
  * code, with its error message (if any) in h->msg. */
 static int host_finish(struct host *h, double timeout_s, const char *what)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     int exited = 0;
     while (!exited || h->fd >= 0) {
         if (!exited && waitpid(h->pid, &h->status, WNOHANG) == h->pid) exited = 1;
-        if (now_s() > deadline) {
+        if (tm3test_now_s() > deadline) {
             kill(h->pid, SIGKILL);
             waitpid(h->pid, &h->status, 0);
             TM3_FAIL("%s: the host did not finish within %.1f s (said \"%s\")", what, timeout_s, h->msg);
@@ -630,7 +617,7 @@ static void child_pump(struct child *c, int ms)
 {
     struct pollfd p[2] = {{.fd = c->out, .events = POLLIN}, {.fd = c->err, .events = POLLIN}};
     if (c->out < 0 && c->err < 0) {
-        sleep_ms(ms < 5 ? ms : 5);
+        tm3test_sleep_ms(ms < 5 ? ms : 5);
         return;
     }
     if (poll(p, 2, ms) <= 0) return;
@@ -653,10 +640,10 @@ static void child_pump(struct child *c, int ms)
 /* Wait for the child to exit (at most timeout_s, else kill it and fail); exit code. */
 static int child_finish(struct child *c, double timeout_s, const char *what)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     while (!c->exited || c->out >= 0 || c->err >= 0) {
         if (!c->exited && waitpid(c->pid, &c->status, WNOHANG) == c->pid) c->exited = 1;
-        if (now_s() > deadline) {
+        if (tm3test_now_s() > deadline) {
             kill(c->pid, SIGKILL);
             waitpid(c->pid, &c->status, 0);
             TM3_FAIL("%s did not exit within %.1f s; stderr: %s", what, timeout_s, c->ebuf);
@@ -674,9 +661,9 @@ static void cli_render_running(struct child *c, const char *sock)
                     BIG_PX, "--tile-rows", BIG_PX, "--fidelity", "fast", "--no-reference", "--progress", "--quiet", "-o",
                     (char *)tm3test_tmp_path("big.png"), NULL};
     child_start(c, argv);
-    double deadline = now_s() + 30;
+    double deadline = tm3test_now_s() + 30;
     while (!strstr(c->ebuf, "render [")) {
-        if (now_s() > deadline || (c->out < 0 && c->err < 0))
+        if (tm3test_now_s() > deadline || (c->out < 0 && c->err < 0))
             TM3_FAIL("tm3 render showed no progress; stderr: %s", c->ebuf);
         child_pump(c, 5);
     }
@@ -722,7 +709,7 @@ static int raw_read_all(struct raw *r, uint8_t *p, size_t len, double deadline)
     size_t got = 0;
     while (got < len) {
         struct pollfd pf = {r->fd, POLLIN, 0};
-        int ms = (int)((deadline - now_s()) * 1000);
+        int ms = (int)((deadline - tm3test_now_s()) * 1000);
         if (ms <= 0 || poll(&pf, 1, ms) <= 0) TM3_FAIL("no frame from the board within the deadline");
         ssize_t n = read(r->fd, p + got, len - got);
         if (n == 0) return 0;
@@ -738,7 +725,7 @@ static int raw_read_all(struct raw *r, uint8_t *p, size_t len, double deadline)
 /* The reply to the last request (events skipped): its status; payload into out. */
 static uint32_t raw_reply(struct raw *r, void *out, size_t outlen)
 {
-    double deadline = now_s() + 10;
+    double deadline = tm3test_now_s() + 10;
     for (;;) {
         uint8_t hb[TM3_MSG_HDR_BYTES], pl[TM3_MSG_MAX_BYTES];
         struct tm3_msg_hdr h;
@@ -766,7 +753,7 @@ static void raw_open(struct raw *r, const char *sock)
 {
     struct sockaddr_un a = {.sun_family = AF_UNIX};
     memcpy(a.sun_path, sock, strlen(sock) + 1);
-    double deadline = now_s() + 8;
+    double deadline = tm3test_now_s() + 8;
     for (;;) {
         r->fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
         r->id = 0;
@@ -776,18 +763,18 @@ static void raw_open(struct raw *r, const char *sock)
             raw_send(r, TM3_CMD_VERSION, &v, sizeof v, NULL, 0);
             uint8_t hb[TM3_MSG_HDR_BYTES];
             struct tm3_msg_hdr h;
-            if (raw_read_all(r, hb, sizeof hb, now_s() + 5)) {
+            if (raw_read_all(r, hb, sizeof hb, tm3test_now_s() + 5)) {
                 tm3_hdr_decode(hb, &h);
                 if (h.status == TM3_OK && h.id == r->id) {
                     uint8_t pl[16];
-                    CHECK(raw_read_all(r, pl, h.size - TM3_MSG_HDR_BYTES, now_s() + 5));
+                    CHECK(raw_read_all(r, pl, h.size - TM3_MSG_HDR_BYTES, tm3test_now_s() + 5));
                     return;
                 }
             }
         }
         close(r->fd);
-        if (now_s() > deadline) TM3_FAIL("raw connection to %s refused for 8 s", sock);
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) TM3_FAIL("raw connection to %s refused for 8 s", sock);
+        tm3test_sleep_ms(5);
     }
 }
 
@@ -834,11 +821,11 @@ static uint64_t raw_dma(struct raw *r, uint32_t ctrl)
 {
     uint32_t st = raw_wr(r, TM3_REG_DMA_CTRL, 4, TM3_DMA_CTRL_START | ctrl);
     if (st != TM3_OK) return TM3_DMA_STATUS_ERROR | (uint64_t)st << TM3_DMA_STATUS_CODE_SHIFT;
-    double deadline = now_s() + 10;
+    double deadline = tm3test_now_s() + 10;
     for (;;) {
         uint64_t s = raw_rd(r, TM3_REG_DMA_STATUS, 4);
         if (!(s & TM3_DMA_STATUS_BUSY)) return s;
-        if (now_s() > deadline) TM3_FAIL("DMA still busy after 10 s");
+        if (tm3test_now_s() > deadline) TM3_FAIL("DMA still busy after 10 s");
     }
 }
 
@@ -904,10 +891,10 @@ TM3_TEST(faults_chip_kill_mid_render)
         tm3drv_close(d);
         struct child c;
         cli_render_running(&c, f.b.sock);
-        double t_kill = now_s();
+        double t_kill = tm3test_now_s();
         CHECK(kill(pids[chip], SIGKILL) == 0);
         int rc = child_finish(&c, 10, "tm3 render after a chip kill");
-        double dt = now_s() - t_kill;
+        double dt = tm3test_now_s() - t_kill;
         if (dt > KILL_DEADLINE_S) TM3_FAIL("tm3 render took %.2f s to report chip %u's death", dt, chip);
         CHECK_EQ_I64(rc, 1);
         char want_msg[96];
@@ -971,10 +958,10 @@ static pid_t hang_mid_run(const struct board *b, const struct job *big, uint32_t
     struct host h;
     host_start(&h, b->sock, big, 1000, NULL);
     host_await_running(&h, 20);
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     CHECK(kill(pids[chip], SIGSTOP) == 0);
     int rc = host_finish(&h, 6, "render with a hung chip");
-    double dt = now_s() - t0;
+    double dt = tm3test_now_s() - t0;
     CHECK_EQ_I64(rc, 1);
     CHECK_STR_CONTAINS(h.msg, "did not finish within 1000 ms");
     if (dt > 4) TM3_FAIL("the host took %.2f s to give up on the hung chip", dt);
@@ -995,13 +982,13 @@ TM3_TEST(faults_chip_hung_resumed)
     pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
     CHECK(kill(stopped, SIGCONT) == 0);
     tm3drv *d = host_open(f.b.sock);
-    double deadline = now_s() + 3;
+    double deadline = tm3test_now_s() + 3;
     uint32_t rs;
     for (;;) {
         DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
         if (!(rs & TM3_RUN_STATUS_RUNNING)) break;
-        if (now_s() > deadline) TM3_FAIL("the run is still open 3 s after SIGCONT");
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) TM3_FAIL("the run is still open 3 s after SIGCONT");
+        tm3test_sleep_ms(5);
     }
     CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
     for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++) {
@@ -1093,10 +1080,10 @@ TM3_TEST(faults_chip_late_reply)
     /* linktest to chip 2 (nothing to send), or to itself */
     uint32_t good[TM3_NUM_PARAMS] = {2, 0, 0x1000, 0, 1, 0}, bad[TM3_NUM_PARAMS] = {1, 0, 0x1000, 0, 1, 0};
     CHECK(kill(pids[1], SIGSTOP) == 0);
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     CHECK(tm3drv_program(d, 1, TM3_ROLE_LINKTEST, good) != 0); /* the board's 2 s pass */
-    printf("PROGRAM of a stopped chip: %s after %.2f s\n", tm3drv_errmsg(d), now_s() - t0);
-    CHECK(now_s() - t0 >= 1.9);
+    printf("PROGRAM of a stopped chip: %s after %.2f s\n", tm3drv_errmsg(d), tm3test_now_s() - t0);
+    CHECK(tm3test_now_s() - t0 >= 1.9);
     /* Resume the chip while the board waits for the next request's reply: the
      * chip then answers the old PROGRAM (OK) and the new one (refused), in that
      * order, inside the board's wait. */
@@ -1136,13 +1123,13 @@ TM3_TEST(faults_chip_hung_killed)
     CHECK(kill(stopped, SIGKILL) == 0);
     wait_gone(stopped, 2, "the killed hung chip");
     tm3drv *d = host_open(f.b.sock);
-    double deadline = now_s() + 3;
+    double deadline = tm3test_now_s() + 3;
     struct tm3_chip_info ci;
     for (;;) {
         DRV_OK(d, tm3drv_chip_info(d, 2, &ci));
         if (ci.state == TM3_CHIP_DEAD) break;
-        if (now_s() > deadline) TM3_FAIL("chip 2 not reported dead 3 s after kill -9");
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) TM3_FAIL("chip 2 not reported dead 3 s after kill -9");
+        tm3test_sleep_ms(5);
     }
     uint32_t rs;
     DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
@@ -1158,9 +1145,9 @@ TM3_TEST(faults_chip_hung_killed)
     chip_pids(d, pids);
     tm3drv_close(d);
     CHECK(kill(pids[3], SIGSTOP) == 0);
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     board_stop(&f.b, 5);
-    printf("board stopped with chip 3 hung in %.2f s\n", now_s() - t0);
+    printf("board stopped with chip 3 hung in %.2f s\n", tm3test_now_s() - t0);
     for (int i = 0; i < 4; i++) CHECK(!alive(pids[i]));
     board_start(&f.b, "board.sock");
     verify_render(f.b.sock, &f.small, &f.want, "a board stopped around a hung chip");
@@ -1220,8 +1207,8 @@ TM3_TEST(faults_host_gone_mid_dma)
         if (how == 3) st = raw_rd(&r, TM3_REG_DMA_STATUS, 4);
         if (how == 0) { /* the board answers START, then closes */
             uint8_t hb[16];
-            CHECK(raw_read_all(&r, hb, sizeof hb, now_s() + 5) == 1);
-            CHECK(raw_read_all(&r, hb, 1, now_s() + 5) == 0);
+            CHECK(raw_read_all(&r, hb, sizeof hb, tm3test_now_s() + 5) == 1);
+            CHECK(raw_read_all(&r, hb, 1, tm3test_now_s() + 5) == 0);
         }
         raw_close(&r);
         /* The next host. */
@@ -1334,10 +1321,10 @@ TM3_TEST(faults_two_hosts)
         char said[2][600];
         for (int k = 0; k < 2; k++) {
             size_t n = 0;
-            double deadline = now_s() + 20;
+            double deadline = tm3test_now_s() + 20;
             for (;;) {
                 struct pollfd p = {rep_fd[k][0], POLLIN, 0};
-                if (now_s() > deadline) TM3_FAIL("host %d said nothing within 20 s", k);
+                if (tm3test_now_s() > deadline) TM3_FAIL("host %d said nothing within 20 s", k);
                 if (poll(&p, 1, 10) <= 0) continue;
                 ssize_t m = read(rep_fd[k][0], said[k] + n, sizeof said[k] - 1 - n);
                 if (m <= 0) break;
@@ -1398,10 +1385,10 @@ TM3_TEST(faults_board_crash_restart)
         tm3drv_close(d);
         struct child c;
         cli_render_running(&c, f.b.sock);
-        double t_kill = now_s();
+        double t_kill = tm3test_now_s();
         CHECK(kill(f.b.pid, SIGKILL) == 0);
         int rc = child_finish(&c, 10, "tm3 render after the board was killed");
-        double dt = now_s() - t_kill;
+        double dt = tm3test_now_s() - t_kill;
         CHECK_EQ_I64(rc, 1);
         if (dt > KILL_DEADLINE_S) TM3_FAIL("tm3 render took %.2f s to notice the board's death", dt);
         printf("board killed mid-render: tool exit 1 after %.3f s: %s", dt, c.ebuf);
@@ -1579,7 +1566,7 @@ TM3_TEST(faults_security_descriptors)
     prctl(PR_SET_CHILD_SUBREAPER, 1);
     struct board b;
     board_start(&b, "board.sock");
-    sleep_ms(50); /* the readiness probe's close has been seen */
+    tm3test_sleep_ms(50); /* the readiness probe's close has been seen */
     int idle = proc_fd_count(b.pid);
     struct raw r;
     raw_open(&r, b.sock);
@@ -1615,7 +1602,7 @@ TM3_TEST(faults_security_descriptors)
     memcpy(a.sun_path, b.sock, strlen(b.sock) + 1);
     CHECK(connect(r3.fd, (struct sockaddr *)&a, sizeof a) == 0);
     uint8_t hb[16];
-    CHECK(raw_read_all(&r3, hb, 16, now_s() + 5)); /* the busy frame */
+    CHECK(raw_read_all(&r3, hb, 16, tm3test_now_s() + 5)); /* the busy frame */
     raw_close(&r3);
     raw_close(&r2);
     await_fd_count(b.pid, idle, "after the hosts left"); /* the board has seen both leave */

@@ -1171,13 +1171,6 @@ TM3_TEST(hier_build_box_entry)
 
 /* ---- the five scenes: structure, statistics, camera view, random groups ---------- */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
 /* Brute-force budget per scene test: ray-triangle tests (~140 ns each). */
 #define SCENE_BF_TESTS 16000000.0
 #define SCENE_BF_DIFF_MAX 100u /* pixels where the rules differ, brute-forced on top */
@@ -1191,7 +1184,7 @@ static double now_s(void)
  * where the rules differ); then `groups` random groups against brute force. */
 static void scene_suite(const char *name, unsigned W, unsigned groups)
 {
-    double t_start = now_s();
+    double t_start = tm3test_now_s();
     struct mesh m;
     struct scene_camera sc;
     scene_or_fail(name, &m, &sc);
@@ -1214,9 +1207,9 @@ static void scene_suite(const char *name, unsigned W, unsigned groups)
     struct hier_image h;
     build_co_or_fail(&m, &co, NULL, &h);
     CHECK_EQ_U64(h.stats.levels, 3);
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     uint32_t boxes = check_image(&m, &co, &h);
-    double tcheck = now_s() - t0;
+    double tcheck = tm3test_now_s() - t0;
     printf("%-12s fill %.2f: ", name, co.fill);
     print_stats(name, &h);
     printf("%-12s checked %u boxes in %.2f s\n", name, boxes, tcheck);
@@ -1238,10 +1231,10 @@ static void scene_suite(const char *name, unsigned W, unsigned groups)
         for (; nr < 3 && p + nr < npix; nr++)
             CHECK(tm3_camera_ray(&cam, (p + nr) % W, (p + nr) / W, &r[nr]) == 0);
         struct tm3_hit ex[3], pa[3];
-        t0 = now_s();
+        t0 = tm3test_now_s();
         CHECK(hier_trace_ref(&h, r, nr, 1, ex, &ce) == 0);
         CHECK(hier_trace_ref(&h, r, nr, 0, pa, &cp) == 0);
-        t_trace += now_s() - t0;
+        t_trace += tm3test_now_s() - t0;
         groups_v++;
         for (unsigned k = 0; k < nr; k++) {
             hits += ex[k].hit;
@@ -1255,9 +1248,9 @@ static void scene_suite(const char *name, unsigned W, unsigned groups)
             }
             if ((p + k) % stride == 0 || (differs && bf_diff < SCENE_BF_DIFF_MAX)) {
                 struct tm3_hit bf;
-                t0 = now_s();
+                t0 = tm3test_now_s();
                 brute_force(&h, recs, &r[k], &bf);
-                t_bf += now_s() - t0;
+                t_bf += tm3test_now_s() - t0;
                 bf_done++;
                 bf_diff += differs;
                 if (bf.hit != ex[k].hit || bf.t != ex[k].t)
@@ -1292,7 +1285,7 @@ static void scene_suite(const char *name, unsigned W, unsigned groups)
     }
     hier_image_free(&h);
     mesh_free(&m);
-    printf("%-12s scene test %.2f s\n", name, now_s() - t_start);
+    printf("%-12s scene test %.2f s\n", name, tm3test_now_s() - t_start);
 }
 
 TM3_TEST(hier_build_scene_landscape_a) { scene_suite("landscape-a", 128, 80); }

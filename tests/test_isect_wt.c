@@ -373,17 +373,6 @@ TM3_TEST(isect_wt_brute_force_timing)
     mesh_free(&s.m);
 }
 
-/* Run a shell command, stdout and stderr into out; its exit status. */
-static int shell(const char *cmd, char *out, size_t outlen)
-{
-    FILE *p = popen(cmd, "r");
-    if (!p) TM3_FAIL("popen %s", cmd);
-    size_t n = fread(out, 1, outlen - 1, p);
-    out[n] = 0;
-    int st = pclose(p);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
-}
-
 /* tm3 render --method: a clear usage error for anything else, the method and its
  * latency in the stats and the summary, the default the paper's. */
 TM3_TEST(isect_wt_cli)
@@ -391,24 +380,24 @@ TM3_TEST(isect_wt_cli)
     char cmd[2048], out[16384];
     const char *bin = tm3test_bindir(), *js = tm3test_tmp_path("wt.json");
     snprintf(cmd, sizeof cmd, "%s/tm3 render sphere -W 8 -H 8 --method bogus 2>&1", bin);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 2);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 2);
     CHECK_STR_CONTAINS(out, "--method 'bogus': expected paper or watertight");
     snprintf(cmd, sizeof cmd, "%s/tm3 render sphere -W 8 -H 8 --method 2>&1", bin);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 2);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 2);
     CHECK_STR_CONTAINS(out, "expected paper or watertight");
     snprintf(cmd, sizeof cmd, "%s/tm3 render sphere -W 8 -H 8 --method watertight --fidelity cycle 2>&1", bin);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 2);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 2);
     CHECK_STR_CONTAINS(out, "no cycle-stepped model");
     snprintf(cmd, sizeof cmd, "%s/tm3 render sphere -W 12 -H 12 --method watertight --stats %s 2>&1 && cat %s", bin,
              js, js);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "watertight intersection method");
     CHECK_STR_CONTAINS(out, "\"method\":\"watertight\",\"isect_latency\":40");
     snprintf(cmd, sizeof cmd, "%s/tm3 render sphere -W 12 -H 12 --div-bits 20 --stats %s 2>&1 && cat %s", bin, js,
              js);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "\"method\":\"paper\",\"isect_latency\":27");
     snprintf(cmd, sizeof cmd, "%s/tm3 render --help 2>&1", bin);
-    CHECK_EQ_I64(shell(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "--method paper|watertight");
 }

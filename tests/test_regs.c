@@ -140,9 +140,7 @@ static uint32_t named_feature(const char *meaning)
 /* Read §3's register table rows, ranges expanded (CHIP_PARAM0…7: one row each). */
 static int read_doc_rows(struct doc_row *rows, int max)
 {
-    char dir[PATH_MAX], path[PATH_MAX + 32];
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(path, sizeof path, "%s/../docs/protocol.md", dir);
+    const char *path = tm3test_repo_path("docs/protocol.md");
     FILE *f = fopen(path, "r");
     if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
     char line[2048];
@@ -318,9 +316,8 @@ TM3_TEST(regs_fuzz_seeds_match)
         printf("SKIP: python3 not installed\n");
         return;
     }
-    char dir[PATH_MAX], cmd[PATH_MAX + 64];
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(cmd, sizeof cmd, "python3 %s/../tests/fuzz/seeds.py --list-registers", dir);
+    char cmd[PATH_MAX + 64];
+    snprintf(cmd, sizeof cmd, "python3 %s --list-registers", tm3test_repo_path("tests/fuzz/seeds.py"));
     FILE *p = popen(cmd, "r");
     if (!p) TM3_FAIL("%s: %s", cmd, strerror(errno));
     char line[128];

@@ -33,13 +33,6 @@ struct tool_run {
     char out[16384], err[16384];
 };
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
 /* Read a whole small file into buf (NUL-terminated; "" if missing). */
 static void slurp(const char *path, char *buf, size_t len)
 {
@@ -74,12 +67,12 @@ static void tm3(struct tool_run *r, double timeout_s, const char *const *args)
         execv(bin, argv);
         _exit(127);
     }
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     int status = 0;
     for (;;) {
         pid_t w = waitpid(pid, &status, WNOHANG);
         if (w == pid) break;
-        if (now_s() > deadline) {
+        if (tm3test_now_s() > deadline) {
             kill(pid, SIGKILL);
             waitpid(pid, &status, 0);
             slurp(epath, r->err, sizeof r->err);
@@ -630,11 +623,11 @@ TM3_TEST(render_cmd_without_image_module)
     CHECK(setenv("TM3_IMAGE_MODULE", "/nonexistent/libtm3image.so", 1) == 0);
     struct tool_run r;
     const char *img[] = {"render", "sphere", "-W", "16", "-H", "16", "-o", "x.png", "--stats", "stats.json", NULL};
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     tm3(&r, 30, img);
     CHECK_EQ_I64(r.code, 1);
     CHECK_STR_CONTAINS(r.err, "tm3 render: image support (OpenImageIO) is not available: /nonexistent/libtm3image.so");
-    CHECK(now_s() - t0 < 5);
+    CHECK(tm3test_now_s() - t0 < 5);
     static const char *const none[] = {NULL};
     only_files(none);
     char js[8192];
@@ -656,10 +649,10 @@ TM3_TEST(render_cmd_without_image_module)
  * connection for a moment: retry while it says so (at most 5 s). */
 static void tm3_board(struct tool_run *r, double timeout_s, const char *const *args)
 {
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     for (;;) {
         tm3(r, timeout_s, args);
-        if (r->code == 0 || !strstr(r->err, "busy") || now_s() > deadline) return;
+        if (r->code == 0 || !strstr(r->err, "busy") || tm3test_now_s() > deadline) return;
         struct timespec ts = {0, 5000000};
         nanosleep(&ts, NULL);
     }
@@ -708,9 +701,9 @@ TM3_TEST(render_cmd_link_latency)
         execl(emu, emu, "--socket", sock, "--link-latency", "6", (char *)NULL);
         _exit(127);
     }
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
             kill(pid, SIGKILL);
             TM3_FAIL("tm3emu --socket %s did not come up", sock);
         }
@@ -899,9 +892,9 @@ TM3_TEST(render_cmd_quantum)
         execl(emu, emu, "--socket", sock, (char *)NULL);
         _exit(127);
     }
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
             kill(pid, SIGKILL);
             TM3_FAIL("tm3emu --socket %s did not come up", sock);
         }
@@ -962,9 +955,9 @@ static pid_t standing_board(const char *sock)
         execl(emu, emu, "--socket", sock, (char *)NULL);
         _exit(127);
     }
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
             kill(pid, SIGKILL);
             TM3_FAIL("tm3emu --socket %s did not come up", sock);
         }
@@ -979,9 +972,9 @@ static uint32_t board_untimed(const char *sock, int set)
 {
     char err[512];
     tm3drv *d = NULL;
-    for (double deadline = now_s() + 5; !d;) { /* the last command's connection may still be closing */
+    for (double deadline = tm3test_now_s() + 5; !d;) { /* the last command's connection may still be closing */
         d = tm3drv_open(sock, 5000, err, sizeof err);
-        if (!d && now_s() > deadline) TM3_FAIL("open %s: %s", sock, err);
+        if (!d && tm3test_now_s() > deadline) TM3_FAIL("open %s: %s", sock, err);
         if (!d) {
             struct timespec ts = {0, 5000000};
             nanosleep(&ts, NULL);

@@ -111,17 +111,6 @@ TM3_TEST(mesh_load_reports_far_and_dropped)
     mesh_free(&m);
 }
 
-/* Run a shell command line, its stdout and stderr into out; returns the exit status. */
-static int run_cmd(const char *cmd, char *out, size_t outlen)
-{
-    FILE *p = popen(cmd, "r");
-    if (!p) TM3_FAIL("popen %s", cmd);
-    size_t n = fread(out, 1, outlen - 1, p);
-    out[n] = 0;
-    int st = pclose(p);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
-}
-
 /* tm3 compile, tm3 render and tm3 export-pov say what loading did, on stderr (and the first two in the JSON). */
 TM3_TEST(mesh_load_warnings_in_tools)
 {
@@ -134,27 +123,27 @@ TM3_TEST(mesh_load_warnings_in_tools)
                "f 1 2 3\nf 1 4 3\np 2\n");
     fclose(f);
     snprintf(cmd, sizeof cmd, "%s/tm3 compile %s --json 2>&1", tm3test_bindir(), path);
-    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":1");
     CHECK_STR_CONTAINS(out, "\"dropped_points\":1");
     CHECK_STR_CONTAINS(out, "warning: 1 of 2 triangles have zero area as loaded");
     CHECK_STR_CONTAINS(out, "translate the mesh to the origin");
     snprintf(cmd, sizeof cmd, "%s/tm3 render %s -W 8 -H 8 --stats %s 2>&1", tm3test_bindir(), path, json);
-    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "tm3 render: ");
     CHECK_STR_CONTAINS(out, "warning: 1 points and 0 lines");
     snprintf(cmd, sizeof cmd, "cat %s", json);
-    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "\"imprecise_vertices\":");
     CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":1");
     /* tm3 export-pov warns the same way */
     snprintf(cmd, sizeof cmd, "%s/tm3 export-pov %s -o %s/far.pov 2>&1", tm3test_bindir(), path, tm3test_tmpdir());
-    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
     CHECK_STR_CONTAINS(out, "tm3 export-pov: ");
     CHECK_STR_CONTAINS(out, "warning: 1 of 2 triangles have zero area as loaded");
     /* a limit error names the option that changes it */
     snprintf(cmd, sizeof cmd, "%s/tm3 render %s --hierarchy off --leaf-target 9 2>&1", tm3test_bindir(), path);
-    CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 2);
+    CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 2);
     CHECK_STR_CONTAINS(out, "--leaf-target applies to the hierarchy unit");
 }
 
@@ -198,12 +187,12 @@ TM3_TEST(render_mismatch_split)
     for (int exact = 0; exact < 2; exact++) {
         snprintf(cmd, sizeof cmd, "%s/tm3 render tm3-model -W 48 -H 48 --traversal %s --stats %s 2>&1",
                  tm3test_bindir(), exact ? "exact" : "paper", json);
-        CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+        CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
         int warned = strstr(out, "--traversal exact finds the nearest hit") != NULL;
         CHECK_EQ_I64(warned, !exact);
         if (!exact) CHECK_STR_CONTAINS(out, "Along the board's own quantised eye rays"); /* printed with a mismatch */
         snprintf(cmd, sizeof cmd, "cat %s", json);
-        CHECK_EQ_I64(run_cmd(cmd, out, sizeof out), 0);
+        CHECK_EQ_I64(tm3test_shell(cmd, out, sizeof out), 0);
         double mis = json_field(out, "mismatched_pixels");
         double sum = json_field(out, "silhouette_board_only_pixels") + json_field(out, "silhouette_reference_only_pixels") +
                      json_field(out, "tie_pixels") + json_field(out, "real_error_pixels");

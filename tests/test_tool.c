@@ -24,19 +24,6 @@
 
 /* ---- helpers ---------------------------------------------------------------- */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-static void sleep_ms(int ms)
-{
-    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
-    nanosleep(&ts, NULL);
-}
-
 /* A child with its stdout and stderr on pipes (-1 when closed). */
 struct child {
     pid_t pid;
@@ -73,7 +60,7 @@ static void child_start(struct child *c, char *const argv[])
 static void child_pump(struct child *c, int ms)
 {
     struct pollfd p[2] = {{.fd = c->out, .events = POLLIN}, {.fd = c->err, .events = POLLIN}};
-    if (c->out < 0 && c->err < 0) { if (ms > 0) sleep_ms(ms < 5 ? ms : 5); return; }
+    if (c->out < 0 && c->err < 0) { if (ms > 0) tm3test_sleep_ms(ms < 5 ? ms : 5); return; }
     if (poll(p, 2, ms) <= 0) return;
     for (int i = 0; i < 2; i++) {
         int *fd = i ? &c->err : &c->out;
@@ -90,10 +77,10 @@ static void child_pump(struct child *c, int ms)
  * returns 1 if it did (status in c->status), 0 on timeout. */
 static int child_wait(struct child *c, double timeout_s)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     while (!c->exited || c->out >= 0 || c->err >= 0) {
         if (!c->exited && waitpid(c->pid, &c->status, WNOHANG) == c->pid) c->exited = 1;
-        if (now_s() > deadline) return 0;
+        if (tm3test_now_s() > deadline) return 0;
         child_pump(c, 5);
     }
     return 1;
@@ -133,11 +120,11 @@ static int pid_gone(pid_t pid)
 /* Wait at most timeout_s for every pid to be gone; fails naming a survivor. */
 static void pids_gone(const pid_t *pids, int n, double timeout_s)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     for (int i = 0; i < n; i++) {
         while (!pid_gone(pids[i])) {
-            if (now_s() > deadline) TM3_FAIL("process %d still exists %.1f s later", (int)pids[i], timeout_s);
-            sleep_ms(2);
+            if (tm3test_now_s() > deadline) TM3_FAIL("process %d still exists %.1f s later", (int)pids[i], timeout_s);
+            tm3test_sleep_ms(2);
         }
     }
 }
@@ -170,7 +157,7 @@ static void emu_start(struct emu *e)
     snprintf(e->sock, sizeof e->sock, "%s/board.sock", tm3test_tmpdir());
     char *argv[] = {(char *)tm3test_bin_path("tm3emu"), "--socket", e->sock, NULL};
     child_start(&e->c, argv);
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     for (;;) {
         /* A probe connection would take the board for a moment; only test the path. */
         struct stat st;
@@ -180,8 +167,8 @@ static void emu_start(struct emu *e)
             child_pump(&e->c, 50);
             TM3_FAIL("tm3emu --socket exited early: %s", e->c.ebuf);
         }
-        if (now_s() > deadline) TM3_FAIL("tm3emu did not create %s within 5 s", e->sock);
-        sleep_ms(2);
+        if (tm3test_now_s() > deadline) TM3_FAIL("tm3emu did not create %s within 5 s", e->sock);
+        tm3test_sleep_ms(2);
     }
 }
 
@@ -190,11 +177,11 @@ static void emu_chip_pids(struct emu *e, pid_t pids[TM3_NUM_CHIPS])
 {
     struct child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e->sock, "info", "--json", NULL};
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     /* The board accepts the next host once it has noticed the last one left. */
     while (run(&c, 10, argv) != 0) {
-        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("tm3 info --json failed: %s", c.ebuf);
-        sleep_ms(5);
+        if (!strstr(c.ebuf, "busy") || tm3test_now_s() > deadline) TM3_FAIL("tm3 info --json failed: %s", c.ebuf);
+        tm3test_sleep_ms(5);
     }
     CHECK_EQ_I64(json_pids(c.obuf, pids), TM3_NUM_CHIPS);
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) CHECK(pids[i] > 0 && kill(pids[i], 0) == 0);
@@ -239,9 +226,9 @@ static int descendants(pid_t root, pid_t *out, int max)
 /* Read stdout of c until it contains needle (at most timeout_s). */
 static void child_await_output(struct child *c, const char *needle, double timeout_s)
 {
-    double deadline = now_s() + timeout_s;
+    double deadline = tm3test_now_s() + timeout_s;
     while (!strstr(c->obuf, needle)) {
-        if (now_s() > deadline || (c->out < 0 && c->err < 0))
+        if (tm3test_now_s() > deadline || (c->out < 0 && c->err < 0))
             TM3_FAIL("no \"%s\" on stdout within %.1f s; stdout: %s stderr: %s", needle, timeout_s, c->obuf, c->ebuf);
         child_pump(c, 5);
     }
@@ -273,9 +260,9 @@ static tm3drv *emu_open(const struct emu *e)
 {
     char err[256];
     tm3drv *d = NULL;
-    for (double deadline = now_s() + 5; !d && now_s() < deadline;) {
+    for (double deadline = tm3test_now_s() + 5; !d && tm3test_now_s() < deadline;) {
         d = tm3drv_open(e->sock, 5000, err, sizeof err);
-        if (!d) sleep_ms(5);
+        if (!d) tm3test_sleep_ms(5);
     }
     if (!d) TM3_FAIL("tm3drv_open: %s", err);
     return d;
@@ -356,7 +343,7 @@ TM3_TEST(tool_chip_kill_info)
     emu_start(&e);
     pid_t pids[TM3_NUM_CHIPS];
     emu_chip_pids(&e, pids);
-    double t_kill = now_s();
+    double t_kill = tm3test_now_s();
     CHECK(kill(pids[2], SIGKILL) == 0);
     /* The board reaps its chip when it notices; then info must report it. */
     pids_gone(&pids[2], 1, 2.0);
@@ -366,10 +353,10 @@ TM3_TEST(tool_chip_kill_info)
     for (;;) {
         rc = run(&c, 2.0, argv);
         if (rc != 0 && !strstr(c.ebuf, "busy")) break;
-        if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 info still exits %d 2 s after the kill: %s", rc, c.ebuf);
-        sleep_ms(5);
+        if (tm3test_now_s() - t_kill > 2.0) TM3_FAIL("tm3 info still exits %d 2 s after the kill: %s", rc, c.ebuf);
+        tm3test_sleep_ms(5);
     }
-    if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 info took more than 2 s after the kill");
+    if (tm3test_now_s() - t_kill > 2.0) TM3_FAIL("tm3 info took more than 2 s after the kill");
     CHECK_EQ_I64(rc, 1);
     CHECK_STR_CONTAINS(c.ebuf, "chip 2");
     CHECK_STR_CONTAINS(c.obuf, "dead"); /* the info itself is still printed */
@@ -389,16 +376,16 @@ TM3_TEST(tool_reset_dead_chip)
     pids_gone(&pids[1], 1, 2.0);
     struct child c;
     char *selftest[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", NULL};
-    double deadline = now_s() + 5;
+    double deadline = tm3test_now_s() + 5;
     while (run(&c, 10, selftest) != 1 || !strstr(c.ebuf, "chip 1")) { /* until the board has seen the death */
-        if (now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", child_code(&c), c.ebuf);
-        sleep_ms(5);
+        if (tm3test_now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", child_code(&c), c.ebuf);
+        tm3test_sleep_ms(5);
     }
     char *reset[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "reset", NULL};
-    deadline = now_s() + 5;
+    deadline = tm3test_now_s() + 5;
     while (run(&c, 10, reset) != 0) {
-        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("tm3 reset failed: %s", c.ebuf);
-        sleep_ms(5);
+        if (!strstr(c.ebuf, "busy") || tm3test_now_s() > deadline) TM3_FAIL("tm3 reset failed: %s", c.ebuf);
+        tm3test_sleep_ms(5);
     }
     CHECK_STR_CONTAINS(c.obuf, "chip 1: dead -> blank");
     CHECK_EQ_I64(count_str(c.obuf, "chip "), 1); /* only the broken chip */
@@ -406,10 +393,10 @@ TM3_TEST(tool_reset_dead_chip)
     emu_chip_pids(&e, now);
     CHECK(now[1] != pids[1]);
     CHECK(now[0] == pids[0] && now[2] == pids[2] && now[3] == pids[3]);
-    deadline = now_s() + 5;
+    deadline = tm3test_now_s() + 5;
     while (run(&c, 30, selftest) != 0) {
-        if (!strstr(c.ebuf, "busy") || now_s() > deadline) TM3_FAIL("selftest after reset: %s", c.ebuf);
-        sleep_ms(5);
+        if (!strstr(c.ebuf, "busy") || tm3test_now_s() > deadline) TM3_FAIL("selftest after reset: %s", c.ebuf);
+        tm3test_sleep_ms(5);
     }
     char *bad[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "reset", "4", NULL};
     CHECK_EQ_I64(run(&c, 10, bad), 2);
@@ -430,10 +417,10 @@ TM3_TEST(tool_chip_kill_selftest)
     child_start(&c, argv);
     /* The banner is printed once the tool holds the board, before any transfer. */
     child_await_output(&c, "selftest: 4 chips", 5.0);
-    double t_kill = now_s();
+    double t_kill = tm3test_now_s();
     CHECK(kill(pids[2], SIGKILL) == 0);
     child_must_exit(&c, 2.0, "tm3 selftest after chip kill");
-    if (now_s() - t_kill > 2.0) TM3_FAIL("tm3 selftest took %.2f s after the kill", now_s() - t_kill);
+    if (tm3test_now_s() - t_kill > 2.0) TM3_FAIL("tm3 selftest took %.2f s after the kill", tm3test_now_s() - t_kill);
     if (child_code(&c) == 0) TM3_FAIL("selftest passed although chip 2 was killed: %s", c.obuf);
     CHECK_STR_CONTAINS(c.ebuf, "chip 2");
     emu_stop(&e, SIGTERM);
@@ -772,9 +759,9 @@ static void fake_case(int mode, int timeout_ms, const char *want, double max_s)
     }
     close(sv[1]);
     char err[256] = "";
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     tm3drv *d = tm3drv_open_fd(sv[0], timeout_ms, err, sizeof err);
-    double dt = now_s() - t0;
+    double dt = tm3test_now_s() - t0;
     CHECK(d == NULL);
     CHECK_STR_CONTAINS(err, want);
     if (dt > max_s) TM3_FAIL("open took %.2f s, more than %.2f", dt, max_s);

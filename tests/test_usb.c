@@ -40,13 +40,6 @@ static const char *slurp(const char *name)
     return buf;
 }
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
 /* Run this test's inner half under tm3-usbdev on the board at sock (extra: bridge
  * options); the inner half must pass. */
 static void run_inner(const char *test, const char *sock, const char *extra)
@@ -150,18 +143,18 @@ TM3_TEST(usb_unplug_mid_dma)
     uint8_t *buf = malloc(n);
     CHECK(buf);
     for (size_t i = 0; i < n; i++) buf[i] = (uint8_t)(i * 7 + 1);
-    double t0 = now_s();
+    double t0 = tm3test_now_s();
     int rc = tm3drv_dma_write(d, 1, 0, buf, n);
-    double dt = now_s() - t0;
+    double dt = tm3test_now_s() - t0;
     fprintf(stderr, "dma_write after unplug: rc %d in %.3f s: %s\n", rc, dt, tm3drv_errmsg(d));
     CHECK_EQ_I64(rc, TM3DRV_E_CLOSED);
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "DMA to chip 1 SRAM 0x80000 (262144 bytes): usb board 1d50:6140 serial "
                                          "TM3A-EMU-0001 disconnected during DMA window bytes to the device");
     CHECK(dt < 3.0);
     uint32_t id;
-    t0 = now_s();
+    t0 = tm3test_now_s();
     CHECK_EQ_I64(tm3drv_read32(d, TM3_REG_ID, &id), TM3DRV_E_CLOSED);
-    CHECK(now_s() - t0 < 1.0);
+    CHECK(tm3test_now_s() - t0 < 1.0);
     tm3drv_close(d);
     free(buf);
 }

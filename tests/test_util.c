@@ -5,11 +5,14 @@
  */
 #include "tm3test.h"
 
+#include <errno.h>
+#include <limits.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <sys/wait.h>
+#include <time.h>
 
 #include "mesh.h"
 #include "tm3drv.h"
@@ -97,4 +100,38 @@ const char *tm3test_tmp_path(const char *name)
     static char buf[8][512];
     static int next;
     return rotating_path(buf, &next, tm3test_tmpdir(), name);
+}
+
+const char *tm3test_repo_path(const char *rel)
+{
+    static char buf[8][512];
+    static int next;
+    char dir[PATH_MAX];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    char *b = buf[next++ & 7];
+    if ((size_t)snprintf(b, 512, "%s/../%s", dir, rel) >= 512) TM3_FAIL("path of %s too long", rel);
+    return b;
+}
+
+double tm3test_now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
+}
+
+void tm3test_sleep_ms(int ms)
+{
+    struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
+    nanosleep(&ts, NULL);
+}
+
+int tm3test_shell(const char *cmd, char *out, size_t outlen)
+{
+    FILE *p = popen(cmd, "r");
+    if (!p) TM3_FAIL("popen %s", cmd);
+    size_t n = fread(out, 1, outlen - 1, p);
+    out[n] = 0;
+    int st = pclose(p);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
 }

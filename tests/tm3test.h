@@ -22,6 +22,15 @@ const char *tm3test_tmpdir(void);
  * lives through the next seven calls). */
 const char *tm3test_bin_path(const char *name);
 const char *tm3test_tmp_path(const char *name);
+/* The repository's file rel (bindir/../rel, resolved; fails the test if the bin
+ * directory cannot be), in the same kind of rotating buffers. */
+const char *tm3test_repo_path(const char *rel);
+/* Monotonic seconds, and a sleep of ms milliseconds. */
+double tm3test_now_s(void);
+void tm3test_sleep_ms(int ms);
+/* Run a shell command line, its stdout (and whatever the command sends there) into
+ * out, NUL-terminated; returns its exit status (128 if it did not exit). */
+int tm3test_shell(const char *cmd, char *out, size_t outlen);
 
 #define TM3_FAIL(...)                                                              \
     do {                                                                           \
