@@ -440,9 +440,37 @@ static void read_log(const char *path, char *buf, size_t len)
     fclose(f);
 }
 
-/* A bad shading table, an id past its end, or bad parameters stop the run (or
- * the PROGRAM) with a chip error and a message naming the problem; the board
- * renders again afterwards. */
+/* One parameter a role refuses at PROGRAM, and words its message holds. */
+struct param_case {
+    unsigned param;
+    uint32_t value;
+    const char *msg;
+};
+
+/* The base set programs; each case (base with one word changed) is refused with its
+ * message in the board's log.  A case on tile_xy also gets a 1000x1 tile (tile_wh),
+ * so the corner alone puts it past the image plane. */
+static void params_refused(tm3drv *d, const char *logpath, unsigned chip, uint32_t role,
+                           const uint32_t base[TM3_NUM_PARAMS], unsigned tile_xy, unsigned tile_wh,
+                           const struct param_case *cases, size_t n)
+{
+    char log[8192];
+    CHECK(tm3drv_program(d, chip, role, base) == 0);
+    for (size_t k = 0; k < n; k++) {
+        uint32_t p[TM3_NUM_PARAMS];
+        memcpy(p, base, sizeof p);
+        p[cases[k].param] = cases[k].value;
+        if (cases[k].param == tile_xy) p[tile_wh] = 1000 | 1u << 16;
+        if (tm3drv_program(d, chip, role, p) == 0) TM3_FAIL("parameter case %zu (%s) was accepted", k, cases[k].msg);
+        read_log(logpath, log, sizeof log);
+        CHECK_STR_CONTAINS(log, cases[k].msg);
+    }
+}
+
+/* A bad shading table, an id past its end, or bad parameters (the shader's, and
+ * the jig's, which take the tile by the same rule) stop the run (or the PROGRAM)
+ * with a chip error and a message naming the problem; the board renders again
+ * afterwards. */
 TM3_TEST(render_shader_faults)
 {
     struct scene_image img;
@@ -492,7 +520,7 @@ TM3_TEST(render_shader_faults)
     CHECK(render_run(d, &img, &cam, &o, &r, err, sizeof err) != 0);
     CHECK_STR_CONTAINS(err, "the shading table has 59 records but the scene has 60");
     /* Parameters the shader refuses at PROGRAM. */
-    static const struct { unsigned param; uint32_t value; const char *msg; } params[] = {
+    static const struct param_case shader_cases[] = {
         {TM3_SHADER_FB, RENDER_SHADER_FB_ADDR + 4, "8-byte aligned"},
         {TM3_SHADER_TABLE, 4, "8-byte aligned"},
         {TM3_SHADER_TILE_WH, 0, "TILE_WH must be 1..16384"},
@@ -506,22 +534,39 @@ TM3_TEST(render_shader_faults)
         {TM3_SHADER_STATUS, RENDER_SHADER_FB_ADDR, "STATUS overlaps the framebuffer"},
         {TM3_SHADER_STATUS, RENDER_SHADER_STATUS_ADDR + 4, "STATUS must be 8-byte aligned"},
     };
-    for (size_t k = 0; k < sizeof params / sizeof params[0]; k++) {
-        uint32_t p[TM3_NUM_PARAMS] = {0};
-        p[TM3_SHADER_TABLE] = RENDER_SHADER_TABLE_ADDR;
-        p[TM3_SHADER_FB] = RENDER_SHADER_FB_ADDR;
-        p[TM3_SHADER_TILE_WH] = 100 | 100u << 16;
-        p[TM3_SHADER_LIGHT] = render_opts_default().light;
-        p[TM3_SHADER_AMBIENT] = 51;
-        p[TM3_SHADER_STATUS] = RENDER_SHADER_STATUS_ADDR;
-        CHECK(tm3drv_program(d, RENDER_CHIP_SHADER, TM3_ROLE_SHADER, p) == 0); /* the base set is fine */
-        p[params[k].param] = params[k].value;
-        if (params[k].param == TM3_SHADER_TILE_XY) p[TM3_SHADER_TILE_WH] = 1000 | 1u << 16;
-        if (tm3drv_program(d, RENDER_CHIP_SHADER, TM3_ROLE_SHADER, p) == 0)
-            TM3_FAIL("parameter case %zu (%s) was accepted", k, params[k].msg);
-        read_log(logpath, log, sizeof log);
-        CHECK_STR_CONTAINS(log, params[k].msg);
-    }
+    uint32_t shader_base[TM3_NUM_PARAMS] = {0};
+    shader_base[TM3_SHADER_TABLE] = RENDER_SHADER_TABLE_ADDR;
+    shader_base[TM3_SHADER_FB] = RENDER_SHADER_FB_ADDR;
+    shader_base[TM3_SHADER_TILE_WH] = 100 | 100u << 16;
+    shader_base[TM3_SHADER_LIGHT] = render_opts_default().light;
+    shader_base[TM3_SHADER_AMBIENT] = 51;
+    shader_base[TM3_SHADER_STATUS] = RENDER_SHADER_STATUS_ADDR;
+    params_refused(d, logpath, RENDER_CHIP_SHADER, TM3_ROLE_SHADER, shader_base, TM3_SHADER_TILE_XY, TM3_SHADER_TILE_WH,
+                   shader_cases,
+                   sizeof shader_cases / sizeof shader_cases[0]);
+    /* and the jig's, with the same tile rule */
+    static const struct param_case jig_cases[] = {
+        {TM3_JIG_TARGET, RENDER_CHIP_JIG, "TARGET must be another chip"},
+        {TM3_JIG_TARGET, TM3_NUM_CHIPS, "TARGET must be another chip"},
+        {TM3_JIG_SHADER, RENDER_CHIP_SHADER, "SHADER must be 0 (none) or 0x100 | chip"},
+        {TM3_JIG_SHADER, TM3_JIG_SHADER_EN | RENDER_CHIP_ISECT, "SHADER must name a chip other than"},
+        {TM3_JIG_TILE_WH, 0, "TILE_WH must be 1..16384"},
+        {TM3_JIG_TILE_WH, 16385 | 1u << 16, "TILE_WH must be 1..16384"},
+        {TM3_JIG_TILE_XY, 16000, "reaches past pixel 16383"},
+        {TM3_JIG_CREDITS, 9, "CREDITS must be 1..8"},
+        {TM3_JIG_CAMERA, 4, "8-byte aligned"},
+        {TM3_JIG_CAMERA, TM3_SRAM_BYTES - 8, "the camera record and status lie past the end of SRAM"},
+        {TM3_JIG_RESULTS, TM3_SRAM_BYTES - 4096, "past the end of the 2 MiB SRAM"},
+        {TM3_JIG_RESULTS, 0, "the results overlap the camera record"},
+    };
+    uint32_t jig_base[TM3_NUM_PARAMS] = {0};
+    jig_base[TM3_JIG_TARGET] = RENDER_CHIP_ISECT;
+    jig_base[TM3_JIG_CAMERA] = RENDER_JIG_CAMERA_ADDR;
+    jig_base[TM3_JIG_RESULTS] = RENDER_JIG_RESULTS_ADDR;
+    jig_base[TM3_JIG_TILE_WH] = 100 | 100u << 16;
+    jig_base[TM3_JIG_NTRIS] = 60;
+    params_refused(d, logpath, RENDER_CHIP_JIG, TM3_ROLE_JIG, jig_base, TM3_JIG_TILE_XY, TM3_JIG_TILE_WH, jig_cases,
+                   sizeof jig_cases / sizeof jig_cases[0]);
     tm3drv_close(d);
     render_shade_table_free(&good);
     scene_image_free(&img);

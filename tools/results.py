@@ -616,21 +616,22 @@ def main():
             o = opts if key.startswith("enh") else proto + opts
             trade[(sc, key)] = runs.render(f"5. speed vs accuracy at {ts}x{ts}", sc, ts, o)
 
+    def per_scene(sect, size, variants):
+        """One run per scene and (key, options) variant, scene by scene: {(scene, key): run}."""
+        return {(sc, key): runs.render(sect, sc, size, opts) for sc in SCENES for key, opts in variants}
+
     # -- 5b. number formats: one sweep per format, the rest at the defaults -------------
     fmts = {}
     fs = P["formats"]
+    fast_paper = proto + ["--traversal", "paper", "--fidelity", "fast"]
     if has_formats:
-        base = proto + ["--traversal", "paper", "--fidelity", "fast"]
-        for sc in SCENES:
-            sect = f"5b. number formats at {fs}x{fs}"
-            fmts[(sc, "base")] = runs.render(sect, sc, fs, base)
-            for b in DIR_BITS:
-                fmts[(sc, f"dir{b}")] = runs.render(sect, sc, fs, base + ["--dir-bits", str(b)])
-            for b in DIV_BITS:
-                fmts[(sc, f"div{b}")] = runs.render(sect, sc, fs, base + ["--div-bits", str(b)])
-            for b in (16, 31):  # one controller: every leaf waits for its results
-                fmts[(sc, f"c1div{b}")] = runs.render(sect, sc, fs,
-                                                     base + ["--controllers", "1", "--div-bits", str(b)])
+        fmts = per_scene(f"5b. number formats at {fs}x{fs}", fs,
+                         [("base", fast_paper)]
+                         + [(f"dir{b}", fast_paper + ["--dir-bits", str(b)]) for b in DIR_BITS]
+                         + [(f"div{b}", fast_paper + ["--div-bits", str(b)]) for b in DIV_BITS]
+                         # one controller: every leaf waits for its results
+                         + [(f"c1div{b}", fast_paper + ["--controllers", "1", "--div-bits", str(b)])
+                            for b in (16, 31)])
     else:
         log("results.py: this tm3 render has no --dir-bits/--div-bits: no number-format points")
 
@@ -638,14 +639,10 @@ def main():
     levels = {}
     has_levels = has_option(tm3, "render", "--quantum") and has_option(tm3, "render", "untimed")
     if has_levels:
-        base = proto + ["--traversal", "paper", "--fidelity", "fast"]
-        for sc in SCENES:
-            sect = f"5c. fidelity levels at {fs}x{fs}"
-            levels[(sc, "exact")] = runs.render(sect, sc, fs, base)
-            for q in QUANTA:
-                levels[(sc, f"q{q}")] = runs.render(sect, sc, fs, base + ["--quantum", str(q)])
-            levels[(sc, "untimed")] = runs.render(sect, sc, fs, proto + ["--traversal", "paper",
-                                                                         "--fidelity", "untimed"])
+        levels = per_scene(f"5c. fidelity levels at {fs}x{fs}", fs,
+                           [("exact", fast_paper)]
+                           + [(f"q{q}", fast_paper + ["--quantum", str(q)]) for q in QUANTA]
+                           + [("untimed", proto + ["--traversal", "paper", "--fidelity", "untimed"])])
     else:
         log("results.py: this tm3 render has no --quantum / --fidelity untimed: no fidelity-level points")
 

@@ -30,6 +30,7 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "tm3_render.h"
 #include "tm3_scene.h"
 
 enum chipmsg_kind {
@@ -56,14 +57,21 @@ struct chipmsg_isect_res {
 };
 
 /* A tile's corner and size from its two parameter words (TILE_XY, TILE_WH: x or
- * width in bits 0..15, y or height in bits 16..31), as the jig and the shader take them. */
-static inline void chipmsg_tile_decode(uint32_t xy, uint32_t wh, uint32_t *x0, uint32_t *y0, uint32_t *w,
-                                       uint32_t *h)
+ * width in bits 0..15, y or height in bits 16..31), as the jig and the shader take
+ * them. NULL if the tile is 1..16384 pixels each way and ends inside the 16384-pixel
+ * image plane (TM3_IMAGE_MAX_DIM), else why not. */
+static inline const char *chipmsg_tile_decode_checked(uint32_t xy, uint32_t wh, uint32_t *x0, uint32_t *y0,
+                                                      uint32_t *w, uint32_t *h)
 {
     *x0 = xy & 0xffff;
     *y0 = xy >> 16;
     *w = wh & 0xffff;
     *h = wh >> 16;
+    if (*w == 0 || *h == 0 || *w > TM3_IMAGE_MAX_DIM || *h > TM3_IMAGE_MAX_DIM)
+        return "TILE_WH must be 1..16384 each";
+    if (*x0 + *w > TM3_IMAGE_MAX_DIM || *y0 + *h > TM3_IMAGE_MAX_DIM)
+        return "the tile (TILE_XY + TILE_WH) reaches past pixel 16383";
+    return NULL;
 }
 
 /* Two 32-bit fields in one word, low first (tag | nrays << 32, first | count << 32). */

@@ -52,27 +52,28 @@ static int jig_fail(struct chip_ctx *c, const char *why)
 
 static int jig_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM_PARAMS])
 {
-    struct jig_state *s = state;
+    struct jig_state *s = state; /* each parameter is checked as it is taken */
     s->target = p[TM3_JIG_TARGET];
-    s->camera_addr = p[TM3_JIG_CAMERA];
-    s->results_addr = p[TM3_JIG_RESULTS];
-    chipmsg_tile_decode(p[TM3_JIG_TILE_XY], p[TM3_JIG_TILE_WH], &s->x0, &s->y0, &s->tw, &s->th);
-    s->ntris = p[TM3_JIG_NTRIS];
-    s->credits = p[TM3_JIG_CREDITS] ? p[TM3_JIG_CREDITS] : 2;
+    if (s->target >= TM3_NUM_CHIPS || s->target == c->index) return jig_fail(c, "TARGET must be another chip");
     uint32_t sh = p[TM3_JIG_SHADER];
     s->shader = TM3_NUM_CHIPS;
-    if (s->target >= TM3_NUM_CHIPS || s->target == c->index) return jig_fail(c, "TARGET must be another chip");
     if (sh != 0) {
         if ((sh & ~0xffu) != TM3_JIG_SHADER_EN) return jig_fail(c, "SHADER must be 0 (none) or 0x100 | chip");
         s->shader = sh & 0xffu;
         if (s->shader >= TM3_NUM_CHIPS || s->shader == c->index || s->shader == s->target)
             return jig_fail(c, "SHADER must name a chip other than the jig and its TARGET");
     }
+    const char *bad_tile =
+        chipmsg_tile_decode_checked(p[TM3_JIG_TILE_XY], p[TM3_JIG_TILE_WH], &s->x0, &s->y0, &s->tw, &s->th);
+    if (bad_tile) return jig_fail(c, bad_tile);
+    s->ntris = p[TM3_JIG_NTRIS];
+    s->credits = p[TM3_JIG_CREDITS] ? p[TM3_JIG_CREDITS] : 2;
+    if (s->credits > JIG_MAX_CREDITS) return jig_fail(c, "CREDITS must be 1..8");
+    s->camera_addr = p[TM3_JIG_CAMERA];
+    s->results_addr = p[TM3_JIG_RESULTS];
     if ((s->camera_addr | s->results_addr) & 7) return jig_fail(c, "CAMERA and RESULTS must be 8-byte aligned");
     if (!sram_range_ok(&c->sram, s->camera_addr, TM3_JIG_STATUS_OFFSET + TM3_JIG_STATUS_WORDS * 8))
         return jig_fail(c, "the camera record and status lie past the end of SRAM");
-    if (s->tw == 0 || s->th == 0) return jig_fail(c, "the tile is empty");
-    if (s->credits > JIG_MAX_CREDITS) return jig_fail(c, "CREDITS must be 1..8");
     uint64_t bytes = (uint64_t)s->tw * s->th * TM3_HIT_BYTES;
     if (!sram_range_ok(&c->sram, s->results_addr, bytes)) {
         return chip_refuse(c, "jig",

@@ -67,19 +67,14 @@ static uint32_t pixel_words(uint64_t k)
 
 static int shader_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_NUM_PARAMS])
 {
-    struct shader_state *s = state;
+    struct shader_state *s = state; /* each parameter is checked as it is taken */
     s->table_addr = p[TM3_SHADER_TABLE];
     s->fb_addr = p[TM3_SHADER_FB];
-    s->status_addr = p[TM3_SHADER_STATUS];
-    chipmsg_tile_decode(p[TM3_SHADER_TILE_XY], p[TM3_SHADER_TILE_WH], &s->x0, &s->y0, &s->tw, &s->th);
-    s->ambient = p[TM3_SHADER_AMBIENT];
-    s->background = p[TM3_SHADER_BACKGROUND];
     if ((s->table_addr | s->fb_addr) & 7) return shader_fail(c, "TABLE and FB must be 8-byte aligned");
     if (!sram_range_ok(&c->sram, s->table_addr, 8)) return shader_fail(c, "TABLE lies past the end of SRAM");
-    if (s->tw == 0 || s->th == 0 || s->tw > TM3_IMAGE_MAX_DIM || s->th > TM3_IMAGE_MAX_DIM)
-        return shader_fail(c, "TILE_WH must be 1..16384 each");
-    if (s->x0 + s->tw > TM3_IMAGE_MAX_DIM || s->y0 + s->th > TM3_IMAGE_MAX_DIM)
-        return shader_fail(c, "the tile (TILE_XY + TILE_WH) reaches past pixel 16383");
+    const char *bad_tile =
+        chipmsg_tile_decode_checked(p[TM3_SHADER_TILE_XY], p[TM3_SHADER_TILE_WH], &s->x0, &s->y0, &s->tw, &s->th);
+    if (bad_tile) return shader_fail(c, bad_tile);
     uint64_t fb_bytes = (uint64_t)s->tw * s->th * TM3_SHADE_PIXEL_BYTES;
     if (!sram_range_ok(&c->sram, s->fb_addr, fb_bytes)) {
         return chip_refuse(c, "shader",
@@ -89,8 +84,11 @@ static int shader_program(struct chip_ctx *c, void *state, const uint32_t p[TM3_
     if (tm3_shade_light_unpack(p[TM3_SHADER_LIGHT], s->light) != 0)
         return shader_fail(c, "LIGHT must hold three signed 10-bit components -511..511 (bits 30..31 zero)");
     if (s->light[0] == 0 && s->light[1] == 0 && s->light[2] == 0) return shader_fail(c, "LIGHT is the zero vector");
+    s->ambient = p[TM3_SHADER_AMBIENT];
     if (s->ambient > TM3_SHADE_AMBIENT_MAX) return shader_fail(c, "AMBIENT must be 0..256");
+    s->background = p[TM3_SHADER_BACKGROUND];
     if (s->background > 0xffffffu) return shader_fail(c, "BACKGROUND must be 0xRRGGBB");
+    s->status_addr = p[TM3_SHADER_STATUS];
     if (s->status_addr) {
         if ((s->status_addr & 7) || !sram_range_ok(&c->sram, s->status_addr, TM3_SHADE_STATUS_WORDS * 8))
             return shader_fail(c, "STATUS must be 8-byte aligned and inside SRAM");

@@ -466,13 +466,24 @@ static void unplug(struct dev *v)
 
 static void complete(UMockdevIoctlClient *c, long res, int err) { umockdev_ioctl_client_complete(c, res, err); }
 
+/* The host's buffer at arg (len bytes), or NULL after failing the ioctl with EFAULT. */
+static UMockdevIoctlData *resolve_or_fault(UMockdevIoctlClient *c, UMockdevIoctlData *arg, gsize len)
+{
+    GError *e = NULL;
+    UMockdevIoctlData *d = umockdev_ioctl_data_resolve(arg, 0, len, &e);
+    if (!d) {
+        g_clear_error(&e);
+        complete(c, -1, EFAULT);
+    }
+    return d;
+}
+
 /* SUBMITURB: take the URB; OUT frames go to the board now, the rest when served. */
 static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg)
 {
     if (v->nurbs >= MAX_URBS) { complete(c, -1, ENOMEM); return; }
-    GError *e = NULL;
-    UMockdevIoctlData *ud = umockdev_ioctl_data_resolve(arg, 0, sizeof(struct usbdevfs_urb), &e);
-    if (!ud) { g_clear_error(&e); complete(c, -1, EFAULT); return; }
+    UMockdevIoctlData *ud = resolve_or_fault(c, arg, sizeof(struct usbdevfs_urb));
+    if (!ud) return;
     struct usbdevfs_urb *u = (struct usbdevfs_urb *)ud->data;
     int is_ctrl = u->type == USBDEVFS_URB_TYPE_CONTROL && u->endpoint == 0;
     int is_bulk = u->type == USBDEVFS_URB_TYPE_BULK &&
@@ -489,6 +500,7 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
         return;
     }
     int frame_in = is_bulk && u->endpoint == TM3_USB_EP_FRAME_IN; /* its buffer: resolved when filled */
+    GError *e = NULL;
     UMockdevIoctlData *bd = frame_in ? NULL : umockdev_ioctl_data_resolve(ud, G_STRUCT_OFFSET(struct usbdevfs_urb,
                                                                                            buffer),
                                                                           (gsize)u->buffer_length, &e);
@@ -579,9 +591,8 @@ static void reap(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg, 
     }
     if (c == v->owner) v->reap_empty = i < 0;
     if (i < 0) { complete(c, -1, block ? EINTR : EAGAIN); return; }
-    GError *e = NULL;
-    UMockdevIoctlData *p = umockdev_ioctl_data_resolve(arg, 0, sizeof(void *), &e);
-    if (!p) { g_clear_error(&e); complete(c, -1, EFAULT); return; }
+    UMockdevIoctlData *p = resolve_or_fault(c, arg, sizeof(void *));
+    if (!p) return;
     umockdev_ioctl_data_set_ptr(p, 0, v->urbs[i].urb);
     g_object_unref(p);
     g_object_unref(v->urbs[i].urb);
@@ -604,62 +615,63 @@ static void discard(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *ar
     complete(c, -1, EINVAL);
 }
 
+/* GET_CAPABILITIES: what the board's usbfs node offers. */
+static void get_capabilities(UMockdevIoctlClient *c, UMockdevIoctlData *arg)
+{
+    UMockdevIoctlData *d = resolve_or_fault(c, arg, sizeof(uint32_t));
+    if (!d) return;
+    uint32_t caps = USBDEVFS_CAP_BULK_SCATTER_GATHER | USBDEVFS_CAP_NO_PACKET_SIZE_LIM | USBDEVFS_CAP_ZERO_PACKET;
+    memcpy(d->data, &caps, sizeof caps);
+    g_object_unref(d);
+    complete(c, 0, 0);
+}
+
+/* CLAIMINTERFACE: one host at a time; the first claim connects to the board. */
+static void claim(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg)
+{
+    UMockdevIoctlData *d = resolve_or_fault(c, arg, sizeof(unsigned int));
+    if (!d) return;
+    unsigned ifn;
+    memcpy(&ifn, d->data, sizeof ifn);
+    g_object_unref(d);
+    if (ifn != TM3_USB_INTERFACE) complete(c, -1, ENOENT);
+    else if (v->owner && v->owner != c) complete(c, -1, EBUSY);
+    else if (!v->owner && board_connect(v) != 0) complete(c, -1, EIO);
+    else {
+        v->owner = c;
+        complete(c, 0, 0);
+    }
+}
+
+/* Every usbfs ioctl of every host: each is completed here, so the handler always claims it. */
 static gboolean on_ioctl(UMockdevIoctlBase *h, UMockdevIoctlClient *c, gpointer data)
 {
     struct dev *v = data;
     (void)h;
     UMockdevIoctlData *arg = umockdev_ioctl_client_get_arg(c);
     unsigned long req = umockdev_ioctl_client_get_request(c);
-    if (v->gone) { complete(c, -1, ENODEV); return TRUE; }
+    if (v->gone) {
+        complete(c, -1, ENODEV);
+        return TRUE;
+    }
     switch (req) {
-    case USBDEVFS_GET_CAPABILITIES: {
-        GError *e = NULL;
-        UMockdevIoctlData *d = umockdev_ioctl_data_resolve(arg, 0, sizeof(uint32_t), &e);
-        if (!d) { g_clear_error(&e); complete(c, -1, EFAULT); return TRUE; }
-        uint32_t caps = USBDEVFS_CAP_BULK_SCATTER_GATHER | USBDEVFS_CAP_NO_PACKET_SIZE_LIM | USBDEVFS_CAP_ZERO_PACKET;
-        memcpy(d->data, &caps, sizeof caps);
-        g_object_unref(d);
-        complete(c, 0, 0);
-        return TRUE;
-    }
-    case USBDEVFS_CLAIMINTERFACE: {
-        GError *e = NULL;
-        UMockdevIoctlData *d = umockdev_ioctl_data_resolve(arg, 0, sizeof(unsigned int), &e);
-        if (!d) { g_clear_error(&e); complete(c, -1, EFAULT); return TRUE; }
-        unsigned ifn;
-        memcpy(&ifn, d->data, sizeof ifn);
-        g_object_unref(d);
-        if (ifn != TM3_USB_INTERFACE) { complete(c, -1, ENOENT); return TRUE; }
-        if (v->owner && v->owner != c) { complete(c, -1, EBUSY); return TRUE; } /* one host at a time */
-        if (!v->owner && board_connect(v) != 0) { complete(c, -1, EIO); return TRUE; }
-        v->owner = c;
-        complete(c, 0, 0);
-        return TRUE;
-    }
+    case USBDEVFS_GET_CAPABILITIES: get_capabilities(c, arg); break;
+    case USBDEVFS_CLAIMINTERFACE: claim(v, c, arg); break;
     case USBDEVFS_RELEASEINTERFACE:
         if (v->owner == c) session_end(v);
         complete(c, 0, 0);
-        return TRUE;
-    case USBDEVFS_SUBMITURB:
-        submit(v, c, arg);
-        return TRUE;
+        break;
+    case USBDEVFS_SUBMITURB: submit(v, c, arg); break;
     case USBDEVFS_REAPURB:
-    case USBDEVFS_REAPURBNDELAY:
-        reap(v, c, arg, req == USBDEVFS_REAPURB);
-        return TRUE;
-    case USBDEVFS_DISCARDURB:
-        discard(v, c, arg);
-        return TRUE;
+    case USBDEVFS_REAPURBNDELAY: reap(v, c, arg, req == USBDEVFS_REAPURB); break;
+    case USBDEVFS_DISCARDURB: discard(v, c, arg); break;
     case USBDEVFS_CLEAR_HALT:
     case USBDEVFS_RESETEP:
     case USBDEVFS_SETINTERFACE:
-    case USBDEVFS_SETCONFIGURATION:
-        complete(c, 0, 0);
-        return TRUE;
-    default:
-        complete(c, -1, ENOTTY);
-        return TRUE;
+    case USBDEVFS_SETCONFIGURATION: complete(c, 0, 0); break;
+    default: complete(c, -1, ENOTTY); break;
     }
+    return TRUE;
 }
 
 /* A host closed the device node (or died): its claim and session end. */

@@ -64,16 +64,6 @@ struct tm3drv {
 
 /* ---- errors and time ---------------------------------------------------------- */
 
-/* snprintf that may truncate on purpose (messages are cut, never overflowed). */
-__attribute__((format(printf, 3, 4)))
-static void bprintf(char *buf, size_t len, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, len, fmt, ap);
-    va_end(ap);
-}
-
 /* Record a message and return code (so callers can `return fail(d, ...)`). */
 __attribute__((format(printf, 3, 4)))
 static int fail(tm3drv *d, int code, const char *fmt, ...)
@@ -89,13 +79,14 @@ static int fail(tm3drv *d, int code, const char *fmt, ...)
 __attribute__((format(printf, 3, 4)))
 static int fail_ctx(tm3drv *d, int code, const char *fmt, ...)
 {
-    char prefix[128], old[sizeof d->err];
+    char old[sizeof d->err];
+    memcpy(old, d->err, sizeof old);
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(prefix, sizeof prefix, fmt, ap);
+    int n = vsnprintf(d->err, sizeof d->err, fmt, ap);
     va_end(ap);
-    memcpy(old, d->err, sizeof old);
-    bprintf(d->err, sizeof d->err, "%s: %s", prefix, old);
+    if (n >= 0 && (size_t)n < sizeof d->err) /* the old message after the context, cut to fit */
+        snprintf(d->err + n, sizeof d->err - (size_t)n, ": %s", old);
     return code;
 }
 
@@ -168,16 +159,16 @@ static int sock_send(void *ctx, const uint8_t *buf, size_t len, int pass_fd, int
             if (left <= 0) return TM3DRV_E_TIMEOUT;
             struct pollfd p = {.fd = fd, .events = POLLOUT};
             if (poll(&p, 1, (int)left) < 0 && errno != EINTR) {
-                bprintf(msg, msglen, "poll: %s", strerror(errno));
+                snprintf(msg, msglen, "poll: %s", strerror(errno));
                 return TM3DRV_E_IO;
             }
             continue;
         }
         if (n < 0 && (errno == EPIPE || errno == ECONNRESET)) {
-            bprintf(msg, msglen, "board closed the connection");
+            snprintf(msg, msglen, "board closed the connection");
             return TM3DRV_E_CLOSED;
         }
-        bprintf(msg, msglen, "send to board: %s", strerror(errno));
+        snprintf(msg, msglen, "send to board: %s", strerror(errno));
         return TM3DRV_E_IO;
     }
     return 0;
@@ -190,14 +181,14 @@ static ssize_t sock_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, 
     for (;;) {
         ssize_t n = recv(fd, buf, cap, 0);
         if (n > 0) return n;
-        if (n == 0) { bprintf(msg, msglen, "%s", ""); return TM3DRV_E_CLOSED; }
+        if (n == 0) { snprintf(msg, msglen, "%s", ""); return TM3DRV_E_CLOSED; }
         if (errno == EINTR) continue;
         if (errno == ECONNRESET) {
-            bprintf(msg, msglen, "board reset the connection");
+            snprintf(msg, msglen, "board reset the connection");
             return TM3DRV_E_CLOSED;
         }
         if (errno != EAGAIN && errno != EWOULDBLOCK) {
-            bprintf(msg, msglen, "receive from board: %s", strerror(errno));
+            snprintf(msg, msglen, "receive from board: %s", strerror(errno));
             return TM3DRV_E_IO;
         }
         int64_t left = deadline - now_ms();
@@ -205,7 +196,7 @@ static ssize_t sock_recv(void *ctx, uint8_t *buf, size_t cap, int64_t deadline, 
         struct pollfd p = {.fd = fd, .events = POLLIN};
         int r = poll(&p, 1, left > INT_MAX ? INT_MAX : (int)left);
         if (r < 0 && errno != EINTR) {
-            bprintf(msg, msglen, "poll: %s", strerror(errno));
+            snprintf(msg, msglen, "poll: %s", strerror(errno));
             return TM3DRV_E_IO;
         }
     }
@@ -1045,11 +1036,6 @@ int tm3drv_trace_status(tm3drv *d, struct tm3_trace_status *st)
 
 /* ---- open and close ------------------------------------------------------------------ */
 
-static void set_err(char *err, size_t errlen, const char *msg)
-{
-    if (err && errlen) snprintf(err, errlen, "%s", msg);
-}
-
 /* Negotiate VERSION and read the board's identity and capabilities. */
 static int handshake(tm3drv *d)
 {
@@ -1107,7 +1093,7 @@ static tm3drv *dev_new(int fd, int timeout_ms, char *err, size_t errlen)
 {
     tm3drv *d = calloc(1, sizeof *d);
     if (!d) {
-        set_err(err, errlen, "out of memory");
+        snprintf(err, errlen, "out of memory");
         close(fd);
         return NULL;
     }
@@ -1119,7 +1105,7 @@ static tm3drv *dev_new(int fd, int timeout_ms, char *err, size_t errlen)
     int fl = fcntl(fd, F_GETFL);
     if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0) {
         snprintf(d->err, sizeof d->err, "fcntl on board socket: %s", strerror(errno));
-        set_err(err, errlen, d->err);
+        snprintf(err, errlen, "%s", d->err);
         close(fd);
         free(d);
         return NULL;
@@ -1132,7 +1118,7 @@ tm3drv *tm3drv_open_fd(int fd, int timeout_ms, char *err, size_t errlen)
     tm3drv *d = dev_new(fd, timeout_ms, err, errlen);
     if (!d) return NULL;
     if (handshake(d)) {
-        set_err(err, errlen, d->err);
+        snprintf(err, errlen, "%s", d->err);
         tm3drv_close(d);
         return NULL;
     }
@@ -1144,7 +1130,7 @@ static tm3drv *open_usb(const char *spec, int timeout_ms, char *err, size_t errl
 {
     tm3drv *d = calloc(1, sizeof *d);
     if (!d) {
-        set_err(err, errlen, "out of memory");
+        snprintf(err, errlen, "out of memory");
         return NULL;
     }
     d->tp_ctx = tm3drv_usb_open(spec, &d->tp, d->label, sizeof d->label, err, errlen);
@@ -1154,7 +1140,7 @@ static tm3drv *open_usb(const char *spec, int timeout_ms, char *err, size_t errl
     }
     dev_init(d, timeout_ms);
     if (handshake(d)) {
-        set_err(err, errlen, d->err);
+        snprintf(err, errlen, "%s", d->err);
         tm3drv_close(d);
         return NULL;
     }
@@ -1167,29 +1153,22 @@ tm3drv *tm3drv_open(const char *path, int timeout_ms, char *err, size_t errlen)
     if (path && tm3drv_spec_is_usb(path)) return open_usb(path, timeout_ms, err, errlen);
     struct sockaddr_un sa = {.sun_family = AF_UNIX};
     if (!path || strlen(path) >= sizeof sa.sun_path) {
-        snprintf(msg, sizeof msg, "board socket path %s", path ? "too long" : "missing");
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "board socket path %s", path ? "too long" : "missing");
         return NULL;
     }
     memcpy(sa.sun_path, path, strlen(path) + 1);
     int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
     if (fd < 0) {
-        snprintf(msg, sizeof msg, "socket: %s", strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "socket: %s", strerror(errno));
         return NULL;
     }
     if (connect(fd, (struct sockaddr *)&sa, sizeof sa) != 0) {
-        snprintf(msg, sizeof msg, "cannot connect to board at %s: %s", path, strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "cannot connect to board at %s: %s", path, strerror(errno));
         close(fd);
         return NULL;
     }
     tm3drv *d = tm3drv_open_fd(fd, timeout_ms, msg, sizeof msg);
-    if (!d) {
-        char full[300];
-        bprintf(full, sizeof full, "board at %s: %s", path, msg);
-        set_err(err, errlen, full);
-    }
+    if (!d) snprintf(err, errlen, "board at %s: %s", path, msg);
     return d;
 }
 
@@ -1277,23 +1256,20 @@ tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size
 {
     char msg[256], path[PATH_MAX];
     if (emu_path(bindir, path, sizeof path, msg, sizeof msg)) {
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "%s", msg);
         return NULL;
     }
     if (access(path, X_OK) != 0) {
-        snprintf(msg, sizeof msg, "cannot start embedded board %.200s: %s", path, strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "cannot start embedded board %.200s: %s", path, strerror(errno));
         return NULL;
     }
     int sv[2], rp[2];
     if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
-        snprintf(msg, sizeof msg, "socketpair: %s", strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "socketpair: %s", strerror(errno));
         return NULL;
     }
     if (pipe2(rp, O_CLOEXEC) != 0) {
-        snprintf(msg, sizeof msg, "pipe: %s", strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "pipe: %s", strerror(errno));
         close(sv[0]);
         close(sv[1]);
         return NULL;
@@ -1301,8 +1277,7 @@ tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size
     pid_t parent = getpid();
     pid_t pid = fork();
     if (pid < 0) {
-        snprintf(msg, sizeof msg, "fork: %s", strerror(errno));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "fork: %s", strerror(errno));
         close(sv[0]); close(sv[1]); close(rp[0]); close(rp[1]);
         return NULL;
     }
@@ -1321,8 +1296,7 @@ tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size
         int st;
         waitpid(pid, &st, 0);
         close(sv[0]);
-        snprintf(msg, sizeof msg, "cannot start embedded board %.200s: %s", path, strerror(e));
-        set_err(err, errlen, msg);
+        snprintf(err, errlen, "cannot start embedded board %.200s: %s", path, strerror(e));
         return NULL;
     }
     tm3drv *d = dev_new(sv[0], timeout_ms, err, errlen);
@@ -1335,19 +1309,17 @@ tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size
     if (handshake(d)) {
         /* If the board died, say how. */
         int st;
-        char full[400];
         if (d->broken && wait_child(pid, 500, &st) && (WIFEXITED(st) || WIFSIGNALED(st))) {
             d->board_pid = 0;
             if (WIFEXITED(st))
-                bprintf(full, sizeof full, "embedded board %.200s exited with status %d: %s", path,
+                snprintf(err, errlen, "embedded board %.200s exited with status %d: %s", path,
                          WEXITSTATUS(st), d->err);
             else
-                bprintf(full, sizeof full, "embedded board %.200s killed by signal %d: %s", path,
+                snprintf(err, errlen, "embedded board %.200s killed by signal %d: %s", path,
                          WTERMSIG(st), d->err);
         } else {
-            bprintf(full, sizeof full, "embedded board %.200s: %s", path, d->err);
+            snprintf(err, errlen, "embedded board %.200s: %s", path, d->err);
         }
-        set_err(err, errlen, full);
         tm3drv_close(d);
         return NULL;
     }
