@@ -84,6 +84,7 @@ static int failctx(const char *what)
 }
 
 #define TRY(x) do { if ((x) < 0) return -1; } while (0)
+#define COUNT_OF(a) (sizeof (a) / sizeof (a)[0])
 
 static void vlog(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 static void vlog(const char *fmt, ...)
@@ -692,6 +693,14 @@ static int expect_reg(struct conn *c, uint32_t off, uint64_t want, const char *w
         return failf("%s reads 0x%" PRIx64 ", expected 0x%" PRIx64 "%s%s", rname(off), v, want,
                      why ? " " : "", why ? why : "");
     return 0;
+}
+
+/* An offset naming no register (its feature not advertised): a read and a write of
+ * width bytes (value v) are E_REG_OFFSET. */
+static int reg_absent(struct conn *c, uint32_t off, uint32_t width, uint64_t v)
+{
+    TRY(rd_x(c, off, width, TM3_E_REG_OFFSET, NULL));
+    return wr_x(c, off, width, v, TM3_E_REG_OFFSET);
 }
 
 /* Clear every sticky error and check they read 0. */
@@ -1721,6 +1730,35 @@ static int batch_replies(struct conn *c, int n, const uint16_t *ids, const uint1
     return 0;
 }
 
+/* One REG_WRITE of a batch: 4 bytes of value at off, the status wanted, what it is. */
+struct batch_write {
+    uint32_t off;
+    uint64_t value;
+    uint32_t want;
+    const char *what;
+};
+
+enum { BATCH_MAX = 4 };
+
+/* Send n (<= BATCH_MAX) 4-byte REG_WRITEs in one write() and check each reply in turn. */
+static int write_batch(struct conn *c, int n, const struct batch_write *w)
+{
+    uint8_t buf[BATCH_MAX * 32];
+    uint16_t ids[BATCH_MAX], cmds[BATCH_MAX];
+    uint32_t want[BATCH_MAX];
+    const char *what[BATCH_MAX];
+    size_t len = 0;
+    if (n > BATCH_MAX) return failf("write_batch: %d writes, at most %d", n, BATCH_MAX);
+    for (int i = 0; i < n; i++) {
+        len += enc_write(c, buf + len, &ids[i], w[i].off, 4, w[i].value);
+        cmds[i] = TM3_CMD_REG_WRITE;
+        want[i] = w[i].want;
+        what[i] = w[i].what;
+    }
+    TRY(send_bytes(c, buf, len, -1));
+    return batch_replies(c, n, ids, cmds, want, what);
+}
+
 /* While a 2 MiB transfer runs, START, descriptor writes and UNMAP are E_DMA_BUSY. */
 static int case_dma_busy(struct conn *c)
 {
@@ -2010,15 +2048,24 @@ static int chip_error(struct conn *c, uint32_t chip, uint32_t rsv, uint32_t want
     return 0;
 }
 
+/* The features the board advertises (VERSION 1.0 reply) into *feat. */
+static int board_features(struct conn *c, uint32_t *feat)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
+    *feat = tm3_get_le32(f.pl + 8);
+    return 0;
+}
+
 /* CHIP_ERROR: bad requests refused; no text on a fresh chip; a refused PROGRAM
  * leaves words naming the problem and CHIP_ERROR; an accepted PROGRAM and a RESET
  * clear them.  Without TM3_FEAT_CHIP_ERROR the command must be E_NO_CMD. */
 static int chip_error_feature(struct conn *c, int *yes)
 {
-    uint8_t pl[16];
-    struct frame f;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    *yes = (tm3_get_le32(f.pl + 8) & TM3_FEAT_CHIP_ERROR) != 0;
+    uint32_t feat;
+    TRY(board_features(c, &feat));
+    *yes = (feat & TM3_FEAT_CHIP_ERROR) != 0;
     return 0;
 }
 
@@ -2286,44 +2333,114 @@ static int run_is_over(struct conn *c, const char *why)
  * an ABORT has not failed to stop it; the run then ends by ABORT as usual. */
 static int case_run_chip_busy(struct conn *c)
 {
-    uint8_t buf[128];
-    uint16_t ids[4];
-    const uint16_t cmds[4] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
-    const uint32_t want[4] = {TM3_OK, TM3_E_CHIP_BUSY, TM3_E_CHIP_BUSY, TM3_OK};
-    const char *const what[4] = {"RUN_CTRL START", "CHIP0_CTRL RESET during the run",
-                                 "CHIP1_CTRL PROGRAM during the run", "RUN_CTRL ABORT"};
+    const struct batch_write writes[4] = {
+        {R_RUN_CTRL, TM3_RUN_START, TM3_OK, "RUN_CTRL START"},
+        {creg(0, C_CTRL), TM3_CHIP_CTRL_RESET, TM3_E_CHIP_BUSY, "CHIP0_CTRL RESET during the run"},
+        {creg(1, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_CHIP_BUSY, "CHIP1_CTRL PROGRAM during the run"},
+        {R_RUN_CTRL, TM3_RUN_ABORT, TM3_OK, "RUN_CTRL ABORT"}};
     TRY(long_ring_setup(c));
     TRY(clear_errors(c));
-    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
-    n += enc_write(c, buf + n, &ids[1], creg(0, C_CTRL), 4, TM3_CHIP_CTRL_RESET);
-    n += enc_write(c, buf + n, &ids[2], creg(1, C_CTRL), 4, TM3_CHIP_CTRL_PROGRAM);
-    n += enc_write(c, buf + n, &ids[3], R_RUN_CTRL, 4, TM3_RUN_ABORT);
-    TRY(send_bytes(c, buf, n, -1));
-    TRY(batch_replies(c, 4, ids, cmds, want, what));
+    TRY(write_batch(c, 4, writes));
     TRY(run_is_over(c, "after ABORT"));
     TRY(clear_irqs(c));
     TRY(clear_errors(c));
     return reset_all_chips(c);
 }
 
+/* The rules of an optional 4-byte RW register (LINK_LATENCY, SYNC_QUANTUM, UNTIMED). */
+struct rw_rules {
+    uint32_t off;
+    uint64_t width_probe;       /* the value written at each wrong width */
+    const uint64_t *bad_values; /* each written: E_INVAL */
+    size_t n_bad;
+    const uint64_t *good;       /* each written and read back */
+    size_t n_good;
+};
+
+/* Wrong widths are E_REG_WIDTH, bad values E_INVAL and leave the register at now,
+ * good values read back as written. */
+static int rw_reg_rules(struct conn *c, const struct rw_rules *r, uint64_t now)
+{
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
+    for (size_t k = 0; k < COUNT_OF(bad_widths); k++) {
+        TRY(rd_x(c, r->off, bad_widths[k], TM3_E_REG_WIDTH, NULL));
+        TRY(wr_x(c, r->off, bad_widths[k], r->width_probe, TM3_E_REG_WIDTH));
+    }
+    for (size_t k = 0; k < r->n_bad; k++) TRY(wr_st(c, r->off, r->bad_values[k], TM3_E_INVAL));
+    TRY(expect_reg(c, r->off, now, "(refused writes change nothing)"));
+    for (size_t k = 0; k < r->n_good; k++) {
+        TRY(wr(c, r->off, r->good[k]));
+        TRY(expect_reg(c, r->off, r->good[k], "after writing it"));
+    }
+    return 0;
+}
+
+/* An 8-byte RO register: other widths E_REG_WIDTH, writes E_REG_ACCESS (a 4-byte
+ * write E_REG_WIDTH: the width is checked first), nothing changes, and its upper
+ * half names no register. */
+static int ro8_reg_rules(struct conn *c, uint32_t off)
+{
+    static const uint32_t bad_widths[] = {0, 1, 2, 3, 4, 16};
+    uint64_t before, after;
+    TRY(rd_x(c, off, 8, TM3_OK, &before));
+    for (size_t w = 0; w < COUNT_OF(bad_widths); w++) TRY(rd_x(c, off, bad_widths[w], TM3_E_REG_WIDTH, NULL));
+    TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
+    TRY(wr_x(c, off, 8, 0, TM3_E_REG_ACCESS));
+    TRY(wr_x(c, off, 4, 1, TM3_E_REG_WIDTH));
+    TRY(rd_x(c, off, 8, TM3_OK, &after));
+    if (after != before)
+        return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
+    return rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL); /* inside the register */
+}
+
+/* During a (long ring) run a write of v to off, named what, is E_RUN_BUSY and
+ * leaves it at now; the run ends by ABORT and the chips are reset. */
+static int write_refused_during_run(struct conn *c, uint32_t off, uint64_t v, const char *what, uint64_t now)
+{
+    const struct batch_write writes[3] = {{R_RUN_CTRL, TM3_RUN_START, TM3_OK, "RUN_CTRL START"},
+                                          {off, v, TM3_E_RUN_BUSY, what},
+                                          {R_RUN_CTRL, TM3_RUN_ABORT, TM3_OK, "RUN_CTRL ABORT"}};
+    TRY(long_ring_setup(c));
+    TRY(clear_errors(c));
+    TRY(write_batch(c, 3, writes));
+    TRY(run_is_over(c, "after ABORT"));
+    TRY(expect_reg(c, off, now, "(the write during the run was refused)"));
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    return reset_all_chips(c);
+}
+
+/* After an optional register's checks (checks_rc) put off back to v and read it
+ * back; if they failed, on a fresh connection stop any run and put it back anyway. */
+static int put_back(struct conn *c, int checks_rc, uint32_t off, uint64_t v)
+{
+    if (checks_rc == 0) {
+        TRY(wr(c, off, v));
+        return expect_reg(c, off, v, "after putting it back");
+    }
+    conn_abort(c);
+    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, off, v);
+    return -1;
+}
+
+/* A register with reset value 0 (SYNC_QUANTUM, UNTIMED) reads 0 on a fresh board. */
+static int reads_reset_zero(struct conn *c, uint32_t off, const char *name)
+{
+    uint64_t v;
+    TRY(rd(c, off, &v));
+    if (v != 0)
+        return failf("%s reads %" PRIu64 " before any write, expected its reset value 0 (a fresh board)", name, v);
+    return 0;
+}
+
 /* LINK_LATENCY's rules on a board that has it; orig is its value on entry. */
 static int link_latency_checks(struct conn *c, uint64_t orig)
 {
     static uint8_t src[4][2048];
-    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
     static const uint64_t bad_values[] = {0, 1025, 0x10000, 0xffffffffu, 1ull << 32 | 8};
     static const uint64_t good[] = {1, 1024, 8};
-    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
-        TRY(rd_x(c, R_LINK_LATENCY, bad_widths[k], TM3_E_REG_WIDTH, NULL));
-        TRY(wr_x(c, R_LINK_LATENCY, bad_widths[k], 8, TM3_E_REG_WIDTH));
-    }
-    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
-        TRY(wr_st(c, R_LINK_LATENCY, bad_values[k], TM3_E_INVAL));
-    TRY(expect_reg(c, R_LINK_LATENCY, orig, "(refused writes change nothing)"));
-    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
-        TRY(wr(c, R_LINK_LATENCY, good[k]));
-        TRY(expect_reg(c, R_LINK_LATENCY, good[k], "after writing it"));
-    }
+    const struct rw_rules rules = {R_LINK_LATENCY, 8, bad_values, COUNT_OF(bad_values), good, COUNT_OF(good)};
+    TRY(rw_reg_rules(c, &rules, orig));
     /* It is every link's latency: a linktest ring run (each chip sends to the next)
      * lasts (M - 1) * beats + S + L cycles (§4, docs/architecture.md), so five more
      * cycles of latency make it exactly five cycles longer. */
@@ -2339,23 +2456,7 @@ static int link_latency_checks(struct conn *c, uint64_t orig)
                      " with 9, expected %" PRIu64 " (5 more)", cyc4, cyc9, cyc4 + 5);
     vlog("linktest ring run: %" PRIu64 " cycles at latency 4, %" PRIu64 " at 9", cyc4, cyc9);
     /* During a run a write is E_RUN_BUSY and changes nothing. */
-    uint8_t buf[128];
-    uint16_t ids[3];
-    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
-    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
-    const char *const what[3] = {"RUN_CTRL START", "LINK_LATENCY = 2 during the run", "RUN_CTRL ABORT"};
-    TRY(long_ring_setup(c));
-    TRY(clear_errors(c));
-    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
-    n += enc_write(c, buf + n, &ids[1], R_LINK_LATENCY, 4, 2);
-    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
-    TRY(send_bytes(c, buf, n, -1));
-    TRY(batch_replies(c, 3, ids, cmds, want, what));
-    TRY(run_is_over(c, "after ABORT"));
-    TRY(expect_reg(c, R_LINK_LATENCY, 9, "(the write during the run was refused)"));
-    TRY(clear_irqs(c));
-    TRY(clear_errors(c));
-    return reset_all_chips(c);
+    return write_refused_during_run(c, R_LINK_LATENCY, 2, "LINK_LATENCY = 2 during the run", 9);
 }
 
 /* LINK_LATENCY (optional, TM3_FEAT_LINK_LATENCY, spec §3): every inter-chip link's
@@ -2366,29 +2467,20 @@ static int link_latency_checks(struct conn *c, uint64_t orig)
  * Without the feature the offset must name no register. */
 static int case_link_latency(struct conn *c)
 {
-    uint8_t pl[16];
-    struct frame f;
+    uint32_t feat;
     uint64_t orig;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_LINK_LATENCY)) {
+    TRY(board_features(c, &feat));
+    if (!(feat & TM3_FEAT_LINK_LATENCY)) {
         vlog("the board does not advertise TM3_FEAT_LINK_LATENCY: only E_REG_OFFSET at 0x%03x is checked",
              R_LINK_LATENCY);
-        TRY(rd_x(c, R_LINK_LATENCY, 4, TM3_E_REG_OFFSET, NULL));
-        TRY(wr_x(c, R_LINK_LATENCY, 4, 4, TM3_E_REG_OFFSET));
+        TRY(reg_absent(c, R_LINK_LATENCY, 4, 4));
         return clear_errors(c);
     }
     TRY(rd(c, R_LINK_LATENCY, &orig));
     if (orig < 1 || orig > 1024)
         return failf("LINK_LATENCY reads %" PRIu64 " before any write, expected a latency in 1..1024", orig);
     vlog("LINK_LATENCY reads %" PRIu64 " (4 on a board started with tm3emu's defaults)", orig);
-    if (link_latency_checks(c, orig) == 0) {
-        TRY(wr(c, R_LINK_LATENCY, orig));
-        return expect_reg(c, R_LINK_LATENCY, orig, "after putting it back");
-    }
-    /* failed: on a fresh connection, stop any run and put the latency back anyway */
-    conn_abort(c);
-    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_LINK_LATENCY, orig);
-    return -1;
+    return put_back(c, link_latency_checks(c, orig), R_LINK_LATENCY, orig);
 }
 
 /* Read chip's six run counters into v (SYNC_STEPS .. RUN_CPU_NS). */
@@ -2434,27 +2526,12 @@ static int chip_sat_out(struct conn *c, uint32_t chip, const char *run)
  * when have_late: TM3_FEAT_QUANTUM). */
 static int chip_run_stats_checks(struct conn *c, int have_late)
 {
-    static const uint32_t bad_widths[] = {0, 1, 2, 3, 4, 16};
     static uint8_t src[4][2048];
     static const uint8_t zero[2048];
-    /* Each an 8-byte RO register: other widths E_REG_WIDTH, writes E_REG_ACCESS
-     * (a 4-byte write E_REG_WIDTH: the width is checked first), nothing changes. */
+    /* Each an 8-byte RO register (ro8_reg_rules). */
     TRY(clear_errors(c));
     for (uint32_t i = 0; i < 4; i++)
-        for (uint32_t k = 0; k < CR_COUNT; k++) {
-            uint32_t off = crreg(i, 8 * k);
-            uint64_t before, after;
-            TRY(rd_x(c, off, 8, TM3_OK, &before));
-            for (size_t w = 0; w < sizeof bad_widths / sizeof bad_widths[0]; w++)
-                TRY(rd_x(c, off, bad_widths[w], TM3_E_REG_WIDTH, NULL));
-            TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
-            TRY(wr_x(c, off, 8, 0, TM3_E_REG_ACCESS));
-            TRY(wr_x(c, off, 4, 1, TM3_E_REG_WIDTH));
-            TRY(rd_x(c, off, 8, TM3_OK, &after));
-            if (after != before)
-                return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
-            TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
-        }
+        for (uint32_t k = 0; k < CR_COUNT; k++) TRY(ro8_reg_rules(c, crreg(i, 8 * k)));
     /* past RUN_CPU_NS (RUN_LATE; with RUN_PROGRESS the block is full: past the last block) */
     TRY(rd_x(c, !have_late ? crreg(0, 0x30) : !(g_features & TM3_FEAT_RUN_PROGRESS) ? crreg(0, 0x38) : crreg(3, 0x40), 8,
              TM3_E_REG_OFFSET, NULL));
@@ -2527,20 +2604,16 @@ static int chip_run_stats_checks(struct conn *c, int have_late)
  * the feature the offsets must name no register. */
 static int case_chip_run_stats(struct conn *c)
 {
-    uint8_t pl[16];
-    struct frame f;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_RUN_STATS)) {
+    uint32_t feat;
+    TRY(board_features(c, &feat));
+    if (!(feat & TM3_FEAT_RUN_STATS)) {
         vlog("the board does not advertise TM3_FEAT_RUN_STATS: only E_REG_OFFSET at 0x%03x.. is checked",
              R_CHIP_RUN);
         for (uint32_t i = 0; i < 4; i++)
-            for (uint32_t k = 0; k < CR_COUNT; k++) {
-                TRY(rd_x(c, crreg(i, 8 * k), 8, TM3_E_REG_OFFSET, NULL));
-                TRY(wr_x(c, crreg(i, 8 * k), 8, 0, TM3_E_REG_OFFSET));
-            }
+            for (uint32_t k = 0; k < CR_COUNT; k++) TRY(reg_absent(c, crreg(i, 8 * k), 8, 0));
         return clear_errors(c);
     }
-    if (chip_run_stats_checks(c, (tm3_get_le32(f.pl + 8) & TM3_FEAT_QUANTUM) != 0) == 0) return 0;
+    if (chip_run_stats_checks(c, (feat & TM3_FEAT_QUANTUM) != 0) == 0) return 0;
     /* failed: on a fresh connection, stop any run for the later cases */
     conn_abort(c);
     if (open_board(c) == 0) (void)wr(c, R_RUN_CTRL, TM3_RUN_ABORT);
@@ -2563,36 +2636,14 @@ static int no_late(struct conn *c, const char *run)
 static int quantum_checks(struct conn *c, int have_latency)
 {
     static uint8_t src[4][2048];
-    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
-    static const uint32_t late_bad_widths[] = {0, 1, 2, 3, 4, 16};
     static const uint64_t bad_values[] = {1048577, 0x200000, 0x7fffffff, 0xffffffffu, 1ull << 32, 1ull << 32 | 8};
     static const uint64_t good[] = {1048576, 1, 64, 0};
-    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
-        TRY(rd_x(c, R_SYNC_QUANTUM, bad_widths[k], TM3_E_REG_WIDTH, NULL));
-        TRY(wr_x(c, R_SYNC_QUANTUM, bad_widths[k], 8, TM3_E_REG_WIDTH));
-    }
-    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
-        TRY(wr_st(c, R_SYNC_QUANTUM, bad_values[k], TM3_E_INVAL));
-    TRY(expect_reg(c, R_SYNC_QUANTUM, 0, "(refused writes change nothing)"));
-    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
-        TRY(wr(c, R_SYNC_QUANTUM, good[k]));
-        TRY(expect_reg(c, R_SYNC_QUANTUM, good[k], "after writing it"));
-    }
+    const struct rw_rules rules = {R_SYNC_QUANTUM, 8, bad_values, COUNT_OF(bad_values), good, COUNT_OF(good)};
+    TRY(rw_reg_rules(c, &rules, 0));
     /* RUN_LATE: each an 8-byte RO register at 0x30 of the chip's second block. */
     TRY(clear_errors(c));
     for (uint32_t i = 0; i < 4; i++) {
-        uint32_t off = crreg(i, CR_RUN_LATE);
-        uint64_t before, after;
-        TRY(rd_x(c, off, 8, TM3_OK, &before));
-        for (size_t w = 0; w < sizeof late_bad_widths / sizeof late_bad_widths[0]; w++)
-            TRY(rd_x(c, off, late_bad_widths[w], TM3_E_REG_WIDTH, NULL));
-        TRY(wr_x(c, off, 8, before ^ 1, TM3_E_REG_ACCESS));
-        TRY(wr_x(c, off, 8, 0, TM3_E_REG_ACCESS));
-        TRY(wr_x(c, off, 4, 1, TM3_E_REG_WIDTH));
-        TRY(rd_x(c, off, 8, TM3_OK, &after));
-        if (after != before)
-            return failf("%s changed 0x%" PRIx64 " -> 0x%" PRIx64 " by refused writes", rname(off), before, after);
-        TRY(rd_x(c, off + 4, 4, TM3_E_REG_OFFSET, NULL)); /* inside the register */
+        TRY(ro8_reg_rules(c, crreg(i, CR_RUN_LATE)));
         if (!(g_features & TM3_FEAT_RUN_PROGRESS)) TRY(rd_x(c, crreg(i, CR_RUN_LATE + 8), 8, TM3_E_REG_OFFSET, NULL));
     }
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_REG_WIDTH, "(the first refusal of the reads above)"));
@@ -2628,24 +2679,8 @@ static int quantum_checks(struct conn *c, int have_latency)
         vlog("chip %u: %" PRIu64 " messages late with SYNC_QUANTUM 1048576 (run of %" PRIu64 " cycles)", i, v, cyc);
     }
     /* During a run a write is E_RUN_BUSY and changes nothing. */
-    uint8_t buf[128];
-    uint16_t ids[3];
-    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
-    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
-    const char *const what[3] = {"RUN_CTRL START", "SYNC_QUANTUM = 64 during the run", "RUN_CTRL ABORT"};
     TRY(wr(c, R_SYNC_QUANTUM, 0));
-    TRY(long_ring_setup(c));
-    TRY(clear_errors(c));
-    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
-    n += enc_write(c, buf + n, &ids[1], R_SYNC_QUANTUM, 4, 64);
-    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
-    TRY(send_bytes(c, buf, n, -1));
-    TRY(batch_replies(c, 3, ids, cmds, want, what));
-    TRY(run_is_over(c, "after ABORT"));
-    TRY(expect_reg(c, R_SYNC_QUANTUM, 0, "(the write during the run was refused)"));
-    TRY(clear_irqs(c));
-    TRY(clear_errors(c));
-    return reset_all_chips(c);
+    return write_refused_during_run(c, R_SYNC_QUANTUM, 64, "SYNC_QUANTUM = 64 during the run", 0);
 }
 
 /* SYNC_QUANTUM and RUN_LATE (optional, TM3_FEAT_QUANTUM, spec §3): the chips'
@@ -2656,54 +2691,27 @@ static int quantum_checks(struct conn *c, int have_latency)
  * Without the feature the offsets must name no register. */
 static int case_sync_quantum(struct conn *c)
 {
-    uint8_t pl[16];
-    struct frame f;
-    uint64_t orig;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    uint32_t feat = tm3_get_le32(f.pl + 8);
+    uint32_t feat;
+    TRY(board_features(c, &feat));
     if (!(feat & TM3_FEAT_QUANTUM)) {
         vlog("the board does not advertise TM3_FEAT_QUANTUM: only E_REG_OFFSET at 0x%03x and 0x%03x + 0x40*i is "
              "checked", R_SYNC_QUANTUM, crreg(0, CR_RUN_LATE));
-        TRY(rd_x(c, R_SYNC_QUANTUM, 4, TM3_E_REG_OFFSET, NULL));
-        TRY(wr_x(c, R_SYNC_QUANTUM, 4, 0, TM3_E_REG_OFFSET));
-        for (uint32_t i = 0; i < 4; i++) {
-            TRY(rd_x(c, crreg(i, CR_RUN_LATE), 8, TM3_E_REG_OFFSET, NULL));
-            TRY(wr_x(c, crreg(i, CR_RUN_LATE), 8, 0, TM3_E_REG_OFFSET));
-        }
+        TRY(reg_absent(c, R_SYNC_QUANTUM, 4, 0));
+        for (uint32_t i = 0; i < 4; i++) TRY(reg_absent(c, crreg(i, CR_RUN_LATE), 8, 0));
         return clear_errors(c);
     }
-    TRY(rd(c, R_SYNC_QUANTUM, &orig));
-    if (orig != 0)
-        return failf("SYNC_QUANTUM reads %" PRIu64 " before any write, expected its reset value 0 (a fresh board)",
-                     orig);
-    if (quantum_checks(c, (feat & TM3_FEAT_LINK_LATENCY) != 0) == 0) {
-        TRY(wr(c, R_SYNC_QUANTUM, 0));
-        return expect_reg(c, R_SYNC_QUANTUM, 0, "after putting it back");
-    }
-    /* failed: on a fresh connection, stop any run and put the quantum back anyway */
-    conn_abort(c);
-    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_SYNC_QUANTUM, 0);
-    return -1;
+    TRY(reads_reset_zero(c, R_SYNC_QUANTUM, "SYNC_QUANTUM"));
+    return put_back(c, quantum_checks(c, (feat & TM3_FEAT_LINK_LATENCY) != 0), R_SYNC_QUANTUM, 0);
 }
 
 /* UNTIMED's rules on a board that has it; UNTIMED reads 0 on entry. */
 static int untimed_checks(struct conn *c)
 {
     static uint8_t src[4][2048];
-    static const uint32_t bad_widths[] = {0, 1, 2, 3, 8, 16};
     static const uint64_t bad_values[] = {2, 3, 0xff, 0x80000000u, 0xffffffffu, 1ull << 32, 1ull << 32 | 1};
     static const uint64_t good[] = {1, 0, 1};
-    for (size_t k = 0; k < sizeof bad_widths / sizeof bad_widths[0]; k++) {
-        TRY(rd_x(c, R_UNTIMED, bad_widths[k], TM3_E_REG_WIDTH, NULL));
-        TRY(wr_x(c, R_UNTIMED, bad_widths[k], 1, TM3_E_REG_WIDTH));
-    }
-    for (size_t k = 0; k < sizeof bad_values / sizeof bad_values[0]; k++)
-        TRY(wr_st(c, R_UNTIMED, bad_values[k], TM3_E_INVAL));
-    TRY(expect_reg(c, R_UNTIMED, 0, "(refused writes change nothing)"));
-    for (size_t k = 0; k < sizeof good / sizeof good[0]; k++) {
-        TRY(wr(c, R_UNTIMED, good[k]));
-        TRY(expect_reg(c, R_UNTIMED, good[k], "after writing it"));
-    }
+    const struct rw_rules rules = {R_UNTIMED, 1, bad_values, COUNT_OF(bad_values), good, COUNT_OF(good)};
+    TRY(rw_reg_rules(c, &rules, 0));
     TRY(wr(c, R_UNTIMED, 0));
     TRY(clear_errors(c));
     /* An untimed linktest ring run does the same work: every word arrives,
@@ -2724,23 +2732,7 @@ static int untimed_checks(struct conn *c)
         return failf("a timed linktest ring run took %" PRIu64 " cycles before untimed runs and %" PRIu64
                      " after them: expected the same", cyc0, cyc);
     /* During a run a write is E_RUN_BUSY and changes nothing. */
-    uint8_t buf[128];
-    uint16_t ids[3];
-    const uint16_t cmds[3] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
-    const uint32_t want[3] = {TM3_OK, TM3_E_RUN_BUSY, TM3_OK};
-    const char *const what[3] = {"RUN_CTRL START", "UNTIMED = 1 during the run", "RUN_CTRL ABORT"};
-    TRY(long_ring_setup(c));
-    TRY(clear_errors(c));
-    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
-    n += enc_write(c, buf + n, &ids[1], R_UNTIMED, 4, 1);
-    n += enc_write(c, buf + n, &ids[2], R_RUN_CTRL, 4, TM3_RUN_ABORT);
-    TRY(send_bytes(c, buf, n, -1));
-    TRY(batch_replies(c, 3, ids, cmds, want, what));
-    TRY(run_is_over(c, "after ABORT"));
-    TRY(expect_reg(c, R_UNTIMED, 0, "(the write during the run was refused)"));
-    TRY(clear_irqs(c));
-    TRY(clear_errors(c));
-    return reset_all_chips(c);
+    return write_refused_during_run(c, R_UNTIMED, 1, "UNTIMED = 1 during the run", 0);
 }
 
 /* UNTIMED (optional, TM3_FEAT_UNTIMED, spec §3): 0 (timed, reset) or 1 (untimed:
@@ -2751,44 +2743,26 @@ static int untimed_checks(struct conn *c)
  * register. */
 static int case_untimed(struct conn *c)
 {
-    uint8_t pl[16];
-    struct frame f;
-    uint64_t orig;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    if (!(tm3_get_le32(f.pl + 8) & TM3_FEAT_UNTIMED)) {
+    uint32_t feat;
+    TRY(board_features(c, &feat));
+    if (!(feat & TM3_FEAT_UNTIMED)) {
         vlog("the board does not advertise TM3_FEAT_UNTIMED: only E_REG_OFFSET at 0x%03x is checked", R_UNTIMED);
-        TRY(rd_x(c, R_UNTIMED, 4, TM3_E_REG_OFFSET, NULL));
-        TRY(wr_x(c, R_UNTIMED, 4, 0, TM3_E_REG_OFFSET));
+        TRY(reg_absent(c, R_UNTIMED, 4, 0));
         return clear_errors(c);
     }
-    TRY(rd(c, R_UNTIMED, &orig));
-    if (orig != 0)
-        return failf("UNTIMED reads %" PRIu64 " before any write, expected its reset value 0 (a fresh board)", orig);
-    if (untimed_checks(c) == 0) {
-        TRY(wr(c, R_UNTIMED, 0));
-        return expect_reg(c, R_UNTIMED, 0, "after putting it back");
-    }
-    /* failed: on a fresh connection, stop any run and put it back anyway */
-    conn_abort(c);
-    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, R_UNTIMED, 0);
-    return -1;
+    TRY(reads_reset_zero(c, R_UNTIMED, "UNTIMED"));
+    return put_back(c, untimed_checks(c), R_UNTIMED, 0);
 }
 
 /* START then ABORT in one write: the run ends at once and RUN_DONE is raised. */
 static int case_run_abort(struct conn *c)
 {
-    uint8_t buf[64];
-    uint16_t ids[2];
-    const uint16_t cmds[2] = {TM3_CMD_REG_WRITE, TM3_CMD_REG_WRITE};
-    const uint32_t want[2] = {TM3_OK, TM3_OK};
-    const char *const what[2] = {"RUN_CTRL START", "RUN_CTRL ABORT right after START"};
+    const struct batch_write writes[2] = {{R_RUN_CTRL, TM3_RUN_START, TM3_OK, "RUN_CTRL START"},
+                                          {R_RUN_CTRL, TM3_RUN_ABORT, TM3_OK, "RUN_CTRL ABORT right after START"}};
     TRY(long_ring_setup(c));
     TRY(clear_irqs(c));
     TRY(wr(c, R_IRQ_ENABLE, TM3_IRQ_RUN_DONE));
-    size_t n = enc_write(c, buf, &ids[0], R_RUN_CTRL, 4, TM3_RUN_START);
-    n += enc_write(c, buf + n, &ids[1], R_RUN_CTRL, 4, TM3_RUN_ABORT);
-    TRY(send_bytes(c, buf, n, -1));
-    TRY(batch_replies(c, 2, ids, cmds, want, what));
+    TRY(write_batch(c, 2, writes));
     TRY(run_is_over(c, "after ABORT"));
     TRY(wait_event(c, TM3_IRQ_RUN_DONE, IO_TIMEOUT_MS, NULL));
     TRY(wr(c, R_IRQ_ENABLE, 0));
@@ -3077,10 +3051,9 @@ static int trace_x(struct conn *c, const char *what, const struct treq *q, int f
 /* Does the board advertise TRACE (VERSION reply features)?  *yes = 0 or 1. */
 static int trace_feature(struct conn *c, int *yes)
 {
-    uint8_t pl[16];
-    struct frame f;
-    TRY(call(c, "VERSION 1.0", TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, TM3_OK, &f));
-    *yes = (tm3_get_le32(f.pl + 8) & TM3_FEAT_TRACE) != 0;
+    uint32_t feat;
+    TRY(board_features(c, &feat));
+    *yes = (feat & TM3_FEAT_TRACE) != 0;
     if (!*yes) {
         struct treq q = {.op = TM3_TRACE_OP_STATUS};
         TRY(trace_x(c, "TRACE on a board without TM3_FEAT_TRACE", &q, -1, TM3_E_NO_CMD, NULL));
