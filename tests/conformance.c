@@ -105,7 +105,7 @@ static const char *const st_names[] = {
     "E_ROLE", "E_RUN_BUSY", "E_NO_CHIPS", "E_FLAGS", "E_BOARD_BUSY", "E_INTERNAL", "E_TRACE",
     "E_TIMEOUT",
 };
-_Static_assert(sizeof st_names / sizeof st_names[0] == TM3_E_COUNT, "status names");
+_Static_assert(COUNT_OF(st_names) == TM3_E_COUNT, "status names");
 
 /* "E_WINDOW(11)"; a few rotating buffers so one message can hold several. */
 static const char *stname(uint32_t s)
@@ -993,7 +993,7 @@ static int case_version_mismatch(struct conn *c)
     uint8_t pl[16];
     struct frame f;
     const uint16_t majors[] = {2, 0, 0xffff};
-    for (size_t i = 0; i < sizeof majors / sizeof majors[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(majors); i++) {
         char what[48];
         snprintf(what, sizeof what, "VERSION major %u", majors[i]);
         TRY(call(c, what, TM3_CMD_VERSION, pl, pl_version(pl, majors[i], 0, 4096, 0, 0), -1,
@@ -1034,7 +1034,7 @@ static int case_version_wrong_length(struct conn *c)
     const size_t lens[] = {0, 8, 15, 17, 32};
     uint8_t pl[32] = {0};
     pl_version(pl, 1, 0, 4096, 0, 0);
-    for (size_t i = 0; i < sizeof lens / sizeof lens[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(lens); i++) {
         uint8_t buf[64];
         char what[48];
         struct frame f;
@@ -1084,7 +1084,7 @@ static int case_reg_read_write(struct conn *c)
         {R_DMA_CTRL, 0x6}, {R_DMA_CTRL, 0x2}, {R_DMA_CTRL, 0x4}, {R_DMA_CTRL, 0},
     };
     TRY(clear_irqs(c));
-    for (size_t i = 0; i < sizeof seq / sizeof seq[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(seq); i++) {
         TRY(wr(c, seq[i].off, seq[i].v));
         TRY(expect_reg(c, seq[i].off, seq[i].v, "after writing it"));
     }
@@ -1184,7 +1184,7 @@ static int case_reg_bad_offset(struct conn *c)
         0x29c, 0x2dc, 0x2fe, 0x304, 0x33c, 0x3fc, 0x400, 0x1000, 0x10000, 0x7fffffff, /* 0x300: run counters, 0x338 RUN_PROGRESS */
         0x80000000, 0xfffffffc, 0xffffffff,
     };
-    for (size_t i = 0; i < sizeof offs / sizeof offs[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(offs); i++) {
         TRY(rd_x(c, offs[i], 4, TM3_E_REG_OFFSET, NULL));
         TRY(rd_x(c, offs[i], 8, TM3_E_REG_OFFSET, NULL));
         TRY(rd_x(c, offs[i], 3, TM3_E_REG_OFFSET, NULL)); /* offset checked before width */
@@ -1202,7 +1202,7 @@ static int case_reg_high_bits(struct conn *c)
     uint64_t dma_status;
     TRY(wr(c, R_SCRATCH, 0x1234));
     TRY(rd(c, R_DMA_STATUS, &dma_status));
-    for (size_t i = 0; i < sizeof offs / sizeof offs[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(offs); i++) {
         TRY(wr_x(c, offs[i], 4, 1ull << 32, TM3_E_INVAL));
         TRY(wr_x(c, offs[i], 4, 0x8000000000000000ull, TM3_E_INVAL));
     }
@@ -1267,7 +1267,7 @@ static int case_frame_unknown_command(struct conn *c)
 {
     const uint16_t cmds[] = {0, 10, 11, 100, 0x7fff, 0xffff}; /* 8, 9: TRACE, CHIP_ERROR, optional */
     uint8_t pl[16] = {0};
-    for (size_t i = 0; i < sizeof cmds / sizeof cmds[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(cmds); i++) {
         char what[48];
         snprintf(what, sizeof what, "command %u", cmds[i]);
         TRY(raw_call(c, what, 16, cmds[i], 0, 0, 0, NULL, 0, -1, TM3_E_NO_CMD));
@@ -1306,7 +1306,7 @@ static int case_frame_wrong_length(struct conn *c)
     struct win w;
     TRY(win_new(&w, 4096));
     int rc = 0;
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0] && rc == 0; i++) {
+    for (size_t i = 0; i < COUNT_OF(bad) && rc == 0; i++) {
         char what[64];
         snprintf(what, sizeof what, "command %u with %zu payload bytes", bad[i].cmd, bad[i].len);
         int fd = bad[i].cmd == TM3_CMD_WINDOW_MAP ? w.fd : -1;
@@ -1329,7 +1329,7 @@ static int case_frame_flags(struct conn *c)
     };
     uint8_t pl[8];
     pl_2x32(pl, R_ID, 4);
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(bad); i++) {
         char what[96];
         snprintf(what, sizeof what, "REG_READ ID with flags 0x%x reserved 0x%x status 0x%x",
                  bad[i].flags, bad[i].rsv, bad[i].status);
@@ -1413,36 +1413,34 @@ static int error_then_close(const char *what, const uint8_t *bytes, size_t n, in
     return rc;
 }
 
+/* Each of n headers (command cmd, ids from id0) with a size field out of range is
+ * E_FRAME, then the connection closes. */
+static int frame_sizes_refused(struct conn *c, const uint32_t *sizes, size_t n, uint16_t id0, uint16_t cmd)
+{
+    conn_close(c);
+    for (size_t i = 0; i < n; i++) {
+        uint8_t buf[16];
+        char what[48];
+        uint16_t id = (uint16_t)(id0 + i);
+        frame_encode(buf, sizes[i], id, cmd, 0, 0, 0, NULL, 0);
+        snprintf(what, sizeof what, "frame with size %u", sizes[i]);
+        TRY(error_then_close(what, buf, 16, 0, id, cmd, TM3_E_FRAME));
+    }
+    return 0;
+}
+
 /* A size field below 16 is E_FRAME, then the connection closes. */
 static int case_frame_size_small(struct conn *c)
 {
-    const uint32_t sizes[] = {0, 1, 15};
-    conn_close(c);
-    for (size_t i = 0; i < sizeof sizes / sizeof sizes[0]; i++) {
-        uint8_t buf[16];
-        char what[48];
-        uint16_t id = (uint16_t)(0x4100 + i);
-        frame_encode(buf, sizes[i], id, TM3_CMD_REG_READ, 0, 0, 0, NULL, 0);
-        snprintf(what, sizeof what, "frame with size %u", sizes[i]);
-        TRY(error_then_close(what, buf, 16, 0, id, TM3_CMD_REG_READ, TM3_E_FRAME));
-    }
-    return 0;
+    static const uint32_t sizes[] = {0, 1, 15};
+    return frame_sizes_refused(c, sizes, COUNT_OF(sizes), 0x4100, TM3_CMD_REG_READ);
 }
 
 /* A size field above 4096 is E_FRAME, then the connection closes. */
 static int case_frame_size_large(struct conn *c)
 {
-    const uint32_t sizes[] = {4097, 8192, 0x80000000u, 0xffffffffu};
-    conn_close(c);
-    for (size_t i = 0; i < sizeof sizes / sizeof sizes[0]; i++) {
-        uint8_t buf[16];
-        char what[48];
-        uint16_t id = (uint16_t)(0x4200 + i);
-        frame_encode(buf, sizes[i], id, TM3_CMD_REG_WRITE, 0, 0, 0, NULL, 0);
-        snprintf(what, sizeof what, "frame with size %u", sizes[i]);
-        TRY(error_then_close(what, buf, 16, 0, id, TM3_CMD_REG_WRITE, TM3_E_FRAME));
-    }
-    return 0;
+    static const uint32_t sizes[] = {4097, 8192, 0x80000000u, 0xffffffffu};
+    return frame_sizes_refused(c, sizes, COUNT_OF(sizes), 0x4200, TM3_CMD_REG_WRITE);
 }
 
 /* End of stream inside a header: E_TRUNCATED with id 0 command 0, then close. */
@@ -1450,7 +1448,7 @@ static int case_frame_truncated_header(struct conn *c)
 {
     const size_t cuts[] = {1, 8, 15};
     conn_close(c);
-    for (size_t i = 0; i < sizeof cuts / sizeof cuts[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(cuts); i++) {
         uint8_t buf[24], pl[8];
         char what[64];
         frame_encode(buf, 24, 0x4300, TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4));
@@ -1465,7 +1463,7 @@ static int case_frame_truncated_payload(struct conn *c)
 {
     const size_t cuts[] = {16, 21, 31};
     conn_close(c);
-    for (size_t i = 0; i < sizeof cuts / sizeof cuts[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(cuts); i++) {
         uint8_t buf[32], pl[16];
         char what[80];
         uint16_t id = (uint16_t)(0x4400 + i);
@@ -1496,7 +1494,7 @@ static int case_window_bad_prot_size(struct conn *c)
     struct win w;
     TRY(win_new(&w, 4096));
     int rc = 0;
-    for (size_t i = 0; i < sizeof prots / sizeof prots[0] && !rc; i++)
+    for (size_t i = 0; i < COUNT_OF(prots) && !rc; i++)
         rc = map_x(c, 0, prots[i], 4096, w.fd, TM3_E_INVAL);
     if (!rc) rc = map_x(c, 1, TM3_WIN_READ, 0, w.fd, TM3_E_INVAL);
     if (!rc) rc = map_x(c, 1, TM3_WIN_READ, (1ull << 32) + 1, w.fd, TM3_E_INVAL);
@@ -1591,7 +1589,7 @@ static int case_dma_range(struct conn *c)
     };
     TRY(win_new(&w, 0x10000));
     int rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, 0x10000, w.fd, TM3_OK);
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0] && !rc; i++) {
+    for (size_t i = 0; i < COUNT_OF(bad) && !rc; i++) {
         rc = clear_errors(c);
         if (!rc) rc = dma_desc(c, 1, 0, bad[i].sram, bad[i].len, bad[i].woff);
         if (!rc) rc = dma_refused(c, bad[i].ctrl, TM3_E_DMA_RANGE, bad[i].why);
@@ -1668,7 +1666,7 @@ static int case_dma_ctrl_inval(struct conn *c)
     int rc = map_x(c, 0, TM3_WIN_READ | TM3_WIN_WRITE, 4096, w.fd, TM3_OK);
     if (!rc) rc = dma_xfer(c, 0, 0, 0, 16, 0, 0);
     if (!rc) rc = wr(c, R_DMA_CTRL, 0);
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0] && !rc; i++) {
+    for (size_t i = 0; i < COUNT_OF(bad) && !rc; i++) {
         rc = wr_st(c, R_DMA_CTRL, bad[i], TM3_E_INVAL);
         if (!rc) rc = expect_reg(c, R_DMA_STATUS, TM3_DMA_STATUS_DONE,
                                  "(a refused DMA_CTRL write starts nothing, changes nothing)");
@@ -1845,7 +1843,7 @@ static int case_dma_irq_and_cycles(struct conn *c)
     TRY(win_new(&w, 0x20000));
     int rc = map_x(c, 4, TM3_WIN_READ | TM3_WIN_WRITE, 0x20000, w.fd, TM3_OK);
     if (!rc) rc = wr(c, R_IRQ_ENABLE, TM3_IRQ_DMA_DONE | TM3_IRQ_DMA_ERROR);
-    for (size_t i = 0; i < sizeof lens / sizeof lens[0] && !rc; i++) {
+    for (size_t i = 0; i < COUNT_OF(lens) && !rc; i++) {
         uint64_t c0, c1, v;
         struct event e;
         rc = rd(c, R_CYCLE, &c0);
@@ -2081,7 +2079,7 @@ static int case_chip_error_text(struct conn *c)
         return chip_error(c, 0, 0, TM3_E_NO_CMD, NULL, text);
     }
     static const size_t lens[] = {0, 4, 7, 9, 16};
-    for (size_t i = 0; i < sizeof lens / sizeof lens[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(lens); i++) {
         char what[64];
         snprintf(what, sizeof what, "CHIP_ERROR with a %zu-byte payload", lens[i]);
         TRY(raw_call(c, what, (uint32_t)(16 + lens[i]), TM3_CMD_CHIP_ERROR, 0, 0, 0, pl, lens[i], -1, TM3_E_LEN));
@@ -2121,7 +2119,7 @@ static int case_chip_ctrl_inval(struct conn *c)
     const uint32_t bad[] = {0, 3, 4, 5, 0x80, 0xffffffffu};
     TRY(clear_errors(c));
     for (uint32_t chip = 0; chip < 4; chip++)
-        for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++)
+        for (size_t i = 0; i < COUNT_OF(bad); i++)
             TRY(wr_st(c, creg(chip, C_CTRL), bad[i], TM3_E_INVAL));
     TRY(expect_reg(c, R_ERR_CODE, TM3_E_INVAL, NULL));
     return clear_errors(c);
@@ -2133,7 +2131,7 @@ static int case_chip_program_bad_role(struct conn *c)
     const uint32_t roles[] = {0, 6, 99, 0xffffffffu};
     const uint32_t zero[8] = {0};
     TRY(reset_all_chips(c));
-    for (size_t i = 0; i < sizeof roles / sizeof roles[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(roles); i++) {
         TRY(chip_setup(c, 2, roles[i], zero));
         TRY(wr_st(c, creg(2, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_ROLE));
         TRY(expect_reg(c, creg(2, C_STATE), 0, "(blank) after a refused PROGRAM"));
@@ -2172,7 +2170,7 @@ static int case_chip_linktest_bad_params(struct conn *c)
             TRY(expect_reg(c, creg(1, C_LOADED_ROLE), 1, "after PROGRAM"));
             TRY(expect_reg(c, creg(1, C_ERROR), 0, "after an accepted PROGRAM"));
         }
-        for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        for (size_t i = 0; i < COUNT_OF(bad); i++) {
             lt_params(prm, bad[i].p[0], bad[i].p[1], bad[i].p[2], bad[i].p[3], bad[i].p[4], bad[i].p[5]);
             TRY(chip_setup(c, 1, TM3_ROLE_LINKTEST, prm));
             if (wr_st(c, creg(1, C_CTRL), TM3_CHIP_CTRL_PROGRAM, TM3_E_ROLE) < 0) return failctx(bad[i].why);
@@ -2203,7 +2201,7 @@ static int case_run_ctrl(struct conn *c)
     TRY(rd(c, R_RUN_STATUS, &rs));
     TRY(rd(c, R_RUN_CYCLES, &rc0));
     TRY(wr_st(c, R_RUN_CTRL, TM3_RUN_START, TM3_E_NO_CHIPS));
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) TRY(wr_st(c, R_RUN_CTRL, bad[i], TM3_E_INVAL));
+    for (size_t i = 0; i < COUNT_OF(bad); i++) TRY(wr_st(c, R_RUN_CTRL, bad[i], TM3_E_INVAL));
     TRY(wr(c, R_RUN_CTRL, TM3_RUN_ABORT));
     TRY(expect_reg(c, R_RUN_STATUS, rs, "(nothing may change without a run)"));
     TRY(expect_reg(c, R_RUN_CYCLES, rc0, "(nothing may change without a run)"));
@@ -3154,9 +3152,9 @@ static int case_trace_fields(struct conn *c)
         {"TRACE STOP with links set", {.op = 2, .links = 2}},
         {"TRACE STATUS with ring set", {.op = 3, .ring = 5}},
     };
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) TRY(trace_x(c, bad[i].what, &bad[i].q, -1, TM3_E_INVAL, NULL));
+    for (size_t i = 0; i < COUNT_OF(bad); i++) TRY(trace_x(c, bad[i].what, &bad[i].q, -1, TM3_E_INVAL, NULL));
     const size_t lens[] = {0, 48, 63, 65};
-    for (size_t i = 0; i < sizeof lens / sizeof lens[0]; i++) {
+    for (size_t i = 0; i < COUNT_OF(lens); i++) {
         uint8_t pl[80] = {0};
         char what[48];
         struct frame f;
@@ -3708,7 +3706,7 @@ static int usbcase_window_seek_order(struct conn *c)
         {"the 256 bytes back", TM3_USB_EP_DATA_IN, 0, 256, 0, 1},
     };
     int rc = map_x(c, 2, TM3_WIN_READ | TM3_WIN_WRITE, 4096, w.fd, TM3_OK);
-    for (size_t k = 0; !rc && k < sizeof step / sizeof step[0]; k++)
+    for (size_t k = 0; !rc && k < COUNT_OF(step); k++)
         rc = step[k].ep ? usb_data(c, step[k].what, step[k].ep, step[k].ep & 0x80 ? got : pat, (int)step[k].len,
                                    step[k].taken)
                         : usb_seek(c, step[k].what, 2, step[k].off, step[k].len, step[k].target, step[k].taken);
@@ -3775,7 +3773,7 @@ static const struct usb_counterpart {
 /* The USB counterpart of case name, or NULL (the case itself runs over USB). */
 static const struct usb_counterpart *usb_counterpart(const char *name)
 {
-    for (size_t i = 0; i < sizeof usb_counterparts / sizeof usb_counterparts[0]; i++)
+    for (size_t i = 0; i < COUNT_OF(usb_counterparts); i++)
         if (!strcmp(name, usb_counterparts[i].name)) return &usb_counterparts[i];
     return NULL;
 }
@@ -3947,7 +3945,7 @@ int main(int argc, char **argv)
         else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) { usage(stdout, argv[0]); return 0; }
         else { usage(stderr, argv[0]); return 2; }
     }
-    size_t n = sizeof cases / sizeof cases[0];
+    size_t n = COUNT_OF(cases);
     if (list == 2) {
         build_regs();
         print_registers();
