@@ -2408,6 +2408,19 @@ static int write_refused_during_run(struct conn *c, uint32_t off, uint64_t v, co
     return reset_all_chips(c);
 }
 
+/* After a failed case: on a fresh connection stop any run, for the later cases.
+ * The failure's message survives the reconnect (which clears it).  0 if the board
+ * took the ABORT. */
+static int recover_after_failure(struct conn *c)
+{
+    char why[sizeof g_msg];
+    memcpy(why, g_msg, sizeof why);
+    conn_abort(c);
+    int rc = open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0 ? 0 : -1;
+    memcpy(g_msg, why, sizeof g_msg);
+    return rc;
+}
+
 /* After an optional register's checks (checks_rc) put off back to v and read it
  * back; if they failed, on a fresh connection stop any run and put it back anyway. */
 static int put_back(struct conn *c, int checks_rc, uint32_t off, uint64_t v)
@@ -2416,8 +2429,7 @@ static int put_back(struct conn *c, int checks_rc, uint32_t off, uint64_t v)
         TRY(wr(c, off, v));
         return expect_reg(c, off, v, "after putting it back");
     }
-    conn_abort(c);
-    if (open_board(c) == 0 && wr(c, R_RUN_CTRL, TM3_RUN_ABORT) == 0) (void)wr(c, off, v);
+    if (recover_after_failure(c) == 0) (void)wr(c, off, v);
     return -1;
 }
 
@@ -2612,9 +2624,7 @@ static int case_chip_run_stats(struct conn *c)
         return clear_errors(c);
     }
     if (chip_run_stats_checks(c, (feat & TM3_FEAT_QUANTUM) != 0) == 0) return 0;
-    /* failed: on a fresh connection, stop any run for the later cases */
-    conn_abort(c);
-    if (open_board(c) == 0) (void)wr(c, R_RUN_CTRL, TM3_RUN_ABORT);
+    (void)recover_after_failure(c);
     return -1;
 }
 
