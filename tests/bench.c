@@ -22,6 +22,7 @@
 #include <unistd.h>
 
 #include "link.h"
+#include "standalone_util.h"
 
 int bench_hostdrv(FILE *out, const char *bindir);
 int bench_isect(FILE *out);
@@ -34,13 +35,6 @@ int bench_link_measure(const char *spec);
 
 static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render", "usb"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
-
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
 
 /* Hand-offs per second when two chip processes pass one message back and forth
  * (each message wakes the other: the synchronisation's cost per message), with
@@ -55,7 +49,7 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
     fabric_run_prepare(f, 0x3, 0);
     struct rusage r0, r1;
     getrusage(RUSAGE_CHILDREN, &r0);
-    double t0 = now_s();
+    double t0 = monotonic_s();
     pid_t kids[2];
     for (unsigned i = 0; i < 2; i++) {
         kids[i] = fork();
@@ -86,7 +80,7 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
         }
     }
     for (unsigned i = 0; i < 2; i++) waitpid(kids[i], NULL, 0);
-    double dt = now_s() - t0;
+    double dt = monotonic_s() - t0;
     getrusage(RUSAGE_CHILDREN, &r1);
     *cpu_s = (double)(r1.ru_utime.tv_sec - r0.ru_utime.tv_sec + r1.ru_stime.tv_sec - r0.ru_stime.tv_sec) +
              (double)(r1.ru_utime.tv_usec - r0.ru_utime.tv_usec + r1.ru_stime.tv_usec - r0.ru_stime.tv_usec) / 1e6;

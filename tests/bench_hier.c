@@ -19,6 +19,7 @@
 #include "reftrace.h"
 #include "render.h"
 #include "render_hier.h"
+#include "standalone_util.h"
 
 #define BENCH_HIER_W 128u
 #define BENCH_HIER_H 128u
@@ -34,13 +35,6 @@ static const struct bench_cfg bench_cfgs[] = {
     {"paper, 1 ctrl", TM3_TRAVERSAL_PAPER, 1},
 };
 #define BENCH_NCFG (sizeof bench_cfgs / sizeof bench_cfgs[0])
-
-static double bench_hier_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
 
 /* Mesh triangle of each pixel (REFTRACE_MISS on a miss), record ids mapped back. */
 static void bench_mesh_ids(const struct hier_image *h, const struct tm3_hit *hits, size_t n, uint32_t *ids)
@@ -98,9 +92,9 @@ static int bench_hier_scene(FILE *out, tm3drv *d, const char *scene)
         struct render_result r;
         if (render_hier_attach(&rh, &h, bench_cfgs[c].traversal, bench_cfgs[c].controllers, &o, err, sizeof err))
             goto fail_err;
-        double t0 = bench_hier_now();
+        double t0 = monotonic_s();
         if (render_run(d, &h.geometry, &cam, &o, &r, err, sizeof err) != 0) goto fail_err;
-        double wall = bench_hier_now() - t0;
+        double wall = monotonic_s() - t0;
         ids[c] = malloc(n * sizeof *ids[c]);
         if (!ids[c]) {
             render_result_free(&r);

@@ -7,6 +7,7 @@
  * MB/s means 10^6 bytes per second.  Returns 0, or 1 on a board error.
  */
 #include "tm3drv.h"
+#include "standalone_util.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -20,26 +21,13 @@ int bench_hostdrv(FILE *out, const char *bindir);
 #define BENCH_DMA_MIN_REPS 8
 #define BENCH_REG_READS 10000
 
-static double bench_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 enum dma_kind { DMA_WRITE, DMA_READ, DMA_TO_SRAM, DMA_FROM_SRAM };
 
 /* Repeat one kind of 2 MiB transfer (rotating over the chips) for at least
  * BENCH_DMA_MIN_S; prints a row, returns 0 or the driver error. */
 static int bench_dma(FILE *out, tm3drv *d, enum dma_kind kind, uint8_t *host, const char *label)
 {
-    double t0 = bench_now(), dt;
+    double t0 = monotonic_s(), dt;
     int reps = 0, rc = 0;
     do {
         uint32_t chip = (uint32_t)reps % tm3drv_num_chips(d);
@@ -51,7 +39,7 @@ static int bench_dma(FILE *out, tm3drv *d, enum dma_kind kind, uint8_t *host, co
         }
         if (rc) return rc;
         reps++;
-        dt = bench_now() - t0;
+        dt = monotonic_s() - t0;
     } while (dt < BENCH_DMA_MIN_S || reps < BENCH_DMA_MIN_REPS);
     double mbs = (double)BENCH_DMA_BYTES * reps / dt / 1e6;
     fprintf(out, "  %-36s %4d x 2 MiB  %9.1f MB/s  %8.1f us/transfer\n", label, reps, mbs, dt * 1e6 / reps);
@@ -87,9 +75,9 @@ int bench_hostdrv(FILE *out, const char *bindir)
         uint32_t v;
         double sum = 0;
         for (int i = 0; i < BENCH_REG_READS && !rc; i++) {
-            double t = bench_now();
+            double t = monotonic_s();
             rc = tm3drv_read32(d, TM3_REG_SCRATCH, &v);
-            lat[i] = (bench_now() - t) * 1e6;
+            lat[i] = (monotonic_s() - t) * 1e6;
             sum += lat[i];
         }
         if (!rc) {

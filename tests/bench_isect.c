@@ -19,30 +19,18 @@
 
 #include "isect.h"
 #include "tm3_hier.h"
+#include "standalone_util.h"
 
 #define BENCH_PAIRS 65536u  /* distinct inputs, cycled */
 #define BENCH_TESTS 4000000u
 
 /* This thread's CPU time: the rows are single-threaded arithmetic, and on a shared
  * machine wall time would count the turns other processes take on the core. */
-static double bench_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-static uint64_t bench_sm64(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
+static double bench_now(void) { return clock_s(CLOCK_THREAD_CPUTIME_ID); }
 
 static int64_t bench_rnd(uint64_t *s, int64_t lo, int64_t hi)
 {
-    return lo + (int64_t)(bench_sm64(s) % (uint64_t)(hi - lo + 1));
+    return lo + (int64_t)(splitmix64(s) % (uint64_t)(hi - lo + 1));
 }
 
 /* Scene-like inputs: triangles of ~1000-unit offsets clustered in the middle of
@@ -215,12 +203,6 @@ static double bench_unit_pass(const struct bench_unit *u, int kind, int form, ui
     return bench_now() - t0;
 }
 
-static int bench_cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
-}
-
 /* The three before/after rows: BENCH_REPEATS passes of each form, interleaved
  * (before, after, before, ...), median ns per test; the two forms must leave the
  * same nearest hits and counters.  Returns 0, or 1 when they do not. */
@@ -251,7 +233,7 @@ static int bench_unit_rows(FILE *out, const struct bench_unit *u)
                 return 1;
             }
         }
-        for (int form = 0; form < 2; form++) qsort(ns[form], BENCH_REPEATS, sizeof ns[form][0], bench_cmp_double);
+        for (int form = 0; form < 2; form++) qsort(ns[form], BENCH_REPEATS, sizeof ns[form][0], cmp_double);
         double m0 = ns[0][BENCH_REPEATS / 2], m1 = ns[1][BENCH_REPEATS / 2];
         fprintf(out, "  %-31s %6.1f [%5.1f..%5.1f] %6.1f [%5.1f..%5.1f] %6.2fx %5.1f%% %5.1f%%\n", kinds[kind], m0,
                 ns[0][0], ns[0][BENCH_REPEATS - 1], m1, ns[1][0], ns[1][BENCH_REPEATS - 1], m1 / m0,

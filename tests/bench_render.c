@@ -24,6 +24,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "standalone_util.h"
+
 #define BENCH_SCENES 5
 static const char *const bench_scene[BENCH_SCENES] = {"landscape-a", "landscape-b", "rainstorm", "sphere", "tm3-model"};
 static const unsigned bench_size[] = {256, 512};
@@ -33,13 +35,6 @@ struct render_run {
     int ok;
     double cycles, hw_s, wall_s, cpu_s, csw, steps, requests;
 };
-
-static double bench_render_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
 
 /* The number after "key": in js, or -1 (absent or null). */
 static double stat_num(const char *js, const char *key)
@@ -64,7 +59,7 @@ static struct render_run bench_render_one(const char *dir, const char *scene, un
     snprintf(sz, sizeof sz, "%u", size);
     unlink(stats);
     fflush(NULL);
-    double t0 = bench_render_now();
+    double t0 = monotonic_s();
     pid_t pid = fork();
     if (pid < 0) return r;
     if (pid == 0) {
@@ -77,7 +72,7 @@ static struct render_run bench_render_one(const char *dir, const char *scene, un
     int st;
     struct rusage ru;
     if (wait4(pid, &st, 0, &ru) != pid || !WIFEXITED(st) || WEXITSTATUS(st) != 0) return r;
-    double wall = bench_render_now() - t0;
+    double wall = monotonic_s() - t0;
     FILE *f = fopen(stats, "r");
     if (!f) return r;
     char js[8192];

@@ -20,18 +20,12 @@
 #include "scene_compile.h"
 #include "tm3drv.h"
 #include "trace.h"
+#include "standalone_util.h"
 
 #define BENCH_TRACE_WORDS 65536u
 #define BENCH_TRACE_REPS 3
 #define BENCH_TRACE_TRIS 64u
 #define BENCH_TRACE_DIM 64u
-
-static double bt_now(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
 
 /* Program the one-beat linktest ring (data is whatever the SRAM holds). */
 static int bt_ring_program(tm3drv *d)
@@ -87,7 +81,7 @@ static int bt_one(tm3drv *d, int workload, int mode, const struct scene_image *i
     static const char *const ext[] = {"pcap", "vcd", "json"};
     char err[512];
     *records = 0;
-    double t0 = bt_now();
+    double t0 = monotonic_s();
     int nfmt = mode == 2 ? 3 : 1;
     for (int f = 0; f < nfmt; f++) {
         struct trace_session *ts = NULL;
@@ -126,7 +120,7 @@ static int bt_one(tm3drv *d, int workload, int mode, const struct scene_image *i
         }
         *records += st.records;
     }
-    *wall = (bt_now() - t0) / nfmt;
+    *wall = (monotonic_s() - t0) / nfmt;
     if (mode == 2) *records /= 3;
     return 0;
 }

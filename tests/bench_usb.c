@@ -14,6 +14,7 @@
  */
 #include "tm3drv.h"
 #include "tm3drv_transport.h"
+#include "standalone_util.h"
 
 #include <signal.h>
 #include <spawn.h>
@@ -36,19 +37,6 @@ static const size_t dma_sizes[] = {32u << 10, 256u << 10, 1u << 20};
 #define NSIZES (sizeof dma_sizes / sizeof dma_sizes[0])
 #define NFIG (3 + 4 * NSIZES) /* rt p50, p99, mean; DMA write/read MB/s per size; raw window bytes out/in */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 /* Median of n samples (sorts them). */
 static double median(double *v, int n)
 {
@@ -68,9 +56,9 @@ int bench_link_measure(const char *spec)
     double fig[NFIG], sum = 0;
     uint32_t v;
     for (int i = 0; i < REG_READS; i++) {
-        double t0 = now_s();
+        double t0 = monotonic_s();
         if (tm3drv_read32(d, TM3_REG_SCRATCH, &v)) goto fail;
-        t[i] = (now_s() - t0) * 1e6;
+        t[i] = (monotonic_s() - t0) * 1e6;
         sum += t[i];
     }
     fig[2] = sum / REG_READS;
@@ -84,11 +72,11 @@ int bench_link_measure(const char *spec)
         for (int dir = 0; dir < 2; dir++) {
             double dt[DMA_REPS];
             for (int r = 0; r < DMA_REPS; r++) {
-                double t0 = now_s();
+                double t0 = monotonic_s();
                 int rc = dir ? tm3drv_dma_read(d, (uint32_t)r % 4, 0, buf, dma_sizes[s])
                              : tm3drv_dma_write(d, (uint32_t)r % 4, 0, buf, dma_sizes[s]);
                 if (rc) goto fail_buf;
-                dt[r] = now_s() - t0;
+                dt[r] = monotonic_s() - t0;
             }
             fig[3 + 2 * s + (unsigned)dir] = (double)dma_sizes[s] / median(dt, DMA_REPS) / 1e6;
         }
@@ -116,23 +104,23 @@ int bench_link_measure(const char *spec)
         tm3_hdr_encode(f, &h);
         memcpy(f + 16, vr, 16);
         uint8_t r[TM3_MSG_MAX_BYTES];
-        int bad = tp->send(u, f, 32, -1, (int64_t)(now_s() * 1e3) + 5000, err, sizeof err) ||
-                  tp->recv(u, r, sizeof r, (int64_t)(now_s() * 1e3) + 5000, err, sizeof err) <= 0;
+        int bad = tp->send(u, f, 32, -1, (int64_t)(monotonic_s() * 1e3) + 5000, err, sizeof err) ||
+                  tp->recv(u, r, sizeof r, (int64_t)(monotonic_s() * 1e3) + 5000, err, sizeof err) <= 0;
         h = (struct tm3_msg_hdr){.size = 32, .id = 2, .command = TM3_CMD_WINDOW_MAP};
         tm3_hdr_encode(f, &h);
         tm3_put_le32(f + 16, 0);
         tm3_put_le32(f + 20, TM3_WIN_READ | TM3_WIN_WRITE);
         tm3_put_le64(f + 24, 1u << 20);
-        bad = bad || tp->send(u, f, 32, -1, (int64_t)(now_s() * 1e3) + 5000, err, sizeof err) ||
-              tp->recv(u, r, sizeof r, (int64_t)(now_s() * 1e3) + 5000, err, sizeof err) <= 0 || tm3_get_le32(r + 12);
+        bad = bad || tp->send(u, f, 32, -1, (int64_t)(monotonic_s() * 1e3) + 5000, err, sizeof err) ||
+              tp->recv(u, r, sizeof r, (int64_t)(monotonic_s() * 1e3) + 5000, err, sizeof err) <= 0 || tm3_get_le32(r + 12);
         for (unsigned s = 0; !bad && s < NSIZES; s++)
             for (int dir = 0; !bad && dir < 2; dir++) {
                 double dt[DMA_REPS];
                 for (int k = 0; !bad && k < DMA_REPS; k++) {
-                    double t0 = now_s();
-                    bad = tp->window_move(u, buf, 0, dma_sizes[s], !dir, (int64_t)(now_s() * 1e3) + 5000, err,
+                    double t0 = monotonic_s();
+                    bad = tp->window_move(u, buf, 0, dma_sizes[s], !dir, (int64_t)(monotonic_s() * 1e3) + 5000, err,
                                           sizeof err) != 0;
-                    dt[k] = now_s() - t0;
+                    dt[k] = monotonic_s() - t0;
                 }
                 if (!bad) fig[3 + 2 * NSIZES + 2 * s + (unsigned)dir] = (double)dma_sizes[s] / median(dt, DMA_REPS) / 1e6;
             }

@@ -40,6 +40,7 @@
 #include "render_hier.h"
 #include "scene_compile.h"
 #include "tm3drv.h"
+#include "standalone_util.h"
 
 #define NPROC ((int)(2 + TM3_NUM_CHIPS)) /* board, chips, this process */
 
@@ -91,24 +92,8 @@ static const char *const proc_names[NPROC] = {"board", "chip0", "chip1", "chip2"
 
 static int verbose;
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + ts.tv_nsec / 1e9;
-}
-
-/* splitmix64: the configurations and their order follow from --seed alone. */
-static uint64_t rng(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-/* A number in [lo, hi] from the generator. */
-static uint32_t pick(uint64_t *s, uint32_t lo, uint32_t hi) { return lo + (uint32_t)(rng(s) % (hi - lo + 1)); }
+/* A number in [lo, hi] from the splitmix64 stream: the configurations and their order follow from --seed alone. */
+static uint32_t pick(uint64_t *s, uint32_t lo, uint32_t hi) { return lo + (uint32_t)(splitmix64(s) % (hi - lo + 1)); }
 
 /* VmRSS in KiB of pid, -1 if unreadable. */
 static long proc_rss_kib(pid_t pid)
@@ -121,20 +106,6 @@ static long proc_rss_kib(pid_t pid)
         if (!strncmp(line, "VmRSS:", 6)) kib = strtol(line + 6, NULL, 10);
     if (f) fclose(f);
     return kib;
-}
-
-/* Open descriptors of pid, -1 if unreadable. */
-static int proc_fds(pid_t pid)
-{
-    char path[64];
-    snprintf(path, sizeof path, "/proc/%d/fd", (int)pid);
-    DIR *d = opendir(path);
-    if (!d) return -1;
-    int n = 0;
-    struct dirent *de;
-    while ((de = readdir(d))) n += de->d_name[0] != '.';
-    closedir(d);
-    return n;
 }
 
 /* ---- the board ---------------------------------------------------------------------- */
@@ -188,7 +159,7 @@ static void board_start(const char *bindir)
     }
     struct sockaddr_un a = {.sun_family = AF_UNIX};
     memcpy(a.sun_path, board_sock, strlen(board_sock) + 1);
-    for (double deadline = now_s() + 10;;) {
+    for (double deadline = monotonic_s() + 10;;) {
         int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
         int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
         close(fd);
@@ -197,7 +168,7 @@ static void board_start(const char *bindir)
             board_pid = 0;
             die("the board exited at start");
         }
-        if (now_s() > deadline) die("the board did not serve %s within 10 s", board_sock);
+        if (monotonic_s() > deadline) die("the board did not serve %s within 10 s", board_sock);
         usleep(5000);
     }
 }
@@ -207,9 +178,9 @@ static void board_stop(const pid_t chips[TM3_NUM_CHIPS])
 {
     kill(board_pid, SIGTERM);
     int st = 0;
-    double deadline = now_s() + 10;
+    double deadline = monotonic_s() + 10;
     while (waitpid(board_pid, &st, WNOHANG) != board_pid) {
-        if (now_s() > deadline) die("the board did not stop within 10 s of SIGTERM");
+        if (monotonic_s() > deadline) die("the board did not stop within 10 s of SIGTERM");
         usleep(2000);
     }
     board_pid = 0;
@@ -224,10 +195,10 @@ static void board_stop(const pid_t chips[TM3_NUM_CHIPS])
 static tm3drv *host_open(void)
 {
     char err[512];
-    for (double deadline = now_s() + 10;;) {
+    for (double deadline = monotonic_s() + 10;;) {
         tm3drv *d = tm3drv_open(board_sock, 60000, err, sizeof err);
         if (d) return d;
-        if (now_s() > deadline) die("cannot open the board: %s", err);
+        if (monotonic_s() > deadline) die("cannot open the board: %s", err);
         usleep(2000);
     }
 }
@@ -276,21 +247,21 @@ static void cfg_describe(const struct scene_data *sc, const struct cfg *c, char 
 static void cfg_draw(struct cfg *c, const struct scene_data *sc, uint32_t max_px, uint64_t *s)
 {
     memset(c, 0, sizeof *c);
-    c->hier = rng(s) % 3 != 0;
+    c->hier = splitmix64(s) % 3 != 0;
     if (c->hier) c->scene = pick(s, 0, NSCENES - 1);
-    else c->scene = rng(s) % 2 ? 3 : 4; /* brute force: sphere or tm3-model (2,048 / 1,304 triangles) */
-    c->traversal = rng(s) % 2 ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER;
+    else c->scene = splitmix64(s) % 2 ? 3 : 4; /* brute force: sphere or tm3-model (2,048 / 1,304 triangles) */
+    c->traversal = splitmix64(s) % 2 ? TM3_TRAVERSAL_EXACT : TM3_TRAVERSAL_PAPER;
     c->controllers = pick(s, 1, 6);
-    c->fidelity = rng(s) % 2 ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
+    c->fidelity = splitmix64(s) % 2 ? TM3_FIDELITY_CYCLE : TM3_FIDELITY_FAST;
     c->w = pick(s, 8, max_px);
     c->h = pick(s, 8, max_px);
-    c->tile_rows = rng(s) % 3 == 0 ? pick(s, 1, c->h) : 0;
+    c->tile_rows = splitmix64(s) % 3 == 0 ? pick(s, 1, c->h) : 0;
     c->credits = pick(s, 1, 8);
-    if (c->fidelity == TM3_FIDELITY_FAST && rng(s) % 4 == 0) { /* the enhanced system of paper §6 */
+    if (c->fidelity == TM3_FIDELITY_FAST && splitmix64(s) % 4 == 0) { /* the enhanced system of paper §6 */
         c->pipes = 2;
         c->read_cycles = 1;
     }
-    c->shade = rng(s) % 4 != 0;
+    c->shade = splitmix64(s) % 4 != 0;
     const struct scene_data *d = &sc[c->scene];
     struct render_view v = d->base;
     v.width = c->w;
@@ -479,7 +450,7 @@ int main(int argc, char **argv)
     }
     setvbuf(stdout, NULL, _IOLBF, 0);
     signal(SIGPIPE, SIG_IGN);
-    double t_prep = now_s();
+    double t_prep = monotonic_s();
     static const char *const names[NSCENES] = {"landscape-a", "landscape-b", "rainstorm", "sphere", "tm3-model"};
     static struct scene_data sc[NSCENES];
     for (unsigned i = 0; i < NSCENES; i++) scene_prepare(&sc[i], names[i], i >= 3);
@@ -490,13 +461,13 @@ int main(int argc, char **argv)
     board_start(bindir);
     printf("soak: %" PRIu64 " renders, %" PRIu64 " configurations (seed %" PRIu64 "), %" PRIu64
            " per connection, samples every %" PRIu64 "; board %d on %s; scenes ready in %.2f s\n",
-           n, k, seed, per_conn, every, (int)board_pid, board_sock, now_s() - t_prep);
+           n, k, seed, per_conn, every, (int)board_pid, board_sock, monotonic_s() - t_prep);
 
     static struct sample samples[MAX_SAMPLES];
     int nsamples = 0, baseline = -1;
     pid_t chips[TM3_NUM_CHIPS] = {0};
     tm3drv *d = NULL;
-    double t0 = now_s(), tmin = 1e9, tmax = 0;
+    double t0 = monotonic_s(), tmin = 1e9, tmax = 0;
     uint64_t pixels = 0, hier_renders = 0, shaded = 0;
     char err[1024], what[256];
     for (uint64_t i = 0; i <= n; i++) {
@@ -511,13 +482,13 @@ int main(int argc, char **argv)
             nsamples++;
         }
         if (i == n) break;
-        struct cfg *c = &cfgs[i < k ? i : rng(&s) % k];
+        struct cfg *c = &cfgs[i < k ? i : splitmix64(&s) % k];
         cfg_describe(sc, c, what, sizeof what);
         struct render_result r;
-        double tr = now_s();
+        double tr = monotonic_s();
         if (cfg_render(d, sc, c, &r, err, sizeof err) != 0)
             die("render %" PRIu64 " (%s): %s", i, what, err);
-        tr = now_s() - tr;
+        tr = monotonic_s() - tr;
         if (tr < tmin) tmin = tr;
         if (tr > tmax) tmax = tr;
         size_t np = (size_t)c->w * c->h;
@@ -545,7 +516,7 @@ int main(int argc, char **argv)
         hier_renders += c->hier;
         shaded += c->shade;
     }
-    double wall = now_s() - t0;
+    double wall = monotonic_s() - t0;
     tm3drv_close(d);
     board_stop(chips);
 

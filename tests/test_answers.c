@@ -41,15 +41,7 @@ static void render_config(const char *config, char *js, size_t jslen)
     for (int k = 0; tail[k]; k++) argv[n++] = (char *)tail[k];
     argv[n] = NULL;
     unlink(stats);
-    fflush(NULL);
-    pid_t pid = fork();
-    CHECK(pid >= 0);
-    if (pid == 0) {
-        int null = open("/dev/null", O_WRONLY);
-        if (null >= 0) dup2(null, 1);
-        execv(bin, argv);
-        _exit(127);
-    }
+    pid_t pid = tm3test_spawn_quiet(argv);
     int st;
     CHECK(waitpid(pid, &st, 0) == pid);
     if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) TM3_FAIL("tm3 render %s: status 0x%x", config, st);

@@ -9,7 +9,6 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -20,7 +19,6 @@
 #include "link.h"
 #include "tm3drv.h"
 
-extern char **environ;
 
 struct board_proc {
     pid_t pid;
@@ -35,26 +33,7 @@ static void path_in_bindir(char *out, size_t len, const char *name)
 /* Start tm3emu --socket <tmp>/board.sock with extra args; wait for the socket. */
 static void board_start(struct board_proc *b, const char *const *extra)
 {
-    char exe[512];
-    path_in_bindir(exe, sizeof exe, "tm3emu");
-    snprintf(b->sock, sizeof b->sock, "%s/board.sock", tm3test_tmpdir());
-    const char *argv[16] = {exe, "--socket", b->sock};
-    int n = 3;
-    for (; extra && *extra && n < 15; extra++) argv[n++] = *extra;
-    argv[n] = NULL;
-    CHECK(posix_spawn(&b->pid, exe, NULL, NULL, (char *const *)argv, environ) == 0);
-    /* Ready when a connection is accepted (a stale file may be there before). */
-    struct sockaddr_un a = {.sun_family = AF_UNIX};
-    CHECK(strlen(b->sock) < sizeof a.sun_path);
-    memcpy(a.sun_path, b->sock, strlen(b->sock) + 1);
-    for (int i = 0; i < 500; i++) {
-        int fd = socket(AF_UNIX, SOCK_STREAM, 0);
-        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-        close(fd);
-        if (ok) return;
-        usleep(10000);
-    }
-    TM3_FAIL("board did not serve %s", b->sock);
+    b->pid = tm3test_board_start_args("board.sock", extra, b->sock, sizeof b->sock);
 }
 
 /* SIGTERM the board; it must exit 0 and remove its socket. */
@@ -75,20 +54,6 @@ static tm3drv *board_open(struct board_proc *b)
     return d;
 }
 
-#define DRV_OK(d, call)                                                            \
-    do {                                                                           \
-        int rc_ = (call);                                                          \
-        if (rc_ != 0) TM3_FAIL("%s: %d %s", #call, rc_, tm3drv_errmsg(d));        \
-    } while (0)
-
-static uint64_t word_at(uint64_t seed, unsigned chip, unsigned i)
-{
-    uint64_t z = seed * 0x9e3779b97f4a7c15ull + chip * 0x632be59bd9b4e019ull + i * 0xbf58476d1ce4e5b9ull;
-    z ^= z >> 31;
-    z *= 0x94d049bb133111ebull;
-    return z ^ (z >> 29);
-}
-
 static uint64_t ceil_div(uint64_t a, uint64_t b) { return (a + b - 1) / b; }
 
 /* Program a 0->1->2->3->0 linktest ring, run it, check data and return RUN_CYCLES. */
@@ -97,7 +62,7 @@ static uint64_t ring_run(tm3drv *d, unsigned words, unsigned burst, uint64_t see
     static uint64_t buf[65536];
     const uint32_t src = 0, dst = 0x100000;
     for (unsigned c = 0; c < TM3_NUM_CHIPS; c++) {
-        for (unsigned i = 0; i < words; i++) buf[i] = word_at(seed, c, i);
+        for (unsigned i = 0; i < words; i++) buf[i] = tm3test_ring_word(seed, c, i);
         if (words) DRV_OK(d, tm3drv_dma_write(d, c, src, buf, (size_t)words * 8));
         uint32_t p[TM3_NUM_PARAMS] = {0};
         p[TM3_LINKTEST_DEST] = (c + 1) % TM3_NUM_CHIPS;
@@ -115,9 +80,9 @@ static uint64_t ring_run(tm3drv *d, unsigned words, unsigned burst, uint64_t see
         unsigned from = (c + TM3_NUM_CHIPS - 1) % TM3_NUM_CHIPS;
         uint64_t mask = (uint64_t)(from + 1) * 0x0101010101010101ull;
         for (unsigned i = 0; i < words; i++)
-            if (buf[i] != (word_at(seed, from, i) ^ mask))
+            if (buf[i] != (tm3test_ring_word(seed, from, i) ^ mask))
                 TM3_FAIL("chip %u word %u: got %016llx want %016llx", c, i, (unsigned long long)buf[i],
-                         (unsigned long long)(word_at(seed, from, i) ^ mask));
+                         (unsigned long long)(tm3test_ring_word(seed, from, i) ^ mask));
     }
     return cycles;
 }

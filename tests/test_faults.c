@@ -36,6 +36,7 @@
 #include "render.h"
 #include "render_hier.h"
 #include "tm3drv.h"
+#include "standalone_util.h"
 
 #define BIG_PX "360"       /* `tm3 render` image side that keeps one tile running for seconds (360²: one tile) */
 #define JOB_BIG_PX 512u    /* in-process render whose tiles run well past the first progress call */
@@ -46,29 +47,11 @@
 
 /* ---- /proc ----------------------------------------------------------------------------- */
 
-/* State, parent and command name of pid from /proc; 0, or -1 if it is gone. */
-static int proc_stat(pid_t pid, char *state, pid_t *ppid, char comm[64])
-{
-    char path[64];
-    snprintf(path, sizeof path, "/proc/%d/stat", (int)pid);
-    FILE *f = fopen(path, "r");
-    if (!f) return -1;
-    int pp = 0;
-    char st = 0, cm[64] = "";
-    int n = fscanf(f, "%*d (%63[^)]) %c %d", cm, &st, &pp);
-    fclose(f);
-    if (n != 3) return -1;
-    if (state) *state = st;
-    if (ppid) *ppid = pp;
-    if (comm) memcpy(comm, cm, sizeof cm);
-    return 0;
-}
-
 /* True while pid exists and is not a zombie. */
 static int alive(pid_t pid)
 {
     char st;
-    return pid > 0 && proc_stat(pid, &st, NULL, NULL) == 0 && st != 'Z';
+    return pid > 0 && tm3test_proc_stat(pid, &st, NULL, NULL) == 0 && st != 'Z';
 }
 
 /* Wait at most timeout_s for pid to be gone (a zombie counts as gone). */
@@ -82,38 +65,16 @@ static void wait_gone(pid_t pid, double timeout_s, const char *what)
     waitpid(pid, NULL, WNOHANG); /* reap it if it was orphaned to us */
 }
 
-/* Every live descendant of root, breadth first through /proc ppid links. */
-static int descendants(pid_t root, pid_t *out, int max)
-{
-    int n = 0, done = 0;
-    pid_t parent = root;
-    for (;;) {
-        DIR *dir = opendir("/proc");
-        CHECK(dir != NULL);
-        struct dirent *de;
-        while ((de = readdir(dir))) {
-            int pid = atoi(de->d_name);
-            pid_t pp;
-            char st;
-            if (pid <= 0 || proc_stat(pid, &st, &pp, NULL) != 0) continue;
-            if (pp == parent && st != 'Z' && n < max) out[n++] = pid;
-        }
-        closedir(dir);
-        if (done >= n) return n;
-        parent = out[done++];
-    }
-}
-
 /* The tm3emu processes below us must be exactly the board and its four chips
  * (board 0: none at all).  An orphaned chip or board comes to us (subreaper). */
 static void check_processes(pid_t board)
 {
     pid_t d[128];
-    int n = descendants(getpid(), d, 128), chips = 0;
+    int n = tm3test_descendants(getpid(), d, 128), chips = 0;
     for (int i = 0; i < n; i++) {
         char comm[64];
         pid_t pp;
-        if (proc_stat(d[i], NULL, &pp, comm) != 0 || strcmp(comm, "tm3emu") != 0 || d[i] == board) continue;
+        if (tm3test_proc_stat(d[i], NULL, &pp, comm) != 0 || strcmp(comm, "tm3emu") != 0 || d[i] == board) continue;
         if (board > 0 && pp == board) chips++;
         else TM3_FAIL("orphan tm3emu process %d (parent %d, board %d)", (int)d[i], (int)pp, (int)board);
     }
@@ -158,17 +119,11 @@ static int proc_has_memfd(pid_t pid, const char *name)
     return found;
 }
 
-/* Open descriptors of pid. */
+/* Open descriptors of pid (fails the test if unreadable). */
 static int proc_fd_count(pid_t pid)
 {
-    char path[64];
-    snprintf(path, sizeof path, "/proc/%d/fd", (int)pid);
-    DIR *dir = opendir(path);
-    CHECK(dir != NULL);
-    int n = 0;
-    struct dirent *de;
-    while ((de = readdir(dir))) n += de->d_name[0] != '.';
-    closedir(dir);
+    int n = proc_fds(pid);
+    CHECK(n >= 0);
     return n;
 }
 
@@ -265,10 +220,10 @@ static void board_stop(struct board *b, double timeout_s)
     double deadline = tm3test_now_s() + 2;
     for (;;) { /* chips are reaped by the board before it exits; this only guards that */
         pid_t d[128];
-        int n = descendants(getpid(), d, 128), left = 0;
+        int n = tm3test_descendants(getpid(), d, 128), left = 0;
         for (int i = 0; i < n; i++) {
             char comm[64];
-            left += proc_stat(d[i], NULL, NULL, comm) == 0 && !strcmp(comm, "tm3emu");
+            left += tm3test_proc_stat(d[i], NULL, NULL, comm) == 0 && !strcmp(comm, "tm3emu");
         }
         if (!left) break;
         if (tm3test_now_s() > deadline) check_processes(0);
@@ -297,12 +252,6 @@ static tm3drv *host_open(const char *sock)
     return d;
 }
 
-#define DRV_OK(d, call)                                                            \
-    do {                                                                           \
-        int rc_ = (call);                                                          \
-        if (rc_ != 0) TM3_FAIL("%s: %d %s", #call, rc_, tm3drv_errmsg(d));        \
-    } while (0)
-
 /* The chips' pids (all alive). */
 static void chip_pids(tm3drv *d, pid_t pids[TM3_NUM_CHIPS])
 {
@@ -312,6 +261,14 @@ static void chip_pids(tm3drv *d, pid_t pids[TM3_NUM_CHIPS])
         if (ci.state == TM3_CHIP_DEAD || ci.pid == 0) TM3_FAIL("chip %u is dead", c);
         pids[c] = (pid_t)ci.pid;
     }
+}
+
+/* The chips' pids on the board at sock, read by a host of its own. */
+static void board_chip_pids(const char *sock, pid_t pids[TM3_NUM_CHIPS])
+{
+    tm3drv *d = host_open(sock);
+    chip_pids(d, pids);
+    tm3drv_close(d);
 }
 
 /* What a host does to use a board after a chip fault: RESET every dead chip (a new
@@ -354,9 +311,7 @@ static void job_init(struct job *j, const char *scene, uint32_t w, uint32_t h)
     struct scene_camera sc;
     memset(j, 0, sizeof *j);
     if (scene_build(scene, &j->m, &sc, err, sizeof err) != 0) TM3_FAIL("%s: %s", scene, err);
-    j->v = (struct render_view){{sc.eye[0], sc.eye[1], sc.eye[2]},
-                                {sc.look_at[0], sc.look_at[1], sc.look_at[2]},
-                                {sc.up[0], sc.up[1], sc.up[2]}, sc.fov_y_deg, w, h};
+    j->v = tm3test_scene_view(&sc, w, h);
     struct scene_opts co = scene_opts_default();
     co.fill = scene_fill_to_include(&j->m, (const double(*)[3])j->v.eye, 1, co.fill);
     struct hier_opts ho = hier_opts_default();
@@ -581,91 +536,30 @@ static int host_finish(struct host *h, double timeout_s, const char *what)
 
 /* ---- command-line tools in child processes --------------------------------------------- */
 
-/* A child with stdout and stderr on pipes. */
-struct child {
-    pid_t pid;
-    int out, err;
-    char obuf[16384], ebuf[16384];
-    size_t olen, elen;
-    int status, exited;
-};
-
-/* Start argv (it dies with the test) with its output on pipes. */
-static void child_start(struct child *c, char *const argv[])
-{
-    int po[2], pe[2];
-    CHECK(pipe2(po, O_CLOEXEC) == 0 && pipe2(pe, O_CLOEXEC) == 0);
-    memset(c, 0, sizeof *c);
-    fflush(NULL);
-    c->pid = fork();
-    CHECK(c->pid >= 0);
-    if (c->pid == 0) {
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        dup2(po[1], 1);
-        dup2(pe[1], 2);
-        execv(argv[0], argv);
-        _exit(127);
-    }
-    close(po[1]);
-    close(pe[1]);
-    c->out = po[0];
-    c->err = pe[0];
-}
-
-/* Read whatever the pipes have, waiting at most ms. */
-static void child_pump(struct child *c, int ms)
-{
-    struct pollfd p[2] = {{.fd = c->out, .events = POLLIN}, {.fd = c->err, .events = POLLIN}};
-    if (c->out < 0 && c->err < 0) {
-        tm3test_sleep_ms(ms < 5 ? ms : 5);
-        return;
-    }
-    if (poll(p, 2, ms) <= 0) return;
-    for (int i = 0; i < 2; i++) {
-        int *fd = i ? &c->err : &c->out;
-        char *b = i ? c->ebuf : c->obuf;
-        size_t *len = i ? &c->elen : &c->olen;
-        if (*fd < 0 || !(p[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-        ssize_t n = read(*fd, b + *len, sizeof c->obuf - 1 - *len);
-        if (n > 0) {
-            *len += (size_t)n;
-            b[*len] = 0;
-        } else {
-            close(*fd);
-            *fd = -1;
-        }
-    }
-}
-
 /* Wait for the child to exit (at most timeout_s, else kill it and fail); exit code. */
-static int child_finish(struct child *c, double timeout_s, const char *what)
+static int child_finish(struct tm3test_child *c, double timeout_s, const char *what)
 {
-    double deadline = tm3test_now_s() + timeout_s;
-    while (!c->exited || c->out >= 0 || c->err >= 0) {
-        if (!c->exited && waitpid(c->pid, &c->status, WNOHANG) == c->pid) c->exited = 1;
-        if (tm3test_now_s() > deadline) {
-            kill(c->pid, SIGKILL);
-            waitpid(c->pid, &c->status, 0);
-            TM3_FAIL("%s did not exit within %.1f s; stderr: %s", what, timeout_s, c->ebuf);
-        }
-        child_pump(c, 5);
+    if (!tm3test_child_wait(c, timeout_s)) {
+        kill(c->pid, SIGKILL);
+        waitpid(c->pid, &c->status, 0);
+        TM3_FAIL("%s did not exit within %.1f s; stderr: %s", what, timeout_s, c->ebuf);
     }
-    return WIFEXITED(c->status) ? WEXITSTATUS(c->status) : 128 + WTERMSIG(c->status);
+    return tm3test_child_code(c);
 }
 
 /* `tm3 --board S render landscape-a` at BIG_PX in one timed tile with progress, started and
  * awaited until its progress line shows its one tile's run under way. */
-static void cli_render_running(struct child *c, const char *sock)
+static void cli_render_running(struct tm3test_child *c, const char *sock)
 {
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", (char *)sock, "render", "landscape-a", "-W", BIG_PX, "-H",
                     BIG_PX, "--tile-rows", BIG_PX, "--fidelity", "fast", "--no-reference", "--progress", "--quiet", "-o",
                     (char *)tm3test_tmp_path("big.png"), NULL};
-    child_start(c, argv);
+    tm3test_child_start(c, argv, 1);
     double deadline = tm3test_now_s() + 30;
     while (!strstr(c->ebuf, "render [")) {
         if (tm3test_now_s() > deadline || (c->out < 0 && c->err < 0))
             TM3_FAIL("tm3 render showed no progress; stderr: %s", c->ebuf);
-        child_pump(c, 5);
+        tm3test_child_pump(c, 5);
     }
 }
 
@@ -876,6 +770,28 @@ static void fixture_free(struct fixture *f)
     if (f->have_big) job_free(&f->big);
 }
 
+/* After a fault: no process astray and the next render equals the reference. */
+static void fixture_check(struct fixture *f, const char *after)
+{
+    check_processes(f->b.pid);
+    verify_render(f->b.sock, &f->small, &f->want, after);
+}
+
+/* board_recover through d, close it, then fixture_check. */
+static void recover_and_check(struct fixture *f, tm3drv *d, const char *after)
+{
+    board_recover(d);
+    tm3drv_close(d);
+    fixture_check(f, after);
+}
+
+/* The end of a fixture's test: the board stopped (in 5 s), then fixture_free. */
+static void fixture_stop(struct fixture *f)
+{
+    board_stop(&f->b, 5);
+    fixture_free(f);
+}
+
 /* kill -9 of each chip in turn while `tm3 render` has its one tile running: the tool
  * exits 1 within 2 s naming the chip and its signal; the board reaps the chip and
  * serves on; the next tool run is refused naming the dead chip; a host's RESET
@@ -886,10 +802,8 @@ TM3_TEST(faults_chip_kill_mid_render)
     fixture_start(&f, "landscape-a", 0);
     for (uint32_t chip = 0; chip < TM3_NUM_CHIPS; chip++) {
         pid_t pids[TM3_NUM_CHIPS];
-        tm3drv *d = host_open(f.b.sock);
-        chip_pids(d, pids);
-        tm3drv_close(d);
-        struct child c;
+        board_chip_pids(f.b.sock, pids);
+        struct tm3test_child c;
         cli_render_running(&c, f.b.sock);
         double t_kill = tm3test_now_s();
         CHECK(kill(pids[chip], SIGKILL) == 0);
@@ -905,12 +819,12 @@ TM3_TEST(faults_chip_kill_mid_render)
         if (chip == 0) { /* a tool on the board with a dead chip is refused, naming it */
             char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "render", "sphere", "-W", "8", "-H", "8",
                             "--no-reference", "--quiet", NULL};
-            struct child c2;
-            child_start(&c2, argv);
+            struct tm3test_child c2;
+            tm3test_child_start(&c2, argv, 1);
             CHECK_EQ_I64(child_finish(&c2, 20, "tm3 render on a board with a dead chip"), 1);
             CHECK_STR_CONTAINS(c2.ebuf, "chip 0 died");
         }
-        d = host_open(f.b.sock);
+        tm3drv *d = host_open(f.b.sock);
         check_board_no_windows(f.b.pid);
         struct tm3_chip_info ci;
         DRV_OK(d, tm3drv_chip_info(d, chip, &ci));
@@ -920,13 +834,11 @@ TM3_TEST(faults_chip_kill_mid_render)
         DRV_OK(d, tm3drv_chip_info(d, chip, &ci));
         CHECK(ci.pid != 0 && (pid_t)ci.pid != pids[chip] && alive((pid_t)ci.pid));
         tm3drv_close(d);
-        check_processes(f.b.pid);
-        verify_render(f.b.sock, &f.small, &f.want, "a chip kill");
+        fixture_check(&f, "a chip kill");
         printf("chip %u killed mid-render: tool exit 1 after %.3f s\n", chip, dt);
     }
     check_no_shm();
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* The hung chip's state while its run stays open, as any host sees it: the board
@@ -951,10 +863,8 @@ static void check_run_held_open(const char *sock, uint32_t chip)
  * (check_run_held_open).  Returns the stopped pid. */
 static pid_t hang_mid_run(const struct board *b, const struct job *big, uint32_t chip)
 {
-    tm3drv *d = host_open(b->sock);
     pid_t pids[TM3_NUM_CHIPS];
-    chip_pids(d, pids);
-    tm3drv_close(d);
+    board_chip_pids(b->sock, pids);
     struct host h;
     host_start(&h, b->sock, big, 1000, NULL);
     host_await_running(&h, 20);
@@ -996,31 +906,24 @@ TM3_TEST(faults_chip_hung_resumed)
         DRV_OK(d, tm3drv_chip_info(d, c, &ci));
         CHECK_EQ_U64(ci.state, TM3_CHIP_READY);
     }
-    board_recover(d);
-    tm3drv_close(d);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "a hung chip resumed");
+    recover_and_check(&f, d, "a hung chip resumed");
 
     /* Hung while idle: the host's PROGRAM of chip 0 gets no reply in its 1 s. */
-    d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
-    chip_pids(d, pids);
-    tm3drv_close(d);
+    board_chip_pids(f.b.sock, pids);
     CHECK(kill(pids[0], SIGSTOP) == 0);
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "--timeout", "1", "render", "landscape-a", "-W", "24",
                     "-H", "24", "--no-reference", "--quiet", NULL};
-    struct child c;
-    child_start(&c, argv);
+    struct tm3test_child c;
+    tm3test_child_start(&c, argv, 1);
     int rc = child_finish(&c, 20, "tm3 render with chip 0 hung");
     CHECK_EQ_I64(rc, 1);
     CHECK_STR_CONTAINS(c.ebuf, "program chip 0 as isect: board did not answer");
     printf("chip 0 hung while idle: %s", c.ebuf);
     CHECK(kill(pids[0], SIGCONT) == 0);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "an idle hung chip resumed");
+    fixture_check(&f, "an idle hung chip resumed");
     verify_render(f.b.sock, &f.small, &f.want, "an idle hung chip resumed (twice)");
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* A hung chip reset by a host: SIGSTOP mid-run, the host's ABORT cannot stop it
@@ -1038,8 +941,8 @@ TM3_TEST(faults_chip_hung_reset)
     DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
     tm3drv_close(d);
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "reset", NULL};
-    struct child c;
-    child_start(&c, argv);
+    struct tm3test_child c;
+    tm3test_child_start(&c, argv, 1);
     int rc = child_finish(&c, 20, "tm3 reset with chip 1 hung");
     if (rc != 0) TM3_FAIL("tm3 reset exited %d: %s", rc, c.ebuf);
     printf("tm3 reset: %s", c.obuf);
@@ -1056,12 +959,8 @@ TM3_TEST(faults_chip_hung_reset)
     DRV_OK(d, tm3drv_chip_info(d, 1, &ci));
     CHECK_EQ_U64(ci.state, TM3_CHIP_BLANK);
     CHECK(ci.pid > 0 && (pid_t)ci.pid != stopped);
-    board_recover(d);
-    tm3drv_close(d);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "a hung chip reset");
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    recover_and_check(&f, d, "a hung chip reset");
+    fixture_stop(&f);
 }
 
 /* A chip hung longer than the board waits for a control reply (2 s): the board
@@ -1101,12 +1000,8 @@ TM3_TEST(faults_chip_late_reply)
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "DEST must be another chip");
     DRV_OK(d, tm3drv_program(d, 1, TM3_ROLE_LINKTEST, good));
     DRV_OK(d, tm3drv_reset_chip(d, 1));
-    board_recover(d);
-    tm3drv_close(d);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "after a late control reply");
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    recover_and_check(&f, d, "after a late control reply");
+    fixture_stop(&f);
 }
 
 /* A hung chip killed: SIGSTOP mid-run, host times out, kill -9 of the stopped
@@ -1134,16 +1029,11 @@ TM3_TEST(faults_chip_hung_killed)
     uint32_t rs;
     DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
     CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
-    board_recover(d);
-    tm3drv_close(d);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "a hung chip killed");
+    recover_and_check(&f, d, "a hung chip killed");
 
     /* Hung chip 3, then the board is told to stop. */
-    d = host_open(f.b.sock);
     pid_t pids[TM3_NUM_CHIPS];
-    chip_pids(d, pids);
-    tm3drv_close(d);
+    board_chip_pids(f.b.sock, pids);
     CHECK(kill(pids[3], SIGSTOP) == 0);
     double t0 = tm3test_now_s();
     board_stop(&f.b, 5);
@@ -1152,8 +1042,7 @@ TM3_TEST(faults_chip_hung_killed)
     board_start(&f.b, "board.sock");
     verify_render(f.b.sock, &f.small, &f.want, "a board stopped around a hung chip");
     check_processes(f.b.pid);
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* The host leaves in the middle of a 2 MiB DMA (both directions, 16 times):
@@ -1245,8 +1134,7 @@ TM3_TEST(faults_host_gone_mid_dma)
     printf("host gone mid-DMA: %d transfers cut short (%d after moving part), %d had completed\n", aborted,
            partial, completed);
     CHECK(aborted >= 4); /* at least the four that left with their START */
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "hosts gone mid-DMA");
+    fixture_check(&f, "hosts gone mid-DMA");
     board_stop(&f.b, 5);
     free(before);
     free(after);
@@ -1260,7 +1148,7 @@ TM3_TEST(faults_host_killed_mid_render)
     struct fixture f;
     fixture_start(&f, "landscape-a", 0);
     for (int rep = 0; rep < 2; rep++) {
-        struct child c;
+        struct tm3test_child c;
         cli_render_running(&c, f.b.sock);
         CHECK(kill(c.pid, SIGKILL) == 0);
         CHECK_EQ_I64(child_finish(&c, 5, "tm3 render after kill -9"), 128 + SIGKILL);
@@ -1271,11 +1159,9 @@ TM3_TEST(faults_host_killed_mid_render)
         CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
         DRV_OK(d, tm3drv_check_chips(d));
         tm3drv_close(d);
-        check_processes(f.b.pid);
-        verify_render(f.b.sock, &f.small, &f.want, "a host killed mid-render");
+        fixture_check(&f, "a host killed mid-render");
     }
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* Two hosts connect at the same moment: exactly one gets the board, the other is
@@ -1364,11 +1250,9 @@ TM3_TEST(faults_two_hosts)
         close(go[1]);
         close(rel[0]);
         close(rel[1]);
-        check_processes(f.b.pid);
-        verify_render(f.b.sock, &f.small, &f.want, "two hosts at once");
+        fixture_check(&f, "two hosts at once");
     }
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* The board killed -9 in the middle of a render: the tool exits 1 within 2 s; every
@@ -1379,11 +1263,9 @@ TM3_TEST(faults_board_crash_restart)
     struct fixture f;
     fixture_start(&f, "landscape-a", 0);
     for (int rep = 0; rep < 2; rep++) {
-        tm3drv *d = host_open(f.b.sock);
         pid_t pids[TM3_NUM_CHIPS];
-        chip_pids(d, pids);
-        tm3drv_close(d);
-        struct child c;
+        board_chip_pids(f.b.sock, pids);
+        struct tm3test_child c;
         cli_render_running(&c, f.b.sock);
         double t_kill = tm3test_now_s();
         CHECK(kill(f.b.pid, SIGKILL) == 0);
@@ -1403,11 +1285,9 @@ TM3_TEST(faults_board_crash_restart)
         CHECK(tm3drv_open(f.b.sock, 1000, err, sizeof err) == NULL);
         CHECK_STR_CONTAINS(err, "cannot connect");
         board_start(&f.b, "board.sock");
-        check_processes(f.b.pid);
-        verify_render(f.b.sock, &f.small, &f.want, "the board restarted after a crash");
+        fixture_check(&f, "the board restarted after a crash");
     }
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_stop(&f);
 }
 
 /* Random bytes flipped in the scene, node table, camera and shading images before a
@@ -1474,10 +1354,8 @@ TM3_TEST(faults_corrupt_sram)
     }
     tm3drv_close(d);
     printf("corrupted SRAM: %d rounds, %d renders refused or failed, no chip died\n", rounds, failed);
-    check_processes(f.b.pid);
-    verify_render(f.b.sock, &f.small, &f.want, "corrupted SRAM images");
-    board_stop(&f.b, 5);
-    fixture_free(&f);
+    fixture_check(&f, "corrupted SRAM images");
+    fixture_stop(&f);
 }
 
 /* ---- security ------------------------------------------------------------------------------ */
@@ -1625,8 +1503,8 @@ TM3_TEST(faults_soak_short)
     prctl(PR_SET_CHILD_SUBREAPER, 1);
     char *argv[] = {(char *)tm3test_bin_path("tm3-soak"), "--bin", (char *)tm3test_bindir(), "-n", "50", "--configs", "10",
                     "--max-size", "24", "--sample-every", "10", NULL};
-    struct child c;
-    child_start(&c, argv);
+    struct tm3test_child c;
+    tm3test_child_start(&c, argv, 1);
     int rc = child_finish(&c, 170, "tm3-soak -n 50");
     printf("%s", c.obuf);
     if (rc != 0) TM3_FAIL("tm3-soak exited %d: %s %s", rc, c.obuf, c.ebuf);

@@ -13,18 +13,21 @@
 #include "mesh_load.h"
 #include "tm3drv.h"
 
-#define DRV_OK(d, expr)                                                              \
-    do {                                                                             \
-        int rc_ = (expr);                                                            \
-        if (rc_ != 0) TM3_FAIL("%s: %d: %s", #expr, rc_, tm3drv_errmsg(d));          \
-    } while (0)
-
 static tm3drv *open_board(void)
 {
     char err[256];
     tm3drv *d = tm3drv_open_embedded(tm3test_bindir(), 0, err, sizeof err);
     if (!d) TM3_FAIL("embedded board: %s", err);
     return d;
+}
+
+/* Write n bytes of data to the scratch file name; its path. */
+static const char *tmp_file(const char *name, const void *data, size_t n)
+{
+    const char *path = tm3test_tmp_path(name);
+    FILE *f = fopen(path, "wb");
+    CHECK(f && fwrite(data, 1, n, f) == n && fclose(f) == 0);
+    return path;
 }
 
 /* Found by fuzz_hostlink: a refused DMA start wrote its TO_HOST and IRQ bits into
@@ -120,14 +123,12 @@ TM3_TEST(fuzz_regress_ply_header_without_end)
         "ply\nformat ascii 1.0\nprend_header\n",
     };
     struct mesh m;
-    char err[256], path[512];
+    char err[256];
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
         CHECK_EQ_U64(mesh_load_memory(bad[i], strlen(bad[i]), "ply", &m, err, sizeof err), MESH_E_FORMAT);
         CHECK_STR_CONTAINS(err, "end_header");
     }
-    snprintf(path, sizeof path, "%s/truncated.ply", tm3test_tmpdir());
-    FILE *f = fopen(path, "w");
-    CHECK(f && fputs(bad[0], f) >= 0 && fclose(f) == 0);
+    const char *path = tmp_file("truncated.ply", bad[0], strlen(bad[0]));
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
     CHECK_STR_CONTAINS(err, "end_header");
     /* a header that does end still loads */
@@ -149,16 +150,14 @@ TM3_TEST(fuzz_regress_ply_declared_counts)
                               "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
     static const char *const counts[] = {"61111111", "4294967297", "99999999999999999999999"};
     struct mesh m;
-    char data[512], err[256], path[512];
+    char data[512], err[256];
     for (size_t i = 0; i < sizeof counts / sizeof counts[0]; i++) {
         int n = snprintf(data, sizeof data, hdr, counts[i]);
         CHECK_EQ_U64(mesh_load_memory(data, (size_t)n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
         CHECK_STR_CONTAINS(err, "bytes follow");
     }
     int n = snprintf(data, sizeof data, hdr, "61111111");
-    snprintf(path, sizeof path, "%s/counts.ply", tm3test_tmpdir());
-    FILE *f = fopen(path, "w");
-    CHECK(f && fwrite(data, 1, (size_t)n, f) == (size_t)n && fclose(f) == 0);
+    const char *path = tmp_file("counts.ply", data, (size_t)n);
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
     n = snprintf(data, sizeof data, hdr, "1");
     CHECK_EQ_U64(mesh_load_memory(data, (size_t)n, "ply", &m, err, sizeof err), MESH_OK);
@@ -176,12 +175,10 @@ TM3_TEST(fuzz_regress_ply_element_twice)
                               "element face 3\nproperty list uchar int vertex_indices\nend_header\n"
                               "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 2\n3 0 1 2\n3 0 2 1\n";
     struct mesh m;
-    char err[256], path[512];
+    char err[256];
     CHECK_EQ_U64(mesh_load_memory(ply, sizeof ply - 1, "ply", &m, err, sizeof err), MESH_E_FORMAT);
     CHECK_STR_CONTAINS(err, "declares element \"face\" twice");
-    snprintf(path, sizeof path, "%s/twice.ply", tm3test_tmpdir());
-    FILE *f = fopen(path, "w");
-    CHECK(f && fputs(ply, f) >= 0 && fclose(f) == 0);
+    const char *path = tmp_file("twice.ply", ply, strlen(ply));
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
 }
 
@@ -196,7 +193,7 @@ TM3_TEST(fuzz_regress_ply_list_counts)
                                   "property float y\nproperty float z\nelement face 1\n"
                                   "property list uint int vertex_indices\nend_header\n";
     struct mesh m;
-    char err[256], path[512];
+    char err[256];
     CHECK_EQ_U64(mesh_load_memory(ascii, sizeof ascii - 1, "ply", &m, err, sizeof err), MESH_E_FORMAT);
     CHECK_STR_CONTAINS(err, "claims 1000000000 values");
     char odd[sizeof ascii + 8];
@@ -214,9 +211,7 @@ TM3_TEST(fuzz_regress_ply_list_counts)
     n += 4 + 12; /* and three indices */
     CHECK_EQ_U64(mesh_load_memory(bin, n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
     CHECK_STR_CONTAINS(err, "claims 500000000 values");
-    snprintf(path, sizeof path, "%s/list.ply", tm3test_tmpdir());
-    FILE *f = fopen(path, "wb");
-    CHECK(f && fwrite(bin, 1, n, f) == n && fclose(f) == 0);
+    const char *path = tmp_file("list.ply", bin, (size_t)n);
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
     /* the same file with a count of 3 loads, from memory and from the file */
     bin[sizeof bin_hdr - 1 + 36] = 0;
@@ -228,8 +223,7 @@ TM3_TEST(fuzz_regress_ply_list_counts)
     CHECK_EQ_U64(mesh_load_memory(bin, n, "ply", &m, err, sizeof err), MESH_OK);
     CHECK_EQ_U64(m.ntris, 1);
     mesh_free(&m);
-    f = fopen(path, "wb");
-    CHECK(f && fwrite(bin, 1, n, f) == n && fclose(f) == 0);
+    tmp_file("list.ply", bin, n);
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_OK);
     mesh_free(&m);
 }
@@ -249,12 +243,10 @@ TM3_TEST(fuzz_regress_ply_face_without_vertices)
     n += sizeof v;
     buf[n++] = 0; /* the face: zero vertex indices */
     struct mesh m;
-    char err[256], path[512];
+    char err[256];
     CHECK_EQ_U64(mesh_load_memory(buf, n, "ply", &m, err, sizeof err), MESH_E_FORMAT);
     CHECK_STR_CONTAINS(err, "no vertices");
-    snprintf(path, sizeof path, "%s/zeroface.ply", tm3test_tmpdir());
-    FILE *f = fopen(path, "wb");
-    CHECK(f && fwrite(buf, 1, n, f) == n && fclose(f) == 0);
+    const char *path = tmp_file("zeroface.ply", buf, (size_t)n);
     CHECK_EQ_U64(mesh_load(path, &m, err, sizeof err), MESH_E_FORMAT);
 }
 

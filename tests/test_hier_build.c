@@ -29,15 +29,6 @@
 
 /* ---- fixed-seed random inputs ------------------------------------------------ */
 
-static uint64_t sm64(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static double rnd01(uint64_t *s) { return (double)(sm64(s) >> 11) / 9007199254740992.0; }
 
 enum mesh_kind { MK_SCATTER, MK_CLUSTERS, MK_GROUND, MK_MIXED, MK_COUNT };
 static const char *const kind_name[] = {"scatter", "clusters", "ground", "mixed"};
@@ -52,7 +43,7 @@ static void random_mesh(uint64_t seed, enum mesh_kind kind, uint32_t n, struct m
     uint64_t s = seed;
     double cl[8][3];
     for (int c = 0; c < 8; c++)
-        for (int a = 0; a < 3; a++) cl[c][a] = 100 * rnd01(&s);
+        for (int a = 0; a < 3; a++) cl[c][a] = 100 * tm3test_unit(&s);
     uint32_t side = (uint32_t)sqrt((double)n / 2);
     if (side < 1) side = 1; /* n = 1: one cell (side 0 would divide by zero below) */
     for (uint32_t i = 0; i < n; i++) {
@@ -67,15 +58,15 @@ static void random_mesh(uint64_t seed, enum mesh_kind kind, uint32_t n, struct m
         } else {
             double c[3], sz = 2.0;
             if (kind == MK_CLUSTERS) {
-                int ci = (int)(sm64(&s) % 8);
-                for (int a = 0; a < 3; a++) c[a] = cl[ci][a] + 5 * rnd01(&s);
+                int ci = (int)(tm3test_rng(&s) % 8);
+                for (int a = 0; a < 3; a++) c[a] = cl[ci][a] + 5 * tm3test_unit(&s);
             } else {
-                for (int a = 0; a < 3; a++) c[a] = 100 * rnd01(&s);
-                if (kind == MK_MIXED) c[2] = 1 + 30 * rnd01(&s);
+                for (int a = 0; a < 3; a++) c[a] = 100 * tm3test_unit(&s);
+                if (kind == MK_MIXED) c[2] = 1 + 30 * tm3test_unit(&s);
             }
             if (kind == MK_MIXED && i % 97 == 0) sz = 60;
             for (int j = 0; j < 3; j++)
-                for (int a = 0; a < 3; a++) v[j][a] = c[a] + sz * (rnd01(&s) - 0.5);
+                for (int a = 0; a < 3; a++) v[j][a] = c[a] + sz * (tm3test_unit(&s) - 0.5);
         }
         for (int j = 0; j < 3; j++) {
             for (int a = 0; a < 3; a++) m->verts[3 * i + j][a] = (float)v[j][a];
@@ -527,28 +518,13 @@ TM3_TEST(hier_build_deterministic)
     }
 }
 
-/* n independent small triangles in a row (as test_isect's strip). */
-static void strip_mesh(struct mesh *m, uint32_t n)
-{
-    char err[256];
-    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == MESH_OK);
-    for (uint32_t i = 0; i < n; i++) {
-        float x = (float)i;
-        float v[3][3] = {{x, 0, 0}, {x + 0.5f, 0, 0}, {x, 0.5f, 0.25f}};
-        for (int j = 0; j < 3; j++) {
-            memcpy(m->verts[3 * i + j], v[j], sizeof v[j]);
-            m->tris[i][j] = 3 * i + (uint32_t)j;
-        }
-    }
-}
-
 TM3_TEST(hier_build_too_big)
 {
     char err[1024];
     struct mesh m;
     struct hier_image h;
     /* the triangles alone fill the SRAM: the boxes do not fit */
-    strip_mesh(&m, TM3_SCENE_MAX_TRIS);
+    tm3test_strip_mesh(&m, TM3_SCENE_MAX_TRIS);
     CHECK_EQ_U64(hier_build(&m, NULL, NULL, &h, err, sizeof err), HIER_E_TOO_BIG);
     printf("%s\n", err);
     CHECK_STR_CONTAINS(err, "FPGA 0 SRAM");
@@ -563,7 +539,7 @@ TM3_TEST(hier_build_too_big)
     hier_image_free(&h);
     mesh_free(&m);
     /* more triangles than the SRAM holds: the compiler's refusal */
-    strip_mesh(&m, TM3_SCENE_MAX_TRIS + 1);
+    tm3test_strip_mesh(&m, TM3_SCENE_MAX_TRIS + 1);
     CHECK_EQ_U64(hier_build(&m, NULL, NULL, &h, err, sizeof err), HIER_E_TOO_BIG);
     printf("%s\n", err);
     CHECK_STR_CONTAINS(err, "too many");
@@ -651,18 +627,18 @@ static void record_point(uint64_t *s, const struct tm3_tri *t, enum aim kind, do
 {
     double g = (double)(1u << (4 * t->scale)), a, b;
     if (kind == AIM_VERTEX) {
-        unsigned v = (unsigned)(sm64(s) % 3);
+        unsigned v = (unsigned)(tm3test_rng(s) % 3);
         a = v == 1;
         b = v == 2;
     } else if (kind == AIM_EDGE) {
-        double x = rnd01(s);
-        unsigned e = (unsigned)(sm64(s) % 3);
+        double x = tm3test_unit(s);
+        unsigned e = (unsigned)(tm3test_rng(s) % 3);
         a = e == 1 ? 0 : x;
         b = e == 0 ? 0 : e == 1 ? x : 1 - x;
     } else {
         do {
-            a = rnd01(s);
-            b = rnd01(s);
+            a = tm3test_unit(s);
+            b = tm3test_unit(s);
         } while (a < 0.02 || b < 0.02 || a + b > 0.96);
     }
     for (int k = 0; k < 3; k++) p[k] = t->v0[k] + (a * t->e1[k] + b * t->e2[k]) * g;
@@ -679,7 +655,7 @@ static void record_point(uint64_t *s, const struct tm3_tri *t, enum aim kind, do
 static unsigned random_group(uint64_t *s, const double lo[3], const double hi[3], const struct tm3_tri *recs,
                              uint32_t nrec, struct tm3_ray rays[3])
 {
-    int aimed = (sm64(s) & 1) != 0, coherent = (sm64(s) & 1) != 0, axial = sm64(s) % 5 == 0;
+    int aimed = (tm3test_rng(s) & 1) != 0, coherent = (tm3test_rng(s) & 1) != 0, axial = tm3test_rng(s) % 5 == 0;
     double room[3], longest = 0;
     for (int a = 0; a < 3; a++)
         if (hi[a] - lo[a] > longest) longest = hi[a] - lo[a];
@@ -689,25 +665,25 @@ static unsigned random_group(uint64_t *s, const double lo[3], const double hi[3]
     for (int r = 0; r < 3; r++) {
         enum aim kind = AIM_NONE;
         if (aimed && nrec) {
-            kind = (enum aim)(1 + sm64(s) % 3);
-            record_point(s, &recs[sm64(s) % nrec], kind, tgt);
+            kind = (enum aim)(1 + tm3test_rng(s) % 3);
+            record_point(s, &recs[tm3test_rng(s) % nrec], kind, tgt);
         } else if (r == 0 || !coherent || axial) {
-            for (int a = 0; a < 3; a++) tgt[a] = lo[a] + (hi[a] - lo[a] + 1) * rnd01(s);
+            for (int a = 0; a < 3; a++) tgt[a] = lo[a] + (hi[a] - lo[a] + 1) * tm3test_unit(s);
         } else {
-            for (int a = 0; a < 3; a++) tgt[a] += 0.01 * room[a] * (rnd01(s) - 0.5);
+            for (int a = 0; a < 3; a++) tgt[a] += 0.01 * room[a] * (tm3test_unit(s) - 0.5);
         }
         if (axial) {
-            int ax = (int)(sm64(s) % 3), far = (int)(sm64(s) & 1);
+            int ax = (int)(tm3test_rng(s) % 3), far = (int)(tm3test_rng(s) & 1);
             memcpy(eye, tgt, sizeof eye);
             eye[ax] = far ? hi[ax] + 0.3 * room[ax] : lo[ax] - 0.3 * room[ax];
             for (int a = 0; a < 3; a++) eye[a] = floor(eye[a] + 0.5); /* the ray passes through tgt exactly
                                                                         when tgt is a grid point */
         } else if (r == 0 || !coherent) {
-            int inside = sm64(s) % 4 == 0;
+            int inside = tm3test_rng(s) % 4 == 0;
             for (int a = 0; a < 3; a++) {
                 double mid = 0.5 * (lo[a] + hi[a]);
-                eye[a] = inside ? mid + room[a] * (rnd01(s) - 0.5)
-                                : lo[a] - 0.4 * room[a] + (hi[a] - lo[a] + 0.8 * room[a]) * rnd01(s);
+                eye[a] = inside ? mid + room[a] * (tm3test_unit(s) - 0.5)
+                                : lo[a] - 0.4 * room[a] + (hi[a] - lo[a] + 0.8 * room[a]) * tm3test_unit(s);
             }
         }
         make_ray(eye, tgt, (uint32_t)r, &rays[r]);
@@ -1014,7 +990,7 @@ static void random_dir(uint64_t *s, int16_t d[3])
 {
     double v[3], mx = 0;
     for (int a = 0; a < 3; a++) {
-        v[a] = 2 * rnd01(s) - 1;
+        v[a] = 2 * tm3test_unit(s) - 1;
         if (fabs(v[a]) > mx) mx = fabs(v[a]);
     }
     for (int a = 0; a < 3; a++) d[a] = (int16_t)lround(v[a] / mx * 32767);
@@ -1093,12 +1069,7 @@ TM3_TEST(hier_build_box_entry)
         struct mesh m;
         struct scene_camera sc;
         scene_or_fail(name, &m, &sc);
-        struct render_view v;
-        memcpy(v.eye, sc.eye, sizeof v.eye);
-        memcpy(v.look_at, sc.look_at, sizeof v.look_at);
-        memcpy(v.up, sc.up, sizeof v.up);
-        v.vfov_deg = sc.fov_y_deg;
-        v.width = v.height = 128;
+        struct render_view v = tm3test_scene_view(&sc, 128, 128);
         struct scene_opts co = scene_opts_default();
         co.fill = scene_fill_to_include(&m, (const double(*)[3])v.eye, 1, co.fill);
         struct hier_image h;
@@ -1114,7 +1085,7 @@ TM3_TEST(hier_build_box_entry)
         }
         uint64_t s = 0xe17e + i;
         for (unsigned k = 0; k < 768; k++) {
-            uint32_t j = 1 + (uint32_t)(sm64(&s) % (h.node_count - 1));
+            uint32_t j = 1 + (uint32_t)(tm3test_rng(&s) % (h.node_count - 1));
             int64_t lo[3], hi[3];
             CHECK(hier_box_get(&h, j, lo, hi) == 0);
             struct tm3_ray r = {.id = k};
@@ -1122,8 +1093,8 @@ TM3_TEST(hier_build_box_entry)
             double tgt[3], eye[3];
             for (int a = 0; a < 3; a++) {
                 double e = (double)(hi[a] - lo[a]);
-                tgt[a] = (double)lo[a] + e * rnd01(&s);
-                eye[a] = from_inside ? tgt[a] : (double)lo[a] - e + 3 * e * rnd01(&s);
+                tgt[a] = (double)lo[a] + e * tm3test_unit(&s);
+                eye[a] = from_inside ? tgt[a] : (double)lo[a] - e + 3 * e * tm3test_unit(&s);
             }
             if (from_inside) {
                 for (int a = 0; a < 3; a++) r.o[a] = (uint32_t)floor(eye[a]);
@@ -1188,12 +1159,7 @@ static void scene_suite(const char *name, unsigned W, unsigned groups)
     struct mesh m;
     struct scene_camera sc;
     scene_or_fail(name, &m, &sc);
-    struct render_view v;
-    memcpy(v.eye, sc.eye, sizeof v.eye);
-    memcpy(v.look_at, sc.look_at, sizeof v.look_at);
-    memcpy(v.up, sc.up, sizeof v.up);
-    v.vfov_deg = sc.fov_y_deg;
-    v.width = v.height = W;
+    struct render_view v = tm3test_scene_view(&sc, W, W);
     struct scene_opts co = scene_opts_default();
     co.fill = scene_fill_to_include(&m, (const double(*)[3])v.eye, 1, co.fill);
     CHECK(co.fill > 0.1 && co.fill <= 1.0);

@@ -22,21 +22,12 @@
 
 /* ---- fixed-seed random inputs ------------------------------------------------ */
 
-static uint64_t sm64(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
 /* Uniform in [lo, hi]. */
 static int64_t rnd(uint64_t *s, int64_t lo, int64_t hi)
 {
-    return lo + (int64_t)(sm64(s) % (uint64_t)(hi - lo + 1));
+    return lo + (int64_t)(tm3test_rng(s) % (uint64_t)(hi - lo + 1));
 }
 
-static double rnd01(uint64_t *s) { return (double)(sm64(s) >> 11) / 9007199254740992.0; }
 
 /* A random triangle: random scale and size class, kept inside the world. */
 static void gen_tri(uint64_t *s, struct isect_tri *t, uint32_t id)
@@ -60,7 +51,7 @@ static void gen_ray(uint64_t *s, const struct isect_tri *t, struct isect_ray *r,
 {
     double sc = (double)(1ull << (4 * t->scale));
     for (;;) {
-        double a = -0.1 + 1.2 * rnd01(s), b = -0.1 + 1.2 * rnd01(s), tgt[3], d[3], m = 0;
+        double a = -0.1 + 1.2 * tm3test_unit(s), b = -0.1 + 1.2 * tm3test_unit(s), tgt[3], d[3], m = 0;
         double size = 0;
         for (int i = 0; i < 3; i++) {
             tgt[i] = (double)t->v0[i] + sc * (a * (double)t->e1[i] + b * (double)t->e2[i]);
@@ -69,12 +60,12 @@ static void gen_ray(uint64_t *s, const struct isect_tri *t, struct isect_ray *r,
         int near = rnd(s, 0, 3) == 0, wild = rnd(s, 0, 7) == 0;
         for (int i = 0; i < 3; i++) {
             if (near) {
-                double o = tgt[i] + (rnd01(s) * 2 - 1) * 4 * size;
+                double o = tgt[i] + (tm3test_unit(s) * 2 - 1) * 4 * size;
                 r->o[i] = (int64_t)fmin(fmax(o, 0), TM3_WORLD_MAX);
             } else {
                 r->o[i] = rnd(s, 0, TM3_WORLD_MAX);
             }
-            d[i] = wild ? rnd01(s) * 2 - 1 : tgt[i] - (double)r->o[i];
+            d[i] = wild ? tm3test_unit(s) * 2 - 1 : tgt[i] - (double)r->o[i];
             m = fmax(m, fabs(d[i]));
         }
         if (m < 1e-9) continue;
@@ -994,7 +985,7 @@ static void gen_fast_tri(uint64_t *s, const struct isect_widths *w, struct isect
         case 0: t->v0[i] = rnd(s, 0, 1) ? -rnd(s, 1, 1000) : wmax + rnd(s, 1, 1000); break;
         case 1: t->e1[i] = rnd(s, 0, 1) ? -ol - rnd(s, 1, 1000) : ol + rnd(s, 0, 1000); break;
         case 2: t->e2[i] = rnd(s, 0, 1) ? INT64_MIN + rnd(s, 0, 9) : INT64_MAX - rnd(s, 0, 9); break;
-        case 3: t->v0[i] = (int64_t)(sm64(s) | 1); break;
+        case 3: t->v0[i] = (int64_t)(tm3test_rng(s) | 1); break;
         default: t->scale = (unsigned)rnd(s, TM3_NUM_SCALES, 7); break;
         }
     }
@@ -1016,14 +1007,14 @@ static void gen_fast_ray(uint64_t *s, const struct isect_widths *w, const struct
     *kind = (int)rnd(s, 0, FAST_RAY_OUT_OF_RANGE);
     if (wild && *kind >= 8 && *kind <= 14) *kind = 6; /* t out of range: no integer arithmetic on it */
     if (*kind <= 5) { /* aimed, from anywhere or from close by */
-        double a = -0.1 + 1.2 * rnd01(s), b = -0.1 + 1.2 * rnd01(s), tgt[3], d[3], m = 0, size = 1;
+        double a = -0.1 + 1.2 * tm3test_unit(s), b = -0.1 + 1.2 * tm3test_unit(s), tgt[3], d[3], m = 0, size = 1;
         for (int i = 0; i < 3; i++) {
             tgt[i] = (double)t->v0[i] + (double)sc * (a * (double)t->e1[i] + b * (double)t->e2[i]);
             size = fmax(size, (double)sc * fmax(fabs((double)t->e1[i]), fabs((double)t->e2[i])));
         }
         int near = rnd(s, 0, 2) == 0;
         for (int i = 0; i < 3; i++) {
-            double o = near ? tgt[i] + (rnd01(s) * 2 - 1) * 4 * size : (double)rnd(s, 0, wmax);
+            double o = near ? tgt[i] + (tm3test_unit(s) * 2 - 1) * 4 * size : (double)rnd(s, 0, wmax);
             r->o[i] = (int64_t)fmin(fmax(o, 0), (double)wmax);
             d[i] = tgt[i] - (double)r->o[i];
             m = fmax(m, fabs(d[i]));
@@ -1075,7 +1066,7 @@ static void gen_fast_ray(uint64_t *s, const struct isect_widths *w, const struct
         }
         int i = (int)rnd(s, 0, 2);
         if (rnd(s, 0, 1)) r->o[i] = rnd(s, 0, 1) ? -rnd(s, 1, 1000) : wmax + rnd(s, 1, 1 << 20);
-        else r->d[i] = rnd(s, 0, 1) ? -dl - rnd(s, 1, 1000) : (int64_t)(sm64(s) >> 1);
+        else r->d[i] = rnd(s, 0, 1) ? -dl - rnd(s, 1, 1000) : (int64_t)(tm3test_rng(s) >> 1);
     }
 }
 
@@ -1386,7 +1377,7 @@ TM3_TEST(isect_fast_tri_unpack_matches)
                             (1ull << 60) - 1, 0x8000800080008000ull};
     for (uint32_t i = 0; i < 400000; i++) {
         struct tm3_tri_rec rec;
-        for (unsigned j = 0; j < TM3_TRI_WORDS; j++) rec.w[j] = rnd(&seed, 0, 3) ? sm64(&seed) : ext[rnd(&seed, 0, 7)];
+        for (unsigned j = 0; j < TM3_TRI_WORDS; j++) rec.w[j] = rnd(&seed, 0, 3) ? tm3test_rng(&seed) : ext[rnd(&seed, 0, 7)];
         if (rnd(&seed, 0, 1)) { /* most records are valid: clear the reserved bits */
             rec.w[0] &= (1ull << 59) - 1;
             rec.w[1] &= (1ull << 60) - 1;
@@ -1535,7 +1526,7 @@ TM3_TEST(scene_formats_roundtrip)
         CHECK(tm3_tri_unpack(&r2, &u) == 0);
         CHECK(memcmp(t.v0, u.v0, sizeof t.v0) == 0 && memcmp(t.e1, u.e1, sizeof t.e1) == 0 &&
               memcmp(t.e2, u.e2, sizeof t.e2) == 0 && t.scale == u.scale && t.quad == u.quad);
-        struct tm3_ray ry = {.id = (uint32_t)sm64(&seed)}, ry2;
+        struct tm3_ray ry = {.id = (uint32_t)tm3test_rng(&seed)}, ry2;
         for (int i = 0; i < 3; i++) {
             ry.o[i] = (uint32_t)rnd(&seed, 0, TM3_WORLD_MAX);
             ry.d[i] = (int16_t)rnd(&seed, -32768, 32767);
@@ -1707,7 +1698,7 @@ TM3_TEST(mesh_garbage_file)
     char path[512], err[512];
     uint8_t junk[4096];
     uint64_t seed = 8;
-    for (size_t i = 0; i < sizeof junk; i++) junk[i] = (uint8_t)sm64(&seed);
+    for (size_t i = 0; i < sizeof junk; i++) junk[i] = (uint8_t)tm3test_rng(&seed);
     const char *names[] = {"junk.ply", "junk.obj", "junk.stl", "junk.xyz"};
     for (size_t k = 0; k < 4; k++) {
         snprintf(path, sizeof path, "%s/%s", tm3test_tmpdir(), names[k]);
@@ -1727,26 +1718,11 @@ TM3_TEST(mesh_garbage_file)
     CHECK_STR_CONTAINS(err, path);
 }
 
-/* A mesh of n small disjoint triangles on a line. */
-static void strip_mesh(struct mesh *m, uint32_t n)
-{
-    char err[256];
-    CHECK(mesh_alloc(m, 3 * n, n, 0, err, sizeof err) == MESH_OK);
-    for (uint32_t i = 0; i < n; i++) {
-        float x = (float)i;
-        float v[3][3] = {{x, 0, 0}, {x + 0.5f, 0, 0}, {x, 0.5f, 0.25f}};
-        for (int j = 0; j < 3; j++) {
-            memcpy(m->verts[3 * i + j], v[j], sizeof v[j]);
-            m->tris[i][j] = 3 * i + (uint32_t)j;
-        }
-    }
-}
-
 TM3_TEST(scene_too_big)
 {
     char err[512];
     struct mesh m;
-    strip_mesh(&m, TM3_SCENE_MAX_TRIS + 1);
+    tm3test_strip_mesh(&m, TM3_SCENE_MAX_TRIS + 1);
     struct scene_image img;
     CHECK_EQ_U64(scene_compile(&m, NULL, &img, err, sizeof err), SCENE_E_TOO_BIG);
     printf("%s\n", err);
@@ -1755,7 +1731,7 @@ TM3_TEST(scene_too_big)
     CHECK_STR_CONTAINS(err, "at most 87380 triangles");
     mesh_free(&m);
     /* exactly full fits */
-    strip_mesh(&m, TM3_SCENE_MAX_TRIS);
+    tm3test_strip_mesh(&m, TM3_SCENE_MAX_TRIS);
     int rc = scene_compile(&m, NULL, &img, err, sizeof err);
     if (rc != SCENE_OK) TM3_FAIL("full scene: %s", err);
     CHECK_EQ_U64(img.stats.sram_bytes, TM3_SRAM_BYTES - 8);

@@ -235,8 +235,7 @@ static void scene_view(const char *name, uint32_t w, uint32_t h, struct scene_se
     struct scene_camera sc;
     char err[256];
     if (scene_build(name, &s->m, &sc, err, sizeof err) != 0) TM3_FAIL("%s", err);
-    struct render_view v = {{sc.eye[0], sc.eye[1], sc.eye[2]}, {sc.look_at[0], sc.look_at[1], sc.look_at[2]},
-                            {sc.up[0], sc.up[1], sc.up[2]}, sc.fov_y_deg, w, h};
+    struct render_view v = tm3test_scene_view(&sc, w, h);
     s->v = v;
 }
 

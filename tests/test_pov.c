@@ -39,16 +39,6 @@ static const char *tmp_path(char *buf, size_t len, const char *name)
     return buf;
 }
 
-static void view_of(const struct scene_camera *c, uint32_t w, uint32_t h, struct render_view *v)
-{
-    memcpy(v->eye, c->eye, sizeof v->eye);
-    memcpy(v->look_at, c->look_at, sizeof v->look_at);
-    memcpy(v->up, c->up, sizeof v->up);
-    v->vfov_deg = c->fov_y_deg;
-    v->width = w;
-    v->height = h;
-}
-
 /* Files in the test's scratch directory whose name contains needle. */
 static int count_files(const char *needle)
 {
@@ -189,7 +179,7 @@ TM3_TEST(pov_export_renders)
     char err[1024], pov[512], png[512];
     CHECK(scene_build("tm3-model", &m, &cam, err, sizeof err) == 0);
     struct render_view v;
-    view_of(&cam, 40, 30, &v);
+    v = tm3test_scene_view(&cam, 40, 30);
     for (int flat = 0; flat < 2; flat++) {
         struct pov_export_opts o = pov_export_opts_default();
         o.flat = flat;
@@ -241,7 +231,7 @@ static void silhouette_case(const char *name)
     char err[1024], pov[512], png[512];
     CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
     struct render_view v;
-    view_of(&cam, SIL_SIZE, SIL_SIZE, &v);
+    v = tm3test_scene_view(&cam, SIL_SIZE, SIL_SIZE);
     struct pov_silhouette r;
     int rc = pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "sil.pov"),
                                     tmp_path(png, sizeof png, "sil.png"), NULL, &r, err, sizeof err);
@@ -319,7 +309,7 @@ TM3_TEST(pov_silhouette_wide_image)
     char err[1024], pov[512], png[512];
     CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
     struct render_view v;
-    view_of(&cam, 96, 40, &v);
+    v = tm3test_scene_view(&cam, 96, 40);
     struct pov_silhouette r;
     if (pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "wide.pov"),
                                tmp_path(png, sizeof png, "wide.png"), NULL, &r, err, sizeof err) != POV_OK)
@@ -338,7 +328,7 @@ TM3_TEST(pov_errors)
     char err[1024], pov[512], png[512], path[512];
     CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
     struct render_view v;
-    view_of(&cam, 16, 16, &v);
+    v = tm3test_scene_view(&cam, 16, 16);
     struct pov_export_opts eo = pov_export_opts_default();
 
     /* export: a missing directory, a directory as the file, a bad mesh */
@@ -406,7 +396,7 @@ TM3_TEST(pov_timeout)
     char err[1024], pov[512], png[512];
     CHECK(scene_build("landscape-a", &m, &cam, err, sizeof err) == 0);
     struct render_view v;
-    view_of(&cam, 64, 64, &v);
+    v = tm3test_scene_view(&cam, 64, 64);
     struct pov_export_opts eo = pov_export_opts_default();
     CHECK(pov_export_file(tmp_path(pov, sizeof pov, "la.pov"), &m, &v, &eo, err, sizeof err) == POV_OK);
     struct pov_render_opts ro = pov_render_opts_default();

@@ -15,22 +15,22 @@
 #include "scenes.h"
 #include "tm3test.h"
 
-/* splitmix64: the test's only randomness, seeded per test. */
-static uint64_t rng_next(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-}
-
 /* Uniform double in [lo, hi). */
 static double rng_range(uint64_t *s, double lo, double hi)
 {
-    return lo + (hi - lo) * ((double)(rng_next(s) >> 11) * 0x1.0p-53);
+    return lo + (hi - lo) * ((double)(tm3test_rng(s) >> 11) * 0x1.0p-53);
 }
 
-static uint32_t rng_below(uint64_t *s, uint32_t n) { return (uint32_t)(rng_next(s) % n); }
+static uint32_t rng_below(uint64_t *s, uint32_t n) { return (uint32_t)(tm3test_rng(s) % n); }
+
+/* Triangle k of m against the ray by isect_ref_double. */
+static void tri_hit(const struct mesh *m, uint32_t k, const double o[3], const double d[3], struct isect_hit_f64 *h)
+{
+    double tv[3][3];
+    for (int a = 0; a < 3; a++)
+        for (int i = 0; i < 3; i++) tv[a][i] = m->verts[m->tris[k][a]][i];
+    isect_ref_double(tv, o, d, h);
+}
 
 /* The brute-force reference: every triangle in id order, a hit replaces the kept
  * one only when strictly nearer, so on equal t the lowest id wins. */
@@ -40,11 +40,8 @@ static uint32_t brute(const struct mesh *m, const double o[3], const double d[3]
     uint32_t best = UINT32_MAX;
     double bt = INFINITY, bu = 0, bv = 0;
     for (uint32_t k = 0; k < m->ntris; k++) {
-        double tv[3][3];
-        for (int a = 0; a < 3; a++)
-            for (int i = 0; i < 3; i++) tv[a][i] = m->verts[m->tris[k][a]][i];
         struct isect_hit_f64 h;
-        isect_ref_double(tv, o, d, &h);
+        tri_hit(m, k, o, d, &h);
         if (h.hit && h.t < bt) {
             bt = h.t;
             bu = h.u;
@@ -197,12 +194,7 @@ static void scene_vs_brute(const char *name, uint32_t n)
     struct reftrace *r;
     build_ok(&m, &r);
     uint64_t s = 0xC0FFEEull ^ m.ntris, hits = 0;
-    struct render_view view;
-    memcpy(view.eye, cam.eye, sizeof view.eye);
-    memcpy(view.look_at, cam.look_at, sizeof view.look_at);
-    memcpy(view.up, cam.up, sizeof view.up);
-    view.vfov_deg = cam.fov_y_deg;
-    view.width = view.height = 512;
+    struct render_view view = tm3test_scene_view(&cam, 512, 512);
     double lo[3], hi[3];
     mesh_bounds(&m, lo, hi);
     for (uint32_t i = 0; i < n; i++) {
@@ -240,13 +232,7 @@ static void view_vs_render(const char *name, uint32_t w, uint32_t h)
     CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
     struct reftrace *r;
     build_ok(&m, &r);
-    struct render_view view;
-    memcpy(view.eye, cam.eye, sizeof view.eye);
-    memcpy(view.look_at, cam.look_at, sizeof view.look_at);
-    memcpy(view.up, cam.up, sizeof view.up);
-    view.vfov_deg = cam.fov_y_deg;
-    view.width = w;
-    view.height = h;
+    struct render_view view = tm3test_scene_view(&cam, w, h);
     uint32_t *ids = malloc((size_t)w * h * sizeof *ids);
     double *ts = malloc((size_t)w * h * sizeof *ts);
     CHECK(ids && ts);
@@ -280,6 +266,17 @@ TM3_TEST(reftrace_view_matches_render_reference)
     view_vs_render("sphere", 40, 40);
     view_vs_render("tm3-model", 48, 27); /* wide: the horizontal half extent follows the aspect */
     view_vs_render("landscape-b", 20, 24);
+}
+
+/* A ray at a tie: the tree gives triangle want_id at exactly want_t, as brute force does. */
+static void check_tie(const struct mesh *m, const struct reftrace *r, const double o[3], const double d[3],
+                      uint32_t want_id, double want_t)
+{
+    double t;
+    CHECK_EQ_U64(reftrace_ray(r, o, d, &t, NULL, NULL), want_id);
+    CHECK(t == want_t);
+    uint64_t hits = 0;
+    check_ray(m, r, o, d, &hits);
 }
 
 /* Two triangles sharing an edge, plus filler so they land in different leaves:
@@ -318,21 +315,12 @@ TM3_TEST(reftrace_shared_edge_tie)
             for (int side = 0; side < 2; side++) {
                 double o[3] = {pts[p][0], pts[p][1], side ? -2.0 : 2.0}, d[3] = {0, 0, side ? 1.0 : -1.0};
                 /* Both triangles really are hit at the same t (a genuine tie). */
-                double tv[3][3];
                 struct isect_hit_f64 ha, hb;
-                for (int a = 0; a < 3; a++)
-                    for (int i = 0; i < 3; i++) tv[a][i] = m.verts[3 * ia + a][i];
-                isect_ref_double(tv, o, d, &ha);
-                for (int a = 0; a < 3; a++)
-                    for (int i = 0; i < 3; i++) tv[a][i] = m.verts[3 * ib + a][i];
-                isect_ref_double(tv, o, d, &hb);
+                tri_hit(&m, ia, o, d, &ha);
+                tri_hit(&m, ib, o, d, &hb);
                 CHECK(ha.hit && hb.hit);
                 CHECK(ha.t == hb.t && ha.t == 2.0);
-                double t;
-                CHECK_EQ_U64(reftrace_ray(r, o, d, &t, NULL, NULL), 7);
-                CHECK(t == 2.0);
-                uint64_t hits = 0;
-                check_ray(&m, r, o, d, &hits);
+                check_tie(&m, r, o, d, 7, 2.0);
             }
         reftrace_free(r);
         mesh_free(&m);
@@ -360,11 +348,8 @@ TM3_TEST(reftrace_shared_vertex_tie)
         }
         struct reftrace *r;
         build_ok(&m, &r);
-        double o[3] = {0, 0, 1}, d[3] = {0, 0, -1}, t;
-        CHECK_EQ_U64(reftrace_ray(r, o, d, &t, NULL, NULL), 0);
-        CHECK(t == 1.0);
-        uint64_t hits = 0;
-        check_ray(&m, r, o, d, &hits);
+        double o[3] = {0, 0, 1}, d[3] = {0, 0, -1};
+        check_tie(&m, r, o, d, 0, 1.0);
         reftrace_free(r);
         mesh_free(&m);
     }

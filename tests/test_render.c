@@ -286,16 +286,24 @@ static struct render_opts shaded_opts(const struct render_shade_table *t)
     return o;
 }
 
+/* The 60x40 setup (30 triangles) with its mesh coloured from seed, and its
+ * shading table. */
+static void coloured_setup(struct scene_image *img, struct tm3_camera *cam, struct render_shade_table *t,
+                           uint64_t seed)
+{
+    setup(img, cam, 60, 40, 30);
+    colour_last_mesh(seed);
+    shade_table_or_fail(img, t);
+}
+
 /* The shader's RGB is the host's recomputation for every pixel, bit for bit; with
  * full ambient a hit pixel is exactly its record's colour, a miss the background. */
 TM3_TEST(render_shader_bit_exact)
 {
     struct scene_image img;
     struct tm3_camera cam;
-    setup(&img, &cam, 60, 40, 30);
-    colour_last_mesh(11);
     struct render_shade_table t;
-    shade_table_or_fail(&img, &t);
+    coloured_setup(&img, &cam, &t, 11);
     tm3drv *d = embedded();
     char err[512];
     for (int pass = 0; pass < 3; pass++) {
@@ -340,10 +348,8 @@ TM3_TEST(render_shader_tiles)
 {
     struct scene_image img;
     struct tm3_camera cam;
-    setup(&img, &cam, 60, 40, 30);
-    colour_last_mesh(12);
     struct render_shade_table t;
-    shade_table_or_fail(&img, &t);
+    coloured_setup(&img, &cam, &t, 12);
     tm3drv *d = embedded();
     char err[512];
     static const uint32_t rows[] = {0, 1, 7};

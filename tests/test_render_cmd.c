@@ -658,6 +658,74 @@ static void tm3_board(struct tool_run *r, double timeout_s, const char *const *a
     }
 }
 
+/* Start tm3emu on <scratch>/board.sock (into sock), with --link-latency LATENCY
+ * unless it is NULL; its pid. */
+static pid_t standing_board(char *sock, size_t socklen, const char *latency)
+{
+    snprintf(sock, socklen, "%s/board.sock", tm3test_tmpdir());
+    char emu[PATH_MAX + 16], dir[PATH_MAX];
+    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
+    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
+    unlink(sock);
+    char *argv[] = {emu, "--socket", sock, latency ? "--link-latency" : NULL, (char *)latency, NULL};
+    pid_t pid = tm3test_spawn_quiet(argv);
+    double deadline = tm3test_now_s() + 5;
+    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
+        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
+            kill(pid, SIGKILL);
+            TM3_FAIL("tm3emu --socket %s did not come up", sock);
+        }
+        struct timespec ts = {0, 2000000};
+        nanosleep(&ts, NULL);
+    }
+    return pid;
+}
+
+/* SIGTERM the standing board and check it exits 0. */
+static void standing_board_stop(pid_t pid)
+{
+    kill(pid, SIGTERM);
+    int status;
+    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+}
+
+/* A render on a standing board (tm3_board) that must exit 0 (what names it in the
+ * failure), its stats read into js. */
+static void board_render_ok(struct tool_run *r, char *js, size_t jslen, const char *what, const char *const *args)
+{
+    tm3_board(r, 60, args);
+    if (r->code != 0) TM3_FAIL("%s: exit %d, stderr: %s", what, r->code, r->err);
+    slurp(tm3test_tmp_path("stats.json"), js, jslen);
+}
+
+/* tm3 render's --OPTION: each of the bad values, and the value missing, is a usage
+ * error "expected an integer in RANGE (UNIT)" pointing at --help, which names
+ * "--OPTION N" (r is left with the --help run). */
+static void option_bad_values(struct tool_run *r, const char *option, const char *range, const char *unit,
+                              const char *const *bad, size_t nbad)
+{
+    for (size_t i = 0; i < nbad; i++) {
+        const char *args[] = {"render", "sphere", option, bad[i], NULL};
+        tm3(r, 20, args);
+        CHECK_EQ_I64(r->code, 2);
+        char want[112];
+        snprintf(want, sizeof want, "tm3 render: %s '%s': expected an integer in %s (%s)\n", option, bad[i], range,
+                 unit);
+        CHECK_STR_CONTAINS(r->err, want);
+        CHECK_STR_CONTAINS(r->err, "(see tm3 render --help)");
+    }
+    const char *missing[] = {"render", "sphere", option, NULL};
+    tm3(r, 20, missing);
+    CHECK_EQ_I64(r->code, 2);
+    char want[96];
+    snprintf(want, sizeof want, "%s '': expected an integer in %s", option, range);
+    CHECK_STR_CONTAINS(r->err, want);
+    const char *help[] = {"render", "--help", NULL};
+    tm3(r, 10, help);
+    snprintf(want, sizeof want, "%s N", option);
+    CHECK_STR_CONTAINS(r->out, want);
+}
+
 /* --link-latency N (register LINK_LATENCY, docs/protocol.md §3): the stats name the
  * latency the render ran with; longer links, same image, more cycles; the trace
  * header names it; a standing board gets its own latency back (tm3 info shows it);
@@ -689,36 +757,15 @@ TM3_TEST(render_cmd_link_latency)
     for (unsigned l = 0; l < 16; l++) CHECK_EQ_U64(hdr[64 + 2 * l] | hdr[65 + 2 * l] << 8, l % 5 ? 8 : 0);
 
     /* A standing board started with 6-cycle links: a render at 8 leaves it at 6. */
-    char sock[600], emu[PATH_MAX + 16], dir[PATH_MAX];
-    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
-    pid_t pid = fork();
-    CHECK(pid >= 0);
-    if (pid == 0) {
-        int null = open("/dev/null", O_WRONLY);
-        if (null >= 0) dup2(null, 1);
-        execl(emu, emu, "--socket", sock, "--link-latency", "6", (char *)NULL);
-        _exit(127);
-    }
-    double deadline = tm3test_now_s() + 5;
-    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
-            kill(pid, SIGKILL);
-            TM3_FAIL("tm3emu --socket %s did not come up", sock);
-        }
-        struct timespec ts = {0, 2000000};
-        nanosleep(&ts, NULL);
-    }
+    char sock[600];
+    pid_t pid = standing_board(sock, sizeof sock, "6");
     const char *info_json[] = {"--board", sock, "info", "--json", NULL};
     tm3_board(&r, 10, info_json);
     CHECK_EQ_I64(r.code, 0);
     CHECK_STR_CONTAINS(r.out, "\"link_latency\":6,");
     const char *on_board[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "off",
                               "--stats", "stats.json", "--no-reference", "--quiet", "--link-latency", "8", NULL};
-    tm3_board(&r, 60, on_board);
-    if (r.code != 0) TM3_FAIL("tm3 --board render --link-latency 8: exit %d, stderr: %s", r.code, r.err);
-    slurp(tm3test_tmp_path("stats.json"), js8, sizeof js8);
+    board_render_ok(&r, js8, sizeof js8, "tm3 --board render --link-latency 8", on_board);
     CHECK_EQ_U64(json_number(js8, "link_latency"), 8);
     const char *info[] = {"--board", sock, "info", NULL};
     tm3_board(&r, 10, info);
@@ -726,33 +773,13 @@ TM3_TEST(render_cmd_link_latency)
     CHECK_STR_CONTAINS(r.out, "links     latency 6 cycles");
     const char *as_is[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "off",
                            "--stats", "stats.json", "--no-reference", "--quiet", NULL};
-    tm3_board(&r, 60, as_is);
-    if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
-    slurp(tm3test_tmp_path("stats.json"), js8, sizeof js8);
+    board_render_ok(&r, js8, sizeof js8, "tm3 --board render", as_is);
     CHECK_EQ_U64(json_number(js8, "link_latency"), 6); /* without the option: the board's latency */
-    kill(pid, SIGTERM);
-    int status;
-    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    standing_board_stop(pid);
 
     /* Bad values: a usage error naming the option and the range; --help tells of it. */
     static const char *const bad[] = {"0", "1025", "4x", "-1", ""};
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
-        const char *args[] = {"render", "sphere", "--link-latency", bad[i], NULL};
-        tm3(&r, 20, args);
-        CHECK_EQ_I64(r.code, 2);
-        char want[96];
-        snprintf(want, sizeof want, "tm3 render: --link-latency '%s': expected an integer in 1..1024 (cycles)\n",
-                 bad[i]);
-        CHECK_STR_CONTAINS(r.err, want);
-        CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
-    }
-    const char *missing[] = {"render", "sphere", "--link-latency", NULL};
-    tm3(&r, 20, missing);
-    CHECK_EQ_I64(r.code, 2);
-    CHECK_STR_CONTAINS(r.err, "--link-latency '': expected an integer in 1..1024");
-    const char *help[] = {"render", "--help", NULL};
-    tm3(&r, 10, help);
-    CHECK_STR_CONTAINS(r.out, "--link-latency N");
+    option_bad_values(&r, "--link-latency", "1..1024", "cycles", bad, sizeof bad / sizeof bad[0]);
 }
 
 /* A 4-entry array at key: each entry a number (have[i] = 1) or null (have[i] = 0);
@@ -879,92 +906,23 @@ TM3_TEST(render_cmd_quantum)
     CHECK(!strstr(r.out, "temporal decoupling"));
 
     /* A standing board: a render at 64 leaves it at 0. */
-    char sock[600], emu[PATH_MAX + 16], dir[PATH_MAX];
-    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
-    unlink(sock);
-    pid_t pid = fork();
-    CHECK(pid >= 0);
-    if (pid == 0) {
-        int null = open("/dev/null", O_WRONLY);
-        if (null >= 0) dup2(null, 1);
-        execl(emu, emu, "--socket", sock, (char *)NULL);
-        _exit(127);
-    }
-    double deadline = tm3test_now_s() + 5;
-    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
-            kill(pid, SIGKILL);
-            TM3_FAIL("tm3emu --socket %s did not come up", sock);
-        }
-        struct timespec ts = {0, 2000000};
-        nanosleep(&ts, NULL);
-    }
+    char sock[600];
+    pid_t pid = standing_board(sock, sizeof sock, NULL);
     const char *on_board[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "on",
                               "--stats", "stats.json", "--no-reference", "--quiet", "--quantum", "64", NULL};
-    tm3_board(&r, 60, on_board);
-    if (r.code != 0) TM3_FAIL("tm3 --board render --quantum 64: exit %d, stderr: %s", r.code, r.err);
-    slurp(tm3test_tmp_path("stats.json"), js64, sizeof js64);
+    board_render_ok(&r, js64, sizeof js64, "tm3 --board render --quantum 64", on_board);
     CHECK_EQ_U64(json_number(js64, "quantum"), 64);
     const char *as_is[] = {"--board", sock, "render", "sphere", "-W", "16", "-H", "16", "--hierarchy", "on",
                            "--stats", "stats.json", "--no-reference", "--quiet", NULL};
-    tm3_board(&r, 60, as_is);
-    if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
-    slurp(tm3test_tmp_path("stats.json"), js0, sizeof js0);
+    board_render_ok(&r, js0, sizeof js0, "tm3 --board render", as_is);
     CHECK_EQ_U64(json_number(js0, "quantum"), 0); /* without the option: the board's, put back */
     CHECK_EQ_U64(json_number(js0, "late_messages"), 0);
-    kill(pid, SIGTERM);
-    int status;
-    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    standing_board_stop(pid);
 
     /* Bad values: a usage error naming the option and the range; --help tells of it. */
     static const char *const bad[] = {"1048577", "4x", "-1", "", "99999999999"};
-    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
-        const char *args[] = {"render", "sphere", "--quantum", bad[i], NULL};
-        tm3(&r, 20, args);
-        CHECK_EQ_I64(r.code, 2);
-        char want[112];
-        snprintf(want, sizeof want, "tm3 render: --quantum '%s': expected an integer in 0..1048576 (cycles; 0 = exact)\n",
-                 bad[i]);
-        CHECK_STR_CONTAINS(r.err, want);
-        CHECK_STR_CONTAINS(r.err, "(see tm3 render --help)");
-    }
-    const char *missing[] = {"render", "sphere", "--quantum", NULL};
-    tm3(&r, 20, missing);
-    CHECK_EQ_I64(r.code, 2);
-    CHECK_STR_CONTAINS(r.err, "--quantum '': expected an integer in 0..1048576");
-    const char *help[] = {"render", "--help", NULL};
-    tm3(&r, 10, help);
-    CHECK_STR_CONTAINS(r.out, "--quantum N");
+    option_bad_values(&r, "--quantum", "0..1048576", "cycles; 0 = exact", bad, sizeof bad / sizeof bad[0]);
     CHECK_STR_CONTAINS(r.out, "It does not pay for this design");
-}
-
-/* Start tm3emu on sock (in the scratch directory); its pid. */
-static pid_t standing_board(const char *sock)
-{
-    char emu[PATH_MAX + 16], dir[PATH_MAX];
-    if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory %s: %s", tm3test_bindir(), strerror(errno));
-    snprintf(emu, sizeof emu, "%s/tm3emu", dir);
-    unlink(sock);
-    pid_t pid = fork();
-    CHECK(pid >= 0);
-    if (pid == 0) {
-        int null = open("/dev/null", O_WRONLY);
-        if (null >= 0) dup2(null, 1);
-        execl(emu, emu, "--socket", sock, (char *)NULL);
-        _exit(127);
-    }
-    double deadline = tm3test_now_s() + 5;
-    for (struct stat st; stat(sock, &st) != 0 || !S_ISSOCK(st.st_mode);) {
-        if (tm3test_now_s() > deadline || waitpid(pid, NULL, WNOHANG) == pid) {
-            kill(pid, SIGKILL);
-            TM3_FAIL("tm3emu --socket %s did not come up", sock);
-        }
-        struct timespec ts = {0, 2000000};
-        nanosleep(&ts, NULL);
-    }
-    return pid;
 }
 
 /* Write the standing board's UNTIMED register (set >= 0), then read it back. */
@@ -1134,15 +1092,12 @@ TM3_TEST(render_cmd_fidelity_auto)
      * --stats render still runs timed (the cycles of the embedded board's) and gives
      * it back at 1; an untimed render on a board at 0 leaves it at 0. */
     char sock[600];
-    snprintf(sock, sizeof sock, "%s/board.sock", tm3test_tmpdir());
-    pid_t pid = standing_board(sock);
+    pid_t pid = standing_board(sock, sizeof sock, NULL);
     CHECK_EQ_U64(board_untimed(sock, -1), 0); /* reset value */
     CHECK_EQ_U64(board_untimed(sock, 1), 1);
     const char *timed[] = {"--board", sock, "render", "sphere", "-W", "40", "-H", "40", "--stats", "stats.json",
                            "--no-reference", "--quiet", NULL};
-    tm3_board(&r, 60, timed);
-    if (r.code != 0) TM3_FAIL("tm3 --board render --stats: exit %d, stderr: %s", r.code, r.err);
-    slurp(tm3test_tmp_path("stats.json"), js, sizeof js);
+    board_render_ok(&r, js, sizeof js, "tm3 --board render --stats", timed);
     json_string_is(js, "fidelity", "fast");
     if (strcmp(json_raw(js, "cycles", a, sizeof a), json_raw(jf, "cycles", b, sizeof b)))
         TM3_FAIL("\"cycles\" %s on a standing board left untimed, %s on the embedded one", a, b);
@@ -1154,7 +1109,5 @@ TM3_TEST(render_cmd_fidelity_auto)
     if (r.code != 0) TM3_FAIL("tm3 --board render: exit %d, stderr: %s", r.code, r.err);
     CHECK_STR_CONTAINS(r.out, ", untimed (auto: ");
     CHECK_EQ_U64(board_untimed(sock, -1), 0);
-    kill(pid, SIGTERM);
-    int status;
-    CHECK(waitpid(pid, &status, 0) == pid && WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    standing_board_stop(pid);
 }

@@ -68,14 +68,6 @@ TM3_TEST(link_ring_fifo_and_full)
     close(fd);
 }
 
-static uint64_t splitmix(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
 /* ---- a small model of four chips on the synchronisation of link.h -------------
  * Chip i ticks every SYNC_PERIOD cycles (phase 7i) and sends a "ping" to chip
  * i + 1 at each tick; a chip answers some pings (chosen by a hash of the arrival)
@@ -138,7 +130,7 @@ static void model_window(struct fabric *f, struct sync_model *m, uint64_t h)
             link_pop(fabric_link(f, src, m->me), &msg);
             model_note(m, ta, msg.kind * 16u + src);
             uint64_t x = ta * 31 + src;
-            if (msg.kind == 1 && splitmix(&x) % 3 == 0) {
+            if (msg.kind == 1 && tm3test_rng(&x) % 3 == 0) {
                 if (m->npend == SYNC_MAXPEND) _exit(7);
                 m->pend_at[m->npend] = ta + SYNC_REPLY;
                 m->pend_to[m->npend++] = src;
@@ -175,7 +167,7 @@ static void model_child(struct fabric *f, unsigned me, uint64_t jitter_seed, int
         snap.next_event = TM3_NEVER;
         for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
             if (snap.next_send[d] < snap.next_event) snap.next_event = snap.next_send[d];
-        if (splitmix(&js) % 4 == 0) usleep((useconds_t)(splitmix(&js) % 300));
+        if (tm3test_rng(&js) % 4 == 0) usleep((useconds_t)(tm3test_rng(&js) % 300));
         uint64_t h;
         enum sync_status st = fabric_sync_step(f, me, &snap, &h);
         if (st == SYNC_ABORTED) _exit(3);

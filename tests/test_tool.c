@@ -24,90 +24,22 @@
 
 /* ---- helpers ---------------------------------------------------------------- */
 
-/* A child with its stdout and stderr on pipes (-1 when closed). */
-struct child {
-    pid_t pid;
-    int out, err;
-    char obuf[65536], ebuf[65536];
-    size_t olen, elen;
-    int status; /* valid once exited */
-    int exited;
-};
-
-static void child_start(struct child *c, char *const argv[])
-{
-    int po[2], pe[2];
-    CHECK(pipe2(po, O_CLOEXEC) == 0);
-    CHECK(pipe2(pe, O_CLOEXEC) == 0);
-    memset(c, 0, sizeof *c);
-    fflush(NULL);
-    c->pid = fork();
-    CHECK(c->pid >= 0);
-    if (c->pid == 0) {
-        dup2(po[1], 1);
-        dup2(pe[1], 2);
-        execv(argv[0], argv);
-        fprintf(stderr, "exec %s: %s\n", argv[0], strerror(errno));
-        _exit(127);
-    }
-    close(po[1]);
-    close(pe[1]);
-    c->out = po[0];
-    c->err = pe[0];
-}
-
-/* Read whatever the pipes have, waiting at most ms. */
-static void child_pump(struct child *c, int ms)
-{
-    struct pollfd p[2] = {{.fd = c->out, .events = POLLIN}, {.fd = c->err, .events = POLLIN}};
-    if (c->out < 0 && c->err < 0) { if (ms > 0) tm3test_sleep_ms(ms < 5 ? ms : 5); return; }
-    if (poll(p, 2, ms) <= 0) return;
-    for (int i = 0; i < 2; i++) {
-        int *fd = i ? &c->err : &c->out;
-        char *b = i ? c->ebuf : c->obuf;
-        size_t *len = i ? &c->elen : &c->olen;
-        if (*fd < 0 || !(p[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-        ssize_t n = read(*fd, b + *len, sizeof c->obuf - 1 - *len);
-        if (n > 0) { *len += (size_t)n; b[*len] = 0; }
-        else { close(*fd); *fd = -1; }
-    }
-}
-
-/* Wait until the child exits and its pipes are drained, at most timeout_s;
- * returns 1 if it did (status in c->status), 0 on timeout. */
-static int child_wait(struct child *c, double timeout_s)
-{
-    double deadline = tm3test_now_s() + timeout_s;
-    while (!c->exited || c->out >= 0 || c->err >= 0) {
-        if (!c->exited && waitpid(c->pid, &c->status, WNOHANG) == c->pid) c->exited = 1;
-        if (tm3test_now_s() > deadline) return 0;
-        child_pump(c, 5);
-    }
-    return 1;
-}
-
 /* Kill and reap a child that overstayed, then fail the test. */
-static void child_must_exit(struct child *c, double timeout_s, const char *what)
+static void child_must_exit(struct tm3test_child *c, double timeout_s, const char *what)
 {
-    if (!child_wait(c, timeout_s)) {
+    if (!tm3test_child_wait(c, timeout_s)) {
         kill(c->pid, SIGKILL);
         waitpid(c->pid, &c->status, 0);
         TM3_FAIL("%s did not exit within %.1f s; stdout: %s stderr: %s", what, timeout_s, c->obuf, c->ebuf);
     }
 }
 
-/* Exit code of an exited child, or 128 + signal. */
-static int child_code(const struct child *c)
-{
-    return WIFEXITED(c->status) ? WEXITSTATUS(c->status) : 128 + WTERMSIG(c->status);
-}
-
 /* Run argv to completion (at most timeout_s) into c; returns its exit code. */
-static int run(struct child *c, double timeout_s, char *const argv[])
+static int run(struct tm3test_child *c, double timeout_s, char *const argv[])
 {
-    child_start(c, argv);
+    tm3test_child_start(c, argv, 0);
     child_must_exit(c, timeout_s, argv[0]);
-    return child_code(c);
+    return tm3test_child_code(c);
 }
 
 /* True once pid is gone: reaped (ours, as subreaper) or never ours and gone. */
@@ -148,7 +80,7 @@ static int count_str(const char *hay, const char *needle)
 
 /* A background `tm3emu --socket PATH`, up and accepting once this returns. */
 struct emu {
-    struct child c;
+    struct tm3test_child c;
     char sock[256];
 };
 
@@ -156,7 +88,7 @@ static void emu_start(struct emu *e)
 {
     snprintf(e->sock, sizeof e->sock, "%s/board.sock", tm3test_tmpdir());
     char *argv[] = {(char *)tm3test_bin_path("tm3emu"), "--socket", e->sock, NULL};
-    child_start(&e->c, argv);
+    tm3test_child_start(&e->c, argv, 0);
     double deadline = tm3test_now_s() + 5;
     for (;;) {
         /* A probe connection would take the board for a moment; only test the path. */
@@ -164,7 +96,7 @@ static void emu_start(struct emu *e)
         int up = stat(e->sock, &st) == 0 && S_ISSOCK(st.st_mode);
         if (up) break;
         if (waitpid(e->c.pid, &e->c.status, WNOHANG) == e->c.pid) {
-            child_pump(&e->c, 50);
+            tm3test_child_pump(&e->c, 50);
             TM3_FAIL("tm3emu --socket exited early: %s", e->c.ebuf);
         }
         if (tm3test_now_s() > deadline) TM3_FAIL("tm3emu did not create %s within 5 s", e->sock);
@@ -175,7 +107,7 @@ static void emu_start(struct emu *e)
 /* `tm3 --board S info --json`: the chip pids (must be 4 live ones). */
 static void emu_chip_pids(struct emu *e, pid_t pids[TM3_NUM_CHIPS])
 {
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e->sock, "info", "--json", NULL};
     double deadline = tm3test_now_s() + 5;
     /* The board accepts the next host once it has noticed the last one left. */
@@ -192,45 +124,17 @@ static void emu_stop(struct emu *e, int sig)
 {
     kill(e->c.pid, sig);
     child_must_exit(&e->c, 5, "tm3emu --socket");
-    if (child_code(&e->c) != 0) TM3_FAIL("tm3emu exited %d after signal %d: %s", child_code(&e->c), sig, e->c.ebuf);
-}
-
-/* Every live descendant of root (by /proc ppid links), up to max. */
-static int descendants(pid_t root, pid_t *out, int max)
-{
-    int n = 0, done = 0;
-    pid_t parent = root;
-    for (;;) {
-        DIR *dir = opendir("/proc");
-        CHECK(dir != NULL);
-        struct dirent *de;
-        while ((de = readdir(dir))) {
-            int pid = atoi(de->d_name);
-            if (pid <= 0) continue;
-            char path[64];
-            snprintf(path, sizeof path, "/proc/%d/stat", pid);
-            FILE *f = fopen(path, "r");
-            if (!f) continue;
-            int ppid = 0;
-            char state = 0;
-            if (fscanf(f, "%*d (%*[^)]) %c %d", &state, &ppid) == 2 && ppid == parent && state != 'Z' && n < max)
-                out[n++] = pid;
-            fclose(f);
-        }
-        closedir(dir);
-        if (done >= n) return n;
-        parent = out[done++]; /* breadth first through what was found */
-    }
+    if (tm3test_child_code(&e->c) != 0) TM3_FAIL("tm3emu exited %d after signal %d: %s", tm3test_child_code(&e->c), sig, e->c.ebuf);
 }
 
 /* Read stdout of c until it contains needle (at most timeout_s). */
-static void child_await_output(struct child *c, const char *needle, double timeout_s)
+static void child_await_output(struct tm3test_child *c, const char *needle, double timeout_s)
 {
     double deadline = tm3test_now_s() + timeout_s;
     while (!strstr(c->obuf, needle)) {
         if (tm3test_now_s() > deadline || (c->out < 0 && c->err < 0))
             TM3_FAIL("no \"%s\" on stdout within %.1f s; stdout: %s stderr: %s", needle, timeout_s, c->obuf, c->ebuf);
-        child_pump(c, 5);
+        tm3test_child_pump(c, 5);
     }
 }
 
@@ -240,7 +144,7 @@ static void child_await_output(struct child *c, const char *needle, double timeo
 TM3_TEST(tool_info_json_embedded)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "info", "--json", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 info --json exited %d: %s", rc, c.ebuf);
@@ -279,7 +183,7 @@ TM3_TEST(tool_info_chip_error_text)
     CHECK(tm3drv_program(d, 1, TM3_ROLE_LINKTEST, p) != 0);
     CHECK_STR_CONTAINS(tm3drv_errmsg(d), "role refused: linktest on chip 1: DEST must be another chip");
     tm3drv_close(d);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
@@ -298,7 +202,7 @@ TM3_TEST(tool_info_board_socket)
 {
     struct emu e;
     emu_start(&e);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc = run(&c, 10, argv);
     if (rc != 0) TM3_FAIL("tm3 --board info exited %d: %s", rc, c.ebuf);
@@ -347,7 +251,7 @@ TM3_TEST(tool_chip_kill_info)
     CHECK(kill(pids[2], SIGKILL) == 0);
     /* The board reaps its chip when it notices; then info must report it. */
     pids_gone(&pids[2], 1, 2.0);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", NULL};
     int rc;
     for (;;) {
@@ -374,11 +278,11 @@ TM3_TEST(tool_reset_dead_chip)
     emu_chip_pids(&e, pids);
     CHECK(kill(pids[1], SIGKILL) == 0);
     pids_gone(&pids[1], 1, 2.0);
-    struct child c;
+    struct tm3test_child c;
     char *selftest[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", NULL};
     double deadline = tm3test_now_s() + 5;
     while (run(&c, 10, selftest) != 1 || !strstr(c.ebuf, "chip 1")) { /* until the board has seen the death */
-        if (tm3test_now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", child_code(&c), c.ebuf);
+        if (tm3test_now_s() > deadline) TM3_FAIL("selftest did not report dead chip 1: exit %d, %s", tm3test_child_code(&c), c.ebuf);
         tm3test_sleep_ms(5);
     }
     char *reset[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "reset", NULL};
@@ -412,16 +316,16 @@ TM3_TEST(tool_chip_kill_selftest)
     emu_start(&e);
     pid_t pids[TM3_NUM_CHIPS];
     emu_chip_pids(&e, pids);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", "--words", "65536", NULL};
-    child_start(&c, argv);
+    tm3test_child_start(&c, argv, 0);
     /* The banner is printed once the tool holds the board, before any transfer. */
     child_await_output(&c, "selftest: 4 chips", 5.0);
     double t_kill = tm3test_now_s();
     CHECK(kill(pids[2], SIGKILL) == 0);
     child_must_exit(&c, 2.0, "tm3 selftest after chip kill");
     if (tm3test_now_s() - t_kill > 2.0) TM3_FAIL("tm3 selftest took %.2f s after the kill", tm3test_now_s() - t_kill);
-    if (child_code(&c) == 0) TM3_FAIL("selftest passed although chip 2 was killed: %s", c.obuf);
+    if (tm3test_child_code(&c) == 0) TM3_FAIL("selftest passed although chip 2 was killed: %s", c.obuf);
     CHECK_STR_CONTAINS(c.ebuf, "chip 2");
     emu_stop(&e, SIGTERM);
 }
@@ -430,12 +334,12 @@ TM3_TEST(tool_chip_kill_selftest)
 TM3_TEST(tool_kill9_embedded)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "selftest", "--words", "65536", "--repeat", "1000000", NULL};
-    child_start(&c, argv);
+    tm3test_child_start(&c, argv, 0);
     child_await_output(&c, "selftest: 4 chips", 5.0);
     pid_t desc[16];
-    int n = descendants(c.pid, desc, 16);
+    int n = tm3test_descendants(c.pid, desc, 16);
     if (n < 5) TM3_FAIL("expected the board and 4 chips under tm3, found %d processes", n);
     CHECK(kill(c.pid, SIGKILL) == 0);
     child_must_exit(&c, 2.0, "tm3 after kill -9");
@@ -560,7 +464,7 @@ TM3_TEST(tool_driver_chip_death)
 /* tm3 selftest passes (default and 65536 words). */
 TM3_TEST(tool_selftest)
 {
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "selftest", NULL};
     int rc = run(&c, 20, argv);
     if (rc != 0) TM3_FAIL("tm3 selftest exited %d: %s %s", rc, c.obuf, c.ebuf);
@@ -587,7 +491,7 @@ TM3_TEST(tool_bad_usage)
         {{"--board"}, "--board needs a socket path"},
         {{NULL}, "no command given"},
     };
-    struct child c;
+    struct tm3test_child c;
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char *argv[8] = {(char *)tm3test_bin_path("tm3")};
         int k = 1;
@@ -628,7 +532,7 @@ TM3_TEST(tool_bad_usage)
  * and say which part of an argument is wrong, the synopsis in tm3 --help.  No board. */
 TM3_TEST(tool_cli_messages)
 {
-    struct child c;
+    struct tm3test_child c;
     /* compile without a FILE is a usage error: exit 2 and the usage. */
     char *comp[] = {(char *)tm3test_bin_path("tm3"), "compile", NULL};
     CHECK_EQ_I64(run(&c, 5, comp), 2);
@@ -686,7 +590,7 @@ TM3_TEST(tool_cli_messages)
 /* tm3emu --fd on a descriptor that is not an open socket: an error naming it, exit 2. */
 TM3_TEST(tool_emu_bad_fd)
 {
-    struct child c;
+    struct tm3test_child c;
     char *closed[] = {(char *)tm3test_bin_path("tm3emu"), "--fd", "99", NULL};
     CHECK_EQ_I64(run(&c, 5, closed), 2);
     CHECK_STR_CONTAINS(c.ebuf, "--fd 99");
@@ -707,7 +611,7 @@ TM3_TEST(tool_emu_bad_fd)
 /* tm3-conformance against a socket nobody serves: one error, no cases run, exit 1. */
 TM3_TEST(tool_conformance_no_board)
 {
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("tm3-conformance"), "--board", "/nonexistent", NULL};
     CHECK_EQ_I64(run(&c, 10, argv), 1);
     CHECK_STR_CONTAINS(c.ebuf, "cannot connect to /nonexistent: No such file or directory");
@@ -782,7 +686,7 @@ TM3_TEST(tool_driver_fake_board)
 TM3_TEST(example_render_library)
 {
     const char *out = tm3test_tmp_path("example.pgm");
-    struct child c;
+    struct tm3test_child c;
     char *argv[] = {(char *)tm3test_bin_path("example-render"), "sphere", "32", (char *)out, NULL};
     int code = run(&c, 60, argv);
     if (code != 0) TM3_FAIL("example-render exited %d; stdout: %s stderr: %s", code, c.obuf, c.ebuf);

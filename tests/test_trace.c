@@ -13,11 +13,9 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
-#include <sys/un.h>
 #include <sys/wait.h>
 
 #include "link.h"
@@ -27,50 +25,21 @@
 #include "tm3drv.h"
 #include "trace.h"
 
-extern char **environ;
-
-#define DRV_OK(d, call)                                                            \
-    do {                                                                           \
-        int rc_ = (call);                                                          \
-        if (rc_ != 0) TM3_FAIL("%s: %d %s", #call, rc_, tm3drv_errmsg(d));        \
-    } while (0)
-
 static tm3drv *embedded(void) { return tm3test_embedded(20000); }
 
 /* A board process with link options on <tmp>/NAME.sock; returns its pid. */
 static pid_t board_spawn(const char *name, const char *latency, const char *width, char *sock, size_t len)
 {
-    char exe[512];
-    snprintf(exe, sizeof exe, "%s/tm3emu", tm3test_bindir());
-    snprintf(sock, len, "%s/%s.sock", tm3test_tmpdir(), name);
-    const char *argv[] = {exe, "--socket", sock, "--link-latency", latency, "--link-width", width, NULL};
-    pid_t pid;
-    CHECK(posix_spawn(&pid, exe, NULL, NULL, (char *const *)argv, environ) == 0);
-    struct sockaddr_un a = {.sun_family = AF_UNIX};
-    CHECK(strlen(sock) < sizeof a.sun_path);
-    memcpy(a.sun_path, sock, strlen(sock) + 1);
-    for (int i = 0; i < 500; i++) {
-        int fd = socket(AF_UNIX, SOCK_STREAM, 0);
-        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-        close(fd);
-        if (ok) return pid;
-        usleep(10000);
-    }
-    TM3_FAIL("board did not serve %s", sock);
+    char file[256];
+    snprintf(file, sizeof file, "%s.sock", name);
+    const char *extra[] = {"--link-latency", latency, "--link-width", width, NULL};
+    return tm3test_board_start_args(file, extra, sock, len);
 }
 
 static void board_kill(pid_t pid)
 {
     kill(pid, SIGTERM);
     waitpid(pid, NULL, 0);
-}
-
-static uint64_t word_at(uint64_t seed, unsigned chip, unsigned i)
-{
-    uint64_t z = seed * 0x9e3779b97f4a7c15ull + chip * 0x632be59bd9b4e019ull + i * 0xbf58476d1ce4e5b9ull;
-    z ^= z >> 31;
-    z *= 0x94d049bb133111ebull;
-    return z ^ (z >> 29);
 }
 
 static uint64_t ceil_div(uint64_t a, uint64_t b) { return (a + b - 1) / b; }
@@ -80,7 +49,7 @@ static void ring_setup(tm3drv *d, unsigned words, unsigned burst, uint64_t seed)
 {
     static uint64_t buf[65536];
     for (unsigned c = 0; c < TM3_NUM_CHIPS; c++) {
-        for (unsigned i = 0; i < words; i++) buf[i] = word_at(seed, c, i);
+        for (unsigned i = 0; i < words; i++) buf[i] = tm3test_ring_word(seed, c, i);
         if (words) DRV_OK(d, tm3drv_dma_write(d, c, 0, buf, (size_t)words * 8));
         uint32_t p[TM3_NUM_PARAMS] = {0};
         p[TM3_LINKTEST_DEST] = (c + 1) % TM3_NUM_CHIPS;
@@ -101,7 +70,7 @@ static void ring_check(tm3drv *d, unsigned words, uint64_t seed)
         unsigned from = (c + TM3_NUM_CHIPS - 1) % TM3_NUM_CHIPS;
         uint64_t mask = (uint64_t)(from + 1) * 0x0101010101010101ull;
         for (unsigned i = 0; i < words; i++)
-            if (buf[i] != (word_at(seed, from, i) ^ mask)) TM3_FAIL("chip %u word %u differs", c, i);
+            if (buf[i] != (tm3test_ring_word(seed, from, i) ^ mask)) TM3_FAIL("chip %u word %u differs", c, i);
     }
 }
 

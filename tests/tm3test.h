@@ -70,6 +70,8 @@ int tm3test_shell(const char *cmd, char *out, size_t outlen);
 /* Shared helpers (tests/test_util.c). */
 struct mesh;
 struct tm3drv;
+struct render_view;
+struct scene_camera;
 uint64_t tm3test_rng(uint64_t *s); /* splitmix64 */
 double tm3test_unit(uint64_t *s);  /* uniform in [0, 1) */
 /* n independent triangles around random points of the unit cube, each within a
@@ -83,6 +85,54 @@ int tm3test_board_start(const char *name, char *sock, size_t socklen);
 /* SIGTERM a board tm3test_board_start started and reap it: its exit status, or
  * 128 + signal. */
 int tm3test_board_stop(int pid);
+
+/* As tm3test_board_start, with the extra arguments (NULL-terminated, or NULL) after
+ * --socket <tmpdir>/NAME. */
+int tm3test_board_start_args(const char *name, const char *const *extra, char *sock, size_t socklen);
+/* n small disjoint triangles on a line (triangle i at x = i); fails the test on
+ * allocation failure. */
+void tm3test_strip_mesh(struct mesh *m, uint32_t n);
+/* The render view of a built-in scene's camera at w x h pixels. */
+struct render_view tm3test_scene_view(const struct scene_camera *c, uint32_t w, uint32_t h);
+/* Word i of chip's linktest data for seed: distinct per seed, chip and index. */
+uint64_t tm3test_ring_word(uint64_t seed, unsigned chip, unsigned i);
+
+/* State, parent and command name (comm may be NULL) of pid from /proc; 0, or -1 if
+ * it is gone. */
+int tm3test_proc_stat(pid_t pid, char *state, pid_t *ppid, char comm[64]);
+/* Every live (not zombie) descendant of root, breadth first through /proc ppid
+ * links, up to max into out; how many. */
+int tm3test_descendants(pid_t root, pid_t *out, int max);
+
+/* A call to the driver that must return 0; fails naming it and the driver's message. */
+#define DRV_OK(d, call)                                                            \
+    do {                                                                           \
+        int rc_ = (call);                                                          \
+        if (rc_ != 0) TM3_FAIL("%s: %d %s", #call, rc_, tm3drv_errmsg(d));        \
+    } while (0)
+
+/* Start argv (argv[0] a path) with its stdout on /dev/null; its pid. */
+int tm3test_spawn_quiet(char *const argv[]);
+/* A child process with its stdout and stderr on pipes (-1 once closed), read into
+ * obuf and ebuf (NUL-terminated). */
+struct tm3test_child {
+    pid_t pid;
+    int out, err;
+    char obuf[65536], ebuf[65536];
+    size_t olen, elen;
+    int status; /* valid once exited */
+    int exited;
+};
+/* Start argv (argv[0] a path) with its output on pipes; with die_with_test it is
+ * killed if the test's process dies. */
+void tm3test_child_start(struct tm3test_child *c, char *const argv[], int die_with_test);
+/* Read whatever the pipes have, waiting at most ms. */
+void tm3test_child_pump(struct tm3test_child *c, int ms);
+/* Wait until the child exits and its pipes are drained, at most timeout_s; 1 if it
+ * did (status in c->status), 0 on timeout (the child is left running). */
+int tm3test_child_wait(struct tm3test_child *c, double timeout_s);
+/* Exit code of an exited child, or 128 + signal. */
+int tm3test_child_code(const struct tm3test_child *c);
 
 #define TM3_TEST(name) void test_##name(void)
 
