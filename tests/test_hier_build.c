@@ -815,18 +815,26 @@ static void two_leaf_mesh(double bx, struct mesh *m)
     for (uint32_t i = 0; i < 6; i++) m->tris[i / 3][i % 3] = i;
 }
 
+/* m built one level deep (leaf_target; max_children, 0 for the default) and
+ * checked: a root and two leaves. */
+static void build_two_leaves(const struct mesh *m, unsigned leaf_target, unsigned max_children, struct hier_image *h)
+{
+    struct hier_opts o = hier_opts_default();
+    o.levels = 1;
+    o.leaf_target = leaf_target;
+    if (max_children) o.max_children = max_children;
+    build_or_fail(m, &o, h);
+    check_image(m, NULL, h);
+    CHECK_EQ_U64(h->node_count, 3);
+}
+
 TM3_TEST(hier_build_trace_rules)
 {
     for (int far = 0; far <= 1; far++) {
         struct mesh m;
         two_leaf_mesh(far ? 9.8 : 5, &m);
-        struct hier_opts o = hier_opts_default();
-        o.levels = 1;
-        o.leaf_target = 1;
         struct hier_image h;
-        build_or_fail(&m, &o, &h);
-        check_image(&m, NULL, &h);
-        CHECK_EQ_U64(h.node_count, 3);
+        build_two_leaves(&m, 1, 0, &h);
         /* records in leaf order: which record is A, which B */
         uint32_t rec_a = h.tri_order[0] == 0 ? 0 : 1, rec_b = 1 - rec_a;
         double eye[3] = {-10, 0, 0}, dir[3] = {1, 0, 0};
@@ -894,14 +902,8 @@ TM3_TEST(hier_build_exact_edge_exit)
                       {10, 3, -1},         {10.5f, 3, 1},       {10, 3.5f, 0}};     /* T4 */
     memcpy(m.verts, v, sizeof v);
     for (uint32_t i = 0; i < 12; i++) m.tris[i / 3][i % 3] = i;
-    struct hier_opts o = hier_opts_default();
-    o.levels = 1;
-    o.leaf_target = 2;
-    o.max_children = 2;
     struct hier_image h;
-    build_or_fail(&m, &o, &h);
-    check_image(&m, NULL, &h);
-    CHECK_EQ_U64(h.node_count, 3);
+    build_two_leaves(&m, 2, 2, &h);
     struct tm3_node n1;
     CHECK(hier_node_get(&h, 1, &n1) == 0);
     CHECK_EQ_U64(n1.ntris, 2);

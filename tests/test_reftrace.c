@@ -184,15 +184,21 @@ TM3_TEST(reftrace_matches_brute_random)
     CHECK(hits > rays / 5); /* the rays are not all misses */
 }
 
+/* Built-in scene name, its camera and its tree. */
+static void scene_tree(const char *name, struct mesh *m, struct scene_camera *cam, struct reftrace **r)
+{
+    char err[300];
+    CHECK(scene_build(name, m, cam, err, sizeof err) == 0);
+    build_ok(m, r);
+}
+
 /* A paper scene: camera pixel rays, eye rays at features, and outside rays, all against brute force. */
 static void scene_vs_brute(const char *name, uint32_t n)
 {
     struct mesh m;
     struct scene_camera cam;
-    char err[300];
-    CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
     struct reftrace *r;
-    build_ok(&m, &r);
+    scene_tree(name, &m, &cam, &r);
     uint64_t s = 0xC0FFEEull ^ m.ntris, hits = 0;
     struct render_view view = tm3test_scene_view(&cam, 512, 512);
     double lo[3], hi[3];
@@ -228,10 +234,9 @@ static void view_vs_render(const char *name, uint32_t w, uint32_t h)
 {
     struct mesh m;
     struct scene_camera cam;
-    char err[300];
-    CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
     struct reftrace *r;
-    build_ok(&m, &r);
+    scene_tree(name, &m, &cam, &r);
+    char err[300];
     struct render_view view = tm3test_scene_view(&cam, w, h);
     uint32_t *ids = malloc((size_t)w * h * sizeof *ids);
     double *ts = malloc((size_t)w * h * sizeof *ts);
