@@ -13,11 +13,25 @@
 #include "chip.h"
 #include "link.h"
 
+/* A fabric of links of latency cycles and width bits (fabric_create); its descriptor. */
+static int fabric_or_fail(uint32_t latency, uint32_t width_bits, struct fabric **f)
+{
+    int fd = fabric_create(latency, width_bits, f);
+    CHECK(fd >= 0);
+    return fd;
+}
+
+/* Detach from the fabric and close its descriptor. */
+static void fabric_done(struct fabric *f, int fd)
+{
+    fabric_detach(f);
+    close(fd);
+}
+
 TM3_TEST(link_timing)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     struct link *l = fabric_link(f, 0, 1);
     uint64_t s, a;
     link_timing(l, 10, 64, &s, &a);
@@ -36,15 +50,13 @@ TM3_TEST(link_timing)
     CHECK_EQ_U64(m2.send_cycle, 12);
     CHECK_EQ_U64(m2.arrive_cycle, 16);
     CHECK_EQ_U64(l->busy_cycles, 3);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
 
 TM3_TEST(link_ring_fifo_and_full)
 {
     struct fabric *f;
-    int fd = fabric_create(2, 32, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(2, 32, &f);
     struct link *l = fabric_link(f, 2, 3);
     CHECK_EQ_U64(link_peek(l), TM3_NEVER);
     for (unsigned i = 0; i < LINK_SLOTS; i++) {
@@ -64,8 +76,7 @@ TM3_TEST(link_ring_fifo_and_full)
     }
     struct link_msg m;
     CHECK(link_pop(l, &m) == -1);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
 
 /* ---- a small model of four chips on the synchronisation of link.h -------------
@@ -190,8 +201,7 @@ TM3_TEST(sync_deterministic_across_processes)
     uint64_t steps = 0, events = 0;
     for (uint64_t run = 0; run < 4; run++) {
         struct fabric *f;
-        int fd = fabric_create(4, 64, &f);
-        CHECK(fd >= 0);
+        int fd = fabric_or_fail(4, 64, &f);
         fabric_run_prepare(f, 0xf, 0);
         int p[2];
         CHECK(pipe(p) == 0);
@@ -225,8 +235,7 @@ TM3_TEST(sync_deterministic_across_processes)
             }
         }
         close(p[0]);
-        fabric_detach(f);
-        close(fd);
+        fabric_done(f, fd);
     }
     /* every tick, and a pong for about a third of the pings, were handled */
     CHECK(events >= 2 * TM3_NUM_CHIPS * SYNC_TICKS + TM3_NUM_CHIPS * SYNC_TICKS / 4);
@@ -237,8 +246,7 @@ TM3_TEST(sync_deterministic_across_processes)
 TM3_TEST(sync_abort_releases_waiters)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     fabric_run_prepare(f, 0x3, 0); /* chips 0 and 1; chip 1 never joins */
     pid_t k = fork();
     CHECK(k >= 0);
@@ -258,8 +266,7 @@ TM3_TEST(sync_abort_releases_waiters)
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0);
     double dt = (double)(b.tv_sec - a.tv_sec) + (b.tv_nsec - a.tv_nsec) / 1e9;
     CHECK(dt < 0.5);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
 
 /* A message that would arrive before its link's promised clock is refused with an
@@ -268,8 +275,7 @@ TM3_TEST(sync_abort_releases_waiters)
 TM3_TEST(sync_broken_lookahead_is_an_error)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     fabric_run_prepare(f, 0x3, 0);
     uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
     for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
@@ -312,6 +318,5 @@ TM3_TEST(sync_broken_lookahead_is_an_error)
     int st;
     CHECK(waitpid(k, &st, 0) == k);
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
