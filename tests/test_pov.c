@@ -58,6 +58,15 @@ static int file_exists(const char *p)
     return stat(p, &st) == 0;
 }
 
+/* Built-in scene name into m, and its camera's view at w x h. */
+static struct render_view scene_view(const char *name, struct mesh *m, uint32_t w, uint32_t h)
+{
+    struct scene_camera cam;
+    char err[1024];
+    CHECK(scene_build(name, m, &cam, err, sizeof err) == 0);
+    return tm3test_scene_view(&cam, w, h);
+}
+
 /* ---- the camera, without povray ----------------------------------------------------- */
 
 /* POV-Ray 3.7's primary ray for pixel (x, y): direction + x0 right + y0 up, x0 =
@@ -175,11 +184,8 @@ TM3_TEST(pov_mask_counts)
 TM3_TEST(pov_export_renders)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("tm3-model", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    v = tm3test_scene_view(&cam, 40, 30);
+    struct render_view v = scene_view("tm3-model", &m, 40, 30);
     for (int flat = 0; flat < 2; flat++) {
         struct pov_export_opts o = pov_export_opts_default();
         o.flat = flat;
@@ -227,11 +233,8 @@ TM3_TEST(pov_export_renders)
 static void silhouette_case(const char *name)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    v = tm3test_scene_view(&cam, SIL_SIZE, SIL_SIZE);
+    struct render_view v = scene_view(name, &m, SIL_SIZE, SIL_SIZE);
     struct pov_silhouette r;
     int rc = pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "sil.pov"),
                                     tmp_path(png, sizeof png, "sil.png"), NULL, &r, err, sizeof err);
@@ -305,11 +308,8 @@ TM3_TEST(pov_orientation_upper_left)
 TM3_TEST(pov_silhouette_wide_image)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    v = tm3test_scene_view(&cam, 96, 40);
+    struct render_view v = scene_view("sphere", &m, 96, 40);
     struct pov_silhouette r;
     if (pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "wide.pov"),
                                tmp_path(png, sizeof png, "wide.png"), NULL, &r, err, sizeof err) != POV_OK)
@@ -324,11 +324,8 @@ TM3_TEST(pov_silhouette_wide_image)
 TM3_TEST(pov_errors)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512], path[512];
-    CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    v = tm3test_scene_view(&cam, 16, 16);
+    struct render_view v = scene_view("sphere", &m, 16, 16);
     struct pov_export_opts eo = pov_export_opts_default();
 
     /* export: a missing directory, a directory as the file, a bad mesh */
@@ -392,11 +389,8 @@ TM3_TEST(pov_errors)
 TM3_TEST(pov_timeout)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("landscape-a", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    v = tm3test_scene_view(&cam, 64, 64);
+    struct render_view v = scene_view("landscape-a", &m, 64, 64);
     struct pov_export_opts eo = pov_export_opts_default();
     CHECK(pov_export_file(tmp_path(pov, sizeof pov, "la.pov"), &m, &v, &eo, err, sizeof err) == POV_OK);
     struct pov_render_opts ro = pov_render_opts_default();
