@@ -130,6 +130,19 @@ static void json_string_is(const char *js, const char *key, const char *want)
     if (strncmp(p, q, strlen(q))) TM3_FAIL("stats: \"%s\" is %.40s, expected %s", key, p, q);
 }
 
+/* The scratch images a and b have the same size and the same RGB. */
+static void same_image(const char *a, const char *b)
+{
+    uint32_t w, h, w2, h2;
+    uint8_t *ia, *ib;
+    char err[512];
+    CHECK(image_read_rgb(tm3test_tmp_path(a), &w, &h, &ia, err, sizeof err) == IMAGE_OK);
+    CHECK(image_read_rgb(tm3test_tmp_path(b), &w2, &h2, &ib, err, sizeof err) == IMAGE_OK);
+    CHECK(w == w2 && h == h2 && memcmp(ia, ib, (size_t)w * h * 3) == 0);
+    free(ia);
+    free(ib);
+}
+
 /* Render and read back the stats; fails unless tm3 exits 0. */
 static void render_ok(struct tool_run *r, char *js, size_t jslen, double timeout_s, const char *const *args)
 {
@@ -264,14 +277,7 @@ TM3_TEST(render_cmd_brute_force)
         json_string_is(js2, "fidelity", "cycle");
         CHECK_EQ_U64(json_number(js2, "cycles"), json_number(js, "cycles"));
         CHECK_EQ_U64(json_number(js2, "run_cycles"), json_number(js, "run_cycles"));
-        uint32_t w, h, w2, h2;
-        uint8_t *a, *b;
-        char err[512];
-        CHECK(image_read_rgb(tm3test_tmp_path("fast.png"), &w, &h, &a, err, sizeof err) == IMAGE_OK);
-        CHECK(image_read_rgb(tm3test_tmp_path("cycle.png"), &w2, &h2, &b, err, sizeof err) == IMAGE_OK);
-        CHECK(w == w2 && h == h2 && memcmp(a, b, (size_t)w * h * 3) == 0);
-        free(a);
-        free(b);
+        same_image("fast.png", "cycle.png");
     }
 }
 
@@ -1073,14 +1079,7 @@ TM3_TEST(render_cmd_fidelity_auto)
     tm3(&r, 60, enh);
     CHECK_EQ_I64(r.code, 0);
     CHECK_STR_CONTAINS(r.out, "--profile enhanced (it only changes timing: the same image)");
-    uint32_t w, h, w2, h2;
-    uint8_t *ia, *ie;
-    char err[512];
-    CHECK(image_read_rgb(tm3test_tmp_path("auto.png"), &w, &h, &ia, err, sizeof err) == IMAGE_OK);
-    CHECK(image_read_rgb(tm3test_tmp_path("enh.png"), &w2, &h2, &ie, err, sizeof err) == IMAGE_OK);
-    CHECK(w == w2 && h == h2 && memcmp(ia, ie, (size_t)w * h * 3) == 0);
-    free(ia);
-    free(ie);
+    same_image("auto.png", "enh.png");
     /* --help names the four levels */
     const char *help[] = {"render", "--help", NULL};
     tm3(&r, 10, help);
