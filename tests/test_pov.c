@@ -39,16 +39,6 @@ static const char *tmp_path(char *buf, size_t len, const char *name)
     return buf;
 }
 
-static void view_of(const struct scene_camera *c, uint32_t w, uint32_t h, struct render_view *v)
-{
-    memcpy(v->eye, c->eye, sizeof v->eye);
-    memcpy(v->look_at, c->look_at, sizeof v->look_at);
-    memcpy(v->up, c->up, sizeof v->up);
-    v->vfov_deg = c->fov_y_deg;
-    v->width = w;
-    v->height = h;
-}
-
 /* Files in the test's scratch directory whose name contains needle. */
 static int count_files(const char *needle)
 {
@@ -66,6 +56,15 @@ static int file_exists(const char *p)
 {
     struct stat st;
     return stat(p, &st) == 0;
+}
+
+/* Built-in scene name into m, and its camera's view at w x h. */
+static struct render_view scene_view(const char *name, struct mesh *m, uint32_t w, uint32_t h)
+{
+    struct scene_camera cam;
+    char err[1024];
+    CHECK(scene_build(name, m, &cam, err, sizeof err) == 0);
+    return tm3test_scene_view(&cam, w, h);
 }
 
 /* ---- the camera, without povray ----------------------------------------------------- */
@@ -185,11 +184,8 @@ TM3_TEST(pov_mask_counts)
 TM3_TEST(pov_export_renders)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("tm3-model", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    view_of(&cam, 40, 30, &v);
+    struct render_view v = scene_view("tm3-model", &m, 40, 30);
     for (int flat = 0; flat < 2; flat++) {
         struct pov_export_opts o = pov_export_opts_default();
         o.flat = flat;
@@ -237,11 +233,8 @@ TM3_TEST(pov_export_renders)
 static void silhouette_case(const char *name)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build(name, &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    view_of(&cam, SIL_SIZE, SIL_SIZE, &v);
+    struct render_view v = scene_view(name, &m, SIL_SIZE, SIL_SIZE);
     struct pov_silhouette r;
     int rc = pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "sil.pov"),
                                     tmp_path(png, sizeof png, "sil.png"), NULL, &r, err, sizeof err);
@@ -315,11 +308,8 @@ TM3_TEST(pov_orientation_upper_left)
 TM3_TEST(pov_silhouette_wide_image)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    view_of(&cam, 96, 40, &v);
+    struct render_view v = scene_view("sphere", &m, 96, 40);
     struct pov_silhouette r;
     if (pov_silhouette_compare(&m, &v, NULL, tmp_path(pov, sizeof pov, "wide.pov"),
                                tmp_path(png, sizeof png, "wide.png"), NULL, &r, err, sizeof err) != POV_OK)
@@ -334,11 +324,8 @@ TM3_TEST(pov_silhouette_wide_image)
 TM3_TEST(pov_errors)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512], path[512];
-    CHECK(scene_build("sphere", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    view_of(&cam, 16, 16, &v);
+    struct render_view v = scene_view("sphere", &m, 16, 16);
     struct pov_export_opts eo = pov_export_opts_default();
 
     /* export: a missing directory, a directory as the file, a bad mesh */
@@ -402,11 +389,8 @@ TM3_TEST(pov_errors)
 TM3_TEST(pov_timeout)
 {
     struct mesh m;
-    struct scene_camera cam;
     char err[1024], pov[512], png[512];
-    CHECK(scene_build("landscape-a", &m, &cam, err, sizeof err) == 0);
-    struct render_view v;
-    view_of(&cam, 64, 64, &v);
+    struct render_view v = scene_view("landscape-a", &m, 64, 64);
     struct pov_export_opts eo = pov_export_opts_default();
     CHECK(pov_export_file(tmp_path(pov, sizeof pov, "la.pov"), &m, &v, &eo, err, sizeof err) == POV_OK);
     struct pov_render_opts ro = pov_render_opts_default();

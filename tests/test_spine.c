@@ -13,11 +13,25 @@
 #include "chip.h"
 #include "link.h"
 
+/* A fabric of links of latency cycles and width bits (fabric_create); its descriptor. */
+static int fabric_or_fail(uint32_t latency, uint32_t width_bits, struct fabric **f)
+{
+    int fd = fabric_create(latency, width_bits, f);
+    CHECK(fd >= 0);
+    return fd;
+}
+
+/* Detach from the fabric and close its descriptor. */
+static void fabric_done(struct fabric *f, int fd)
+{
+    fabric_detach(f);
+    close(fd);
+}
+
 TM3_TEST(link_timing)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     struct link *l = fabric_link(f, 0, 1);
     uint64_t s, a;
     link_timing(l, 10, 64, &s, &a);
@@ -36,15 +50,13 @@ TM3_TEST(link_timing)
     CHECK_EQ_U64(m2.send_cycle, 12);
     CHECK_EQ_U64(m2.arrive_cycle, 16);
     CHECK_EQ_U64(l->busy_cycles, 3);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
 
 TM3_TEST(link_ring_fifo_and_full)
 {
     struct fabric *f;
-    int fd = fabric_create(2, 32, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(2, 32, &f);
     struct link *l = fabric_link(f, 2, 3);
     CHECK_EQ_U64(link_peek(l), TM3_NEVER);
     for (unsigned i = 0; i < LINK_SLOTS; i++) {
@@ -64,16 +76,7 @@ TM3_TEST(link_ring_fifo_and_full)
     }
     struct link_msg m;
     CHECK(link_pop(l, &m) == -1);
-    fabric_detach(f);
-    close(fd);
-}
-
-static uint64_t splitmix(uint64_t *s)
-{
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
+    fabric_done(f, fd);
 }
 
 /* ---- a small model of four chips on the synchronisation of link.h -------------
@@ -138,7 +141,7 @@ static void model_window(struct fabric *f, struct sync_model *m, uint64_t h)
             link_pop(fabric_link(f, src, m->me), &msg);
             model_note(m, ta, msg.kind * 16u + src);
             uint64_t x = ta * 31 + src;
-            if (msg.kind == 1 && splitmix(&x) % 3 == 0) {
+            if (msg.kind == 1 && tm3test_rng(&x) % 3 == 0) {
                 if (m->npend == SYNC_MAXPEND) _exit(7);
                 m->pend_at[m->npend] = ta + SYNC_REPLY;
                 m->pend_to[m->npend++] = src;
@@ -175,7 +178,7 @@ static void model_child(struct fabric *f, unsigned me, uint64_t jitter_seed, int
         snap.next_event = TM3_NEVER;
         for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
             if (snap.next_send[d] < snap.next_event) snap.next_event = snap.next_send[d];
-        if (splitmix(&js) % 4 == 0) usleep((useconds_t)(splitmix(&js) % 300));
+        if (tm3test_rng(&js) % 4 == 0) usleep((useconds_t)(tm3test_rng(&js) % 300));
         uint64_t h;
         enum sync_status st = fabric_sync_step(f, me, &snap, &h);
         if (st == SYNC_ABORTED) _exit(3);
@@ -198,8 +201,7 @@ TM3_TEST(sync_deterministic_across_processes)
     uint64_t steps = 0, events = 0;
     for (uint64_t run = 0; run < 4; run++) {
         struct fabric *f;
-        int fd = fabric_create(4, 64, &f);
-        CHECK(fd >= 0);
+        int fd = fabric_or_fail(4, 64, &f);
         fabric_run_prepare(f, 0xf, 0);
         int p[2];
         CHECK(pipe(p) == 0);
@@ -233,8 +235,7 @@ TM3_TEST(sync_deterministic_across_processes)
             }
         }
         close(p[0]);
-        fabric_detach(f);
-        close(fd);
+        fabric_done(f, fd);
     }
     /* every tick, and a pong for about a third of the pings, were handled */
     CHECK(events >= 2 * TM3_NUM_CHIPS * SYNC_TICKS + TM3_NUM_CHIPS * SYNC_TICKS / 4);
@@ -245,8 +246,7 @@ TM3_TEST(sync_deterministic_across_processes)
 TM3_TEST(sync_abort_releases_waiters)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     fabric_run_prepare(f, 0x3, 0); /* chips 0 and 1; chip 1 never joins */
     pid_t k = fork();
     CHECK(k >= 0);
@@ -266,8 +266,7 @@ TM3_TEST(sync_abort_releases_waiters)
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0);
     double dt = (double)(b.tv_sec - a.tv_sec) + (b.tv_nsec - a.tv_nsec) / 1e9;
     CHECK(dt < 0.5);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
 
 /* A message that would arrive before its link's promised clock is refused with an
@@ -276,8 +275,7 @@ TM3_TEST(sync_abort_releases_waiters)
 TM3_TEST(sync_broken_lookahead_is_an_error)
 {
     struct fabric *f;
-    int fd = fabric_create(4, 64, &f);
-    CHECK(fd >= 0);
+    int fd = fabric_or_fail(4, 64, &f);
     fabric_run_prepare(f, 0x3, 0);
     uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
     for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
@@ -320,6 +318,5 @@ TM3_TEST(sync_broken_lookahead_is_an_error)
     int st;
     CHECK(waitpid(k, &st, 0) == k);
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0);
-    fabric_detach(f);
-    close(fd);
+    fabric_done(f, fd);
 }
