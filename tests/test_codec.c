@@ -146,20 +146,6 @@ TM3_TEST(codec_round_trip_little_endian)
     }
 }
 
-/* The text of docs/protocol.md, read whole. */
-static char *read_protocol_doc(void)
-{
-    const char *path = tm3test_repo_path("docs/protocol.md");
-    FILE *f = fopen(path, "r");
-    if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
-    char *buf = malloc(1 << 20);
-    size_t n = buf ? fread(buf, 1, (1 << 20) - 1, f) : 0;
-    fclose(f);
-    if (!buf) TM3_FAIL("out of memory");
-    buf[n] = 0;
-    return buf;
-}
-
 /* The line of doc that starts with `start`, copied into line (NUL-terminated). */
 static int doc_line(const char *doc, const char *start, char *line, size_t len)
 {
@@ -179,7 +165,7 @@ static int doc_line(const char *doc, const char *start, char *line, size_t len)
  * header table and §9's TRACE request table give theirs as rows. */
 TM3_TEST(codec_doc_layouts_match)
 {
-    char *doc = read_protocol_doc();
+    char *doc = tm3test_read_text(tm3test_repo_path("docs/protocol.md"));
     char line[2048], want[160];
     int checked = 0;
     for (size_t i = 0; i < NPAYLOADS; i++) {

@@ -55,14 +55,7 @@ static void path_of(const char *s, size_t n, char *out, size_t len)
 /* Check every backticked path of one page; the number of paths checked. */
 static size_t check_page(const char *rel, const char *root)
 {
-    const char *path = tm3test_repo_path(rel);
-    FILE *f = fopen(path, "r");
-    if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
-    char *text = malloc(1 << 20);
-    if (!text) TM3_FAIL("out of memory");
-    size_t len = fread(text, 1, (1 << 20) - 1, f);
-    fclose(f);
-    text[len] = 0;
+    char *text = tm3test_read_text(tm3test_repo_path(rel));
     size_t checked = 0, line = 1;
     for (char *p = text; *p; p++) {
         if (*p == '\n') line++;

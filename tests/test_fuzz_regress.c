@@ -24,10 +24,7 @@ static tm3drv *open_board(void)
 /* Write n bytes of data to the scratch file name; its path. */
 static const char *tmp_file(const char *name, const void *data, size_t n)
 {
-    const char *path = tm3test_tmp_path(name);
-    FILE *f = fopen(path, "wb");
-    CHECK(f && fwrite(data, 1, n, f) == n && fclose(f) == 0);
-    return path;
+    return tm3test_write_file(tm3test_tmp_path(name), data, n);
 }
 
 /* Found by fuzz_hostlink: a refused DMA start wrote its TO_HOST and IRQ bits into

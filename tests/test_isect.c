@@ -1564,14 +1564,6 @@ TM3_TEST(scene_formats_roundtrip)
 
 /* ---- mesh loader and compiler ------------------------------------------------------ */
 
-static void write_file(const char *path, const void *data, size_t len)
-{
-    FILE *f = fopen(path, "wb");
-    if (!f) TM3_FAIL("cannot create %s", path);
-    CHECK(fwrite(data, 1, len, f) == len);
-    CHECK(fclose(f) == 0);
-}
-
 static const char obj_text[] =
     "# two quads and a triangle\n"
     "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
@@ -1613,7 +1605,7 @@ TM3_TEST(mesh_load_obj)
 {
     char path[512], err[512];
     snprintf(path, sizeof path, "%s/quads.obj", tm3test_tmpdir());
-    write_file(path, obj_text, strlen(obj_text));
+    tm3test_write_file(path, obj_text, strlen(obj_text));
     struct mesh m;
     int rc = mesh_load(path, &m, err, sizeof err);
     if (rc != MESH_OK) TM3_FAIL("mesh_load: %s", err);
@@ -1665,7 +1657,7 @@ TM3_TEST(mesh_load_ply)
         "3 0 1 2\n3 0 2 3\n";
     char path[512], err[512];
     snprintf(path, sizeof path, "%s/two.ply", tm3test_tmpdir());
-    write_file(path, ply, strlen(ply));
+    tm3test_write_file(path, ply, strlen(ply));
     struct mesh m;
     int rc = mesh_load(path, &m, err, sizeof err);
     if (rc != MESH_OK) TM3_FAIL("mesh_load: %s", err);
@@ -1702,7 +1694,7 @@ TM3_TEST(mesh_garbage_file)
     const char *names[] = {"junk.ply", "junk.obj", "junk.stl", "junk.xyz"};
     for (size_t k = 0; k < 4; k++) {
         snprintf(path, sizeof path, "%s/%s", tm3test_tmpdir(), names[k]);
-        write_file(path, junk, sizeof junk);
+        tm3test_write_file(path, junk, sizeof junk);
         struct mesh m;
         int rc = mesh_load(path, &m, err, sizeof err);
         printf("%s -> %s: %s\n", names[k], mesh_status_name(rc), err);
@@ -1711,7 +1703,7 @@ TM3_TEST(mesh_garbage_file)
     }
     static const char text[] = "this is not a mesh\nnor is this line\n";
     snprintf(path, sizeof path, "%s/words.obj", tm3test_tmpdir());
-    write_file(path, text, strlen(text));
+    tm3test_write_file(path, text, strlen(text));
     struct mesh m;
     int rc = mesh_load(path, &m, err, sizeof err);
     CHECK(rc == MESH_E_FORMAT || rc == MESH_E_EMPTY);
@@ -1815,7 +1807,7 @@ TM3_TEST(cmd_compile_output)
     char path[512], img[512], out[4096], errs[4096];
     snprintf(path, sizeof path, "%s/quads.obj", tm3test_tmpdir());
     snprintf(img, sizeof img, "%s/quads.img", tm3test_tmpdir());
-    write_file(path, obj_text, strlen(obj_text));
+    tm3test_write_file(path, obj_text, strlen(obj_text));
     char *a1[] = {"compile", path, "--json", "-o", img};
     CHECK_EQ_U64(run_compile(5, a1, out, sizeof out, errs, sizeof errs), 0);
     printf("%s", out);

@@ -21,13 +21,8 @@
 
 /* ---- helpers ---------------------------------------------------------------- */
 
-static void write_text(const char *path, const char *text)
-{
-    FILE *f = fopen(path, "w");
-    CHECK(f != NULL);
-    CHECK(fputs(text, f) >= 0);
-    CHECK(fclose(f) == 0);
-}
+/* Write a NUL-terminated text to path. */
+static void write_text(const char *path, const char *text) { tm3test_write_file(path, text, strlen(text)); }
 
 static char errtext[65536];
 

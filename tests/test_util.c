@@ -146,6 +146,27 @@ const char *tm3test_tmp_path(const char *name)
     return rotating_path(buf, &next, tm3test_tmpdir(), name);
 }
 
+const char *tm3test_write_file(const char *path, const void *data, size_t len)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f) TM3_FAIL("cannot create %s: %s", path, strerror(errno));
+    CHECK(fwrite(data, 1, len, f) == len);
+    CHECK(fclose(f) == 0);
+    return path;
+}
+
+char *tm3test_read_text(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
+    char *buf = malloc(1 << 20);
+    size_t n = buf ? fread(buf, 1, (1 << 20) - 1, f) : 0;
+    fclose(f);
+    if (!buf) TM3_FAIL("out of memory");
+    buf[n] = 0;
+    return buf;
+}
+
 const char *tm3test_repo_path(const char *rel)
 {
     static char buf[8][512];

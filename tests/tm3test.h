@@ -22,6 +22,10 @@ const char *tm3test_tmpdir(void);
  * lives through the next seven calls). */
 const char *tm3test_bin_path(const char *name);
 const char *tm3test_tmp_path(const char *name);
+/* Write len bytes of data to path (created or truncated); path.  Fails the test on any error. */
+const char *tm3test_write_file(const char *path, const void *data, size_t len);
+/* The text of a file up to 1 MiB, NUL-terminated, malloc'd (free it).  Fails the test if unreadable. */
+char *tm3test_read_text(const char *path);
 /* The repository's file rel (bindir/../rel, resolved; fails the test if the bin
  * directory cannot be), in the same kind of rotating buffers. */
 const char *tm3test_repo_path(const char *rel);

@@ -1254,11 +1254,8 @@ static int wait_child(pid_t pid, int ms, int *status)
 
 tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size_t errlen)
 {
-    char msg[256], path[PATH_MAX];
-    if (emu_path(bindir, path, sizeof path, msg, sizeof msg)) {
-        snprintf(err, errlen, "%s", msg);
-        return NULL;
-    }
+    char path[PATH_MAX];
+    if (emu_path(bindir, path, sizeof path, err, errlen)) return NULL;
     if (access(path, X_OK) != 0) {
         snprintf(err, errlen, "cannot start embedded board %.200s: %s", path, strerror(errno));
         return NULL;
