@@ -1,8 +1,9 @@
 /*
  * tm3emu_main.c - the board program.  `tm3emu --socket PATH` serves hosts on a UNIX
  * socket until SIGINT/SIGTERM; `tm3emu --fd N` serves one already connected host
- * (the embedded board the tm3 tool starts).  `tm3emu --chip N` is how the board
- * starts its own chip processes; it is not for people.
+ * (the embedded board the tm3 tool starts).  `tm3emu --chips LIST` is how the
+ * board starts its own chip processes (fabric fd 3, then each chip's control
+ * socket and SRAM); it is not for people.
  */
 #include <errno.h>
 #include <fcntl.h>
@@ -16,6 +17,7 @@
 #include "board.h"
 #include "chip.h"
 #include "roles.h"
+#include "tm3_placement.h"
 
 static void usage(FILE *f)
 {
@@ -29,6 +31,13 @@ static void usage(FILE *f)
             "  --fd N            serve the connected socket N; exit when it closes\n"
             "  --link-latency C  inter-chip link latency in cycles (default %u, 1..1024)\n"
             "  --link-width B    inter-chip link width in bits (default %u, 1..1024)\n"
+            "  --placement P     which chips share a process: per-chip (default: each FPGA its\n"
+            "                    own process, the board's shape), one (all four in one process:\n"
+            "                    fastest on few cores), or a process number per chip, e.g.\n"
+            "                    0,1,1,0.  Same cycles and images under every placement\n"
+            "  --sync-wait W     how a chip process with nothing to do waits: auto (default:\n"
+            "                    spin when every chip process has a core of its own, else yield\n"
+            "                    the core), spin, or yield; then it sleeps in the kernel\n"
             "  --idle-timeout S  drop a host that sends nothing for S seconds while no run or\n"
             "                    DMA works for it (default %d with --socket, none with --fd;\n"
             "                    0: never; decimals allowed)\n"
@@ -73,15 +82,50 @@ static long parse_num(const char *opt, const char *s, long lo, long hi)
 
 int main(int argc, char **argv)
 {
-    struct board_options opt = {NULL, -1, LINK_DEFAULT_LATENCY, LINK_DEFAULT_WIDTH, 0, -1, -1};
+    struct board_options opt = {.socket_path = NULL, .fd = -1, .link_latency = LINK_DEFAULT_LATENCY,
+                                .link_width = LINK_DEFAULT_WIDTH, .idle_timeout_ms = -1, .frame_timeout_ms = -1,
+                                .sync_wait = SYNC_WAIT_AUTO};
     int have_fd = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         int more = i + 1 < argc;
-        if (!strcmp(a, "--chip") && more) {
-            long idx = parse_num(a, argv[++i], 0, TM3_NUM_CHIPS - 1);
+        if (!strcmp(a, "--chips") && more) {
+            uint32_t chips = 0;
+            int ctl[TM3_NUM_CHIPS], sram[TM3_NUM_CHIPS], fd = 4;
+            for (const char *p = argv[++i]; *p; p++) {
+                if (*p == ',') continue;
+                if (*p < '0' || *p >= '0' + (int)TM3_NUM_CHIPS || (chips >> (*p - '0') & 1)) {
+                    fprintf(stderr, "tm3emu: --chips wants distinct chip numbers 0..%u, not '%s'\n",
+                            TM3_NUM_CHIPS - 1, argv[i]);
+                    return 2;
+                }
+                chips |= 1u << (*p - '0');
+            }
+            for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+                if (chips >> k & 1) {
+                    ctl[k] = fd++;
+                    sram[k] = fd++;
+                } else {
+                    ctl[k] = sram[k] = -1;
+                }
             signal(SIGINT, SIG_IGN); /* Ctrl-C stops the board, which stops its chips */
-            return chip_main((unsigned)idx, 3, 4, 5, chip_role_find);
+            return chip_host_main(chips, ctl, sram, 3, chip_role_find);
+        } else if (!strcmp(a, "--placement") && more) {
+            char err[256];
+            if (tm3_placement_parse(argv[++i], opt.placement, err, sizeof err) != 0) {
+                fprintf(stderr, "tm3emu: --placement %s\n", err);
+                return 2;
+            }
+            opt.placement_set = 1;
+        } else if (!strcmp(a, "--sync-wait") && more) {
+            const char *w = argv[++i];
+            if (!strcmp(w, "auto")) opt.sync_wait = SYNC_WAIT_AUTO;
+            else if (!strcmp(w, "spin")) opt.sync_wait = SYNC_WAIT_SPIN;
+            else if (!strcmp(w, "yield")) opt.sync_wait = SYNC_WAIT_YIELD;
+            else {
+                fprintf(stderr, "tm3emu: --sync-wait wants auto, spin or yield, not '%s'\n", w);
+                return 2;
+            }
         } else if (!strcmp(a, "--socket") && more) {
             opt.socket_path = argv[++i];
         } else if (!strcmp(a, "--fd") && more) {

@@ -44,6 +44,7 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
     struct fabric *f;
     int fd = fabric_create(4, 64, &f);
     if (fd < 0) return 0;
+    f->sync.wait_policy = SYNC_WAIT_FIXED;
     f->sync.spin = spin;
     f->sync.yield = yield;
     fabric_run_prepare(f, 0x3, 0);
@@ -58,12 +59,15 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
             for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
                 for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) react[k][d] = k == 1 - i && d == 1 - i ? 1 : LINK_NO_PATH;
             fabric_sync_join(f, i, react);
+            struct sync_proc sp;
+            sync_proc_init(&sp, f, i, 1u << i);
+            sync_proc_begin(&sp, 1u << i, 0);
             uint64_t t = 0, pending = i == 0 ? 0 : TM3_NEVER, sent = 0;
             for (;;) {
                 struct sync_snapshot snap = {.time = t, .next_event = pending};
                 for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) snap.next_send[d] = d == 1 - i ? pending : TM3_NEVER;
                 uint64_t h;
-                enum sync_status st = fabric_sync_step(f, i, &snap, &h);
+                enum sync_status st = sync_proc_step(&sp, i, &snap, &h);
                 if (st != SYNC_GO) _exit(st == SYNC_OVER ? 0 : 1);
                 struct link_msg m = {.kind = 1, .bits = 64};
                 if (pending < h) {

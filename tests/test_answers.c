@@ -5,7 +5,9 @@
  * cycle counts, counters and image hash of a 32x32 render as recorded before the
  * synchronisation was rewritten (tools/answers.sh).  Every one must come out the
  * same - and again with random sleeps at every synchronisation step
- * (TM3_SYNC_JITTER), so that no answer depends on how the OS schedules the chips.
+ * (TM3_SYNC_JITTER), so that no answer depends on how the OS schedules the chips -
+ * and under every placement of the chips in processes (--placement one, and two
+ * two-process splits: the hot pair isect + hierarchy together, and apart).
  */
 #include "tm3test.h"
 
@@ -25,9 +27,9 @@ static FILE *open_answers(void)
     return f;
 }
 
-/* Run tm3 render with the configuration's arguments (space-separated) at 32x32;
- * the stats JSON into js. */
-static void render_config(const char *config, char *js, size_t jslen)
+/* Run tm3 render with the configuration's arguments (space-separated) at 32x32 on
+ * an embedded board placed as `placement` (NULL: the default); the stats JSON into js. */
+static void render_config(const char *config, const char *placement, char *js, size_t jslen)
 {
     char dir[PATH_MAX], bin[PATH_MAX + 8], stats[512], buf[2048];
     if (!realpath(tm3test_bindir(), dir)) TM3_FAIL("bin directory: %s", strerror(errno));
@@ -39,6 +41,10 @@ static void render_config(const char *config, char *js, size_t jslen)
     for (char *tok = strtok(buf, " "); tok && n < 30; tok = strtok(NULL, " ")) argv[n++] = tok;
     const char *tail[] = {"-W", "32", "-H", "32", "--stats", stats, "--quiet", "--no-reference", NULL};
     for (int k = 0; tail[k]; k++) argv[n++] = (char *)tail[k];
+    if (placement) {
+        argv[n++] = "--placement";
+        argv[n++] = (char *)placement;
+    }
     argv[n] = NULL;
     unlink(stats);
     pid_t pid = tm3test_spawn_quiet(argv);
@@ -73,8 +79,9 @@ static void check_answer(const char *config, const char *answer, const char *js)
     }
 }
 
-/* Check every `stride`-th configuration (from `first`). */
-static void answers(unsigned first, unsigned stride)
+/* Check every `stride`-th configuration (from `first`) with the chips placed as
+ * `placement` (NULL: per-chip), which the stats must report. */
+static void answers_placed(unsigned first, unsigned stride, const char *placement)
 {
     FILE *f = open_answers();
     char line[2048], js[8192];
@@ -85,18 +92,40 @@ static void answers(unsigned first, unsigned stride)
         if (!bar) TM3_FAIL("answers.txt: no ' | ' in %s", line);
         *bar = 0;
         if (k++ % stride != first) continue;
-        render_config(line, js, sizeof js);
+        render_config(line, placement, js, sizeof js);
         check_answer(line, bar + 3, js);
+        char want[64];
+        snprintf(want, sizeof want, "\"placement\":\"%s\"", placement ? placement : "per-chip");
+        if (!strstr(js, want)) TM3_FAIL("%s: the stats do not report %s", line, want);
         checked++;
     }
     fclose(f);
     CHECK(checked >= (first == 0 && stride == 1 ? 38u : 5u));
 }
 
-TM3_TEST(answers_unchanged) { answers(0, 1); }
+/* The two-process splits checked: the hot pair (isect, hierarchy) in one process,
+ * then apart. */
+static const char *const answer_splits[] = {"0,0,1,1", "0,1,1,0"};
+
+TM3_TEST(answers_unchanged) { answers_placed(0, 1, NULL); }
 
 TM3_TEST(answers_unchanged_under_jitter)
 {
     setenv("TM3_SYNC_JITTER", "12345", 1); /* the embedded board's chips inherit it */
-    answers(1, 5);
+    answers_placed(1, 5, NULL);
+}
+
+TM3_TEST(answers_unchanged_placed_one) { answers_placed(0, 1, "one"); }
+
+TM3_TEST(answers_unchanged_placed_split)
+{
+    for (size_t k = 0; k < sizeof answer_splits / sizeof answer_splits[0]; k++) answers_placed(0, 1, answer_splits[k]);
+}
+
+TM3_TEST(answers_unchanged_placed_under_jitter)
+{
+    setenv("TM3_SYNC_JITTER", "12345", 1);
+    answers_placed(2, 5, "one");
+    for (size_t k = 0; k < sizeof answer_splits / sizeof answer_splits[0]; k++)
+        answers_placed(3 + (unsigned)k, 5, answer_splits[k]);
 }

@@ -169,6 +169,9 @@ static void model_child(struct fabric *f, unsigned me, uint64_t jitter_seed, int
     for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
         for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) react[k][d] = k == d && k != me ? SYNC_REPLY : LINK_NO_PATH;
     fabric_sync_join(f, me, react);
+    struct sync_proc sp;
+    sync_proc_init(&sp, f, me, 1u << me);
+    sync_proc_begin(&sp, 1u << me, 0);
     for (;;) {
         struct sync_snapshot snap = {.time = t};
         unsigned next = (me + 1) % TM3_NUM_CHIPS;
@@ -180,7 +183,7 @@ static void model_child(struct fabric *f, unsigned me, uint64_t jitter_seed, int
             if (snap.next_send[d] < snap.next_event) snap.next_event = snap.next_send[d];
         if (tm3test_rng(&js) % 4 == 0) usleep((useconds_t)(tm3test_rng(&js) % 300));
         uint64_t h;
-        enum sync_status st = fabric_sync_step(f, me, &snap, &h);
+        enum sync_status st = sync_proc_step(&sp, me, &snap, &h);
         if (st == SYNC_ABORTED) _exit(3);
         if (st == SYNC_OVER) break;
         if (h <= t) _exit(8); /* a horizon never goes back, and a step always moves */
@@ -254,7 +257,10 @@ TM3_TEST(sync_abort_releases_waiters)
         struct sync_snapshot snap = {.time = 0, .next_event = TM3_NEVER};
         for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) snap.next_send[d] = TM3_NEVER;
         uint64_t h;
-        _exit(fabric_sync_step(f, 0, &snap, &h) == SYNC_ABORTED ? 0 : 1);
+        struct sync_proc sp;
+        sync_proc_init(&sp, f, 0, 1u);
+        sync_proc_begin(&sp, 1u, 0);
+        _exit(sync_proc_step(&sp, 0, &snap, &h) == SYNC_ABORTED ? 0 : 1);
     }
     usleep(50000);
     struct timespec a, b;
@@ -289,15 +295,21 @@ TM3_TEST(sync_broken_lookahead_is_an_error)
         struct sync_snapshot snap = {.time = 0, .next_event = 100};
         for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) snap.next_send[d] = d == 1 ? 100 : TM3_NEVER;
         uint64_t h;
-        enum sync_status st = fabric_sync_step(f, 0, &snap, &h);
+        struct sync_proc sp;
+        sync_proc_init(&sp, f, 0, 1u);
+        sync_proc_begin(&sp, 1u, 0);
+        enum sync_status st = sync_proc_step(&sp, 0, &snap, &h);
         _exit(st == SYNC_ABORTED || (st == SYNC_GO && h > 100) ? 0 : 1);
     }
     /* chip 1 may now run to 104; wait until chip 0's promise is there */
     struct sync_snapshot snap = {.time = 0, .next_event = 10};
     for (unsigned d = 0; d < TM3_NUM_CHIPS; d++) snap.next_send[d] = TM3_NEVER;
     uint64_t h = 0;
+    struct sync_proc sp1;
+    sync_proc_init(&sp1, f, 1, 2u);
+    sync_proc_begin(&sp1, 2u, 0);
     for (int tries = 0; tries < 500 && h < 104; tries++) {
-        CHECK(fabric_sync_step(f, 1, &snap, &h) == SYNC_GO);
+        CHECK(sync_proc_step(&sp1, 1, &snap, &h) == SYNC_GO);
         if (h < 104) usleep(2000);
     }
     CHECK_EQ_U64(h, 104);

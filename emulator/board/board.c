@@ -31,6 +31,7 @@
 
 #include "chip.h"
 #include "roles.h"
+#include "tm3_placement.h"
 #include "trace_emu.h"
 
 /* ---- logging ------------------------------------------------------------------ */
@@ -406,7 +407,18 @@ int board_init(struct board *b, const struct board_options *opt, char *err, size
             goto fail;
         }
     }
+    /* Placement: each chip's process; every process is told how many there are
+     * (its waiting policy) and which wake word is its own. */
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        b->chip[i].proc = opt->placement_set && opt->placement[i] < TM3_NUM_CHIPS ? opt->placement[i] : i;
+        b->fabric->sync.chip[i].proc = b->chip[i].proc;
+    }
+    uint32_t distinct = 0;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) distinct |= 1u << b->chip[i].proc;
+    b->fabric->sync.nprocs = (uint32_t)__builtin_popcount(distinct);
+    if (opt->sync_wait != SYNC_WAIT_AUTO) b->fabric->sync.wait_policy = opt->sync_wait;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        if (b->chip[i].pid > 0) continue; /* started with a chip placed before it */
         int rc = board_chip_spawn(b, i);
         if (rc < 0) {
             snprintf(err, errlen, "cannot start chip %u: %s", i, strerror(-rc));
@@ -483,7 +495,8 @@ int board_serve(struct board *b)
         if (b->running || board_dma_busy(b)) b->host_quiet_ms = now; /* busy for the host: not idle */
         if (p[0].revents) handle_signals(b);
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
-            if (chip_i[i] < 0 || !p[chip_i[i]].revents) continue;
+            /* (a chip whose co-located chip's death closed its socket has nothing to say) */
+            if (chip_i[i] < 0 || !p[chip_i[i]].revents || b->chip[i].ctl < 0) continue;
             board_chip_take_message(b, i);
         }
         if (host_i >= 0 && p[host_i].revents) host_serve(b);
@@ -509,10 +522,12 @@ void board_shutdown(struct board *b)
             send(c->ctl, &m, sizeof m, MSG_NOSIGNAL | MSG_DONTWAIT);
         }
     }
-    /* Reap every chip: a bounded wait, then SIGKILL. */
+    /* Reap every chip process (co-located chips share one): a bounded wait, then SIGKILL. */
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         struct board_chip *c = &b->chip[i];
         if (c->pid <= 0) continue;
+        for (unsigned k = i + 1; k < TM3_NUM_CHIPS; k++)
+            if (b->chip[k].pid == c->pid) b->chip[k].pid = 0;
         int done = 0;
         for (int t = 0; t < 100 && !done; t++) {
             if (waitpid(c->pid, NULL, WNOHANG) == c->pid) done = 1;

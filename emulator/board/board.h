@@ -25,7 +25,8 @@ struct board_chip_run {
 };
 
 struct board_chip {
-    pid_t pid;               /* 0 when dead */
+    pid_t pid;               /* its process (shared by co-located chips), 0 when dead */
+    unsigned proc;           /* its process number in the placement */
     int ctl;                 /* control socket, -1 when dead */
     uint32_t state;          /* TM3_CHIP_* */
     uint32_t role_reg;       /* CHIP_ROLE */
@@ -73,6 +74,9 @@ struct board_options {
     int verbose;
     int idle_timeout_ms;     /* drop a host idle this long (no run, no DMA, no frame); 0: never */
     int frame_timeout_ms;    /* drop a host whose frame is not complete this long after it began; 0: never */
+    int placement_set;       /* 0: per-chip, each chip its own process */
+    unsigned placement[TM3_NUM_CHIPS]; /* with placement_set: each chip's process (tm3_placement.h) */
+    uint32_t sync_wait;      /* enum sync_wait_policy: how a chip process waits (--sync-wait) */
 };
 
 /* Defaults of tm3emu --socket (docs/protocol.md §1 "Timeouts"); --fd serves its one

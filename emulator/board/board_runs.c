@@ -79,57 +79,96 @@ void board_err_record(struct board *b, uint32_t class_bits, uint32_t code)
 
 /* ---- chip processes ------------------------------------------------------------- */
 
-/* Fork and exec `tm3emu --chip N` with its control socket, SRAM and fabric as fds
- * 3-5; *ctl gets the board's end.  The process id, or -errno. */
-static pid_t chip_fork(struct board *b, unsigned i, int *ctl)
+/* The chips placed in the same process as chip i (a mask, i among them). */
+static uint32_t proc_chips(const struct board *b, unsigned i)
 {
-    struct board_chip *c = &b->chip[i];
-    int sv[2];
-    if (socketpair(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0, sv) != 0) return -errno;
+    uint32_t m = 0;
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+        if (b->chip[k].proc == b->chip[i].proc) m |= 1u << k;
+    return m;
+}
+
+/* Fork and exec `tm3emu --chips LIST` for the chips in `chips`: the fabric as fd 3,
+ * then per chip in index order its control socket and SRAM (fds 4, 5, 6, 7, ...);
+ * ctl[k] gets the board's end of chip k's socket.  The process id, or -errno. */
+static pid_t chip_fork(struct board *b, uint32_t chips, int ctl[TM3_NUM_CHIPS])
+{
+    int sv[TM3_NUM_CHIPS][2];
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) {
+        sv[k][0] = sv[k][1] = -1;
+        if (!(chips >> k & 1)) continue;
+        if (socketpair(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0, sv[k]) != 0) {
+            int e = errno;
+            for (unsigned j = 0; j < k; j++)
+                if (sv[j][0] >= 0) close(sv[j][0]), close(sv[j][1]);
+            return -e;
+        }
+    }
+    char list[2 * TM3_NUM_CHIPS + 1];
+    size_t at = 0;
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+        if (chips >> k & 1) at += (size_t)snprintf(list + at, sizeof list - at, "%s%u", at ? "," : "", k);
     pid_t parent = getpid();
     pid_t pid = fork();
     if (pid < 0) {
         int e = errno;
-        close(sv[0]);
-        close(sv[1]);
+        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+            if (sv[k][0] >= 0) close(sv[k][0]), close(sv[k][1]);
         return -e;
     }
     if (pid == 0) {
-        /* Child: die with the board, get a clean signal state, exec the chip. */
+        /* Child: die with the board, get a clean signal state, exec the chips. */
         prctl(PR_SET_PDEATHSIG, SIGKILL);
         if (getppid() != parent) _exit(1);
         sigset_t none;
         sigemptyset(&none);
         sigprocmask(SIG_SETMASK, &none, NULL);
-        int a = fcntl(sv[1], F_DUPFD, 100), s = fcntl(c->sram.fd, F_DUPFD, 100), f = fcntl(b->fabric_fd, F_DUPFD, 100);
-        if (a < 0 || s < 0 || f < 0 || dup2(a, 3) < 0 || dup2(s, 4) < 0 || dup2(f, 5) < 0) _exit(1);
-        for (int fd = 6; fd < 1024; fd++) close(fd);
-        char idx[8];
-        snprintf(idx, sizeof idx, "%u", i);
-        execl(b->self_exe, "tm3emu", "--chip", idx, (char *)NULL);
+        int want[1 + 2 * TM3_NUM_CHIPS], n = 0;
+        want[n++] = b->fabric_fd;
+        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+            if (chips >> k & 1) {
+                want[n++] = sv[k][1];
+                want[n++] = b->chip[k].sram.fd;
+            }
+        int high[1 + 2 * TM3_NUM_CHIPS];
+        for (int j = 0; j < n; j++)
+            if ((high[j] = fcntl(want[j], F_DUPFD, 100)) < 0) _exit(1);
+        for (int j = 0; j < n; j++)
+            if (dup2(high[j], 3 + j) < 0) _exit(1);
+        for (int fd = 3 + n; fd < 1024; fd++) close(fd);
+        execl(b->self_exe, "tm3emu", "--chips", list, (char *)NULL);
         _exit(127);
     }
-    close(sv[1]);
-    *ctl = sv[0];
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) {
+        if (sv[k][1] >= 0) close(sv[k][1]);
+        ctl[k] = sv[k][0];
+    }
     return pid;
 }
 
-/* Start chip i (a process, or the port's stand-in): blank, no error. */
+/* Start chip i's process, with every chip placed in it (or, with a port, the
+ * port's stand-in for chip i alone): blank, no error.  0 or -errno. */
 int board_chip_spawn(struct board *b, unsigned i)
 {
-    struct board_chip *c = &b->chip[i];
-    int ctl = -1;
-    pid_t pid = b->port ? b->port->spawn(b->port->ctx, i) : chip_fork(b, i, &ctl);
+    uint32_t chips = b->port ? 1u << i : proc_chips(b, i);
+    int ctl[TM3_NUM_CHIPS];
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) ctl[k] = -1;
+    pid_t pid = b->port ? b->port->spawn(b->port->ctx, i) : chip_fork(b, chips, ctl);
     if (pid < 0) return pid;
-    c->pid = pid;
-    c->ctl = ctl;
-    c->state = TM3_CHIP_BLANK;
-    c->loaded_role = TM3_ROLE_BLANK;
-    c->error = 0;
-    c->error_text[0] = 0;
-    c->exit_status = 0;
-    c->in_run = 0;
-    board_log(b, "chip %u started as process %d", i, (int)pid);
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) {
+        if (!(chips >> k & 1)) continue;
+        struct board_chip *c = &b->chip[k];
+        if (c->ctl >= 0) close(c->ctl);
+        c->pid = pid;
+        c->ctl = ctl[k];
+        c->state = TM3_CHIP_BLANK;
+        c->loaded_role = TM3_ROLE_BLANK;
+        c->error = 0;
+        c->error_text[0] = 0;
+        c->exit_status = 0;
+        c->in_run = 0;
+        board_log(b, "chip %u started as process %d", k, (int)pid);
+    }
     return 0;
 }
 
@@ -145,37 +184,48 @@ void board_chip_error_text(struct board_chip *c, const char *text, size_t cap)
     memset(c->error_text + n, 0, sizeof c->error_text - n);
 }
 
-/* The chip's process is gone (its socket closed): reap it and say so. */
+/* Chip i's process is gone (a control socket closed, or the board killed it): reap
+ * it once and report every chip placed in it dead, with how the process ended. */
 void board_chip_died(struct board *b, unsigned i)
 {
-    struct board_chip *c = &b->chip[i];
-    if (c->state == TM3_CHIP_DEAD) return;
+    if (b->chip[i].state == TM3_CHIP_DEAD) return;
+    pid_t pid = b->chip[i].pid;
     int status = 0;
     pid_t w = 0;
-    for (int tries = 0; tries < 200 && w == 0; tries++) {
-        w = waitpid(c->pid, &status, WNOHANG);
+    for (int tries = 0; tries < 200 && w == 0 && pid > 0; tries++) {
+        w = waitpid(pid, &status, WNOHANG);
         if (w == 0) usleep(5000);
     }
-    if (w == 0) {
-        kill(c->pid, SIGKILL);
-        waitpid(c->pid, &status, 0);
+    if (w == 0 && pid > 0) {
+        kill(pid, SIGKILL);
+        waitpid(pid, &status, 0);
     }
-    c->exit_status = WIFSIGNALED(status) ? -WTERMSIG(status) : WEXITSTATUS(status);
-    fprintf(stderr, "tm3emu: chip %u (process %d) died: %s %d\n", i, (int)c->pid,
-            WIFSIGNALED(status) ? "killed by signal" : "exit code",
-            WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
-    if (c->ctl >= 0) close(c->ctl);
-    c->ctl = -1;
-    c->pid = 0;
-    c->state = TM3_CHIP_DEAD;
-    c->error = TM3_E_CHIP_DEAD;
-    c->error_text[0] = 0; /* CHIP_INFO's exit_status tells how it ended */
-    board_err_record(b, TM3_ERR_CHIP, TM3_E_CHIP_DEAD | (i + 1) << 16);
-    if (c->in_run) {
-        fabric_abort(b->fabric);
-        b->run_aborted = 1;
-        struct ctl_msg none = {.type = CTL_RUN_DONE, .status = TM3_E_CHIP_DEAD, .aborted = 1, .last_active = TM3_NEVER};
-        run_chip_finished(b, i, &none);
+    uint32_t chips = b->port ? 1u << i : proc_chips(b, i);
+    int co_located = __builtin_popcount(chips) > 1;
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++) {
+        struct board_chip *c = &b->chip[k];
+        if (!(chips >> k & 1) || c->state == TM3_CHIP_DEAD) continue;
+        c->exit_status = WIFSIGNALED(status) ? -WTERMSIG(status) : WEXITSTATUS(status);
+        fprintf(stderr, "tm3emu: chip %u (process %d%s) died: %s %d\n", k, (int)pid,
+                co_located ? ", shared with co-located chips" : "",
+                WIFSIGNALED(status) ? "killed by signal" : "exit code",
+                WIFSIGNALED(status) ? WTERMSIG(status) : WEXITSTATUS(status));
+        if (c->ctl >= 0) close(c->ctl);
+        c->ctl = -1;
+        c->pid = 0;
+        c->state = TM3_CHIP_DEAD;
+        c->error = TM3_E_CHIP_DEAD;
+        c->error_text[0] = 0; /* CHIP_INFO's exit_status tells how it ended */
+        if (k != i && co_located)
+            snprintf(c->error_text, sizeof c->error_text, "its process (shared with chip %u) died", i);
+        board_err_record(b, TM3_ERR_CHIP, TM3_E_CHIP_DEAD | (k + 1) << 16);
+        if (c->in_run) {
+            fabric_abort(b->fabric);
+            b->run_aborted = 1;
+            struct ctl_msg none = {.type = CTL_RUN_DONE, .status = TM3_E_CHIP_DEAD, .aborted = 1,
+                                   .last_active = TM3_NEVER};
+            run_chip_finished(b, k, &none);
+        }
     }
     board_irq_raise(b, TM3_IRQ_CHIP_FAULT);
 }

@@ -1,12 +1,14 @@
 /*
- * chip.c - the chip process runtime: the control loop that takes PROGRAM / RESET /
- * RUN / QUIT from the board, the step loop of a run, and the send/receive calls
- * roles use.  See chip.h.
+ * chip.c - the chip process runtime: the send/receive calls roles use, and the
+ * process that hosts one or more chips (placement): the control loop that takes
+ * PROGRAM / RESET / RUN / QUIT for each of its chips from the board, and a run's
+ * turns, each the step of whichever of its chips may go (sync.h).  See chip.h.
  */
 #include "chip.h"
 #include "trace_emu.h"
 
 #include <errno.h>
+#include <poll.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -15,6 +17,9 @@
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
+
+struct chip_host;
+static enum sync_room host_wait_room(struct chip_host *h, struct chip_ctx *c, unsigned dst, uint64_t now);
 
 int chip_window_merge(struct chip_ctx *c, void *state, uint64_t end, uint64_t (*send_time)(struct chip_ctx *, void *),
                       int (*send)(struct chip_ctx *, void *, uint64_t),
@@ -72,13 +77,13 @@ int chip_send(struct chip_ctx *c, unsigned dst, uint64_t now, uint16_t kind,
         return TM3_E_INTERNAL;
     }
     while (link_push(l, now, &m) != 0) {
-        int rc = fabric_sync_wait_room(c->fabric, c->index, dst, now);
-        if (rc == -1) {
+        enum sync_room rc = c->host ? host_wait_room(c->host, c, dst, now) : SYNC_ROOM_NEVER;
+        if (rc == SYNC_ROOM_ABORTED) {
             c->aborted = 1;
             snprintf(c->errmsg, sizeof c->errmsg, "chip %u: run aborted", c->index);
             return TM3_E_INTERNAL;
         }
-        if (rc == -2) {
+        if (rc == SYNC_ROOM_NEVER) {
             snprintf(c->errmsg, sizeof c->errmsg, "chip %u (%s): link to chip %u overflowed (%u in flight)",
                      c->index, c->role_name, dst, LINK_SLOTS);
             return TM3_E_INTERNAL;
@@ -162,6 +167,31 @@ static uint64_t cpu_ns_now(void)
            ((uint64_t)r.ru_utime.tv_usec + (uint64_t)r.ru_stime.tv_usec) * 1000u;
 }
 
+/* ---- the chip process: a host of one or more chips -------------------------------- */
+
+/* One chip of the process. */
+struct chip_slot {
+    struct chip_ctx c;
+    int ctl;                          /* its control socket, -1 once the board closed it */
+    const struct chip_role_ops *ops;  /* its role, NULL: blank */
+    void *state;
+    int in_run;                       /* has its RUN and has not reported yet */
+    uint32_t run_seq;                 /* the RUN's seq, echoed by RUN_DONE */
+    uint64_t start;                   /* the run's start cycle */
+    uint64_t t;                       /* exact runs: processed everything before t */
+    int rc;                           /* the run's error, 0: none */
+};
+
+struct chip_host {
+    struct fabric *fabric;
+    struct sync_proc sync;
+    chip_role_lookup_fn role_find;
+    uint32_t local;                   /* chips this process runs */
+    struct chip_slot slot[TM3_NUM_CHIPS]; /* by chip index; only local ones used */
+    uint64_t work_ns;                 /* wall time in the chips' steps this run */
+    int board_gone;                   /* a control socket closed: the board has gone */
+};
+
 /* The role's snapshot after it has processed everything before t. */
 static void chip_snapshot(struct chip_ctx *c, const struct chip_role_ops *ops, void *state, uint64_t t,
                           struct sync_snapshot *snap)
@@ -180,86 +210,218 @@ static int chip_event_in_past(struct chip_ctx *c, uint64_t next, uint64_t done)
     return TM3_E_INTERNAL;
 }
 
-/* A run with --quantum: windows of q cycles from `t`, a barrier after each, until
- * nothing is left anywhere; 0 or an error (*aborted set on an abort). */
-static int chip_run_decoupled(struct chip_ctx *c, const struct chip_role_ops *ops, void *state, uint64_t t, uint32_t q,
-                              int *aborted)
+/* Chip i's step: everything before `at` (exact: its horizon), or its window from
+ * `at` (--quantum); then what it publishes.  An error stops the run for everyone. */
+static void host_step(struct chip_host *h, unsigned i, uint64_t at)
 {
-    struct chip_sync *cs = &c->fabric->sync.chip[c->index];
+    struct chip_slot *s = &h->slot[i];
+    struct chip_ctx *c = &s->c;
+    uint32_t q = h->fabric->sync.quantum_len;
     uint64_t t0 = mono_ns();
-    for (;;) {
-        uint64_t end = t > TM3_NEVER - q ? TM3_NEVER : t + q;
-        c->window_start = t;
+    h->sync.busy |= 1u << i;
+    int rc;
+    if (!q) {
+        c->window_end = at;
+        rc = s->ops->run_window(c, s->state, s->t, at);
+        s->t = at;
+        if (rc == 0) {
+            struct sync_snapshot snap;
+            chip_snapshot(c, s->ops, s->state, s->t, &snap);
+            if (snap.next_event < s->t) rc = chip_event_in_past(c, snap.next_event, s->t);
+            else sync_proc_offer(&h->sync, i, &snap);
+        }
+    } else {
+        uint64_t end = at > TM3_NEVER - q ? TM3_NEVER : at + q;
+        c->window_start = at;
         c->window_end = end;
-        int rc = ops->run_window(c, state, t, end);
-        if (rc) return rc;
-        uint64_t next = ops->next_event(c, state);
-        if (next < end) return chip_event_in_past(c, next, end);
-        uint64_t t1 = mono_ns();
-        cs->work_ns += t1 - t0;
-        enum sync_status st = fabric_quantum_barrier(c->fabric, c->index, end, next, &t);
-        t0 = mono_ns();
-        cs->sync_ns += t0 - t1;
-        if (st == SYNC_ABORTED) *aborted = 1;
-        if (st != SYNC_GO) return 0;
+        rc = s->ops->run_window(c, s->state, at, end);
+        if (rc == 0) {
+            uint64_t next = s->ops->next_event(c, s->state);
+            if (next < end) rc = chip_event_in_past(c, next, end);
+            else sync_proc_arrive(&h->sync, i, end, next);
+        }
+    }
+    h->sync.busy &= ~(1u << i);
+    uint64_t dt = mono_ns() - t0;
+    h->fabric->sync.chip[i].work_ns += dt;
+    h->work_ns += dt;
+    if (rc != 0 && s->rc == 0) {
+        s->rc = rc;
+        fabric_abort(h->fabric); /* the others must not wait for us */
     }
 }
 
-/* One run: steps until no chip has anything left, or an abort. */
-static void chip_run(struct chip_ctx *c, const struct chip_role_ops *ops, void *state,
-                     uint64_t start, struct ctl_msg *done)
+static void host_control(struct chip_host *h, unsigned i);
+
+/* Answer what the board asks of this process's chips that are not in the run
+ * (within a run, a blank chip may still be programmed); does not block. */
+static void host_serve_idle(struct chip_host *h)
 {
-    c->tap = trace_chip_tap_for(c->fabric); /* tracing: the board armed it before RUN */
-    c->tap_ctx = c->fabric;
-    c->aborted = 0;
-    c->role_name = tm3_role_name(ops->role);
-    int rc = ops->run_begin ? ops->run_begin(c, state, start) : 0;
-    int aborted = 0;
-    uint64_t t = start;
-    c->last_active = TM3_NEVER;
-    if (rc == 0) {
-        uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
-        for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
-            for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
-                react[k][d] = k == c->index || d == c->index ? LINK_NO_PATH : ops->reaction ? ops->reaction(c, state, k, d) : 0;
-        fabric_sync_join(c->fabric, c->index, react);
-    }
-    struct chip_sync *cs = &c->fabric->sync.chip[c->index];
-    uint64_t cpu0 = cpu_ns_now(), t0 = mono_ns();
-    uint32_t q = c->fabric->sync.quantum_len;
-    c->decoupled = q != 0;
-    if (rc == 0 && q) rc = chip_run_decoupled(c, ops, state, t, q, &aborted);
-    while (rc == 0 && !q) { /* exact: steps to each horizon */
-        struct sync_snapshot snap;
-        chip_snapshot(c, ops, state, t, &snap);
-        if (snap.next_event < t) {
-            rc = chip_event_in_past(c, snap.next_event, t);
-            break;
+    struct pollfd p[TM3_NUM_CHIPS];
+    unsigned who[TM3_NUM_CHIPS], n = 0;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+        if ((h->local >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) {
+            p[n] = (struct pollfd){h->slot[i].ctl, POLLIN, 0};
+            who[n++] = i;
         }
-        uint64_t h;
-        enum sync_status st = fabric_sync_step(c->fabric, c->index, &snap, &h);
-        uint64_t t1 = mono_ns();
-        cs->sync_ns += t1 - t0;
-        if (st == SYNC_ABORTED) aborted = 1;
-        if (st != SYNC_GO) break;
-        c->window_end = h;
-        rc = ops->run_window(c, state, t, h);
-        t = h;
-        t0 = mono_ns();
-        cs->work_ns += t0 - t1;
+    if (!n || poll(p, n, 0) <= 0) return;
+    for (unsigned k = 0; k < n; k++)
+        if (p[k].revents) host_control(h, who[k]);
+}
+
+/* Does the process have a chip outside the run whose board may ask it something? */
+static int host_has_idle(const struct chip_host *h)
+{
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+        if ((h->local >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) return 1;
+    return 0;
+}
+
+#define HOST_IDLE_POLL_MS 10   /* a process with chips outside the run answers them this often while it sleeps */
+#define HOST_IDLE_TURNS 256u   /* ... and every this many turns while it works */
+
+/* Sleep until woken; a process with chips outside the run looks at their control
+ * sockets every HOST_IDLE_POLL_MS. */
+static void host_wait(struct chip_host *h)
+{
+    int idle = host_has_idle(h);
+    sync_proc_wait(&h->sync, idle ? HOST_IDLE_POLL_MS : -1);
+    if (idle) host_serve_idle(h);
+}
+
+/* Chip c's link to dst is full mid-step: run the process's other chips that may go
+ * (the receiver among them, if it is here) and wait for the rest, until there is
+ * room, the receiver can never take a message before c goes on, or an abort. */
+static enum sync_room host_wait_room(struct chip_host *h, struct chip_ctx *c, unsigned dst, uint64_t now)
+{
+    for (;;) {
+        enum sync_room r = sync_proc_room(&h->sync, c->index, dst, now);
+        if (r != SYNC_ROOM_WAIT) return r;
+        unsigned who;
+        uint64_t at;
+        if (sync_proc_next(&h->sync, &who, &at) != SYNC_GO) return SYNC_ROOM_ABORTED;
+        if (who < TM3_NUM_CHIPS) host_step(h, who, at);
+        else host_wait(h);
     }
-    cs->cpu_ns = cpu_ns_now() - cpu0;
+}
+
+/* Chip i begins its part of a run (the old chip_run's start): tracing tap, the
+ * role's run_begin, its reaction lookahead.  0, or the role's error. */
+static int host_run_begin(struct chip_host *h, unsigned i)
+{
+    struct chip_slot *s = &h->slot[i];
+    struct chip_ctx *c = &s->c;
+    c->tap = trace_chip_tap_for(h->fabric); /* tracing: the board armed it before RUN */
+    c->tap_ctx = h->fabric;
+    c->aborted = 0;
+    c->role_name = tm3_role_name(s->ops->role);
+    c->last_active = TM3_NEVER;
+    c->decoupled = h->fabric->sync.quantum_len != 0;
+    c->window_start = s->start;
+    s->t = s->start;
+    s->rc = s->ops->run_begin ? s->ops->run_begin(c, s->state, s->start) : 0;
+    if (s->rc) return s->rc;
+    uint32_t react[TM3_NUM_CHIPS][TM3_NUM_CHIPS];
+    for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
+        for (unsigned d = 0; d < TM3_NUM_CHIPS; d++)
+            react[k][d] = k == i || d == i ? LINK_NO_PATH : s->ops->reaction ? s->ops->reaction(c, s->state, k, d) : 0;
+    fabric_sync_join(h->fabric, i, react);
+    return 0;
+}
+
+/* Chip i's part of the run is over: its role's verdict, and RUN_DONE to the board. */
+static void host_run_end(struct chip_host *h, unsigned i, int aborted)
+{
+    struct chip_slot *s = &h->slot[i];
+    struct chip_ctx *c = &s->c;
+    int rc = s->rc;
     if (rc != 0 && c->aborted) {
         rc = 0; /* the run was aborted under a waiting send: not this chip's error */
         aborted = 1;
     }
-    if (rc != 0) fabric_abort(c->fabric); /* the others must not wait for us */
-    if (rc == 0 && !aborted && ops->run_end) rc = ops->run_end(c, state);
-    done->type = CTL_RUN_DONE;
-    done->status = (uint32_t)rc;
-    done->aborted = (uint32_t)aborted;
-    done->last_active = c->last_active;
-    snprintf(done->text, sizeof done->text, "%s", rc ? c->errmsg : "");
+    if (rc != 0) fabric_abort(h->fabric);
+    if (rc == 0 && !aborted && s->ops->run_end) rc = s->ops->run_end(c, s->state);
+    struct ctl_msg done;
+    memset(&done, 0, sizeof done);
+    done.type = CTL_RUN_DONE;
+    done.seq = s->run_seq;
+    done.status = (uint32_t)rc;
+    done.aborted = (uint32_t)aborted;
+    done.last_active = c->last_active;
+    snprintf(done.text, sizeof done.text, "%s", rc ? c->errmsg : "");
+    s->in_run = 0;
+    if (s->ctl >= 0 && send(s->ctl, &done, sizeof done, MSG_NOSIGNAL) != (ssize_t)sizeof done) {
+        close(s->ctl);
+        s->ctl = -1;
+        h->board_gone = 1;
+    }
+}
+
+#define HOST_GATHER_MS 2000 /* a run starts once every chip of the process in it has its RUN */
+
+/* A run: gather the RUNs of this process's chips in it, then turns of the scheduler
+ * until the run is over for all of them. */
+static void host_run(struct chip_host *h)
+{
+    struct fabric *f = h->fabric;
+    uint32_t want = f->sync.participants & h->local, have = 0;
+    uint64_t t_gather = mono_ns();
+    for (;;) {
+        have = 0;
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+            if (h->slot[i].in_run) have |= 1u << i;
+        if ((have & want) == want || atomic_load(&f->sync.abort) || h->board_gone ||
+            mono_ns() - t_gather > (uint64_t)HOST_GATHER_MS * 1000000u)
+            break;
+        struct pollfd p[TM3_NUM_CHIPS];
+        unsigned who[TM3_NUM_CHIPS], n = 0;
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+            if ((want >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) {
+                p[n] = (struct pollfd){h->slot[i].ctl, POLLIN, 0};
+                who[n++] = i;
+            }
+        if (!n) break;
+        if (poll(p, n, 100) > 0)
+            for (unsigned k = 0; k < n; k++)
+                if (p[k].revents) host_control(h, who[k]);
+    }
+    uint64_t cpu0 = cpu_ns_now(), wall0 = mono_ns();
+    uint32_t joined = 0;
+    uint64_t start = 0;
+    h->work_ns = 0;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        if (!h->slot[i].in_run) continue;
+        start = h->slot[i].start;
+        if (host_run_begin(h, i) == 0) joined |= 1u << i;
+        else fabric_abort(f);
+    }
+    sync_proc_begin(&h->sync, joined, start);
+    if (!f->sync.quantum_len)
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+            if (!(joined >> i & 1)) continue;
+            struct chip_slot *s = &h->slot[i];
+            struct sync_snapshot snap;
+            chip_snapshot(&s->c, s->ops, s->state, s->t, &snap);
+            if (snap.next_event < s->t) {
+                s->rc = chip_event_in_past(&s->c, snap.next_event, s->t);
+                fabric_abort(f);
+            }
+            sync_proc_offer(&h->sync, i, &snap);
+        }
+    enum sync_status st = joined ? SYNC_GO : SYNC_OVER;
+    for (uint32_t turn = 1; st == SYNC_GO; turn++) {
+        unsigned who;
+        uint64_t at;
+        st = sync_proc_next(&h->sync, &who, &at);
+        if (st != SYNC_GO) break;
+        if (who < TM3_NUM_CHIPS) host_step(h, who, at);
+        else host_wait(h);
+        if (turn % HOST_IDLE_TURNS == 0) host_serve_idle(h);
+    }
+    uint64_t wall = mono_ns() - wall0;
+    sync_proc_account(&h->sync, wall > h->work_ns ? wall - h->work_ns : 0, cpu_ns_now() - cpu0);
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+        if (h->slot[i].in_run) host_run_end(h, i, st == SYNC_ABORTED || !(joined >> i & 1));
 }
 
 /* Free a role's state and what it allocated. */
@@ -269,71 +431,133 @@ static void chip_state_free(const struct chip_role_ops *ops, void *state)
     free(state);
 }
 
-int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd, chip_role_lookup_fn role_find)
+/* One control message for chip i (its socket is readable): PROGRAM, RESET and QUIT
+ * are answered at once; RUN marks the chip for the run host_run starts. */
+static void host_control(struct chip_host *h, unsigned i)
 {
-    struct chip_ctx c;
-    memset(&c, 0, sizeof c);
-    c.index = index;
-    c.last_active = TM3_NEVER;
-    if (sram_attach(&c.sram, sram_fd, TM3_SRAM_BYTES) != 0 || fabric_attach(fabric_fd, &c.fabric) != 0) {
-        fprintf(stderr, "tm3emu chip %u: cannot map SRAM or fabric: %s\n", index, strerror(errno));
+    struct chip_slot *s = &h->slot[i];
+    struct chip_ctx *c = &s->c;
+    struct ctl_msg m, r;
+    ssize_t n = recv(s->ctl, &m, sizeof m, MSG_DONTWAIT);
+    if (n < 0 && (errno == EINTR || errno == EAGAIN)) return;
+    if (n <= 0) { /* board gone */
+        close(s->ctl);
+        s->ctl = -1;
+        h->board_gone = 1;
+        return;
+    }
+    if ((size_t)n != sizeof m) return; /* the board sends whole messages only */
+    memset(&r, 0, sizeof r);
+    r.type = CTL_REPLY;
+    r.seq = m.seq; /* so the board can tell this answer from a late one */
+    switch (m.type) {
+    case CTL_PROGRAM: {
+        const struct chip_role_ops *nops = h->role_find(m.role);
+        void *nstate = nops ? calloc(1, nops->state_bytes ? nops->state_bytes : 1) : NULL;
+        c->errmsg[0] = 0;
+        if (!nops) r.status = TM3_E_ROLE;
+        else if (!nstate) r.status = TM3_E_INTERNAL;
+        else r.status = (uint32_t)nops->program(c, nstate, m.params);
+        if (r.status == TM3_OK) {
+            chip_state_free(s->ops, s->state);
+            s->ops = nops;
+            s->state = nstate;
+        } else {
+            free(nstate);
+        }
+        snprintf(r.text, sizeof r.text, "%s", c->errmsg);
+        break;
+    }
+    case CTL_RESET:
+        chip_state_free(s->ops, s->state);
+        s->state = NULL;
+        s->ops = NULL;
+        break;
+    case CTL_RUN:
+        if (s->ops && !s->in_run && (h->fabric->sync.participants >> i & 1)) {
+            s->in_run = 1;
+            s->run_seq = m.seq;
+            s->start = m.cycle;
+            return; /* answered by RUN_DONE when the run is over */
+        }
+        r.type = CTL_RUN_DONE;
+        r.status = s->ops ? TM3_E_CHIP_BUSY : TM3_E_ROLE;
+        r.last_active = TM3_NEVER;
+        break;
+    case CTL_QUIT:
+        chip_state_free(s->ops, s->state);
+        s->ops = NULL;
+        s->state = NULL;
+        close(s->ctl);
+        s->ctl = -1;
+        return;
+    default:
+        r.status = TM3_E_INVAL;
+        break;
+    }
+    if (send(s->ctl, &r, sizeof r, MSG_NOSIGNAL) != (ssize_t)sizeof r) {
+        close(s->ctl);
+        s->ctl = -1;
+        h->board_gone = 1;
+    }
+}
+
+int chip_host_main(uint32_t chips, const int ctl[TM3_NUM_CHIPS], const int sram_fd[TM3_NUM_CHIPS], int fabric_fd,
+                   chip_role_lookup_fn role_find)
+{
+    struct chip_host *h = calloc(1, sizeof *h);
+    if (!h) return 3;
+    h->role_find = role_find;
+    h->local = chips & ((1u << TM3_NUM_CHIPS) - 1);
+    int rc = 0;
+    if (!h->local || fabric_attach(fabric_fd, &h->fabric) != 0) {
+        fprintf(stderr, "tm3emu chips 0x%x: cannot map the fabric: %s\n", chips, strerror(errno));
+        free(h);
         return 3;
     }
-    const struct chip_role_ops *ops = NULL;
-    void *state = NULL;
-    for (;;) {
-        struct ctl_msg m, r;
-        ssize_t n = recv(ctl, &m, sizeof m, 0);
-        if (n == 0) break; /* board gone */
-        if (n < 0) {
+    unsigned lead = TM3_NUM_CHIPS;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        struct chip_slot *s = &h->slot[i];
+        s->ctl = -1;
+        if (!(h->local >> i & 1)) continue;
+        if (lead == TM3_NUM_CHIPS) lead = i;
+        s->ctl = ctl[i];
+        s->c.index = i;
+        s->c.fabric = h->fabric;
+        s->c.host = h;
+        s->c.last_active = TM3_NEVER;
+        if (sram_attach(&s->c.sram, sram_fd[i], TM3_SRAM_BYTES) != 0) {
+            fprintf(stderr, "tm3emu chip %u: cannot map SRAM: %s\n", i, strerror(errno));
+            rc = 3;
+        }
+    }
+    sync_proc_init(&h->sync, h->fabric, h->fabric->sync.chip[lead].proc, h->local);
+    while (rc == 0 && !h->board_gone) {
+        struct pollfd p[TM3_NUM_CHIPS];
+        unsigned who[TM3_NUM_CHIPS], n = 0;
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+            if (h->slot[i].ctl >= 0) {
+                p[n] = (struct pollfd){h->slot[i].ctl, POLLIN, 0};
+                who[n++] = i;
+            }
+        if (!n) break; /* every chip had its QUIT */
+        if (poll(p, n, -1) < 0) {
             if (errno == EINTR) continue;
             break;
         }
-        if ((size_t)n != sizeof m) continue; /* the board sends whole messages only */
-        memset(&r, 0, sizeof r);
-        r.type = CTL_REPLY;
-        r.seq = m.seq; /* so the board can tell this answer from a late one */
-        switch (m.type) {
-        case CTL_PROGRAM: {
-            const struct chip_role_ops *nops = role_find(m.role);
-            void *nstate = nops ? calloc(1, nops->state_bytes ? nops->state_bytes : 1) : NULL;
-            c.errmsg[0] = 0;
-            if (!nops) r.status = TM3_E_ROLE;
-            else if (!nstate) r.status = TM3_E_INTERNAL;
-            else r.status = (uint32_t)nops->program(&c, nstate, m.params);
-            if (r.status == TM3_OK) {
-                chip_state_free(ops, state);
-                ops = nops;
-                state = nstate;
-            } else {
-                free(nstate);
+        for (unsigned k = 0; k < n; k++)
+            if (p[k].revents && h->slot[who[k]].ctl >= 0) host_control(h, who[k]);
+        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
+            if (h->slot[i].in_run) {
+                host_run(h);
+                break;
             }
-            snprintf(r.text, sizeof r.text, "%s", c.errmsg);
-            break;
-        }
-        case CTL_RESET:
-            chip_state_free(ops, state);
-            state = NULL;
-            ops = NULL;
-            break;
-        case CTL_RUN:
-            if (!ops) {
-                r.type = CTL_RUN_DONE;
-                r.status = TM3_E_ROLE;
-                r.last_active = TM3_NEVER;
-            } else {
-                chip_run(&c, ops, state, m.cycle, &r);
-            }
-            break;
-        case CTL_QUIT:
-            chip_state_free(ops, state);
-            return 0;
-        default:
-            r.status = TM3_E_INVAL;
-            break;
-        }
-        if (send(ctl, &r, sizeof r, MSG_NOSIGNAL) != (ssize_t)sizeof r) break;
     }
-    chip_state_free(ops, state);
-    return 0;
+    for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
+        chip_state_free(h->slot[i].ops, h->slot[i].state);
+        if (h->slot[i].ctl >= 0) close(h->slot[i].ctl);
+    }
+    fabric_detach(h->fabric);
+    free(h);
+    return rc;
 }

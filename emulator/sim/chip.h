@@ -1,16 +1,18 @@
 /*
- * chip.h - one TM3a FPGA as an OS process: the runtime every chip role runs on,
- * the role interface ("bitstream"), and the control messages between the board
- * and its chips.
+ * chip.h - one TM3a FPGA: the runtime every chip role runs on, the role interface
+ * ("bitstream"), the control messages between the board and its chips, and the
+ * chip process, which runs one chip (the default, per-chip placement) or several.
  *
- * A chip process starts blank.  The board sends it PROGRAM (a role and eight
+ * A chip starts blank.  The board sends it PROGRAM (a role and eight
  * parameters); the role validates them and sets itself up.  On RUN the chip joins
- * the synchronisation of link.h: it states its reaction lookahead once, then in
+ * the synchronisation of sync.h: it states its reaction lookahead once, then in
  * each step lets its role process everything before its horizon [t, H) (messages
  * arriving, its own events, in time order) and publishes what it may still do -
  * its next event and a lower bound per destination on its next send.  A role can
  * be written cycle-stepped (step every cycle of the span) or transaction-timed
- * (jump from event to event); both see the same links and the same clock.
+ * (jump from event to event); both see the same links and the same clock.  Chips
+ * placed in one process keep their own SRAM, role state, links and timing; the
+ * process runs whichever of them may go.
  */
 #ifndef TM3_CHIP_H
 #define TM3_CHIP_H
@@ -21,6 +23,8 @@
 #include "link.h"
 #include "sram.h"
 #include "tm3_proto.h"
+
+struct chip_host; /* the process that runs the chip (chip.c) */
 
 /* What a role sees of its chip. */
 struct chip_ctx {
@@ -35,6 +39,7 @@ struct chip_ctx {
     uint64_t last_active;     /* last cycle this chip did anything, TM3_NEVER if none */
     link_tap_fn tap;          /* tracing tap, NULL when off */
     void *tap_ctx;
+    struct chip_host *host;   /* its process; NULL outside one (tests): a full link is then an error */
     char errmsg[128];         /* a role's error text */
 };
 
@@ -140,8 +145,11 @@ struct ctl_msg {
     char text[128];         /* error text */
 };
 
-/* The chip process: serve control fd `ctl` with SRAM fd and fabric fd, taking the
- * role PROGRAM names from role_find; returns the process exit code. */
-int chip_main(unsigned index, int ctl, int sram_fd, int fabric_fd, chip_role_lookup_fn role_find);
+/* A chip process running the chips in the mask `chips` (placement): for each chip i
+ * in it, its control socket ctl[i] and SRAM fd sram_fd[i]; the fabric fd; roles
+ * PROGRAM names come from role_find.  Serves until the board has gone or every
+ * chip had its QUIT; returns the process exit code. */
+int chip_host_main(uint32_t chips, const int ctl[TM3_NUM_CHIPS], const int sram_fd[TM3_NUM_CHIPS], int fabric_fd,
+                   chip_role_lookup_fn role_find);
 
 #endif

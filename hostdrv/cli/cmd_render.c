@@ -37,6 +37,7 @@
 #include "render_hier.h"
 #include "scene_compile.h"
 #include "tm3drv.h"
+#include "tm3_placement.h"
 #include "trace.h"
 
 /* >>> The default of --hierarchy: 1 = on (the paper's design), 0 = brute force. <<< */
@@ -131,6 +132,12 @@ static const char help_text[] =
     "                       with another --link-latency); same image, other cycles.  On\n"
     "                       a standing board (--board) the board's latency is put back\n"
     "                       afterwards\n"
+    "  --placement P        which chips of the embedded board share a process: per-chip\n"
+    "                       (default: each FPGA its own process, the board's shape), one\n"
+    "                       (all four in one process: fastest here), or a process number\n"
+    "                       per chip such as 0,0,1,1.  Same cycles and image under every\n"
+    "                       placement.  Not with --board (a standing board's placement is\n"
+    "                       its tm3emu --placement)\n"
     "  --quantum N          temporal decoupling, 0..1048576 cycles (default: the board's\n"
     "                       as it is, 0 unless set): the chips meet every N cycles\n"
     "                       instead of following each link's clock; a message that\n"
@@ -190,6 +197,7 @@ struct render_args {
     int reference, quiet, progress;
     uint32_t leaf_target;        /* --leaf-target, triangles per leaf; 0: per scene */
     int watertight;              /* --watertight: the crack-free compile */
+    const char *placement;       /* --placement of the embedded board, NULL: per-chip */
 };
 
 /* Everything a render holds, so one cleanup frees it. */
@@ -325,6 +333,12 @@ static int parse_args(int argc, char **argv, struct render_args *a)
         } else if (!strcmp(o, "--link-latency")) {
             if (int_option(o, v, TM3_LINK_LATENCY_MIN, TM3_LINK_LATENCY_MAX, " (cycles)", &a->link_latency))
                 return EXIT_USAGE;
+        } else if (!strcmp(o, "--placement")) {
+            unsigned proc[TM3_NUM_CHIPS];
+            char why[256];
+            if (!v || tm3_placement_parse(v, proc, why, sizeof why))
+                return fail(EXIT_USAGE, "--placement: %s", v ? why : "needs per-chip, one or a list such as 0,0,1,1");
+            a->placement = v;
         } else if (!strcmp(o, "--quantum")) {
             if (int_option(o, v, 0, TM3_SYNC_QUANTUM_MAX, " (cycles; 0 = exact)", &a->quantum)) return EXIT_USAGE;
             a->quantum_given = 1;
@@ -516,8 +530,12 @@ static int run_board(struct render_job *j, const char *board, int timeout_ms, ui
 {
     char err[1024];
     int drv_timeout = timeout_ms > 0 ? timeout_ms : TM3DRV_TIMEOUT_DEFAULT_MS;
+    const char *emu_args[] = {"--placement", j->a.placement, NULL};
+    if (board && j->a.placement)
+        return fail(EXIT_USAGE, "--placement places the chips of the embedded board; a standing board (--board) "
+                                "keeps the placement its tm3emu was started with");
     j->d = board ? tm3drv_open(board, drv_timeout, err, sizeof err)
-                 : tm3drv_open_embedded(NULL, drv_timeout, err, sizeof err);
+                 : tm3drv_open_embedded_args(NULL, j->a.placement ? emu_args : NULL, drv_timeout, err, sizeof err);
     if (!j->d) return fail(EXIT_FAIL, "%s", err);
     if (tm3drv_num_chips(j->d) < TM3_NUM_CHIPS)
         return fail(EXIT_FAIL, "the board has %u chips; a render needs %u", tm3drv_num_chips(j->d), TM3_NUM_CHIPS);
@@ -915,6 +933,11 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     json_num(f, j->geom->stats.max_quant_error);
     fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
             nb->pids[2], nb->pids[3]);
+    unsigned proc[TM3_NUM_CHIPS];
+    char placement[32];
+    tm3_placement_from_pids(nb->pids, proc);
+    tm3_placement_name(proc, placement, sizeof placement);
+    fprintf(f, ",\"placement\":\"%s\",\"chip_processes\":%u", placement, tm3_placement_procs(proc));
     fprintf(f, ",\"hierarchy\":%s", j->a.hierarchy ? "true" : "false");
     if (j->a.hierarchy)
         fprintf(f, ",\"traversal\":\"%s\",\"controllers\":%" PRIu32 ",\"nodes\":%" PRIu32,

@@ -1203,7 +1203,7 @@ too_long:
 
 /* Child side of the embedded start: never returns.  Reports exec failure's errno
  * through report_fd (close-on-exec, so success closes it silently). */
-static void emu_child(pid_t parent, int sock, int report_fd, const char *path)
+static void emu_child(pid_t parent, int sock, int report_fd, const char *path, const char *const *args)
 {
     if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent) _exit(127);
     /* Move both descriptors above 4 first so neither is clobbered, then place the
@@ -1229,7 +1229,10 @@ static void emu_child(pid_t parent, int sock, int report_fd, const char *path)
         sigemptyset(&none);
         sigprocmask(SIG_SETMASK, &none, NULL);
     }
-    char *const argv[] = {(char *)path, "--fd", "3", NULL};
+    char *argv[4 + TM3DRV_EMBEDDED_ARGS_MAX] = {(char *)path, "--fd", "3"};
+    int n = 3;
+    for (; args && args[n - 3] && n - 3 < (int)TM3DRV_EMBEDDED_ARGS_MAX; n++) argv[n] = (char *)args[n - 3];
+    argv[n] = NULL;
     execv(path, argv);
 out:;
     int e = errno;
@@ -1254,6 +1257,19 @@ static int wait_child(pid_t pid, int ms, int *status)
 
 tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size_t errlen)
 {
+    return tm3drv_open_embedded_args(bindir, NULL, timeout_ms, err, errlen);
+}
+
+tm3drv *tm3drv_open_embedded_args(const char *bindir, const char *const *args, int timeout_ms, char *err,
+                                  size_t errlen)
+{
+    size_t nargs = 0;
+    while (args && args[nargs]) nargs++;
+    if (nargs > TM3DRV_EMBEDDED_ARGS_MAX) {
+        snprintf(err, errlen, "embedded board: %zu arguments for tm3emu, at most %u", nargs,
+                 TM3DRV_EMBEDDED_ARGS_MAX);
+        return NULL;
+    }
     char path[PATH_MAX];
     if (emu_path(bindir, path, sizeof path, err, errlen)) return NULL;
     if (access(path, X_OK) != 0) {
@@ -1281,7 +1297,7 @@ tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size
     if (pid == 0) {
         close(sv[0]);
         close(rp[0]);
-        emu_child(parent, sv[1], rp[1], path);
+        emu_child(parent, sv[1], rp[1], path, args);
     }
     close(sv[1]);
     close(rp[1]);

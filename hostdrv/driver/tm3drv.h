@@ -52,6 +52,12 @@ tm3drv *tm3drv_open_fd(int fd, int timeout_ms, char *err, size_t errlen);
 /* Start an embedded board (tm3emu --fd 3) as a child and connect to it.  The binary
  * is $TM3EMU if set, else bindir/tm3emu, else tm3emu beside the running executable. */
 tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size_t errlen);
+/* The same, with extra tm3emu arguments (NULL-terminated, at most
+ * TM3DRV_EMBEDDED_ARGS_MAX; e.g. {"--placement", "one", NULL}).  A bad argument
+ * makes the board exit with a usage error, which the message reports. */
+#define TM3DRV_EMBEDDED_ARGS_MAX 16u
+tm3drv *tm3drv_open_embedded_args(const char *bindir, const char *const *args, int timeout_ms, char *err,
+                                  size_t errlen);
 /* Close: unmap the window, close the socket, stop and reap an embedded board.
  * Returns 0, or negative if the embedded board had to be killed. */
 int tm3drv_close(tm3drv *d);
