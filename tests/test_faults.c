@@ -65,9 +65,10 @@ static void wait_gone(pid_t pid, double timeout_s, const char *what)
     waitpid(pid, NULL, WNOHANG); /* reap it if it was orphaned to us */
 }
 
-/* The tm3emu processes below us must be exactly the board and its four chips
- * (board 0: none at all).  An orphaned chip or board comes to us (subreaper). */
-static void check_processes(pid_t board)
+/* The tm3emu processes below us must be exactly the board and its `procs` chip
+ * processes (four unless the chips are placed otherwise; board 0: none at all).
+ * An orphaned chip or board comes to us (subreaper). */
+static void check_processes_of(pid_t board, int procs)
 {
     pid_t d[128];
     int n = tm3test_descendants(getpid(), d, 128), chips = 0;
@@ -78,9 +79,11 @@ static void check_processes(pid_t board)
         if (board > 0 && pp == board) chips++;
         else TM3_FAIL("orphan tm3emu process %d (parent %d, board %d)", (int)d[i], (int)pp, (int)board);
     }
-    if (board > 0 && chips != (int)TM3_NUM_CHIPS)
-        TM3_FAIL("board %d has %d live chip processes, expected %u", (int)board, chips, TM3_NUM_CHIPS);
+    if (board > 0 && chips != procs)
+        TM3_FAIL("board %d has %d live chip processes, expected %d", (int)board, chips, procs);
 }
+
+static void check_processes(pid_t board) { check_processes_of(board, (int)TM3_NUM_CHIPS); }
 
 /* Nothing of ours in /dev/shm (SRAM and windows are anonymous memfds; this catches a
  * change that would leave names behind). */
@@ -153,6 +156,8 @@ struct board {
     pid_t pid;
     char sock[300];
     char log[300];
+    const char *placement; /* tm3emu --placement, NULL: per-chip */
+    int procs;             /* chip processes it runs */
 };
 
 /* Start `tm3emu --socket <tmp>/<name>` (stderr to a log beside it) under umask `mask`
@@ -160,6 +165,7 @@ struct board {
 static void board_start_umask(struct board *b, const char *name, mode_t mask)
 {
     static int seq;
+    if (!b->procs) b->procs = (int)TM3_NUM_CHIPS;
     snprintf(b->sock, sizeof b->sock, "%s", tm3test_tmp_path(name));
     snprintf(b->log, sizeof b->log, "%s/board-%d.log", tm3test_tmpdir(), seq++);
     const char *exe = tm3test_bin_path("tm3emu");
@@ -170,7 +176,8 @@ static void board_start_umask(struct board *b, const char *name, mode_t mask)
         int fd = open(b->log, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
         if (fd >= 0) dup2(fd, 2);
         umask(mask);
-        execl(exe, "tm3emu", "--socket", b->sock, (char *)NULL);
+        if (b->placement) execl(exe, "tm3emu", "--socket", b->sock, "--placement", b->placement, (char *)NULL);
+        else execl(exe, "tm3emu", "--socket", b->sock, (char *)NULL);
         _exit(127);
     }
     struct sockaddr_un a = {.sun_family = AF_UNIX};
@@ -190,7 +197,12 @@ static void board_start_umask(struct board *b, const char *name, mode_t mask)
     }
 }
 
-static void board_start(struct board *b, const char *name) { board_start_umask(b, name, 022); }
+static void board_start(struct board *b, const char *name)
+{
+    b->placement = NULL;
+    b->procs = 0;
+    board_start_umask(b, name, 022);
+}
 
 /* Wait for the board process to end (at most timeout_s); its wait status. */
 static int board_reap(struct board *b, double timeout_s)
@@ -549,11 +561,11 @@ static int child_finish(struct tm3test_child *c, double timeout_s, const char *w
 
 /* `tm3 --board S render landscape-a` at BIG_PX in one timed tile with progress, started and
  * awaited until its progress line shows its one tile's run under way. */
-static void cli_render_running(struct tm3test_child *c, const char *sock)
+static void cli_render_running_at(struct tm3test_child *c, const char *sock, const char *fidelity)
 {
     char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", (char *)sock, "render", "landscape-a", "-W", BIG_PX, "-H",
-                    BIG_PX, "--tile-rows", BIG_PX, "--fidelity", "fast", "--no-reference", "--progress", "--quiet", "-o",
-                    (char *)tm3test_tmp_path("big.png"), NULL};
+                    BIG_PX, "--tile-rows", BIG_PX, "--fidelity", (char *)fidelity, "--no-reference", "--progress",
+                    "--quiet", "-o", (char *)tm3test_tmp_path("big.png"), NULL};
     tm3test_child_start(c, argv, 1);
     double deadline = tm3test_now_s() + 30;
     while (!strstr(c->ebuf, "render [")) {
@@ -562,6 +574,9 @@ static void cli_render_running(struct tm3test_child *c, const char *sock)
         tm3test_child_pump(c, 5);
     }
 }
+
+/* The same with the fast model (a chip per process keeps its one tile running for seconds). */
+static void cli_render_running(struct tm3test_child *c, const char *sock) { cli_render_running_at(c, sock, "fast"); }
 
 /* ---- a raw protocol client: for what the driver never does ------------------------------ */
 
@@ -752,14 +767,22 @@ struct fixture {
     struct ref want;
 };
 
-static void fixture_start(struct fixture *f, const char *scene, int big)
+/* fixture_start on a board whose chips are placed as `placement` in `procs` processes. */
+static void fixture_start_placed(struct fixture *f, const char *scene, int big, const char *placement, int procs)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    board_start(&f->b, "board.sock");
+    f->b.placement = placement;
+    f->b.procs = procs;
+    board_start_umask(&f->b, "board.sock", 022);
     job_init(&f->small, scene, JOB_SMALL_PX, JOB_SMALL_PX);
     f->have_big = big;
     if (big) job_init(&f->big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
     ref_make(f->b.sock, &f->small, &f->want);
+}
+
+static void fixture_start(struct fixture *f, const char *scene, int big)
+{
+    fixture_start_placed(f, scene, big, NULL, (int)TM3_NUM_CHIPS);
 }
 
 /* The jobs and the reference (the board is stopped by the test, where it says). */
@@ -773,7 +796,7 @@ static void fixture_free(struct fixture *f)
 /* After a fault: no process astray and the next render equals the reference. */
 static void fixture_check(struct fixture *f, const char *after)
 {
-    check_processes(f->b.pid);
+    check_processes_of(f->b.pid, f->b.procs);
     verify_render(f->b.sock, &f->small, &f->want, after);
 }
 
@@ -1049,6 +1072,95 @@ TM3_TEST(faults_chip_hung_killed)
  * the next host finds the transfer ended (ERROR with E_INTERNAL and the bytes moved so
  * far in place, exactly DMA_DONE_BYTES of them, or DONE), no window left in the board,
  * and a correct render. */
+/* Placement (tests/test_faults.c's matrix on boards whose chips share processes):
+ * one placement of all four chips, and the split with the hot pair (isect and
+ * hierarchy) in one process. */
+static const struct {
+    const char *placement;
+    int procs;
+    uint32_t mates; /* the chips that share chip 1's process */
+} placed_boards[] = {{"one", 1, 0xf}, {"0,0,1,1", 2, 0x3}};
+
+/* kill -9 of chip 1's process mid-render: the tool exits 1 within 2 s naming chip 0
+ * (the first dead chip) and the chips that died with it; every chip of that
+ * process is dead with the signal, the others are not; one RESET starts a new
+ * process for them all (one pid), and the next render equals the reference. */
+TM3_TEST(faults_placed_chip_kill)
+{
+    for (size_t k = 0; k < sizeof placed_boards / sizeof placed_boards[0]; k++) {
+        struct fixture f;
+        fixture_start_placed(&f, "landscape-a", 0, placed_boards[k].placement, placed_boards[k].procs);
+        pid_t pids[TM3_NUM_CHIPS];
+        board_chip_pids(f.b.sock, pids);
+        for (uint32_t c = 0; c < TM3_NUM_CHIPS; c++)
+            CHECK_EQ_I64(pids[c] == pids[1], (int)(placed_boards[k].mates >> c & 1));
+        struct tm3test_child c;
+        cli_render_running_at(&c, f.b.sock, "cycle"); /* co-located chips render faster: the slower model */
+        double t_kill = tm3test_now_s();
+        CHECK(kill(pids[1], SIGKILL) == 0);
+        int rc = child_finish(&c, 10, "tm3 render after a shared chip process was killed");
+        double dt = tm3test_now_s() - t_kill;
+        if (dt > KILL_DEADLINE_S) TM3_FAIL("tm3 render took %.2f s to report the death", dt);
+        CHECK_EQ_I64(rc, 1);
+        char want_msg[128];
+        snprintf(want_msg, sizeof want_msg, "chip 0 died (process %d killed by signal 9; with it chips 1",
+                 (int)pids[1]);
+        CHECK_STR_CONTAINS(c.ebuf, want_msg);
+        wait_gone(pids[1], 2, "the killed chip process");
+        tm3drv *d = host_open(f.b.sock);
+        for (uint32_t chip = 0; chip < TM3_NUM_CHIPS; chip++) {
+            struct tm3_chip_info ci;
+            DRV_OK(d, tm3drv_chip_info(d, chip, &ci));
+            if (placed_boards[k].mates >> chip & 1) {
+                CHECK_EQ_U64(ci.state, TM3_CHIP_DEAD);
+                CHECK_EQ_I64(ci.exit_status, -SIGKILL);
+            } else {
+                CHECK(ci.state != TM3_CHIP_DEAD && (pid_t)ci.pid == pids[chip]);
+            }
+        }
+        DRV_OK(d, tm3drv_reset_chip(d, 1)); /* one RESET restarts the whole process */
+        pid_t now[TM3_NUM_CHIPS];
+        chip_pids(d, now);
+        for (uint32_t chip = 0; chip < TM3_NUM_CHIPS; chip++)
+            if (placed_boards[k].mates >> chip & 1) CHECK(now[chip] == now[1] && now[1] != pids[1] && alive(now[1]));
+        recover_and_check(&f, d, "a shared chip process killed");
+        printf("%s: chip 1's process killed mid-render: tool exit 1 after %.3f s\n", placed_boards[k].placement, dt);
+        fixture_stop(&f);
+    }
+}
+
+/* A shared chip process stopped mid-run (SIGSTOP): the host gives up, the run stays
+ * open, and `tm3 reset` kills the process and starts a new one for all its chips;
+ * the next render equals the reference. */
+TM3_TEST(faults_placed_chip_hung_reset)
+{
+    for (size_t k = 0; k < sizeof placed_boards / sizeof placed_boards[0]; k++) {
+        struct fixture f;
+        fixture_start_placed(&f, "landscape-a", 1, placed_boards[k].placement, placed_boards[k].procs);
+        pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
+        tm3drv *d = host_open(f.b.sock);
+        DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
+        tm3drv_close(d);
+        char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "reset", NULL};
+        struct tm3test_child c;
+        tm3test_child_start(&c, argv, 1);
+        int rc = child_finish(&c, 20, "tm3 reset with a shared chip process hung");
+        if (rc != 0) TM3_FAIL("tm3 reset exited %d: %s", rc, c.ebuf);
+        printf("%s: tm3 reset: %s", placed_boards[k].placement, c.obuf);
+        wait_gone(stopped, 2, "the hung chip process after RESET");
+        d = host_open(f.b.sock);
+        uint32_t rs;
+        DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
+        CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
+        pid_t now[TM3_NUM_CHIPS];
+        chip_pids(d, now);
+        for (uint32_t chip = 0; chip < TM3_NUM_CHIPS; chip++)
+            if (placed_boards[k].mates >> chip & 1) CHECK(now[chip] == now[1] && now[1] != stopped);
+        recover_and_check(&f, d, "a hung shared chip process reset");
+        fixture_stop(&f);
+    }
+}
+
 TM3_TEST(faults_host_gone_mid_dma)
 {
     struct fixture f;

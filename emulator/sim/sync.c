@@ -93,6 +93,12 @@ void fabric_sync_defaults(struct fabric *f)
 void fabric_run_prepare(struct fabric *f, uint32_t participants, uint64_t start)
 {
     struct fabric_sync *s = &f->sync;
+    /* A chip process killed while it held the lock (a hung process the board killed
+     * for RESET) left it to be made consistent: everything it guarded is set anew
+     * below, so the new run need not abort for it. */
+    int rc = pthread_mutex_trylock(&s->lock);
+    if (rc == EOWNERDEAD) rc = pthread_mutex_consistent(&s->lock);
+    if (rc == 0) pthread_mutex_unlock(&s->lock);
     s->participants = participants;
     atomic_store(&s->abort, 0);
     atomic_store(&s->over, 0);

@@ -609,11 +609,19 @@ static int chip_trouble(tm3drv *d, const struct tm3_chip_info *ci)
     char proc[48] = ""; /* the pid, if this session saw the chip alive */
     if (c < TM3_NUM_CHIPS && d->chip_pid[c]) snprintf(proc, sizeof proc, "process %" PRIu32 " ", d->chip_pid[c]);
     if (ci->state == TM3_CHIP_DEAD) {
+        /* co-located chips (one process, one pid) died with it */
+        char with[64] = "";
+        size_t at = 0;
+        for (uint32_t k = 0; c < TM3_NUM_CHIPS && k < TM3_NUM_CHIPS && at < sizeof with; k++)
+            if (k != c && d->chip_pid[c] && d->chip_pid[k] == d->chip_pid[c]) {
+                int w = snprintf(with + at, sizeof with - at, "%s%" PRIu32, at ? ", " : "; with it chips ", k);
+                at += w > 0 ? (size_t)w : 0;
+            }
         if (ci->exit_status < 0)
-            return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " died (%skilled by signal %d)", c, proc,
-                        -(int)ci->exit_status);
-        return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " died (%sexited with status %d)", c, proc,
-                    (int)ci->exit_status);
+            return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " died (%skilled by signal %d%s)", c, proc,
+                        -(int)ci->exit_status, with);
+        return fail(d, TM3DRV_E_CHIP, "chip %" PRIu32 " died (%sexited with status %d%s)", c, proc,
+                    (int)ci->exit_status, with);
     }
     if (ci->state == TM3_CHIP_ERROR) {
         char said[TM3_CHIP_ERROR_TEXT_BYTES + 2];
