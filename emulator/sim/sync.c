@@ -126,10 +126,11 @@ void fabric_run_prepare(struct fabric *f, uint32_t participants, uint64_t start)
     s->q_arrived = 0;
     s->q_start = start;
     /* A run starts with every link idle and empty: messages an aborted run left in
-     * flight are dropped. */
+     * flight are dropped, and so is the wire time they booked (a run whose chips all
+     * died ends at its start cycle, before the cycles its links had reached). */
     for (unsigned i = 0; i < TM3_NUM_CHIPS * TM3_NUM_CHIPS; i++) {
         struct link *l = &f->link[i];
-        if (l->next_free < start) l->next_free = start;
+        l->next_free = start;
         l->zero_time = s->untimed;
         uint64_t h = atomic_load(&l->head);
         atomic_store(&l->tail, h);
