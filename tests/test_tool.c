@@ -84,10 +84,10 @@ struct emu {
     char sock[256];
 };
 
-static void emu_start(struct emu *e)
+static void emu_start_placed(struct emu *e, const char *placement)
 {
     snprintf(e->sock, sizeof e->sock, "%s/board.sock", tm3test_tmpdir());
-    char *argv[] = {(char *)tm3test_bin_path("tm3emu"), "--socket", e->sock, NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3emu"), "--socket", e->sock, "--placement", (char *)placement, NULL};
     tm3test_child_start(&e->c, argv, 0);
     double deadline = tm3test_now_s() + 5;
     for (;;) {
@@ -120,6 +120,9 @@ static void emu_chip_pids(struct emu *e, pid_t pids[TM3_NUM_CHIPS])
 }
 
 /* SIGTERM the background board and check it exits 0 within 5 s. */
+/* The board's own shape: a process per chip. */
+static void emu_start(struct emu *e) { emu_start_placed(e, "per-chip"); }
+
 static void emu_stop(struct emu *e, int sig)
 {
     kill(e->c.pid, sig);
@@ -306,6 +309,43 @@ TM3_TEST(tool_reset_dead_chip)
     CHECK_EQ_I64(run(&c, 10, bad), 2);
     CHECK_STR_CONTAINS(c.ebuf, "not a chip");
     emu_stop(&e, SIGTERM);
+}
+
+/* `tm3 selftest` on boards whose chips share processes: the ring's links within a
+ * process and between processes each carry their words, in the same cycles as on the
+ * board's own shape, and `tm3 info` names the placement the pids show. */
+TM3_TEST(tool_selftest_placed)
+{
+    static const struct {
+        const char *placement, *links;
+    } boards[] = {
+        {"per-chip", "0->1 between processes, 1->2 between processes, 2->3 between processes, 3->0 between processes"},
+        {"one", "0->1 within a process, 1->2 within a process, 2->3 within a process, 3->0 within a process"},
+        {"0,0,1,1", "0->1 within a process, 1->2 between processes, 2->3 within a process, 3->0 between processes"},
+        {"0,1,1,0", "0->1 between processes, 1->2 within a process, 2->3 between processes, 3->0 within a process"},
+    };
+    char first_run[128] = "";
+    for (size_t k = 0; k < sizeof boards / sizeof boards[0]; k++) {
+        struct emu e;
+        emu_start_placed(&e, boards[k].placement);
+        struct tm3test_child c;
+        char *selftest[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "selftest", "--words", "65536", NULL};
+        if (run(&c, 60, selftest) != 0) TM3_FAIL("%s: selftest failed: %s%s", boards[k].placement, c.obuf, c.ebuf);
+        CHECK_STR_CONTAINS(c.obuf, boards[k].links);
+        CHECK_STR_CONTAINS(c.obuf, "selftest: PASS");
+        const char *r = strstr(c.obuf, "run: ");
+        CHECK(r != NULL);
+        char cycles[128];
+        snprintf(cycles, sizeof cycles, "%.*s", (int)strcspn(r, "("), r);
+        if (!first_run[0]) memcpy(first_run, cycles, sizeof cycles);
+        else if (strcmp(first_run, cycles)) TM3_FAIL("%s: selftest %s, per-chip %s", boards[k].placement, cycles, first_run);
+        char *info[] = {(char *)tm3test_bin_path("tm3"), "--board", e.sock, "info", "--json", NULL};
+        CHECK_EQ_I64(run(&c, 10, info), 0);
+        char want[64];
+        snprintf(want, sizeof want, "\"placement\":\"%s\"", boards[k].placement);
+        CHECK_STR_CONTAINS(c.obuf, want);
+        emu_stop(&e, SIGTERM);
+    }
 }
 
 /* kill -9 of chip 2 while tm3 --board S selftest --words 65536 runs. */

@@ -12,6 +12,7 @@
 #include "cli_scene.h"     /* cli_json_str */
 #include "cli.h"
 #include "tm3drv.h"
+#include "tm3_placement.h"
 
 #include <errno.h>
 #include <inttypes.h>
@@ -226,6 +227,18 @@ static int cmd_reset(const struct opts *o, int argc, char **argv)
 
 /* ---- info ---------------------------------------------------------------------- */
 
+/* The placement the chips' pids show, named into out; returns its process count.  A
+ * board with other than TM3_NUM_CHIPS chips is named by its pids alone. */
+static unsigned board_placement(const struct tm3_chip_info *ci, uint32_t n, char *out, size_t len)
+{
+    uint32_t pid[TM3_NUM_CHIPS] = {0};
+    for (uint32_t c = 0; c < n && c < TM3_NUM_CHIPS; c++) pid[c] = ci[c].pid;
+    unsigned proc[TM3_NUM_CHIPS];
+    tm3_placement_from_pids(pid, proc);
+    tm3_placement_name(proc, out, len);
+    return tm3_placement_procs(proc);
+}
+
 static int cmd_info(const struct opts *o, int argc, char **argv)
 {
     int json = 0;
@@ -256,12 +269,14 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
     char idt[16];
     id_text(id, idt);
     uint32_t ver = tm3drv_board_version(d);
+    char placement[32]; /* co-located chips report one pid (docs/protocol.md CHIP_INFO) */
+    unsigned procs = board_placement(ci, n, placement, sizeof placement);
     if (json) {
         printf("{\"protocol_version\":\"%u.%u\", \"board_id\":\"%s\", \"clock_hz\":%" PRIu32
                ", \"cycle\":%" PRIu64 ", \"link_latency\":", ver >> 16, ver & 0xffff, idt, clock_hz, cycle);
         if (latency) printf("%" PRIu32, latency);
         else fputs("null", stdout);
-        printf(", \"chips\":[");
+        printf(", \"placement\":\"%s\", \"chip_processes\":%u, \"chips\":[", placement, procs);
         for (uint32_t c = 0; c < n; c++)
         {
             printf("%s{\"index\":%" PRIu32 ",\"role\":\"%s\",\"state\":\"%s\",\"pid\":%" PRIu32
@@ -280,6 +295,7 @@ static int cmd_info(const struct opts *o, int argc, char **argv)
         printf("cycle     %" PRIu64 "\n", cycle);
         if (latency) printf("links     latency %" PRIu32 " cycles\n", latency);
         else printf("links     latency not reported by the board\n");
+        printf("placement %s (%u chip process%s)\n", placement, procs, procs == 1 ? "" : "es");
         printf("chip  role       state    pid      sram_bytes\n");
         for (uint32_t c = 0; c < n; c++)
         {
@@ -415,6 +431,27 @@ static int selftest_round(struct selftest *st, int round, int rounds)
     return failed;
 }
 
+/* Which links of the ring join chips of one process (a message costs no syscall) and
+ * which cross between processes, as the chips' pids show: the ring tests both kinds
+ * on a board whose chips are placed together (tm3emu --placement). */
+static int selftest_links(const struct selftest *st)
+{
+    struct tm3_chip_info ci[TM3_NUM_CHIPS];
+    uint32_t n = st->n < TM3_NUM_CHIPS ? st->n : TM3_NUM_CHIPS;
+    for (uint32_t c = 0; c < n; c++)
+        if (tm3drv_chip_info(st->d, c, &ci[c]) != 0) return -1;
+    char placement[32];
+    unsigned procs = board_placement(ci, n, placement, sizeof placement);
+    printf("selftest: placement %s (%u chip process%s); links", placement, procs, procs == 1 ? "" : "es");
+    for (uint32_t c = 0; c < n; c++) {
+        uint32_t to = (c + 1) % n;
+        printf("%s %u->%u %s", c ? "," : "", c, to,
+               ci[c].pid && ci[c].pid == ci[to].pid ? "within a process" : "between processes");
+    }
+    printf("\n");
+    return 0;
+}
+
 static int cmd_selftest(const struct opts *o, int argc, char **argv)
 {
     uint32_t words = SELFTEST_WORDS_DEFAULT, rounds = 1;
@@ -449,6 +486,11 @@ static int cmd_selftest(const struct opts *o, int argc, char **argv)
     printf("selftest: %u chips in a ring ", st.n);
     for (uint32_t c = 0; c <= st.n; c++) printf("%s%u", c ? "->" : "", c % st.n);
     printf(", %u words each, %u words per message\n", words, SELFTEST_BURST);
+    if (selftest_links(&st) != 0) {
+        free(st.buf);
+        close_board(st.d);
+        return die(EXIT_BOARD, "selftest: %s", tm3drv_errmsg(st.d));
+    }
     fflush(stdout);
     int result = 0;
     for (uint32_t r = 0; r < rounds && result == 0; r++) {
