@@ -256,6 +256,7 @@ TEST_ENTRY(codec_doc_layouts_match, 10)
 /* design-space sweeps: tm3 sweep and tm3-sweep under MPI (tests/test_sweep.c) */
 TEST_ENTRY(sweep_plan_checks, 20)
 TEST_ENTRY(sweep_options_match_help, 30)
+TEST_ENTRY(sweep_placement_axis, 120)
 TEST_ENTRY(sweep_local_resume, 240)
 TEST_ENTRY(sweep_timeout_kills_board, 60)
 TEST_ENTRY(sweep_sigint_then_resume, 60)

@@ -254,10 +254,11 @@ static void option_table_matches(const char *cmd)
     CHECK(n >= 4);
     static const char *const render_names[] = {"width", "height", "camera", "hierarchy", "traversal", "controllers",
                                                "profile", "fidelity", "dir-bits", "div-bits", "tile-rows",
-                                               "link-latency", "quantum", "trace", "trace-filter", "no-reference"};
+                                               "link-latency", "quantum", "trace", "trace-filter", "no-reference",
+                                               "placement"};
     static const char *const pov_names[] = {"width", "height", "camera", "quality", "silhouette", "flat"};
     int pov = !strcmp(cmd, "export-pov");
-    for (size_t i = 0; i < (pov ? 6u : 16u); i++) {
+    for (size_t i = 0; i < (pov ? 6u : 17u); i++) {
         const char *nm = pov ? pov_names[i] : render_names[i];
         char pat[80];
         snprintf(pat, sizeof pat, " %s ", nm);
@@ -295,6 +296,37 @@ TM3_TEST(sweep_options_match_help)
 }
 
 /* ---- tm3 sweep end to end ---------------------------------------------------------- */
+
+/* A placement axis: each point's embedded board places its chips as told (the stats
+ * say so) and every point has the cycles and image of the board's own shape. */
+TM3_TEST(sweep_placement_axis)
+{
+    const char *plan = tm3test_tmp_path("placed.json"), *out = tm3test_tmp_path("placed.jsonl");
+    write_text(plan, "{\"tm3_sweep\":1,\"sweeps\":[{\"name\":\"placed\",\"set\":{\"scene\":\"tm3-model\","
+                     "\"size\":48,\"tile-rows\":16},\"axes\":{\"placement\":[\"per-chip\",\"one\",\"0,1,1,0\"]}}]}");
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "sweep", (char *)plan, "-o", (char *)out, "-j", "2", "--quiet", NULL};
+    CHECK_EQ_I64(run(120, argv), 0);
+    size_t lines;
+    json_t *a = load_results(out, &lines);
+    CHECK_EQ_U64(lines, 3);
+    static const char *const names[] = {"per-chip", "one", "0,1,1,0"};
+    static const unsigned procs[] = {4, 1, 2};
+    json_t *base = NULL;
+    for (size_t k = 0; k < 3; k++) {
+        char key[128];
+        snprintf(key, sizeof key, "tm3 render tm3-model -W 48 -H 48 --tile-rows 16 --placement %s", names[k]);
+        json_t *r = json_object_get(a, key);
+        if (!r) TM3_FAIL("no result for \"%s\"", key);
+        CHECK(json_is_true(json_object_get(r, "ok")));
+        CHECK(!strcmp(json_string_value(stat_of(r, "placement")), names[k]));
+        CHECK_EQ_I64(json_integer_value(stat_of(r, "chip_processes")), procs[k]);
+        if (!base) base = r;
+        CHECK(json_integer_value(stat_of(r, "cycles")) > 0);
+        CHECK(json_equal(stat_of(r, "cycles"), stat_of(base, "cycles")));
+        CHECK(json_equal(stat_of(r, "image_hash"), stat_of(base, "image_hash")));
+    }
+    json_decref(a);
+}
 
 TM3_TEST(sweep_local_resume)
 {
