@@ -949,7 +949,6 @@ static int is_history_reg(uint32_t off)
  * not judged. */
 static int case_reset_values(struct conn *c)
 {
-    uint64_t pids[4] = {0};
     for (int i = 0; i < g_nregs; i++) {
         const struct reg *r = &g_regs[i];
         uint64_t v;
@@ -960,10 +959,8 @@ static int case_reset_values(struct conn *c)
             if (kill((pid_t)v, 0) < 0 && errno != EPERM)
                 return failf("%s = %" PRIu64 " names no live process (kill: %s)", rname(r->off), v,
                              strerror(errno));
-            uint32_t chip = (r->off - 0x200) / 0x40;
-            pids[chip] = v;
-            for (uint32_t k = 0; k < chip; k++)
-                if (pids[k] == v) return failf("chips %u and %u report the same pid %" PRIu64, k, chip, v);
+            /* Chips placed in one process (tm3emu --placement) each report its pid
+             * (spec §4 CHIP_INFO): pids need not differ. */
         } else if (v != r->reset) {
             return failf("%s reset value 0x%" PRIx64 ", expected 0x%" PRIx64, rname(r->off), v, r->reset);
         }
@@ -2906,13 +2903,33 @@ static int case_chip_fault(struct conn *c)
     if (pid == 0 || !belongs_to_board(c, (pid_t)pid))
         return failf("CHIP2_PID %" PRIu64 " is not a descendant of the board process (socket peer); "
                      "refusing to kill it", pid);
+    /* Chips that share chip 2's process (spec §4: co-located chips report one pid)
+     * die with it; ERR_CODE keeps the first, the lowest of them. */
+    uint32_t mates = 0, first = TM3_NUM_CHIPS;
+    for (uint32_t k = 0; k < TM3_NUM_CHIPS; k++) {
+        uint64_t p;
+        TRY(rd(c, creg(k, C_PID), &p));
+        if (p == pid) {
+            mates |= 1u << k;
+            if (first == TM3_NUM_CHIPS) first = k;
+        }
+    }
     if (kill((pid_t)pid, SIGKILL) < 0) return failf("kill(%" PRIu64 ", SIGKILL): %s", pid, strerror(errno));
     TRY(wait_event(c, TM3_IRQ_CHIP_FAULT, IO_TIMEOUT_MS, &e));
-    TRY(wait_chip_state(c, 2, TM3_CHIP_DEAD));
-    TRY(expect_reg(c, creg(2, C_PID), 0, "(dead chip)"));
-    TRY(expect_reg(c, creg(2, C_ERROR), TM3_E_CHIP_DEAD, "(a dead chip's error is E_CHIP_DEAD, spec §4)"));
+    for (uint32_t k = 0; k < TM3_NUM_CHIPS; k++) {
+        if (!(mates >> k & 1)) {
+            uint64_t p;
+            TRY(rd(c, creg(k, C_PID), &p));
+            if (p == 0) return failf("chip %u (process %" PRIu64 " of its own) died with chip 2", k, p);
+            continue;
+        }
+        TRY(wait_chip_state(c, k, TM3_CHIP_DEAD));
+        TRY(expect_reg(c, creg(k, C_PID), 0, "(dead chip)"));
+        TRY(expect_reg(c, creg(k, C_ERROR), TM3_E_CHIP_DEAD, "(a dead chip's error is E_CHIP_DEAD, spec §4)"));
+    }
     TRY(expect_reg(c, R_ERR_STATUS, TM3_ERR_CHIP, "after a chip died"));
-    TRY(expect_reg(c, R_ERR_CODE, TM3_E_CHIP_DEAD | 3u << 16, "(E_CHIP_DEAD | (chip 2 + 1) << 16)"));
+    TRY(expect_reg(c, R_ERR_CODE, TM3_E_CHIP_DEAD | (first + 1) << 16,
+                   "(E_CHIP_DEAD | (the first chip of chip 2's process + 1) << 16)"));
     TRY(chip_info(c, 2, 0, TM3_OK, info));
     if (info[2] != TM3_CHIP_DEAD || info[3] != TM3_E_CHIP_DEAD || info[4] != 0 || (int32_t)info[6] != -SIGKILL)
         return failf("CHIP_INFO of the killed chip: state %u error %u pid %u exit_status %d, expected 4, 16, 0, %d",
@@ -2929,7 +2946,7 @@ static int case_chip_fault(struct conn *c)
     if (!rc) rc = unmap_x(c, 0, 0, TM3_OK);
     win_free(&w);
     TRY(rc);
-    TRY(expect_reg(c, R_ERR_CODE, TM3_E_CHIP_DEAD | 3u << 16, "(the first error is kept)"));
+    TRY(expect_reg(c, R_ERR_CODE, TM3_E_CHIP_DEAD | (first + 1) << 16, "(the first error is kept)"));
     TRY(chip_reset(c, 2));
     TRY(rd(c, creg(2, C_PID), &npid));
     if (npid == 0 || npid == pid || (kill((pid_t)npid, 0) < 0 && errno != EPERM))

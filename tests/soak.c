@@ -40,6 +40,7 @@
 #include "render_hier.h"
 #include "scene_compile.h"
 #include "tm3drv.h"
+#include "tm3_placement.h"
 #include "standalone_util.h"
 
 #define NPROC ((int)(2 + TM3_NUM_CHIPS)) /* board, chips, this process */
@@ -139,7 +140,7 @@ static void die(const char *fmt, ...)
 }
 
 /* Start bindir/tm3emu --socket in a scratch directory; it dies with us. */
-static void board_start(const char *bindir)
+static void board_start(const char *bindir, const char *placement)
 {
     snprintf(board_dir, sizeof board_dir, "/tmp/tm3-soak.XXXXXX");
     if (!mkdtemp(board_dir)) die("mkdtemp: %s", strerror(errno));
@@ -153,7 +154,7 @@ static void board_start(const char *bindir)
     if (board_pid == 0) {
         prctl(PR_SET_PDEATHSIG, SIGTERM);
         if (getppid() != parent) _exit(1);
-        execl(exe, "tm3emu", "--socket", board_sock, (char *)NULL);
+        execl(exe, "tm3emu", "--socket", board_sock, "--placement", placement, (char *)NULL);
         fprintf(stderr, "soak: exec %s: %s\n", exe, strerror(errno));
         _exit(127);
     }
@@ -390,7 +391,7 @@ static void usage(FILE *f)
     fprintf(f,
             "usage: tm3-soak [--bin DIR] [-n N] [--configs K] [--seed S] [--max-size PX]\n"
             "                [--sample-every M] [--per-connection C] [--rss-bound KIB] [--fd-bound N]\n"
-            "                [--json FILE] [-v]\n"
+            "                [--placement P] [--json FILE] [-v]\n"
             "Starts DIR/tm3emu --socket (a standing board) and renders N times back to back\n"
             "(default 1000): K configurations (default 48) drawn from seed S (default 1) over\n"
             "the built-in scenes, brute force or hierarchy, traversal rule, controllers,\n"
@@ -401,6 +402,9 @@ static void usage(FILE *f)
             "board, every chip and itself are sampled every M renders (default 100); growth\n"
             "from the first sample after the warm-up (every reference made) to any later one\n"
             "must stay within KIB (default 512) and N descriptors (default 0) per process.\n"
+            "--placement P starts the board with tm3emu --placement P (per-chip, the default,\n"
+            "one, or a process per chip such as 0,1,1,0); a process hosting several chips is\n"
+            "sampled under each of their names, and none may change process.\n"
             "--json writes the figures.\n"
             "Exit status: 0 pass, 1 failure, 2 usage error.\n");
 }
@@ -420,7 +424,7 @@ static uint64_t num_arg(const char *opt, const char *s, uint64_t lo, uint64_t hi
 
 int main(int argc, char **argv)
 {
-    const char *bindir = "build", *json = NULL;
+    const char *bindir = "build", *json = NULL, *placement = "per-chip";
     uint64_t n = 1000, k = 48, seed = 1, every = 100, per_conn = 5, rss_bound = 512, fd_bound = 0, max_px = 48;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -435,6 +439,15 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--fd-bound") && more) fd_bound = num_arg(a, argv[++i], 0, 1u << 20);
         else if (!strcmp(a, "--max-size") && more) max_px = num_arg(a, argv[++i], 8, 4096);
         else if (!strcmp(a, "--json") && more) json = argv[++i];
+        else if (!strcmp(a, "--placement") && more) {
+            unsigned proc[TM3_NUM_CHIPS];
+            char why[256];
+            placement = argv[++i];
+            if (tm3_placement_parse(placement, proc, why, sizeof why)) {
+                fprintf(stderr, "tm3-soak: --placement: %s\n", why);
+                return 2;
+            }
+        }
         else if (!strcmp(a, "-v")) verbose = 1;
         else if (!strcmp(a, "-h") || !strcmp(a, "--help")) {
             usage(stdout);
@@ -458,7 +471,7 @@ int main(int argc, char **argv)
     struct cfg *cfgs = calloc(k, sizeof *cfgs);
     if (!cfgs) die("out of memory");
     for (uint64_t i = 0; i < k; i++) cfg_draw(&cfgs[i], sc, (uint32_t)max_px, &s);
-    board_start(bindir);
+    board_start(bindir, placement);
     printf("soak: %" PRIu64 " renders, %" PRIu64 " configurations (seed %" PRIu64 "), %" PRIu64
            " per connection, samples every %" PRIu64 "; board %d on %s; scenes ready in %.2f s\n",
            n, k, seed, per_conn, every, (int)board_pid, board_sock, monotonic_s() - t_prep);

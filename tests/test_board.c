@@ -304,6 +304,20 @@ static void conformance_passes(struct board_proc *b, const char *extra)
     }
 }
 
+/* tm3-conformance against boards whose chips share processes: all four in one, and a
+ * two-process split (the suite's chip faults then take a chip's mates along). */
+TM3_TEST(board_conformance_placed)
+{
+    static const char *const placements[] = {"one", "0,1,1,0"};
+    for (size_t k = 0; k < sizeof placements / sizeof placements[0]; k++) {
+        const char *extra[] = {"--placement", placements[k], NULL};
+        struct board_proc b;
+        board_start(&b, extra);
+        conformance_passes(&b, "");
+        board_stop(&b);
+    }
+}
+
 /* The conformance suite passes on a board that other hosts used and left in
  * another state (a render, a run, registers written), and says so. */
 TM3_TEST(board_conformance_after_other_hosts)

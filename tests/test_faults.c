@@ -1610,16 +1610,27 @@ TM3_TEST(faults_security_descriptors)
 
 /* tm3-soak, short: 50 varied renders (8..24 px) against one board, every image checked, memory
  * and descriptors of every process sampled (the full 1,000: `make soak`). */
-TM3_TEST(faults_soak_short)
+/* tm3-soak -n N on a board placed as `placement`: every render equal to its
+ * configuration's reference, no growth, no chip restarted. */
+static void soak_short(const char *placement, const char *n)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    char *argv[] = {(char *)tm3test_bin_path("tm3-soak"), "--bin", (char *)tm3test_bindir(), "-n", "50", "--configs", "10",
-                    "--max-size", "24", "--sample-every", "10", NULL};
+    char *argv[] = {(char *)tm3test_bin_path("tm3-soak"), "--bin", (char *)tm3test_bindir(), "-n", (char *)n, "--configs", "10",
+                    "--max-size", "24", "--sample-every", "10", "--placement", (char *)placement, NULL};
     struct tm3test_child c;
     tm3test_child_start(&c, argv, 1);
-    int rc = child_finish(&c, 170, "tm3-soak -n 50");
+    int rc = child_finish(&c, 170, "tm3-soak");
     printf("%s", c.obuf);
-    if (rc != 0) TM3_FAIL("tm3-soak exited %d: %s %s", rc, c.obuf, c.ebuf);
+    if (rc != 0) TM3_FAIL("tm3-soak --placement %s exited %d: %s %s", placement, rc, c.obuf, c.ebuf);
     CHECK_STR_CONTAINS(c.obuf, "soak: PASS");
     check_processes(0);
+}
+
+TM3_TEST(faults_soak_short) { soak_short("per-chip", "50"); }
+
+/* The same soak on a board with all chips in one process and on a two-process split. */
+TM3_TEST(faults_soak_placed)
+{
+    soak_short("one", "30");
+    soak_short("0,1,1,0", "30");
 }

@@ -162,6 +162,54 @@ TM3_TEST(usb_unplug_mid_dma)
 /* The conformance suite over USB: the same number of cases pass as over the
  * socket against the same kind of fresh board, none is left out, and the three
  * that test fds run as the binding's counterparts (docs/protocol.md §10). */
+/* The suite over USB against boards whose chips share processes (all four in one; a
+ * two-process split), both at once (each run mostly waits on the emulated bus): every
+ * case passes. */
+TM3_TEST(usb_conformance_placed)
+{
+    static const char *const placements[] = {"one", "0,1,1,0"};
+    enum { N = sizeof placements / sizeof placements[0] };
+    const char *b = tm3test_bindir(), *t = tm3test_tmpdir();
+    int board[N];
+    pid_t run[N];
+    for (size_t k = 0; k < N; k++) {
+        char sock[300], name[32], cmd[2048];
+        const char *extra[] = {"--placement", placements[k], NULL};
+        snprintf(name, sizeof name, "usbp%zu.sock", k);
+        board[k] = tm3test_board_start_args(name, extra, sock, sizeof sock);
+        snprintf(cmd, sizeof cmd,
+                 "%s/tm3-usbdev --socket %s -- %s/tm3-conformance --board usb --board-pid %d > %s/usbp%zu-conf.txt 2>/dev/null",
+                 b, sock, b, board[k], t, k);
+        fflush(NULL);
+        run[k] = fork();
+        CHECK(run[k] >= 0);
+        if (run[k] == 0) {
+            int rc = system(cmd);
+            _exit(WIFEXITED(rc) ? WEXITSTATUS(rc) : 127);
+        }
+    }
+    for (size_t k = 0; k < N; k++) {
+        int st;
+        CHECK(waitpid(run[k], &st, 0) == run[k]);
+        CHECK_EQ_I64(tm3test_board_stop(board[k]), 0);
+        char path[512], line[512];
+        snprintf(path, sizeof path, "%s/usbp%zu-conf.txt", t, k);
+        FILE *f = fopen(path, "r");
+        CHECK(f);
+        int passed = -1, failed = -1, skipped = -1;
+        while (fgets(line, sizeof line, f)) {
+            if (!strncmp(line, "FAIL", 4)) fprintf(stderr, "%s: %s", placements[k], line);
+            sscanf(line, "%d passed, %d failed, %d skipped", &passed, &failed, &skipped);
+        }
+        fclose(f);
+        int rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        if (rc != 0 || failed != 0 || passed < 50)
+            TM3_FAIL("tm3-conformance over USB on --placement %s: exit %d, %d passed, %d failed", placements[k], rc,
+                     passed, failed);
+        printf("%s over USB: %d passed, %d skipped\n", placements[k], passed, skipped);
+    }
+}
+
 TM3_TEST(usb_conformance)
 {
     char sock[300], cmd[2048];
