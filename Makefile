@@ -232,7 +232,7 @@ $(BUILD)/before/build/tm3:
 
 bench: all $(BUILD)/before/build/tm3
 	mkdir -p $(RESULTS_OUT)/results
-	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat --usb-md $(RESULTS_OUT)/results/bench_usb.md
+	$(BUILD)/tm3-bench --bin $(BUILD) --before $(BUILD)/before/build --render-dat $(RESULTS_OUT)/results/bench_render.dat --usb-md $(RESULTS_OUT)/results/bench_usb.md --placement-md $(RESULTS_OUT)/results/bench_placement.md
 	$(RESULTS)
 
 results: $(BUILD)/tm3

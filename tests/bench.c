@@ -9,7 +9,8 @@
  *   - hier: the bounding hierarchy unit per scene and configuration (bench_hier.c);
  *   - trace: wall-time cost of traffic tracing, raw and with the writers (bench_trace.c);
  *   - render: whole renders per scene, this build against an older one (bench_render.c);
- *   - usb: one board over its socket and over USB, side by side (bench_usb.c).
+ *   - usb: one board over its socket and over USB, side by side (bench_usb.c);
+ *   - placement: whole renders with the chips in 4, 2 and 1 processes (bench_render.c).
  * Usage: tm3-bench [--bin DIR] [SECTION...]   (no SECTION: all of them; --link-measure SPEC is
  * the usb section's measuring child)
  */
@@ -32,8 +33,10 @@ int bench_render(FILE *out, const char *bindir, const char *before, const char *
 int bench_render_policies(FILE *out, const char *bindir);
 int bench_usb(FILE *out, const char *bindir, const char *self, const char *mdfile, const char *before);
 int bench_link_measure(const char *spec);
+int bench_placement(FILE *out, const char *bindir, const char *mdfile);
 
-static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render", "usb"};
+static const char *const bench_sections[] = {"fabric", "hostlink", "datapath", "hier", "trace", "render", "usb",
+                                             "placement"};
 #define BENCH_NSECTIONS (sizeof bench_sections / sizeof bench_sections[0])
 
 /* Hand-offs per second when two chip processes pass one message back and forth
@@ -95,7 +98,7 @@ static double handoff_rate(uint32_t spin, uint32_t yield, uint64_t messages, dou
 
 int main(int argc, char **argv)
 {
-    const char *bindir = "build", *before = NULL, *datfile = NULL, *usbmd = NULL, *usb_before = NULL;
+    const char *bindir = "build", *before = NULL, *datfile = NULL, *usbmd = NULL, *usb_before = NULL, *placemd = NULL;
     int want[BENCH_NSECTIONS] = {0}, any = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--bin") && i + 1 < argc) {
@@ -114,6 +117,10 @@ int main(int argc, char **argv)
             usbmd = argv[++i];
             continue;
         }
+        if (!strcmp(argv[i], "--placement-md") && i + 1 < argc) {
+            placemd = argv[++i];
+            continue;
+        }
         if (!strcmp(argv[i], "--usb-before") && i + 1 < argc) {
             usb_before = argv[++i];
             continue;
@@ -122,11 +129,12 @@ int main(int argc, char **argv)
             return bench_link_measure(argv[i + 1]);
         if (!strcmp(argv[i], "-h") || !strcmp(argv[i], "--help")) {
             printf("usage: %s [--bin DIR] [--before DIR] [--render-dat FILE] [--usb-md FILE] [--usb-before DIR]\n"
-                   "       [SECTION...]\n"
-                   "sections: fabric hostlink datapath hier trace render usb (default: all)\n"
+                   "       [--placement-md FILE] [SECTION...]\n"
+                   "sections: fabric hostlink datapath hier trace render usb placement (default: all)\n"
                    "--before DIR: the render section also times DIR/tm3 (an older build) side by side\n"
                    "--render-dat FILE: the render section writes its real-time factors there\n"
                    "--usb-md FILE: the usb section writes its table there (docs/results/tables.md includes it)\n"
+                   "--placement-md FILE: the placement section writes its tables there\n"
                    "--usb-before DIR: the usb section also measures the USB link of DIR's tm3-usbdev and\n"
                    "                  tm3-bench (an older build) against the same board, side by side\n",
                    argv[0]);
@@ -135,7 +143,7 @@ int main(int argc, char **argv)
         size_t k = 0;
         while (k < BENCH_NSECTIONS && strcmp(argv[i], bench_sections[k])) k++;
         if (k == BENCH_NSECTIONS) {
-            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace render usb)\n",
+            fprintf(stderr, "tm3-bench: unknown argument '%s' (sections: fabric hostlink datapath hier trace render usb placement)\n",
                     argv[i]);
             return 2;
         }
@@ -183,6 +191,10 @@ int main(int argc, char **argv)
         self[n > 0 ? n : 0] = 0;
         printf("\n");
         rc |= bench_usb(stdout, bindir, self, usbmd, usb_before);
+    }
+    if (want[7]) {
+        printf("\n");
+        rc |= bench_placement(stdout, bindir, placemd);
     }
     return rc ? 1 : 0;
 }

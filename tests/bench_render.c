@@ -33,7 +33,7 @@ static const unsigned bench_size[] = {256, 512};
 
 struct render_run {
     int ok;
-    double cycles, hw_s, wall_s, cpu_s, csw, steps, requests;
+    double cycles, hw_s, wall_s, board_s, cpu_s, csw, steps, waits, requests, hash;
 };
 
 /* The number after "key": in js, or -1 (absent or null). */
@@ -49,8 +49,16 @@ static double stat_num(const char *js, const char *key)
     return end == p ? -1 : v;
 }
 
-/* One `DIR/tm3 render SCENE -W S -H S`: its stats and the rusage of it and all it waited for. */
-static struct render_run bench_render_one(const char *dir, const char *scene, unsigned size)
+/* The image hash ("image_hash":"hex") of js as a number, or -1. */
+static double stat_hash(const char *js)
+{
+    const char *p = strstr(js, "\"image_hash\":\"");
+    return p ? (double)strtoull(p + 14, NULL, 16) : -1;
+}
+
+/* One `DIR/tm3 render SCENE -W S -H S` with the extra arguments (NULL-terminated, at
+ * most 8, or NULL): its stats and the rusage of it and all it waited for. */
+static struct render_run bench_render_args(const char *dir, const char *scene, unsigned size, const char *const *extra)
 {
     struct render_run r = {0};
     char bin[PATH_MAX], stats[PATH_MAX], sz[16];
@@ -65,8 +73,9 @@ static struct render_run bench_render_one(const char *dir, const char *scene, un
     if (pid == 0) {
         int null = open("/dev/null", O_WRONLY);
         if (null >= 0) dup2(null, 1);
-        execl(bin, bin, "render", scene, "-W", sz, "-H", sz, "--stats", stats, "--quiet", "--no-reference",
-              (char *)NULL);
+        const char *argv[20] = {bin, "render", scene, "-W", sz, "-H", sz, "--stats", stats, "--quiet", "--no-reference"};
+        for (size_t k = 0; extra && extra[k] && k < 8; k++) argv[11 + k] = extra[k];
+        execv(bin, (char *const *)argv);
         _exit(127);
     }
     int st;
@@ -87,9 +96,17 @@ static struct render_run bench_render_one(const char *dir, const char *scene, un
               ((double)ru.ru_utime.tv_usec + (double)ru.ru_stime.tv_usec) / 1e6;
     r.csw = (double)ru.ru_nvcsw + (double)ru.ru_nivcsw;
     r.steps = stat_num(js, "sync_steps");
+    r.waits = stat_num(js, "sync_waits");
+    r.board_s = stat_num(js, "wall_seconds"); /* the board's part: the tiles' loads, runs and reads */
     r.requests = stat_num(js, "isect_requests");
-    r.ok = r.cycles > 0;
+    r.hash = stat_hash(js);
+    r.ok = r.cycles > 0 || (r.cycles == -1 && r.hash >= 0); /* untimed renders report no cycles */
     return r;
+}
+
+static struct render_run bench_render_one(const char *dir, const char *scene, unsigned size)
+{
+    return bench_render_args(dir, scene, size, NULL);
 }
 
 static void bench_render_row(FILE *out, const char *build, const char *scene, unsigned size, const struct render_run *r)
@@ -222,5 +239,109 @@ int bench_render(FILE *out, const char *bindir, const char *before, const char *
         }
         fclose(d);
     }
+    return rc;
+}
+
+/* ---- placement (issue 24) ------------------------------------------------------------ */
+
+#define PLACE_REPS 3
+static const char *const place_name[] = {"per-chip", "one", "0,0,0,1", "0,0,1,1"};
+#define PLACE_N (sizeof place_name / sizeof place_name[0])
+
+/* The median run of n by wall time (n odd, n <= PLACE_REPS); any failed run fails it. */
+static struct render_run place_median(struct render_run *r, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (!r[i].ok) return r[i];
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && r[j].wall_s < r[j - 1].wall_s; j--) {
+            struct render_run t = r[j];
+            r[j] = r[j - 1];
+            r[j - 1] = t;
+        }
+    return r[n / 2];
+}
+
+static void place_row(FILE *out, const char *scene, unsigned size, const char *fid, const char *placement,
+                      const struct render_run *r, const struct render_run *base)
+{
+    if (!r->ok) {
+        fprintf(out, "| `%s` | %u² | %s | `%s` | failed |||||||||\n", scene, size, fid, placement);
+        return;
+    }
+    char cyc[32] = "-", cps[48] = "-", rtf[48] = "-";
+    if (r->cycles > 0) {
+        snprintf(cyc, sizeof cyc, "%.0f", r->cycles);
+        snprintf(cps, sizeof cps, "%.1f M / %.1f M", r->cycles / r->wall_s / 1e6, r->cycles / r->board_s / 1e6);
+        snprintf(rtf, sizeof rtf, "%.2f / %.2f", r->hw_s / r->wall_s, r->hw_s / r->board_s);
+    }
+    fprintf(out, "| `%s` | %u² | %s | `%s` | %s | %.3f | %.3f | %.3f | %s | %s | %.0f | %.0f | %.0f | %.2f× |\n", scene, size,
+            fid, placement, cyc, r->wall_s, r->board_s, r->cpu_s, cps, rtf, r->steps, r->waits, r->csw,
+            base && base->ok ? base->wall_s / r->wall_s : 1.0);
+}
+
+int bench_placement(FILE *out, const char *bindir, const char *mdfile);
+
+/* Each scene at 324x324 (the paper's size) and 512x512, fast fidelity, under each
+ * placement, PLACE_REPS runs each interleaved (placement by placement within a
+ * repetition, so the machine's load hits all alike), medians by wall time; then
+ * untimed; then how a split's processes wait (spin or yield).  Every placement's
+ * cycles and image hash must equal per-chip's. */
+int bench_placement(FILE *out, const char *bindir, const char *mdfile)
+{
+    static const unsigned sizes[] = {324, 512};
+    static const char *const fids[] = {"fast", "untimed"};
+    FILE *md = mdfile ? fopen(mdfile, "w") : NULL;
+    FILE *outs[2] = {out, md};
+    const char *head = "| scene | size | fidelity | placement | cycles | wall s, whole command | board wall s | CPU s, "
+                       "all processes | cycles/wall-s, whole / board | real-time factor, whole / board | sync steps | "
+                       "sync waits | context switches | speed-up on per-chip (whole) |\n"
+                       "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    fprintf(out, "## placement: the same renders with the chips in 4, 2 and 1 processes (tm3-bench, medians of %d)\n\n%s",
+            PLACE_REPS, head);
+    if (md) fprintf(md, "%s", head);
+    int rc = 0;
+    for (size_t fi = 0; fi < 2; fi++)
+        for (size_t z = 0; z < 2; z++)
+            for (int s = 0; s < BENCH_SCENES; s++) {
+                if (fi == 1 && z == 0) continue; /* untimed: 512² only, it is quick */
+                struct render_run runs[PLACE_N][PLACE_REPS], med[PLACE_N];
+                for (int k = 0; k < PLACE_REPS; k++)
+                    for (size_t p = 0; p < PLACE_N; p++) {
+                        const char *extra[] = {"--fidelity", fids[fi], "--placement", place_name[p], NULL};
+                        runs[p][k] = bench_render_args(bindir, bench_scene[s], sizes[z], extra);
+                    }
+                for (size_t p = 0; p < PLACE_N; p++) {
+                    med[p] = place_median(runs[p], PLACE_REPS);
+                    for (size_t o = 0; o < 2; o++)
+                        if (outs[o]) place_row(outs[o], bench_scene[s], sizes[z], fids[fi], place_name[p], &med[p], &med[0]);
+                    if (!med[p].ok || med[p].cycles != med[0].cycles || med[p].hash != med[0].hash) {
+                        fprintf(out, "| | | | **%s differs from per-chip or failed** |||||||||||\n", place_name[p]);
+                        rc = 1;
+                    }
+                }
+                fflush(out);
+            }
+    static const char *const waits[] = {"yield", "spin"};
+    const char *whead = "\n| waiting (`--sync-wait`) | placement | wall s | CPU s | sync waits | context switches |\n"
+                        "|---|---|---:|---:|---:|---:|\n";
+    fprintf(out, "%s", whead);
+    if (md) fprintf(md, "%s", whead);
+    for (size_t p = 1; p < PLACE_N; p++)
+        for (size_t w = 0; w < 2; w++) {
+            struct render_run runs[PLACE_REPS];
+            for (int k = 0; k < PLACE_REPS; k++) {
+                const char *extra[] = {"--fidelity", "fast", "--placement", place_name[p], "--sync-wait", waits[w], NULL};
+                runs[k] = bench_render_args(bindir, "landscape-a", 324, extra);
+            }
+            struct render_run m = place_median(runs, PLACE_REPS);
+            for (size_t o = 0; o < 2; o++)
+                if (outs[o])
+                    fprintf(outs[o], "| %s | `%s` | %.3f | %.3f | %.0f | %.0f |\n", waits[w], place_name[p], m.wall_s,
+                            m.cpu_s, m.waits, m.csw);
+            if (!m.ok) rc = 1;
+        }
+    fprintf(out, "\n");
+    if (md) fclose(md);
     return rc;
 }

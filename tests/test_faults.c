@@ -954,25 +954,34 @@ TM3_TEST(faults_chip_hung_resumed)
  * hung chip) kills the hung
  * process and starts a new one; the run ends ABORTED as a chip fault, every chip is
  * usable, and the next render equals the reference. */
+/* Chip 1's process stopped mid-run (hang_mid_run), the probes' errors cleared, then
+ * `tm3 reset`, which must exit 0 (its output in c, printed under `what`); returns
+ * the stopped pid. */
+static pid_t hang_then_reset(struct fixture *f, struct tm3test_child *c, const char *what)
+{
+    pid_t stopped = hang_mid_run(&f->b, &f->big, 1);
+    tm3drv *d = host_open(f->b.sock); /* forget the errors the probes of the open run left */
+    DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
+    tm3drv_close(d);
+    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f->b.sock, "reset", NULL};
+    tm3test_child_start(c, argv, 1);
+    int rc = child_finish(c, 20, "tm3 reset with a chip process hung");
+    if (rc != 0) TM3_FAIL("%s: tm3 reset exited %d: %s", what, rc, c->ebuf);
+    printf("%s: tm3 reset: %s", what, c->obuf);
+    return stopped;
+}
+
 TM3_TEST(faults_chip_hung_reset)
 {
     struct fixture f;
     fixture_start(&f, "landscape-a", 1);
 
-    pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
-    tm3drv *d = host_open(f.b.sock); /* forget the errors the probes of the open run left */
-    DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
-    tm3drv_close(d);
-    char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "reset", NULL};
     struct tm3test_child c;
-    tm3test_child_start(&c, argv, 1);
-    int rc = child_finish(&c, 20, "tm3 reset with chip 1 hung");
-    if (rc != 0) TM3_FAIL("tm3 reset exited %d: %s", rc, c.ebuf);
-    printf("tm3 reset: %s", c.obuf);
+    pid_t stopped = hang_then_reset(&f, &c, "chip 1");
     CHECK_STR_CONTAINS(c.obuf, "chip 1: running -> blank (pid ");
     CHECK(!strstr(c.obuf, "chip 0:") && !strstr(c.obuf, "chip 2:")); /* the settled ones are left alone */
     wait_gone(stopped, 2, "the hung chip after RESET");
-    d = host_open(f.b.sock);
+    tm3drv *d = host_open(f.b.sock);
     uint32_t rs, code;
     DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
     CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
@@ -1137,18 +1146,10 @@ TM3_TEST(faults_placed_chip_hung_reset)
     for (size_t k = 0; k < sizeof placed_boards / sizeof placed_boards[0]; k++) {
         struct fixture f;
         fixture_start_placed(&f, "landscape-a", 1, placed_boards[k].placement, placed_boards[k].procs);
-        pid_t stopped = hang_mid_run(&f.b, &f.big, 1);
-        tm3drv *d = host_open(f.b.sock);
-        DRV_OK(d, tm3drv_write32(d, TM3_REG_ERR_STATUS, TM3_ERR_ALL));
-        tm3drv_close(d);
-        char *argv[] = {(char *)tm3test_bin_path("tm3"), "--board", f.b.sock, "reset", NULL};
         struct tm3test_child c;
-        tm3test_child_start(&c, argv, 1);
-        int rc = child_finish(&c, 20, "tm3 reset with a shared chip process hung");
-        if (rc != 0) TM3_FAIL("tm3 reset exited %d: %s", rc, c.ebuf);
-        printf("%s: tm3 reset: %s", placed_boards[k].placement, c.obuf);
+        pid_t stopped = hang_then_reset(&f, &c, placed_boards[k].placement);
         wait_gone(stopped, 2, "the hung chip process after RESET");
-        d = host_open(f.b.sock);
+        tm3drv *d = host_open(f.b.sock);
         uint32_t rs;
         DRV_OK(d, tm3drv_read32(d, TM3_REG_RUN_STATUS, &rs));
         CHECK_EQ_U64(rs, TM3_RUN_STATUS_ABORTED);
