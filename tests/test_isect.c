@@ -1818,7 +1818,7 @@ TM3_TEST(cmd_compile_output)
     CHECK_STR_CONTAINS(out, "\"mean_quant_error\":");
     CHECK_STR_CONTAINS(out, "\"scale_histogram\":[0,0,0,5],");
     CHECK_STR_CONTAINS(out, "\"degenerate_as_loaded\":0,");
-    CHECK_STR_CONTAINS(out, "\"watertight\":false,");
+    CHECK_STR_CONTAINS(out, "\"rounding\":\"crack-free\",\"watertight\":true,"); /* the default */
     CHECK(out[strlen(out) - 2] == '}');
     FILE *f = fopen(img, "rb");
     CHECK(f);

@@ -210,8 +210,8 @@ TM3_TEST(render_mismatch_split)
 }
 
 /* The crack-free compile: a jittered grid whose shared vertices round apart at
- * x4096 decodes every shared vertex to one point, at a bounded cost; the default
- * compile is left as it was (bytes equal with watertight 0). */
+ * x4096 (per-triangle rounding, watertight 0) decodes every shared vertex to one
+ * point, at a bounded cost; it is the default compile, byte for byte. */
 TM3_TEST(scene_compile_watertight)
 {
     char *obj = NULL;
@@ -238,6 +238,7 @@ TM3_TEST(scene_compile_watertight)
     free(obj);
     struct scene_opts o = scene_opts_default();
     struct scene_image paper, wt;
+    o.watertight = 0;
     CHECK_EQ_I64(scene_compile(&m, &o, &paper, err, sizeof err), SCENE_OK);
     o.watertight = 1;
     CHECK_EQ_I64(scene_compile(&m, &o, &wt, err, sizeof err), SCENE_OK);
@@ -285,13 +286,13 @@ TM3_TEST(scene_compile_watertight)
     }
     free(pt);
     free(seen);
-    scene_image_free(&wt);
-    /* watertight 0 is the default compile, byte for byte */
+    /* the crack-free compile is the default, byte for byte */
+    struct scene_image def;
     o = scene_opts_default();
-    o.watertight = 0;
-    CHECK_EQ_I64(scene_compile(&m, &o, &wt, err, sizeof err), SCENE_OK);
-    CHECK_EQ_U64(wt.len, paper.len);
-    CHECK(memcmp(wt.sram, paper.sram, paper.len) == 0);
+    CHECK_EQ_I64(scene_compile(&m, &o, &def, err, sizeof err), SCENE_OK);
+    CHECK_EQ_U64(def.len, wt.len);
+    CHECK(memcmp(def.sram, wt.sram, wt.len) == 0);
+    scene_image_free(&def);
     scene_image_free(&wt);
     scene_image_free(&paper);
     mesh_free(&m);
@@ -318,6 +319,7 @@ TM3_TEST(scene_compile_watertight_unsnapped)
     memcpy(m.tris, t, sizeof t);
     struct scene_opts o = scene_opts_default();
     o.fill = 1.5;
+    o.watertight = 0;
     struct scene_image img;
     CHECK_EQ_I64(scene_compile(&m, &o, &img, err, sizeof err), SCENE_OK);
     CHECK_EQ_U64(img.stats.unsnapped_triangles, 0);

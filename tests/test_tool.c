@@ -549,12 +549,14 @@ TM3_TEST(tool_cli_messages)
     char *help[] = {(char *)tm3test_bin_path("tm3"), "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, help), 0);
     static const char *const syn[] = {"[--dir-bits N]", "[--div-bits N]", "[--link-latency N]", "[--quantum N]",
-                                      "[--fidelity cycle|fast|untimed|auto]", "[--leaf-target N]", "[--watertight]"};
+                                      "[--fidelity cycle|fast|untimed|auto]", "[--leaf-target N]",
+                                      "[--rounding crack-free|per-triangle]"};
     for (size_t i = 0; i < sizeof syn / sizeof syn[0]; i++) CHECK_STR_CONTAINS(c.obuf, syn[i]);
     char *rhelp[] = {(char *)tm3test_bin_path("tm3"), "render", "--help", NULL};
     CHECK_EQ_I64(run(&c, 5, rhelp), 0);
     static const char *const opt[] = {"--dir-bits N", "--div-bits N", "--link-latency N", "--quantum N",
-                                      "--fidelity cycle|fast|untimed|auto", "--leaf-target N", "--watertight"};
+                                      "--fidelity cycle|fast|untimed|auto", "--leaf-target N",
+                                      "--rounding crack-free|per-triangle", "--watertight"};
     for (size_t i = 0; i < sizeof opt / sizeof opt[0]; i++) CHECK_STR_CONTAINS(c.obuf, opt[i]);
     /* A camera component that is not a finite number is named (render and export-pov). */
     static const struct { const char *cam, *msg; } cams[] = {

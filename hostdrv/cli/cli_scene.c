@@ -20,6 +20,28 @@ int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out)
     return 0;
 }
 
+int cli_rounding_option(const char *o, const char *v, int *watertight, int *takes, char *why, size_t whylen)
+{
+    if (!strcmp(o, "--watertight")) {
+        *watertight = 1;
+        *takes = 0;
+        return 1;
+    }
+    if (strcmp(o, "--rounding")) return 0;
+    if (!v || (strcmp(v, "crack-free") && strcmp(v, "per-triangle"))) {
+        snprintf(why, whylen, "--rounding '%s': expected crack-free or per-triangle", v ? v : "");
+        return -1;
+    }
+    *watertight = !strcmp(v, "crack-free");
+    *takes = 1;
+    return 1;
+}
+
+const char *cli_rounding_name(int watertight)
+{
+    return watertight ? "crack-free" : "per-triangle";
+}
+
 int cli_common_option(const char *o, const char *v, uint32_t *width, uint32_t *height, const char **camera, char *why,
                       size_t whylen)
 {

@@ -26,6 +26,13 @@ struct cli_camera {
 
 /* A decimal integer in [lo, hi] (no sign); 0, or -1. */
 int cli_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out);
+/* The compile's vertex rounding (docs/datapath.md §5): "--rounding crack-free|per-triangle"
+ * with its value v, or "--watertight" (= crack-free, the default; kept for scripts).
+ * 0 when o is neither (*takes untouched), 1 set *watertight and *takes (1: the
+ * value v was taken, 0: --watertight takes none), -1 with the usage message in why. */
+int cli_rounding_option(const char *o, const char *v, int *watertight, int *takes, char *why, size_t whylen);
+/* The rounding's name for the stats and the summary. */
+const char *cli_rounding_name(int watertight);
 /* The options every command that takes a scene has: -h/--help (CLI_OPT_HELP),
  * -W/--width or -H/--height N (1 .. TM3_IMAGE_MAX_DIM) and --camera SPEC (checked by
  * cli_parse_camera) with its value v (NULL when missing): 0 when o is none of them,

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_scene.h"
 #include "mesh_load.h"
 #include "scene_compile.h"
 
@@ -20,7 +21,7 @@
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: tm3 compile FILE [--json] [--fill F] [--watertight] [-o IMAGE]\n"
+            "usage: tm3 compile FILE [--json] [--fill F] [--rounding crack-free|per-triangle] [-o IMAGE]\n"
             "  Compile a triangle mesh (OBJ, PLY or any format assimp reads) into the\n"
             "  ray-triangle unit's SRAM format and report its cost.\n"
             "  --json     print one JSON object: triangles, sram_bytes, max_quant_error,\n"
@@ -29,9 +30,13 @@ static void usage(FILE *f)
             "             dropped_lines, joined_vertices, degenerate_as_loaded, imprecise_vertices\n"
             "  --fill F   longest scene side as a fraction of the largest triangle edge\n"
             "             (default 1.0: every triangle fits; at most %.4f)\n"
-            "  --watertight  crack-free: snap every vertex to the grid of the coarsest scale\n"
-            "             of its triangles, so it decodes to one point in all of them\n"
-            "             (docs/datapath.md §5); costs quantisation error\n"
+            "  --rounding crack-free|per-triangle\n"
+            "             crack-free (default): snap every vertex to the grid of the coarsest\n"
+            "             scale of its triangles, so it decodes to one point in all of them\n"
+            "             and no ray passes between two triangles (docs/datapath.md §5);\n"
+            "             per-triangle: each triangle rounds its offsets on its own, as the\n"
+            "             paper's format allows (smaller vertex error; cracks can open).\n"
+            "             --watertight is crack-free\n"
             "  -o IMAGE   write the SRAM image (load at chip SRAM address 0)\n"
             "  --help     this text\n"
             "exit status: 0 compiled, 1 failed (unreadable mesh, scene does not compile,\n"
@@ -63,13 +68,21 @@ int tm3_cmd_compile(int argc, char **argv)
     struct scene_opts opts = scene_opts_default();
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
+        char why[128];
+        int rounded, takes = 0;
         if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             usage(stdout);
             return 0;
         } else if (!strcmp(a, "--json")) {
             json = 1;
-        } else if (!strcmp(a, "--watertight")) {
-            opts.watertight = 1;
+        } else if ((rounded = cli_rounding_option(a, i + 1 < argc ? argv[i + 1] : NULL, &opts.watertight, &takes,
+                                                  why, sizeof why)) != 0) {
+            if (rounded < 0) {
+                fprintf(stderr, "tm3 compile: %s\n", why);
+                usage(stderr);
+                return EXIT_USAGE;
+            }
+            i += takes;
         } else if (!strcmp(a, "--fill") || !strcmp(a, "-o")) {
             if (i + 1 >= argc) {
                 fprintf(stderr, "tm3 compile: %s needs a value\n", a);
@@ -141,8 +154,10 @@ int tm3_cmd_compile(int argc, char **argv)
                s->triangles, (unsigned long long)s->sram_bytes, s->max_quant_error, s->mean_quant_error,
                s->scale_hist[0], s->scale_hist[1], s->scale_hist[2], s->scale_hist[3], s->degenerate);
         mesh_report_json(&rep, stdout);
-        printf(",\"watertight\":%s,\"split_vertices\":%u,\"snapped_vertices\":%u,\"unsnapped_triangles\":%u}\n",
-               opts.watertight ? "true" : "false", s->split_vertices, s->snapped_vertices, s->unsnapped_triangles);
+        printf(",\"rounding\":\"%s\",\"watertight\":%s,\"split_vertices\":%u,\"snapped_vertices\":%u,"
+               "\"unsnapped_triangles\":%u}\n",
+               cli_rounding_name(opts.watertight), opts.watertight ? "true" : "false", s->split_vertices,
+               s->snapped_vertices, s->unsnapped_triangles);
     } else {
         printf("%s\n", file);
         printf("  triangles         %u (%u degenerate after quantisation)\n", s->triangles, s->degenerate);
@@ -158,9 +173,9 @@ int tm3_cmd_compile(int argc, char **argv)
         printf("  scale histogram   x1 %u, x16 %u, x256 %u, x4096 %u\n", s->scale_hist[0], s->scale_hist[1],
                s->scale_hist[2], s->scale_hist[3]);
         printf("  shared vertices   %u decode to more than one point (cracks can open there)%s\n", s->split_vertices,
-               opts.watertight ? "" : "; --watertight snaps them");
+               opts.watertight ? "" : "; --rounding crack-free (the default) snaps them");
         if (opts.watertight)
-            printf("  watertight        %u vertices snapped, %u triangles no longer fit snapped\n", s->snapped_vertices,
+            printf("  crack-free        %u vertices snapped, %u triangles no longer fit snapped\n", s->snapped_vertices,
                    s->unsnapped_triangles);
         if (out) printf("  image             %s (%zu bytes)\n", out, img.len);
     }

@@ -121,7 +121,7 @@ static const char help_text[] =
     "                       Moller-Trumbore datapath (default), watertight = Woop,\n"
     "                       Benthin and Wald's watertight test on the same records and\n"
     "                       number formats (no ray passes between two triangles that\n"
-    "                       share an edge; with --watertight no holes in closed\n"
+    "                       share an edge; crack-free, no holes in closed\n"
     "                       meshes); 2 more pipeline stages, same throughput; not with\n"
     "                       --fidelity cycle (docs/datapath.md §9)\n"
     "  --tile-rows N        image rows per tile (default: 1/8 of the image, at most\n"
@@ -151,9 +151,15 @@ static const char help_text[] =
     "                       no cycle count and no pixel (docs/tracing.md)\n"
     "  --trace-filter SPEC  what to keep, e.g. chips=0+1,kinds=0x10+0x11,from=N,to=N,\n"
     "                       links=2>1+host, ring=N (the last N cycles), snap=BYTES\n"
-    "  --watertight         crack-free compile: every shared vertex decodes to one point\n"
-    "                       in all its triangles (docs/datapath.md §5); default: the\n"
-    "                       paper's per-triangle rounding, where cracks can open\n"
+    "  --rounding crack-free|per-triangle\n"
+    "                       the compile's vertex rounding (docs/datapath.md §5):\n"
+    "                       crack-free (default) = every shared vertex decodes to one\n"
+    "                       point in all its triangles, so no ray passes between two\n"
+    "                       triangles that share an edge; per-triangle = each triangle\n"
+    "                       rounds its offsets on its own, as the paper's format\n"
+    "                       allows: less vertex error, but cracks can open (holes and\n"
+    "                       see-through pixels).  Same SRAM format.  --watertight is\n"
+    "                       crack-free\n"
     "  --no-reference       skip the comparison with the double-precision reference\n"
     "  --progress           show the progress bar even when stderr is not a terminal\n"
     "                       (it is shown for renders over a second: pixels done, from\n"
@@ -189,7 +195,7 @@ struct render_args {
     const char *trace, *trace_filter; /* --trace FILE, --trace-filter SPEC (docs/tracing.md) */
     int reference, quiet, progress;
     uint32_t leaf_target;        /* --leaf-target, triangles per leaf; 0: per scene */
-    int watertight;              /* --watertight: the crack-free compile */
+    int watertight;              /* --rounding: 1 the crack-free compile (default), 0 per-triangle */
 };
 
 /* Everything a render holds, so one cleanup frees it. */
@@ -262,7 +268,7 @@ static int parse_args(int argc, char **argv, struct render_args *a)
                               .traversal = TM3_TRAVERSAL_PAPER, .controllers = 2,
                               .fidelity = TM3_FIDELITY_FAST, .requested = LEVEL_AUTO, .reference = 1,
                               .dir_bits = TM3_DIR_BITS, .div_bits = ISECT_DIV_CYCLES,
-                              .profile = render_profile_at(0)};
+                              .profile = render_profile_at(0), .watertight = 1};
     int set_traversal = 0, set_controllers = 0, set_leaf = 0;
     for (int i = 1; i < argc; i++) {
         const char *o = argv[i];
@@ -271,6 +277,8 @@ static int parse_args(int argc, char **argv, struct render_args *a)
         char size_why[160];
         if ((sized = cli_common_option(o, v, &a->width, &a->height, &a->camera, size_why, sizeof size_why)) != 0) {
             if (sized == CLI_OPT_HELP) return -1;
+            if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
+        } else if ((sized = cli_rounding_option(o, v, &a->watertight, &takes, size_why, sizeof size_why)) != 0) {
             if (sized < 0) return fail(EXIT_USAGE, "%s", size_why);
         } else if (!strcmp(o, "--list-profiles")) {
             return -2;
@@ -338,7 +346,6 @@ static int parse_args(int argc, char **argv, struct render_args *a)
             if (!strcmp(o, "--no-reference")) a->reference = 0;
             else if (!strcmp(o, "--quiet") || !strcmp(o, "-q")) a->quiet = 1;
             else if (!strcmp(o, "--progress")) a->progress = 1;
-            else if (!strcmp(o, "--watertight")) a->watertight = 1;
             else if (o[0] == '-' && o[1]) return fail(EXIT_USAGE, "unknown option '%s'", o);
             else if (a->scene) return fail(EXIT_USAGE, "more than one scene given ('%s' and '%s')", a->scene, o);
             else a->scene = o;
@@ -465,7 +472,7 @@ static int compile_scene(struct render_job *j)
         j->tri_order = NULL;
     }
     if (j->geom->stats.unsnapped_triangles)
-        fprintf(stderr, "tm3 render: %s: warning: %u triangles no longer fit once snapped (--watertight) and keep "
+        fprintf(stderr, "tm3 render: %s: warning: %u triangles no longer fit once snapped (crack-free) and keep "
                         "the per-triangle rounding, so their edges may crack; move the eye closer to the scene\n",
                 j->a.scene, j->geom->stats.unsnapped_triangles);
     if (render_shade_table_build(&j->mesh, j->tri_order, j->geom->stats.triangles, RENDER_DEFAULT_RGB, &j->shade,
@@ -642,20 +649,37 @@ static void depth_error(const struct render_job *j, const double *ref_t, struct 
     nb->depth_err_max = k ? max : NAN;
 }
 
+/* 1 when the board's own arithmetic over every record (render_reference_pixel_method,
+ * bit-exact with FPGA 0) finds a hit nearer than the board's at pixel (x, y): the
+ * hierarchy's traversal rule dropped it, no crack did. */
+static int board_rule_loss(const struct render_job *j, uint32_t x, uint32_t y, const struct tm3_hit *board)
+{
+    if (!j->a.hierarchy || j->a.traversal != TM3_TRAVERSAL_PAPER) return 0; /* then the board is the nearest */
+    struct isect_widths w = isect_widths_divider(j->a.div_bits);
+    struct tm3_hit all;
+    render_reference_pixel_method(j->geom, &j->cam, &w, j->a.method, x, y, &all);
+    return all.hit && (!board->hit || all.t < board->t);
+}
+
 /* Split the mismatch (docs/render.md, "Error figures"): against the pixel-centre
  * reference (ids j->ref_ids, t ref_t in units of the ray's |d|) and against the
  * reference traced along the board's own quantised eye rays.  Ties are other
  * triangles at the same eye distance within the formats' resolution: twice the
  * compile's largest vertex error plus 2 world units (eye point, t step), and for
- * the pixel-centre rays 2^(1 - dir_bits) of the distance (the direction format). */
+ * the pixel-centre rays 2^(1 - dir_bits) of the distance (the direction format).
+ * Where either disagrees, the reference's rays half a pixel around tell an outline
+ * from the inside of a surface (holes, see-through), and the board's arithmetic
+ * over every record a traversal loss from a crack. */
 static int split_mismatch(struct render_job *j, const struct reftrace *rt, const double *ref_t,
                           struct render_numbers *nb)
 {
     size_t n = (size_t)j->view.width * j->view.height;
     uint32_t *bid = malloc(n * sizeof *bid), *qid = malloc(n * sizeof *qid);
     double *bd = malloc(n * sizeof *bd), *rd = malloc(n * sizeof *rd), *qd = malloc(n * sizeof *qd);
-    if (!bid || !qid || !bd || !rd || !qd) {
-        free(bid), free(qid), free(bd), free(rd), free(qd);
+    double *ring = malloc(n * sizeof *ring), *qring = malloc(n * sizeof *qring);
+    uint8_t *loss = calloc(n ? n : 1, 1), *own = malloc(n ? n : 1);
+    if (!bid || !qid || !bd || !rd || !qd || !ring || !qring || !loss || !own) {
+        free(bid), free(qid), free(bd), free(rd), free(qd), free(ring), free(qring), free(loss), free(own);
         return fail(EXIT_FAIL, "out of memory for the reference comparison");
     }
     const struct scene_world *w = &j->geom->world;
@@ -670,10 +694,11 @@ static int split_mismatch(struct render_job *j, const struct reftrace *rt, const
             rd[i] = reftrace_view_ray(&j->view, x, y, o, d) == 0 ? ref_t[i] * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
                                                                 : INFINITY;
             struct tm3_ray ray;
+            double qo[3] = {0, 0, 0}, qv[3] = {0, 0, 0};
             qid[i] = REFTRACE_MISS;
             qd[i] = INFINITY;
             if (tm3_camera_ray(&j->cam, x, y, &ray) == 0) {
-                double qo[3], qv[3], t;
+                double t;
                 for (int k = 0; k < 3; k++) {
                     qo[k] = w->center[k] + ((double)ray.o[k] - SCENE_WORLD_CENTER) / w->scale;
                     qv[k] = ray.d[k];
@@ -682,13 +707,37 @@ static int split_mismatch(struct render_job *j, const struct reftrace *rt, const
                 qd[i] = t * sqrt(qv[0] * qv[0] + qv[1] * qv[1] + qv[2] * qv[2]);
             }
             nb->ray_format += qid[i] != j->ref_ids[i];
+            ring[i] = qring[i] = INFINITY;
+            if (bid[i] == j->ref_ids[i] && bid[i] == qid[i]) continue;
+            /* Rays around: along the board's own ray as far off as the vertex error
+             * (four vertex errors and the eye's rounding, at the hit's distance) can
+             * move an outline; around the pixel centre that plus the direction
+             * format's error (up to sqrt 3 * 2^(2 - dir_bits) rad). */
+            double at = isfinite(qd[i]) ? qd[i] : isfinite(rd[i]) ? rd[i] : bd[i];
+            double aq = (4 * j->geom->stats.max_quant_error + 4) / w->scale / at;
+            if (qid[i] != bid[i]) qring[i] = reftrace_ring(rt, qo, qv, aq);
+            if (j->ref_ids[i] != bid[i]) ring[i] = reftrace_ring(rt, o, d, aq + 2 * sqrt(3.0) * ldexp(1.0, 2 - (int)j->a.dir_bits));
+            /* a board hit behind a surface all around: was it the traversal's? */
+            if (h->hit && ((isfinite(ring[i]) && rd[i] < bd[i]) || (isfinite(qring[i]) && qd[i] < bd[i])))
+                loss[i] = (uint8_t)board_rule_loss(j, x, y, &j->res.hits[i]);
         }
     double tol = (2 * j->geom->stats.max_quant_error + 2) / w->scale;
-    reftrace_split(bid, bd, j->ref_ids, rd, n, tol, ldexp(1.0, 1 - (int)j->a.dir_bits), &nb->sp);
-    reftrace_split(bid, bd, qid, qd, n, tol, 0, &nb->qsp);
+    /* holes and see-through against the pixel centres only where the board's own
+     * ray, traced exactly, hits nearer (a crack), not where the ray format moved it */
+    for (size_t i = 0; i < n; i++) own[i] = qid[i] != REFTRACE_MISS && (bid[i] == REFTRACE_MISS || qd[i] < bd[i] - tol);
+    struct reftrace_split_in in = {.board_ids = bid, .board_dist = bd, .ref_ids = j->ref_ids, .ref_dist = rd,
+                                   .ring = ring, .rule_loss = loss, .own_ray_nearer = own, .n = n,
+                                   .tol_abs = tol, .tol_rel = ldexp(1.0, 1 - (int)j->a.dir_bits)};
+    reftrace_split_classes(&in, &nb->sp);
+    in.ref_ids = qid;
+    in.ref_dist = qd;
+    in.ring = qring;
+    in.own_ray_nearer = NULL;
+    in.tol_rel = 0;
+    reftrace_split_classes(&in, &nb->qsp);
     nb->paper_rule_shows = j->a.hierarchy && j->a.traversal == TM3_TRAVERSAL_PAPER &&
                            (double)nb->qsp.reference_nearer > PAPER_RULE_WARN_SHARE * (double)n;
-    free(bid), free(qid), free(bd), free(rd), free(qd);
+    free(bid), free(qid), free(bd), free(rd), free(qd), free(ring), free(qring), free(loss), free(own);
     return 0;
 }
 
@@ -746,8 +795,11 @@ static int write_image(struct render_job *j)
             }
             id[i] = h->tri_id;
             t[i] = (float)dist;
-            u[i] = (float)(h->u / 1073741824.0);                          /* Q1.30 */
-            v[i] = (float)(h->v / 1073741824.0);
+            /* Q1.30 on the record's vertices; in the face's order as loaded */
+            double fu, fv;
+            render_hit_face_uv(j->geom, &j->res.hits[i], &fu, &fv);
+            u[i] = (float)fu;
+            v[i] = (float)fv;
         }
     struct image img = {.width = j->view.width, .height = j->view.height, .rgb = j->res.rgb,
                         .tri_id = id, .t = t, .u = u, .v = v};
@@ -818,16 +870,18 @@ static void write_stats_split(FILE *f, const struct render_numbers *nb, size_t n
             if (nb->have_ref) fprintf(f, "%" PRIu64, s->mismatched);
             else fputs("null", f);
         }
-        const char *keys[5] = {"silhouette_board_only_pixels", "silhouette_reference_only_pixels", "tie_pixels",
-                               "real_error_pixels", "reference_nearer_pixels"};
-        uint64_t v[5] = {s->board_only, s->reference_only, s->tie, s->real, s->reference_nearer};
-        for (int k = 0; k < 5; k++) {
+        const char *keys[8] = {"silhouette_board_only_pixels", "silhouette_reference_only_pixels", "hole_pixels",
+                               "reference_hole_pixels", "tie_pixels", "see_through_pixels", "real_error_pixels",
+                               "reference_nearer_pixels"};
+        uint64_t v[8] = {s->board_only, s->reference_only, s->hole, s->reference_hole, s->tie, s->see_through,
+                         s->real, s->reference_nearer};
+        for (int k = 0; k < 8; k++) {
             fprintf(f, ",\"%s%s\":", pre[q], keys[k]);
             if (nb->have_ref) fprintf(f, "%" PRIu64, v[k]);
             else fputs("null", f);
         }
         fprintf(f, ",\"%serror_vs_reference\":", pre[q]);
-        json_num(f, nb->have_ref && n ? (double)(s->board_only + s->reference_only + s->real) / (double)n : NAN);
+        json_num(f, nb->have_ref && n ? (double)(s->mismatched - s->tie) / (double)n : NAN);
     }
     fputs(",\"ray_format_pixels\":", f);
     if (nb->have_ref) fprintf(f, "%" PRIu64, nb->ray_format);
@@ -908,9 +962,9 @@ static int write_stats_tmp(struct render_job *j, const struct render_numbers *nb
     fprintf(f, ",\"hit_pixels\":%" PRIu64 ",\"pixels\":%zu", nb->hits, n);
     mesh_report_json(&j->mrep, f);
     fprintf(f, ",\"degenerate_after_quantisation\":%" PRIu32, j->geom->stats.degenerate);
-    fprintf(f, ",\"watertight\":%s,\"split_vertices\":%" PRIu32 ",\"snapped_vertices\":%" PRIu32
+    fprintf(f, ",\"rounding\":\"%s\",\"watertight\":%s,\"split_vertices\":%" PRIu32 ",\"snapped_vertices\":%" PRIu32
                ",\"unsnapped_triangles\":%" PRIu32 ",\"max_quant_error\":",
-            j->a.watertight ? "true" : "false", j->geom->stats.split_vertices, j->geom->stats.snapped_vertices,
+            cli_rounding_name(j->a.watertight), j->a.watertight ? "true" : "false", j->geom->stats.split_vertices, j->geom->stats.snapped_vertices,
             j->geom->stats.unsnapped_triangles);
     json_num(f, j->geom->stats.max_quant_error);
     fprintf(f, ",\"fpga_pids\":[%" PRIu32 ",%" PRIu32 ",%" PRIu32 ",%" PRIu32 "]", nb->pids[0], nb->pids[1],
@@ -983,18 +1037,20 @@ static const char *commas(uint64_t v, char buf[32])
 /* What the mismatched pixels are (split_mismatch), for the summary. */
 static void print_split(const struct reftrace_split *s, uint64_t ray_format, const struct reftrace_split *q, size_t n)
 {
-    char b[6][32];
-    printf("  Of them %s are silhouette (%s hit only on the board, %s only in the reference), %s ties (another "
-           "triangle at the same depth: not an error) and %s real errors (another triangle at another depth; the "
-           "reference's nearer on %s).",
-           commas(s->board_only + s->reference_only, b[0]), commas(s->board_only, b[1]),
-           commas(s->reference_only, b[2]), commas(s->tie, b[3]), commas(s->real, b[4]),
-           commas(s->reference_nearer, b[5]));
-    printf("  Along the board's own quantised eye rays the reference differs on %s pixels (%.3f%%: %s silhouette, "
-           "%s ties, %s real errors); the ray format alone moves %s.",
-           commas(q->mismatched, b[0]), 100.0 * (double)q->mismatched / (double)n,
-           commas(q->board_only + q->reference_only, b[1]), commas(q->tie, b[2]), commas(q->real, b[3]),
-           commas(ray_format, b[4]));
+    char b[9][32];
+    printf("  Of them %s are holes (the board misses inside a surface the reference hits), %s see-through (the "
+           "board's hit lies behind a surface the reference hits all around), %s silhouette (at an outline: %s hit "
+           "only on the board, %s only in the reference), %s ties (another triangle at the same depth: not an "
+           "error) and %s real errors (another triangle at another depth; the reference's nearer on %s)",
+           commas(s->hole, b[0]), commas(s->see_through, b[1]), commas(s->board_only + s->reference_only, b[2]),
+           commas(s->board_only, b[3]), commas(s->reference_only, b[4]), commas(s->tie, b[5]), commas(s->real, b[6]),
+           commas(s->reference_nearer, b[7]));
+    if (s->reference_hole) printf("; on %s the reference has a hole of its own", commas(s->reference_hole, b[8]));
+    printf(".  Along the board's own quantised eye rays the reference differs on %s pixels (%.3f%%: %s holes, %s "
+           "see-through, %s silhouette, %s ties, %s real errors); the ray format alone moves %s.",
+           commas(q->mismatched, b[0]), 100.0 * (double)q->mismatched / (double)n, commas(q->hole, b[1]),
+           commas(q->see_through, b[2]), commas(q->board_only + q->reference_only, b[3]), commas(q->tie, b[4]),
+           commas(q->real, b[5]), commas(ray_format, b[6]));
 }
 
 static void print_summary(const struct render_job *j, const struct render_numbers *nb)
@@ -1018,7 +1074,7 @@ static void print_summary(const struct render_job *j, const struct render_number
     if (j->a.dir_bits != TM3_DIR_BITS) printf(", %u-bit ray directions", j->a.dir_bits);
     if (j->a.div_bits != ISECT_DIV_CYCLES) printf(", %u-bit divider", j->a.div_bits);
     if (j->a.method != TM3_METHOD_PAPER) printf(", %s intersection method", isect_method_name(j->a.method));
-    if (j->a.watertight) printf(", crack-free compile (--watertight)");
+    if (!j->a.watertight) printf(", per-triangle rounding (--rounding per-triangle: cracks can open)");
     if (j->a.link_latency) printf(", %u-cycle link latency", r->link_latency);
     if (timed && r->have_quantum && r->quantum)
         printf(", temporal decoupling, quantum %u cycle%s: %s late message%s, cycles %s", r->quantum,

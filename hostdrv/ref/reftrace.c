@@ -495,25 +495,65 @@ int reftrace_view(const struct reftrace *r, const struct render_view *view, uint
     return reftrace_view_t(r, view, ids, NULL, err, errlen);
 }
 
+void reftrace_split_classes(const struct reftrace_split_in *in, struct reftrace_split *out)
+{
+    memset(out, 0, sizeof *out);
+    for (size_t i = 0; i < in->n; i++) {
+        uint32_t b = in->board_ids[i], r = in->ref_ids[i];
+        if (b == r) continue;
+        out->mismatched++;
+        double bd = in->board_dist[i], rd = in->ref_dist[i], ring = in->ring ? in->ring[i] : INFINITY;
+        /* every ray around hits, and the board's own ray hits nearer */
+        int inside = isfinite(ring) && !(in->own_ray_nearer && !in->own_ray_nearer[i]);
+        if (r == REFTRACE_MISS) {
+            if (inside) out->reference_hole++;
+            else out->board_only++;
+        } else if (b == REFTRACE_MISS) {
+            if (inside) out->hole++;
+            else out->reference_only++;
+        } else if (fabs(bd - rd) <= in->tol_abs + in->tol_rel * rd) {
+            out->tie++;
+        } else if (inside && rd < bd && ring < rd + 0.5 * (bd - rd) && !(in->rule_loss && in->rule_loss[i])) {
+            /* the surface in front is all around the pixel (every ray around it
+             * nearer than halfway to the board's hit), and the board's arithmetic
+             * finds nothing nearer either: its ray went through a crack */
+            out->see_through++;
+        } else {
+            out->real++;
+            out->reference_nearer += rd < bd;
+        }
+    }
+}
+
 void reftrace_split(const uint32_t *board_ids, const double *board_dist, const uint32_t *ref_ids,
                     const double *ref_dist, size_t n, double tol_abs, double tol_rel, struct reftrace_split *out)
 {
-    memset(out, 0, sizeof *out);
-    for (size_t i = 0; i < n; i++) {
-        uint32_t b = board_ids[i], r = ref_ids[i];
-        if (b == r) continue;
-        out->mismatched++;
-        if (r == REFTRACE_MISS) {
-            out->board_only++;
-        } else if (b == REFTRACE_MISS) {
-            out->reference_only++;
-        } else if (fabs(board_dist[i] - ref_dist[i]) <= tol_abs + tol_rel * ref_dist[i]) {
-            out->tie++;
-        } else {
-            out->real++;
-            out->reference_nearer += ref_dist[i] < board_dist[i];
-        }
+    struct reftrace_split_in in = {.board_ids = board_ids, .ref_ids = ref_ids, .board_dist = board_dist,
+                                   .ref_dist = ref_dist, .n = n, .tol_abs = tol_abs, .tol_rel = tol_rel};
+    reftrace_split_classes(&in, out);
+}
+
+double reftrace_ring(const struct reftrace *r, const double o[3], const double d[3], double angle)
+{
+    /* two unit vectors across d: e1 from the axis d leans on least, e2 = d x e1 */
+    double dl = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), u[3], e1[3], e2[3], a[3] = {0, 0, 0};
+    if (!(dl > 0)) return INFINITY;
+    for (int k = 0; k < 3; k++) u[k] = d[k] / dl;
+    int m = fabs(u[0]) <= fabs(u[1]) && fabs(u[0]) <= fabs(u[2]) ? 0 : fabs(u[1]) <= fabs(u[2]) ? 1 : 2;
+    a[m] = 1;
+    vec3_cross(u, a, e1);
+    double el = sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]);
+    for (int k = 0; k < 3; k++) e1[k] /= el;
+    vec3_cross(u, e1, e2);
+    double far = 0;
+    for (int j = 0; j < REFTRACE_RING_RAYS; j++) {
+        double th = 2 * M_PI * j / REFTRACE_RING_RAYS, c = cos(th) * angle, s = sin(th) * angle, dj[3], t;
+        for (int k = 0; k < 3; k++) dj[k] = u[k] + c * e1[k] + s * e2[k];
+        if (reftrace_ray(r, o, dj, &t, NULL, NULL) == REFTRACE_MISS) return INFINITY;
+        double dist = t * sqrt(dj[0] * dj[0] + dj[1] * dj[1] + dj[2] * dj[2]);
+        if (dist > far) far = dist;
     }
+    return far;
 }
 
 double reftrace_mismatch(const uint32_t *ref_ids, const struct tm3_hit *hits, size_t n)

@@ -18,6 +18,8 @@
 #include "render.h"
 
 #define REFTRACE_MISS UINT32_MAX
+/* Rays in a reftrace_ring. */
+#define REFTRACE_RING_RAYS 8
 
 /* Status codes (0 = success); messages go to the caller's err buffer. */
 enum reftrace_status {
@@ -64,22 +66,50 @@ int reftrace_view_t(const struct reftrace *r, const struct render_view *view, ui
 double reftrace_mismatch(const uint32_t *ref_ids, const struct tm3_hit *hits, size_t n);
 
 /* The pixels where the board and a reference disagree, split by what the
- * disagreement is (issue 14): a silhouette (one hits, the other misses), a tie (both
- * hit, other triangles, at the same eye distance within the formats' resolution:
- * two triangles meeting at an edge, not an error) or a real error (other
- * triangles at other depths). */
+ * disagreement is (issues 14 and 25; docs/render.md "Error figures"): at an
+ * outline one side hits and the other misses (silhouette); inside a surface the
+ * reference hits all around, a board miss is a hole and a farther board hit is
+ * see-through (a ray through a crack); a tie is another triangle at the same eye
+ * distance within the formats' resolution (two triangles meeting at an edge, not
+ * an error); a real error is another triangle at another depth. */
 struct reftrace_split {
-    uint64_t mismatched;          /* all pixels whose ids differ = the four below */
-    uint64_t board_only;          /* silhouette: the board hits, the reference misses */
-    uint64_t reference_only;      /* silhouette: the reference hits, the board misses */
+    uint64_t mismatched;          /* all pixels whose ids differ = the seven below */
+    uint64_t board_only;          /* silhouette: the board hits, the reference misses, at an outline */
+    uint64_t reference_only;      /* silhouette: the reference hits, the board misses, at an outline */
+    uint64_t hole;                /* the board misses inside a surface the reference hits */
+    uint64_t reference_hole;      /* the reference misses inside a surface (its own hole) */
     uint64_t tie;                 /* |board - reference| <= tol_abs + tol_rel * reference */
-    uint64_t real;                /* farther apart than that */
+    uint64_t see_through;         /* the board's hit is behind a surface the reference hits all around */
+    uint64_t real;                /* farther apart than a tie, and not see-through */
     uint64_t reference_nearer;    /* of real: the reference's hit is the nearer one */
 };
-/* Split n pixels: ids (REFTRACE_MISS for a miss) and eye distances of the board
- * and the reference. */
+/* What reftrace_split_classes reads per pixel (n of each); ring and rule_loss may
+ * be NULL (no pixel is inside a surface, no board hit is the traversal's). */
+struct reftrace_split_in {
+    const uint32_t *board_ids, *ref_ids; /* REFTRACE_MISS for a miss */
+    const double *board_dist, *ref_dist; /* eye distances */
+    /* reftrace_view_ring: the farthest eye distance of the reference's rays around
+     * the pixel, INFINITY when one of them misses (the pixel is at an outline) */
+    const double *ring;
+    /* 1 where the board's own arithmetic over every record finds a hit nearer than
+     * the board's: the hierarchy's traversal rule, not a crack, lost the nearer one */
+    const uint8_t *rule_loss;
+    /* NULL, or 0 where the reference along the board's own ray finds nothing nearer
+     * than the board: then the board's ray passed no crack (another ray, the
+     * pixel centre's, may hit elsewhere), so no hole or see-through */
+    const uint8_t *own_ray_nearer;
+    size_t n;
+    double tol_abs, tol_rel;
+};
+void reftrace_split_classes(const struct reftrace_split_in *in, struct reftrace_split *out);
+/* The same without rings (no holes or see-through pixels): ids (REFTRACE_MISS for
+ * a miss) and eye distances of the board and the reference. */
 void reftrace_split(const uint32_t *board_ids, const double *board_dist, const uint32_t *ref_ids,
                     const double *ref_dist, size_t n, double tol_abs, double tol_rel, struct reftrace_split *out);
+/* REFTRACE_RING_RAYS rays from o around direction d, each `angle` radians off it
+ * (evenly around): the farthest eye distance of their nearest hits, or INFINITY
+ * when one misses (an outline passes within that angle of the ray). */
+double reftrace_ring(const struct reftrace *r, const double o[3], const double d[3], double angle);
 
 const char *reftrace_status_name(int status);
 

@@ -420,24 +420,27 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
     }
 
     /* 6. FPGA 0 image: header, triangles in leaf order, quads in node order. */
-    uint8_t *sram = calloc(1, (size_t)need);
+    uint8_t *sram = calloc(1, (size_t)need), *corner = malloc(n ? n : 1);
     out->tri_order = malloc((size_t)(n ? n : 1) * sizeof *out->tri_order);
     out->nodes_len = TM3_HIER_NODE_BASE + (size_t)nn * TM3_HIER_NODE_WORDS * 8;
     out->nodes = calloc(1, out->nodes_len);
-    if (!sram || !out->tri_order || !out->nodes) {
+    if (!sram || !corner || !out->tri_order || !out->nodes) {
         free(sram);
+        free(corner);
         free(boxes);
         goto nomem;
     }
     for (uint32_t r = 0; r < n; r++) {
         memcpy(sram + tm3_tri_addr(r), img.sram + tm3_tri_addr(b.perm[r]), TM3_TRI_BYTES);
         out->tri_order[r] = b.perm[r];
+        corner[r] = img.origin_corner[b.perm[r]];
     }
     for (uint32_t j = 1; j < nn; j++) {
         struct tm3_tri q[TM3_HIER_BOX_QUADS];
         if (box_quads(&boxes[j], q) != 0) {
             snprintf(err, errlen, "node %u: box corner outside the world", j);
             free(sram);
+            free(corner);
             free(boxes);
             rc = HIER_E_BOX;
             goto fail;
@@ -459,7 +462,10 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
     out->geometry.sram = sram;
     out->geometry.len = (size_t)need;
     out->geometry.stats.sram_bytes = need;
+    free(out->geometry.origin_corner);
+    out->geometry.origin_corner = corner;
     img.sram = NULL;
+    img.origin_corner = NULL;
 
     /* 7. FPGA 1 image: header and node table. */
     struct hier_stats *st = &out->stats;

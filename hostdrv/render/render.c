@@ -69,7 +69,12 @@ int render_view_basis(const struct render_view *v, struct render_basis *b)
 
 void render_view_dir(const struct render_view *v, const struct render_basis *b, uint32_t x, uint32_t y, double d[3])
 {
-    double px = (2.0 * (x + 0.5) / v->width - 1.0) * b->tx, py = (2.0 * (y + 0.5) / v->height - 1.0) * b->ty;
+    render_view_dir_at(v, b, x + 0.5, y + 0.5, d);
+}
+
+void render_view_dir_at(const struct render_view *v, const struct render_basis *b, double fx, double fy, double d[3])
+{
+    double px = (2.0 * fx / v->width - 1.0) * b->tx, py = (2.0 * fy / v->height - 1.0) * b->ty;
     for (int i = 0; i < 3; i++) d[i] = b->f[i] + px * b->r[i] + py * b->dn[i];
 }
 
@@ -243,6 +248,13 @@ int render_camera(const struct scene_world *world, const struct render_view *v, 
         return -1;
     }
     return 0;
+}
+
+void render_hit_face_uv(const struct scene_image *img, const struct tm3_hit *h, double *u, double *v)
+{
+    double ur = h->u / 1073741824.0, vr = h->v / 1073741824.0; /* Q1.30 */
+    unsigned c = img->origin_corner && h->tri_id < img->stats.triangles ? img->origin_corner[h->tri_id] : 0;
+    scene_uv_to_face(c, ur, vr, u, v);
 }
 
 void render_reference_pixel(const struct scene_image *img, const struct tm3_camera *cam, const struct isect_widths *wp,

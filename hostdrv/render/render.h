@@ -187,6 +187,9 @@ int render_view_basis(const struct render_view *v, struct render_basis *b);
 int render_view_prepare(const struct render_view *v, struct render_basis *b, char *err, size_t errlen);
 /* The (unnormalised) direction through the centre of pixel (x, y). */
 void render_view_dir(const struct render_view *v, const struct render_basis *b, uint32_t x, uint32_t y, double d[3]);
+/* The direction through image point (fx, fy) in pixels (the centre of pixel (x, y)
+ * is (x + 0.5, y + 0.5)). */
+void render_view_dir_at(const struct render_view *v, const struct render_basis *b, double fx, double fy, double d[3]);
 
 /* The fixed-point camera record for `view` in the world of a compiled scene.
  * Fails (message in err) if the eye lies outside the 28-bit world. */
@@ -196,6 +199,10 @@ int render_camera(const struct scene_world *world, const struct render_view *vie
  * triangles).  0, or negative with the message in err. */
 int render_run(tm3drv *d, const struct scene_image *img, const struct tm3_camera *cam,
                const struct render_opts *opts, struct render_result *out, char *err, size_t errlen);
+/* A hit's barycentrics (record id, Q1.30 u, v as the board returns them) in the
+ * vertex order of its mesh face as loaded: hit = (1 - u - v) v0 + u v1 + v v2
+ * (img->origin_corner; the record's own order when that is NULL). */
+void render_hit_face_uv(const struct scene_image *img, const struct tm3_hit *h, double *u, double *v);
 /* Host bit-exact reference for one pixel: the nearest of all triangles, with the
  * datapath widths w (NULL: isect_widths_default; isect_widths_divider for a
  * render_opts.isect_div_bits). */

@@ -10,7 +10,7 @@
  * to the smaller quantisation error, then to the first rotation.  Offsets are
  * rounded to the scale's granularity, half away from zero.
  *
- * Crack-free compile (opts.watertight, not in the paper): a vertex shared by
+ * Crack-free compile (opts.watertight, the default; not in the paper): a vertex shared by
  * triangles of different origins decodes, in the paper's format, to a point
  * rounded relative to each origin.  Snapping every grid point to the grid of the
  * coarsest scale among the triangles that use it (2^(4K) in world units, absolute)
@@ -27,7 +27,7 @@
 
 struct scene_opts scene_opts_default(void)
 {
-    struct scene_opts o = {.fill = 1.0, .max_bytes = TM3_SRAM_BYTES};
+    struct scene_opts o = {.fill = 1.0, .max_bytes = TM3_SRAM_BYTES, .watertight = 1};
     return o;
 }
 
@@ -60,7 +60,16 @@ const char *scene_status_name(int s)
 void scene_image_free(struct scene_image *img)
 {
     free(img->sram);
+    free(img->origin_corner);
     memset(img, 0, sizeof *img);
+}
+
+void scene_uv_to_face(unsigned corner, double ur, double vr, double *u, double *v)
+{
+    /* weights of the record's vertices 0, 1, 2 = face corners c, c+1, c+2 */
+    double w[3] = {1.0 - ur - vr, ur, vr};
+    *u = w[(4 - corner % 3) % 3]; /* face corner 1 is record vertex (1 - c) mod 3 */
+    *v = w[(5 - corner % 3) % 3];
 }
 
 void scene_to_world(const struct scene_world *w, const double p[3], double out[3])
@@ -337,8 +346,9 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
     uint32_t *gid = NULL, ngroups = 0;
     double (*exact)[3] = malloc((size_t)(m->nverts ? m->nverts : 1) * sizeof exact[0]);
     img->sram = calloc(1, (size_t)need);
+    img->origin_corner = malloc(m->ntris ? m->ntris : 1);
     int rc = SCENE_OK;
-    if (!grid || !exact || !img->sram) {
+    if (!grid || !exact || !img->sram || !img->origin_corner) {
         snprintf(err, errlen, "out of memory compiling %u triangles", m->ntris);
         rc = SCENE_E_NOMEM;
         goto fail;
@@ -401,6 +411,7 @@ int scene_compile(const struct mesh *m, const struct scene_opts *opts_in, struct
             goto fail;
         }
         tm3_words_store(img->sram + tm3_tri_addr(t), rec.w, TM3_TRI_WORDS);
+        img->origin_corner[t] = (uint8_t)best.rot;
         st->scale_hist[best.tri.scale]++;
         for (int j = 0; j < 3; j++) {
             err_sum += best.err[j];

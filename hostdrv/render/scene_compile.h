@@ -40,10 +40,11 @@ struct scene_opts {
      * may be refused. */
     double fill;
     size_t max_bytes; /* SRAM bytes available, default TM3_SRAM_BYTES */
-    /* Crack-free compile (`--watertight`, docs/datapath.md §5): every vertex is
+    /* Crack-free compile (the default, 1; docs/datapath.md §5): every vertex is
      * snapped to the grid of the coarsest scale any triangle using it needs, so it
-     * decodes to the same world point in every triangle.  0 (default): the paper's
-     * per-triangle rounding, where shared vertices may decode apart. */
+     * decodes to the same world point in every triangle.  0 (`--rounding
+     * per-triangle`): each triangle rounds its offsets on its own, as the paper's
+     * format allows, and shared vertices may decode apart (cracks). */
     int watertight;
 };
 
@@ -73,6 +74,10 @@ struct scene_stats {
 struct scene_image {
     uint8_t *sram;   /* stats.sram_bytes bytes: load at SRAM address 0 */
     size_t len;
+    /* Host side, not in SRAM: per triangle record, the corner (0..2) of its mesh
+     * face that is the record's origin; the record's vertices are the face's
+     * corners c, c+1, c+2 (mod 3).  NULL when not known. */
+    uint8_t *origin_corner;
     struct scene_world world;
     struct scene_stats stats;
 };
@@ -82,6 +87,10 @@ struct scene_opts scene_opts_default(void);
 int scene_compile(const struct mesh *m, const struct scene_opts *opts, struct scene_image *img,
                   char *err, size_t errlen);
 void scene_image_free(struct scene_image *img);
+/* The board's barycentrics (ur, vr) of a hit on a record whose origin is mesh
+ * corner `corner` (scene_image.origin_corner) in the face's vertex order as
+ * loaded: hit = (1 - u - v) v0 + u v1 + v v2. */
+void scene_uv_to_face(unsigned corner, double ur, double vr, double *u, double *v);
 const char *scene_status_name(int status);
 
 /* The largest fill <= `fill` that keeps the n scene-space points (eye points)
