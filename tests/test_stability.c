@@ -363,7 +363,7 @@ TM3_TEST(stability_suite)
             CHECK(cf[STAB_FIXED_WT].depth_err_max < 1e-3);
         }
         if (!strcmp(s->name, "jittered-x4096") || !strcmp(s->name, "fan-slivers")) {
-            /* the compile as today cracks there: the suite can fail */
+            /* the per-triangle rounding cracks there: the suite can fail */
             CHECK(s->split_vertices[STAB_AS_TODAY] > 0);
             CHECK(s->cell[STAB_AS_TODAY][STAB_FIXED_MT].holes > 0);
             CHECK(s->cell[STAB_AS_TODAY][STAB_FIXED_WT].holes > 0); /* no method closes a crack in the data */

@@ -1705,36 +1705,43 @@ def write_stability(doc, runs, table, res, has_profile, tm3):
     for sc in SCENES:
         d = table[res].get(sc)
         if not d or d.get("tie_pixels") is None:
-            doc.row(f"| `{sc}` | — | — | — | — | — | — | — | — |")
+            doc.row(f"| `{sc}` | — | — | — | — | — | — | — | — | — | — |")
             continue
-        doc.row(f"| `{sc}` | {d['mismatched_pixels']:,} | {d['silhouette_board_only_pixels']:,} + "
+        doc.row(f"| `{sc}` | {d['mismatched_pixels']:,} | {d.get('hole_pixels', 0):,} | "
+                f"{d.get('see_through_pixels', 0):,} | {d['silhouette_board_only_pixels']:,} + "
                 f"{d['silhouette_reference_only_pixels']:,} | {d['tie_pixels']:,} | {d['real_error_pixels']:,} "
                 f"({d['reference_nearer_pixels']:,}) | {fmt_pct(d['error_vs_reference'], 3)} | "
-                f"{d['quantised_ray_mismatched_pixels']:,} ({d['quantised_ray_real_error_pixels']:,}) | "
+                f"{d['quantised_ray_mismatched_pixels']:,} ({d.get('quantised_ray_hole_pixels', 0):,}, "
+                f"{d.get('quantised_ray_see_through_pixels', 0):,}, {d['quantised_ray_real_error_pixels']:,}) | "
                 f"{d['ray_format_pixels']:,} | {'yes' if d['paper_rule_warning'] else 'no'} |")
     doc.row("")
-    wt = {sc: runs.render(sec, sc, res, opts + ["--watertight"]) for sc in SCENES}
+    # the per-triangle rounding (the default until issue 25) against the default crack-free compile
+    pt = {sc: runs.render(sec, sc, res, opts + ["--rounding", "per-triangle"]) for sc in SCENES}
     doc.t_head("tables.watertight", res=res)
     both = []
+
+    def holes(x):
+        return x.get("quantised_ray_hole_pixels", 0) + x.get("quantised_ray_see_through_pixels", 0)
     for sc in SCENES:
-        d, e = table[res].get(sc), wt.get(sc)
-        if not d or not e or e.get("split_vertices") is None:
+        e, d = table[res].get(sc), pt.get(sc)
+        if not d or not e or d.get("split_vertices") is None or e.get("split_vertices") is None:
             doc.t_row(f"| `{sc}` | — | — | — | — | — | — | — |")
             continue
         both.append((d, e))
         doc.t_row(f"| `{sc}` | {d['split_vertices']:,} → {e['split_vertices']:,} | {e['snapped_vertices']:,} | "
                 f"{e['unsnapped_triangles']:,} | {d['max_quant_error']:,.0f} → {e['max_quant_error']:,.0f} | "
                 f"{d['depth_error_mean']:.3g} → {e['depth_error_mean']:.3g} | "
-                f"{d['quantised_ray_silhouette_reference_only_pixels']:,} → "
-                f"{e['quantised_ray_silhouette_reference_only_pixels']:,} | {d['cycles']:,} → {e['cycles']:,} |")
+                f"{d.get('quantised_ray_hole_pixels', 0):,} + {d.get('quantised_ray_see_through_pixels', 0):,} → "
+                f"{e.get('quantised_ray_hole_pixels', 0):,} + {e.get('quantised_ray_see_through_pixels', 0):,} | "
+                f"{d['cycles']:,} → {e['cycles']:,} |")
     doc.t_row("")
     if both:
         def total(k, i):
             return f"{sum(x[i][k] for x in both):,}"
-        holes = "quantised_ray_silhouette_reference_only_pixels"
         doc.para("s7.watertight", res=res, split=total("split_vertices", 0),
                  split_wt=total("split_vertices", 1), snapped=total("snapped_vertices", 1),
-                 unfit=total("unsnapped_triangles", 1), holes=total(holes, 0), holes_wt=total(holes, 1),
+                 unfit=total("unsnapped_triangles", 1), holes=f"{sum(holes(d) for d, _ in both):,}",
+                 holes_wt=f"{sum(holes(e) for _, e in both):,}",
                  maxq=f"{max(d['max_quant_error'] for d, _ in both):,.0f}",
                  maxq_wt=f"{max(e['max_quant_error'] for _, e in both):,.0f}",
                  cycles=" to ".join(f"{f(100 * (e['cycles'] / d['cycles'] - 1) for d, e in both):+.1f}"

@@ -2,7 +2,7 @@
  * stability.c - the stability suite (stability.h, issue 14).  Each case builds a
  * float mesh and its rays in scene units, with for each ray whether it must hit
  * (its target lies inside a continuous surface, or it starts inside a closed one);
- * the mesh is compiled twice (as today, and crack-free), every ray is put in the
+ * the mesh is compiled twice (per-triangle rounding, and crack-free: the default), every ray is put in the
  * board's format (scene_ray_to_fixed), and every method traces it by brute force
  * against the decoded triangles.  Depth errors are against Moller-Trumbore in
  * double on the float mesh's own vertices (unquantised).  The watertight double
@@ -732,7 +732,7 @@ const char *stab_method_name(int m)
 
 const char *stab_compile_name(int k)
 {
-    return k == STAB_AS_TODAY ? "as today" : k == STAB_CRACK_FREE ? "crack-free" : "?";
+    return k == STAB_AS_TODAY ? "per-triangle" : k == STAB_CRACK_FREE ? "crack-free" : "?";
 }
 
 void stab_markdown(FILE *f, const struct stab_case *c, size_t n)
@@ -740,7 +740,7 @@ void stab_markdown(FILE *f, const struct stab_case *c, size_t n)
     fprintf(f, "Cases:\n\n");
     for (size_t i = 0; i < n; i++) fprintf(f, "- `%s`: %s.\n", c[i].name, c[i].what);
     fprintf(f, "\n");
-    fprintf(f, "| case | triangles | rays | rays that must hit | split vertices (as today → crack-free) | holes: MT, "
+    fprintf(f, "| case | triangles | rays | rays that must hit | split vertices (per-triangle → crack-free) | holes: MT, "
                "double, float mesh |");
     for (int k = 0; k < STAB_COMPILES; k++)
         for (int m = 0; m < STAB_METHODS; m++) fprintf(f, " holes: %s, %s |", stab_method_name(m), stab_compile_name(k));
@@ -755,7 +755,7 @@ void stab_markdown(FILE *f, const struct stab_case *c, size_t n)
             for (int m = 0; m < STAB_METHODS; m++) fprintf(f, " %u |", c[i].cell[k][m].holes);
         fprintf(f, "\n");
     }
-    fprintf(f, "\n| case | max vertex error, world units (as today → crack-free) |");
+    fprintf(f, "\n| case | max vertex error, world units (per-triangle → crack-free) |");
     for (int k = 0; k < STAB_COMPILES; k++)
         fprintf(f, " depth error max (mean): paper MT, fixed, %s | double hits: paper MT, fixed, %s |",
                 stab_compile_name(k), stab_compile_name(k));

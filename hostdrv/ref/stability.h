@@ -10,7 +10,7 @@
  * (2013) in fixed point (the chip's `--method watertight`, isect_wt_test, bit-exact
  * with isect_wt_ref), Moller-Trumbore in double and the watertight test in
  * double, on the vertices as the board
- * decodes them from the compile as today and from the crack-free compile
+ * decodes them from the per-triangle rounding and from the crack-free compile (the default)
  * (scene_opts.watertight).  Rays are the board's: integer origins, 16-bit
  * directions, the same for every method.  `tm3 stability` prints the tables
  * (docs/results.md, "Stability"); tests/test_stability.c checks the goals.

@@ -171,7 +171,7 @@ static const struct optdef render_opts[] = {
     {"traversal", OPT_VALUE},   {"controllers", OPT_VALUE}, {"profile", OPT_VALUE},  {"fidelity", OPT_VALUE},
     {"dir-bits", OPT_VALUE},    {"div-bits", OPT_VALUE},    {"tile-rows", OPT_VALUE}, {"link-latency", OPT_VALUE},
     {"quantum", OPT_VALUE},     {"trace", OPT_VALUE},       {"trace-filter", OPT_VALUE}, {"no-reference", OPT_FLAG},
-    {"leaf-target", OPT_VALUE}, {"watertight", OPT_FLAG},   {"method", OPT_VALUE},
+    {"leaf-target", OPT_VALUE}, {"watertight", OPT_FLAG},   {"method", OPT_VALUE},   {"rounding", OPT_VALUE},
 };
 static const char *const render_reserved[] = {"stats", "quiet", "progress", "help", "list-profiles"};
 static const struct optdef pov_opts[] = {
