@@ -88,7 +88,7 @@ struct reftrace_split {
 struct reftrace_split_in {
     const uint32_t *board_ids, *ref_ids; /* REFTRACE_MISS for a miss */
     const double *board_dist, *ref_dist; /* eye distances */
-    /* reftrace_view_ring: the farthest eye distance of the reference's rays around
+    /* reftrace_ring: the farthest eye distance of the reference's rays around
      * the pixel, INFINITY when one of them misses (the pixel is at an outline) */
     const double *ring;
     /* 1 where the board's own arithmetic over every record finds a hit nearer than
