@@ -83,6 +83,7 @@ struct builder {
     int64_t (*vert)[3][3];  /* exact world vertices of record i (mesh triangle i) */
     int64_t (*cen)[3];      /* sum of the three vertices (3 x centroid) */
     uint32_t *perm;
+    uint64_t *keys;         /* 2 x ntris scratch of sort_range_keyed: (centroid - low) << 32 | triangle */
     struct bnode *nodes;
     uint32_t nnodes, cap;
     unsigned axis;          /* sort key axis for cmp_axis (qsort has no context) */
@@ -120,6 +121,53 @@ static void sort_range(const struct builder *b, uint32_t *p, uint32_t n)
     }
 }
 
+/* LSD radix sort of a[0..n) (11-bit digits; a digit all keys share is skipped), tmp
+ * as large; insertion sort below 64 keys. */
+static void radix_sort_u64(uint64_t *a, uint64_t *tmp, uint32_t n)
+{
+    if (n < 64) {
+        for (uint32_t i = 1; i < n; i++) {
+            uint64_t v = a[i];
+            uint32_t j = i;
+            for (; j > 0 && a[j - 1] > v; j--) a[j] = a[j - 1];
+            a[j] = v;
+        }
+        return;
+    }
+    uint64_t *src = a, *dst = tmp;
+    for (unsigned shift = 0; shift < 64; shift += 11) {
+        uint32_t count[2048] = {0};
+        for (uint32_t i = 0; i < n; i++) count[src[i] >> shift & 2047]++;
+        if (count[src[0] >> shift & 2047] == n) continue; /* every key has this digit */
+        uint32_t at = 0;
+        for (unsigned d = 0; d < 2048; d++) {
+            uint32_t c = count[d];
+            count[d] = at;
+            at += c;
+        }
+        for (uint32_t i = 0; i < n; i++) dst[count[src[i] >> shift & 2047]++] = src[i];
+        uint64_t *t = src;
+        src = dst;
+        dst = t;
+    }
+    if (src != a) memcpy(a, src, (size_t)n * sizeof *a);
+}
+
+/* The order of sort_range, sorted as packed keys (centroid - lo, then index) in one
+ * contiguous array by radix: far faster than the heap sort's scattered centroid
+ * reads.  Only where the centroids of the range span less than 2^32. */
+static void sort_range_keyed(const struct builder *b, uint32_t *p, uint32_t n, int64_t lo, int64_t hi)
+{
+    if (n < 2) return;
+    if (!b->keys || (uint64_t)(hi - lo) >= (1ull << 32)) {
+        sort_range(b, p, n);
+        return;
+    }
+    for (uint32_t i = 0; i < n; i++) b->keys[i] = (uint64_t)(b->cen[p[i]][b->axis] - lo) << 32 | p[i];
+    radix_sort_u64(b->keys, b->keys + b->ntris, n);
+    for (uint32_t i = 0; i < n; i++) p[i] = (uint32_t)b->keys[i];
+}
+
 /* Split perm[begin..end) into k groups (object median, longest centroid axis, lowest
  * axis on ties; the left part gets floor(k/2)/k of the triangles); emits the group
  * boundaries in order into bounds[*nb..]. */
@@ -141,7 +189,7 @@ static void split_groups(struct builder *b, uint32_t begin, uint32_t end, unsign
     for (unsigned a = 1; a < 3; a++)
         if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
     b->axis = axis;
-    sort_range(b, b->perm + begin, end - begin);
+    sort_range_keyed(b, b->perm + begin, end - begin, lo[axis], hi[axis]);
     unsigned kl = k / 2;
     uint32_t mid = begin + (uint32_t)((uint64_t)(end - begin) * kl / k);
     split_groups(b, begin, mid, kl, bounds, nb);
@@ -325,6 +373,7 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
     b.vert = malloc((size_t)n * sizeof *b.vert);
     b.cen = malloc((size_t)n * sizeof *b.cen);
     b.perm = malloc((size_t)n * sizeof *b.perm);
+    b.keys = malloc(2 * (size_t)n * sizeof *b.keys); /* NULL: sort_range_keyed falls back to the heap sort */
     if (!b.vert || !b.cen || !b.perm) goto nomem;
 
     /* 2. Exact vertices, as the datapath reconstructs them. */
@@ -558,6 +607,7 @@ int hier_build(const struct mesh *m, const struct scene_opts *copts_in, const st
     free(b.vert);
     free(b.cen);
     free(b.perm);
+    free(b.keys);
     free(b.nodes);
     st->build_seconds = now_s() - t0;
     return HIER_OK;
@@ -569,6 +619,7 @@ fail:
     free(b.vert);
     free(b.cen);
     free(b.perm);
+    free(b.keys);
     free(b.nodes);
     scene_image_free(&img);
     hier_image_free(out);
