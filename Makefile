@@ -274,6 +274,9 @@ fuzz-smoke: fuzz-build
 $(BUILD)/fuzz_%: $(BUILD)/tests/fuzz/fuzz_%.o $(FUZZ_HARNESS_SRC:%.c=$(BUILD)/%.o) $(HOST_LAYER_LIBS) $(EMU_LIBS)
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $^ -Wl,--as-needed $(HOST_LIBS) $(LDLIBS)
 
+# ---- make install, libtm3.so, man pages: mk/install.mk ---------------------------------
+include mk/install.mk
+
 .PRECIOUS: $(BUILD)/tests/fuzz/%.o
 .PHONY: all test check-layers soak bench results results-update clean fuzz fuzz-build fuzz-smoke
 -include $(shell find $(BUILD) -name '*.d' 2>/dev/null)

@@ -742,16 +742,21 @@ static int spawn(char **argv, GPid *pid)
     return 0;
 }
 
+/* The usage text: on stdout for --help (why NULL, exit 0), else after why on stderr (exit 2). */
 static int usage(const char *why)
 {
-    fprintf(stderr, "tm3-usbdev: %s\n"
-            "usage: tm3-usbdev --socket PATH [--serial S] [--unplug-after BYTES] -- COMMAND [ARG...]\n"
+    FILE *f = why ? stderr : stdout;
+    if (why) fprintf(f, "tm3-usbdev: %s\n", why);
+    fprintf(f, "usage: tm3-usbdev --socket PATH [--serial S] [--unplug-after BYTES] -- COMMAND [ARG...]\n"
             "       tm3-usbdev --no-device -- COMMAND [ARG...]\n"
             "Presents the board serving PATH (tm3emu --socket) as USB device %04x:%04x (docs/protocol.md §10)\n"
-            "to COMMAND, run under an umockdev testbed; exits with COMMAND's status.  --unplug-after unplugs\n"
-            "the device when more than BYTES window bytes would have moved; --no-device runs COMMAND on a\n"
-            "bus with no board.\n", why, TM3_USB_VID, TM3_USB_PID);
-    return 2;
+            "to COMMAND, run under an umockdev testbed; exits with COMMAND's status.\n"
+            "  --socket PATH         the standing board to present (required unless --no-device)\n"
+            "  --serial S            the device's serial number, 1 .. 60 characters (default TM3A-EMU-0001)\n"
+            "  --unplug-after BYTES  unplug the device when more than BYTES window bytes would have moved\n"
+            "  --no-device           run COMMAND on a bus with no board\n"
+            "  -h, --help            this text\n", TM3_USB_VID, TM3_USB_PID);
+    return why ? 2 : 0;
 }
 
 int main(int argc, char **argv)
@@ -767,7 +772,7 @@ int main(int argc, char **argv)
             v.unplug_after = strtoull(argv[++i], &end, 10);
             if (*end || !v.unplug_after) return usage("--unplug-after needs a byte count above 0");
         } else if (!strcmp(argv[i], "--no-device")) no_device = 1;
-        else if (!strcmp(argv[i], "--help")) return usage("help") ? 0 : 0;
+        else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) return usage(NULL);
         else return usage("unknown option");
     }
     if (i + 1 >= argc) return usage("no command after --");

@@ -11,6 +11,7 @@
 #include "tm3_socket.h"
 #include "tm3drv_transport.h"
 
+#include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
@@ -1172,7 +1173,9 @@ tm3drv *tm3drv_open(const char *path, int timeout_ms, char *err, size_t errlen)
     return d;
 }
 
-/* Path of the tm3emu binary to start: $TM3EMU, bindir/tm3emu, or beside us. */
+/* Path of the tm3emu binary to start: $TM3EMU, bindir/tm3emu, or beside us; when
+ * there is none beside us, the installed one of the libtm3.so this code is in
+ * (its folder's ../bin, mk/install.mk), if that exists. */
 static int emu_path(const char *bindir, char *out, size_t len, char *msg, size_t msglen)
 {
     const char *env = getenv("TM3EMU");
@@ -1195,6 +1198,15 @@ static int emu_path(const char *bindir, char *out, size_t len, char *msg, size_t
         else snprintf(dir, sizeof dir, ".");
     }
     if ((size_t)snprintf(out, len, "%s/tm3emu", dir) >= len) goto too_long;
+    Dl_info info;
+    if (!(bindir && *bindir) && access(out, X_OK) != 0 && dladdr((void *)emu_path, &info) && info.dli_fname &&
+        strchr(info.dli_fname, '/')) {
+        const char *slash = strrchr(info.dli_fname, '/');
+        char lib_emu[PATH_MAX];
+        if ((size_t)snprintf(lib_emu, sizeof lib_emu, "%.*s/../bin/tm3emu", (int)(slash - info.dli_fname),
+                             info.dli_fname) < sizeof lib_emu && access(lib_emu, X_OK) == 0)
+            snprintf(out, len, "%s", lib_emu);
+    }
     return 0;
 too_long:
     snprintf(msg, msglen, "tm3emu path too long");

@@ -22,6 +22,7 @@
 #include <sys/types.h>
 
 #include "tm3_proto.h"
+#include "tm3_version.h"
 
 /* Host-side error codes (board statuses are returned as -TM3_E_*). */
 enum tm3drv_error {
@@ -50,7 +51,8 @@ tm3drv *tm3drv_open(const char *path, int timeout_ms, char *err, size_t errlen);
 /* Use an already connected stream socket (ownership passes; closed on failure). */
 tm3drv *tm3drv_open_fd(int fd, int timeout_ms, char *err, size_t errlen);
 /* Start an embedded board (tm3emu --fd 3) as a child and connect to it.  The binary
- * is $TM3EMU if set, else bindir/tm3emu, else tm3emu beside the running executable. */
+ * is $TM3EMU if set, else bindir/tm3emu, else tm3emu beside the running executable,
+ * or, with none there, the installed tm3emu of this libtm3.so (its folder's ../bin). */
 tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size_t errlen);
 /* Close: unmap the window, close the socket, stop and reap an embedded board.
  * Returns 0, or negative if the embedded board had to be killed. */

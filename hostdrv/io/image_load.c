@@ -1,7 +1,7 @@
 /*
  * image_load.c - hostdrv/io/image.h for the C side: each call finds the OpenImageIO
- * shim (libtm3image.so, hostdrv/io/image_oiio.cpp) beside the running executable, or
- * at $TM3_IMAGE_MODULE, loads it if this process has not yet, and calls it.  So
+ * shim (libtm3image.so, hostdrv/io/image_oiio.cpp) beside the running executable, in
+ * ../lib/tm3/ from it (an installed tree), or at $TM3_IMAGE_MODULE, loads it if this process has not yet, and calls it.  So
  * only the commands that write or read images pay OpenImageIO's start-up (about
  * 0.5 s here, hostdrv/io/image_module.h).  The module is opened RTLD_NODELETE and
  * looked up on every call rather than kept in a static: the dynamic loader holds
@@ -27,7 +27,10 @@ static void set_err(char *err, size_t errlen, const char *fmt, ...)
     va_end(ap);
 }
 
-/* Where the module is: $TM3_IMAGE_MODULE, else beside /proc/self/exe.  0 or -1. */
+/* Where the module is: $TM3_IMAGE_MODULE, else beside /proc/self/exe (the build
+ * tree), else TM3_IMAGE_MODULE_INSTALL_DIR from the executable's folder (an
+ * installed tree, mk/install.mk) if it is there; else the path beside the
+ * executable, for the message.  0 or -1. */
 static int module_path(char *path, size_t len)
 {
     const char *env = getenv("TM3_IMAGE_MODULE");
@@ -38,7 +41,13 @@ static int module_path(char *path, size_t len)
     char *slash = strrchr(path, '/');
     if (!slash) return -1;
     size_t dir = (size_t)(slash + 1 - path);
-    return snprintf(path + dir, len - dir, "%s", TM3_IMAGE_MODULE_FILE) < (int)(len - dir) ? 0 : -1;
+    if (snprintf(path + dir, len - dir, "%s", TM3_IMAGE_MODULE_FILE) >= (int)(len - dir)) return -1;
+    if (access(path, F_OK) == 0) return 0;
+    char installed[4096];
+    if (snprintf(installed, sizeof installed, "%.*s%s/%s", (int)dir, path, TM3_IMAGE_MODULE_INSTALL_DIR,
+                 TM3_IMAGE_MODULE_FILE) < (int)sizeof installed && access(installed, F_OK) == 0)
+        return snprintf(path, len, "%s", installed) < (int)len ? 0 : -1;
+    return 0;
 }
 
 /* The module's table, loading it on first use; NULL with the reason in err. */

@@ -1,7 +1,7 @@
 /*
  * image_module.h - the boundary between hostdrv/io/image_load.c (C, in every tool)
  * and the OpenImageIO shim hostdrv/io/image_oiio.cpp, built as its own shared module
- * (libtm3image.so beside the tools).  OpenImageIO pulls in some 260 shared
+ * (libtm3image.so beside the tools, or in lib/tm3/ of an installed tree).  OpenImageIO pulls in some 260 shared
  * libraries, which cost every `tm3` start about half a second; loaded on demand,
  * only the commands that write or read an image pay it.  The module exports one
  * function, TM3_IMAGE_MODULE_ENTRY, returning its table; the loader checks the ABI
@@ -18,6 +18,8 @@ extern "C" {
 
 #define TM3_IMAGE_MODULE_ABI 1u
 #define TM3_IMAGE_MODULE_FILE "libtm3image.so"
+/* Where an installed tree keeps it, from the tools' folder (bin/ -> lib/tm3/, mk/install.mk). */
+#define TM3_IMAGE_MODULE_INSTALL_DIR "../lib/tm3"
 #define TM3_IMAGE_MODULE_ENTRY "tm3_image_module"
 
 struct image_module_ops {
