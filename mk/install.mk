@@ -134,6 +134,12 @@ uninstall:
 	else for d in $(DOCDIR)/examples $(DOCDIR) $(INCLUDEDIR) $(PKGLIBDIR); do rmdir "$$d" 2>/dev/null || true; done; fi
 
 # tests/test_install.c runs `make install` with the variables this build was made with
-$(BUILD)/tests/test_install.o: CFLAGS += -DTM3_MAKE_VARS='"CC=$(CC) SANITIZE=$(SANITIZE) BUILD=$(if $(SANITIZE),$(patsubst %-san,%,$(BUILD)),$(BUILD))"'
+$(BUILD)/tests/test_install.o: CFLAGS += -DTM3_MAKE_VARS='"CC=$(CC) SANITIZE=$(SANITIZE) BUILD=$(if $(SANITIZE),$(patsubst %-san,%,$(BUILD)),$(BUILD))"' \
+	-DTM3_BUILD_CC='"$(CC)"'
+
+# docs/examples/dma_roundtrip.c, the second example, built in the tree too (-Werror on both compilers)
+$(BUILD)/example-dma: $(BUILD)/docs/examples/dma_roundtrip.o $(LIB_render) $(LIB_driver) $(LIB_scenes) $(LIB_model)
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) $(LDLIBS)
+all: $(BUILD)/example-dma
 
 .PHONY: install uninstall FORCE

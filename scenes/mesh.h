@@ -51,11 +51,13 @@ struct mesh_report {
 
 /* Allocate an uninitialised mesh of the given size (colors only if with_colors). */
 int mesh_alloc(struct mesh *m, uint32_t nverts, uint32_t ntris, int with_colors, char *err, size_t errlen);
+/* Free what mesh_alloc or a loader allocated in m, and zero it. */
 void mesh_free(struct mesh *m);
 /* Check indices and finiteness; 0 or a MESH_E_* with a message. */
 int mesh_validate(const struct mesh *m, char *err, size_t errlen);
 /* Axis-aligned bounds of the vertices used by triangles (m must be valid, ntris > 0). */
 void mesh_bounds(const struct mesh *m, double lo[3], double hi[3]);
+/* A MESH_E_* status in words ("ok", "cannot open", ...; "unknown" for others). */
 const char *mesh_status_name(int status);
 /* Count degenerate triangles and imprecise vertices of a valid mesh into r. */
 void mesh_report(const struct mesh *m, struct mesh_report *r);

@@ -38,8 +38,11 @@ struct scene_camera {
 /* Number of built-in scenes, and scene i's name / one-line description /
  * triangle count (NULL or 0 if i >= scene_count()). */
 size_t scene_count(void);
+/* Scene i's name (NULL if i >= scene_count()). */
 const char *scene_name(size_t i);
+/* Scene i's one-line description (NULL if i >= scene_count()). */
 const char *scene_description(size_t i);
+/* Scene i's triangle count (0 if i >= scene_count()). */
 uint32_t scene_triangle_count(size_t i);
 
 /* Build the named scene into out (overwritten; mesh_free it after success; on
@@ -52,6 +55,7 @@ int scene_build(const char *name, struct mesh *out, struct scene_camera *cam, ch
  * per-face colour short of one material per colour. */
 int scene_write_obj(const struct mesh *m, const char *path, char *err, size_t errlen);
 
+/* A SCENE_BUILD_E_* status in words ("ok", "unknown scene", ...; "unknown" for others). */
 const char *scene_build_status_name(int status);
 
 #endif /* SCENES_H */

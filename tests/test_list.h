@@ -255,3 +255,10 @@ TEST_ENTRY(sweep_timeout_kills_board, 60)
 TEST_ENTRY(sweep_sigint_then_resume, 60)
 TEST_ENTRY(sweep_mpi_equals_local, 300)
 TEST_ENTRY(docs_paths_exist, 10)
+
+/* make install, libtm3.so, man pages, a program built against the installed copy (tests/test_install.c) */
+TEST_ENTRY(install_api_symbols, 120)
+TEST_ENTRY(install_man_pages, 60)
+TEST_ENTRY(install_bash_completion, 30)
+TEST_ENTRY(install_out_of_tree, 240)
+TEST_ENTRY(install_uninstall_leaves_nothing, 120)

@@ -5,10 +5,14 @@
  * force on the intersection chip, check each pixel against the host's bit-exact
  * reference, and write a PGM depth image.  `make` builds it as build/example-render:
  *
- *     build/example-render [SCENE [SIZE [OUT.pgm]]]      (default: sphere 64 example.pgm)
+ *     build/example-render [--board SOCKET] [SCENE [SIZE [OUT.pgm]]]   (default: sphere 64 example.pgm)
  *
- * It links libtm3render (compile, camera, render_run), libtm3driver (the board),
- * libtm3scenes (the paper's scenes) and libtm3model (the shared bit-exact model).
+ * --board renders on the standing board serving SOCKET (tm3emu --socket) instead.
+ * In the tree it links libtm3render (compile, camera, render_run), libtm3driver (the
+ * board), libtm3scenes (the paper's scenes) and libtm3model (the shared bit-exact
+ * model); against an installed libtm3 it builds with just
+ *
+ *     cc render_library.c $(pkg-config --cflags --libs tm3)
  */
 #include <inttypes.h>
 #include <stdio.h>
@@ -22,12 +26,19 @@
 
 int main(int argc, char **argv)
 {
+    const char *prog = argv[0], *board = NULL;
+    if (argc > 2 && !strcmp(argv[1], "--board")) {
+        board = argv[2];
+        argv += 2;
+        argc -= 2;
+    }
     const char *name = argc > 1 ? argv[1] : "sphere", *out = argc > 3 ? argv[3] : "example.pgm";
     long size = argc > 2 ? strtol(argv[2], NULL, 10) : 64;
     if (argc > 4 || size < 1 || size > 1024) {
-        fprintf(stderr, "usage: %s [SCENE [SIZE (1..1024) [OUT.pgm]]]\n", argv[0]);
+        fprintf(stderr, "usage: %s [--board SOCKET] [SCENE [SIZE (1..1024) [OUT.pgm]]]\n", prog);
         return 2;
     }
+    argv[0] = (char *)prog;
     char err[512];
     struct mesh mesh;
     struct scene_camera sc;
@@ -57,8 +68,9 @@ int main(int argc, char **argv)
         fprintf(stderr, "%s: camera: %s\n", argv[0], err);
         goto out;
     }
-    /* 3. an embedded board (tm3emu beside this program, or $TM3EMU) and the render */
-    d = tm3drv_open_embedded(NULL, 10000, err, sizeof err);
+    /* 3. a standing board, or an embedded one (tm3emu beside this program or an
+     * installed libtm3, or $TM3EMU), and the render */
+    d = board ? tm3drv_open(board, 10000, err, sizeof err) : tm3drv_open_embedded(NULL, 10000, err, sizeof err);
     if (!d) {
         fprintf(stderr, "%s: board: %s\n", argv[0], err);
         goto out;

@@ -87,16 +87,20 @@ struct hier_image {
     struct hier_stats stats;
 };
 
+/* The default hierarchy options: the widest nodes, automatic leaf target and levels, median split. */
 struct hier_opts hier_opts_default(void);
 /* The default leaf target for n triangles: max(HIER_LEAF_MIN, ceil(n / 8^3)). */
 #define HIER_LEAF_MIN 8u
+/* That default for ntris triangles. */
 unsigned hier_default_leaf_target(uint32_t ntris);
 /* Compile m (copts, NULL = defaults) and build its hierarchy (hopts, NULL = defaults)
  * into out (free with hier_image_free; zeroed on failure).  0 or a HIER_E_* code with
  * a message in err. */
 int hier_build(const struct mesh *m, const struct scene_opts *copts, const struct hier_opts *hopts,
                struct hier_image *out, char *err, size_t errlen);
+/* Free what hier_build allocated in h, and zero it. */
 void hier_image_free(struct hier_image *h);
+/* A HIER_E_* status in words ("ok", "scene too big", ...; "unknown" for others). */
 const char *hier_status_name(int status);
 
 /* Decoded view of a built image, for tests and tools: node i's record, box bounds. */

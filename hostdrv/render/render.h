@@ -84,6 +84,7 @@ struct render_profile {
 /* The profile called name, NULL if there is none; render_profile_at(i) lists them
  * (NULL past the last). */
 const struct render_profile *render_profile_find(const char *name);
+/* Profile i, in order (NULL past the last). */
 const struct render_profile *render_profile_at(unsigned i);
 
 struct render_opts {
@@ -212,6 +213,8 @@ void render_reference_pixel_method(const struct scene_image *img, const struct t
  * Returns the nearest triangle id, or UINT32_MAX for a miss; *t gets the distance. */
 uint32_t render_reference_double(const struct mesh *m, const struct render_view *view, uint32_t x, uint32_t y,
                                  double *t);
+/* The defaults: fast fidelity, 2 credits, 60 s per tile, brute force on the isect
+ * chip, no shading (with the default ambient, background and a light). */
 struct render_opts render_opts_default(void);
 /* Set every inter-chip link's latency (register LINK_LATENCY) to `cycles`,
  * TM3_LINK_LATENCY_MIN..MAX; *was (may be NULL) gets the latency before.  0, or -1
@@ -235,6 +238,7 @@ void render_result_free(struct render_result *r);
  * m->colors or default_rgb (0xRRGGBB).  0, or -1 with the message in err. */
 int render_shade_table_build(const struct mesh *m, const uint32_t *tri_order, uint32_t nrec, uint32_t default_rgb,
                              struct render_shade_table *t, char *err, size_t errlen);
+/* Free the table's bytes and zero it. */
 void render_shade_table_free(struct render_shade_table *t);
 /* A light direction (any length > 0) as the SHADER_LIGHT parameter; -1 if zero or not finite. */
 int render_light_pack(const double dir[3], uint32_t *packed);

@@ -77,11 +77,14 @@ struct scene_image {
     struct scene_stats stats;
 };
 
+/* The default compile options: fill 1.0, the whole SRAM (max_bytes), nothing else set. */
 struct scene_opts scene_opts_default(void);
 /* Compile m into img (free with scene_image_free).  Triangle id i = mesh triangle i. */
 int scene_compile(const struct mesh *m, const struct scene_opts *opts, struct scene_image *img,
                   char *err, size_t errlen);
+/* Free what scene_compile allocated in img, and zero it. */
 void scene_image_free(struct scene_image *img);
+/* A SCENE_* status of scene_compile in words ("ok", "scene too big", ...; "unknown" for others). */
 const char *scene_status_name(int status);
 
 /* The largest fill <= `fill` that keeps the n scene-space points (eye points)

@@ -88,7 +88,9 @@ struct isect_ray {
     uint32_t id;
 };
 
+/* A packed SRAM triangle record as the datapath's widened triangle, with record index id. */
 void isect_tri_from_scene(const struct tm3_tri *s, uint32_t id, struct isect_tri *t);
+/* A packed SRAM ray record as the datapath's widened ray. */
 void isect_ray_from_scene(const struct tm3_ray *s, struct isect_ray *r);
 /* Bounding-box entry rule (docs/hierarchy.md): does the ray enter the box through
  * quad q, i.e. run against its outward normal e1 x e2 (the datapath's det > 0
@@ -167,11 +169,13 @@ void isect_step_div(const struct isect_widths *w, const struct isect_reg *in, st
 /* Hit stages 2..7 in order, for pipelined models (stage 1, isect_step_edges,
  * takes the inputs instead of a bundle). */
 typedef void (*isect_stage_fn)(const struct isect_widths *, const struct isect_reg *, struct isect_reg *);
+/* The hit stages 2..7 (isect_step_cross .. isect_step_hit), in pipeline order. */
 extern const isect_stage_fn isect_hit_stages[ISECT_HIT_CYCLES - 1];
 
 /* Divider: floor(num * 2^frac / den) in quot_bits bits, one bit per step. */
 void isect_div_init(const struct isect_widths *w, struct isect_div *d, uint64_t num, uint64_t den,
                     unsigned frac);
+/* One divider step: the next quotient bit (nothing once all quot_bits are done). */
 void isect_div_step(const struct isect_widths *w, struct isect_div *d);
 /* All remaining steps at once (a few machine divisions; bit-exact with the steps). */
 void isect_div_finish(const struct isect_widths *w, struct isect_div *d);
@@ -272,6 +276,7 @@ struct isect_stats {
     uint64_t overflowed;               /* tests with any ovf bit */
     uint64_t overflow[ISECT_R_COUNT];  /* tests per overflowing register */
 };
+/* Count one result into s: a test, and its hit, det == 0 and overflow flags. */
 void isect_stats_add(struct isect_stats *s, const struct isect_result *r);
 
 /* ---- nearest comparison unit (§4.2.2) -----------------------------------------
@@ -283,9 +288,11 @@ struct isect_nearest {
     uint32_t tri_id;
     uint32_t t, u, v;
 };
+/* Forget the kept hit (start of a ray group's run). */
 void isect_nearest_reset(struct isect_nearest *n);
 /* Offer one result; returns 1 when it replaced the kept hit. */
 int isect_nearest_update(struct isect_nearest *n, const struct isect_result *r);
+/* The kept hit as the board's result record (a miss if none is kept). */
 void isect_nearest_to_hit(const struct isect_nearest *n, struct tm3_hit *h);
 
 /* One test in the nearest form: *n and *st become what isect_fast_test followed by
@@ -334,6 +341,7 @@ struct isect_pipe_out {
     struct isect_result result;
 };
 
+/* An empty pipeline with widths w, at cycle 0. */
 void isect_pipe_init(struct isect_pipe *p, const struct isect_widths *w);
 /* One clock.  tri/ray: the test entering stage 1 (both NULL for a bubble). */
 void isect_pipe_clock(struct isect_pipe *p, const struct isect_tri *tri, const struct isect_ray *ray,

@@ -60,6 +60,7 @@ const char *isect_method_name(uint32_t method);
 int isect_method_parse(const char *text, uint32_t *method);
 /* Hit stages of a method (7 paper, 9 watertight), and input-to-result cycles. */
 unsigned isect_method_hit_cycles(uint32_t method);
+/* Input-to-result cycles of a method with widths w: its hit stages plus the divider. */
 unsigned isect_method_latency(uint32_t method, const struct isect_widths *w);
 /* 0 if the watertight method runs with widths w (the paper's world, offset,
  * direction and scale-step formats, a 64-bit accumulator; any divider width),
@@ -94,8 +95,11 @@ struct isect_wt_ray {
     unsigned s;             /* rounding shift: bit length of |Dz| */
     uint8_t slow;
 };
+/* The watertight fast path for widths w (which records and rays it covers). */
 void isect_wt_init(struct isect_wt *f, const struct isect_widths *w);
+/* Range-check a record against f's widths and compute its invariants. */
 void isect_wt_tri_prepare(const struct isect_wt *f, const struct isect_tri *t, struct isect_wt_tri *p);
+/* A ray's axis permutation and rounding shift for the watertight test, range-checked against f. */
 void isect_wt_ray_prepare(const struct isect_wt *f, const struct isect_ray *r, struct isect_wt_ray *p);
 /* One test; *out is exactly what isect_wt_ref(&f->w, tri, ray, out) gives. */
 void isect_wt_test(const struct isect_wt *f, const struct isect_wt_tri *t, const struct isect_wt_ray *r,
