@@ -203,11 +203,14 @@ static size_t options_of(const char *text, char **out, size_t max, char *store, 
     return k;
 }
 
-/* Append the help of `bindir/prog args` to buf; 1 if it differs from what buf had
- * (a command whose help is the main one adds nothing new). */
+/* Append the help of `bindir/prog args` to buf unless buf has it already (a command
+ * whose help is the main one adds nothing new). */
 static void add_help(char *buf, size_t len, const char *prog, const char *args)
 {
-    if (sh("'%s' %s", tm3test_bin_path(prog), args) != 0) TM3_FAIL("%s %s: %s", prog, args, out_buf);
+    /* (tm3-sweep under a sanitizer: LeakSanitizer reports what Open MPI's MPI_Init keeps) */
+    if (sh("%s'%s' %s", strcmp(prog, "tm3-sweep") ? "" : "ASAN_OPTIONS=detect_leaks=0 ", tm3test_bin_path(prog),
+           args) != 0)
+        TM3_FAIL("%s %s: %s", prog, args, out_buf);
     if (strstr(buf, out_buf)) return;
     size_t l = strlen(buf);
     if ((size_t)snprintf(buf + l, len - l, "%s\n", out_buf) >= len - l) TM3_FAIL("helps too long");

@@ -42,7 +42,10 @@ def esc(text):
 def run_help(bindir, argv):
     """The help text of argv (argv[0] a program in bindir)."""
     path = os.path.join(bindir, argv[0])
-    p = subprocess.run(argv, executable=path, capture_output=True, text=True, timeout=60)
+    env = dict(os.environ)
+    if argv[0] == "tm3-sweep":  # a sanitizer build: LeakSanitizer reports what MPI_Init keeps, Open MPI's own
+        env["ASAN_OPTIONS"] = (env.get("ASAN_OPTIONS", "") + ":detect_leaks=0").lstrip(":")
+    p = subprocess.run(argv, executable=path, capture_output=True, text=True, timeout=60, env=env)
     if p.returncode != 0:
         sys.exit(f"mkman: {' '.join(argv)} exited {p.returncode}: {p.stderr.strip()}")
     return p.stdout if p.stdout.strip() else p.stderr
