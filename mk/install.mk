@@ -87,7 +87,8 @@ BASHCOMPDIR := $(PREFIX)/share/bash-completion/completions
 # read where it is outside PREFIX: udev reads /etc/udev/rules.d (not /usr/local), Wireshark
 # its global Lua plugin folder (asked of tshark when installing; Debian's without tshark)
 UDEVRULESDIR ?= /etc/udev/rules.d
-WIRESHARK_PLUGINDIR ?= $(or $(shell tshark -G folders 2>/dev/null | sed -n 's/^Global Lua Plugins:[[:space:]]*//p'),/usr/lib/$(shell gcc -print-multiarch 2>/dev/null)/wireshark/plugins)
+# (asked once, and only by the targets that use it: tshark takes half a second to start)
+WIRESHARK_PLUGINDIR ?= $(eval WIRESHARK_PLUGINDIR := $(or $(shell tshark -G folders 2>/dev/null | sed -n 's/^Global Lua Plugins:[[:space:]]*//p'),/usr/lib/$(shell gcc -print-multiarch 2>/dev/null)/wireshark/plugins))$(WIRESHARK_PLUGINDIR)
 INSTALL_PROGRAMS := tm3 tm3emu tm3-conformance tm3-usbdev $(if $(MPI_SWEEP),tm3-sweep)
 
 # mode source destination (destination without DESTDIR), one triple per installed file
@@ -124,13 +125,15 @@ install: $(INSTALL_PROGRAMS:%=$(BUILD)/%) $(LIBTM3) $(IMAGE_MODULE) $(MAN_PAGES)
 
 # removes every file install writes, then the folders left empty: up to DESTDIR when it
 # is set, else only the package's own (include/tm3, lib/tm3, share/doc/tm3)
+install_dests = $(if $(1),$(word 3,$(1)) $(call install_dests,$(wordlist 4,$(words $(1)),$(1))))
+INSTALL_DIRS = $(sort $(patsubst %/,%,$(dir $(call install_dests,$(INSTALL_FILES)))))
+DEST_ROOT = $(patsubst %/,%,$(DESTDIR))
 uninstall:
-	@set -- $(INSTALL_FILES); dests=""; while [ $$# -gt 0 ]; do dests="$$dests $$3"; shift 3; done; \
-	for f in $$dests $(INSTALL_LINKS) $(UNINSTALL_ALWAYS); do \
+	@for f in $(call install_dests,$(INSTALL_FILES)) $(INSTALL_LINKS) $(UNINSTALL_ALWAYS); do \
 	    if [ -e "$(DESTDIR)$$f" ] || [ -L "$(DESTDIR)$$f" ]; then echo "rm $(DESTDIR)$$f"; rm -f "$(DESTDIR)$$f"; fi; done; \
 	if [ -n "$(DESTDIR)" ]; then \
-	    for f in $$dests; do d=$$(dirname "$(DESTDIR)$$f"); \
-	        while [ "$$d" != "$(patsubst %/,%,$(DESTDIR))" ] && [ "$$d" != / ] && rmdir "$$d" 2>/dev/null; do d=$$(dirname "$$d"); done; done; \
+	    for d in $(INSTALL_DIRS:%="$(DEST_ROOT)%"); do \
+	        while [ "$$d" != "$(DEST_ROOT)" ] && [ -n "$$d" ] && rmdir "$$d" 2>/dev/null; do d=$${d%/*}; done; done; \
 	else for d in $(DOCDIR)/examples $(DOCDIR) $(INCLUDEDIR) $(PKGLIBDIR); do rmdir "$$d" 2>/dev/null || true; done; fi
 
 # tests/test_install.c runs `make install` with the variables this build was made with
