@@ -82,15 +82,18 @@ struct scene_image {
     struct scene_stats stats;
 };
 
+/* The default compile options: fill 1.0, the whole SRAM (max_bytes), nothing else set. */
 struct scene_opts scene_opts_default(void);
 /* Compile m into img (free with scene_image_free).  Triangle id i = mesh triangle i. */
 int scene_compile(const struct mesh *m, const struct scene_opts *opts, struct scene_image *img,
                   char *err, size_t errlen);
+/* Free what scene_compile allocated in img, and zero it. */
 void scene_image_free(struct scene_image *img);
 /* The board's barycentrics (ur, vr) of a hit on a record whose origin is mesh
  * corner `corner` (scene_image.origin_corner) in the face's vertex order as
  * loaded: hit = (1 - u - v) v0 + u v1 + v v2. */
 void scene_uv_to_face(unsigned corner, double ur, double vr, double *u, double *v);
+/* A SCENE_* status of scene_compile in words ("ok", "scene too big", ...; "unknown" for others). */
 const char *scene_status_name(int status);
 
 /* The largest fill <= `fill` that keeps the n scene-space points (eye points)
