@@ -53,7 +53,9 @@ int main(int argc, char **argv)
     int same = !memcmp(buf, back, BYTES);
     printf("DMA: %u bytes to chip %u at 0x%x and back: %s\n", BYTES, CHIP, ADDR, same ? "same" : "DIFFERENT");
     FILE *f = fopen(out, "wb");
-    if (!f || fwrite(back, 1, BYTES, f) != BYTES || fclose(f) != 0) {
+    int written = f && fwrite(back, 1, BYTES, f) == BYTES;
+    if (f && fclose(f) != 0) written = 0;
+    if (!written) {
         perror(out);
         goto out;
     }
