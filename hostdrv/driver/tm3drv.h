@@ -54,10 +54,10 @@ tm3drv *tm3drv_open_fd(int fd, int timeout_ms, char *err, size_t errlen);
  * is $TM3EMU if set, else bindir/tm3emu, else tm3emu beside the running executable,
  * or, with none there, the installed tm3emu of this libtm3.so (its folder's ../bin). */
 tm3drv *tm3drv_open_embedded(const char *bindir, int timeout_ms, char *err, size_t errlen);
+#define TM3DRV_EMBEDDED_ARGS_MAX 16u /* extra tm3emu arguments tm3drv_open_embedded_args takes */
 /* The same, with extra tm3emu arguments (NULL-terminated, at most
  * TM3DRV_EMBEDDED_ARGS_MAX; e.g. {"--placement", "one", NULL}).  A bad argument
  * makes the board exit with a usage error, which the message reports. */
-#define TM3DRV_EMBEDDED_ARGS_MAX 16u
 tm3drv *tm3drv_open_embedded_args(const char *bindir, const char *const *args, int timeout_ms, char *err,
                                   size_t errlen);
 /* Close: unmap the window, close the socket, stop and reap an embedded board.
