@@ -193,7 +193,7 @@ SOAK_N ?= 1000
 soak: all
 	$(BUILD)/tm3-soak --bin $(BUILD) -n $(SOAK_N)
 
-# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (213 runs: 173
+# `make results` runs the plan docs/results/plan.json with `tm3 sweep` (223 runs: 183
 # renders on the board and 40 POV-Ray runs) into $(BUILD)/results/runs.jsonl, then
 # tools/results.py reads those runs and, with the words of tools/results_template.md,
 # writes results.md, results/tables.md (the long tables), results/figures.json (the

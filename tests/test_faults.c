@@ -160,12 +160,14 @@ struct board {
     int procs;             /* chip processes it runs */
 };
 
-/* Start `tm3emu --socket <tmp>/<name>` (stderr to a log beside it) under umask `mask`
+/* Start `tm3emu --socket <tmp>/<name> [--placement P]` (stderr to a log beside it)
+ * under umask `mask`, its chips in `procs` processes (placement NULL: per-chip, 4),
  * and wait until it serves (a stale socket may be there before it). */
-static void board_start_umask(struct board *b, const char *name, mode_t mask)
+static void board_start_umask(struct board *b, const char *name, mode_t mask, const char *placement, int procs)
 {
     static int seq;
-    if (!b->procs) b->procs = (int)TM3_NUM_CHIPS;
+    b->placement = placement;
+    b->procs = placement ? procs : (int)TM3_NUM_CHIPS;
     snprintf(b->sock, sizeof b->sock, "%s", tm3test_tmp_path(name));
     snprintf(b->log, sizeof b->log, "%s/board-%d.log", tm3test_tmpdir(), seq++);
     const char *exe = tm3test_bin_path("tm3emu");
@@ -197,12 +199,7 @@ static void board_start_umask(struct board *b, const char *name, mode_t mask)
     }
 }
 
-static void board_start(struct board *b, const char *name)
-{
-    b->placement = NULL;
-    b->procs = 0;
-    board_start_umask(b, name, 022);
-}
+static void board_start(struct board *b, const char *name) { board_start_umask(b, name, 022, NULL, 0); }
 
 /* Wait for the board process to end (at most timeout_s); its wait status. */
 static int board_reap(struct board *b, double timeout_s)
@@ -771,9 +768,7 @@ struct fixture {
 static void fixture_start_placed(struct fixture *f, const char *scene, int big, const char *placement, int procs)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
-    f->b.placement = placement;
-    f->b.procs = procs;
-    board_start_umask(&f->b, "board.sock", 022);
+    board_start_umask(&f->b, "board.sock", 022, placement, procs);
     job_init(&f->small, scene, JOB_SMALL_PX, JOB_SMALL_PX);
     f->have_big = big;
     if (big) job_init(&f->big, "landscape-a", JOB_BIG_PX, JOB_BIG_PX);
@@ -1479,7 +1474,7 @@ TM3_TEST(faults_security_socket_mode)
 {
     prctl(PR_SET_CHILD_SUBREAPER, 1);
     struct board b;
-    board_start_umask(&b, "open.sock", 0);
+    board_start_umask(&b, "open.sock", 0, NULL, 0);
     struct stat st;
     CHECK(lstat(b.sock, &st) == 0 && S_ISSOCK(st.st_mode));
     CHECK_EQ_U64(st.st_mode & 07777, 0600);

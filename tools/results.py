@@ -642,7 +642,12 @@ def main():
         levels = per_scene(f"5c. fidelity levels at {fs}x{fs}", fs,
                            [("exact", fast_paper)]
                            + [(f"q{q}", fast_paper + ["--quantum", str(q)]) for q in QUANTA]
-                           + [("untimed", proto + ["--traversal", "paper", "--fidelity", "untimed"])])
+                           + [("untimed", proto + ["--traversal", "paper", "--fidelity", "untimed"])]
+                           # the same levels with all four chips in one process (issue 24)
+                           + ([("one", fast_paper + ["--placement", "one"]),
+                               ("untimed-one", proto + ["--traversal", "paper", "--fidelity", "untimed",
+                                                        "--placement", "one"])]
+                              if has_option(tm3, "render", "--placement") else []))
     else:
         log("results.py: this tm3 render has no --quantum / --fidelity untimed: no fidelity-level points")
 
@@ -1185,6 +1190,12 @@ plot DAT using 2:xtic(1) title 'barrier, 256x256', '' using 3 title 'channel clo
             doc.para("s4.usb")
             doc.t_head("tables.usb")
             doc.t_row(f.read())
+    place_md = os.path.join(charts.outdir, "bench_placement.md")
+    if os.path.exists(place_md):
+        with open(place_md) as f:
+            doc.para("s4.placement")
+            doc.t_head("tables.placement")
+            doc.t_row(f.read())
 
 
 def speed_text(doc, table, res, big):
@@ -1504,8 +1515,9 @@ def write_levels(doc, lv, fs, fmts):
     doc.head("s5c", fs=fs)
     doc.t_head("tables.levels", fs=fs)
     differ = []
-    dat = "# scene level wall_seconds timing_error_percent (5c; untimed: no cycles, error column -1)\n"
-    keys = ["exact"] + [f"q{q}" for q in QUANTA] + ["untimed"]
+    dat = ("# scene level wall_seconds timing_error_percent placed (5c; untimed: no cycles, error column -1;"
+           " placed 1: --placement one)\n")
+    keys = ["exact"] + [f"q{q}" for q in QUANTA] + ["untimed", "one", "untimed-one"]
     for sc in SCENES:
         ex = lv.get((sc, "exact"))
         if not ex:
@@ -1514,7 +1526,9 @@ def write_levels(doc, lv, fs, fmts):
             d = lv.get((sc, k))
             if not d:
                 continue
-            name = {"exact": "exact (channel clocks)", "untimed": "untimed"}.get(k, f"quantum {k[1:]}")
+            name = {"exact": "exact (channel clocks)", "untimed": "untimed",
+                    "one": "exact, chips in one process (`--placement one`)",
+                    "untimed-one": "untimed, chips in one process"}.get(k, f"quantum {k[1:]}")
             same = "yes" if d.get("image_hash") == ex.get("image_hash") else "**no**"
             if same != "yes":
                 differ.append(f"`{sc}` {name}")
@@ -1527,7 +1541,7 @@ def write_levels(doc, lv, fs, fmts):
             doc.t_row(f"| `{sc}` | {name} | {d['wall_seconds']:.3f} | "
                       f"{ex['wall_seconds'] / d['wall_seconds']:.2f}× | {cyc} | {err_txt} | "
                       f"{fmt_int(late) if late is not None else '–'} | {same} |")
-            dat += f"{sc} {k} {d['wall_seconds']:.5f} {e:.4f}\n"
+            dat += f"{sc} {k} {d['wall_seconds']:.5f} {e:.4f} {int(k in ('one', 'untimed-one'))}\n"
     doc.t_row("")
     best, fastest, all_q = [], [], []   # all_q: (speed vs exact, timing error, quantum)
     for sc in SCENES:
@@ -1564,14 +1578,22 @@ def write_levels(doc, lv, fs, fmts):
         doc.para("s5c.notsame", list=", ".join(differ))
     else:
         doc.para("s5c.same")
+    placed = [(lv[(sc, "exact")]["wall_seconds"] / lv[(sc, "one")]["wall_seconds"],
+               lv[(sc, "untimed")]["wall_seconds"] / lv[(sc, "untimed-one")]["wall_seconds"])
+              for sc in SCENES if all(lv.get((sc, k)) for k in ("exact", "one", "untimed", "untimed-one"))]
+    if placed:
+        doc.para("s5c.placed", lo=f"{min(p[0] for p in placed):.1f}", hi=f"{max(p[0] for p in placed):.1f}",
+                 ulo=f"{min(p[1] for p in placed):.1f}", uhi=f"{max(p[1] for p in placed):.1f}")
     scen = [sc for sc in SCENES if lv.get((sc, "exact"))]
     charts.chart("fidelity_levels", dat, scatter_chart(
-        f"Wall time against timing error per fidelity level ({fs}x{fs}; exact and untimed plotted at 0.01 %)",
+        f"Wall time against timing error per fidelity level ({fs}x{fs}; exact, untimed and placed runs plotted at 0.01 %)",
         "timing error vs the cycle-exact run, % (log scale)", True, scen,
-        ["DAT using ($4 >= 0 && strcol(1) eq '{sc}' ? $3 : 1/0):($4 >= 0 ? ($4 > 0.01 ? $4 : 0.01) : 1/0) "
+        ["DAT using ($4 >= 0 && $5 == 0 && strcol(1) eq '{sc}' ? $3 : 1/0):($4 >= 0 ? ($4 > 0.01 ? $4 : 0.01) : 1/0) "
          "with linespoints lc {lc} pt 7 title '{sc}: exact and quanta'",
-         "DAT using ($4 < 0 && strcol(1) eq '{sc}' ? $3 : 1/0):(0.01) with points lc {lc} pt 5 ps 1.6 "
-         "title '{sc}: untimed (no cycles)'"]))
+         "DAT using ($4 < 0 && $5 == 0 && strcol(1) eq '{sc}' ? $3 : 1/0):(0.01) with points lc {lc} pt 5 ps 1.6 "
+         "title '{sc}: untimed (no cycles)'",
+         "DAT using ($5 == 1 && strcol(1) eq '{sc}' ? $3 : 1/0):(0.01) with points lc {lc} pt 9 ps 1.8 "
+         "title '{sc}: exact and untimed, chips in one process'"]))
     doc.chart("fidelity_levels", "wall time against timing error per fidelity level",
               [d["cmd"] for d in lv.values() if d])
     # image error against wall time: the levels (one image) and the number formats (5b, same size)
