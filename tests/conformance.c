@@ -48,6 +48,7 @@ static const char *g_board;
 static int g_verbose;
 static int g_fresh = 1;               /* the board had no other host before the suite (main) */
 static int g_idle_ms, g_frame_ms;     /* the board's timeouts, when the user names them */
+static int g_frame_zero;              /* --frame-timeout 0: the board has none */
 static pid_t g_board_pid;             /* --board-pid: the board's process, where no socket peer names it (USB) */
 static uint32_t g_features;           /* the features of the board's last VERSION reply */
 static char g_msg[2048]; /* why the current case failed */
@@ -3546,6 +3547,395 @@ static int case_timeout_partial_frame(struct conn *c)
     return open_board(c);
 }
 
+/* ---- a host that does not read, many newcomers, partial frames (spec §1) ---------- */
+
+#define BUSY_WITHIN_MS 100 /* §1: a newcomer is answered busy this soon, whatever the host does */
+
+static int usbcase_window_seek_order(struct conn *c);
+
+/* Write n pipelined REG_READ ID frames (ids from id0) without reading, by deadline:
+ * 0, or -1 (the board stopped taking them). */
+static int pipeline_reads(struct conn *c, int n, uint16_t id0, int deadline_ms)
+{
+    enum { PER = 1024 };
+    static uint8_t buf[PER * 24];
+    long long dl = now_ms() + deadline_ms;
+    for (int i = 0; i < n;) {
+        int k = n - i < PER ? n - i : PER;
+        for (int j = 0; j < k; j++) {
+            uint8_t pl[8];
+            frame_encode(buf + 24 * j, 24, (uint16_t)(id0 + i + j), TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4));
+        }
+        size_t off = 0, len = (size_t)k * 24;
+        while (off < len) {
+            long long left = dl - now_ms();
+            struct pollfd p = {c->fd, POLLOUT, 0};
+            if (left <= 0) return failf("the board stopped reading requests (%d of %d written in %d ms)", i, n, deadline_ms);
+            if (poll(&p, 1, (int)left) <= 0) continue;
+            ssize_t w = send(c->fd, buf + off, len - off, MSG_NOSIGNAL | MSG_DONTWAIT);
+            if (w < 0 && (errno == EAGAIN || errno == EINTR)) continue;
+            if (w < 0) return failf("writing pipelined requests: %s (after %d of %d)", strerror(errno), i, n);
+            off += (size_t)w;
+        }
+        i += k;
+    }
+    c->next_id = (uint16_t)(id0 + n - 1);
+    return 0;
+}
+
+/* A second host while the first holds the board: told busy (over USB: its claim
+ * fails) and, on the socket, then a clean end of stream; *ms how long the answer took. */
+static int second_host_busy(const char *what, long long *ms)
+{
+    long long t0 = now_ms();
+    if (conf_usb_is_usb(g_board)) {
+        char err[256];
+        int fd = -1, r = conf_usb_connect(g_board, &fd, NULL, err, sizeof err);
+        if (r == 0) close(fd);
+        *ms = now_ms() - t0;
+        return r == -2 ? 0 : failf("%s: a second USB host claimed the board (%s)", what, r ? err : "claim succeeded");
+    }
+    struct conn b;
+    struct frame f;
+    uint8_t pl[16];
+    uint16_t id;
+    TRY(sock_connect(&b));
+    int rc = send_req(&b, TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, &id);
+    int r = rc ? -1 : read_frame(&b, &f, IO_TIMEOUT_MS);
+    *ms = now_ms() - t0;
+    if (!rc && r <= 0) rc = r == 0 ? failf("%s: closed without the E_BOARD_BUSY frame", what) : failctx(what);
+    if (!rc && !is_busy_frame(&f)) rc = failf("%s: got id %u command %u %s, expected E_BOARD_BUSY", what, f.h.id,
+                                              f.h.command, stname(f.h.status));
+    if (!rc) rc = expect_closed(&b, what);
+    conn_abort(&b);
+    return rc;
+}
+
+/* Read n replies to REG_READ ID with ids from id0, in order. */
+static int read_id_replies(struct conn *c, int n, uint16_t id0)
+{
+    for (int i = 0; i < n; i++) {
+        struct frame f;
+        if (next_reply(c, &f, IO_TIMEOUT_MS) < 0) return failctx("reading the pipelined replies");
+        if (check_echo(&f, (uint16_t)(id0 + i), TM3_CMD_REG_READ) < 0 ||
+            check_reply("pipelined REG_READ ID", &f, TM3_CMD_REG_READ, TM3_OK) < 0)
+            return failf("reply %d of %d: %s", i + 1, n, g_msg);
+        if (tm3_get_le64(f.pl) != 0x544d3361) return failf("reply %d: ID reads 0x%" PRIx64, i + 1, tm3_get_le64(f.pl));
+    }
+    return 0;
+}
+
+/* A host that stops reading does not hold up the board: with 2,000 pipelined REG_READ
+ * replies unread (more than a socket holds, less than the board's 64 KiB queue), a
+ * newcomer is told busy within 100 ms; the host then reads every reply, in order. */
+static int case_host_not_reading(struct conn *c)
+{
+    const int n = 2000;
+    uint16_t id0 = (uint16_t)(c->next_id + 1);
+    TRY(pipeline_reads(c, n, id0, IO_TIMEOUT_MS));
+    sleep_ms(50); /* the board reads them and cannot send all the replies */
+    long long ms = 0;
+    TRY(second_host_busy("a newcomer while the host leaves 2000 replies unread", &ms));
+    if (ms > BUSY_WITHIN_MS) { /* one more try: a loaded machine may have delayed this one */
+        long long first = ms;
+        TRY(second_host_busy("a second newcomer", &ms));
+        if (ms > BUSY_WITHIN_MS)
+            return failf("newcomers were told busy after %lld and %lld ms while the host did not read (spec: "
+                         "within %d ms)", first, ms, BUSY_WITHIN_MS);
+    }
+    vlog("newcomer told busy after %lld ms", ms);
+    TRY(read_id_replies(c, n, id0));
+    return expect_reg(c, R_ID, 0x544d3361, "(the host keeps the board after reading)");
+}
+
+/* A host whose unread replies reach the board's bound is dropped at once: it reads
+ * the replies its socket held, in order, then E_TIMEOUT (id 0, command 0), then a
+ * clean end of stream; ERR_STATUS is not touched (§1). */
+static int case_host_reply_queue_full(struct conn *c)
+{
+    const int n = 40000; /* 960 KB of replies: more than a socket and the 64 KiB queue hold */
+    TRY(clear_errors(c));
+    if (c->usb) { /* the device holds what the host does not reap; a second claim stays refused */
+        long long ms;
+        return second_host_busy("a second USB host", &ms);
+    }
+    uint16_t id0 = 1;
+    c->next_id = 0;
+    TRY(pipeline_reads(c, n, id0, 2 * IO_TIMEOUT_MS));
+    int got = 0;
+    for (;;) {
+        struct frame f;
+        int r = read_frame(c, &f, IO_TIMEOUT_MS);
+        if (r < 0) return failf("after %d replies: %s", got, g_msg);
+        if (r == 0) return failf("the connection ended after %d replies without E_TIMEOUT", got);
+        if ((f.h.flags & TM3_MSGF_TYPE_MASK) == TM3_MSGF_EVENT) continue;
+        if (f.h.status == TM3_E_TIMEOUT) {
+            if (f.h.id || f.h.command || f.plen)
+                return failf("E_TIMEOUT frame has id %u command %u, %u payload bytes (expected 0, 0, none)", f.h.id,
+                             f.h.command, f.plen);
+            break;
+        }
+        if (check_echo(&f, (uint16_t)(id0 + got), TM3_CMD_REG_READ) < 0 ||
+            check_reply("pipelined REG_READ ID", &f, TM3_CMD_REG_READ, TM3_OK) < 0)
+            return failf("reply %d: %s", got + 1, g_msg);
+        if (++got >= n) return failf("all %d replies came: the board held them all (no bound)", n);
+    }
+    vlog("%d replies, then E_TIMEOUT", got);
+    TRY(expect_closed(c, "after E_TIMEOUT for a full reply queue"));
+    TRY(open_board(c));
+    return expect_reg(c, R_ERR_STATUS, 0, "(a host dropped with E_TIMEOUT leaves no sticky error)");
+}
+
+/* Many newcomers while a host holds the board, 24 one after another and 24 at once,
+ * each writing VERSION before it reads and staying connected: every one reads the
+ * E_BOARD_BUSY frame and a clean end of stream, never EPIPE or ECONNRESET. */
+static int case_newcomers_many(struct conn *c)
+{
+    enum { N = 24 };
+    if (c->usb) {
+        for (int i = 0; i < N; i++) {
+            long long ms;
+            TRY(second_host_busy("one of many second USB hosts", &ms));
+        }
+        return expect_reg(c, R_ID, 0x544d3361, "(the first host keeps the board)");
+    }
+    TRY(wr(c, R_SCRATCH, 0x6e77));
+    for (int round = 0; round < 2; round++) {
+        struct conn b[N];
+        uint8_t pl[16];
+        uint16_t id;
+        int rc = 0, nb = 0;
+        for (int i = 0; i < N && !rc; i++) {
+            rc = sock_connect(&b[i]);
+            if (rc) break;
+            nb++;
+            if (round == 0 && send_req(&b[i], TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, &id))
+                rc = failf("newcomer %d of %d (one after another): VERSION write: %s", i + 1, N, g_msg);
+        }
+        for (int i = 0; i < nb && !rc && round == 1; i++)
+            if (send_req(&b[i], TM3_CMD_VERSION, pl, pl_version(pl, 1, 0, 4096, 0, 0), -1, &id))
+                rc = failf("newcomer %d of %d (all connected first): VERSION write: %s", i + 1, N, g_msg);
+        for (int i = 0; i < nb && !rc; i++) {
+            struct frame f;
+            char what[80];
+            snprintf(what, sizeof what, "newcomer %d of %d (%s)", i + 1, N, round ? "at once" : "one after another");
+            int r = read_frame(&b[i], &f, IO_TIMEOUT_MS);
+            if (r <= 0) rc = r == 0 ? failf("%s: closed without the E_BOARD_BUSY frame", what) : failctx(what);
+            else if (!is_busy_frame(&f)) rc = failf("%s: got %s, expected E_BOARD_BUSY", what, stname(f.h.status));
+            else rc = expect_closed(&b[i], what);
+        }
+        for (int i = 0; i < nb; i++) conn_abort(&b[i]);
+        TRY(rc);
+    }
+    TRY(expect_reg(c, R_SCRATCH, 0x6e77, "(the first host must be undisturbed)"));
+    return wr(c, R_SCRATCH, 0);
+}
+
+/* (--frame-timeout or --idle-timeout S) A host that leaves 2,000 replies unread is
+ * dropped after the frame timeout (the idle timeout when there is none): until then
+ * a newcomer is busy; afterwards the host reads what its socket held, E_TIMEOUT (id
+ * 0, command 0) and a clean end of stream, and a newcomer gets the board. */
+static int case_timeout_unread_replies(struct conn *c)
+{
+    int limit = g_frame_ms > 0 ? g_frame_ms : g_idle_ms;
+    if (limit <= 0) return 1; /* skipped: the board's timeouts are not known */
+    if (c->usb) return snprintf(g_msg, sizeof g_msg, "over USB the device holds the replies a host does not reap"), 1;
+    const int n = 2000;
+    uint16_t id0 = (uint16_t)(c->next_id + 1);
+    long long t0 = now_ms(), ms;
+    TRY(pipeline_reads(c, n, id0, IO_TIMEOUT_MS));
+    sleep_ms(limit / 4);
+    if (now_ms() - t0 < limit / 2) /* else too loaded a machine to judge "before the timeout" */
+        TRY(second_host_busy("a newcomer before the timeout", &ms));
+    sleep_ms(limit + 300);
+    struct conn other;
+    int rc = open_board(&other); /* the board is free again: the silent host was dropped */
+    if (rc) return failctx("a newcomer after the timeout for unread replies");
+    conn_close(&other);
+    int got = 0;
+    for (;;) {
+        struct frame f;
+        int r = read_frame(c, &f, IO_TIMEOUT_MS);
+        if (r <= 0) return r == 0 ? failf("ended after %d replies without E_TIMEOUT", got) : failctx("dropped host");
+        if ((f.h.flags & TM3_MSGF_TYPE_MASK) == TM3_MSGF_EVENT) continue;
+        if (f.h.status == TM3_E_TIMEOUT && !f.h.id && !f.h.command && !f.plen) break;
+        if (check_echo(&f, (uint16_t)(id0 + got), TM3_CMD_REG_READ) < 0) return failctx("dropped host");
+        if (++got >= n) return failf("all %d replies came and no E_TIMEOUT", n);
+    }
+    return expect_closed(c, "a host dropped for unread replies");
+}
+
+/* (--frame-timeout 0 --idle-timeout S) With no frame timeout, a frame left unfinished
+ * is bounded by the idle timeout: E_TIMEOUT echoing its header, then the close. */
+static int case_timeout_partial_frame_idle(struct conn *c)
+{
+    if (!g_frame_zero || !g_idle_ms)
+        return snprintf(g_msg, sizeof g_msg, "needs a board without a frame timeout (--frame-timeout 0 --idle-timeout S)"), 1;
+    uint8_t buf[20] = {0};
+    uint16_t id = new_id(c);
+    frame_encode(buf, 4096, id, TM3_CMD_REG_WRITE, 0, 0, 0, NULL, 0);
+    long long t0 = now_ms();
+    TRY(send_bytes(c, buf, sizeof buf, -1));
+    TRY(expect_timeout_drop(c, "20 bytes of a frame claiming 4096, no frame timeout", t0, g_idle_ms, id,
+                            TM3_CMD_REG_WRITE));
+    return open_board(c);
+}
+
+/* ---- the gaps of §1-§3 and §9 settled (issue 28) ------------------------------- */
+
+/* Frames that end a connection (E_FRAME, E_TRUNCATED) and the busy frame leave
+ * ERR_STATUS alone: it records refused requests of a session that goes on. */
+static int case_connection_errors_not_sticky(struct conn *c)
+{
+    uint8_t buf[16];
+    TRY(clear_errors(c));
+    conn_close(c);
+    frame_encode(buf, 8, 0x4600, TM3_CMD_REG_READ, 0, 0, 0, NULL, 0);
+    TRY(error_then_close("frame with size 8", buf, 16, 0, 0x4600, TM3_CMD_REG_READ, TM3_E_FRAME));
+    TRY(error_then_close("8 header bytes then end of stream", buf, 8, 1, 0, 0, TM3_E_TRUNCATED));
+    TRY(open_board(c));
+    long long ms;
+    TRY(second_host_busy("a newcomer", &ms));
+    TRY(expect_reg(c, R_ERR_STATUS, 0, "(E_FRAME, E_TRUNCATED and E_BOARD_BUSY are not sticky errors)"));
+    return expect_reg(c, R_ERR_CODE, 0, NULL);
+}
+
+/* A connection the board has ended no longer holds it: right after E_FRAME, with the
+ * old connection still open and unread, a newcomer negotiates. */
+static int case_ended_connection_frees_board(struct conn *c)
+{
+    uint8_t buf[16];
+    struct frame f;
+    frame_encode(buf, 5000, 0x4700, TM3_CMD_REG_READ, 0, 0, 0, NULL, 0);
+    TRY(send_bytes(c, buf, 16, -1));
+    if (next_reply(c, &f, IO_TIMEOUT_MS) < 0) return failctx("frame with size 5000");
+    if (f.h.status != TM3_E_FRAME) return failf("size 5000: got %s, expected E_FRAME", stname(f.h.status));
+    if (c->usb) conn_abort(c); /* §10: the session is the claim; once released, the next host gets it at once */
+    struct conn b = {.fd = -1};
+    TRY(sock_connect(&b));
+    int rc = negotiate(&b);
+    if (rc) rc = failctx("a newcomer right after the board ended the other connection (still open)");
+    conn_close(&b);
+    conn_abort(c);
+    return rc;
+}
+
+/* The checks' order of VERSION (reserved, then major) and WINDOW_UNMAP (reserved, then
+ * index and mapping); a refused VERSION of any kind leaves the session as it was. */
+static int case_version_unmap_check_order(struct conn *c)
+{
+    uint8_t pl[16];
+    struct frame f;
+    TRY(call(c, "VERSION major 2 with reserved 1", TM3_CMD_VERSION, pl, pl_version(pl, 2, 0, 4096, 0, 1), -1,
+             TM3_E_INVAL, &f));
+    TRY(rd_x(c, R_ID, 4, TM3_E_NOT_NEGOTIATED, NULL)); /* a refused VERSION did not negotiate */
+    TRY(call(c, "VERSION 1.0 with a 12-byte payload", TM3_CMD_VERSION, pl, 12, -1, TM3_E_LEN, &f));
+    TRY(rd_x(c, R_ID, 4, TM3_E_NOT_NEGOTIATED, NULL));
+    TRY(negotiate(c));
+    TRY(call(c, "VERSION 1.0 with reserved 1 on a negotiated session", TM3_CMD_VERSION, pl,
+             pl_version(pl, 1, 0, 4096, 0, 1), -1, TM3_E_INVAL, &f));
+    TRY(expect_reg(c, R_ID, 0x544d3361, "(a refused VERSION leaves the session negotiated)"));
+    TRY(unmap_x(c, 9, 1, TM3_E_INVAL));  /* reserved first ... */
+    TRY(unmap_x(c, 3, 1, TM3_E_INVAL));  /* ... also for an unmapped index */
+    TRY(unmap_x(c, 9, 0, TM3_E_WINDOW)); /* then the index */
+    return clear_errors(c);
+}
+
+/* W1C registers: bits with no meaning may be written as 1 (accepted, no effect,
+ * they read 0). */
+static int case_reg_w1c_undefined_bits(struct conn *c)
+{
+    TRY(clear_irqs(c));
+    TRY(clear_errors(c));
+    TRY(wr(c, R_IRQ_STATUS, 0xfffffff0u));
+    TRY(expect_reg(c, R_IRQ_STATUS, 0, "(undefined IRQ_STATUS bits read 0)"));
+    TRY(wr(c, R_ERR_STATUS, 0xfffffff8u));
+    TRY(expect_reg(c, R_ERR_STATUS, 0, "(undefined ERR_STATUS bits read 0; the write was accepted)"));
+    return expect_reg(c, R_ERR_CODE, 0, NULL);
+}
+
+/* An fd belongs to the frame holding the first byte of the sendmsg that carried it:
+ * one sendmsg with a REG_READ and a WINDOW_MAP, fd attached, maps nothing (the fd
+ * was the REG_READ's); one that ends a WINDOW_MAP and holds a whole REG_READ maps.
+ * TRACE START follows the same rule. */
+static int case_window_fd_two_frames(struct conn *c)
+{
+    if (c->usb) return usbcase_window_seek_order(c); /* no fds over USB: the seek rule instead */
+    struct win w;
+    uint8_t buf[80], pl[16];
+    struct frame f;
+    TRY(win_new(&w, 4096));
+    uint16_t id1 = new_id(c), id2 = new_id(c);
+    size_t n = frame_encode(buf, 24, id1, TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4));
+    n += frame_encode(buf + n, 32, id2, TM3_CMD_WINDOW_MAP, 0, 0, 0, pl, pl_2x32_64(pl, 1, TM3_WIN_READ, 4096));
+    int rc = send_bytes(c, buf, n, w.fd);
+    if (!rc && (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, id1, TM3_CMD_REG_READ) < 0 ||
+                check_reply("REG_READ carrying the fd", &f, TM3_CMD_REG_READ, TM3_OK) < 0))
+        rc = failctx("REG_READ + WINDOW_MAP in one sendmsg, fd attached");
+    if (!rc && (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, id2, TM3_CMD_WINDOW_MAP) < 0 ||
+                check_reply("WINDOW_MAP after a REG_READ that carried the fd", &f, TM3_CMD_WINDOW_MAP,
+                            TM3_E_WINDOW) < 0))
+        rc = failctx("REG_READ + WINDOW_MAP in one sendmsg, fd attached");
+    /* header alone, then one sendmsg: the WINDOW_MAP payload and a whole REG_READ, fd attached */
+    uint16_t id3 = new_id(c), id4 = new_id(c);
+    n = frame_encode(buf, 32, id3, TM3_CMD_WINDOW_MAP, 0, 0, 0, pl, pl_2x32_64(pl, 1, TM3_WIN_READ, 4096));
+    n += frame_encode(buf + n, 24, id4, TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4));
+    if (!rc) rc = send_bytes(c, buf, 16, -1);
+    if (!rc) sleep_ms(20);
+    if (!rc) rc = send_bytes(c, buf + 16, n - 16, w.fd);
+    if (!rc && (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, id3, TM3_CMD_WINDOW_MAP) < 0 ||
+                check_reply("WINDOW_MAP whose payload's sendmsg also held a REG_READ", &f, TM3_CMD_WINDOW_MAP,
+                            TM3_OK) < 0))
+        rc = failctx("WINDOW_MAP payload + REG_READ in one sendmsg, fd attached");
+    if (!rc && (next_reply(c, &f, IO_TIMEOUT_MS) < 0 || check_echo(&f, id4, TM3_CMD_REG_READ) < 0))
+        rc = failctx("the REG_READ after it");
+    if (!rc) rc = unmap_x(c, 1, 0, TM3_OK);
+    int yes = 0;
+    if (!rc) rc = trace_feature(c, &yes);
+    if (!rc && yes) { /* TRACE START's fd: the same rule (a stray fd is not kept for it) */
+        struct treq start = {.op = TM3_TRACE_OP_START};
+        rc = raw_call(c, "REG_READ ID carrying the sink fd", 24, TM3_CMD_REG_READ, 0, 0, 0, pl, pl_2x32(pl, R_ID, 4),
+                      w.fd, TM3_OK);
+        if (!rc) rc = trace_x(c, "TRACE START without its own fd", &start, -1, TM3_E_TRACE, NULL);
+    }
+    win_free(&w);
+    if (!rc) rc = clear_errors(c);
+    return rc;
+}
+
+/* TRACE status flags (bit 0 COMPLETE, 1 RING, 2 DROPS) and what the next host reads
+ * after a trace its host's disconnect stopped: state 0, flags and counts 0. */
+static int case_trace_status_flags(struct conn *c)
+{
+    int yes;
+    TRY(trace_feature(c, &yes));
+    if (!yes) return 0;
+    struct treq start = {.op = TM3_TRACE_OP_START, .ring = 1000}, status = {.op = TM3_TRACE_OP_STATUS},
+                stop = {.op = TM3_TRACE_OP_STOP};
+    struct tm3_trace_status st;
+    struct win w;
+    TRY(win_new(&w, 4096));
+    int rc = trace_x(c, "TRACE START ring 1000", &start, c->usb ? -1 : w.fd, TM3_OK, &st);
+    if (!rc && st.flags != TM3_TRACE_F_RING) rc = failf("START ring: flags 0x%x, expected 0x2 (RING)", st.flags);
+    if (!rc) rc = trace_x(c, "TRACE STOP", &stop, -1, TM3_OK, &st);
+    if (!rc && st.flags != (TM3_TRACE_F_RING | TM3_TRACE_F_COMPLETE))
+        rc = failf("STOP of a ring trace: flags 0x%x, expected 0x3 (COMPLETE|RING)", st.flags);
+    struct treq plain = {.op = TM3_TRACE_OP_START};
+    if (!rc) rc = trace_x(c, "TRACE START", &plain, c->usb ? -1 : w.fd, TM3_OK, &st);
+    if (!rc && st.flags != 0) rc = failf("START: flags 0x%x, expected 0", st.flags);
+    if (!rc) rc = wr(c, R_SCRATCH, 1);
+    conn_close(c); /* the disconnect stops the trace */
+    if (!rc) rc = open_board(c);
+    if (!rc) rc = trace_x(c, "TRACE STATUS after the tracing host left", &status, -1, TM3_OK, &st);
+    if (!rc && (st.state || st.flags || st.records || st.dropped || st.bytes || st.start_cycle))
+        rc = failf("STATUS after a disconnect-stopped trace: state %u flags 0x%x records %" PRIu64 " bytes %" PRIu64
+                   " start %" PRIu64 ", expected all 0 (the counts are in the sink)", st.state, st.flags, st.records,
+                   st.bytes, st.start_cycle);
+    win_free(&w);
+    if (!rc) rc = wr(c, R_SCRATCH, 0);
+    return rc;
+}
+
 /* RUN_PROGRESS (optional, TM3_FEAT_RUN_PROGRESS, spec §3): an 8-byte read-only
  * register at 0x38 of each chip's second block; absent, E_REG_OFFSET. */
 static int case_chip_run_progress(struct conn *c)
@@ -3859,6 +4249,17 @@ static const struct tcase cases[] = {
     {"chip_run_progress", case_chip_run_progress, 0},
     {"timeout_idle", case_timeout_idle, 0},
     {"timeout_partial_frame", case_timeout_partial_frame, 0},
+    {"host_not_reading", case_host_not_reading, 0},
+    {"host_reply_queue_full", case_host_reply_queue_full, 0},
+    {"newcomers_many", case_newcomers_many, 0},
+    {"timeout_unread_replies", case_timeout_unread_replies, 0},
+    {"timeout_partial_frame_idle", case_timeout_partial_frame_idle, 0},
+    {"connection_errors_not_sticky", case_connection_errors_not_sticky, 0},
+    {"ended_connection_frees_board", case_ended_connection_frees_board, 0},
+    {"version_unmap_check_order", case_version_unmap_check_order, 1},
+    {"reg_w1c_undefined_bits", case_reg_w1c_undefined_bits, 0},
+    {"window_fd_two_frames", case_window_fd_two_frames, 0},
+    {"trace_status_flags", case_trace_status_flags, 0},
 };
 
 /* Run one case on its own connection, then check the board still serves.
@@ -3944,12 +4345,14 @@ int main(int argc, char **argv)
         else if ((!strcmp(argv[i], "--idle-timeout") || !strcmp(argv[i], "--frame-timeout")) && i + 1 < argc) {
             char *end;
             double v = strtod(argv[i + 1], &end);
-            if (end == argv[i + 1] || *end || !(v > 0 && v <= 600)) {
-                fprintf(stderr, "%s: %s wants seconds from 0 to 600 (exclusive of 0), not '%s'\n", argv[0], argv[i],
-                        argv[i + 1]);
+            int frame = argv[i][2] == 'f';
+            if (end == argv[i + 1] || *end || !(v >= 0 && v <= 600) || (v == 0 && !frame)) {
+                fprintf(stderr, "%s: %s wants seconds from 0 to 600 (%s), not '%s'\n", argv[0], argv[i],
+                        frame ? "0: the board has none" : "exclusive of 0", argv[i + 1]);
                 return 2;
             }
-            *(argv[i][2] == 'i' ? &g_idle_ms : &g_frame_ms) = (int)(v * 1000 + 0.5);
+            *(frame ? &g_frame_ms : &g_idle_ms) = (int)(v * 1000 + 0.5);
+            if (frame) g_frame_zero = v == 0;
             i++;
         }
         else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) { usage(stdout, argv[0]); return 0; }

@@ -346,7 +346,7 @@ TM3_TEST(board_timeouts)
     CHECK(f != NULL);
     while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
     fclose(f);
-    CHECK_STR_CONTAINS(last, "2 passed, 0 failed, 0 skipped");
+    CHECK_STR_CONTAINS(last, "3 passed, 0 failed, 1 skipped"); /* timeout_partial_frame_idle needs frame timeout 0 */
 
     tm3drv *d = board_open(&b);
     uint32_t pid;
@@ -369,5 +369,24 @@ TM3_TEST(board_timeouts)
     DRV_OK(d, tm3drv_read32(d, TM3_REG_ID, &v));
     CHECK_EQ_U64(v, TM3_BOARD_ID);
     tm3drv_close(d);
+    board_stop(&b);
+}
+
+/* With no frame timeout (--frame-timeout 0), the idle timeout bounds a frame left
+ * unfinished and replies left unread (docs/protocol.md §1 "Timeouts"): the suite's
+ * timeout cases for such a board pass. */
+TM3_TEST(board_timeouts_no_frame_timeout)
+{
+    struct board_proc b;
+    const char *extra[] = {"--idle-timeout", "0.4", "--frame-timeout", "0", NULL};
+    board_start(&b, extra);
+    conformance_passes(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0");
+    char path[400], line[600], last[600] = "";
+    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
+    FILE *f = fopen(path, "r");
+    CHECK(f != NULL);
+    while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
+    fclose(f);
+    CHECK_STR_CONTAINS(last, "3 passed, 0 failed, 1 skipped"); /* timeout_partial_frame needs a frame timeout */
     board_stop(&b);
 }

@@ -169,57 +169,13 @@ uint32_t board_command(struct board *b, uint8_t out[TM3_MSG_MAX_BYTES], size_t *
     return st;
 }
 
-static int64_t board_now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
-}
-
-/* End a connection cleanly (struct board_linger): shut its sending side, keep
- * reading until the peer closes or BOARD_LINGER_MS pass. */
-static void linger_add(struct board *b, int fd)
-{
-    if (fd < 0) return;
-    shutdown(fd, SHUT_WR);
-    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
-        if (b->linger[i].fd < 0) {
-            b->linger[i] = (struct board_linger){fd, board_now_ms() + BOARD_LINGER_MS};
-            return;
-        }
-    }
-    close(fd); /* too many at once: this one may see a reset */
-}
-
-/* Drop what lingering connection i sent; close it at its end of stream or deadline. */
-static void linger_serve(struct board *b, unsigned i, int64_t now)
-{
-    struct board_linger *l = &b->linger[i];
-    char sink[4096];
-    for (;;) {
-        ssize_t n = recv(l->fd, sink, sizeof sink, MSG_DONTWAIT);
-        if (n > 0) continue;
-        if (n < 0 && errno == EINTR) continue;
-        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && now < l->until_ms) return;
-        break; /* end of stream, an error, or out of time */
-    }
-    close(l->fd);
-    l->fd = -1;
-}
-
-static int lingering(const struct board *b)
-{
-    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++)
-        if (b->linger[i].fd >= 0) return 1;
-    return 0;
-}
+static int64_t board_now_ms(void) { return hostlink_now_ms(); }
 
 /* The host left: end its session state (docs/protocol.md §1 "Disconnect"). */
 void board_host_gone(struct board *b)
 {
     board_log(b, "host disconnected");
-    int fd = hostlink_release(&b->host);
-    linger_add(b, fd);
+    hostlink_end(&b->ending, &b->host, board_now_ms()); /* its last frames, then a clean end (hostlink.h) */
     b->host_frame_ms = 0;
     if (board_dma_busy(b)) board_dma_fail(b, TM3_E_INTERNAL); /* cut short: ERROR, sticky DMA, DMA_ERROR if asked */
     board_run_abort_and_settle(b);
@@ -228,29 +184,63 @@ void board_host_gone(struct board *b)
     b->irq_enable = 0;
     if (b->listen_fd < 0) { /* fd mode: one host only; stop once its connection is closed */
         b->quit_when_lingered = 1;
-        if (!lingering(b)) b->quit = 1;
+        if (!hostlink_closer_count(&b->ending)) b->quit = 1;
     }
 }
 
-/* Drop a host that sat idle or left a frame unfinished for longer than the board's
- * timeouts (§1 "Timeouts"), telling it why first.  Returns the ms until the next
- * deadline (-1: none). */
+/* Tell the host E_TIMEOUT (after the frame it is reading, if any; replies not yet
+ * begun are dropped) and end its session (§1 "Timeouts"). */
+static void host_drop(struct board *b, uint16_t id, uint16_t command, const char *why, int ms)
+{
+    board_log(b, "host dropped: %s (%d ms)", why, ms);
+    hostlink_discard_unsent(&b->host);
+    board_host_send(b, id, command, TM3_MSGF_REPLY, TM3_E_TIMEOUT, NULL, 0);
+    board_host_gone(b);
+}
+
+/* Drop a host that sat idle, left a frame unfinished or left the board's replies
+ * unread for longer than the board's timeouts, or filled its reply queue (§1
+ * "Timeouts", "A host that does not read"), telling it why first.  Returns the ms
+ * until the next deadline (-1: none). */
 static int host_timeouts(struct board *b, int64_t now)
 {
-    if (b->host.fd < 0) return -1;
-    int partial = b->host.have > 0;
-    int limit = partial ? b->opt.frame_timeout_ms : b->opt.idle_timeout_ms;
-    if (limit <= 0) return -1;
-    if (!partial && (b->running || board_dma_busy(b))) return -1; /* the board works for the host */
-    int64_t since = partial ? b->host_frame_ms : b->host_quiet_ms;
-    int64_t left = since + limit - now;
-    if (left > 0) return left > INT_MAX ? INT_MAX : (int)left;
-    int whole_hdr = b->host.have >= TM3_MSG_HDR_BYTES;
-    board_log(b, partial ? "host dropped: frame incomplete for %d ms" : "host dropped: idle for %d ms", limit);
-    board_host_send(b, whole_hdr ? b->host.hdr.id : 0, whole_hdr ? b->host.hdr.command : 0, TM3_MSGF_REPLY,
-              TM3_E_TIMEOUT, NULL, 0);
-    board_host_gone(b);
-    return -1;
+    struct hostlink *h = &b->host;
+    if (h->fd < 0) return -1;
+    int whole_hdr = h->have >= TM3_MSG_HDR_BYTES;
+    uint16_t id = whole_hdr ? h->hdr.id : 0, cmd = whole_hdr ? h->hdr.command : 0;
+    if (h->out.overflow) {
+        host_drop(b, 0, 0, "its unread replies filled the queue", (int)HOSTLINK_OUT_MAX);
+        return -1;
+    }
+    /* A frame each way is bounded by the frame timeout, or the idle timeout without one. */
+    int frame_ms = b->opt.frame_timeout_ms > 0 ? b->opt.frame_timeout_ms : b->opt.idle_timeout_ms;
+    int64_t next = -1;
+    if (frame_ms > 0 && hostlink_pending(h)) {
+        int64_t left = h->out.since_ms + frame_ms - now;
+        if (left <= 0) {
+            host_drop(b, 0, 0, "replies left unread", frame_ms);
+            return -1;
+        }
+        next = left;
+    }
+    if (frame_ms > 0 && h->have > 0 && b->host_frame_ms) {
+        int64_t left = b->host_frame_ms + frame_ms - now;
+        if (left <= 0) {
+            host_drop(b, id, cmd, "frame incomplete", frame_ms);
+            return -1;
+        }
+        if (next < 0 || left < next) next = left;
+    }
+    /* Idle: no whole frame for that long (a frame begun does not count), no run or DMA. */
+    if (b->opt.idle_timeout_ms > 0 && !b->running && !board_dma_busy(b)) {
+        int64_t left = b->host_quiet_ms + b->opt.idle_timeout_ms - now;
+        if (left <= 0) {
+            host_drop(b, id, cmd, "idle", b->opt.idle_timeout_ms);
+            return -1;
+        }
+        if (next < 0 || left < next) next = left;
+    }
+    return next < 0 ? -1 : next > INT_MAX ? INT_MAX : (int)next;
 }
 
 /* Read and answer every whole frame available now. */
@@ -277,7 +267,7 @@ static void host_serve(struct board *b)
         int sent = board_host_send(b, b->host.hdr.id, b->host.hdr.command, TM3_MSGF_REPLY, st, out, outlen);
         hostlink_next(&b->host);
         if (sent != 0) {
-            board_host_gone(b);
+            if (!b->host.out.overflow) board_host_gone(b); /* broken; a full queue: host_timeouts drops it */
             return;
         }
     }
@@ -287,15 +277,10 @@ static void host_accept(struct board *b)
 {
     int fd = accept4(b->listen_fd, NULL, NULL, SOCK_CLOEXEC);
     if (fd < 0) return;
-    struct timeval tv = {HOST_SEND_TIMEOUT_S, 0};
-    setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
     if (b->host.fd >= 0) {
         /* One host at a time: tell the newcomer, then end its connection cleanly, so a
          * newcomer that writes VERSION first still reads this frame. */
-        struct hostlink other;
-        hostlink_init(&other, fd);
-        hostlink_send(&other, 0, 0, TM3_MSGF_REPLY, TM3_E_BOARD_BUSY, NULL, 0);
-        linger_add(b, hostlink_release(&other));
+        hostlink_end_busy(&b->ending, fd, board_now_ms());
         return;
     }
     hostlink_init(&b->host, fd);
@@ -346,7 +331,7 @@ static int listen_on(struct board *b, char *err, size_t errlen)
     mode_t old = umask(0177); /* the socket is the board: mode 0600 */
     int rc = bind(b->listen_fd, (struct sockaddr *)&a, sizeof a);
     umask(old);
-    if (rc != 0 || listen(b->listen_fd, 4) != 0) {
+    if (rc != 0 || listen(b->listen_fd, 64) != 0) {
         snprintf(err, errlen, "cannot listen on %s: %s", path, strerror(errno));
         close(b->listen_fd);
         b->listen_fd = -1;
@@ -368,7 +353,6 @@ int board_init(struct board *b, const struct board_options *opt, char *err, size
     b->signal_fd = -1;
     b->fabric_fd = -1;
     b->host.fd = -1;
-    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) b->linger[i].fd = -1;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
         b->chip[i].ctl = -1;
         b->chip[i].sram.fd = -1;
@@ -416,8 +400,6 @@ int board_init(struct board *b, const struct board_options *opt, char *err, size
     if (opt->socket_path) {
         if (listen_on(b, err, errlen) != 0) goto fail;
     } else {
-        struct timeval tv = {HOST_SEND_TIMEOUT_S, 0};
-        setsockopt(opt->fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
         fcntl(opt->fd, F_SETFD, FD_CLOEXEC);
         hostlink_init(&b->host, opt->fd);
         b->host_quiet_ms = board_now_ms();
@@ -445,16 +427,16 @@ int board_serve(struct board *b)
     while (!b->quit) {
         int64_t now = board_now_ms();
         int host_left = host_timeouts(b, now);
-        struct pollfd p[3 + TM3_NUM_CHIPS + BOARD_LINGER_MAX];
-        int n = 0, host_i = -1, listen_i = -1, chip_i[TM3_NUM_CHIPS];
+        struct pollfd p[4 + TM3_NUM_CHIPS];
+        int n = 0, host_i = -1, listen_i = -1, end_i = -1, chip_i[TM3_NUM_CHIPS];
         p[n++] = (struct pollfd){b->signal_fd, POLLIN, 0};
-        if (b->listen_fd >= 0) {
+        if (b->listen_fd >= 0 && hostlink_closer_has_room(&b->ending)) { /* else newcomers wait in the backlog */
             listen_i = n;
             p[n++] = (struct pollfd){b->listen_fd, POLLIN, 0};
         }
         if (b->host.fd >= 0) {
             host_i = n;
-            p[n++] = (struct pollfd){b->host.fd, POLLIN, 0};
+            p[n++] = (struct pollfd){b->host.fd, (short)(POLLIN | (hostlink_pending(&b->host) ? POLLOUT : 0)), 0};
         }
         for (unsigned i = 0; i < TM3_NUM_CHIPS; i++) {
             chip_i[i] = -1;
@@ -465,20 +447,17 @@ int board_serve(struct board *b)
         }
         int timeout = board_dma_busy(b) ? 0 : (b->trace && b->running) ? TRACE_DRAIN_MS : -1;
         if (host_left >= 0 && (timeout < 0 || host_left < timeout)) timeout = host_left;
-        int linger_i[BOARD_LINGER_MAX];
-        for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
-            linger_i[i] = -1;
-            if (b->linger[i].fd < 0) continue;
-            linger_i[i] = n;
-            p[n++] = (struct pollfd){b->linger[i].fd, POLLIN, 0};
-            int64_t left = b->linger[i].until_ms - now;
-            int ms = left < 0 ? 0 : left > INT_MAX ? INT_MAX : (int)left;
-            if (timeout < 0 || ms < timeout) timeout = ms;
+        int end_left = hostlink_closer_next(&b->ending, now);
+        if (hostlink_closer_fd(&b->ending) >= 0) {
+            end_i = n;
+            p[n++] = (struct pollfd){hostlink_closer_fd(&b->ending), POLLIN, 0};
         }
+        if (end_left >= 0 && (timeout < 0 || end_left < timeout)) timeout = end_left;
         if (poll(p, (nfds_t)n, timeout) < 0 && errno != EINTR) {
             fprintf(stderr, "tm3emu: poll: %s\n", strerror(errno));
             return 1;
         }
+        int64_t now_before = now;
         now = board_now_ms();
         if (b->running || board_dma_busy(b)) b->host_quiet_ms = now; /* busy for the host: not idle */
         if (p[0].revents) handle_signals(b);
@@ -486,11 +465,12 @@ int board_serve(struct board *b)
             if (chip_i[i] < 0 || !p[chip_i[i]].revents) continue;
             board_chip_take_message(b, i);
         }
-        if (host_i >= 0 && p[host_i].revents) host_serve(b);
-        for (unsigned i = 0; i < BOARD_LINGER_MAX; i++)
-            if (linger_i[i] >= 0 && b->linger[i].fd >= 0 && (p[linger_i[i]].revents || now >= b->linger[i].until_ms))
-                linger_serve(b, i, now);
-        if (b->quit_when_lingered && !lingering(b)) b->quit = 1;
+        if (host_i >= 0 && b->host.fd >= 0 && (p[host_i].revents & POLLOUT) && hostlink_flush(&b->host) != 0)
+            board_host_gone(b);
+        if (host_i >= 0 && b->host.fd >= 0 && (p[host_i].revents & ~POLLOUT)) host_serve(b);
+        if ((end_i >= 0 && p[end_i].revents) || (end_left >= 0 && now >= now_before + end_left))
+            hostlink_closer_serve(&b->ending, now);
+        if (b->quit_when_lingered && !hostlink_closer_count(&b->ending)) b->quit = 1;
         if (listen_i >= 0 && p[listen_i].revents) host_accept(b);
         board_dma_step(b);
         trace_board_drain(b->trace, b->fabric);
@@ -530,11 +510,9 @@ void board_shutdown(struct board *b)
         if (b->chip[i].sram.fd >= 0 || b->chip[i].sram.base) sram_destroy(&b->chip[i].sram);
     }
     for (unsigned i = 0; i < TM3_NUM_WINDOWS; i++) board_window_unmap(b, i);
+    if (b->host.fd >= 0) hostlink_flush(&b->host); /* a last try: replies already queued */
     hostlink_close(&b->host);
-    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) {
-        if (b->linger[i].fd >= 0) close(b->linger[i].fd);
-        b->linger[i].fd = -1;
-    }
+    hostlink_closer_close_all(&b->ending);
     if (b->listen_fd >= 0) {
         close(b->listen_fd);
         unlink(b->opt.socket_path);

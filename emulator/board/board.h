@@ -79,16 +79,6 @@ struct board_options {
  * host without them. */
 #define BOARD_IDLE_TIMEOUT_MS 120000
 #define BOARD_FRAME_TIMEOUT_MS 5000
-#define BOARD_LINGER_MS 1000 /* a connection the board ends may still send this long (read and dropped) */
-#define BOARD_LINGER_MAX 8   /* connections lingering at once; more are closed at once */
-
-/* A connection the board has ended: its sending side is shut, what the peer still
- * sends is read and dropped until it closes or `until_ms`, so it sees the board's
- * last frame and then a clean end of stream, never a reset. */
-struct board_linger {
-    int fd;
-    int64_t until_ms;
-};
 
 struct board {
     struct board_options opt;
@@ -114,7 +104,7 @@ struct board {
     int run_unsettled;       /* an ABORT timed out on a chip still running: RESET may kill it */
     int quit;
     int quit_when_lingered;  /* fd mode: the host left; stop once its connection is closed */
-    struct board_linger linger[BOARD_LINGER_MAX];
+    struct hostlink_closer ending; /* connections the board ended, finishing cleanly (hostlink.h) */
     int64_t host_quiet_ms;   /* when the host last sent a whole frame or the board last worked for it */
     int64_t host_frame_ms;   /* when the host began the frame now partly read */
     const struct board_chip_port *port; /* NULL: real chip processes */

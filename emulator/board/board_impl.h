@@ -15,7 +15,6 @@
 
 #define DMA_CHUNK_BYTES (64u * 1024u) /* moved per turn of the loop */
 #define CHIP_REPLY_TIMEOUT_MS 2000
-#define HOST_SEND_TIMEOUT_S 5
 #define TRACE_DRAIN_MS 1 /* a traced run: the chips' trace rings are drained this often */
 
 /* the host link: commands and the host session (board.c) */

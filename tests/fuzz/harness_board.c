@@ -193,7 +193,6 @@ struct fuzz_board *fuzz_board_fresh(void)
     memset(b, 0, sizeof *b);
     b->listen_fd = b->signal_fd = b->fabric_fd = -1;
     b->host.fd = -1; /* no socket: replies are returned, events not sent */
-    for (unsigned i = 0; i < BOARD_LINGER_MAX; i++) b->linger[i].fd = -1;
     b->fabric = fb->cctx[0].fabric;
     fabric_set_latency(b->fabric, LINK_DEFAULT_LATENCY); /* an input's LINK_LATENCY write must not carry over */
     b->fabric->sync.quantum_len = 0;                     /* nor its SYNC_QUANTUM write */
