@@ -110,7 +110,7 @@ EMU_LIBS := $(LIB_board) $(LIB_roles) $(LIB_sim) $(LIB_model)
 HOST_LAYER_LIBS := $(LIB_cli) $(LIB_ref) $(LIB_render) $(LIB_trace) $(LIB_io) $(LIB_driver) $(LIB_scenes) $(LIB_sweep)
 DRV_LIB_CXX := $(wildcard hostdrv/io/*.cpp)
 BENCH_SRC := $(wildcard tests/bench*.c)
-TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
+TEST_SRC := $(filter-out tests/conformance.c tests/conf_usb.c tests/usb_std.c tests/soak.c $(BENCH_SRC),$(wildcard tests/*.c))
 
 LIB_OBJ := $(foreach l,$(filter-out usbdev,$(LAYERS)),$(SRC_$(l):%.c=$(BUILD)/%.o))
 IMAGE_MODULE := $(BUILD)/libtm3image.so
@@ -122,7 +122,7 @@ TEST_OBJ := $(TEST_SRC:%.c=$(BUILD)/%.o)
 $(LIB_OBJ) $(TEST_OBJ): CFLAGS += -Wmissing-prototypes
 $(IMAGE_MODULE_OBJ): CXXFLAGS += -fPIC
 
-all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(foreach l,$(filter-out usbdev,$(LAYERS)),$(LIB_$(l))) $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(BUILD)/example-render $(MPI_SWEEP)
+all: $(BUILD)/tm3emu $(BUILD)/tm3 $(BUILD)/tm3-usbdev $(IMAGE_MODULE) $(foreach l,$(filter-out usbdev,$(LAYERS)),$(LIB_$(l))) $(BUILD)/tm3-tests $(BUILD)/tm3-conformance $(BUILD)/tm3-usbstd $(if $(wildcard tests/bench.c),$(BUILD)/tm3-bench) $(BUILD)/tm3-soak $(BUILD)/example-render $(MPI_SWEEP)
 
 $(BUILD)/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -160,6 +160,11 @@ $(BUILD)/tests/conf_usb.o: CFLAGS += $(LIBUSB_CFLAGS)
 $(BUILD)/tests/conf_usb.o: | usb-deps
 $(BUILD)/tm3-conformance: $(BUILD)/tests/conformance.o $(BUILD)/tests/conf_usb.o
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) -lpthread $(LDLIBS)
+# tm3-usbstd: the USB 2.0 standard requests, one libusb call each (tests/test_usb.c)
+$(BUILD)/tests/usb_std.o: CFLAGS += $(LIBUSB_CFLAGS)
+$(BUILD)/tests/usb_std.o: | usb-deps
+$(BUILD)/tm3-usbstd: $(BUILD)/tests/usb_std.o
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBUSB_LIBS) $(LDLIBS)
 # docs/examples/render_library.c: a program that renders through the libraries alone
 # (no CLI), compiled with just the include paths of the layers it uses
 $(BUILD)/docs/examples/%.o: LAYER_INC = -Iprotocol $(call layer_inc,render)

@@ -206,3 +206,28 @@ TM3_TEST(usb_conformance)
     CHECK_EQ_I64(other_lines, 0);
     CHECK_EQ_I64(us, ss);
 }
+
+/* The device answers the standard requests a USB 2.0 device must (docs/protocol.md
+ * §10 "Standard requests"): tm3-usbstd makes one libusb call per request (and per
+ * refusal, a STALL), and lsusb -v, a plain libusb client, prints the device's
+ * status, qualifier and every string it announces. */
+TM3_TEST(usb_standard_requests)
+{
+    char sock[300], cmd[1024];
+    int pid = tm3test_board_start("board.sock", sock, sizeof sock);
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3-usbstd", tm3test_bindir(), sock, tm3test_bindir());
+    int rc = sh("std.txt", cmd);
+    if (rc != 0) TM3_FAIL("tm3-usbstd under tm3-usbdev exited %d:\n%s", rc, slurp("std.txt"));
+    CHECK_STR_CONTAINS(slurp("std.txt"), "\n0 failed");
+    snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- lsusb -v -d 1d50:6140", tm3test_bindir(), sock);
+    rc = sh("lsusb.txt", cmd);
+    const char *out = slurp("lsusb.txt");
+    if (rc != 0) TM3_FAIL("lsusb -v under tm3-usbdev exited %d (usbutils installed? .ci/install-deps):\n%s", rc, out);
+    CHECK(strstr(out, "cannot read") == NULL);
+    CHECK_STR_CONTAINS(out, "iManufacturer           1 tm3rt");
+    CHECK_STR_CONTAINS(out, "iProduct                2 TM3a ray tracer (emulated board over USB)");
+    CHECK_STR_CONTAINS(out, "iSerial                 3 TM3A-EMU-0001");
+    CHECK_STR_CONTAINS(out, "Device Qualifier (for other device speed):");
+    CHECK_STR_CONTAINS(out, "Device Status:     0x0000");
+    CHECK_EQ_I64(tm3test_board_stop(pid), 0);
+}

@@ -88,6 +88,7 @@ struct dev {
     int seek_armed;
     int status;               /* exit status of the command */
     int reap_empty;           /* the owner's last reap found nothing done: it is waiting, not draining */
+    uint8_t halted;           /* endpoints that stalled and were not cleared (ep_bit), for GET_STATUS */
     GMainLoop *loop;
 };
 
@@ -274,16 +275,118 @@ static int request_fd(struct dev *v, const uint8_t *f, size_t len)
     return fd;
 }
 
+static int ep_bit(unsigned ep);
+
 /* Complete URB i with status (0 or -errno) and actual bytes. */
 static void urb_finish(struct dev *v, int i, int status, int actual)
 {
     struct usbdevfs_urb *u = (struct usbdevfs_urb *)v->urbs[i].urb->data;
+    int bit = u->type == USBDEVFS_URB_TYPE_BULK ? ep_bit(u->endpoint) : -1;
+    if (status == -EPIPE && bit >= 0) v->halted |= (uint8_t)(1u << bit); /* a stall halts the endpoint */
     u->status = status;
     u->actual_length = actual;
     v->urbs[i].done = 1;
 }
 
-/* Serve a control URB at once (GET_DESCRIPTOR strings, the vendor requests). */
+/* The device's descriptors (§10): device, then configuration 1 with its interface
+ * and endpoints, as the sysfs record and GET_DESCRIPTOR give them. */
+static const uint8_t desc[] = {
+    /* device: USB 2.0, class per interface, EP0 64, VID, PID, bcdDevice 1.00, strings 1 2 3, 1 config */
+    18, 1, 0x00, 0x02, 0, 0, 0, 64, TM3_USB_VID & 0xff, TM3_USB_VID >> 8, TM3_USB_PID & 0xff,
+    TM3_USB_PID >> 8, 0x00, 0x01, 1, 2, 3, 1,
+    /* configuration 1: 46 bytes, 1 interface, bus powered, 100 mA */
+    9, 2, 46, 0, 1, 1, 0, 0x80, 50,
+    /* interface 0: 4 endpoints, vendor class */
+    9, 4, TM3_USB_INTERFACE, 0, 4, TM3_USB_CLASS, TM3_USB_SUBCLASS, TM3_USB_PROTOCOL, 0,
+    7, 5, TM3_USB_EP_FRAME_OUT, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
+    7, 5, TM3_USB_EP_FRAME_IN, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
+    7, 5, TM3_USB_EP_DATA_OUT, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
+    7, 5, TM3_USB_EP_DATA_IN, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
+};
+_Static_assert(sizeof desc == 18 + 46, "descriptor lengths");
+
+#define DESC_DEVICE_BYTES 18
+#define DESC_CONFIG_BYTES 46
+static const char *const lang_strings[] = {"tm3rt", "TM3a ray tracer (emulated board over USB)"};
+
+/* Bit of endpoint address ep in dev.halted, or -1 for none of the four (EP0 included). */
+static int ep_bit(unsigned ep)
+{
+    switch (ep) {
+    case TM3_USB_EP_FRAME_OUT: return 0;
+    case TM3_USB_EP_FRAME_IN: return 1;
+    case TM3_USB_EP_DATA_OUT: return 2;
+    case TM3_USB_EP_DATA_IN: return 3;
+    default: return -1;
+    }
+}
+
+/* A standard request (USB 2.0 §9.4) the device answers: its data into d (cap
+ * bytes), the length, or -1 for a STALL (a request error). */
+static int standard_request(struct dev *v, uint8_t rt, uint8_t req, uint16_t val, uint16_t idx, uint16_t wlen,
+                            uint8_t *d, size_t cap)
+{
+    int in = rt & 0x80, recip = rt & 0x1f, ep0 = idx == 0x00 || idx == 0x80, bit = ep_bit(idx);
+    if (cap < 256) return -1;
+    if (!in && wlen) return -1; /* none of the OUT requests below has a data stage */
+    switch (req) {
+    case 0: /* GET_STATUS: bus powered, no remote wakeup; an endpoint's halt */
+        if (!in || val || wlen != 2) return -1;
+        if (recip == 0 && idx == 0) { d[0] = d[1] = 0; return 2; }
+        if (recip == 1 && idx == TM3_USB_INTERFACE) { d[0] = d[1] = 0; return 2; }
+        if (recip == 2 && (ep0 || bit >= 0)) { d[0] = bit >= 0 ? (uint8_t)(v->halted >> bit & 1) : 0; d[1] = 0; return 2; }
+        return -1;
+    case 1: /* CLEAR_FEATURE: ENDPOINT_HALT only (no remote wakeup, no test mode) */
+        if (in || rt != 0x02 || val != 0 || !(ep0 || bit >= 0)) return -1;
+        if (bit >= 0) v->halted &= (uint8_t)~(1u << bit);
+        return 0;
+    case 6: { /* GET_DESCRIPTOR */
+        if (rt != 0x80) return -1;
+        unsigned type = val >> 8, index = val & 0xff;
+        size_t n = 0;
+        if (type == 1 && index == 0) {
+            memcpy(d, desc, n = DESC_DEVICE_BYTES);
+        } else if ((type == 2 || type == 7) && index == 0) { /* 7: other speed (full speed: 64-byte bulk) */
+            memcpy(d, desc + DESC_DEVICE_BYTES, n = DESC_CONFIG_BYTES);
+            if (type == 7) {
+                d[1] = 7;
+                for (size_t e = 18; e + 7 <= n; e += 7) { d[e + 4] = 64; d[e + 5] = 0; }
+            }
+        } else if (type == 6 && index == 0) { /* device qualifier: the device at the other speed */
+            const uint8_t q[10] = {10, 6, 0x00, 0x02, 0, 0, 0, 64, 1, 0};
+            memcpy(d, q, n = sizeof q);
+        } else if (type == 3 && index == 0) {
+            d[0] = 4; d[1] = 3; d[2] = 0x09; d[3] = 0x04; n = 4; /* one language: English (US) */
+        } else if (type == 3 && index <= 3 && idx == 0x0409) { /* strings only in the language listed */
+            const char *str = index == 3 ? v->serial : lang_strings[index - 1];
+            size_t k = strlen(str);
+            if (k > 126) k = 126;
+            d[0] = (uint8_t)(2 + 2 * k); d[1] = 3;
+            for (size_t j = 0; j < k; j++) { d[2 + 2 * j] = (uint8_t)str[j]; d[3 + 2 * j] = 0; }
+            n = 2 + 2 * k;
+        } else {
+            return -1; /* BOS, unknown strings, other languages, other types */
+        }
+        return (int)(n < wlen ? n : wlen);
+    }
+    case 8: /* GET_CONFIGURATION: always configured (value 1) */
+        if (rt != 0x80 || val || idx || wlen != 1) return -1;
+        d[0] = 1;
+        return 1;
+    case 9: /* SET_CONFIGURATION 0 or 1 (usbfs sends its own ioctl; accepted here too) */
+        return rt == 0x00 && val <= 1 && !idx ? 0 : -1;
+    case 10: /* GET_INTERFACE: alternate setting 0 */
+        if (rt != 0x81 || val || idx != TM3_USB_INTERFACE || wlen != 1) return -1;
+        d[0] = 0;
+        return 1;
+    case 11: /* SET_INTERFACE: interface 0, setting 0 only */
+        return rt == 0x01 && val == 0 && idx == TM3_USB_INTERFACE ? 0 : -1;
+    default: /* SET_ADDRESS (the host controller's), SET_FEATURE, SET_DESCRIPTOR, SYNCH_FRAME */
+        return -1;
+    }
+}
+
+/* Serve a control URB at once (the standard requests, the vendor requests). */
 static void control_urb(struct dev *v, int i)
 {
     struct usbdevfs_urb *u = (struct usbdevfs_urb *)v->urbs[i].urb->data;
@@ -293,26 +396,13 @@ static void control_urb(struct dev *v, int i)
     uint16_t val = (uint16_t)(b[2] | b[3] << 8), wlen = (uint16_t)(b[6] | b[7] << 8);
     uint8_t *data = b + 8;
     if ((int)wlen > u->buffer_length - 8) { urb_finish(v, i, -EPIPE, 0); return; }
-    if (rt == 0x80 && req == 6 && val >> 8 == 3) { /* GET_DESCRIPTOR(string) */
-        const char *s[] = {NULL, "tm3rt", "TM3a ray tracer (emulated board over USB)", v->serial};
-        unsigned idx = val & 0xff;
+    if ((rt & 0x60) == 0) { /* standard requests */
+        uint16_t idx = (uint16_t)(b[4] | b[5] << 8);
         uint8_t d[256];
-        size_t n;
-        if (idx == 0) {
-            d[0] = 4; d[1] = 3; d[2] = 0x09; d[3] = 0x04; n = 4; /* English (US) */
-        } else if (idx < 4) {
-            size_t k = strlen(s[idx]);
-            if (k > 126) k = 126;
-            d[0] = (uint8_t)(2 + 2 * k); d[1] = 3;
-            for (size_t j = 0; j < k; j++) { d[2 + 2 * j] = (uint8_t)s[idx][j]; d[3 + 2 * j] = 0; }
-            n = 2 + 2 * k;
-        } else {
-            urb_finish(v, i, -EPIPE, 0);
-            return;
-        }
-        if (n > wlen) n = wlen;
-        memcpy(data, d, n);
-        urb_finish(v, i, 0, (int)n);
+        int n = standard_request(v, rt, req, val, idx, wlen, d, sizeof d);
+        if (n < 0) { urb_finish(v, i, -EPIPE, 0); return; }
+        memcpy(data, d, (size_t)n);
+        urb_finish(v, i, 0, n);
         return;
     }
     if (rt == 0x41 && req == TM3_USB_REQ_WINDOW_SEEK && wlen == TM3_USB_SEEK_BYTES) {
@@ -505,9 +595,12 @@ static void submit(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg
                                                                                            buffer),
                                                                           (gsize)u->buffer_length, &e);
     if (!bd && !frame_in) { g_clear_error(&e); g_object_unref(ud); complete(c, -1, EFAULT); return; }
-    if (is_ctrl && c != v->owner && u->buffer_length >= 8 && (bd->data[0] & 0x60) == 0x40) {
+    int to_intf = is_ctrl && u->buffer_length >= 8 && ((bd->data[0] & 0x1f) == 1 || (bd->data[0] & 0x1f) == 2);
+    if (is_ctrl && c != v->owner && u->buffer_length >= 8 && ((bd->data[0] & 0x60) == 0x40 || (to_intf && v->owner))) {
         /* The vendor requests, like the bulk endpoints, belong to the claim of
-         * interface 0, their recipient: EBUSY as usbfs says it, a stall unclaimed. */
+         * interface 0, their recipient: EBUSY as usbfs says it, a stall unclaimed.
+         * Standard requests to the interface or an endpoint are another host's
+         * only while nobody holds the claim (usbfs would claim it for them). */
         g_object_unref(bd);
         g_object_unref(ud);
         complete(c, -1, v->owner ? EBUSY : EPIPE);
@@ -643,6 +736,22 @@ static void claim(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg)
     }
 }
 
+/* CLEAR_HALT (libusb_clear_halt): CLEAR_FEATURE(ENDPOINT_HALT) on one of the four
+ * bulk endpoints; ENOENT for any other, EBUSY while another host holds the claim. */
+static void clear_halt(struct dev *v, UMockdevIoctlClient *c, UMockdevIoctlData *arg)
+{
+    UMockdevIoctlData *d = resolve_or_fault(c, arg, sizeof(unsigned int));
+    if (!d) return;
+    unsigned int ep;
+    memcpy(&ep, d->data, sizeof ep);
+    g_object_unref(d);
+    int bit = ep_bit(ep);
+    if (bit < 0) { complete(c, -1, ENOENT); return; }
+    if (v->owner && v->owner != c) { complete(c, -1, EBUSY); return; }
+    v->halted &= (uint8_t)~(1u << bit);
+    complete(c, 0, 0);
+}
+
 /* Every usbfs ioctl of every host: each is completed here, so the handler always claims it. */
 static gboolean on_ioctl(UMockdevIoctlBase *h, UMockdevIoctlClient *c, gpointer data)
 {
@@ -665,7 +774,7 @@ static gboolean on_ioctl(UMockdevIoctlBase *h, UMockdevIoctlClient *c, gpointer 
     case USBDEVFS_REAPURB:
     case USBDEVFS_REAPURBNDELAY: reap(v, c, arg, req == USBDEVFS_REAPURB); break;
     case USBDEVFS_DISCARDURB: discard(v, c, arg); break;
-    case USBDEVFS_CLEAR_HALT:
+    case USBDEVFS_CLEAR_HALT: clear_halt(v, c, arg); break;
     case USBDEVFS_RESETEP:
     case USBDEVFS_SETINTERFACE:
     case USBDEVFS_SETCONFIGURATION: complete(c, 0, 0); break;
@@ -686,20 +795,6 @@ static void on_vanished(UMockdevIoctlBase *h, UMockdevIoctlClient *c, gpointer d
 /* The sysfs record of the device: descriptors as §10 gives them. */
 static char *device_record(const struct dev *v)
 {
-    static const uint8_t desc[] = {
-        /* device: USB 2.0, class per interface, EP0 64, VID, PID, bcdDevice 1.00, strings 1 2 3, 1 config */
-        18, 1, 0x00, 0x02, 0, 0, 0, 64, TM3_USB_VID & 0xff, TM3_USB_VID >> 8, TM3_USB_PID & 0xff,
-        TM3_USB_PID >> 8, 0x00, 0x01, 1, 2, 3, 1,
-        /* configuration 1: 46 bytes, 1 interface, bus powered, 100 mA */
-        9, 2, 46, 0, 1, 1, 0, 0x80, 50,
-        /* interface 0: 4 endpoints, vendor class */
-        9, 4, TM3_USB_INTERFACE, 0, 4, TM3_USB_CLASS, TM3_USB_SUBCLASS, TM3_USB_PROTOCOL, 0,
-        7, 5, TM3_USB_EP_FRAME_OUT, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
-        7, 5, TM3_USB_EP_FRAME_IN, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
-        7, 5, TM3_USB_EP_DATA_OUT, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
-        7, 5, TM3_USB_EP_DATA_IN, 2, TM3_USB_MAX_PACKET & 0xff, TM3_USB_MAX_PACKET >> 8, 0,
-    };
-    _Static_assert(sizeof desc == 18 + 46, "descriptor lengths");
     char hex[2 * sizeof desc + 1];
     for (size_t i = 0; i < sizeof desc; i++) snprintf(hex + 2 * i, 3, "%02x", desc[i]);
     return g_strdup_printf("P: /devices/pci0000:00/0000:00:14.0/usb1/1-1\n"
@@ -708,8 +803,9 @@ static char *device_record(const struct dev *v)
                            "E: DEVNAME=" DEVNODE "\nE: BUSNUM=001\nE: DEVNUM=002\n"
                            "A: busnum=1\\n\nA: devnum=2\\n\nA: bConfigurationValue=1\\n\nA: speed=480\\n\n"
                            "A: idVendor=%04x\\n\nA: idProduct=%04x\\n\nA: serial=%s\\n\n"
+                           "A: manufacturer=%s\\n\nA: product=%s\\n\n"
                            "H: descriptors=%s\n",
-                           TM3_USB_VID, TM3_USB_PID, v->serial, hex);
+                           TM3_USB_VID, TM3_USB_PID, v->serial, lang_strings[0], lang_strings[1], hex);
 }
 
 static void on_child_exit(GPid pid, gint status, gpointer data)
