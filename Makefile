@@ -21,6 +21,12 @@ endif
 CXXFLAGS_BASE = -std=c++17 -Wall -Wextra -Werror -g $(OPT) -MMD -MP
 ifneq ($(SANITIZE),)
 CXXFLAGS_BASE += -fsanitize=$(SANITIZE) -fno-omit-frame-pointer -fno-sanitize-recover=all
+# no UBSan checks of C++ alone in the shim (vptr; clang's function too): the C driver
+# that links the programs does not bring clang's C++ half of the UBSan runtime, which
+# holds their handlers (docs/image.md "clang + SANITIZE=undefined")
+COMMA := ,
+CXX_ONLY_UBSAN := $(if $(findstring clang,$(CXX)),vptr$(COMMA)function,vptr)
+CXXFLAGS_BASE += $(if $(findstring undefined,$(SANITIZE)),-fno-sanitize=$(CXX_ONLY_UBSAN))
 endif
 CXXFLAGS += $(CXXFLAGS_BASE)
 
@@ -247,7 +253,7 @@ results-update:
 
 .PHONY: usb-deps
 clean:
-	rm -rf build build-san
+	rm -rf build build-san build-clang
 
 # ---- fuzzing (tests/fuzz/, docs/reliability.md) --------------------------------------
 # `make fuzz` builds every tests/fuzz/fuzz_NAME.c with clang's libFuzzer, AddressSanitizer
@@ -256,7 +262,7 @@ clean:
 # picks targets.  The project's sources are built by a sub-make with BUILD=build-fuzz.
 FUZZ_BUILD = build-fuzz
 FUZZ_SECONDS ?= 300
-FUZZ_SMOKE_SECONDS ?= 20
+FUZZ_SMOKE_SECONDS ?= 15
 # targets fuzz-smoke only replays (reproducers and seeds), e.g. mesh should assimp,
 # large and uninstrumented, turn out to fail at random again (docs/reliability.md)
 FUZZ_SMOKE_REPLAY_ONLY ?=

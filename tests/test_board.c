@@ -304,6 +304,19 @@ static void conformance_passes(struct board_proc *b, const char *extra)
     }
 }
 
+/* conformance_passes, and the suite's last line (its counts) contains summary. */
+static void conformance_summary(struct board_proc *b, const char *extra, const char *summary)
+{
+    conformance_passes(b, extra);
+    char path[400], line[600], last[600] = "";
+    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
+    FILE *f = fopen(path, "r");
+    CHECK(f != NULL);
+    while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
+    fclose(f);
+    CHECK_STR_CONTAINS(last, summary);
+}
+
 /* The conformance suite passes on a board that other hosts used and left in
  * another state (a render, a run, registers written), and says so. */
 TM3_TEST(board_conformance_after_other_hosts)
@@ -339,14 +352,8 @@ TM3_TEST(board_timeouts)
     struct board_proc b;
     const char *extra[] = {"--idle-timeout", "0.4", "--frame-timeout", "0.3", NULL};
     board_start(&b, extra);
-    conformance_passes(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0.3");
-    char path[400], line[600], last[600] = "";
-    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
-    FILE *f = fopen(path, "r");
-    CHECK(f != NULL);
-    while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
-    fclose(f);
-    CHECK_STR_CONTAINS(last, "3 passed, 0 failed, 1 skipped"); /* timeout_partial_frame_idle needs frame timeout 0 */
+    /* timeout_partial_frame_idle needs frame timeout 0 */
+    conformance_summary(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0.3", "3 passed, 0 failed, 1 skipped");
 
     tm3drv *d = board_open(&b);
     uint32_t pid;
@@ -380,13 +387,7 @@ TM3_TEST(board_timeouts_no_frame_timeout)
     struct board_proc b;
     const char *extra[] = {"--idle-timeout", "0.4", "--frame-timeout", "0", NULL};
     board_start(&b, extra);
-    conformance_passes(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0");
-    char path[400], line[600], last[600] = "";
-    snprintf(path, sizeof path, "%s/conf.txt", tm3test_tmpdir());
-    FILE *f = fopen(path, "r");
-    CHECK(f != NULL);
-    while (fgets(line, sizeof line, f)) memcpy(last, line, sizeof last);
-    fclose(f);
-    CHECK_STR_CONTAINS(last, "3 passed, 0 failed, 1 skipped"); /* timeout_partial_frame needs a frame timeout */
+    /* timeout_partial_frame needs a frame timeout */
+    conformance_summary(&b, "--only timeout_ --idle-timeout 0.4 --frame-timeout 0", "3 passed, 0 failed, 1 skipped");
     board_stop(&b);
 }

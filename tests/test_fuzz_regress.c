@@ -7,10 +7,13 @@
  */
 #include "tm3test.h"
 
+#include <fcntl.h>
 #include <math.h>
+#include <unistd.h>
 
 #include "hostlink.h"
 #include "mesh_load.h"
+#include "trace_raw.h"
 #include "tm3drv.h"
 
 static tm3drv *open_board(void)
@@ -265,4 +268,67 @@ TM3_TEST(fuzz_regress_mesh_colours_clamped)
     CHECK(m.colors[0][0] == 1.0f && m.colors[0][1] == 0.5f && m.colors[0][2] == 0.0f);
     CHECK(fabsf(m.colors[1][0] - 2.0f / 3.0f) < 1e-6f && fabsf(m.colors[1][2] - 0.25f / 3.0f) < 1e-6f);
     mesh_free(&m);
+}
+
+/* A raw sink of one record (a 2 -> 1 ISECT_RES as the board writes it, then edited by
+ * edit); whether trace_raw_load takes it, and whether its pcap reads back. */
+static int sink_loads(void (*edit)(struct tm3_trace_rec *), const char *name)
+{
+    uint8_t buf[128 + TM3_TRACE_REC_BYTES + 8] = {0};
+    struct tm3_trace_file_hdr h = {.format = TM3_TRACE_FORMAT, .hdr_bytes = 128, .clock_hz = TM3_CLOCK_HZ,
+                                   .flags = TM3_TRACE_F_COMPLETE, .end_cycle = 30000, .records = 1};
+    memcpy(h.magic, TM3_TRACE_MAGIC, 8);
+    struct tm3_trace_rec r = {.cycle = 28127, .arrive = 28141, .offered = 28127, .link = 9, .kind = 0x11,
+                              .src = 2, .dst = 1, .caplen = 8, .bits = 704, .aux = 11};
+    edit(&r);
+    tm3_trace_file_hdr_encode(buf, &h);
+    tm3_trace_rec_encode(buf + 128, &r);
+    const char *path = tmp_file(name, buf, sizeof buf);
+    int fd = open(path, O_RDONLY);
+    CHECK(fd >= 0);
+    struct trace_raw t;
+    char err[256];
+    int rc = trace_raw_load(&t, fd, err, sizeof err);
+    close(fd);
+    if (rc) {
+        CHECK_STR_CONTAINS(err, "record 0 at byte 128 is malformed");
+        return 0;
+    }
+    trace_raw_free(&t);
+    return 1;
+}
+
+static void rec_as_written(struct tm3_trace_rec *r) { (void)r; }
+static void rec_beats_huge(struct tm3_trace_rec *r) { r->aux = 0xf0000000u, r->arrive = 1ull << 40; }
+static void rec_beats_past_arrival(struct tm3_trace_rec *r) { r->aux = 16; }
+static void rec_bits_past_payload(struct tm3_trace_rec *r) { r->bits = 8 * TM3_TRACE_DATA_MAX + 1; }
+static void rec_host_late(struct tm3_trace_rec *r)
+{
+    r->link = TM3_TRACE_LINK_H2B, r->src = TM3_TRACE_NODE_HOST, r->dst = TM3_TRACE_NODE_BOARD, r->arrive = r->cycle - 1;
+}
+static void rec_host_reversed(struct tm3_trace_rec *r)
+{
+    r->link = TM3_TRACE_LINK_H2B, r->src = TM3_TRACE_NODE_BOARD, r->dst = TM3_TRACE_NODE_HOST, r->arrive = r->cycle;
+}
+static void rec_host_ok(struct tm3_trace_rec *r)
+{
+    r->link = TM3_TRACE_LINK_H2B, r->src = TM3_TRACE_NODE_HOST, r->dst = TM3_TRACE_NODE_BOARD, r->arrive = r->cycle;
+}
+
+/* Found by fuzz_trace: a damaged raw sink whose chip record claimed 4 billion beats on
+ * the wires was loaded, and the VCD writer then asked for 64 GB (an event per beat);
+ * host records with arrive before cycle, or host and board swapped, were loaded too,
+ * and the pcap written from them was refused by `tm3 trace summary`.  Every reader now
+ * holds a record to one rule (trace_rec_valid, docs/tracing.md "Formats"): a chip
+ * message has at most 1024 payload bits and 1..max(bits, 1) beats, all before it
+ * arrives; a host record has arrive = offered = cycle and the right nodes. */
+TM3_TEST(fuzz_regress_trace_record_rules)
+{
+    CHECK_EQ_I64(sink_loads(rec_as_written, "ok.tm3trace"), 1);
+    CHECK_EQ_I64(sink_loads(rec_host_ok, "host.tm3trace"), 1);
+    CHECK_EQ_I64(sink_loads(rec_beats_huge, "beats.tm3trace"), 0);
+    CHECK_EQ_I64(sink_loads(rec_beats_past_arrival, "arrival.tm3trace"), 0);
+    CHECK_EQ_I64(sink_loads(rec_bits_past_payload, "bits.tm3trace"), 0);
+    CHECK_EQ_I64(sink_loads(rec_host_late, "late.tm3trace"), 0);
+    CHECK_EQ_I64(sink_loads(rec_host_reversed, "reversed.tm3trace"), 0);
 }

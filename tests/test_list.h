@@ -221,6 +221,7 @@ TEST_ENTRY(fuzz_regress_ply_element_twice, 10)
 TEST_ENTRY(fuzz_regress_ply_list_counts, 10)
 TEST_ENTRY(fuzz_regress_ply_face_without_vertices, 10)
 TEST_ENTRY(fuzz_regress_mesh_colours_clamped, 10)
+TEST_ENTRY(fuzz_regress_trace_record_rules, 10)
 
 /* injected faults, security checks and a short soak against real boards (tests/test_faults.c) */
 /* FAULT-TESTS */

@@ -61,7 +61,7 @@ TM3_TEST(usb_render_bit_exact)
     int pid = tm3test_board_start("board.sock", sock, sizeof sock);
     const char *b = tm3test_bindir(), *t = tm3test_tmpdir();
     snprintf(cmd, sizeof cmd, "%s/tm3 --board %s render sphere -W 48 -H 40 -o %s/sock.png", b, sock, t);
-    CHECK(sh("sock.txt", cmd) == 0);
+    if (sh("sock.txt", cmd) != 0) TM3_FAIL("render over the socket failed:\n%s", slurp("sock.txt"));
     snprintf(cmd, sizeof cmd, "%s/tm3-usbdev --socket %s -- %s/tm3 --board usb render sphere -W 48 -H 40 -o %s/usb.png",
              b, sock, b, t);
     if (sh("usb.txt", cmd) != 0) TM3_FAIL("render over USB failed:\n%s", slurp("usb.txt"));

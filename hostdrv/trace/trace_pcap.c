@@ -90,13 +90,8 @@ int trace_summary_pcap(const char *path, struct trace_summary *s, char *err, siz
         struct tm3_trace_rec rec;
         if (h->caplen < TM3_TRACE_REC_BYTES) goto bad;
         tm3_trace_rec_decode(d, &rec);
-        if (rec.link >= TM3_TRACE_NLINKS || rec.caplen > TM3_TRACE_DATA_MAX ||
-            h->caplen != TM3_TRACE_REC_BYTES + rec.caplen || rec.arrive < rec.cycle || rec.offered > rec.cycle)
-            goto bad;
+        if (h->caplen != TM3_TRACE_REC_BYTES + rec.caplen || !trace_rec_valid(&rec)) goto bad;
         int chip = rec.link < TM3_TRACE_LINK_H2B;
-        if (chip && (rec.src >= TM3_NUM_CHIPS || rec.dst >= TM3_NUM_CHIPS ||
-                     rec.link != TM3_TRACE_LINK_ID(rec.src, rec.dst) || rec.aux == 0))
-            goto bad;
         struct trace_link_summary *l = &s->link[rec.link];
         l->msgs++;
         l->bytes += (rec.bits + 7) / 8;

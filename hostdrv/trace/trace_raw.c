@@ -43,6 +43,25 @@ uint64_t trace_cycle_ns(uint64_t cycle, uint32_t clock_hz)
 
 /* ---- reading a raw sink ---------------------------------------------------------------- */
 
+int trace_rec_valid(const struct tm3_trace_rec *r)
+{
+    if (r->link >= TM3_TRACE_NLINKS || r->caplen > TM3_TRACE_DATA_MAX || r->caplen > ((uint64_t)r->bits + 7) / 8)
+        return 0;
+    if (r->link == TM3_TRACE_LINK_H2B || r->link == TM3_TRACE_LINK_B2H) {
+        int h2b = r->link == TM3_TRACE_LINK_H2B;
+        return r->src == (h2b ? TM3_TRACE_NODE_HOST : TM3_TRACE_NODE_BOARD) &&
+               r->dst == (h2b ? TM3_TRACE_NODE_BOARD : TM3_TRACE_NODE_HOST) && r->arrive == r->cycle &&
+               r->offered == r->cycle;
+    }
+    /* a chip message: at most TM3_TRACE_DATA_MAX payload bytes, so at most that many
+     * bits' beats on the wires (one beat for an empty one), all of them before it arrives */
+    uint32_t max_beats = r->bits ? r->bits : 1;
+    return r->src < TM3_NUM_CHIPS && r->dst < TM3_NUM_CHIPS && r->src != r->dst &&
+           r->link == TM3_TRACE_LINK_ID(r->src, r->dst) && r->offered <= r->cycle && r->arrive >= r->cycle &&
+           r->bits <= 8 * TM3_TRACE_DATA_MAX && r->aux >= 1 && r->aux <= max_beats &&
+           r->aux - 1 <= r->arrive - r->cycle;
+}
+
 int trace_raw_load(struct trace_raw *t, int fd, char *err, size_t errlen)
 {
     memset(t, 0, sizeof *t);
@@ -82,13 +101,7 @@ int trace_raw_load(struct trace_raw *t, int fd, char *err, size_t errlen)
             struct tm3_trace_rec r;
             tm3_trace_rec_decode(p + off, &r);
             uint32_t size = tm3_trace_rec_size(r.caplen);
-            int chip = r.link < TM3_TRACE_LINK_H2B;
-            int ok = r.caplen <= TM3_TRACE_DATA_MAX && size <= len - off && r.link < TM3_TRACE_NLINKS &&
-                     (chip ? r.src < TM3_NUM_CHIPS && r.dst < TM3_NUM_CHIPS && r.src != r.dst &&
-                                 r.link == TM3_TRACE_LINK_ID(r.src, r.dst) && r.arrive >= r.cycle &&
-                                 r.offered <= r.cycle && r.aux >= 1
-                          : r.src >= TM3_TRACE_NODE_HOST && r.dst >= TM3_TRACE_NODE_HOST && r.src != r.dst);
-            if (!ok) goto bad_at;
+            if (!trace_rec_valid(&r) || size > len - off) goto bad_at;
             if (pass) t->ev[n] = (struct trace_event){r, p + off + TM3_TRACE_REC_BYTES};
             n++;
             off += size;

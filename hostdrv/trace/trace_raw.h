@@ -29,6 +29,13 @@ struct trace_raw {
     size_t map_len;
 };
 
+/* Whether a record keeps the rules of docs/tracing.md "Formats" (as the board writes
+ * them): link, nodes and link id agree; a host-link record has arrive = offered =
+ * cycle; a chip message has offered <= cycle <= arrive, at most 8 * TM3_TRACE_DATA_MAX
+ * payload bits and 1..max(bits, 1) beats, all before it arrives; caplen is at most
+ * TM3_TRACE_DATA_MAX and the payload's bytes.  Every reader of a trace file uses it. */
+int trace_rec_valid(const struct tm3_trace_rec *r);
+
 /* Load and validate a raw sink from fd (read from offset 0; the fd stays open).
  * A sink whose header is not final yet (COMPLETE clear) is read to its end. */
 int trace_raw_load(struct trace_raw *t, int fd, char *err, size_t errlen);

@@ -4,7 +4,9 @@ committed; run this again only to change them).  Seeds are small valid inputs:
 for hostlink, frame streams exercising each command (see fuzz_hostlink.c for the
 meaning of the id field); for dma, little programs of fuzz_dma.c; for mesh, tiny
 OBJ and PLY files (ascii and binary); for scene, small meshes in the byte format
-of fuzz_scene.c."""
+of fuzz_scene.c; for sweep, small plans of docs/sweep.md; for trace, raw sinks and
+pcap files shaped like the ones `tm3 render sphere -W 2 -H 2 --trace F
+--trace-filter ...` writes (fuzz_trace.c: a first byte picks raw or pcap)."""
 import os
 import struct
 import sys
@@ -225,9 +227,86 @@ def hier_seeds():
     return out
 
 
+def sweep_seeds():
+    """fuzz_sweep.c: plan texts (docs/sweep.md), accepted and refused."""
+    return {
+        "doc_example": b"""{"tm3_sweep": 1, "description": "divider width against controllers",
+ "sweeps": [{"name": "formats", "about": "a", "figures": ["my_chart"],
+   "set": {"size": 128, "profile": "prototype", "fidelity": "fast"},
+   "axes": {"scene": ["sphere", "rainstorm"], "controllers": [1, 2], "div-bits": [16, 24, 31]}},
+  {"name": "by hand", "set": {"size": 64},
+   "runs": [{"scene": "sphere", "image": true}, {"scene": "mesh.obj", "camera": "3,-4,2:0,0,0:40"}]}],
+ "runs": [{"scene": "landscape-a", "size": 256, "traversal": "exact"}]}
+""",
+        "pov_and_tags": b"""{"tm3_sweep": 1, "sweeps": [{"name": "pov", "set": {"command": "export-pov", "width": 64,
+ "height": 48, "quality": 9, "silhouette": true, "flat": false, "image": "png"},
+ "axes": {"scene": ["sphere", "it's a file.obj"], "tag": [1, 2, "three"]}}]}
+""",
+        "render_options": b"""{"tm3_sweep": 1, "runs": [{"scene": "tm3-model", "width": 33, "height": 17,
+ "hierarchy": "off", "traversal": "paper", "controllers": 2, "dir-bits": 12, "tile-rows": 4,
+ "link-latency": 8, "quantum": 100, "trace": "t.pcap", "trace-filter": "chips=0+1", "no-reference": true,
+ "leaf-target": 4, "watertight": true, "method": "sah", "image": "exr"},
+ {"scene": "sphere", "size": 8, "tag": "a"}, {"scene": "sphere", "size": 8, "tag": "a"}]}
+""",
+        "refused_reserved": b'{"tm3_sweep": 1, "runs": [{"scene": "sphere", "stats": "x"}]}',
+        "refused_twice": b'{"tm3_sweep": 1, "sweeps": [{"name": "s", "set": {"size": 4}, "axes": {"size": [1, 2]}}]}',
+        "refused_syntax": b'{"tm3_sweep": 1, "runs": [{"scene": "sphere",}]}',
+    }
+
+
+TRACE_HDR = b"TM3TRACE"
+
+
+def trace_rec(cycle, arrive, offered, seq, link, kind, src, dst, data, bits, aux):
+    pad = (-len(data)) % 8
+    return struct.pack("<QQQQHHBBHII", cycle, arrive, offered, seq, link, kind, src, dst, len(data), bits,
+                       aux) + data + b"\0" * pad
+
+
+def trace_sink(recs, flags=1, end=31672):
+    lat = [0 if i % 5 == 0 else 4 for i in range(16)]
+    wid = [0 if i % 5 == 0 else 64 for i in range(16)]
+    hdr = TRACE_HDR + struct.pack("<IIII", 1, 128, 50000000, flags) + struct.pack("<QQQQQ", 0, end, len(recs),
+                                                                                0, 0)
+    hdr += struct.pack("<16H", *lat) + struct.pack("<16H", *wid)
+    return hdr + b"".join(recs)
+
+
+def trace_pcap(recs):
+    out = struct.pack("<IHHiIII", 0xa1b23c4d, 2, 4, 0, 0, 48 + 128, 147)
+    for r in recs:
+        cycle = struct.unpack_from("<Q", r)[0]
+        ns = cycle * 20
+        cap = 48 + struct.unpack_from("<H", r, 38)[0]
+        out += struct.pack("<IIII", ns // 10**9, ns % 10**9, cap, cap) + r[:cap]
+    return out
+
+
+def trace_seeds():
+    """fuzz_trace.c: byte 0 even = a raw sink follows, odd = a pcap file follows."""
+    chip = [trace_rec(28127, 28141, 28127, 0, 9, 16, 2, 1, bytes(range(8)), 704, 11),
+            trace_rec(28143, 28157, 28140, 0, 4, 18, 1, 0, bytes(8), 704, 11),
+            trace_rec(28269, 28279, 28269, 0, 1, 19, 0, 1, b"\xff" * 3, 448, 7),
+            trace_rec(28286, 28300, 28286, 1, 4, 18, 1, 0, b"", 704, 11)]
+    host = [trace_rec(0, 0, 0, 0, 17, 8, 5, 4, bytes(8), 512, 65548),
+            trace_rec(0, 0, 0, 1, 16, 2, 4, 5, bytes(range(16)), 192, 13),
+            trace_rec(5, 5, 5, 2, 17, 2, 5, 4, bytes(8), 192, 65549)]
+    both = sorted(chip + host, key=lambda r: struct.unpack_from("<Q", r)[0])
+    return {
+        "raw_chip_links": b"\0" + trace_sink(chip),
+        "raw_host_link": b"\0" + trace_sink(host),
+        "raw_mixed": b"\0" + trace_sink(both),
+        "raw_unfinished": b"\0" + trace_sink(chip[:2], flags=0, end=0)[:128] + chip[0] + chip[1][:30],
+        "raw_empty": b"\0" + trace_sink([]),
+        "pcap_chip_links": b"\1" + trace_pcap(chip),
+        "pcap_mixed": b"\1" + trace_pcap(both),
+        "pcap_empty": b"\1" + trace_pcap([]),
+    }
+
+
 def main():
     targets = {"hostlink": hostlink_seeds(), "dma": dma_prog(), "mesh": mesh_seeds(), "scene": scene_seeds(),
-               "hier": hier_seeds()}
+               "hier": hier_seeds(), "sweep": sweep_seeds(), "trace": trace_seeds()}
     if sys.argv[1:] == ["--list-registers"]:
         for off, width in seed_registers():
             print(f"0x{off:03x} {width}")
