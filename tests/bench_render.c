@@ -323,17 +323,21 @@ int bench_placement(FILE *out, const char *bindir, const char *mdfile)
                 fflush(out);
             }
     static const char *const waits[] = {"yield", "spin"};
-    const char *whead = "\n| waiting (`--sync-wait`) | placement | wall s | CPU s | sync waits | context switches |\n"
+    const char *whead = "\n| waiting (`tm3emu --sync-wait`; landscape-a 324², fast) | placement | wall s | CPU s | sync waits | "
+                        "context switches |\n"
                         "|---|---|---:|---:|---:|---:|\n";
     fprintf(out, "%s", whead);
     if (md) fprintf(md, "%s", whead);
-    for (size_t p = 1; p < PLACE_N; p++)
+    for (size_t p = 0; p < PLACE_N; p++)
         for (size_t w = 0; w < 2; w++) {
+            if (!strcmp(place_name[p], "one")) continue; /* one process never waits for another */
             struct render_run runs[PLACE_REPS];
+            setenv("TM3_SYNC_WAIT", waits[w], 1); /* what tm3emu --sync-wait sets, for the embedded board */
             for (int k = 0; k < PLACE_REPS; k++) {
-                const char *extra[] = {"--fidelity", "fast", "--placement", place_name[p], "--sync-wait", waits[w], NULL};
+                const char *extra[] = {"--fidelity", "fast", "--placement", place_name[p], NULL};
                 runs[k] = bench_render_args(bindir, "landscape-a", 324, extra);
             }
+            unsetenv("TM3_SYNC_WAIT");
             struct render_run m = place_median(runs, PLACE_REPS);
             for (size_t o = 0; o < 2; o++)
                 if (outs[o])
