@@ -183,8 +183,12 @@ $(BUILD)/tm3-bench: $(BENCH_SRC:%.c=$(BUILD)/%.o) $(HOST_LAYER_LIBS) $(EMU_LIBS)
 $(BUILD)/tm3-soak: $(BUILD)/tests/soak.o $(HOST_LAYER_LIBS) $(EMU_LIBS) | $(IMAGE_MODULE)
 	$(CC) $(LDFLAGS) -o $@ $^ $(HOST_LIBS) $(LDLIBS)
 
+# TEST_SKIP: names (substrings) of tests to leave out, each listed as skipped; CI's
+# sanitized run leaves out the placement variants that repeat the plain run's
+# coverage (.ci/run says which and why).
+TEST_SKIP ?=
 test: all check-layers
-	$(BUILD)/tm3-tests --bin $(BUILD)
+	$(BUILD)/tm3-tests --bin $(BUILD) $(foreach t,$(TEST_SKIP),--skip $(t))
 
 # `make check-layers`: the include paths really keep each layer to the layers it may
 # use: for every layer, one header of every layer it may not use must fail to be found.

@@ -98,26 +98,39 @@ static int reap_leftovers(double grace_s, char *names, size_t names_len)
 int main(int argc, char **argv)
 {
     int verbose = 0;
-    int nfilters = 0;
-    const char *filters[64];
+    int nfilters = 0, nskips = 0;
+    const char *filters[64], *skips[64];
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--bin") && i + 1 < argc) bindir_value = argv[++i];
+        else if (!strcmp(argv[i], "--skip") && i + 1 < argc && nskips < 64) skips[nskips++] = argv[++i];
         else if (!strcmp(argv[i], "-v")) verbose = 1;
         else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            printf("usage: %s [--bin DIR] [-v] [NAME...]\n", argv[0]);
+            printf("usage: %s [--bin DIR] [-v] [--skip NAME]... [NAME...]\n"
+                   "Runs the tests whose names contain a NAME (all without one), except those whose\n"
+                   "names contain a --skip NAME; the skipped ones are counted and listed.\n", argv[0]);
             return 0;
+        } else if (argv[i][0] == '-') {
+            fprintf(stderr, "%s: unknown option '%s' (see --help)\n", argv[0], argv[i]);
+            return 2;
         } else if (nfilters < 64) filters[nfilters++] = argv[i];
     }
     if (prctl(PR_SET_CHILD_SUBREAPER, 1) != 0) perror("prctl(PR_SET_CHILD_SUBREAPER)");
     signal(SIGPIPE, SIG_IGN);
 
-    int passed = 0, failed = 0;
+    int passed = 0, failed = 0, skipped = 0;
     size_t n = sizeof tests / sizeof tests[0];
     for (size_t t = 0; t < n; t++) {
         if (nfilters) {
             int hit = 0;
             for (int f = 0; f < nfilters; f++) hit |= strstr(tests[t].name, filters[f]) != NULL;
             if (!hit) continue;
+        }
+        int skip = 0;
+        for (int f = 0; f < nskips; f++) skip |= strstr(tests[t].name, skips[f]) != NULL;
+        if (skip) {
+            printf("skip   %s\n", tests[t].name);
+            skipped++;
+            continue;
         }
         snprintf(tmpdir_value, sizeof tmpdir_value, "/tmp/tm3test.XXXXXX");
         if (!mkdtemp(tmpdir_value)) { perror("mkdtemp"); return 2; }
@@ -186,6 +199,7 @@ int main(int argc, char **argv)
         }
         fflush(stdout);
     }
-    printf("%d passed, %d failed\n", passed, failed);
+    if (skipped) printf("%d passed, %d failed, %d skipped (--skip)\n", passed, failed, skipped);
+    else printf("%d passed, %d failed\n", passed, failed);
     return failed ? 1 : 0;
 }
