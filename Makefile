@@ -37,6 +37,7 @@ OIIO_CFLAGS := $(shell pkg-config --cflags OpenImageIO 2>/dev/null)
 OIIO_LIBS := $(shell pkg-config --libs OpenImageIO 2>/dev/null)
 PCAP_LIBS := $(shell pkg-config --libs libpcap 2>/dev/null || echo -lpcap)
 JANSSON_LIBS := $(shell pkg-config --libs jansson 2>/dev/null || echo -ljansson)
+PNG_LIBS := $(shell pkg-config --libs libpng 2>/dev/null || echo -lpng)
 # tm3-sweep, the sweep under MPI (hostdrv/sweep/tm3_sweep_mpi.c), is built only where Open MPI is
 # installed (pkg-config ompi-c); nothing else needs MPI.
 MPI_CFLAGS := $(shell pkg-config --cflags ompi-c 2>/dev/null)
@@ -50,7 +51,7 @@ UMOCKDEV_CFLAGS := $(shell pkg-config --cflags umockdev-1.0 2>/dev/null)
 UMOCKDEV_LIBS := $(shell pkg-config --libs umockdev-1.0 2>/dev/null)
 # OpenImageIO is not linked into the tools: its shim is the module libtm3image.so,
 # loaded on first use (hostdrv/io/image_module.h), so only image work pays its start-up.
-HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) $(LIBUSB_LIBS) -ldl
+HOST_LIBS = $(ASSIMP_LIBS) $(PCAP_LIBS) $(JANSSON_LIBS) $(LIBUSB_LIBS) $(PNG_LIBS) -ldl
 
 # ---- layers (docs/architecture.md "Layers"; README.md "Layout") ---------------------
 # Each folder is one layer, built into its own library, and compiled with the include

@@ -50,6 +50,23 @@ static int exists(const char *path)
     return stat(path, &st) == 0;
 }
 
+/* The GW x GH image at path reads back as rgb, code for code. */
+static void reads_back(const char *path, const uint8_t *rgb)
+{
+    char err[512] = "";
+    uint32_t w = 0, h = 0;
+    uint8_t *back = NULL;
+    int rc = image_read_rgb(path, &w, &h, &back, err, sizeof err);
+    if (rc) TM3_FAIL("image_read_rgb %s: %d %s", path, rc, err);
+    CHECK_EQ_U64(w, GW);
+    CHECK_EQ_U64(h, GH);
+    for (size_t i = 0; i < (size_t)GW * GH * 3; i++)
+        if (back[i] != rgb[i])
+            TM3_FAIL("%s: byte %zu (x %zu y %zu c %zu) read %u, wrote %u", path, i, i / 3 % GW, i / 3 / GW, i % 3,
+                     back[i], rgb[i]);
+    free(back);
+}
+
 /* Write the gradient to tmpdir/name and check it reads back code for code. */
 static void roundtrip_exact(const char *name)
 {
@@ -62,21 +79,38 @@ static void roundtrip_exact(const char *name)
     if (rc) TM3_FAIL("image_write %s: %d %s", path, rc, err);
     CHECK_EQ_I64(count_entries(tm3test_tmpdir()), before + 1); /* no temporary left */
 
-    uint32_t w = 0, h = 0;
-    uint8_t *back = NULL;
-    rc = image_read_rgb(path, &w, &h, &back, err, sizeof err);
-    if (rc) TM3_FAIL("image_read_rgb %s: %d %s", path, rc, err);
-    CHECK_EQ_U64(w, GW);
-    CHECK_EQ_U64(h, GH);
-    for (size_t i = 0; i < (size_t)GW * GH * 3; i++)
-        if (back[i] != rgb[i])
-            TM3_FAIL("%s: byte %zu (x %zu y %zu c %zu) read %u, wrote %u", name, i,
-                     i / 3 % GW, i / 3 / GW, i % 3, back[i], rgb[i]);
-    free(back);
+    reads_back(path, rgb);
     free(rgb);
 }
 
 TM3_TEST(image_png_roundtrip) { roundtrip_exact("grad.png"); }
+
+/* A PNG is written without the OpenImageIO module (libpng, image_png.c): with the
+ * module made unloadable the write still succeeds (upper-case extension too) and
+ * image_writable says so, while a TIFF is refused naming the module; with it back,
+ * the file reads back code for code. */
+TM3_TEST(image_png_without_module)
+{
+    char path[512], tif[512], err[512] = "";
+    snprintf(path, sizeof path, "%s/grad.PNG", tm3test_tmpdir());
+    snprintf(tif, sizeof tif, "%s/grad.tif", tm3test_tmpdir());
+    uint8_t *rgb = gradient(GW, GH);
+    struct image img = {.width = GW, .height = GH, .rgb = rgb};
+    const char *had = getenv("TM3_IMAGE_MODULE");
+    char saved[4096] = "";
+    if (had) snprintf(saved, sizeof saved, "%s", had);
+    setenv("TM3_IMAGE_MODULE", "/nonexistent/libtm3image.so", 1);
+    CHECK_EQ_I64(image_writable(path, err, sizeof err), IMAGE_OK);
+    int rc = image_write(path, &img, err, sizeof err);
+    if (rc) TM3_FAIL("image_write %s without the module: %d %s", path, rc, err);
+    CHECK_EQ_I64(image_writable(tif, err, sizeof err), IMAGE_E_FORMAT);
+    CHECK_STR_CONTAINS(err, "libtm3image.so");
+    CHECK_EQ_I64(image_write(tif, &img, err, sizeof err), IMAGE_E_FORMAT);
+    if (had) setenv("TM3_IMAGE_MODULE", saved, 1);
+    else unsetenv("TM3_IMAGE_MODULE");
+    reads_back(path, rgb);
+    free(rgb);
+}
 
 TM3_TEST(image_tiff_roundtrip)
 {

@@ -96,6 +96,7 @@ TEST_ENTRY(tool_conformance_no_board, 15)
 /* image writer over OpenImageIO (tests/test_image.c) */
 /* IMAGE-TESTS */
 TEST_ENTRY(image_png_roundtrip, 30)
+TEST_ENTRY(image_png_without_module, 30)
 TEST_ENTRY(image_tiff_roundtrip, 30)
 TEST_ENTRY(image_exr_channels, 30)
 TEST_ENTRY(image_unknown_extension, 10)

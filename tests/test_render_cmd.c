@@ -621,14 +621,20 @@ TM3_TEST(render_cmd_number_formats)
 }
 
 /* Without the image module (TM3_IMAGE_MODULE names a missing file) a render that
- * writes an image stops before the board starts, says why and leaves no file; one
- * that writes only its stats still runs; export-pov's silhouette comparison stops
- * before povray. */
+ * writes an EXR stops before the board starts, says why and leaves no file; one
+ * that writes a PNG (libpng, no module) or only its stats still runs; export-pov's
+ * silhouette comparison stops before povray. */
 TM3_TEST(render_cmd_without_image_module)
 {
     CHECK(setenv("TM3_IMAGE_MODULE", "/nonexistent/libtm3image.so", 1) == 0);
     struct tool_run r;
-    const char *img[] = {"render", "sphere", "-W", "16", "-H", "16", "-o", "x.png", "--stats", "stats.json", NULL};
+    const char *png[] = {"render", "sphere", "-W", "16", "-H", "16", "-o", "x.png", "--quiet", NULL};
+    tm3(&r, 30, png);
+    if (r.code != 0) TM3_FAIL("a PNG render without the image module exited %d: %s", r.code, r.err);
+    static const char *const png_only[] = {"x.png", NULL};
+    only_files(png_only);
+    CHECK(unlink(tm3test_tmp_path("x.png")) == 0);
+    const char *img[] = {"render", "sphere", "-W", "16", "-H", "16", "-o", "x.exr", "--stats", "stats.json", NULL};
     double t0 = tm3test_now_s();
     tm3(&r, 30, img);
     CHECK_EQ_I64(r.code, 1);

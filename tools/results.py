@@ -1184,18 +1184,13 @@ plot DAT using 2:xtic(1) title 'barrier, 256x256', '' using 3 title 'channel clo
         doc.chart("emulator_rtf", "real-time factor per scene, before and after",
                   ["make bench    # tm3-bench render --before build/before/build --render-dat docs/results/bench_render.dat"],
                   made_by="chart.bench")
-    usb_md = os.path.join(charts.outdir, "bench_usb.md")
-    if os.path.exists(usb_md):
-        with open(usb_md) as f:
-            doc.para("s4.usb")
-            doc.t_head("tables.usb")
-            doc.t_row(f.read())
-    place_md = os.path.join(charts.outdir, "bench_placement.md")
-    if os.path.exists(place_md):
-        with open(place_md) as f:
-            doc.para("s4.placement")
-            doc.t_head("tables.placement")
-            doc.t_row(f.read())
+    for section in ("usb", "placement"):   # make bench's tables, as it last wrote them
+        md = os.path.join(charts.outdir, f"bench_{section}.md")
+        if os.path.exists(md):
+            with open(md) as f:
+                doc.para(f"s4.{section}")
+                doc.t_head(f"tables.{section}")
+                doc.t_row(f.read())
 
 
 def speed_text(doc, table, res, big):

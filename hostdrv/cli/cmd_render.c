@@ -1178,7 +1178,7 @@ int tm3_cmd_render(const char *board, int timeout_ms, int argc, char **argv)
     if ((j->a.out && check_writable(j->a.out, err, sizeof err)) ||
         (j->a.stats && check_writable(j->a.stats, err, sizeof err)) ||
         (j->a.trace && trace_path_check(j->a.trace, err, sizeof err)) ||
-        (j->a.out && image_available(err, sizeof err) != IMAGE_OK)) {
+        (j->a.out && image_writable(j->a.out, err, sizeof err) != IMAGE_OK)) {
         rc = fail(EXIT_FAIL, "%s", err);
         goto done;
     }

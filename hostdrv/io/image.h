@@ -4,9 +4,10 @@
  * barycentrics u, v) beside the colour.  This is the C face of a small C++ shim
  * over OpenImageIO (hostdrv/io/image_oiio.cpp), the one library the project uses
  * that has no C API; no C++ type or exception crosses this header.  The shim is a
- * shared module loaded on the first call (hostdrv/io/image_load.c), so a tool that
- * never touches an image does not pay OpenImageIO's start-up; if it cannot be
- * loaded, every call fails with IMAGE_E_FORMAT and says why.
+ * shared module loaded on the first call that needs it (hostdrv/io/image_load.c), so
+ * a tool that never touches an image does not pay OpenImageIO's start-up; writing a
+ * PNG never needs it (libpng, hostdrv/io/image_png.c).  If it cannot be loaded,
+ * every call that needs it fails with IMAGE_E_FORMAT and says why.
  *
  * The format comes from the file extension (case-insensitive): .png, .tif, .tiff,
  * .exr.  A write goes to a temporary file in the target directory which is renamed
@@ -54,7 +55,11 @@ struct image {
 /* IMAGE_OK if the image module loads (checked before long work that ends in an
  * image), else IMAGE_E_FORMAT with the reason in err. */
 int image_available(char *err, size_t errlen);
-/* Write img to path in the format its extension names (see above). */
+/* IMAGE_OK if an image can be written to path's format: always for .png (written
+ * with libpng, no module), else as image_available. */
+int image_writable(const char *path, char *err, size_t errlen);
+/* Write img to path in the format its extension names (see above); .png with libpng
+ * in this process, the others through the module. */
 int image_write(const char *path, const struct image *img, char *err, size_t errlen);
 /* Read any image OpenImageIO can read as 8-bit RGB (grey is replicated, alpha and
  * other channels dropped; float data is clamped to 0..1 and rounded to 0..255).

@@ -1,5 +1,6 @@
 /*
- * image_load.c - hostdrv/io/image.h for the C side: each call finds the OpenImageIO
+ * image_load.c - hostdrv/io/image.h for the C side: a PNG write goes to libpng
+ * (image_png.c) and loads nothing; every other call finds the OpenImageIO
  * shim (libtm3image.so, hostdrv/io/image_oiio.cpp) beside the running executable, in
  * ../lib/tm3/ from it (an installed tree), or at $TM3_IMAGE_MODULE, loads it if this process has not yet, and calls it.  So
  * only the commands that write or read images pay OpenImageIO's start-up (about
@@ -8,7 +9,6 @@
  * the one copy, and this file has no mutable state.
  */
 #include <dlfcn.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,16 +16,8 @@
 
 #include "image.h"
 #include "image_module.h"
+#include "image_png.h"
 
-__attribute__((format(printf, 3, 4)))
-static void set_err(char *err, size_t errlen, const char *fmt, ...)
-{
-    if (!err || !errlen) return;
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(err, errlen, fmt, ap);
-    va_end(ap);
-}
 
 /* Where the module is: $TM3_IMAGE_MODULE, else beside /proc/self/exe (the build
  * tree), else TM3_IMAGE_MODULE_INSTALL_DIR from the executable's folder (an
@@ -55,13 +47,13 @@ static const struct image_module_ops *module(char *err, size_t errlen)
 {
     char path[4096];
     if (module_path(path, sizeof path) != 0) {
-        set_err(err, errlen, "image support: cannot tell where %s is (set TM3_IMAGE_MODULE)", TM3_IMAGE_MODULE_FILE);
+        image_set_err(err, errlen, "image support: cannot tell where %s is (set TM3_IMAGE_MODULE)", TM3_IMAGE_MODULE_FILE);
         return NULL;
     }
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
     if (!h) {
         const char *why = dlerror();
-        set_err(err, errlen, "image support (OpenImageIO) is not available: %s (it is built by make beside the "
+        image_set_err(err, errlen, "image support (OpenImageIO) is not available: %s (it is built by make beside the "
                 "tools; TM3_IMAGE_MODULE may name it)", why ? why : path);
         return NULL;
     }
@@ -70,7 +62,7 @@ static const struct image_module_ops *module(char *err, size_t errlen)
     const struct image_module_ops *ops = entry ? entry() : NULL;
     dlclose(h); /* NODELETE: it stays loaded; this only balances the dlopen */
     if (!ops || ops->abi != TM3_IMAGE_MODULE_ABI) {
-        set_err(err, errlen, "image support: %s is not this build's image module (%s)", path,
+        image_set_err(err, errlen, "image support: %s is not this build's image module (%s)", path,
                 !entry ? "no " TM3_IMAGE_MODULE_ENTRY : !ops ? "no table" : "another ABI");
         return NULL;
     }
@@ -79,8 +71,16 @@ static const struct image_module_ops *module(char *err, size_t errlen)
 
 int image_available(char *err, size_t errlen) { return module(err, errlen) ? IMAGE_OK : IMAGE_E_FORMAT; }
 
+int image_writable(const char *path, char *err, size_t errlen)
+{
+    return path && image_path_is_png(path) ? IMAGE_OK : image_available(err, errlen);
+}
+
 int image_write(const char *path, const struct image *img, char *err, size_t errlen)
 {
+    int rc = image_check_write(path, img, err, errlen); /* for every format: the module relies on it */
+    if (rc != IMAGE_OK) return rc;
+    if (image_path_is_png(path)) return image_png_write(path, img, err, errlen); /* no module needed */
     const struct image_module_ops *m = module(err, errlen);
     return m ? m->write(path, img, err, errlen) : IMAGE_E_FORMAT;
 }

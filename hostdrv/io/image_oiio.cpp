@@ -215,23 +215,10 @@ bool read_one_channel(ImageInput &in, int idx, bool as_int, void *out)
     return in.read_image(0, 0, idx, idx + 1, want, out);
 }
 
+/* path, img->rgb and the size were checked by image_write (image_load.c,
+ * image_check_write) before it called the module. */
 int write_impl(const char *path, const struct image *img, char *err, size_t errlen)
 {
-    if (!path || !*path) {
-        set_err(err, errlen, "image_write: no path given");
-        return IMAGE_E_USAGE;
-    }
-    if (!img || !img->rgb) {
-        set_err(err, errlen, "image_write '%s': no %s given", path, img ? "rgb pixels" : "image");
-        return IMAGE_E_USAGE;
-    }
-    if (img->width < 1 || img->height < 1 || img->width > IMAGE_MAX_DIM ||
-        img->height > IMAGE_MAX_DIM) {
-        set_err(err, errlen, "image_write '%s': size %" PRIu32 "x%" PRIu32
-                " out of range (width and height must be 1..%u)", path, img->width,
-                img->height, IMAGE_MAX_DIM);
-        return IMAGE_E_USAGE;
-    }
     const std::string p(path), ext = extension_of(p);
     const fmt f = format_of(ext);
     if (f == fmt::none) {
