@@ -7,7 +7,8 @@
  * same - and again with random sleeps at every synchronisation step
  * (TM3_SYNC_JITTER), so that no answer depends on how the OS schedules the chips -
  * and under every placement of the chips in processes (--placement one, and two
- * two-process splits: the hot pair isect + hierarchy together, and apart).
+ * two-process splits: the hot pair isect + hierarchy together, and apart); untimed
+ * and quantum renders and traces, too.
  */
 #include "tm3test.h"
 
@@ -128,4 +129,99 @@ TM3_TEST(answers_unchanged_placed_under_jitter)
     answers_placed(2, 5, "one");
     for (size_t k = 0; k < sizeof answer_splits / sizeof answer_splits[0]; k++)
         answers_placed(3 + (unsigned)k, 5, answer_splits[k]);
+}
+
+/* ---- the other levels and the traces under every placement ---------------------- */
+
+static const char *const level_placements[] = {"per-chip", "one", "0,1,1,0"};
+#define LEVEL_PLACEMENTS (sizeof level_placements / sizeof level_placements[0])
+
+/* The value text after "key": in js (up to the next ',' or '}'), into out. */
+static void stat_text(const char *js, const char *key, char *out, size_t len)
+{
+    char pat[80];
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *p = strstr(js, pat);
+    if (!p) TM3_FAIL("the stats have no %s", key);
+    p += strlen(pat);
+    size_t n = strcspn(p, ",}");
+    snprintf(out, len, "%.*s", (int)(n < len ? n : len - 1), p);
+}
+
+/* Untimed and quantum renders: under every placement the same image hash and
+ * counters (and, with a quantum, the same cycles and late messages). */
+TM3_TEST(answers_levels_placed)
+{
+    static const char *const configs[] = {"sphere --fidelity untimed", "landscape-a --fidelity untimed --traversal exact",
+                                          "landscape-a --quantum 64", "tm3-model --quantum 1024"};
+    static const char *const keys[] = {"image_hash", "cycles", "late_messages", "triangle_tests", "node_tests",
+                                       "isect_requests", "hit_pixels"};
+    for (size_t c = 0; c < sizeof configs / sizeof configs[0]; c++) {
+        char base[sizeof keys / sizeof keys[0]][64];
+        for (size_t p = 0; p < LEVEL_PLACEMENTS; p++) {
+            char js[8192];
+            render_config(configs[c], level_placements[p], js, sizeof js);
+            for (size_t k = 0; k < sizeof keys / sizeof keys[0]; k++) {
+                char v[64];
+                stat_text(js, keys[k], v, sizeof v);
+                if (p == 0) memcpy(base[k], v, sizeof v);
+                else if (strcmp(v, base[k]))
+                    TM3_FAIL("%s --placement %s: %s %s, per-chip %s", configs[c], level_placements[p], keys[k], v, base[k]);
+            }
+        }
+    }
+}
+
+/* The whole file at path, its length in *len. */
+static unsigned char *slurp(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) TM3_FAIL("%s: %s", path, strerror(errno));
+    CHECK(fseek(f, 0, SEEK_END) == 0);
+    long n = ftell(f);
+    CHECK(n >= 0 && fseek(f, 0, SEEK_SET) == 0);
+    unsigned char *b = malloc((size_t)n + 1);
+    CHECK(b != NULL);
+    CHECK(fread(b, 1, (size_t)n, f) == (size_t)n);
+    fclose(f);
+    *len = (size_t)n;
+    return b;
+}
+
+/* Traces (pcap, VCD, Perfetto JSON) of the twelve chip links of one render under
+ * every placement: the same bytes.  (The host link is left out: the frames that
+ * cross it during a run - their cycle stamps, the board's CYCLE then, which is the
+ * channel clocks' window; the order of a reply and an interrupt event; the values
+ * of pids and wall-time counters - differ between any two runs, per-chip too.) */
+TM3_TEST(answers_traces_placed)
+{
+    static const char *const exts[] = {"pcap", "vcd", "json"};
+    for (size_t e = 0; e < sizeof exts / sizeof exts[0]; e++) {
+        unsigned char *first = NULL;
+        size_t first_len = 0;
+        for (size_t p = 0; p < LEVEL_PLACEMENTS; p++) {
+            char config[512], path[400], js[8192];
+            snprintf(path, sizeof path, "%s/t%zu.%s", tm3test_tmpdir(), p, exts[e]);
+            snprintf(config, sizeof config,
+                     "tm3-model --fidelity cycle --trace %s --trace-filter links=0>1+0>2+0>3+1>0+1>2+1>3+2>0+2>1+2>3+3>0+3>1+3>2",
+                     path);
+            render_config(config, level_placements[p], js, sizeof js);
+            size_t len;
+            unsigned char *b = slurp(path, &len);
+            CHECK(len > 1000);
+            if (!first) {
+                first = b;
+                first_len = len;
+                continue;
+            }
+            if (len != first_len || memcmp(b, first, len)) {
+                size_t at = 0;
+                while (at < len && at < first_len && b[at] == first[at]) at++;
+                TM3_FAIL("%s trace --placement %s: %zu bytes, per-chip %zu; first difference at byte %zu", exts[e],
+                         level_placements[p], len, first_len, at);
+            }
+            free(b);
+        }
+        free(first);
+    }
 }

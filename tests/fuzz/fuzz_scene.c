@@ -63,7 +63,10 @@ static void check_image(const struct mesh *m, const struct scene_opts *o, const 
             }
             if (worst < best) best = worst;
         }
-        if (!(best <= slack * (1 + 1e-9) + 1e-6))
+        /* per-triangle rounding: each vertex within half its record's unit; the crack-free
+         * compile moves shared vertices to one point (docs/datapath.md §5), bounded only by
+         * the maximum it reports (below) */
+        if (!o->watertight && !(best <= slack * (1 + 1e-9) + 1e-6))
             fuzz_fail("record %u (scale %u) is %g world units from its triangle, rounding allows %g", t,
                       tri.scale, best, slack);
         if (!(best <= st->max_quant_error * (1 + 1e-9) + 1e-6))

@@ -22,6 +22,7 @@ size_t fuzz_mesh_decode(const uint8_t *data, size_t size, struct mesh *m, struct
     if (size < 6) return 0;
     *o = scene_opts_default();
     o->max_bytes = budgets[data[0] & 3];
+    o->watertight = !(data[0] & 4); /* bit 2 set: the per-triangle rounding; clear: crack-free, the default */
     o->fill = data[1] / 128.0;
     size_t pos = 6;
     uint32_t nv = tm3_get_le16(data + 2), nt = tm3_get_le16(data + 4);
