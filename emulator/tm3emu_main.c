@@ -101,6 +101,11 @@ int main(int argc, char **argv)
                 }
                 chips |= 1u << (*p - '0');
             }
+            if (!chips) {
+                fprintf(stderr, "tm3emu: --chips wants at least one chip number 0..%u, not '%s'\n", TM3_NUM_CHIPS - 1,
+                        argv[i]);
+                return 2;
+            }
             for (unsigned k = 0; k < TM3_NUM_CHIPS; k++)
                 if (chips >> k & 1) {
                     ctl[k] = fd++;
