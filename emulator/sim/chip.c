@@ -253,21 +253,27 @@ static void host_step(struct chip_host *h, unsigned i, uint64_t at)
 
 static void host_control(struct chip_host *h, unsigned i);
 
-/* Answer what the board asks of this process's chips that are not in the run
- * (within a run, a blank chip may still be programmed); does not block. */
-static void host_serve_idle(struct chip_host *h)
+/* Answer what the board asks of the chips in `chips` that are not in the run and
+ * still have a control socket, waiting up to timeout_ms for it; returns how many
+ * such chips there are (0: nothing to wait for). */
+static unsigned host_poll_control(struct chip_host *h, uint32_t chips, int timeout_ms)
 {
     struct pollfd p[TM3_NUM_CHIPS];
     unsigned who[TM3_NUM_CHIPS], n = 0;
     for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
-        if ((h->local >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) {
+        if ((chips >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) {
             p[n] = (struct pollfd){h->slot[i].ctl, POLLIN, 0};
             who[n++] = i;
         }
-    if (!n || poll(p, n, 0) <= 0) return;
-    for (unsigned k = 0; k < n; k++)
-        if (p[k].revents) host_control(h, who[k]);
+    if (n && poll(p, n, timeout_ms) > 0)
+        for (unsigned k = 0; k < n; k++)
+            if (p[k].revents) host_control(h, who[k]);
+    return n;
 }
+
+/* Answer what the board asks of this process's chips that are not in the run
+ * (within a run, a blank chip may still be programmed); does not block. */
+static void host_serve_idle(struct chip_host *h) { host_poll_control(h, h->local, 0); }
 
 /* Does the process have a chip outside the run whose board may ask it something? */
 static int host_has_idle(const struct chip_host *h)
@@ -373,17 +379,7 @@ static void host_run(struct chip_host *h)
         if ((have & want) == want || atomic_load(&f->sync.abort) || h->board_gone ||
             mono_ns() - t_gather > (uint64_t)HOST_GATHER_MS * 1000000u)
             break;
-        struct pollfd p[TM3_NUM_CHIPS];
-        unsigned who[TM3_NUM_CHIPS], n = 0;
-        for (unsigned i = 0; i < TM3_NUM_CHIPS; i++)
-            if ((want >> i & 1) && !h->slot[i].in_run && h->slot[i].ctl >= 0) {
-                p[n] = (struct pollfd){h->slot[i].ctl, POLLIN, 0};
-                who[n++] = i;
-            }
-        if (!n) break;
-        if (poll(p, n, 100) > 0)
-            for (unsigned k = 0; k < n; k++)
-                if (p[k].revents) host_control(h, who[k]);
+        if (!host_poll_control(h, want, 100)) break;
     }
     uint64_t cpu0 = cpu_ns_now(), wall0 = mono_ns();
     uint32_t joined = 0;
